@@ -1,0 +1,28 @@
+# Two commands do all the set-up on a fresh clone: `make studies` and `make test`.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+QUICK ?=
+STUDY_FLAGS := $(if $(QUICK),--quick,)
+
+.PHONY: studies test lint goldens clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+studies: $(STAMP)
+	$(PY) -m fsms_design study --all $(STUDY_FLAGS)
+
+test: $(STAMP)
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest
+	$(VENV)/bin/ruff check fsms_design tests
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check fsms_design tests
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,5 @@
+"""``python -m fsms_design`` runs the command line."""
+
+from .cli import run
+
+run()

@@ -1,0 +1,73 @@
+"""The ``fsms-design`` command line: a thin layer over the library.
+
+Each subcommand lives in a module of :mod:`fsms_design.commands` with a
+``register(subparsers)`` function that adds its parser and sets ``func``.  Bad input
+gives one line on stderr and exit status 2, never a traceback; ``--json`` prints one
+JSON object on stdout and nothing else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from typing import NoReturn
+
+from .errors import FsmsError
+
+#: Subcommand modules, in the order of ``fsms-design --help``.
+COMMAND_MODULES: tuple[str, ...] = (
+    "fsms_design.commands.params",
+    "fsms_design.commands.modal",
+    "fsms_design.commands.study",
+)
+
+EXIT_USAGE = 2
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def add_common(p: argparse.ArgumentParser) -> None:
+    """Add the options every subcommand takes: ``--config`` and ``--json``."""
+    p.add_argument("--config", default=None, metavar="FILE_OR_PRESET",
+                   help="preset name (unitau, paper-table1) or TOML file; default unitau")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def build_parser() -> ArgumentParser:
+    """The full parser with every registered subcommand."""
+    parser = ArgumentParser(prog="fsms-design",
+                            description="Optimisation-based vibration-control design for FSMS rigs.")
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"fsms-design {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
+    sub.required = True
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FsmsError as exc:
+        print(f"fsms-design {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("fsms-design: interrupted", file=sys.stderr)
+        return 130
+
+
+def run() -> NoReturn:
+    """Console-script entry point."""
+    sys.exit(main())

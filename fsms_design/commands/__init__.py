@@ -1,0 +1,1 @@
+"""One module per ``fsms-design`` subcommand; each has ``register(subparsers)``."""

@@ -1,0 +1,36 @@
+"""``fsms-design check-params``: the parameter audit."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..audit import audit, findings_json
+from ..cli import add_common
+from ..config import check_modes, load_rig
+from ..io import dumps
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check-params", help="audit a rig's parameters for consistency",
+                       description="Consistency checks on a rig: section vs I, density vs mass "
+                                   "per length, frequencies, sampling, motor.")
+    add_common(p)
+    p.add_argument("--modes", type=int, default=None, help="number of assumed modes (1..12)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    modes = None if args.modes is None else check_modes(args.modes, "--modes")
+    rig = load_rig(args.config, modes=modes)
+    findings = audit(rig)
+    if args.json:
+        print(dumps(findings_json(rig, findings)))
+        return 0
+    print(f"Parameter audit of {rig.name} ({rig.model.modes} mode(s))")
+    for f in findings:
+        print(f"  {f.level.upper():8s} {f.key}: {f.message}")
+    if rig.assumptions:
+        print(f"  {len(rig.assumptions)} value(s) are assumptions (not from the paper):")
+        for k, why in rig.assumptions.items():
+            print(f"    {k}: {why}")
+    return 0

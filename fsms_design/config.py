@@ -1,0 +1,399 @@
+"""Rig configuration: the TOML schema of DESIGN.md loaded into frozen, validated dataclasses.
+
+A configuration is a preset shipped with the package (``unitau``, ``paper-table1``) or a
+TOML file.  A file overrides any subset of a preset: it starts from ``unitau`` unless it
+names another with a top-level ``base = "paper-table1"``.
+
+Every value is checked when the dataclasses are built: unknown keys, wrong types,
+NaN/inf and non-physical values raise :class:`~fsms_design.errors.ConfigError`, whose
+one-line message names the key, the value and the valid range.
+
+Preset files mark each value the paper does not give in an ``[assumptions]`` table
+(``"section.key" = "reason"``); a value a user file overrides is no longer an assumption.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from importlib import resources
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from .errors import ConfigError
+
+MAX_MODES = 12
+PRESETS = ("unitau", "paper-table1")
+DEFAULT_PRESET = "unitau"
+
+
+# --------------------------------------------------------------------------- checks
+@dataclass(frozen=True)
+class Check:
+    """A range check for one numeric key.
+
+    Parameters
+    ----------
+    low, high
+        Bounds; ``None`` means unbounded.
+    low_open, high_open
+        Whether the bound itself is excluded.
+    integer
+        Whether the value must be a whole number.
+    """
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    integer: bool = False
+
+    def describe(self) -> str:
+        """Say in words what is valid, e.g. ``a number > 0``."""
+        kind = "an integer" if self.integer else "a finite number"
+        lo = None if self.low is None else ("> " if self.low_open else ">= ") + _fmt(self.low)
+        hi = None if self.high is None else ("< " if self.high_open else "<= ") + _fmt(self.high)
+        if lo and hi:
+            lb = "(" if self.low_open else "["
+            hb = ")" if self.high_open else "]"
+            return f"{kind} in {lb}{_fmt(self.low)}, {_fmt(self.high)}{hb}"
+        return " ".join(p for p in (kind, lo or hi) if p)
+
+    def ok(self, v: float) -> bool:
+        """Whether ``v`` lies in the range."""
+        if self.low is not None and (v <= self.low if self.low_open else v < self.low):
+            return False
+        if self.high is not None and (v >= self.high if self.high_open else v > self.high):
+            return False
+        return True
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+POSITIVE = Check(low=0.0, low_open=True)
+NONNEGATIVE = Check(low=0.0)
+RATIO = Check(low=0.0, high=1.0, high_open=True)
+MODE_COUNT = Check(low=1, high=MAX_MODES, integer=True)
+
+
+def _f(unit: str, check: Check, doc: str, *, default: Any = None, optional: bool = False):
+    """Dataclass field with its unit, range check and description."""
+    meta = {"unit": unit, "check": check, "doc": doc, "optional": optional}
+    if optional or default is not None:
+        return field(default=default, metadata=meta)
+    return field(metadata=meta)
+
+
+# --------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class Beam:
+    """The flexible Ma-M: a uniform cantilevered Euler–Bernoulli beam."""
+
+    length: float = _f("m", POSITIVE, "L_f, free length of the beam")
+    youngs_modulus: float = _f("Pa", POSITIVE, "E, Young's modulus")
+    width: float = _f("m", POSITIVE, "section width (bending is across the thickness)")
+    thickness: float = _f("m", POSITIVE, "section thickness, in the bending direction")
+    mass_per_length: float = _f("kg/m", POSITIVE, "rho, mass per unit length")
+    damping_ratio: tuple[float, ...] = _f(
+        "1", RATIO, "open-loop modal damping ratio, one number or one per mode"
+    )
+    area_moment: float | None = _f(
+        "m^4", POSITIVE, "I, second moment of area (default width*thickness^3/12)", optional=True
+    )
+    density: float = _f(
+        "kg/m^3", POSITIVE, "material density, used only by the parameter audit", default=2700.0
+    )
+
+    @property
+    def I(self) -> float:  # noqa: E743, N802 - the paper's symbol
+        """Second moment of area in use [m^4]: ``area_moment``, else ``width*thickness^3/12``."""
+        if self.area_moment is not None:
+            return self.area_moment
+        return self.width * self.thickness**3 / 12.0
+
+    @property
+    def EI(self) -> float:  # noqa: N802 - the paper's symbol
+        """Bending stiffness ``E I`` [N m^2]."""
+        return self.youngs_modulus * self.I
+
+    def damping_ratios(self, n: int) -> tuple[float, ...]:
+        """Modal damping ratios for ``n`` modes.
+
+        A single number applies to every mode; a list must give at least ``n`` values.
+        """
+        z = self.damping_ratio
+        if len(z) == 1:
+            return z * n
+        if len(z) < n:
+            raise ConfigError(
+                "beam.damping_ratio", list(z), f"at least {n} values for {n} modes (or one number)"
+            )
+        return z[:n]
+
+
+@dataclass(frozen=True)
+class Link:
+    """The rigid Mi-M link and its joint."""
+
+    mass: float = _f("kg", POSITIVE, "m_r, link mass incl. motor, gear and sensors")
+    length: float = _f("m", POSITIVE, "L_r, link length (centre of mass at L_r/2)")
+    inertia: float = _f("kg m^2", NONNEGATIVE, "link inertia about its centre of mass")
+    viscous_friction: float = _f("N m s/rad", NONNEGATIVE, "B_r, joint viscous friction")
+    hub_mass: float = _f("kg", NONNEGATIVE, "m_m, mass at the beam tip not turning with the link")
+    coulomb_friction: float = _f(
+        "N m", NONNEGATIVE, "joint Coulomb friction torque", default=0.0
+    )
+
+
+@dataclass(frozen=True)
+class Motor:
+    """DC permanent-magnet motor, gear and linear power amplifier."""
+
+    resistance: float = _f("ohm", POSITIVE, "R_a, armature resistance")
+    inductance: float = _f("H", POSITIVE, "L_a, armature inductance")
+    torque_constant: float = _f("N m/A", POSITIVE, "K_t, torque constant")
+    back_emf_constant: float = _f("V s/rad", POSITIVE, "K_e, back-emf constant")
+    rotor_inertia: float = _f("kg m^2", NONNEGATIVE, "rotor inertia on the motor shaft")
+    gear_ratio: float = _f("1", POSITIVE, "n_m, motor turns per joint turn")
+    voltage_limit: float = _f("V", POSITIVE, "amplifier output voltage limit")
+    current_limit: float | None = _f(
+        "A", POSITIVE, "amplifier current limit (absent: none)", optional=True
+    )
+
+
+@dataclass(frozen=True)
+class Model:
+    """Model options."""
+
+    modes: int = _f("1", MODE_COUNT, "number of assumed modes n", default=1)
+
+
+@dataclass(frozen=True)
+class Control:
+    """Digital controller options."""
+
+    sample_time: float = _f("s", POSITIVE, "controller sample time Ts", default=1.0e-3)
+
+
+SECTIONS: dict[str, type] = {
+    "beam": Beam,
+    "link": Link,
+    "motor": Motor,
+    "model": Model,
+    "control": Control,
+}
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A complete, validated rig description.
+
+    Attributes
+    ----------
+    name
+        Where it came from: a preset name or a file path.
+    assumptions
+        ``"section.key" -> reason`` for every value the paper does not give and the
+        user did not set.
+    """
+
+    beam: Beam
+    link: Link
+    motor: Motor
+    model: Model = Model()
+    control: Control = Control()
+    name: str = "custom"
+    assumptions: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+
+    @property
+    def joint_inertia(self) -> float:
+        """``J_r`` of Eq. 15: link inertia about its centre plus the reflected rotor inertia."""
+        return self.link.inertia + self.motor.gear_ratio**2 * self.motor.rotor_inertia
+
+    @property
+    def tip_mass(self) -> float:
+        """Point mass the beam carries with the joint locked, ``m_r + m_m`` [kg]."""
+        return self.link.mass + self.link.hub_mass
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """Plain nested dict of every value that is set (TOML-able; a derived ``I`` is omitted)."""
+        out: dict[str, dict[str, Any]] = {}
+        for sec, cls in SECTIONS.items():
+            obj = getattr(self, sec)
+            d = {}
+            for f in fields(cls):
+                v = getattr(obj, f.name)
+                if v is None:
+                    continue
+                d[f.name] = list(v) if isinstance(v, tuple) else v
+            out[sec] = d
+        return out
+
+    def describe(self) -> list[dict[str, Any]]:
+        """One row per key: section, key, value, unit, description and assumption (or None)."""
+        rows = []
+        for sec, cls in SECTIONS.items():
+            obj = getattr(self, sec)
+            for f in fields(cls):
+                v = getattr(obj, f.name)
+                if sec == "beam" and f.name == "area_moment" and v is None:
+                    v = obj.I
+                rows.append(
+                    {
+                        "key": f"{sec}.{f.name}",
+                        "value": list(v) if isinstance(v, tuple) else v,
+                        "unit": f.metadata["unit"],
+                        "description": f.metadata["doc"],
+                        "assumption": self.assumptions.get(f"{sec}.{f.name}"),
+                    }
+                )
+        return rows
+
+    def with_values(self, **sections: Mapping[str, Any]) -> Rig:
+        """A copy with some values replaced, validated like a file (e.g. ``link={"mass": 1}``)."""
+        data = self.to_dict()
+        assumptions = dict(self.assumptions)
+        _merge(data, sections, assumptions)
+        return build_rig(data, name=self.name, assumptions=assumptions)
+
+
+# --------------------------------------------------------------------------- loading
+def _check_value(key: str, raw: Any, check: Check, unit: str) -> float | int:
+    """Type- and range-check one scalar."""
+    if isinstance(raw, bool) or not isinstance(raw, int | float):
+        raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
+    if check.integer:
+        if isinstance(raw, float) and not raw.is_integer():
+            raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
+        v: float | int = int(raw)
+    else:
+        v = float(raw)
+        if not math.isfinite(v):
+            raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
+    if not check.ok(v):
+        raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
+    return v
+
+
+def _build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
+    if not isinstance(data, Mapping):
+        raise ConfigError(sec, data, f"a table [{sec}]")
+    known = {f.name: f for f in fields(cls)}
+    for k in data:
+        if k not in known:
+            raise ConfigError(f"{sec}.{k}", data[k], f"one of the keys {sorted(known)} (unknown key)")
+    kwargs: dict[str, Any] = {}
+    for name, f in known.items():
+        key = f"{sec}.{name}"
+        if name not in data:
+            if f.metadata["optional"] or f.default is not None:
+                continue
+            raise ConfigError(key, None, f"a value (required, {f.metadata['doc']})")
+        raw = data[name]
+        check: Check = f.metadata["check"]
+        unit = f.metadata["unit"]
+        if name == "damping_ratio":
+            items = raw if isinstance(raw, list) else [raw]
+            if not 1 <= len(items) <= MAX_MODES:
+                raise ConfigError(key, raw, f"one number or a list of 1..{MAX_MODES} numbers in [0, 1)")
+            kwargs[name] = tuple(float(_check_value(key, x, check, unit)) for x in items)
+        else:
+            kwargs[name] = _check_value(key, raw, check, unit)
+    return cls(**kwargs)
+
+
+def build_rig(
+    data: Mapping[str, Any], *, name: str = "custom", assumptions: Mapping[str, str] | None = None
+) -> Rig:
+    """Build and validate a :class:`Rig` from a nested mapping (as read from TOML).
+
+    Raises
+    ------
+    ConfigError
+        On the first unknown key, wrong type or out-of-range value.
+    """
+    for sec in data:
+        if sec not in SECTIONS:
+            raise ConfigError(sec, data[sec], f"one of the sections {sorted(SECTIONS)} (unknown section)")
+    parts = {sec: _build_section(sec, cls, data.get(sec, {})) for sec, cls in SECTIONS.items()}
+    return Rig(**parts, name=name, assumptions=MappingProxyType(dict(assumptions or {})))
+
+
+def _read_toml_text(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("config", source, f"valid TOML ({exc})") from None
+
+
+def _preset_data(preset: str) -> tuple[dict[str, Any], dict[str, str]]:
+    if preset not in PRESETS:
+        raise ConfigError("config", preset, f"a preset name {list(PRESETS)} or an existing TOML file")
+    text = resources.files("fsms_design.presets").joinpath(f"{preset}.toml").read_text("utf-8")
+    data = _read_toml_text(text, preset)
+    assumptions = data.pop("assumptions", {})
+    return data, dict(assumptions)
+
+
+def _merge(base: dict[str, Any], over: Mapping[str, Any], assumptions: dict[str, str]) -> None:
+    for sec, vals in over.items():
+        if not isinstance(vals, Mapping):
+            raise ConfigError(sec, vals, f"a table [{sec}]")
+        tgt = base.setdefault(sec, {})
+        for k, v in vals.items():
+            tgt[k] = v
+            assumptions.pop(f"{sec}.{k}", None)
+
+
+def load_rig(spec: str | Path | None = None, *, modes: int | None = None) -> Rig:
+    """Load a rig from a preset name or a TOML file.
+
+    Parameters
+    ----------
+    spec
+        ``None`` (the default preset), a preset name, or a path to a TOML file that
+        overrides any subset of its ``base`` preset (default ``unitau``).
+    modes
+        If given, overrides ``model.modes`` (validated to 1..12).
+
+    Returns
+    -------
+    Rig
+        The validated rig, with the assumptions still in force.
+    """
+    spec = DEFAULT_PRESET if spec is None else str(spec)
+    if spec in PRESETS:
+        data, assumptions = _preset_data(spec)
+        name = spec
+    else:
+        path = Path(spec)
+        if not path.is_file():
+            raise ConfigError("config", spec, f"a preset name {list(PRESETS)} or an existing TOML file")
+        try:
+            text = path.read_text("utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError("config", spec, f"a readable UTF-8 TOML file ({exc})") from None
+        user = _read_toml_text(text, spec)
+        base = user.pop("base", DEFAULT_PRESET)
+        if not isinstance(base, str) or base not in PRESETS:
+            raise ConfigError("base", base, f"one of the presets {list(PRESETS)}")
+        if "assumptions" in user:
+            raise ConfigError("assumptions", user["assumptions"], "no [assumptions] table in a user file")
+        data, assumptions = _preset_data(base)
+        data = copy.deepcopy(data)
+        _merge(data, user, assumptions)
+        name = str(path)
+    if modes is not None:
+        data.setdefault("model", {})["modes"] = modes
+    return build_rig(data, name=name, assumptions=assumptions)
+
+
+def check_modes(n: object, key: str = "modes") -> int:
+    """Validate a mode count (1..12) given on the command line or in code."""
+    return int(_check_value(key, n, MODE_COUNT, "1"))

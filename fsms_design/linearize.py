@@ -1,0 +1,200 @@
+"""Linearisation of the nonlinear model at a joint angle ``q_r0``, three ways.
+
+- ``locked``: the joint held at ``q_r0`` by an ideal servo; states ``[q_f, dq_f]``,
+  input the tip force.  The beam carries the tip mass ``m_r + m_m``.
+- ``free``: zero joint torque with the rotor inertia still on the joint; states
+  ``[q_r, q_f, dq_r, dq_f]``, inputs joint torque and tip force.
+- ``design``: the joint acceleration ``u = ddq_r`` is the input (DESIGN.md), so
+  ``M_ff ddq_f + B_f dq_f + K_ff q_f = −M_fr(q_r0) u`` and the joint is a double integrator.
+
+All three are Jacobians of the CasADi model at the rest state (the velocity terms are
+quadratic in ``dq`` and drop out); each is exported as a python-control ``StateSpace``
+with named states, inputs and outputs, wrapped with the units of each signal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import casadi as ca
+import control as ct
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+from .model import FsmsModel, equilibrium, state_names, state_units
+
+Array = NDArray[np.float64]
+Joint = Literal["locked", "free", "design"]
+JOINTS: tuple[str, ...] = ("locked", "free", "design")
+
+#: Strain-gauge positions along the beam as fractions of L_f (Section 4 of the paper).
+GAUGE_FRACTIONS: tuple[float, ...] = (0.25, 0.5, 0.75)
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """A linearised FSMS with labelled signals.
+
+    Attributes
+    ----------
+    kind
+        ``"locked"``, ``"free"`` or ``"design"``.
+    q_r0
+        Joint angle of the operating point [rad].
+    A, B, C, D
+        State-space matrices (read-only arrays).
+    states, inputs, outputs
+        Signal names; ``*_units`` give their units.
+    """
+
+    kind: str
+    q_r0: float
+    n: int
+    A: Array
+    B: Array
+    C: Array
+    D: Array
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    state_units: tuple[str, ...]
+    input_units: tuple[str, ...]
+    output_units: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        for name in ("A", "B", "C", "D"):
+            arr = np.array(getattr(self, name), dtype=float)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def ss(self) -> ct.StateSpace:
+        """The python-control ``StateSpace`` with named signals."""
+        return ct.ss(
+            self.A, self.B, self.C, self.D,
+            states=list(self.states), inputs=list(self.inputs), outputs=list(self.outputs),
+            name=f"fsms_{self.kind}",
+        )
+
+    def input_column(self, name: str) -> Array:
+        """Column of ``B`` for input ``name``."""
+        return self.B[:, self.inputs.index(name)]
+
+    def output_row(self, name: str) -> tuple[Array, Array]:
+        """Row of ``C`` and of ``D`` for output ``name``."""
+        i = self.outputs.index(name)
+        return self.C[i], self.D[i]
+
+
+def _jacobians(f: ca.Function, x0: Array, u0: Array) -> tuple[Array, Array]:
+    x = ca.SX.sym("x", f.size1_in(0))
+    u = ca.SX.sym("u", f.size1_in(1))
+    dx = f(x, u)
+    jac = ca.Function("linearization", [x, u], [ca.jacobian(dx, x), ca.jacobian(dx, u)])
+    a, b = jac(x0, u0)
+    return np.asarray(a, float), np.asarray(b, float)
+
+
+def _output_rows(model: FsmsModel, q_r0: float) -> tuple[list[str], list[str], Array]:
+    """Output map on the full state ``[q_r, q_f, dq_r, dq_f]`` (position/velocity outputs)."""
+    n = model.n
+    rig = model.rig
+    names, units, rows = [], [], []
+
+    def add(name: str, unit: str, row: Array) -> None:
+        names.append(name)
+        units.append(unit)
+        rows.append(row)
+
+    e = np.eye(2 * n + 2)
+    add("q_r", "rad", e[0])
+    add("dq_r", "rad/s", e[n + 1])
+    w = np.zeros(2 * n + 2)
+    w[1 : n + 1] = model.tip
+    add("w_tip", "m", w)
+    dw = np.zeros(2 * n + 2)
+    dw[n + 2 :] = model.tip
+    add("dw_tip", "m/s", dw)
+    ee = w.copy()
+    ee[0] = rig.link.length * np.cos(q_r0)
+    add("y_ee", "m", ee)  # end of the link across the beam, linearised
+    half_t = 0.5 * rig.beam.thickness
+    for k, frac in enumerate(GAUGE_FRACTIONS, start=1):
+        row = np.zeros(2 * n + 2)
+        row[1 : n + 1] = half_t * model.modes.ddphi(frac * rig.beam.length)
+        add(f"strain_{k}", "1", row)
+    return names, units, np.array(rows)
+
+
+def _check_angle(q_r0: float) -> float:
+    q = float(q_r0)
+    if not np.isfinite(q):
+        raise InputError(f"angle = {q_r0!r}: expected a finite joint angle [rad]")
+    return q
+
+
+def linearize(model: FsmsModel, q_r0: float = 0.0, joint: Joint = "design") -> LinearModel:
+    """Linearise the model at rest at joint angle ``q_r0``.
+
+    Parameters
+    ----------
+    model
+        The nonlinear model.
+    q_r0
+        Joint angle [rad].
+    joint
+        ``"locked"``, ``"free"`` or ``"design"`` (see module docstring).
+
+    Returns
+    -------
+    LinearModel
+        Outputs: ``q_r``, ``dq_r``, ``w_tip``, ``dw_tip``, ``y_ee``, ``strain_1..3`` (at
+        ``GAUGE_FRACTIONS`` of the length) and ``a_tip`` (tip acceleration, with feed-through);
+        the locked model drops the joint outputs.
+    """
+    if joint not in JOINTS:
+        raise InputError(f"joint = {joint!r}: expected one of {list(JOINTS)}")
+    q_r0 = _check_angle(q_r0)
+    n = model.n
+    x0 = equilibrium(n, q_r0)
+    names, units, c_full = _output_rows(model, q_r0)
+    if joint == "free":
+        a, b = _jacobians(model.f_dynamics, x0, np.zeros(2))
+        inputs, in_units = ("tau_r", "F_tip"), ("N m", "N")
+        keep = np.arange(2 * n + 2)
+    else:
+        a, b = _jacobians(model.f_accel_dynamics, x0, np.zeros(2))
+        if joint == "design":
+            b = b[:, :1]
+            inputs, in_units = ("ddq_r",), ("rad/s^2",)
+            keep = np.arange(2 * n + 2)
+        else:
+            b = b[:, 1:]
+            inputs, in_units = ("F_tip",), ("N",)
+            keep = np.r_[1 : n + 1, n + 2 : 2 * n + 2]
+    a = a[np.ix_(keep, keep)]
+    b = b[keep]
+    c = c_full[:, keep]
+    if joint == "locked":
+        drop = {"q_r", "dq_r", "y_ee"}
+        sel = [i for i, nm in enumerate(names) if nm not in drop]
+        names = [names[i] for i in sel]
+        units = [units[i] for i in sel]
+        c = c[sel]
+    d = np.zeros((len(names), b.shape[1]))
+    # Tip acceleration: the tip-velocity row applied to dx/dt = A x + B u.
+    dw = c[names.index("dw_tip")]
+    c = np.vstack([c, dw @ a])
+    d = np.vstack([d, dw @ b])
+    names.append("a_tip")
+    units.append("m/s^2")
+    all_states = state_names(n)
+    all_units = state_units(n)
+    return LinearModel(
+        kind=joint, q_r0=q_r0, n=n, A=a, B=b, C=c, D=d,
+        states=tuple(all_states[i] for i in keep), inputs=inputs, outputs=tuple(names),
+        state_units=tuple(all_units[i] for i in keep), input_units=in_units,
+        output_units=tuple(units),
+    )

@@ -1,0 +1,1 @@
+"""Rig presets shipped with the package (TOML files)."""
