@@ -21,6 +21,9 @@ test: $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest
 	$(VENV)/bin/ruff check fsms_design tests
 
+goldens: $(STAMP)
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m tests.make_goldens
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check fsms_design tests
 
