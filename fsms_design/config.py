@@ -17,11 +17,10 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any
 
 from .errors import ConfigError
@@ -29,6 +28,31 @@ from .errors import ConfigError
 MAX_MODES = 12
 PRESETS = ("unitau", "paper-table1")
 DEFAULT_PRESET = "unitau"
+
+
+class FrozenMap(Mapping[str, str]):
+    """An immutable, hashable, picklable ``str -> str`` mapping (the rig's assumptions)."""
+
+    def __init__(self, data: Mapping[str, str] | None = None) -> None:
+        self._d = dict(data or {})
+
+    def __getitem__(self, key: str) -> str:
+        return self._d[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._d)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def __hash__(self) -> int:
+        return hash(tuple(sorted(self._d.items())))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Mapping) and dict(self.items()) == dict(other.items())
+
+    def __repr__(self) -> str:
+        return f"FrozenMap({self._d!r})"
 
 
 # --------------------------------------------------------------------------- checks
@@ -209,7 +233,7 @@ class Rig:
     model: Model = Model()
     control: Control = Control()
     name: str = "custom"
-    assumptions: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    assumptions: Mapping[str, str] = field(default_factory=FrozenMap, compare=False)
 
     @property
     def joint_inertia(self) -> float:
@@ -322,7 +346,7 @@ def build_rig(
         if sec not in SECTIONS:
             raise ConfigError(sec, data[sec], f"one of the sections {sorted(SECTIONS)} (unknown section)")
     parts = {sec: _build_section(sec, cls, data.get(sec, {})) for sec, cls in SECTIONS.items()}
-    return Rig(**parts, name=name, assumptions=MappingProxyType(dict(assumptions or {})))
+    return Rig(**parts, name=name, assumptions=FrozenMap(assumptions))
 
 
 def _read_toml_text(text: str, source: str) -> dict[str, Any]:

@@ -73,6 +73,11 @@ class FsmsModel:
     def __post_init__(self) -> None:
         object.__setattr__(self, "n", check_modes(self.n or self.rig.model.modes))
 
+    def __getstate__(self) -> dict[str, object]:
+        # Only the description is pickled (e.g. to worker processes); the CasADi graphs
+        # and numeric blocks are rebuilt lazily on the other side.
+        return {"rig": self.rig, "n": self.n}
+
     # ----------------------------------------------------------------- numeric blocks
     @cached_property
     def modes(self) -> AssumedModes:
