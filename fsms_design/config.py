@@ -189,6 +189,9 @@ class Motor:
     current_limit: float | None = _f(
         "A", POSITIVE, "amplifier current limit (absent: none)", optional=True
     )
+    amplifier_gain: float = _f(
+        "V/V", POSITIVE, "linear power amplifier voltage gain (DA converter volts in)", default=2.4
+    )
 
 
 @dataclass(frozen=True)
@@ -205,12 +208,110 @@ class Control:
     sample_time: float = _f("s", POSITIVE, "controller sample time Ts", default=1.0e-3)
 
 
+# Sections of the realistic closed loop (plant, sensors, servo, estimator, simulation).
+# Every default is the unitau preset's value; the presets list the reasons.
+FRACTION = Check(low=0.0, high=2.0)
+BITS = Check(low=1, high=24, integer=True)
+GAUGE_INDEX = Check(low=1, high=3, integer=True)
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """The rig's sensors and converters (Section 4 of the paper)."""
+
+    pot_gain: float = _f("V/rad", POSITIVE, "one-turn joint potentiometer gain", default=3.183098861837907)
+    pot_noise: float = _f("V", NONNEGATIVE, "potentiometer noise (rms per sample)", default=2.0e-3)
+    tach_belt_ratio: float = _f("1", POSITIVE, "n_r, tachometer turns per joint turn (5:1 belt)", default=5.0)
+    tach_gain: float = _f("V s/rad", POSITIVE, "DC tachometer gain on its own shaft", default=0.2)
+    tach_bandwidth: float = _f("Hz", POSITIVE, "tachometer ripple filter (first order)", default=100.0)
+    tach_noise: float = _f("V", NONNEGATIVE, "tachometer noise and ripple (rms per sample)", default=5.0e-3)
+    gauge_factor: float = _f("1", POSITIVE, "strain-gauge factor", default=2.1)
+    bridge_excitation: float = _f("V", POSITIVE, "half-bridge excitation voltage", default=5.0)
+    strain_amplifier_gain: float = _f("V/V", POSITIVE, "bridge amplifier gain", default=2000.0)
+    strain_bandwidth: float = _f("Hz", POSITIVE, "bridge amplifier bandwidth (first order)", default=100.0)
+    strain_noise: float = _f("V", NONNEGATIVE, "bridge amplifier output noise (rms per sample)", default=2.0e-3)
+    accel_gain: float = _f(
+        "V/m", POSITIVE, "tip accelerometer chain (charge amp + double integrator) per metre", default=200.0
+    )
+    accel_highpass: float = _f("Hz", POSITIVE, "charge-amplifier high-pass corner", default=0.1)
+    accel_integrator_corner: float = _f("Hz", POSITIVE, "corner of each leaky integrator", default=0.1)
+    accel_noise: float = _f("V", NONNEGATIVE, "accelerometer chain output noise (rms per sample)", default=5.0e-3)
+    adc_bits: int = _f("bit", BITS, "AD converter resolution", default=12)
+    adc_range: float = _f("V", POSITIVE, "AD converter input range +/-", default=10.0)
+    dac_bits: int = _f("bit", BITS, "DA converter resolution", default=12)
+    dac_range: float = _f("V", POSITIVE, "DA converter output range +/-", default=10.0)
+
+
+@dataclass(frozen=True)
+class Servo:
+    """The sampled PID position servo of the joint (the paper's servo, Section 3.2)."""
+
+    bandwidth: float = _f("rad/s", POSITIVE, "position-loop bandwidth (triple closed-loop pole)", default=30.0)
+    max_bandwidth_sampling: float = _f(
+        "1", Check(low=0.0, high=1.0, low_open=True), "cap on bandwidth * Ts", default=0.3
+    )
+    velocity_feedforward: float = _f("1", FRACTION, "velocity feed-forward, fraction of the model value", default=1.0)
+    acceleration_feedforward: float = _f(
+        "1", FRACTION, "acceleration feed-forward, fraction of the model value", default=1.0
+    )
+    acceleration_limit: float = _f("rad/s^2", POSITIVE, "limit on the joint acceleration demand", default=100.0)
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Default sizes and timing of the excitations."""
+
+    pluck_deflection: float = _f("m", Check(), "initial tip deflection of a pluck", default=0.02)
+    doublet_amplitude: float = _f("rad", Check(), "joint-reference doublet amplitude", default=0.05)
+    tip_force: float = _f("N", Check(), "tip-force doublet amplitude", default=1.0)
+    pulse_width: float = _f("s", POSITIVE, "width of each half of a doublet", default=0.2)
+    start: float = _f("s", NONNEGATIVE, "start time of a doublet", default=0.1)
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """Modal-coordinate estimators of the digital controller."""
+
+    accel_process_noise: float = _f(
+        "rad/s^2", POSITIVE, "Kalman: rms joint-acceleration error of the servo per sample", default=2.0
+    )
+    force_process_noise: float = _f("N", POSITIVE, "Kalman: rms unknown tip force per sample", default=0.05)
+    derivative_bandwidth: float = _f(
+        "rad/s", POSITIVE, "static/least-squares: bandwidth of the modal-rate derivative", default=100.0
+    )
+    static_gauge: int = _f("1", GAUGE_INDEX, "static estimator: gauge used (1..3 = L/4, L/2, 3L/4)", default=1)
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Numerical options of the closed-loop simulation."""
+
+    max_step: float = _f("s", POSITIVE, "largest plant integration substep", default=5.0e-4)
+    step_frequency_ratio: float = _f(
+        "1", Check(low=0.0, high=1.0, low_open=True), "substep * highest modal frequency at most", default=0.5
+    )
+    coulomb_velocity: float = _f("rad/s", POSITIVE, "Coulomb friction smoothing velocity (tanh)", default=1.0e-3)
+    singular_cos: float = _f(
+        "1", Check(low=0.0, high=1.0, low_open=True, high_open=True),
+        "|cos q_r| below which M_rf counts as singular (Eq. 28)", default=0.05,
+    )
+    max_tip_deflection_ratio: float = _f(
+        "1", POSITIVE, "|w_tip| / L_f above which a run counts as diverged", default=0.5
+    )
+    max_joint_rate: float = _f("rad/s", POSITIVE, "|dq_r| above which a run counts as diverged", default=100.0)
+
+
 SECTIONS: dict[str, type] = {
     "beam": Beam,
     "link": Link,
     "motor": Motor,
     "model": Model,
     "control": Control,
+    "sensors": Sensors,
+    "servo": Servo,
+    "disturbance": Disturbance,
+    "estimator": Estimator,
+    "simulation": Simulation,
 }
 
 
@@ -232,6 +333,11 @@ class Rig:
     motor: Motor
     model: Model = Model()
     control: Control = Control()
+    sensors: Sensors = Sensors()
+    servo: Servo = Servo()
+    disturbance: Disturbance = Disturbance()
+    estimator: Estimator = Estimator()
+    simulation: Simulation = Simulation()
     name: str = "custom"
     assumptions: Mapping[str, str] = field(default_factory=FrozenMap, compare=False)
 
