@@ -183,10 +183,10 @@ class FsmsModel:
         dissipation = ca.mtimes(ca.DM(self.damping), dq)
         elastic = ca.gradient(potential, q)
         rest = gen_force - velocity - dissipation - elastic
-        ddq = ca.solve(mass, rest)
+        ddq = _spd_solve(mass, rest)
         # Joint acceleration prescribed: the flexible rows with ddq_r = a given.
         a = ca.SX.sym("ddq_r")
-        ddq_f = ca.solve(mass[1:, 1:], rest[1:] - mass[1:, 0] * a)
+        ddq_f = _spd_solve(mass[1:, 1:], rest[1:] - mass[1:, 0] * a)
         return {
             "q": q, "dq": dq, "tau": tau, "F": force, "a": a, "mass": mass,
             "velocity": velocity, "ddq": ddq, "ddq_f": ddq_f, "T": kinetic, "V": potential,
@@ -269,6 +269,19 @@ class FsmsModel:
         ``m_m + m_r J_r / (J_r + m_r L_r^2/4)``.
         """
         return self.rig.tip_mass - (self.coupling * np.cos(q_r0)) ** 2 / self.M_rr
+
+
+def _spd_solve(a: ca.SX, b: ca.SX) -> ca.SX:
+    """Solve ``a x = b`` for a symmetric positive definite ``a`` by an LDL^T factorisation.
+
+    CasADi's default symbolic ``solve`` (QR by Gram–Schmidt) is not backward stable: with
+    the ill-conditioned assumed-mode mass matrix (cond ~1e9 at n = 12) it loses ~7 more
+    digits than LAPACK (1e-3 relative error in the design model's input column at n = 12).
+    LDL^T of an SPD matrix (``M`` is the Hessian of a positive kinetic energy) needs no
+    pivoting and is backward stable.
+    """
+    d, lt, p = ca.ldl(a)
+    return ca.ldl_solve(b, d, lt, p)
 
 
 def equilibrium(n: int, q_r0: float = 0.0) -> Array:
