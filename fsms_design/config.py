@@ -18,7 +18,7 @@ import copy
 import math
 import tomllib
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -422,7 +422,7 @@ def _build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
     for name, f in known.items():
         key = f"{sec}.{name}"
         if name not in data:
-            if f.metadata["optional"] or f.default is not None:
+            if f.metadata["optional"] or f.default is not MISSING:
                 continue
             raise ConfigError(key, None, f"a value (required, {f.metadata['doc']})")
         raw = data[name]
