@@ -1,0 +1,272 @@
+"""The controller interface, the fallback chain and the statistics shared by every MPC.
+
+A simulator calls a controller through the :class:`VibrationLaw` protocol: ``reset()``,
+then ``command(x_hat, t)`` once per loop sample, which returns the joint acceleration
+demand ``ddq_r`` [rad/s²].  :class:`MpcController` implements it on top of a subclass's
+``_solve`` and guarantees a finite command within the acceleration limit at every call:
+
+1. a non-finite ``x_hat`` is not solved (counted as ``invalid_state``);
+2. a solve is accepted only if the solver reports success **and** the subclass's own
+   checks pass (primal/dual residuals computed from the returned iterate, finite values);
+3. otherwise the command comes from the *shifted previous plan* (the move the last
+   accepted plan scheduled for this sample), else from the *saturated LQR* of the same
+   weights (:meth:`MpcDescription.lqr_command`), else (no usable state) *zero*.
+
+Every fallback is counted by kind and every rejected solve by reason.
+
+Multi-rate use: the MPC re-plans every ``Ts`` of its description.  A loop that samples
+faster gets the planned move held between MPC samples (the prediction assumes exactly
+that zero-order hold); a loop that samples slower re-plans at every call (set the MPC
+``Ts`` to the loop's sample time then).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .description import MpcDescription
+
+Array = NDArray[np.float64]
+
+FALLBACK_KINDS: tuple[str, ...] = ("shifted_plan", "lqr", "zero")
+FAILURE_REASONS: tuple[str, ...] = ("invalid_state", "solver_status", "residual", "exception")
+
+
+@runtime_checkable
+class VibrationLaw(Protocol):
+    """What the sampled-data simulator calls (``fsms_design.simulate``)."""
+
+    n_states: int
+
+    def reset(self) -> None:
+        """Forget all state (plans, warm starts, statistics)."""
+
+    def command(self, x_hat: np.ndarray, t: float) -> float:
+        """Joint acceleration demand ``ddq_r`` [rad/s²] for the estimated state at time ``t`` [s]."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """An accepted MPC solution in physical units.
+
+    Attributes
+    ----------
+    t0
+        Time of the state it was computed from [s].
+    u
+        Planned joint accelerations ``(N,)`` [rad/s²].
+    x
+        Predicted states ``(N+1, nx)`` (``x[0]`` is the measured state).
+    slack_max
+        Largest soft-constraint slack (scaled units; > 0 means a state limit could not be met).
+    iterations
+        Solver iterations.
+    """
+
+    t0: float
+    u: Array
+    x: Array
+    slack_max: float
+    iterations: int
+
+    def __post_init__(self) -> None:
+        for name in ("u", "x"):
+            arr = np.array(getattr(self, name), dtype=float)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+
+class SolveRejectedError(Exception):
+    """Raised by ``_solve`` when a solution is not acceptable; ``reason`` is one of FAILURE_REASONS."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+class MpcController:
+    """Base of the MPC controllers: sampling, fallback chain and statistics.
+
+    Parameters
+    ----------
+    description
+        The problem.
+    slack_tol
+        A plan whose largest slack exceeds this (scaled units) counts as an infeasible step.
+
+    Notes
+    -----
+    Subclasses implement ``_solve(x_hat, t, previous) -> Plan`` (raising :class:`SolveRejectedError`)
+    and may override ``_reset_solver()``.
+    """
+
+    kind = "mpc"
+
+    def __init__(self, description: MpcDescription, *, slack_tol: float = 1e-4) -> None:
+        self.description = description
+        self.n_states = description.nx
+        self.slack_tol = float(slack_tol)
+        self.reset()
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        """Forget plans, warm starts and statistics."""
+        self._plan: Plan | None = None
+        self._held = 0.0
+        self._next_t = -math.inf
+        self._last_t = -math.inf
+        self._times_ms: list[float] = []
+        self._iterations: list[int] = []
+        self._fallbacks: Counter[str] = Counter()
+        self._failures: Counter[str] = Counter()
+        self._infeasible = 0
+        self._steps = 0
+        self.last_failure: str = ""
+        self._reset_solver()
+
+    def command(self, x_hat: np.ndarray, t: float) -> float:
+        """Joint acceleration demand [rad/s²]; re-plans at the MPC sample instants (module docstring)."""
+        t = float(t)
+        ts = self.description.sample_time
+        if t >= self._next_t - 1e-6 * ts or t < self._last_t:
+            self._held = self._step(np.asarray(x_hat, dtype=float).ravel(), t)
+            self._next_t = t + ts
+        self._last_t = t
+        return self._held
+
+    # ------------------------------------------------------------------ statistics
+    def stats(self) -> dict[str, Any]:
+        """Solve-time statistics [ms], iteration counts, infeasible steps and fallbacks by kind."""
+        times = np.asarray(self._times_ms)
+        its = np.asarray(self._iterations)
+
+        def pct(a: Array, p: float) -> float | None:
+            return float(np.percentile(a, p)) if a.size else None
+
+        return {
+            "controller": self.kind,
+            "steps": self._steps,
+            "solve_ms_median": pct(times, 50),
+            "solve_ms_p99": pct(times, 99),
+            "solve_ms_max": float(times.max()) if times.size else None,
+            "iterations_median": pct(its, 50),
+            "iterations_max": int(its.max()) if its.size else None,
+            "infeasible_steps": self._infeasible,
+            "fallbacks": {k: self._fallbacks.get(k, 0) for k in FALLBACK_KINDS},
+            "fallbacks_total": int(sum(self._fallbacks.values())),
+            "rejected": {k: self._failures.get(k, 0) for k in FAILURE_REASONS},
+        }
+
+    @property
+    def plan(self) -> Plan | None:
+        """The last accepted plan (``None`` before the first one)."""
+        return self._plan
+
+    @property
+    def solve_times_ms(self) -> Array:
+        """Wall time of every MPC step (model update, solve and checks) [ms]."""
+        return np.asarray(self._times_ms, dtype=float)
+
+    # ------------------------------------------------------------------ internals
+    def _reset_solver(self) -> None:  # pragma: no cover - overridden
+        """Reset warm starts of the solver (subclasses)."""
+
+    def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:  # pragma: no cover
+        raise NotImplementedError
+
+    def _step(self, x_hat: Array, t: float) -> float:
+        self._steps += 1
+        a_max = self.description.accel_limit_value
+        if x_hat.shape != (self.n_states,) or not np.all(np.isfinite(x_hat)):
+            self._failures["invalid_state"] += 1
+            self.last_failure = "invalid_state: non-finite or mis-shaped state estimate"
+            return self._fallback(None, t)
+        start = time.perf_counter()
+        try:
+            plan = self._solve(x_hat, t, self._plan)
+        except SolveRejectedError as exc:
+            self._times_ms.append(1e3 * (time.perf_counter() - start))
+            self._failures[exc.reason] += 1
+            self.last_failure = str(exc)
+            return self._fallback(x_hat, t)
+        except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            self._times_ms.append(1e3 * (time.perf_counter() - start))
+            self._failures["exception"] += 1
+            self.last_failure = f"exception: {exc}"
+            return self._fallback(x_hat, t)
+        self._times_ms.append(1e3 * (time.perf_counter() - start))
+        self._iterations.append(plan.iterations)
+        if plan.slack_max > self.slack_tol:
+            self._infeasible += 1
+        self._plan = plan
+        return float(np.clip(plan.u[0], -a_max, a_max))
+
+    def _fallback(self, x_hat: Array | None, t: float) -> float:
+        a_max = self.description.accel_limit_value
+        plan = self._plan
+        if plan is not None:
+            age = round((t - plan.t0) / self.description.sample_time)
+            if 0 <= age < plan.u.size and math.isfinite(plan.u[age]):
+                self._fallbacks["shifted_plan"] += 1
+                return float(np.clip(plan.u[age], -a_max, a_max))
+        if x_hat is not None:
+            u = self.description.lqr_command(x_hat)
+            if math.isfinite(u):
+                self._fallbacks["lqr"] += 1
+                return u
+        self._fallbacks["zero"] += 1
+        return 0.0
+
+
+def shift_plan_guess(plan: Plan, description: MpcDescription, steps: int = 1) -> tuple[Array, Array]:
+    """Shift a plan by ``steps`` samples for warm starts; the tail is extended with the saturated LQR.
+
+    Returns
+    -------
+    x, u
+        Guessed states ``(N+1, nx)`` and inputs ``(N,)`` in physical units.
+    """
+    d = description
+    steps = int(min(max(steps, 0), plan.u.size))
+    a, b = d.scaled_model
+    xs = list(plan.x[steps:])
+    us = list(plan.u[steps:])
+    s = d.to_scaled(xs[-1])
+    while len(us) < plan.u.size:
+        v = float(np.clip(-(d.lqr_gain @ s)[0], -1.0, 1.0))
+        s = a @ s + b[:, 0] * v
+        us.append(v * d.accel_limit_value)
+        xs.append(d.to_physical(s))
+    return np.array(xs), np.array(us)
+
+
+class SaturatedLqr:
+    """The unconstrained discrete LQR of an MPC description, saturated at the acceleration limit.
+
+    The same weights as the MPC (so, without active limits, the MPC and this law coincide);
+    used as the last fallback and as the unconstrained reference in tests and studies.
+    """
+
+    kind = "lqr"
+
+    def __init__(self, description: MpcDescription) -> None:
+        self.description = description
+        self.n_states = description.nx
+
+    def reset(self) -> None:
+        """Nothing to forget (static law)."""
+
+    def command(self, x_hat: np.ndarray, t: float) -> float:
+        """``u = sat(−K S (x̂ − x_eq))`` [rad/s²]; zero for a non-finite estimate."""
+        x = np.asarray(x_hat, float).ravel()
+        if not np.all(np.isfinite(x)):
+            return 0.0
+        return self.description.lqr_command(x)

@@ -1,0 +1,568 @@
+"""The MPC problem description: model, horizon, sample time, limits, weights and scaling.
+
+An :class:`MpcDescription` is a frozen, validated statement of the problem.  Controllers
+(:mod:`.linear`, :mod:`.ltv`, :mod:`.nmpc`) are built from it once; nothing in it changes
+while they run.
+
+Problem (design model of DESIGN.md, input ``u = ddq_r``)
+--------------------------------------------------------
+The plant is the design linearisation at the home angle ``q_r0`` (``linearize(model, q_r0,
+"design")``): the joint is a double integrator of ``u`` and the beam obeys
+``M_ff ddq_f + B_f dq_f + K_ff q_f = −M_fr(q_r0) u`` (Eqs. 22–24 with Eq. 16 at ``q_r0``).
+It is discretised exactly with a zero-order hold on the input at ``Ts``
+(:func:`zoh`, ``expm`` of the augmented matrix).
+
+Scaled coordinates (why and how)
+--------------------------------
+The raw state is badly scaled: modal coordinates are ~1e-3 m while the joint angle is
+~1 rad, and the beam frequencies span 15..2000 rad/s, so ``dq_f`` entries are up to 1e3
+times the ``q_f`` ones.  A QP written in them is ill conditioned and OSQP hits its
+iteration limit.  Every controller works in
+
+    s = S (x − x_eq(q_r0)),   v = u / a_max,
+
+where ``S`` maps, block by block,
+
+- ``q_r − q_r0``        → ``/ joint_limit``,
+- ``dq_r``              → ``/ rate_limit``,
+- ``q_f, dq_f``         → modal energy coordinates ``(ω_k η_k, dη_k) / sqrt(2 E_ref)`` with
+  ``η = Φ^T M_ff q_f`` (``Φ`` the mass-normalised locked modes, ``Φ^T M_ff Φ = I``,
+  ``Φ^T K_ff Φ = diag(ω²)``),
+
+and ``E_ref`` is the strain energy of a static tip deflection ``deflection_scale`` (a tip
+force).  Then the beam's modal energy ``E = ½ dq_f^T M_ff dq_f + ½ q_f^T K_ff q_f`` is
+exactly ``E_ref · |s_beam|²`` and every entry of ``s`` and ``v`` is O(1) at the limits.
+In these coordinates the linear prediction model is block diagonal (joint block plus one
+2×2 block per mode, coupled only through ``v``): ``Φ`` decouples ``M_ff``, ``K_ff`` and
+``B_f`` (``B_f`` is built from ``Φ``, see :mod:`fsms_design.model`).
+
+Cost (per sample, in the scaled coordinates)
+--------------------------------------------
+    ℓ(s, v) = w_beam · E/E_ref + w_joint · ((q_r − q_r0)/q_lim)² + w_rate · (dq_r/dq_lim)²
+              + w_effort · (u/a_max)²
+
+summed over ``k = 0..N−1``, plus the terminal cost ``s_N^T P s_N`` with ``P`` the solution
+of the discrete algebraic Riccati equation (``scipy.linalg.solve_discrete_are``) of the same
+weights, plus the exact penalty ``ρ₁ Σ e + ρ₂ Σ e²`` of the soft-constraint slacks ``e``.
+
+Constraints
+-----------
+Hard, on the input: ``|u| ≤ a_max`` (see :meth:`MpcDescription.accel_limit_value`).
+Soft, on the predicted states ``k = 1..N`` (with slacks ``e ≥ 0``, so the problem is
+feasible from any measured state): ``|q_r| ≤ joint_limit`` (absolute stops, symmetric
+about zero), ``|dq_r| ≤ rate_limit``, and optionally ``|w_tip| ≤ tip_limit``.  The L1
+weight ``ρ₁`` is an exact penalty: when the hard-constrained problem is feasible and
+``ρ₁`` exceeds the largest multiplier of those constraints, the soft problem has the
+same solution with zero slacks.  In the scaled coordinates the multipliers are of the
+order of the cost (O(N)); the default ``ρ₁ = 1e4`` is two orders above the largest
+seen in the tests (which check this).
+
+Proposed configuration keys
+---------------------------
+Each field below maps to a key ``mpc.<field>`` of a future ``[mpc]`` TOML section, with
+the same unit and range check.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import ConfigError, DesignError, InputError
+from ..linearize import LinearModel, linearize
+from ..model import FsmsModel, equilibrium
+
+Array = NDArray[np.float64]
+
+#: Controller kinds and the module that builds them.
+KINDS: tuple[str, ...] = ("mpc", "mpc-ltv", "nmpc")
+
+
+def _meta(unit: str, low: float | None, high: float | None, doc: str, *, integer: bool = False,
+          low_open: bool = True, high_open: bool = False) -> dict[str, Any]:
+    return {"unit": unit, "low": low, "high": high, "doc": doc, "integer": integer,
+            "low_open": low_open, "high_open": high_open}
+
+
+def _fld(default: Any, unit: str, low: float | None, high: float | None, doc: str, **kw: Any) -> Any:
+    return field(default=default, metadata=_meta(unit, low, high, doc, **kw))
+
+
+def _readonly(a: ArrayLike) -> Array:
+    arr = np.array(a, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+def zoh(a: ArrayLike, b: ArrayLike, ts: float, c: ArrayLike | None = None) -> tuple[Array, Array, Array]:
+    """Exact zero-order-hold discretisation of ``dx/dt = A x + B u + c``.
+
+    Parameters
+    ----------
+    a, b
+        Continuous matrices, shapes ``(..., nx, nx)`` and ``(..., nx, nu)`` (a batch is allowed).
+    ts
+        Sample time [s].
+    c
+        Optional constant drift ``(..., nx)`` (affine term of a linearisation off equilibrium).
+
+    Returns
+    -------
+    Ad, Bd, cd
+        ``x[k+1] = Ad x[k] + Bd u[k] + cd`` exactly for ``u`` held over the sample:
+        the blocks of ``expm(Ts [[A, B, c], [0, 0, 0]])``.
+    """
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    nx, nu = a.shape[-1], b.shape[-1]
+    batch = a.shape[:-2]
+    cc = np.zeros((*batch, nx)) if c is None else np.asarray(c, float)
+    m = np.zeros((*batch, nx + nu + 1, nx + nu + 1))
+    m[..., :nx, :nx] = a
+    m[..., :nx, nx : nx + nu] = b
+    m[..., :nx, -1] = cc
+    e = sla.expm(m * ts)
+    return e[..., :nx, :nx], e[..., :nx, nx : nx + nu], e[..., :nx, -1]
+
+
+def rest_energy_scale(model: FsmsModel, deflection: float) -> float:
+    """Strain energy of a static tip deflection ``deflection`` made by a tip force [J].
+
+    ``q_f = K_ff⁻¹ φ(L) F`` gives ``w = φ^T K_ff⁻¹ φ F``, hence ``V = ½ w² / (φ^T K_ff⁻¹ φ)``.
+    """
+    compliance = float(model.tip @ np.linalg.solve(model.K_ff, model.tip))
+    return 0.5 * deflection**2 / compliance
+
+
+def pluck_state(model: FsmsModel, deflection: float, q_r: float = 0.0) -> Array:
+    """State at rest with the beam statically deflected by ``deflection`` at the tip [m].
+
+    The shape is the static response to a tip force (``q_f ∝ K_ff⁻¹ φ(L)``), as a pluck.
+    """
+    q_f = np.linalg.solve(model.K_ff, model.tip)
+    q_f *= deflection / float(model.tip @ q_f)
+    x = equilibrium(model.n, q_r)
+    x[1 : model.n + 1] = q_f
+    return x
+
+
+@dataclass(frozen=True)
+class MotorLimits:
+    """Joint-side actuator limits derived from the DC motor and the amplifier.
+
+    Attributes
+    ----------
+    rate_limit
+        Joint rate limit used [rad/s].
+    no_load_rate
+        ``V / (K_e n_m)``: the joint rate at which the back-emf uses the whole supply [rad/s].
+    current
+        Current available at the rate limit, ``min((V − K_e n_m ω_max)/R_a, I_max)`` [A].
+    torque
+        Peak joint torque at the rate limit, ``n_m K_t · current`` [N m].
+    accel_limit
+        ``((1 − margin) · torque − B_r ω_max − τ_c) / M_rr`` [rad/s²].
+    """
+
+    rate_limit: float
+    no_load_rate: float
+    current: float
+    torque: float
+    accel_limit: float
+
+
+@dataclass(frozen=True)
+class MpcDescription:
+    """A frozen, validated MPC problem (see the module docstring for the formulation).
+
+    Parameters
+    ----------
+    model
+        The nonlinear model (any ``n``); the linear MPC uses its design linearisation at ``q_r0``.
+    q_r0
+        Home joint angle: linearisation point and target of the joint return [rad].
+    horizon
+        Prediction horizon ``N`` [samples].
+    sample_time
+        MPC sample time ``Ts`` [s]; a faster loop holds the last move between MPC samples.
+    joint_limit
+        Joint stops ``|q_r| ≤ joint_limit`` (soft) [rad]; default π/4 keeps at least
+        ``cos(π/4) ≈ 71 %`` of the coupling ``M_rf`` (Eq. 16) and stays far from ``cos q_r = 0``.
+    rate_limit
+        ``|dq_r| ≤ rate_limit`` (soft) [rad/s]; ``None``: half the amplifier's no-load joint
+        rate ``V/(K_e n_m)``, which leaves half the supply voltage for the current.
+    accel_limit
+        ``|u| ≤ accel_limit`` (hard) [rad/s²]; ``None``: derived from the motor (:attr:`motor_limits`).
+    torque_margin
+        Fraction of the peak torque kept in reserve for the beam's reaction ``M_rf ddq_f``
+        and the servo's corrections when deriving ``accel_limit`` [1].
+    tip_limit
+        Optional ``|w_tip| ≤ tip_limit`` (soft) [m]; ``None``: no tip constraint.
+    beam_weight, joint_weight, rate_weight, effort_weight
+        Stage-cost weights on ``E/E_ref``, ``((q_r − q_r0)/joint_limit)²``, ``(dq_r/rate_limit)²``
+        and ``(u/accel_limit)²`` [1].  ``effort_weight=None`` picks it so that the unconstrained
+        LQR of these weights (:attr:`lqr_gain`) damps the first mode with ``damping_target``.
+    damping_target
+        First-mode damping ratio that fixes a default ``effort_weight`` [1]; this makes the
+        default aggressiveness independent of the rig's motor (``a_max``) and beam.
+    deflection_scale
+        Reference tip deflection defining ``E_ref`` [m]; ``None``: 1 % of the beam length.
+    slack_l1, slack_l2
+        Exact-penalty weights ``ρ₁`` (L1) and ``ρ₂`` (quadratic) on the scaled slacks [1].
+    """
+
+    model: FsmsModel
+    q_r0: float = _fld(0.0, "rad", -math.pi / 2, math.pi / 2, "home joint angle q_r0", high_open=True)
+    horizon: int = _fld(50, "1", 1, 2000, "prediction horizon N", integer=True, low_open=False)
+    sample_time: float = _fld(0.01, "s", 0.0, 1.0, "MPC sample time Ts")
+    joint_limit: float = _fld(math.pi / 4, "rad", 0.0, math.pi / 2, "joint stops |q_r| <= limit",
+                              high_open=True)
+    rate_limit: float | None = _fld(None, "rad/s", 0.0, None, "joint rate limit (default V/(2 K_e n_m))")
+    accel_limit: float | None = _fld(None, "rad/s^2", 0.0, None, "joint acceleration limit (default: motor)")
+    torque_margin: float = _fld(0.1, "1", 0.0, 1.0, "torque reserve fraction", low_open=False,
+                                high_open=True)
+    tip_limit: float | None = _fld(None, "m", 0.0, None, "tip deflection limit (default none)")
+    beam_weight: float = _fld(1.0, "1", 0.0, None, "weight on beam energy E/E_ref", low_open=False)
+    joint_weight: float = _fld(1.0, "1", 0.0, None, "weight on ((q_r-q_r0)/joint_limit)^2", low_open=False)
+    rate_weight: float = _fld(0.1, "1", 0.0, None, "weight on (dq_r/rate_limit)^2", low_open=False)
+    effort_weight: float | None = _fld(None, "1", 0.0, None, "weight on (u/accel_limit)^2 (default: damping_target)")
+    damping_target: float = _fld(0.1, "1", 0.0, 1.0, "first-mode damping ratio of the unconstrained LQR",
+                                 high_open=True)
+    deflection_scale: float | None = _fld(None, "m", 0.0, None, "reference tip deflection of E_ref")
+    slack_l1: float = _fld(1.0e4, "1", 0.0, None, "L1 exact-penalty weight on slacks")
+    slack_l2: float = _fld(1.0e2, "1", 0.0, None, "quadratic weight on slacks", low_open=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, FsmsModel):
+            raise InputError(f"model = {self.model!r}: expected an FsmsModel")
+        for f in fields(self):
+            if f.name == "model":
+                continue
+            object.__setattr__(self, f.name, _check(f.name, getattr(self, f.name), f.metadata))
+        if abs(self.q_r0) >= self.joint_limit:
+            raise ConfigError("mpc.q_r0", self.q_r0, f"a home angle inside the joint limit ±{self.joint_limit:g} rad")
+        if self.joint_weight + self.beam_weight <= 0.0:
+            raise ConfigError("mpc.beam_weight", self.beam_weight, "a positive weight (or a positive joint_weight)")
+        self.motor_limits  # noqa: B018 - validate the derived limits now
+        omega1 = float(self.model.locked_modes[0][0])
+        if omega1 * self.sample_time >= math.pi:
+            raise ConfigError("mpc.sample_time", self.sample_time,
+                              f"a sample time below the first mode's Nyquist limit pi/omega_1 = "
+                              f"{math.pi / omega1:.4g} s")
+        if self.effort_weight is None:
+            self.effort_weight_value  # noqa: B018 - fail now if the damping target is out of reach
+
+    # ------------------------------------------------------------------ derived limits
+    @cached_property
+    def motor_limits(self) -> MotorLimits:
+        """Derive the joint rate and acceleration limits from the motor and amplifier.
+
+        At joint rate ``ω`` the armature sees ``V = R_a i + K_e n_m ω`` (quasi-static: the
+        electrical time constant ``L_a/R_a`` is far below ``Ts``), so the current available
+        at the rate limit is ``i_max = min((V_lim − K_e n_m ω_max)/R_a, I_lim)`` and the peak
+        joint torque ``τ_max = n_m K_t i_max``.  The joint row of Eq. 14 reads
+        ``M_rr ddq_r + M_rf ddq_f + B_r dq_r + τ_c sign(dq_r) = τ``; reserving the fraction
+        ``torque_margin`` of ``τ_max`` for the beam reaction ``M_rf ddq_f`` gives
+        ``a_max = ((1 − margin) τ_max − B_r ω_max − τ_c) / M_rr`` (Eq. 15 for ``M_rr``).  Any
+        ``|u| ≤ a_max`` at any ``|dq_r| ≤ ω_max`` is then within the voltage and current limits.
+        """
+        mot = self.model.rig.motor
+        link = self.model.rig.link
+        no_load = mot.voltage_limit / (mot.back_emf_constant * mot.gear_ratio)
+        rate = 0.5 * no_load if self.rate_limit is None else self.rate_limit
+        current = (mot.voltage_limit - mot.back_emf_constant * mot.gear_ratio * rate) / mot.resistance
+        if mot.current_limit is not None:
+            current = min(current, mot.current_limit)
+        torque = mot.gear_ratio * mot.torque_constant * current
+        avail = (1.0 - self.torque_margin) * torque - link.viscous_friction * rate - link.coulomb_friction
+        accel = avail / self.model.M_rr
+        if self.accel_limit is None and accel <= 0.0:
+            raise ConfigError("mpc.rate_limit", rate,
+                              f"a joint rate below the motor's usable range (< {no_load:g} rad/s "
+                              "leaving torque for acceleration)")
+        return MotorLimits(rate_limit=rate, no_load_rate=no_load, current=current, torque=torque,
+                           accel_limit=accel)
+
+    @property
+    def n(self) -> int:
+        """Number of assumed modes."""
+        return self.model.n
+
+    @property
+    def nx(self) -> int:
+        """State dimension ``2n + 2``."""
+        return 2 * self.model.n + 2
+
+    @property
+    def rate_limit_value(self) -> float:
+        """Joint rate limit in use [rad/s]."""
+        return self.motor_limits.rate_limit
+
+    @property
+    def accel_limit_value(self) -> float:
+        """Joint acceleration limit in use [rad/s²] (hard input bound)."""
+        return self.motor_limits.accel_limit if self.accel_limit is None else float(self.accel_limit)
+
+    @property
+    def deflection_scale_value(self) -> float:
+        """Reference tip deflection [m]."""
+        if self.deflection_scale is None:
+            return 0.01 * self.model.rig.beam.length
+        return float(self.deflection_scale)
+
+    @cached_property
+    def energy_scale(self) -> float:
+        """``E_ref`` [J], see :func:`rest_energy_scale`."""
+        return rest_energy_scale(self.model, self.deflection_scale_value)
+
+    @cached_property
+    def x_eq(self) -> Array:
+        """Rest state at the home angle."""
+        return _readonly(equilibrium(self.n, self.q_r0))
+
+    # ------------------------------------------------------------------ scaling
+    @cached_property
+    def scaling(self) -> Array:
+        """``S`` with ``s = S (x − x_eq)`` (module docstring), shape (nx, nx)."""
+        n = self.n
+        omega, phi = self.model.locked_modes
+        to_eta = phi.T @ self.model.M_ff_locked  # η = Φ^T M_ff q_f
+        e = math.sqrt(2.0 * self.energy_scale)
+        s = np.zeros((self.nx, self.nx))
+        s[0, 0] = 1.0 / self.joint_limit
+        s[1 : n + 1, 1 : n + 1] = np.diag(omega) @ to_eta / e
+        s[n + 1, n + 1] = 1.0 / self.rate_limit_value
+        s[n + 2 :, n + 2 :] = to_eta / e
+        return _readonly(s)
+
+    @cached_property
+    def unscaling(self) -> Array:
+        """``S⁻¹`` (exact, from the modal blocks: ``(Φ^T M_ff)⁻¹ = Φ``)."""
+        n = self.n
+        omega, phi = self.model.locked_modes
+        e = math.sqrt(2.0 * self.energy_scale)
+        t = np.zeros((self.nx, self.nx))
+        t[0, 0] = self.joint_limit
+        t[1 : n + 1, 1 : n + 1] = e * phi @ np.diag(1.0 / omega)
+        t[n + 1, n + 1] = self.rate_limit_value
+        t[n + 2 :, n + 2 :] = e * phi
+        return _readonly(t)
+
+    def to_scaled(self, x: ArrayLike) -> Array:
+        """``s = S (x − x_eq)`` for states ``(..., nx)``."""
+        return (np.asarray(x, float) - self.x_eq) @ self.scaling.T
+
+    def to_physical(self, s: ArrayLike) -> Array:
+        """``x = x_eq + S⁻¹ s`` for scaled states ``(..., nx)``."""
+        return self.x_eq + np.asarray(s, float) @ self.unscaling.T
+
+    # ------------------------------------------------------------------ model and cost
+    @cached_property
+    def design_model(self) -> LinearModel:
+        """``linearize(model, q_r0, "design")``."""
+        return linearize(self.model, self.q_r0, "design")
+
+    @cached_property
+    def scaled_model(self) -> tuple[Array, Array]:
+        """ZOH-discretised design model in scaled coordinates ``(A_d, B_d)``: ``s⁺ = A_d s + B_d v``."""
+        ad, bd, _ = zoh(self.design_model.A, self.design_model.B, self.sample_time)
+        a = self.scaling @ ad @ self.unscaling
+        b = self.scaling @ bd * self.accel_limit_value
+        return _readonly(a), _readonly(b)
+
+    @cached_property
+    def effort_weight_value(self) -> float:
+        """Effort weight in use: given, or tuned to :attr:`damping_target` (bisection in log r)."""
+        if self.effort_weight is not None:
+            return float(self.effort_weight)
+        lo, hi = -6.0, 10.0  # log10 r; ζ₁ decreases monotonically from overdamped to near open loop
+        if _first_mode_damping(self, 10.0**hi) >= self.damping_target:
+            raise ConfigError("mpc.damping_target", self.damping_target,
+                              f"a first-mode damping ratio above {_first_mode_damping(self, 10.0**hi):.3g} "
+                              "(the open-loop one, plus what the cheapest control gives)")
+        if _first_mode_damping(self, 10.0**lo) <= self.damping_target:
+            raise ConfigError("mpc.damping_target", self.damping_target,
+                              "a first-mode damping ratio the LQR can reach with this rig")
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if _first_mode_damping(self, 10.0**mid) > self.damping_target:
+                lo = mid
+            else:
+                hi = mid
+        return 10.0 ** (0.5 * (lo + hi))
+
+    @cached_property
+    def stage_weights(self) -> tuple[Array, float]:
+        """Diagonal stage weight ``Q`` (nx, nx) on ``s`` and ``R`` on ``v`` (see module docstring)."""
+        return _readonly(self._state_weight()), self.effort_weight_value
+
+    def _state_weight(self) -> Array:
+        q = np.zeros(self.nx)
+        n = self.n
+        q[0] = self.joint_weight
+        q[1 : n + 1] = self.beam_weight
+        q[n + 1] = self.rate_weight
+        q[n + 2 :] = self.beam_weight
+        return np.diag(q)
+
+    @cached_property
+    def terminal_weight(self) -> Array:
+        """DARE solution ``P`` of the scaled model with the stage weights (terminal cost)."""
+        q, r = self.stage_weights
+        return _readonly(_dare(self, q, r))
+
+    @cached_property
+    def lqr_gain(self) -> Array:
+        """Unconstrained discrete LQR gain ``K`` (scaled, ``v = −K s``) of the same weights, (1, nx)."""
+        a, b = self.scaled_model
+        _, r = self.stage_weights
+        p = self.terminal_weight
+        k = np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ a)
+        return _readonly(k)
+
+    def lqr_command(self, x: ArrayLike) -> float:
+        """Saturated LQR joint acceleration for state ``x`` [rad/s²] (the last fallback)."""
+        v = -float(self.lqr_gain @ self.to_scaled(x))
+        return float(np.clip(v, -1.0, 1.0)) * self.accel_limit_value
+
+    # ------------------------------------------------------------------ soft constraints
+    @cached_property
+    def soft_rows(self) -> tuple[Array, Array, Array]:
+        """Soft-constraint rows ``C`` (ns, nx) on ``s`` with bounds ``lb ≤ C s ≤ ub`` (scaled)."""
+        n = self.n
+        rows, lb, ub = [], [], []
+        c = np.zeros(self.nx)
+        c[0] = 1.0
+        rows.append(c)
+        lb.append((-self.joint_limit - self.q_r0) / self.joint_limit)
+        ub.append((self.joint_limit - self.q_r0) / self.joint_limit)
+        c = np.zeros(self.nx)
+        c[n + 1] = 1.0
+        rows.append(c)
+        lb.append(-1.0)
+        ub.append(1.0)
+        if self.tip_limit is not None:
+            w = np.zeros(self.nx)
+            w[1 : n + 1] = self.model.tip
+            rows.append(w @ self.unscaling / self.tip_limit)
+            lb.append(-1.0)
+            ub.append(1.0)
+        return _readonly(rows), _readonly(lb), _readonly(ub)
+
+    @property
+    def soft_names(self) -> tuple[str, ...]:
+        """Names of the soft constraints, in the order of :attr:`soft_rows`."""
+        return ("joint", "rate") + (("tip",) if self.tip_limit is not None else ())
+
+    def violations(self, x: ArrayLike) -> Array:
+        """Scaled violation of each soft constraint for states ``(..., nx)``, shape ``(..., ns)``."""
+        c, lb, ub = self.soft_rows
+        y = self.to_scaled(x) @ c.T
+        return np.maximum(0.0, np.maximum(y - ub, lb - y))
+
+    def stage_cost(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """Stage cost ℓ of states ``(..., nx)`` and inputs ``(...)`` [rad/s²], without slacks."""
+        s = self.to_scaled(x)
+        q, r = self.stage_weights
+        v = np.asarray(u, float) / self.accel_limit_value
+        return np.einsum("...i,ij,...j->...", s, q, s) + r * v**2
+
+    def closed_loop_cost(self, x: ArrayLike, u: ArrayLike) -> float:
+        """Closed-loop cost of a trajectory sampled at ``Ts``: Σ ℓ + ρ₁ Σ violation + ρ₂ Σ violation².
+
+        Parameters
+        ----------
+        x
+            States ``(K, nx)`` at the MPC samples.
+        u
+            Inputs ``(K,)`` applied over each sample [rad/s²].
+        """
+        x = np.asarray(x, float)
+        viol = self.violations(x)
+        return float(np.sum(self.stage_cost(x, u)) + self.slack_l1 * viol.sum() + self.slack_l2 * (viol**2).sum())
+
+    def with_values(self, **kw: Any) -> MpcDescription:
+        """A copy with some fields replaced (validated again)."""
+        data = {f.name: getattr(self, f.name) for f in fields(self)}
+        unknown = set(kw) - set(data)
+        if unknown:
+            key = sorted(unknown)[0]
+            raise ConfigError(f"mpc.{key}", kw[key], f"one of the keys {sorted(set(data) - {'model'})}")
+        data.update(kw)
+        return MpcDescription(**data)
+
+    def describe(self) -> dict[str, Any]:
+        """Every field and derived limit as plain values (for JSON output and reports)."""
+        out: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "model"}
+        out.update(
+            n=self.n,
+            rate_limit_used=self.rate_limit_value,
+            accel_limit_used=self.accel_limit_value,
+            deflection_scale_used=self.deflection_scale_value,
+            energy_scale_j=self.energy_scale,
+            peak_joint_torque_nm=self.motor_limits.torque,
+        )
+        return out
+
+
+def _dare(desc: MpcDescription, q: Array, r: float) -> Array:
+    a, b = desc.scaled_model
+    try:
+        p = sla.solve_discrete_are(a, b, q, np.array([[r]]))
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise DesignError(f"the MPC's Riccati equation (terminal cost) has no solution: {exc}") from None
+    if not np.all(np.isfinite(p)):
+        raise DesignError("the MPC's Riccati equation (terminal cost) returned non-finite values")
+    return 0.5 * (p + p.T)
+
+
+def _first_mode_damping(desc: MpcDescription, r: float) -> float:
+    """Damping ratio of the closed-loop pole nearest the open-loop first mode (LQR with effort ``r``)."""
+    a, b = desc.scaled_model
+    q = desc._state_weight()
+    p = _dare(desc, q, r)
+    k = np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ a)
+    lam = np.log(np.linalg.eigvals(a - b @ k).astype(complex)) / desc.sample_time
+    omega, _ = desc.model.locked_modes
+    zeta0 = desc.model.rig.beam.damping_ratios(desc.n)[0]
+    ref = complex(-zeta0 * omega[0], omega[0] * math.sqrt(1.0 - zeta0**2))
+    pole = lam[np.argmin(np.abs(lam - ref))]
+    return float(-pole.real / abs(pole))
+
+
+def _check(name: str, value: Any, meta: dict[str, Any]) -> Any:
+    """Type- and range-check one field; raise :class:`ConfigError` naming ``mpc.<name>``."""
+    if value is None:
+        if name in ("rate_limit", "accel_limit", "tip_limit", "deflection_scale", "effort_weight"):
+            return None
+        raise ConfigError(f"mpc.{name}", value, "a value")
+    key = f"mpc.{name}"
+    lo, hi = meta["low"], meta["high"]
+    parts = []
+    if lo is not None:
+        parts.append(("> " if meta["low_open"] else ">= ") + f"{lo:g}")
+    if hi is not None:
+        parts.append(("< " if meta["high_open"] else "<= ") + f"{hi:g}")
+    expected = ("an integer " if meta["integer"] else "a finite number ") + " and ".join(parts)
+    expected += f" [{meta['unit']}] ({meta['doc']})"
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ConfigError(key, value, expected)
+    if meta["integer"]:
+        if float(value) != int(value):
+            raise ConfigError(key, value, expected)
+        v: float | int = int(value)
+    else:
+        v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(key, value, expected)
+    if lo is not None and (v <= lo if meta["low_open"] else v < lo):
+        raise ConfigError(key, value, expected)
+    if hi is not None and (v >= hi if meta["high_open"] else v > hi):
+        raise ConfigError(key, value, expected)
+    return v

@@ -1,0 +1,384 @@
+"""Linear MPC on the design model, solved by one OSQP workspace built once.
+
+Sparse formulation (states are variables), scaled coordinates of
+:mod:`fsms_design.mpc.description`.  Decision vector
+
+    z = [s_0 … s_N, v_0 … v_{N−1}, e_{1,1} … e_{ns,N}]
+
+(scaled states, scaled inputs, soft-constraint slacks).  The QP is
+
+    min ½ zᵀ P z + qᵀ z   s.t.   l ≤ A z ≤ u
+
+with rows, in this order:
+
+- ``s_0 = ŝ``                                   (initial state, nx rows; updated every step)
+- ``s_{k+1} − A_d s_k − B_d v_k = c_k``           (dynamics, N·nx rows; ``c_k = 0`` for the LTI model)
+- ``C_j s_k − e_jk ≤ ub_j`` and ``C_j s_k + e_jk ≥ lb_j``  (soft limits, 2·ns·N rows)
+- ``e ≥ 0``                                     (ns·N rows)
+- ``−1 ≤ v_k ≤ 1``                              (hard input limit, N rows)
+
+``P`` holds ``2Q`` per stage, ``2P_dare`` at ``k = N``, ``2R`` per input and ``2ρ₂`` per
+slack; ``q`` holds ``ρ₁`` per slack.  The sparsity pattern of ``A`` is fixed at set-up;
+the LTI controller then changes only ``l``/``u`` of the initial-state rows each step, and
+the LTV one (:mod:`.ltv`) also the dynamics entries (``update(Ax=…)``, same pattern) and
+``c_k``.  Each step warm-starts from the previous solution shifted by one sample.
+
+A solution is accepted only if OSQP says *solved* (or *solved inaccurate*) **and** the
+primal residual ``‖max(l − Az, Az − u, 0)‖∞`` and the dual residual ``‖Pz + q + Aᵀy‖∞``,
+recomputed here from the returned ``z`` and ``y``, are below the check tolerances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from .controller import MpcController, Plan, SolveRejectedError
+from .description import MpcDescription
+
+Array = NDArray[np.float64]
+
+#: OSQP settings used unless overridden (measured in ``benchmarks``; see the module notes).
+DEFAULT_OSQP: dict[str, Any] = {
+    "eps_abs": 1e-4,
+    "eps_rel": 1e-4,
+    "max_iter": 4000,
+    "polishing": False,
+    "warm_starting": True,
+    "check_termination": 5,
+    "adaptive_rho": True,
+    "verbose": False,
+}
+
+ACCEPTED_STATUS = (osqp.constant("OSQP_SOLVED"), osqp.constant("OSQP_SOLVED_INACCURATE"))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Index layout of the sparse QP (see module docstring)."""
+
+    nx: int
+    horizon: int
+    ns: int
+
+    @property
+    def n_var(self) -> int:
+        """Number of decision variables."""
+        return self.nx * (self.horizon + 1) + self.horizon + self.ns * self.horizon
+
+    @property
+    def off_u(self) -> int:
+        """Offset of ``v_0``."""
+        return self.nx * (self.horizon + 1)
+
+    @property
+    def off_e(self) -> int:
+        """Offset of the slacks."""
+        return self.off_u + self.horizon
+
+    def ix(self, k: int) -> int:
+        """Offset of ``s_k``."""
+        return k * self.nx
+
+    def ie(self, j: int, k: int) -> int:
+        """Index of slack ``e_{j,k}``, ``k = 1..N``."""
+        return self.off_e + j * self.horizon + (k - 1)
+
+    @property
+    def row_dyn(self) -> int:
+        """First dynamics row."""
+        return self.nx
+
+    @property
+    def row_soft(self) -> int:
+        """First soft-constraint row."""
+        return self.nx * (self.horizon + 1)
+
+    @property
+    def row_pos(self) -> int:
+        """First slack-positivity row."""
+        return self.row_soft + 2 * self.ns * self.horizon
+
+    @property
+    def row_input(self) -> int:
+        """First input-limit row."""
+        return self.row_pos + self.ns * self.horizon
+
+    @property
+    def n_con(self) -> int:
+        """Number of constraint rows."""
+        return self.row_input + self.horizon
+
+
+def _pattern(a: Array, extra: Array | None = None) -> Array:
+    """Structural nonzeros of ``a``: entries above 1e-13 of its largest, plus ``extra`` (bool mask).
+
+    The scaled LTI model is block diagonal up to round-off (Φ decouples the modes); the
+    dropped entries are below 1e-13 relative, far under any solver tolerance.
+    """
+    mask = np.abs(a) > 1e-13 * max(1.0, float(np.max(np.abs(a))))
+    if extra is not None:
+        mask |= extra
+    return mask
+
+
+class SparseQp:
+    """The QP data with a fixed sparsity pattern and the indices needed to update it.
+
+    Parameters
+    ----------
+    description
+        The problem.
+    a_mask, b_mask
+        Structural patterns of ``A_d`` (nx, nx) and ``B_d`` (nx,) kept in ``A``.
+    """
+
+    def __init__(self, description: MpcDescription, a_mask: Array, b_mask: Array) -> None:
+        d = description
+        c, lb, ub = d.soft_rows
+        lay = Layout(d.nx, d.horizon, c.shape[0])
+        self.layout = lay
+        self.a_mask = np.asarray(a_mask, bool)
+        self.b_mask = np.asarray(b_mask, bool)
+        ad, bd = d.scaled_model
+        rows: list[int] = []
+        cols: list[int] = []
+        vals: list[float] = []
+        tags: list[int] = []  # -1 static, else index into the dynamic-value vector
+
+        def add(r: int, cc: int, v: float, tag: int = -1) -> None:
+            rows.append(r)
+            cols.append(cc)
+            vals.append(v)
+            tags.append(tag)
+
+        nx, n_h = lay.nx, lay.horizon
+        ai, aj = np.nonzero(self.a_mask)
+        bi = np.nonzero(self.b_mask)[0]
+        self.n_dyn_a = ai.size
+        per_stage = ai.size + bi.size
+        for i in range(nx):
+            add(i, lay.ix(0) + i, 1.0)
+        for k in range(n_h):
+            r0 = lay.row_dyn + k * nx
+            for i in range(nx):
+                add(r0 + i, lay.ix(k + 1) + i, 1.0)
+            for m, (i, j) in enumerate(zip(ai, aj, strict=True)):
+                add(r0 + i, lay.ix(k) + j, -ad[i, j], k * per_stage + m)
+            for m, i in enumerate(bi):
+                add(r0 + i, lay.off_u + k, -bd[i, 0], k * per_stage + ai.size + m)
+        l_vec = np.zeros(lay.n_con)
+        u_vec = np.zeros(lay.n_con)
+        for j in range(lay.ns):
+            nz = np.nonzero(c[j])[0]
+            for k in range(1, n_h + 1):
+                r_up = lay.row_soft + 2 * (j * n_h + k - 1)
+                for col in nz:
+                    add(r_up, lay.ix(k) + col, c[j, col])
+                    add(r_up + 1, lay.ix(k) + col, c[j, col])
+                add(r_up, lay.ie(j, k), -1.0)
+                add(r_up + 1, lay.ie(j, k), 1.0)
+                l_vec[r_up], u_vec[r_up] = -np.inf, ub[j]
+                l_vec[r_up + 1], u_vec[r_up + 1] = lb[j], np.inf
+        for m in range(lay.ns * n_h):
+            add(lay.row_pos + m, lay.off_e + m, 1.0)
+            l_vec[lay.row_pos + m], u_vec[lay.row_pos + m] = 0.0, np.inf
+        for k in range(n_h):
+            add(lay.row_input + k, lay.off_u + k, 1.0)
+            l_vec[lay.row_input + k], u_vec[lay.row_input + k] = -1.0, 1.0
+        self.A = _csc(np.array(rows), np.array(cols), np.array(vals), (lay.n_con, lay.n_var))
+        order = np.lexsort((np.array(rows), np.array(cols)))
+        tag_sorted = np.array(tags)[order]
+        dyn = tag_sorted >= 0
+        self.dyn_pos = np.nonzero(dyn)[0][np.argsort(tag_sorted[dyn])]  # CSC data index of each tag
+        self.l = l_vec
+        self.u = u_vec
+        self.P, self.q = _cost(d, lay)
+        self.per_stage = per_stage
+        self.ai, self.aj, self.bi = ai, aj, bi
+
+    def dyn_values(self, ad: Array, bd: Array) -> Array:
+        """Values for the dynamic entries from per-stage ``A_d`` (N, nx, nx) and ``B_d`` (N, nx)."""
+        va = -ad[:, self.ai, self.aj]
+        vb = -bd[:, self.bi]
+        return np.concatenate([va, vb], axis=1).ravel()
+
+
+def _csc(rows: Array, cols: Array, vals: Array, shape: tuple[int, int]) -> sp.csc_matrix:
+    """CSC matrix built without summing or dropping entries (explicit zeros stay structural)."""
+    order = np.lexsort((rows, cols))
+    indptr = np.zeros(shape[1] + 1, dtype=np.int64)
+    np.add.at(indptr, cols + 1, 1)
+    indptr = np.cumsum(indptr)
+    return sp.csc_matrix((vals[order].astype(float), rows[order], indptr), shape=shape)
+
+
+def _cost(d: MpcDescription, lay: Layout) -> tuple[sp.csc_matrix, Array]:
+    """Upper-triangular ``P`` and ``q`` of the cost (module docstring)."""
+    q_w, r_w = d.stage_weights
+    p_n = d.terminal_weight
+    blocks = [sp.csc_matrix(2.0 * q_w)] * lay.horizon + [sp.csc_matrix(2.0 * np.triu(p_n))]
+    n_e = lay.ns * lay.horizon
+    blocks.append(sp.identity(lay.horizon, format="csc") * (2.0 * r_w))
+    blocks.append(sp.identity(n_e, format="csc") * (2.0 * d.slack_l2))
+    p = sp.block_diag(blocks, format="csc")
+    q = np.zeros(lay.n_var)
+    q[lay.off_e :] = d.slack_l1
+    return p, q
+
+
+class LinearMpc(MpcController):
+    """Linear MPC on the design model at ``q_r0`` with one OSQP workspace.
+
+    Parameters
+    ----------
+    description
+        The problem.
+    osqp_settings
+        Overrides of :data:`DEFAULT_OSQP`.
+    primal_check
+        Tolerance of the primal residual check, in scaled units (states and inputs are O(1)
+        at their limits, so 1e-3 is 0.1 % of a limit), relative to ``max(1, ‖ŝ‖∞)``.
+    dual_check
+        Tolerance of the dual residual check relative to ``1 + max(‖Pz‖∞, ‖Aᵀy‖∞, ‖q‖∞)`` (the
+        form of OSQP's own criterion; the default is 100× its ``eps_rel``).
+    shift_warm_start
+        Warm-start from the previous solution shifted by one sample (else OSQP's own: unshifted).
+    """
+
+    kind = "mpc"
+
+    def __init__(self, description: MpcDescription, *, osqp_settings: dict[str, Any] | None = None,
+                 primal_check: float = 1e-3, dual_check: float = 1e-2, shift_warm_start: bool = True,
+                 slack_tol: float = 1e-4) -> None:
+        self.settings = {**DEFAULT_OSQP, **(osqp_settings or {})}
+        self.primal_check = float(primal_check)
+        self.dual_check = float(dual_check)
+        self.shift_warm_start = bool(shift_warm_start)
+        self.qp = self._build_qp(description)
+        self._A = self.qp.A.copy()  # current constraint matrix (the LTV controller updates its data)
+        super().__init__(description, slack_tol=slack_tol)
+
+    def _build_qp(self, description: MpcDescription) -> SparseQp:
+        ad, bd = description.scaled_model
+        return SparseQp(description, _pattern(ad), _pattern(bd[:, 0]))
+
+    def _reset_solver(self) -> None:
+        self.solver = osqp.OSQP()
+        qp = self.qp
+        self._l = qp.l.copy()
+        self._u = qp.u.copy()
+        self._A = qp.A.copy()
+        self.solver.setup(qp.P, qp.q, self._A, self._l, self._u, **self.settings)
+        self._z: Array | None = None
+        self._y: Array | None = None
+        self._shift_maps = _shift_maps(qp.layout)
+
+    # ------------------------------------------------------------------ per step
+    def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
+        return self._solve_qp(x_hat, t, shift=True)
+
+    def _solve_qp(self, x_hat: Array, t: float, *, shift: bool) -> Plan:
+        """Update the initial-state rows, warm-start, solve and check (module docstring).
+
+        ``shift=False`` warm-starts from the last iterate as it is (a second pass in the same step).
+        """
+        d = self.description
+        lay = self.qp.layout
+        s0 = d.to_scaled(x_hat)
+        self._l[: lay.nx] = s0
+        self._u[: lay.nx] = s0
+        self.solver.update(l=self._l, u=self._u)
+        if self._z is None:
+            self.solver.warm_start(x=np.zeros(lay.n_var), y=np.zeros(lay.n_con))  # cold after a failure
+        elif shift and self.shift_warm_start:
+            zs, ys = self._shifted_guess(s0)
+            self.solver.warm_start(x=zs, y=ys)
+        res = self.solver.solve(raise_error=False)
+        z, y = np.asarray(res.x, float), np.asarray(res.y, float)
+        if res.info.status_val not in ACCEPTED_STATUS:
+            self._z = None
+            raise SolveRejectedError("solver_status",
+                                     f"OSQP status {res.info.status!r} after {res.info.iter} iterations")
+        self._check(z, y, s0)
+        self._z, self._y = z, y
+        return self._plan_from(z, t, int(res.info.iter))
+
+    def _check(self, z: Array, y: Array, s0: Array) -> None:
+        """Own acceptance checks: finite iterate, primal and dual residuals (module docstring)."""
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(y))):
+            self._z = None
+            raise SolveRejectedError("residual", "non-finite iterate")
+        scale = max(1.0, float(np.max(np.abs(s0))))
+        az = self._A @ z
+        prim = float(np.max(np.maximum(np.maximum(self._l - az, az - self._u), 0.0)))
+        pz = self.qp.P @ z + self.qp.P.T @ z - self.qp.P.diagonal() * z  # P is stored upper-triangular
+        aty = self._A.T @ y
+        dual = float(np.max(np.abs(pz + self.qp.q + aty)))
+        dual_scale = 1.0 + max(float(np.max(np.abs(pz))), float(np.max(np.abs(aty))), float(np.max(self.qp.q)))
+        if prim > self.primal_check * scale or dual > self.dual_check * dual_scale:
+            self._z = None
+            raise SolveRejectedError("residual", f"primal residual {prim:.3g}, dual residual {dual:.3g}")
+
+    def _plan_from(self, z: Array, t: float, iterations: int) -> Plan:
+        d = self.description
+        lay = self.qp.layout
+        s = z[: lay.off_u].reshape(lay.horizon + 1, lay.nx)
+        v = np.clip(z[lay.off_u : lay.off_e], -1.0, 1.0)
+        e = z[lay.off_e :]
+        return Plan(t0=t, u=v * d.accel_limit_value, x=d.to_physical(s),
+                    slack_max=float(np.max(e)) if e.size else 0.0, iterations=iterations)
+
+    def _shifted_guess(self, s0: Array) -> tuple[Array, Array]:
+        assert self._z is not None and self._y is not None
+        zmap, ymap = self._shift_maps
+        d = self.description
+        lay = self.qp.layout
+        z = np.where(zmap >= 0, self._z[np.maximum(zmap, 0)], 0.0)
+        # tail: the terminal state propagated with the saturated LQR move
+        a, b = d.scaled_model
+        s_n = self._z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx]
+        v_n = float(np.clip(-(d.lqr_gain @ s_n)[0], -1.0, 1.0))
+        z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx] = a @ s_n + b[:, 0] * v_n
+        z[lay.off_u + lay.horizon - 1] = v_n
+        z[: lay.nx] = s0
+        y = np.where(ymap >= 0, self._y[np.maximum(ymap, 0)], 0.0)
+        # rows without a source: the duals their stationarity conditions give with inactive limits,
+        # e ≥ 0 active at e = 0 (y = −ρ₁) and the last coupling row (y = −2 P s_N)
+        for j in range(lay.ns):
+            y[lay.row_pos + (j + 1) * lay.horizon - 1] = -d.slack_l1
+        r_last = lay.row_dyn + (lay.horizon - 1) * lay.nx
+        s_new = z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx]
+        y[r_last : r_last + lay.nx] = -2.0 * d.terminal_weight @ s_new
+        return z, y
+
+
+def _shift_maps(lay: Layout) -> tuple[Array, Array]:
+    """Index maps of a one-sample shift: new index ← old index (−1: no source)."""
+    nx, n_h, ns = lay.nx, lay.horizon, lay.ns
+    zmap = -np.ones(lay.n_var, dtype=np.int64)
+    for k in range(n_h):
+        zmap[lay.ix(k) : lay.ix(k) + nx] = np.arange(lay.ix(k + 1), lay.ix(k + 1) + nx)
+    for k in range(n_h - 1):
+        zmap[lay.off_u + k] = lay.off_u + k + 1
+    for j in range(ns):
+        for k in range(1, n_h):
+            zmap[lay.ie(j, k)] = lay.ie(j, k + 1)
+    ymap = -np.ones(lay.n_con, dtype=np.int64)
+    for k in range(n_h - 1):
+        ymap[lay.row_dyn + k * nx : lay.row_dyn + (k + 1) * nx] = np.arange(
+            lay.row_dyn + (k + 1) * nx, lay.row_dyn + (k + 2) * nx)
+    ymap[:nx] = np.arange(lay.row_dyn, lay.row_dyn + nx)  # initial-state rows take the first coupling duals
+    for j in range(ns):
+        for k in range(1, n_h):
+            for r in (0, 1):
+                ymap[lay.row_soft + 2 * (j * n_h + k - 1) + r] = lay.row_soft + 2 * (j * n_h + k) + r
+            ymap[lay.row_pos + j * n_h + k - 1] = lay.row_pos + j * n_h + k
+    for k in range(n_h - 1):
+        ymap[lay.row_input + k] = lay.row_input + k + 1
+    return zmap, ymap
