@@ -473,6 +473,8 @@ def _preset_data(preset: str) -> tuple[dict[str, Any], dict[str, str]]:
 
 def _merge(base: dict[str, Any], over: Mapping[str, Any], assumptions: dict[str, str]) -> None:
     for sec, vals in over.items():
+        if sec not in SECTIONS:
+            raise ConfigError(sec, vals, f"one of the sections {sorted(SECTIONS)} (unknown section)")
         if not isinstance(vals, Mapping):
             raise ConfigError(sec, vals, f"a table [{sec}]")
         tgt = base.setdefault(sec, {})
@@ -521,6 +523,7 @@ def load_rig(spec: str | Path | None = None, *, modes: int | None = None) -> Rig
         name = str(path)
     if modes is not None:
         data.setdefault("model", {})["modes"] = modes
+        assumptions.pop("model.modes", None)
     return build_rig(data, name=name, assumptions=assumptions)
 
 
