@@ -12,7 +12,7 @@ import os
 # Pin BLAS/OpenMP threads before numpy/scipy load their libraries: results are then
 # bit-reproducible and the 2-core machine is not oversubscribed by parallel test runs.
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+    os.environ[_var] = "1"
 
 from collections.abc import Callable, Iterator  # noqa: E402
 from functools import cache  # noqa: E402
