@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fsms_design.commands.params",
     "fsms_design.commands.modal",
     "fsms_design.commands.study",
+    "fsms_design.commands.tune",
 )
 
 EXIT_USAGE = 2

@@ -1,0 +1,69 @@
+"""``fsms-design tune``: gains for a target damping ratio, by IMSC, pole placement, LQR or LMIs."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from ..cli import add_common
+from ..config import check_modes, load_rig
+from ..design import METHODS, DesignResult, tune
+from ..io import dumps, write_json_atomic
+from ..model import FsmsModel, state_names
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("tune", help="gains for a target damping ratio (imsc, place, lqr, lmi)",
+                       description="Synthesise the feedback u = ddq_r = -K x (and the paper's G_P, G_D) that "
+                                   "damps the beam to a target ratio; report the realised closed loop.")
+    add_common(p)
+    p.add_argument("--modes", type=int, default=None, help="number of assumed modes (1..12)")
+    p.add_argument("--zeta", type=float, required=True, help="target damping ratio of the beam modes, in (0, 1)")
+    p.add_argument("--method", choices=METHODS, required=True, help="design method")
+    p.add_argument("--angle", type=float, default=0.0, metavar="RAD", help="joint angle q_r0 [rad]")
+    p.add_argument("--out", default=None, metavar="FILE", help="write the gains (the --json object) to FILE")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    modes = None if args.modes is None else check_modes(args.modes, "--modes")
+    rig = load_rig(args.config, modes=modes)
+    res = tune(FsmsModel(rig), args.method, args.zeta, args.angle)
+    obj = res.to_json()
+    if args.out:
+        write_json_atomic(args.out, obj)
+    if args.json:
+        print(dumps(obj))
+    else:
+        print_table(res, rig.name, args.out)
+    return 0
+
+
+def _fmt_margin(x: float, unit: str = "") -> str:
+    return "inf" if not np.isfinite(x) else f"{x:.4g}{unit}"
+
+
+def print_table(res: DesignResult, config: str, out: str | None) -> None:
+    """The readable summary of a design."""
+    print(f"{res.method} design for {config}: {res.n} mode(s), q_r0 = {res.q_r0:g} rad, target zeta = "
+          f"{res.zeta_target:g}")
+    print(f"{'mode':>4} {'omega [rad/s]':>14} {'zeta':>9}")
+    for k in range(res.n):
+        print(f"{k + 1:4d} {res.frequencies_rad_s[k]:14.6g} {res.damping_ratios[k]:9.5f}")
+    joint = res.info.get("joint_eigenvalues", [])
+    if joint:
+        print("joint poles: " + ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in joint))
+    state = "met" if res.target_met else "MISSED"
+    print(f"least flexible damping {res.achieved_min_damping:.5f} (target {state})")
+    print(f"margins at the plant input: gain {_fmt_margin(res.gain_margin)}, "
+          f"phase {_fmt_margin(res.phase_margin_deg, ' deg')}")
+    print(f"after a 1 mm tip pluck: peak joint acceleration {res.peak_accel_per_mm:.4g} rad/s^2, "
+          f"peak joint angle {res.peak_angle_per_mm:.4g} rad")
+    print("K (u = ddq_r = -K x):")
+    for name, k in zip(state_names(res.n), res.K, strict=True):
+        print(f"  {name:>6s} {k: .6e}")
+    for w in res.info.get("warnings", []):
+        print(f"warning: {w}")
+    if out:
+        print(f"gains written to {out}")

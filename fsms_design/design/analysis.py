@@ -1,0 +1,386 @@
+"""What every design method shares: the scaled design model, checks, and closed-loop analysis.
+
+The design model (DESIGN.md) is the linearisation with the joint acceleration as input,
+
+    x = [q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn],   u = ddq_r = -K x,
+    M_ff ddq_f + B_f dq_f + K_ff q_f = -M_fr(q_r0) u.
+
+**Scaling.**  In these raw coordinates the problem is badly scaled: ``q_f`` is of the order of
+1e-3 m, ``q_r`` of radians, and the frequencies span 1..1e4 rad/s.  Every method therefore
+works in *energy coordinates* ``xi = T^-1 x``:
+
+    xi = [sqrt(M_rr) omega_j q_r,  omega_k eta_k,  sqrt(M_rr) dq_r,  deta_k],   q_f = Phi eta,
+
+with ``Phi`` the mass-normalised locked-joint modes (``Phi^T M_ff Phi = I``), ``omega_k`` their
+frequencies and ``omega_j`` the joint bandwidth.  Then ``|xi|^2 / 2`` is the beam's modal
+energy (kinetic plus potential, Eq. 6/7) plus a joint energy of the same size, every state is
+in sqrt(J), each beam mode is a 2x2 block, and the input reaches mode ``k`` with the
+dimensionless gain ``sqrt(kappa_k)`` (the joint-to-mode coupling of :mod:`fsms_design.modal`).
+Placement and the LMIs also divide time by ``omega_1`` so their eigenvalues are O(1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import control as ct
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import DesignError, InputError
+from ..linearize import linearize
+from ..model import FsmsModel
+from .options import DesignOptions
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+#: Relative PBH margin below which a mode counts as uncontrollable (see :func:`pbh_margins`).
+PBH_TOL = 1e-8
+
+#: Initial tip deflection of the "pluck" response the peaks are normalised to [m].
+PLUCK_M = 1.0e-3
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class DesignModel:
+    """The linear design model at ``q_r0`` with its scaling and modal data.
+
+    Attributes
+    ----------
+    A, B
+        Design-model matrices of :func:`fsms_design.linearize.linearize` (``"design"``).
+    omega, zeta0, phi
+        Locked-joint frequencies [rad/s], open-loop damping ratios [1] and mass-normalised
+        modes (columns) [1/sqrt(kg)].
+    T
+        ``x = T xi`` (see module docstring); ``At = T^-1 A T``, ``Bt = T^-1 B``.
+    joint_bandwidth, joint_damping
+        The joint regulation pair [rad/s], [1].
+    omega_ref
+        Time scale of placement and LMIs, ``omega_1`` [rad/s].
+    M_fr
+        Coupling column ``M_fr(q_r0)`` [kg m] (Eq. 16).
+    """
+
+    model: FsmsModel
+    q_r0: float
+    n: int
+    A: Array
+    B: Array
+    omega: Array
+    zeta0: Array
+    phi: Array
+    T: Array
+    Tinv: Array
+    At: Array
+    Bt: Array
+    joint_bandwidth: float
+    joint_damping: float
+    omega_ref: float
+    M_fr: Array
+
+    @property
+    def size(self) -> int:
+        """Number of states ``2n + 2``."""
+        return 2 * self.n + 2
+
+    @property
+    def i_dqr(self) -> int:
+        """Index of ``dq_r`` in the state."""
+        return self.n + 1
+
+    def joint_poles(self) -> CArray:
+        """The slow joint pair ``omega_j (-zeta_j +- i sqrt(1 - zeta_j^2))`` [1/s]."""
+        wj, zj = self.joint_bandwidth, self.joint_damping
+        p = wj * complex(-zj, np.sqrt(1.0 - zj * zj))
+        return np.array([p, p.conjugate()])
+
+    def target_frequencies(self, options: DesignOptions) -> Array:
+        """Closed-loop natural frequency per flexible mode [rad/s] (kept, scaled or given)."""
+        if options.target_frequencies is None:
+            return self.omega * options.frequency_scale
+        tf = np.asarray(options.target_frequencies, float)
+        if tf.shape != (self.n,):
+            raise InputError(
+                f"options.target_frequencies = {list(tf)}: expected {self.n} frequencies (one per mode)"
+            )
+        return tf
+
+    def gains_from_k(self, K: Array) -> tuple[Array, Array]:
+        """The paper's ``G_P``, ``G_D`` (Eq. 26) realised by a state feedback ``u = -K x``.
+
+        The reaction on the beam is ``M_fr u`` (Eq. 25), so the beam-state part of ``K`` acts
+        as ``G_P = -M_fr K_qf``, ``G_D = -M_fr K_dqf`` (rank one: one actuator) [N/m, N s/m].
+        """
+        n = self.n
+        return -np.outer(self.M_fr, K[1 : n + 1]), -np.outer(self.M_fr, K[n + 2 :])
+
+
+def scaling(model: FsmsModel, omega: Array, phi: Array, joint_bandwidth: float) -> Array:
+    """The matrix ``T`` of ``x = T xi`` (energy coordinates, module docstring)."""
+    n = model.n
+    s = np.sqrt(model.M_rr)
+    T = np.zeros((2 * n + 2, 2 * n + 2))
+    T[0, 0] = 1.0 / (s * joint_bandwidth)
+    T[1 : n + 1, 1 : n + 1] = phi / omega[None, :]
+    T[n + 1, n + 1] = 1.0 / s
+    T[n + 2 :, n + 2 :] = phi
+    return T
+
+
+def check_zeta(zeta: object) -> float:
+    """A damping-ratio target in (0, 1), else :class:`InputError`."""
+    if isinstance(zeta, bool) or not isinstance(zeta, int | float | np.floating) or not np.isfinite(zeta) \
+            or not 0.0 < float(zeta) < 1.0:
+        raise InputError(f"zeta = {zeta!r}: expected a damping ratio in (0, 1)")
+    return float(zeta)
+
+
+def check_angle(q_r0: object, min_cos: float) -> float:
+    """A joint angle where ``M_rf`` does not vanish: ``|cos q_r0| >= min_cos`` (see options)."""
+    if isinstance(q_r0, bool) or not isinstance(q_r0, int | float | np.floating) or not np.isfinite(q_r0):
+        raise InputError(f"angle = {q_r0!r}: expected a finite joint angle [rad]")
+    c = abs(np.cos(float(q_r0)))
+    if c < min_cos:
+        lim = np.degrees(np.arccos(min_cos))
+        raise InputError(
+            f"angle = {float(q_r0):g} rad ({np.degrees(float(q_r0)):.1f} deg): |cos q_r0| = {c:.3g} < {min_cos:g}; "
+            f"M_rf ~ cos q_r0 vanishes near +-90 deg, so the joint cannot damp the beam there "
+            f"(expected |q_r0| within {lim:.1f} deg of 0 or 180 deg)"
+        )
+    return float(q_r0)
+
+
+def prepare(model: FsmsModel, q_r0: float, options: DesignOptions) -> DesignModel:
+    """Linearise, scale and check the design model (angle threshold, controllability).
+
+    Raises
+    ------
+    InputError
+        ``q_r0`` where ``|cos q_r0| < options.min_cos_angle``.
+    DesignError
+        A mode the joint cannot reach (PBH test in the scaled basis).
+    """
+    q_r0 = check_angle(q_r0, options.min_cos_angle)
+    lin = linearize(model, q_r0, "design")
+    A, B = np.array(lin.A), np.array(lin.B)
+    omega, phi = model.locked_modes
+    zeta0 = np.asarray(model.rig.beam.damping_ratios(model.n), float)
+    wj = options.joint_bandwidth if options.joint_bandwidth is not None else options.joint_bandwidth_ratio * omega[0]
+    if wj >= omega[0]:
+        raise InputError(
+            f"options.joint_bandwidth = {wj:g} rad/s: expected a joint bandwidth below the first beam "
+            f"mode ({omega[0]:.4g} rad/s)"
+        )
+    T = scaling(model, omega, phi, wj)
+    Tinv = np.linalg.inv(T)
+    dm = DesignModel(
+        model=model, q_r0=q_r0, n=model.n, A=_readonly(A), B=_readonly(B), omega=_readonly(omega),
+        zeta0=_readonly(zeta0), phi=_readonly(phi), T=_readonly(T), Tinv=_readonly(Tinv),
+        At=_readonly(Tinv @ A @ T), Bt=_readonly(Tinv @ B), joint_bandwidth=float(wj),
+        joint_damping=float(options.joint_damping), omega_ref=float(omega[0]),
+        M_fr=_readonly(model.M_rf(q_r0)),
+    )
+    margins = pbh_margins(dm)
+    bad = [k for k, m in enumerate(margins) if m < PBH_TOL]
+    if bad:
+        k = bad[0]
+        raise DesignError(
+            f"mode {k + 1} ({omega[k]:.4g} rad/s) is uncontrollable from the joint at q_r0 = {q_r0:g} rad "
+            f"(PBH margin {margins[k]:.2g} < {PBH_TOL:g})"
+        )
+    return dm
+
+
+def pbh_margins(dm: DesignModel) -> Array:
+    """PBH controllability margin of each flexible mode, in the scaled, time-normalised basis.
+
+    ``sigma_min([lambda I - At, Bt]) / ||[At, Bt]||`` at each open-loop flexible eigenvalue
+    ``lambda``: zero exactly when the mode is uncontrollable (Hautus), and dimensionless
+    thanks to the scaling.  Returned per mode, in ascending frequency.
+    """
+    At = dm.At / dm.omega_ref
+    Bt = dm.Bt / dm.omega_ref
+    N = dm.size
+    norm = np.linalg.norm(np.hstack([At, Bt]), 2)
+    out = np.empty(dm.n)
+    for k in range(dm.n):
+        w, z = dm.omega[k] / dm.omega_ref, dm.zeta0[k]
+        lam = w * complex(-z, np.sqrt(max(0.0, 1.0 - z * z)))
+        mat = np.hstack([lam * np.eye(N) - At, Bt.astype(complex)])
+        out[k] = np.linalg.svd(mat, compute_uv=False)[-1] / norm
+    return out
+
+
+# ----------------------------------------------------------------------------- closed loop
+@dataclass(frozen=True)
+class ModeSplit:
+    """Closed-loop eigenvalues split into the joint pair and the flexible modes."""
+
+    eigenvalues: CArray  # all, sorted by modulus then imaginary part
+    joint: CArray  # the two joint eigenvalues
+    flexible: CArray  # one per flexible mode (upper half plane, or -omega*zeta for a real pair)
+    damping_ratios: Array  # per flexible mode, ascending frequency
+    frequencies_rad_s: Array
+    overdamped: tuple[int, ...]  # indices of flexible modes that became a real pair
+
+
+def sort_eigs(eigs: CArray) -> CArray:
+    """Eigenvalues sorted by modulus, then imaginary part (the order stored in results)."""
+    eigs = np.asarray(eigs, complex)
+    return eigs[np.lexsort((eigs.imag, np.round(np.abs(eigs), 12)))]
+
+
+def split_modes(dm: DesignModel, K: Array) -> ModeSplit:
+    """Eigen-analysis of ``A - B K``: which pair is the joint, and each flexible mode's ζ, ω.
+
+    The joint pair is the one whose eigenvectors carry the largest share of joint kinetic
+    energy ``M_rr |dq_r|^2`` against the beam's ``|deta|^2`` (read off the energy coordinates).
+    A flexible mode that became overdamped (two real eigenvalues ``l1, l2``) is reported with
+    ``omega = sqrt(l1 l2)`` and ``zeta = -(l1 + l2) / (2 omega) >= 1``.
+    """
+    n = dm.n
+    acl = dm.A - dm.B @ K[None, :]
+    eigs, vecs = np.linalg.eig(acl)
+    v = dm.Tinv @ vecs
+    kin_j = np.abs(v[n + 1]) ** 2
+    kin_f = np.sum(np.abs(v[n + 2 :]) ** 2, axis=0)
+    share = kin_j / np.maximum(kin_j + kin_f, np.finfo(float).tiny)
+    scale = max(1.0, float(np.max(np.abs(eigs))))
+    is_real = np.abs(eigs.imag) <= 1e-9 * scale
+    order = list(np.argsort(-share))
+    first = order[0]
+    if is_real[first]:
+        second = next(i for i in order[1:] if is_real[i])
+    else:
+        others = [i for i in range(len(eigs)) if i != first]
+        second = min(others, key=lambda i: abs(eigs[i] - eigs[first].conjugate()))
+    joint_idx = {first, second}
+    rest = np.array([eigs[i] for i in range(len(eigs)) if i not in joint_idx])
+    rest_real = np.abs(rest.imag) <= 1e-9 * scale
+    flex = list(rest[(~rest_real) & (rest.imag > 0)])
+    reals = np.sort(rest[rest_real].real)
+    omegas, zetas, over = [], [], []
+    for lam in flex:
+        omegas.append(abs(lam))
+        zetas.append(-lam.real / abs(lam))
+    for a, b in zip(reals[0::2], reals[1::2], strict=True):
+        w = np.sqrt(abs(a * b))
+        omegas.append(w)
+        zetas.append(-(a + b) / (2.0 * w) if w > 0 else np.inf)
+        flex.append(complex(-w * zetas[-1], 0.0))
+        over.append(len(omegas) - 1)
+    order_w = np.argsort(omegas)
+    inv = {int(j): i for i, j in enumerate(order_w)}
+    return ModeSplit(
+        eigenvalues=_readonly(sort_eigs(eigs)),
+        joint=_readonly(sort_eigs(eigs[list(joint_idx)])),
+        flexible=_readonly(np.asarray(flex, complex)[order_w]),
+        damping_ratios=_readonly(np.asarray(zetas, float)[order_w]),
+        frequencies_rad_s=_readonly(np.asarray(omegas, float)[order_w]),
+        overdamped=tuple(sorted(inv[k] for k in over)),
+    )
+
+
+def loop_margins(dm: DesignModel, K: Array) -> tuple[float, float]:
+    """Gain margin [1] and phase margin [deg] of the loop ``K (sI - A)^-1 B`` at the plant input.
+
+    python-control :func:`control.stability_margins` on ``ss(A, B, K, 0)`` (the loop broken
+    at ``u``), evaluated in the energy coordinates (a similarity transform: the same transfer
+    function, better conditioned).  ``inf`` when the phase (gain) never crosses over.
+    """
+    loop = ct.ss(dm.At, dm.Bt, K[None, :] @ dm.T, np.zeros((1, 1)))
+    gm, pm, *_ = ct.stability_margins(loop)
+    return float(gm), float(pm)
+
+
+def pluck_state(dm: DesignModel) -> Array:
+    """Initial state of a 1 mm "pluck": the beam released from the static shape of a tip load.
+
+    ``q_f = d K_ff^-1 phi(L) / (phi(L)^T K_ff^-1 phi(L))`` with ``d = 1 mm`` at the tip, joint at rest.
+    """
+    n = dm.n
+    tip = dm.model.tip
+    shape = np.linalg.solve(dm.model.K_ff, tip)
+    x0 = np.zeros(dm.size)
+    x0[1 : n + 1] = PLUCK_M * shape / float(tip @ shape)
+    return x0
+
+
+def pluck_peaks(dm: DesignModel, K: Array, max_samples: int = 2_000_000) -> tuple[float, float, list[str]]:
+    """Peak ``|ddq_r|`` [rad/s^2] and ``|q_r|`` [rad] of the linear closed loop after a 1 mm pluck.
+
+    The response is a sum of modes ``sum_i c_i exp(lambda_i t)`` (eigen-decomposition of
+    ``A - B K``), sampled at 40 points per period of the fastest mode still significant and
+    stopped once the bound ``sum_i |c_i| exp(Re lambda_i t)`` falls below the peak found
+    (no later value can exceed it).  Sampling error <= 1 - cos(pi/40) = 0.3 %.
+    """
+    warnings: list[str] = []
+    acl = dm.A - dm.B @ K[None, :]
+    eigs, vecs = np.linalg.eig(acl)
+    if np.max(eigs.real) >= 0.0:
+        return np.inf, np.inf, ["closed loop not asymptotically stable: pluck peaks are unbounded"]
+    cond = np.linalg.cond(dm.Tinv @ vecs)
+    if cond > 1e10:
+        warnings.append(f"closed-loop eigenvectors nearly dependent (cond {cond:.2g}): pluck peaks approximate")
+    coef = np.linalg.solve(vecs, pluck_state(dm).astype(complex))
+    c_u = (-(K @ vecs)) * coef
+    c_q = vecs[0] * coef
+    peaks = []
+    for c in (c_u, c_q):
+        peaks.append(_peak_of_modes(c, eigs, max_samples, warnings))
+    return peaks[0], peaks[1], warnings
+
+
+def _peak_of_modes(c: CArray, eigs: CArray, max_samples: int, warnings: list[str]) -> float:
+    t0 = 0.0
+    peak = abs(float(np.sum(c).real))
+    mag = np.abs(c)
+    used = 0
+    while True:
+        env = mag * np.exp(eigs.real * t0)
+        bound = float(env.sum())
+        if bound <= peak * (1.0 + 1e-9) or bound < 1e-300:
+            return peak
+        active = env > 1e-9 * max(bound, peak)
+        dt = 2.0 * np.pi / (40.0 * float(np.max(np.abs(eigs[active]))))
+        steps = 4096
+        t = t0 + dt * np.arange(1, steps + 1)
+        vals = (np.exp(np.outer(t, eigs[active])) @ c[active]).real
+        peak = max(peak, float(np.max(np.abs(vals))))
+        t0 = float(t[-1])
+        used += steps
+        if used >= max_samples:
+            warnings.append(f"pluck response not settled after {t0:.3g} s: peak over that window")
+            return peak
+
+
+def summary_info(dm: DesignModel) -> dict[str, Any]:
+    """Information every result carries: the joint pair, scaling and controllability."""
+    return {
+        "joint_regulation": {
+            "bandwidth_rad_s": dm.joint_bandwidth,
+            "damping": dm.joint_damping,
+        },
+        "open_loop": {
+            "frequencies_rad_s": dm.omega.tolist(),
+            "damping_ratios": dm.zeta0.tolist(),
+        },
+        "pbh_margins": pbh_margins(dm).tolist(),
+        "coupling_factor": ((dm.phi.T @ dm.M_fr) ** 2 / dm.model.M_rr).tolist(),
+        "scaling": "energy coordinates xi = [sqrt(M_rr) w_j q_r, w_k eta_k, sqrt(M_rr) dq_r, deta_k], q_f = Phi eta",
+    }
+
+
+def require_finite(K: Array, method: str) -> None:
+    """A gain row with a NaN/inf is a failed design, never a result."""
+    if not np.all(np.isfinite(K)):
+        raise DesignError(f"{method}: the design produced non-finite gains")
