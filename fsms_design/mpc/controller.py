@@ -124,6 +124,7 @@ class MpcController:
         self._next_t = -math.inf
         self._last_t = -math.inf
         self._times_ms: list[float] = []
+        self._cpu_ms: list[float] = []
         self._iterations: list[int] = []
         self._fallbacks: Counter[str] = Counter()
         self._failures: Counter[str] = Counter()
@@ -144,8 +145,16 @@ class MpcController:
 
     # ------------------------------------------------------------------ statistics
     def stats(self) -> dict[str, Any]:
-        """Solve-time statistics [ms], iteration counts, infeasible steps and fallbacks by kind."""
+        """Solve-time statistics [ms], iteration counts, infeasible steps and fallbacks by kind.
+
+        ``solve_ms_*`` are wall times of each MPC step (model update, solve, checks);
+        ``solve_cpu_ms_*`` the same steps in this thread's CPU time, which excludes time the
+        operating system gave to other processes (the spread of wall times on a shared machine).
+        ``infeasible_steps`` counts accepted plans whose slacks exceed ``slack_tol`` (the state
+        limits could not all be met from that state); ``rejected`` counts refused solves by reason.
+        """
         times = np.asarray(self._times_ms)
+        cpu = np.asarray(self._cpu_ms)
         its = np.asarray(self._iterations)
 
         def pct(a: Array, p: float) -> float | None:
@@ -157,6 +166,9 @@ class MpcController:
             "solve_ms_median": pct(times, 50),
             "solve_ms_p99": pct(times, 99),
             "solve_ms_max": float(times.max()) if times.size else None,
+            "solve_cpu_ms_median": pct(cpu, 50),
+            "solve_cpu_ms_p99": pct(cpu, 99),
+            "solve_cpu_ms_max": float(cpu.max()) if cpu.size else None,
             "iterations_median": pct(its, 50),
             "iterations_max": int(its.max()) if its.size else None,
             "infeasible_steps": self._infeasible,
@@ -189,20 +201,25 @@ class MpcController:
             self._failures["invalid_state"] += 1
             self.last_failure = "invalid_state: non-finite or mis-shaped state estimate"
             return self._fallback(None, t)
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
+
+        def record() -> None:
+            self._times_ms.append(1e3 * (time.perf_counter() - start))
+            self._cpu_ms.append(1e3 * (time.thread_time() - start_cpu))
+
         try:
             plan = self._solve(x_hat, t, self._plan)
         except SolveRejectedError as exc:
-            self._times_ms.append(1e3 * (time.perf_counter() - start))
+            record()
             self._failures[exc.reason] += 1
             self.last_failure = str(exc)
             return self._fallback(x_hat, t)
         except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            self._times_ms.append(1e3 * (time.perf_counter() - start))
+            record()
             self._failures["exception"] += 1
             self.last_failure = f"exception: {exc}"
             return self._fallback(x_hat, t)
-        self._times_ms.append(1e3 * (time.perf_counter() - start))
+        record()
         self._iterations.append(plan.iterations)
         if plan.slack_max > self.slack_tol:
             self._infeasible += 1

@@ -51,11 +51,18 @@ Hard, on the input: ``|u| ≤ a_max`` (see :meth:`MpcDescription.accel_limit_val
 Soft, on the predicted states ``k = 1..N`` (with slacks ``e ≥ 0``, so the problem is
 feasible from any measured state): ``|q_r| ≤ joint_limit`` (absolute stops, symmetric
 about zero), ``|dq_r| ≤ rate_limit``, and optionally ``|w_tip| ≤ tip_limit``.  The L1
-weight ``ρ₁`` is an exact penalty: when the hard-constrained problem is feasible and
-``ρ₁`` exceeds the largest multiplier of those constraints, the soft problem has the
-same solution with zero slacks.  In the scaled coordinates the multipliers are of the
-order of the cost (O(N)); the default ``ρ₁ = 1e4`` is two orders above the largest
-seen in the tests (which check this).
+weight is an exact penalty: when the hard-constrained problem is feasible and the
+weight exceeds the largest multiplier of those constraints, the soft problem has the
+same solution with zero slacks.  The multipliers grow with the disturbance: they scale
+with the optimal cost, which is at least ``V(ŝ) = ŝᵀ P ŝ`` (the unconstrained optimum).
+Measured on three rigs (unitau, a heavy and a stiff non-preset one), n = 1, 2, joint
+limits 0.05..0.3 rad and plucks 0.02..0.2 m, the largest multiplier of a feasible problem
+was ``0.35 · max(1, V(ŝ))``.  The L1 weight is therefore set at every step to
+
+    ρ₁(ŝ) = slack_l1 · max(1, V(ŝ)),   slack_l1 = 10 by default (≈30× that bound),
+
+which keeps it exact for any disturbance size without making small problems stiff
+(:meth:`MpcDescription.slack_weight`; the tests check the multipliers against it).
 
 Proposed configuration keys
 ---------------------------
@@ -214,7 +221,8 @@ class MpcDescription:
     deflection_scale
         Reference tip deflection defining ``E_ref`` [m]; ``None``: 1 % of the beam length.
     slack_l1, slack_l2
-        Exact-penalty weights ``ρ₁`` (L1) and ``ρ₂`` (quadratic) on the scaled slacks [1].
+        Exact-penalty weights on the scaled slacks [1]: the L1 weight is
+        ``slack_l1 · max(1, ŝᵀPŝ)`` (module docstring), the quadratic one ``slack_l2``.
     """
 
     model: FsmsModel
@@ -235,7 +243,7 @@ class MpcDescription:
     damping_target: float = _fld(0.1, "1", 0.0, 1.0, "first-mode damping ratio of the unconstrained LQR",
                                  high_open=True)
     deflection_scale: float | None = _fld(None, "m", 0.0, None, "reference tip deflection of E_ref")
-    slack_l1: float = _fld(1.0e4, "1", 0.0, None, "L1 exact-penalty weight on slacks")
+    slack_l1: float = _fld(10.0, "1", 0.0, None, "L1 exact-penalty weight on slacks, per unit of max(1, V(s))")
     slack_l2: float = _fld(1.0e2, "1", 0.0, None, "quadratic weight on slacks", low_open=False)
 
     def __post_init__(self) -> None:
@@ -381,17 +389,23 @@ class MpcDescription:
         """Effort weight in use: given, or tuned to :attr:`damping_target` (bisection in log r)."""
         if self.effort_weight is not None:
             return float(self.effort_weight)
-        lo, hi = -6.0, 10.0  # log10 r; ζ₁ decreases monotonically from overdamped to near open loop
-        if _first_mode_damping(self, 10.0**hi) >= self.damping_target:
+        grid = np.linspace(-6.0, 10.0, 17)  # log10 r; ζ₁ falls from overdamped towards open loop
+        zeta = np.array([_first_mode_damping(self, 10.0**g) for g in grid])
+        ok = np.isfinite(zeta)
+        above = ok & (zeta > self.damping_target)
+        below = ok & (zeta <= self.damping_target)
+        pairs = [i for i in range(grid.size - 1) if above[i] and below[i + 1]]
+        if not pairs:
+            reach = (f"{np.nanmin(zeta):.3g}..{np.nanmax(zeta):.3g}" if ok.any() else "none")
             raise ConfigError("mpc.damping_target", self.damping_target,
-                              f"a first-mode damping ratio above {_first_mode_damping(self, 10.0**hi):.3g} "
-                              "(the open-loop one, plus what the cheapest control gives)")
-        if _first_mode_damping(self, 10.0**lo) <= self.damping_target:
-            raise ConfigError("mpc.damping_target", self.damping_target,
-                              "a first-mode damping ratio the LQR can reach with this rig")
-        for _ in range(60):
+                              f"a first-mode damping ratio the LQR reaches on this rig (found {reach})")
+        lo, hi = grid[pairs[0]], grid[pairs[0] + 1]
+        for _ in range(50):
             mid = 0.5 * (lo + hi)
-            if _first_mode_damping(self, 10.0**mid) > self.damping_target:
+            z_mid = _first_mode_damping(self, 10.0**mid)
+            if not math.isfinite(z_mid):
+                break
+            if z_mid > self.damping_target:
                 lo = mid
             else:
                 hi = mid
@@ -426,9 +440,15 @@ class MpcDescription:
         k = np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ a)
         return _readonly(k)
 
+    def slack_weight(self, s0: ArrayLike) -> float:
+        """L1 exact-penalty weight ``ρ₁ = slack_l1 · max(1, s0ᵀ P s0)`` for scaled state ``s0``."""
+        s0 = np.asarray(s0, float)
+        v = float(s0 @ self.terminal_weight @ s0)
+        return self.slack_l1 * max(1.0, v) if math.isfinite(v) else self.slack_l1
+
     def lqr_command(self, x: ArrayLike) -> float:
         """Saturated LQR joint acceleration for state ``x`` [rad/s²] (the last fallback)."""
-        v = -float(self.lqr_gain @ self.to_scaled(x))
+        v = -float((self.lqr_gain @ self.to_scaled(x))[0])
         return float(np.clip(v, -1.0, 1.0)) * self.accel_limit_value
 
     # ------------------------------------------------------------------ soft constraints
@@ -474,7 +494,10 @@ class MpcDescription:
         return np.einsum("...i,ij,...j->...", s, q, s) + r * v**2
 
     def closed_loop_cost(self, x: ArrayLike, u: ArrayLike) -> float:
-        """Closed-loop cost of a trajectory sampled at ``Ts``: Σ ℓ + ρ₁ Σ violation + ρ₂ Σ violation².
+        """Closed-loop cost of a trajectory sampled at ``Ts``: Σ ℓ + slack_l1 Σ viol + slack_l2 Σ viol².
+
+        The violations are charged with the base weights (not the state-dependent ``ρ₁``), so
+        the metric is the same for every controller and every trajectory.
 
         Parameters
         ----------
@@ -523,10 +546,16 @@ def _dare(desc: MpcDescription, q: Array, r: float) -> Array:
 
 
 def _first_mode_damping(desc: MpcDescription, r: float) -> float:
-    """Damping ratio of the closed-loop pole nearest the open-loop first mode (LQR with effort ``r``)."""
+    """Damping ratio of the closed-loop pole nearest the open-loop first mode (LQR with effort ``r``).
+
+    NaN where the Riccati equation cannot be solved (extreme ``r`` on a badly sampled rig).
+    """
     a, b = desc.scaled_model
     q = desc._state_weight()
-    p = _dare(desc, q, r)
+    try:
+        p = _dare(desc, q, r)
+    except DesignError:
+        return math.nan
     k = np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ a)
     lam = np.log(np.linalg.eigvals(a - b @ k).astype(complex)) / desc.sample_time
     omega, _ = desc.model.locked_modes

@@ -18,7 +18,8 @@ with rows, in this order:
 - ``−1 ≤ v_k ≤ 1``                              (hard input limit, N rows)
 
 ``P`` holds ``2Q`` per stage, ``2P_dare`` at ``k = N``, ``2R`` per input and ``2ρ₂`` per
-slack; ``q`` holds ``ρ₁`` per slack.  The sparsity pattern of ``A`` is fixed at set-up;
+slack; ``q`` holds ``ρ₁(ŝ)`` per slack (updated every step, see ``MpcDescription.slack_weight``).
+The sparsity pattern of ``A`` is fixed at set-up;
 the LTI controller then changes only ``l``/``u`` of the initial-state rows each step, and
 the LTV one (:mod:`.ltv`) also the dynamics entries (``update(Ax=…)``, same pattern) and
 ``c_k``.  Each step warm-starts from the previous solution shifted by one sample.
@@ -261,7 +262,8 @@ class LinearMpc(MpcController):
         self.dual_check = float(dual_check)
         self.shift_warm_start = bool(shift_warm_start)
         self.qp = self._build_qp(description)
-        self._A = self.qp.A.copy()  # current constraint matrix (the LTV controller updates its data)
+        p_up = self.qp.P
+        self._P_full = (p_up + p_up.T - sp.diags(p_up.diagonal())).tocsr()  # P is stored upper-triangular
         super().__init__(description, slack_tol=slack_tol)
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
@@ -273,7 +275,12 @@ class LinearMpc(MpcController):
         qp = self.qp
         self._l = qp.l.copy()
         self._u = qp.u.copy()
-        self._A = qp.A.copy()
+        self._q = qp.q.copy()
+        self._rho = float(qp.q[-1]) if qp.q.size else 0.0
+        self._rho_prev = self._rho
+        self._A = qp.A.copy()  # current constraint matrix (the LTV controller updates its data in place)
+        self._At = self._A.transpose()  # CSR view sharing ``_A.data``
+        assert np.shares_memory(self._At.data, self._A.data)
         self.solver.setup(qp.P, qp.q, self._A, self._l, self._u, **self.settings)
         self._z: Array | None = None
         self._y: Array | None = None
@@ -293,9 +300,12 @@ class LinearMpc(MpcController):
         s0 = d.to_scaled(x_hat)
         self._l[: lay.nx] = s0
         self._u[: lay.nx] = s0
-        self.solver.update(l=self._l, u=self._u)
-        if self._z is None:
-            self.solver.warm_start(x=np.zeros(lay.n_var), y=np.zeros(lay.n_con))  # cold after a failure
+        self._rho_prev, self._rho = self._rho, d.slack_weight(s0)
+        self._q[lay.off_e :] = self._rho
+        self.solver.update(q=self._q, l=self._l, u=self._u)
+        if self._z is None:  # first step, or after a failure: start from the saturated-LQR rollout
+            zs, ys = self._lqr_guess(s0)
+            self.solver.warm_start(x=zs, y=ys)
         elif shift and self.shift_warm_start:
             zs, ys = self._shifted_guess(s0)
             self.solver.warm_start(x=zs, y=ys)
@@ -317,10 +327,10 @@ class LinearMpc(MpcController):
         scale = max(1.0, float(np.max(np.abs(s0))))
         az = self._A @ z
         prim = float(np.max(np.maximum(np.maximum(self._l - az, az - self._u), 0.0)))
-        pz = self.qp.P @ z + self.qp.P.T @ z - self.qp.P.diagonal() * z  # P is stored upper-triangular
-        aty = self._A.T @ y
-        dual = float(np.max(np.abs(pz + self.qp.q + aty)))
-        dual_scale = 1.0 + max(float(np.max(np.abs(pz))), float(np.max(np.abs(aty))), float(np.max(self.qp.q)))
+        pz = self._P_full @ z
+        aty = self._At @ y
+        dual = float(np.max(np.abs(pz + self._q + aty)))
+        dual_scale = 1.0 + max(float(np.max(np.abs(pz))), float(np.max(np.abs(aty))), self._rho)
         if prim > self.primal_check * scale or dual > self.dual_check * dual_scale:
             self._z = None
             raise SolveRejectedError("residual", f"primal residual {prim:.3g}, dual residual {dual:.3g}")
@@ -333,6 +343,25 @@ class LinearMpc(MpcController):
         e = z[lay.off_e :]
         return Plan(t0=t, u=v * d.accel_limit_value, x=d.to_physical(s),
                     slack_max=float(np.max(e)) if e.size else 0.0, iterations=iterations)
+
+    def _lqr_guess(self, s0: Array) -> tuple[Array, Array]:
+        """Primal guess from the saturated LQR rolled out from ``s0``; duals of inactive limits."""
+        d = self.description
+        lay = self.qp.layout
+        a, b = d.scaled_model
+        z = np.zeros(lay.n_var)
+        s = s0.copy()
+        for k in range(lay.horizon):
+            z[lay.ix(k) : lay.ix(k) + lay.nx] = s
+            v = float(np.clip(-(d.lqr_gain @ s)[0], -1.0, 1.0))
+            z[lay.off_u + k] = v
+            s = a @ s + b[:, 0] * v
+        z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx] = s
+        y = np.zeros(lay.n_con)
+        y[lay.row_pos : lay.row_input] = -d.slack_weight(s0)
+        if not np.all(np.isfinite(z)):
+            z[:] = 0.0
+        return z, y
 
     def _shifted_guess(self, s0: Array) -> tuple[Array, Array]:
         assert self._z is not None and self._y is not None
@@ -348,10 +377,12 @@ class LinearMpc(MpcController):
         z[lay.off_u + lay.horizon - 1] = v_n
         z[: lay.nx] = s0
         y = np.where(ymap >= 0, self._y[np.maximum(ymap, 0)], 0.0)
+        # the L1 weight changed: shift the e ≥ 0 duals so the slacks' stationarity still holds
+        y[lay.row_pos : lay.row_input] -= self._rho - self._rho_prev
         # rows without a source: the duals their stationarity conditions give with inactive limits,
         # e ≥ 0 active at e = 0 (y = −ρ₁) and the last coupling row (y = −2 P s_N)
         for j in range(lay.ns):
-            y[lay.row_pos + (j + 1) * lay.horizon - 1] = -d.slack_l1
+            y[lay.row_pos + (j + 1) * lay.horizon - 1] = -self._rho
         r_last = lay.row_dyn + (lay.horizon - 1) * lay.nx
         s_new = z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx]
         y[r_last : r_last + lay.nx] = -2.0 * d.terminal_weight @ s_new

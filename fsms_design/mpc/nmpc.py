@@ -2,7 +2,8 @@
 
 Decision variables are the scaled states ``s_0..s_N``, inputs ``v_0..v_{N−1}`` and slacks
 ``e`` of :mod:`fsms_design.mpc.description` (the same scaling, cost, terminal weight and
-soft/hard limits as the QP controllers, so closed-loop costs compare like for like).  Each
+soft/hard limits as the QP controllers, including the state-dependent L1 weight
+``ρ₁(ŝ)``, so closed-loop costs compare like for like).  Each
 shooting interval integrates ``model.f_accel_dynamics`` (Eq. 22 with ``M_fr(q_r)`` and
 ``N_fr``, joint acceleration held over ``Ts``) with fixed-step RK4 substeps
 (``ω_max h ≤ 0.5``).  The NLP is solved by IPOPT (default) or by CasADi's ``sqpmethod``
@@ -110,16 +111,17 @@ class Nmpc(MpcController):
         s = ca.SX.sym("s", nx, n_h + 1)
         v = ca.SX.sym("v", n_h)
         e = ca.SX.sym("e", ns, n_h)
-        p = ca.SX.sym("s0", nx)
+        p = ca.SX.sym("p", nx + 1)  # [ŝ; ρ₁(ŝ)]
+        s_hat, rho = p[:nx], p[nx]
         q_w, r_w = d.stage_weights
         q_dm = ca.DM(q_w)
         cost = 0
-        g = [s[:, 0] - p]
+        g = [s[:, 0] - s_hat]
         for k in range(n_h):
             cost += ca.bilin(q_dm, s[:, k], s[:, k]) + r_w * v[k] ** 2
             g.append(s[:, k + 1] - step(s[:, k], v[k]))
         cost += ca.bilin(ca.DM(d.terminal_weight), s[:, n_h], s[:, n_h])
-        cost += d.slack_l1 * ca.sum1(ca.vec(e)) + d.slack_l2 * ca.sumsqr(e)
+        cost += rho * ca.sum1(ca.vec(e)) + d.slack_l2 * ca.sumsqr(e)
         c_dm = ca.DM(c)
         soft_up, soft_lo = [], []
         for k in range(1, n_h + 1):
@@ -163,14 +165,15 @@ class Nmpc(MpcController):
         d = self.description
         s0 = d.to_scaled(x_hat)
         w0 = self._guess(s0, t, previous)
-        args: dict[str, Any] = {"x0": w0, "p": s0, "lbx": self._lbw, "ubx": self._ubw,
+        p = np.r_[s0, d.slack_weight(s0)]
+        args: dict[str, Any] = {"x0": w0, "p": p, "lbx": self._lbw, "ubx": self._ubw,
                                 "lbg": self._lbg, "ubg": self._ubg}
         sol = self._nlp(**args)
         st = self._nlp.stats()
         if not st.get("success", False):
             raise SolveRejectedError("solver_status", f"{self.solver_name}: {st.get('return_status', 'failed')}")
         w = np.asarray(sol["x"], float).ravel()
-        self._check(w, s0)
+        self._check(w, p)
         nx, n_h = self._nx, self._nh
         s = w[: nx * (n_h + 1)].reshape(n_h + 1, nx)
         v = np.clip(w[nx * (n_h + 1) : nx * (n_h + 1) + n_h], -1.0, 1.0)
@@ -179,11 +182,12 @@ class Nmpc(MpcController):
         return Plan(t0=t, u=v * d.accel_limit_value, x=d.to_physical(s),
                     slack_max=float(np.max(e)) if e.size else 0.0, iterations=iters)
 
-    def _check(self, w: Array, s0: Array) -> None:
+    def _check(self, w: Array, p: Array) -> None:
         """Recompute the constraint residuals at the solution (module docstring)."""
         if not np.all(np.isfinite(w)):
             raise SolveRejectedError("residual", "non-finite solution")
-        g = np.asarray(self._g_fun(w, s0), float).ravel()
+        s0 = p[: self._nx]
+        g = np.asarray(self._g_fun(w, p), float).ravel()
         viol = max(float(np.max(np.maximum(self._lbg - g, 0.0))), float(np.max(np.maximum(g - self._ubg, 0.0))))
         bound = max(float(np.max(np.maximum(self._lbw - w, 0.0))), float(np.max(np.maximum(w - self._ubw, 0.0))))
         scale = max(1.0, float(np.max(np.abs(s0))))
