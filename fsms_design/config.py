@@ -246,7 +246,8 @@ class Sensors:
 class Servo:
     """The sampled PID position servo of the joint (the paper's servo, Section 3.2)."""
 
-    bandwidth: float = _f("rad/s", POSITIVE, "position-loop bandwidth (triple closed-loop pole)", default=30.0)
+    bandwidth: float = _f("rad/s", POSITIVE, "position-loop bandwidth (double closed-loop pole)", default=100.0)
+    integral_rate: float = _f("rad/s", POSITIVE, "closed-loop pole of the integral action", default=2.0)
     max_bandwidth_sampling: float = _f(
         "1", Check(low=0.0, high=1.0, low_open=True), "cap on bandwidth * Ts", default=0.3
     )

@@ -1,0 +1,387 @@
+"""The digital controller: vibration laws, reference generator and PID position servo.
+
+Vibration laws turn the estimated state into a joint-acceleration demand ``ddq_r``
+[rad/s^2] (DESIGN.md conventions).  Every law satisfies :class:`VibrationLaw`; laws that
+can also write themselves as a CasADi expression (:meth:`LinearLaw.symbolic`,
+:meth:`Eq28Law.symbolic`) run in the simulator's compiled sample function, any other law
+(e.g. MPC) in its Python sample loop.
+
+- :class:`LinearLaw`: ``u = −K (x − x_ref)`` from a design result.
+- :class:`Eq28Law`: the paper's Eq. 28 taken literally,
+  ``ddq_rd = M_rf(q_r)^+ (G_D dq_f + G_P q_f − N_fr dq_r)``, optionally plus a joint
+  regulation ``−k_p q_r − k_d dq_r``.  Without it the joint drifts (DESIGN.md item 4);
+  near ``cos q_r = 0`` the pseudo-inverse blows up and the law reports *singular*.
+
+The servo (Section 3.2, "a position servomechanism with a PID control law"): the
+reference generator integrates the acceleration demand exactly over the sample
+(``q += Ts ω + Ts²/2 a``, ``ω += Ts a``); the PID acts on the potentiometer and
+tachometer readings with model-based velocity and acceleration feed-forward and
+back-calculation anti-windup.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import FsmsError, InputError
+from .model import FsmsModel
+
+Array = NDArray[np.float64]
+
+
+class SingularLawError(FsmsError):
+    """A law cannot compute a command (e.g. ``M_rf`` singular in Eq. 28); the run stops as singular."""
+
+
+@runtime_checkable
+class VibrationLaw(Protocol):
+    """What the simulator needs from a vibration law."""
+
+    n_states: int
+
+    def reset(self) -> None:
+        """Forget any internal state (called once before a run)."""
+        ...
+
+    def command(self, x_hat: np.ndarray, t: float) -> float:
+        """Joint-acceleration demand [rad/s^2] for the estimated state ``x_hat`` at time ``t``."""
+        ...
+
+
+def _readonly(a: ArrayLike) -> Array:
+    arr = np.array(a, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+# --------------------------------------------------------------------------- laws
+@dataclass(frozen=True, eq=False)
+class LinearLaw:
+    """Linear state feedback ``ddq_r = −K (x − x_ref)``.
+
+    Parameters
+    ----------
+    K
+        Gain row ``(2n+2,)`` in the DESIGN.md state order.
+    x_ref
+        Operating point (default the origin).
+    name
+        Label for reports.
+    """
+
+    K: Array
+    x_ref: Array | None = None
+    name: str = "linear"
+
+    def __post_init__(self) -> None:
+        k = np.asarray(self.K, dtype=float).ravel()
+        if k.size < 4 or k.size % 2 or not np.all(np.isfinite(k)):
+            raise InputError(f"gain K of shape {np.shape(self.K)}: expected finite (2n+2,) with n >= 1")
+        object.__setattr__(self, "K", _readonly(k))
+        ref = np.zeros_like(k) if self.x_ref is None else np.asarray(self.x_ref, float).ravel()
+        if ref.shape != k.shape:
+            raise InputError(f"x_ref of shape {ref.shape}: expected {k.shape}")
+        object.__setattr__(self, "x_ref", _readonly(ref))
+
+    @property
+    def n_states(self) -> int:
+        """``2n + 2``."""
+        return int(self.K.size)
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def command(self, x_hat: np.ndarray, t: float) -> float:
+        """``−K (x̂ − x_ref)``."""
+        return -float(self.K @ (np.asarray(x_hat, float) - self.x_ref))
+
+    def parameters(self) -> Array:
+        """Numbers the compiled sample function takes as an input: ``[K, x_ref]``."""
+        return np.r_[self.K, self.x_ref]
+
+    def symbolic(self, x_hat: ca.SX, t: ca.SX, p: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
+        """The command and a singular flag (always 0) as CasADi expressions.
+
+        ``p`` (from :meth:`parameters`) replaces the gains by symbols, so that one compiled
+        function serves every gain of the same size.
+        """
+        m = self.n_states
+        k, ref = (ca.DM(self.K), ca.DM(self.x_ref)) if p is None else (p[:m], p[m : 2 * m])
+        return -ca.dot(k, x_hat - ref), 0.0 * t
+
+    def linear_gain(self, q_r0: float = 0.0) -> Array:
+        """``K`` of the linearisation at ``q_r0`` (the law is linear: ``K`` itself)."""
+        return self.K.copy()
+
+
+def zero_law(n: int) -> LinearLaw:
+    """No vibration control: the joint is held at its reference by the servo."""
+    return LinearLaw(np.zeros(2 * n + 2), name="none")
+
+
+@dataclass(frozen=True, eq=False)
+class Eq28Law:
+    """The paper's Eq. 28: ``ddq_rd = M_rf(q_r)^+ (G_D dq_f + G_P q_f − N_fr dq_r)``.
+
+    Parameters
+    ----------
+    model
+        The FSMS model (``M_rf`` of Eq. 16, ``N_fr`` of Eq. 18).
+    G_P, G_D
+        Modal gains ``(n, n)`` (Eq. 26), e.g. of an IMSC design.
+    joint_kp, joint_kd
+        Optional joint regulation ``−k_p q_r − k_d dq_r`` [1/s^2, 1/s]; 0 is the literal law.
+    singular_cos
+        ``|cos q_r|`` below which ``M_rf`` counts as singular (default the rig's
+        ``simulation.singular_cos``).
+
+    Notes
+    -----
+    ``M_fr = m_r L_r/2 cos q_r φ(L)`` is a column, its pseudo-inverse the row
+    ``M_fr^T / |M_fr|^2``; with ``n > 1`` only the part of ``G_D dq_f + G_P q_f`` along
+    ``φ(L)`` is realised (DESIGN.md item 5).  ``N_fr dq_r = −m_r L_r/2 φ(L) sin q_r dq_r^2``.
+    """
+
+    model: FsmsModel
+    G_P: Array
+    G_D: Array
+    joint_kp: float = 0.0
+    joint_kd: float = 0.0
+    singular_cos: float | None = None
+    name: str = "eq28"
+    _cos_min: float = field(init=False, repr=False, default=0.0)
+
+    def __post_init__(self) -> None:
+        n = self.model.n
+        for nm in ("G_P", "G_D"):
+            g = np.asarray(getattr(self, nm), dtype=float)
+            if g.shape != (n, n) or not np.all(np.isfinite(g)):
+                raise InputError(f"{nm} of shape {g.shape}: expected finite ({n}, {n})")
+            object.__setattr__(self, nm, _readonly(g))
+        for nm in ("joint_kp", "joint_kd"):
+            v = float(getattr(self, nm))
+            if not (math.isfinite(v) and v >= 0):
+                raise InputError(f"{nm} = {v!r}: expected a finite number >= 0")
+        c = self.model.rig.simulation.singular_cos if self.singular_cos is None else float(self.singular_cos)
+        if not 0 < c < 1:
+            raise InputError(f"singular_cos = {c!r}: expected a number in (0, 1)")
+        object.__setattr__(self, "_cos_min", c)
+
+    @property
+    def n_states(self) -> int:
+        """``2n + 2``."""
+        return 2 * self.model.n + 2
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def parameters(self) -> Array:
+        """Numbers the compiled sample function takes as an input: ``[G_P, G_D, k_p, k_d]``."""
+        return np.r_[self.G_P.ravel(order="F"), self.G_D.ravel(order="F"), self.joint_kp, self.joint_kd]
+
+    def linear_gain(self, q_r0: float = 0.0) -> Array:
+        """``K`` of the law linearised at rest at ``q_r0`` (``u = −K (x − x_0)``).
+
+        At rest ``N_fr dq_r`` is quadratic and drops out:
+        ``u = φ^T (G_D dq_f + G_P q_f) / (m_r L_r/2 cos q_r0 |φ|^2) − k_p q_r − k_d dq_r``.
+        """
+        n = self.model.n
+        tip = self.model.tip
+        scale = 1.0 / (self.model.coupling * np.cos(q_r0) * float(tip @ tip))
+        k = np.zeros(2 * n + 2)
+        k[0] = self.joint_kp
+        k[1 : n + 1] = -scale * (tip @ self.G_P)
+        k[n + 1] = self.joint_kd
+        k[n + 2 :] = -scale * (tip @ self.G_D)
+        return k
+
+    def _parts(self, x: Any, lib: Any, p: Any = None) -> tuple[Any, Any]:
+        n = self.model.n
+        tip = self.model.tip
+        c = self.model.coupling
+        q_r, q_f, dq_r, dq_f = x[0], x[1 : n + 1], x[n + 1], x[n + 2 :]
+        if lib is ca:
+            tip_v = ca.DM(tip)
+            if p is None:
+                gp, gd = ca.DM(self.G_P), ca.DM(self.G_D)
+            else:
+                gp, gd = ca.reshape(p[: n * n], n, n), ca.reshape(p[n * n : 2 * n * n], n, n)
+            force = ca.mtimes(gd, dq_f) + ca.mtimes(gp, q_f) + c * lib.sin(q_r) * dq_r**2 * tip_v
+            along = ca.dot(tip_v, force)
+        else:
+            force = self.G_D @ dq_f + self.G_P @ q_f + c * np.sin(q_r) * dq_r**2 * tip
+            along = float(tip @ force)
+        return lib.cos(q_r), along / (c * float(tip @ tip))
+
+    def command(self, x_hat: np.ndarray, t: float) -> float:
+        """Eq. 28 at ``x̂``; raises :class:`SingularLawError` where ``|cos q_r| < singular_cos``."""
+        x = np.asarray(x_hat, float)
+        cos_q, along = self._parts(x, np)
+        if not abs(cos_q) >= self._cos_min:
+            raise SingularLawError(
+                f"M_rf singular: |cos q_r| = {abs(cos_q):.3g} < {self._cos_min:g} at q_r = {x[0]:.4g} rad"
+            )
+        n = self.model.n
+        return float(along / cos_q - self.joint_kp * x[0] - self.joint_kd * x[n + 1])
+
+    def symbolic(self, x_hat: ca.SX, t: ca.SX, p: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
+        """The command (0 where singular) and the 0/1 singular flag as CasADi expressions.
+
+        ``p`` (from :meth:`parameters`) replaces the gains by symbols.
+        """
+        n = self.model.n
+        cos_q, along = self._parts(x_hat, ca, p)
+        kp, kd = (self.joint_kp, self.joint_kd) if p is None else (p[2 * n * n], p[2 * n * n + 1])
+        singular = ca.fabs(cos_q) < self._cos_min
+        safe = ca.if_else(singular, 1.0, cos_q)
+        cmd = along / safe - kp * x_hat[0] - kd * x_hat[n + 1]
+        return ca.if_else(singular, 0.0, cmd), singular
+
+
+@dataclass(frozen=True, eq=False)
+class PythonLaw:
+    """Wrap a law so that the simulator treats it as an opaque Python law (plain sample loop)."""
+
+    law: VibrationLaw
+
+    @property
+    def n_states(self) -> int:
+        """Of the wrapped law."""
+        return int(self.law.n_states)
+
+    def reset(self) -> None:
+        """Reset the wrapped law."""
+        self.law.reset()
+
+    def command(self, x_hat: np.ndarray, t: float) -> float:
+        """The wrapped law's command."""
+        return self.law.command(x_hat, t)
+
+
+def is_symbolic(law: object) -> bool:
+    """Whether the law can run in the compiled sample function (it has ``symbolic``)."""
+    return callable(getattr(law, "symbolic", None))
+
+
+def law_from_design(design: Any, kind: str = "linear", *, q_r0: float = 0.0, model: FsmsModel | None = None,
+                    joint_regulation: bool = False) -> VibrationLaw:
+    """A law from a design result: ``LinearLaw(K)`` or, for ``kind="eq28"``, ``Eq28Law(G_P, G_D)``.
+
+    With ``joint_regulation`` the Eq. 28 law keeps the design's joint gains
+    ``k_p = K[0]``, ``k_d = K[n+1]`` (if positive).
+    """
+    k = np.asarray(design.K, float).ravel()
+    n = k.size // 2 - 1
+    if kind == "linear":
+        x_ref = np.zeros_like(k)
+        x_ref[0] = q_r0
+        return LinearLaw(k, x_ref, name=str(getattr(design, "method", "linear")))
+    if kind == "eq28":
+        if model is None:
+            raise InputError("an Eq. 28 law needs the model")
+        kp, kd = (max(0.0, float(k[0])), max(0.0, float(k[n + 1]))) if joint_regulation else (0.0, 0.0)
+        return Eq28Law(model, np.asarray(design.G_P, float), np.asarray(design.G_D, float), kp, kd,
+                       name="eq28+joint" if joint_regulation else "eq28")
+    raise InputError(f"law kind = {kind!r}: expected 'linear' or 'eq28'")
+
+
+# --------------------------------------------------------------------------- servo
+@dataclass(frozen=True)
+class ServoGains:
+    """PID gains of the joint position servo (volts out).
+
+    Designed on the rigid joint with the motor, the electrical pole neglected:
+    ``J_v s^2 q + b_v s q = V`` with ``J_v = R_a M_rr/(n_m K_t)`` [V s^2/rad] and
+    ``b_v = K_e n_m + R_a B_r/(n_m K_t)`` [V s/rad].  The PID places the closed-loop
+    polynomial ``J_v s^3 + (b_v + K_d) s^2 + K_p s + K_i`` at ``J_v (s + ω_s)^2 (s + ω_i)``
+    (``K_d`` floored at 0); the feed-forward is ``V_ff = k_v ω_ref + k_a a_ref``.
+
+    The slow integral pole ``ω_i`` (``servo.integral_rate``) matters for the beam: seen
+    from the beam, the servo-held joint has the impedance ``K_p + jω(K_d + b_v) − jK_i/ω``,
+    and where ``K_i/ω_1^2 > K_d + b_v`` (e.g. a triple pole at ``ω_s > 1.7 ω_1``) the joint
+    *feeds* the first mode (negative damping).  A stiff servo (``ω_s >> ω_1``) with a slow
+    integral makes the joint nearly locked, as the paper's ~40 s open-loop decay requires.
+
+    Attributes
+    ----------
+    bandwidth
+        ``ω_s`` in use [rad/s]: ``min(servo.bandwidth, servo.max_bandwidth_sampling / Ts)``.
+    kp, ki, kd
+        [V/rad], [V/(rad s)], [V s/rad].
+    kv, ka
+        Feed-forward gains [V s/rad], [V s^2/rad] (model values times the configured fractions).
+    tracking_time
+        Back-calculation anti-windup time constant ``sqrt(T_i T_d)`` (``T_i`` if ``K_d = 0``) [s].
+    """
+
+    bandwidth: float
+    kp: float
+    ki: float
+    kd: float
+    kv: float
+    ka: float
+    tracking_time: float
+    j_v: float
+    b_v: float
+
+    def to_json(self) -> dict[str, float]:
+        """Plain numbers with units in the keys."""
+        return {"bandwidth_rad_s": self.bandwidth, "kp_v_per_rad": self.kp, "ki_v_per_rad_s": self.ki,
+                "kd_v_s_per_rad": self.kd, "kv_v_s_per_rad": self.kv, "ka_v_s2_per_rad": self.ka,
+                "tracking_time_s": self.tracking_time}
+
+
+def design_servo(model: FsmsModel, sample_time: float) -> ServoGains:
+    """PID and feed-forward gains for the rig at sample time ``Ts`` (see :class:`ServoGains`)."""
+    rig = model.rig
+    m = rig.motor
+    sv = rig.servo
+    k_drive = m.gear_ratio * m.torque_constant  # joint torque per ampere [N m/A]
+    j_v = m.resistance * model.M_rr / k_drive
+    b_v = m.back_emf_constant * m.gear_ratio + m.resistance * rig.link.viscous_friction / k_drive
+    w = min(sv.bandwidth, sv.max_bandwidth_sampling / sample_time)
+    wi = min(sv.integral_rate, w)
+    kd = max(0.0, j_v * (2.0 * w + wi) - b_v)
+    kp = j_v * (w**2 + 2.0 * w * wi)
+    ki = j_v * w**2 * wi
+    ti = kp / ki
+    tt = math.sqrt(ti * kd / kp) if kd > 0 else ti
+    return ServoGains(w, kp, ki, kd, sv.velocity_feedforward * b_v, sv.acceleration_feedforward * j_v, tt,
+                      j_v, b_v)
+
+
+@dataclass(frozen=True)
+class ServoStep:
+    """Symbolic outputs of one servo sample (see :func:`servo_step`)."""
+
+    v_unsat: ca.SX
+    v_sat: ca.SX
+    saturated: ca.SX
+    integrator: ca.SX
+
+
+def servo_step(gains: ServoGains, sample_time: float, v_max: float, *, q_ref: ca.SX, w_ref: ca.SX,
+               a_ref: ca.SX, q_meas: ca.SX, w_meas: ca.SX, integrator: ca.SX) -> ServoStep:
+    """One PID sample with feed-forward and back-calculation anti-windup (CasADi).
+
+    ``V = K_p e + z + K_d (ω_ref − ω_meas) + k_v ω_mid + k_a a_ref`` with
+    ``ω_mid = ω_ref + a_ref Ts/2`` (the mean reference rate over the held sample),
+    ``V_sat = sat(V, ±v_max)`` and ``z ← z + Ts (K_i e + (V_sat − V)/T_t)``.
+    """
+    e = q_ref - q_meas
+    w_mid = w_ref + 0.5 * sample_time * a_ref
+    v = gains.kp * e + integrator + gains.kd * (w_ref - w_meas) + gains.kv * w_mid + gains.ka * a_ref
+    v_sat = ca.fmin(ca.fmax(v, -v_max), v_max)
+    z_next = integrator + sample_time * (gains.ki * e + (v_sat - v) / gains.tracking_time)
+    return ServoStep(v, v_sat, ca.fabs(v) > v_max, z_next)
+
+
+def reference_step(q_ref: ca.SX, w_ref: ca.SX, accel: ca.SX, sample_time: float) -> tuple[ca.SX, ca.SX]:
+    """Integrate the held acceleration demand exactly over one sample."""
+    return q_ref + sample_time * w_ref + 0.5 * sample_time**2 * accel, w_ref + sample_time * accel

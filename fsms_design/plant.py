@@ -1,0 +1,415 @@
+"""The continuous-time plant of the realistic loop: the FSMS model plus drive, friction and disturbances.
+
+On top of :class:`~fsms_design.model.FsmsModel` (Eq. 14 with ``tau_r`` the joint torque):
+
+- a DC permanent-magnet motor behind an ``n_m:1`` gear (Section 4), armature
+  ``L_a di/dt = V − R_a i − K_e n_m dq_r`` and joint torque ``tau_r = n_m K_t i`` (the
+  rotor inertia is already in ``M_rr`` through ``J_r``, the viscous friction ``B_r`` in
+  ``B`` of Eq. 14);
+- optional Coulomb friction ``−F_c tanh(dq_r / v_c)`` (smoothed so that a fixed-step
+  integrator sees a Lipschitz right-hand side);
+- a linear power amplifier ``V = sat(k_amp v_dac, ±V_max)`` with an optional current limit;
+- disturbances (:class:`DisturbanceSpec`): an initial tip deflection ("pluck"), a doublet
+  on the joint reference and a doublet tip force, both made of raised-cosine pulses so
+  that the perfect acceleration servo of the ideal loop can follow them.
+
+The electrical pole ``−R_a/L_a`` (−1000 1/s on the presets, arbitrarily fast for a small
+``L_a``) makes the plant stiff.  :class:`ExponentialRK4` integrates it with the
+exponential time-differencing RK4 of Cox & Matthews (2002): the diagonal linear part
+``λ ∘ y`` (the electrical pole, the sensors' analog filter poles) is integrated exactly,
+the rest with RK4 weights; for ``λ = 0`` the scheme *is* classical RK4, for ``λ h → −∞``
+it gives the quasi-static current, so it is stable for any ``L_a``.  Its order-4
+convergence is checked in the tests against a tight implicit reference.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import InputError
+from .model import FsmsModel, equilibrium
+
+Array = NDArray[np.float64]
+DisturbanceKind = Literal["none", "pluck", "doublet", "tip-doublet"]
+DISTURBANCES: tuple[str, ...] = ("none", "pluck", "doublet", "tip-doublet")
+#: Relative agreement required between the structured dynamics and ``model.f_dynamics``
+#: (both are exact; the difference is rounding in a 1e3-conditioned solve).
+_STRUCTURE_RTOL = 1e-9
+
+
+# --------------------------------------------------------------------------- disturbances
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    """An excitation of the closed loop.
+
+    Parameters
+    ----------
+    kind
+        ``"none"``, ``"pluck"`` (initial tip deflection, zero velocity), ``"doublet"``
+        (joint-reference doublet) or ``"tip-doublet"`` (tip-force doublet).
+    amplitude
+        Metres of initial tip deflection (pluck), radians (joint doublet) or newtons
+        (tip doublet); ``None`` takes the rig's ``[disturbance]`` value.
+    width, start
+        Width of each half of a doublet and its start time [s]; ``None``: the rig's.
+
+    Notes
+    -----
+    A doublet is ``A [p(t − t0) − p(t − t0 − w)]`` with the raised-cosine pulse
+    ``p(τ) = (1 − cos 2πτ/w)/2`` on ``0 ≤ τ < w``: the paper's doublet pulse (Section 5)
+    with finite acceleration, so the ideal loop's perfect servo can follow it.
+    """
+
+    kind: DisturbanceKind = "pluck"
+    amplitude: float | None = None
+    width: float | None = None
+    start: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in DISTURBANCES:
+            raise InputError(f"disturbance = {self.kind!r}: expected one of {list(DISTURBANCES)}")
+        for name in ("amplitude", "width", "start"):
+            v = getattr(self, name)
+            if v is not None and not math.isfinite(float(v)):
+                raise InputError(f"disturbance {name} = {v!r}: expected a finite number")
+        if self.width is not None and self.width <= 0:
+            raise InputError(f"disturbance width = {self.width!r}: expected a number > 0 [s]")
+        if self.start is not None and self.start < 0:
+            raise InputError(f"disturbance start = {self.start!r}: expected a number >= 0 [s]")
+
+    def resolved(self, model: FsmsModel) -> DisturbanceSpec:
+        """A copy with every ``None`` replaced by the rig's ``[disturbance]`` value."""
+        d = model.rig.disturbance
+        default = {"none": 0.0, "pluck": d.pluck_deflection, "doublet": d.doublet_amplitude,
+                   "tip-doublet": d.tip_force}[self.kind]
+        return DisturbanceSpec(
+            self.kind,
+            float(default if self.amplitude is None else self.amplitude),
+            float(d.pulse_width if self.width is None else self.width),
+            float(d.start if self.start is None else self.start),
+        )
+
+    @property
+    def end_time(self) -> float:
+        """Time after which the excitation is over [s] (0 for a pluck or none)."""
+        if self.kind in ("doublet", "tip-doublet"):
+            return float(self.start or 0.0) + 2.0 * float(self.width or 0.0)
+        return 0.0
+
+
+def _pulse(tau: ca.SX, width: float) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Raised-cosine pulse ``p(τ)`` on ``[0, w)`` and its first two derivatives."""
+    inside = ca.logic_and(tau >= 0, tau < width)
+    arg = 2.0 * math.pi * tau / width
+    p = ca.if_else(inside, 0.5 * (1.0 - ca.cos(arg)), 0.0)
+    dp = ca.if_else(inside, math.pi / width * ca.sin(arg), 0.0)
+    ddp = ca.if_else(inside, 2.0 * math.pi**2 / width**2 * ca.cos(arg), 0.0)
+    return p, dp, ddp
+
+
+def doublet(t: ca.SX, amplitude: float, width: float, start: float) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """A raised-cosine doublet of ``amplitude`` and its first two time derivatives (CasADi)."""
+    p1 = _pulse(t - start, width)
+    p2 = _pulse(t - start - width, width)
+    return tuple(amplitude * (a - b) for a, b in zip(p1, p2, strict=True))  # type: ignore[return-value]
+
+
+def disturbance_signals(spec: DisturbanceSpec, t: ca.SX) -> dict[str, ca.SX]:
+    """Time signals of a resolved disturbance at time ``t`` (CasADi expressions).
+
+    Returns
+    -------
+    dict
+        ``q_d, dq_d, ddq_d`` (joint-reference doublet [rad, rad/s, rad/s^2]) and
+        ``f_tip`` [N]; zeros where the kind does not apply.
+    """
+    zero = 0.0 * t
+    out = {"q_d": zero, "dq_d": zero, "ddq_d": zero, "f_tip": zero}
+    if spec.kind == "doublet":
+        out["q_d"], out["dq_d"], out["ddq_d"] = doublet(t, spec.amplitude, spec.width, spec.start)
+    elif spec.kind == "tip-doublet":
+        out["f_tip"] = doublet(t, spec.amplitude, spec.width, spec.start)[0]
+    return out
+
+
+def pluck_shape(model: FsmsModel) -> Array:
+    """Modal coordinates of the static deflection under a tip force, unit tip deflection.
+
+    ``K_ff q_f = φ(L) F`` scaled so that ``φ(L)^T q_f = 1`` [m/m].
+    """
+    y = np.linalg.solve(model.K_ff, model.tip)
+    return y / float(model.tip @ y)
+
+
+def initial_mechanical_state(model: FsmsModel, spec: DisturbanceSpec, q_r0: float = 0.0) -> Array:
+    """Mechanical state at ``t = 0``: rest at ``q_r0``, deflected by a pluck if ``spec`` is one."""
+    x = equilibrium(model.n, q_r0)
+    if spec.kind == "pluck":
+        x[1 : model.n + 1] = float(spec.amplitude or 0.0) * pluck_shape(model)
+    return x
+
+
+# --------------------------------------------------------------------------- exponential RK4
+def phi_functions(z: ArrayLike, kmax: int = 3) -> Array:
+    """``φ_0..φ_kmax`` of ETD schemes, ``φ_0 = e^z``, ``φ_{k+1}(z) = (φ_k(z) − 1/k!)/z``.
+
+    For ``|z| < 1`` a 30-term Taylor series ``φ_k = Σ z^j/(j+k)!`` avoids the cancellation of
+    the recurrence (the series' truncation error is below 1e-30 there).
+
+    Returns
+    -------
+    ndarray
+        Shape ``(kmax + 1,) + z.shape``.
+    """
+    z = np.asarray(z, dtype=float)
+    out = np.empty((kmax + 1,) + z.shape)
+    small = np.abs(z) < 1.0
+    zs = np.where(small, z, 0.0)
+    zl = np.where(small, 1.0, z)
+    for k in range(kmax + 1):
+        series = sum(zs**j / math.factorial(j + k) for j in range(30))
+        if k == 0:
+            rec = np.exp(zl)
+        else:
+            rec = (out[k - 1] - 1.0 / math.factorial(k - 1)) / zl
+        out[k] = np.where(small, series, rec)
+    return out
+
+
+@dataclass(frozen=True)
+class ExponentialRK4:
+    """ETDRK4 (Cox & Matthews 2002) for ``y' = λ ∘ y + N(y, t)`` with a constant diagonal ``λ``.
+
+    Parameters
+    ----------
+    lam
+        The diagonal linear part [1/s] (0 for the non-stiff components, which then follow
+        classical RK4 exactly).
+    h
+        Step [s].
+    """
+
+    lam: tuple[float, ...]
+    h: float
+
+    @cached_property
+    def coefficients(self) -> dict[str, Array]:
+        """``E = e^{λh}``, ``E2 = e^{λh/2}``, ``Q = (h/2) φ1(λh/2)`` and the weights ``f1..f3``."""
+        z = np.asarray(self.lam, float) * self.h
+        p = phi_functions(z)
+        p_half = phi_functions(0.5 * z)
+        h = self.h
+        return {
+            "E": p[0], "E2": p_half[0], "Q": 0.5 * h * p_half[1],
+            "f1": h * (p[1] - 3.0 * p[2] + 4.0 * p[3]),
+            "f2": h * (2.0 * p[2] - 4.0 * p[3]),
+            "f3": h * (4.0 * p[3] - p[2]),
+        }
+
+    def step(self, nonlinear: Callable[[ca.SX, ca.SX], ca.SX], y: ca.SX, t: ca.SX) -> ca.SX:
+        """One step from ``(y, t)``; ``nonlinear(y, t)`` is ``N``.  Works on SX or DM."""
+        c = {k: ca.DM(v) for k, v in self.coefficients.items()}
+        h = self.h
+        n_u = nonlinear(y, t)
+        a = c["E2"] * y + c["Q"] * n_u
+        n_a = nonlinear(a, t + 0.5 * h)
+        b = c["E2"] * y + c["Q"] * n_a
+        n_b = nonlinear(b, t + 0.5 * h)
+        cc = c["E2"] * a + c["Q"] * (2.0 * n_b - n_u)
+        n_c = nonlinear(cc, t + h)
+        return c["E"] * y + c["f1"] * n_u + c["f2"] * (n_a + n_b) + c["f3"] * n_c
+
+
+def substep_count(model: FsmsModel, sample_time: float, extra_rates: Sequence[float] = ()) -> int:
+    """Plant substeps per sample: ``h <= max_step`` and ``h ω_max <= step_frequency_ratio``.
+
+    ``ω_max`` is the highest locked-joint modal frequency (the non-stiff part RK4 must
+    resolve); ``extra_rates`` are further non-stiff rates [1/s] to resolve.  Stiff linear
+    poles are handled exactly by :class:`ExponentialRK4` and need no substeps.
+    """
+    sim = model.rig.simulation
+    w_max = max([float(np.max(model.locked_modes[0])), *extra_rates])
+    h_max = min(sim.max_step, sim.step_frequency_ratio / w_max)
+    return max(1, math.ceil(sample_time / h_max - 1e-9))
+
+
+# --------------------------------------------------------------------------- the plant
+@dataclass(frozen=True)
+class Plant:
+    """FSMS mechanics plus DC motor, gear, friction and amplifier (continuous time).
+
+    State ``x_p = [q_r, q_f, dq_r, dq_f, i_a]`` (``2n + 3``).  The right-hand side is split
+    as ``dx_p/dt = λ ∘ x_p + N(x_p, V, F_tip)`` for :class:`ExponentialRK4`, with
+    ``λ = [0, ..., 0, −R_a/L_a]``.
+
+    Parameters
+    ----------
+    model
+        The nonlinear FSMS model (any ``n``).
+    """
+
+    model: FsmsModel
+    _check: bool = field(default=True, repr=False)
+
+    @property
+    def n(self) -> int:
+        """Number of assumed modes."""
+        return self.model.n
+
+    @property
+    def n_states(self) -> int:
+        """``2n + 3``: mechanical state and armature current."""
+        return 2 * self.n + 3
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the plant state."""
+        from .model import state_names
+
+        return (*state_names(self.n), "i_a")
+
+    @cached_property
+    def lam(self) -> Array:
+        """Diagonal linear part ``λ`` [1/s]: only the electrical pole ``−R_a/L_a``."""
+        lam = np.zeros(self.n_states)
+        lam[-1] = -self.model.rig.motor.resistance / self.model.rig.motor.inductance
+        return lam
+
+    @property
+    def max_voltage(self) -> float:
+        """Largest amplifier output: ``min(voltage_limit, amplifier_gain · dac_range)`` [V]."""
+        m = self.model.rig.motor
+        return min(m.voltage_limit, m.amplifier_gain * self.model.rig.sensors.dac_range)
+
+    # ----------------------------------------------------------------- mechanics
+    @cached_property
+    def _blocks(self) -> dict[str, Array | float]:
+        m = self.model
+        minv = np.linalg.inv(m.M_ff_locked)
+        minv = 0.5 * (minv + minv.T)
+        u = minv @ m.tip
+        return {"Minv": minv, "u": u, "g": float(m.tip @ u)}
+
+    @cached_property
+    def structured(self) -> bool:
+        """Whether the cheap block solve matches ``model.f_dynamics`` (checked once).
+
+        The block solve uses Eqs. 14–18's structure (constant ``M_ff``, ``M_rf ∝ cos q_r``,
+        velocity terms only in the flexible rows); if the model ever grows terms outside
+        it (e.g. the tip slope, DESIGN.md item 7) this check fails and the generic
+        CasADi solve of ``model.f_dynamics`` is used instead.
+        """
+        if not self._check:
+            return True
+        rng = np.random.default_rng(0)
+        n = self.n
+        x = ca.SX.sym("x", 2 * n + 2)
+        uu = ca.SX.sym("u", 2)
+        f = ca.Function("s", [x, uu], [ca.vertcat(x[n + 1 :], self._ddq_structured(x, uu[0], uu[1]))])
+        scale = np.r_[1.0, 0.05 * np.ones(n), 2.0, 0.5 * np.ones(n)]
+        for _ in range(4):
+            xs = rng.uniform(-1.0, 1.0, 2 * n + 2) * scale
+            us = rng.uniform(-1.0, 1.0, 2)
+            a = np.asarray(f(xs, us)).ravel()
+            b = self.model.dynamics(xs, us[0], us[1])
+            if not np.allclose(a, b, rtol=_STRUCTURE_RTOL, atol=_STRUCTURE_RTOL * np.abs(b).max()):
+                return False
+        return True
+
+    def _ddq_structured(self, x: ca.SX, tau: ca.SX, f_tip: ca.SX) -> ca.SX:
+        """``ddq`` of Eq. 14 by block elimination with the constant ``M_ff^{-1}``."""
+        m = self.model
+        n = self.n
+        b = self._blocks
+        tip = ca.DM(m.tip)
+        q_r, q_f, dq_r, dq_f = x[0], x[1 : n + 1], x[n + 1], x[n + 2 :]
+        c = m.coupling
+        mc = c * ca.cos(q_r)
+        # Right-hand sides of Eq. 14: joint row (no velocity term) and flexible rows (Eq. 18).
+        r_r = tau - m.rig.link.viscous_friction * dq_r
+        r_f = (f_tip + c * ca.sin(q_r) * dq_r**2) * tip - ca.mtimes(ca.DM(m.B_f), dq_f) - ca.mtimes(
+            ca.DM(m.K_ff), q_f
+        )
+        y = ca.mtimes(ca.DM(b["Minv"]), r_f)
+        schur = m.M_rr - mc**2 * b["g"]
+        ddq_r = (r_r - mc * ca.dot(ca.DM(b["u"]), r_f)) / schur
+        ddq_f = y - mc * ca.DM(b["u"]) * ddq_r
+        return ca.vertcat(ddq_r, ddq_f)
+
+    def mechanics(self, x: ca.SX, tau: ca.SX, f_tip: ca.SX) -> ca.SX:
+        """``ddq`` for joint torque ``tau`` [N m] and tip force ``f_tip`` [N] (CasADi)."""
+        if self.structured:
+            return self._ddq_structured(x, tau, f_tip)
+        return self.model.f_dynamics(x, ca.vertcat(tau, f_tip))[self.n + 1 :]
+
+    def accel_mechanics(self, x: ca.SX, ddq_r: ca.SX, f_tip: ca.SX) -> ca.SX:
+        """``ddq_f`` with the joint acceleration prescribed (the ideal servo), CasADi."""
+        m = self.model
+        n = self.n
+        if not self.structured:
+            return m.f_accel_dynamics(x, ca.vertcat(ddq_r, f_tip))[n + 2 :]
+        q_r, q_f, dq_r, dq_f = x[0], x[1 : n + 1], x[n + 1], x[n + 2 :]
+        tip = ca.DM(m.tip)
+        c = m.coupling
+        r_f = (f_tip + c * ca.sin(q_r) * dq_r**2 - c * ca.cos(q_r) * ddq_r) * tip - ca.mtimes(
+            ca.DM(m.B_f), dq_f
+        ) - ca.mtimes(ca.DM(m.K_ff), q_f)
+        return ca.mtimes(ca.DM(self._blocks["Minv"]), r_f)
+
+    # ----------------------------------------------------------------- drive
+    def friction_torque(self, dq_r: ca.SX) -> ca.SX:
+        """Smoothed Coulomb friction at the joint ``−F_c tanh(dq_r / v_c)`` [N m]."""
+        fc = self.model.rig.link.coulomb_friction
+        if fc == 0.0:
+            return 0.0 * dq_r
+        return -fc * ca.tanh(dq_r / self.model.rig.simulation.coulomb_velocity)
+
+    def joint_torque(self, current: ca.SX, dq_r: ca.SX) -> ca.SX:
+        """``tau_r = n_m K_t i_a`` plus Coulomb friction [N m] (gear assumed lossless)."""
+        m = self.model.rig.motor
+        return m.gear_ratio * m.torque_constant * current + self.friction_torque(dq_r)
+
+    def amplifier(self, v_dac: ca.SX) -> ca.SX:
+        """Linear power amplifier with output saturation: ``sat(k_amp v_dac, ±voltage_limit)`` [V]."""
+        m = self.model.rig.motor
+        return ca.fmin(ca.fmax(m.amplifier_gain * v_dac, -m.voltage_limit), m.voltage_limit)
+
+    def nonlinear(self, xp: ca.SX, voltage: ca.SX, f_tip: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """``N(x_p, V, F_tip)`` of the split right-hand side, and the tip acceleration [m/s^2]."""
+        n = self.n
+        m = self.model.rig.motor
+        x, cur = xp[: 2 * n + 2], xp[2 * n + 2]
+        ddq = self.mechanics(x, self.joint_torque(cur, x[n + 1]), f_tip)
+        di = (voltage - m.back_emf_constant * m.gear_ratio * x[n + 1]) / m.inductance
+        a_tip = ca.dot(ca.DM(self.model.tip), ddq[1:])
+        return ca.vertcat(x[n + 1 :], ddq, di), a_tip
+
+    def rhs(self, xp: ca.SX, voltage: ca.SX, f_tip: ca.SX) -> ca.SX:
+        """Full ``dx_p/dt`` (for references and checks)."""
+        return ca.DM(self.lam) * xp + self.nonlinear(xp, voltage, f_tip)[0]
+
+    def limit_current(self, xp: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """Apply the amplifier current limit (if any) to a state; returns it and a 0/1 flag."""
+        lim = self.model.rig.motor.current_limit
+        if lim is None:
+            return xp, 0.0 * xp[0]
+        cur = xp[-1]
+        flag = ca.fabs(cur) > lim
+        clipped = ca.fmin(ca.fmax(cur, -lim), lim)
+        return ca.vertcat(xp[:-1], clipped), flag
+
+    @cached_property
+    def f_rhs(self) -> ca.Function:
+        """CasADi ``dx_p/dt = f(x_p, V, F_tip)``."""
+        xp = ca.SX.sym("xp", self.n_states)
+        v = ca.SX.sym("V")
+        f = ca.SX.sym("F")
+        return ca.Function("plant_rhs", [xp, v, f], [self.rhs(xp, v, f)], ["xp", "V", "F"], ["dxp"])

@@ -1,0 +1,878 @@
+"""Sampled-data nonlinear closed-loop simulation of the FSMS rig, with a compiled fast path.
+
+Realistic loop (``ideal=False``), every sample ``t_k = k Ts``:
+
+1. the sensors (:mod:`~fsms_design.sensors`) are read: analog channel voltages plus
+   seeded noise, AD conversion;
+2. the estimator (:mod:`~fsms_design.estimator`) updates ``x̂_k``;
+3. the vibration law gives the joint-acceleration demand (limited to
+   ``servo.acceleration_limit``), the reference generator adds the joint doublet (if any)
+   and the PID servo (:mod:`~fsms_design.controller`) computes the motor voltage;
+4. DA conversion, amplifier saturation, zero-order hold;
+5. the plant (:mod:`~fsms_design.plant`: mechanics of Eq. 14, motor, friction, tip force,
+   analog sensor filters) is integrated over the sample with ``S`` substeps of
+   exponential RK4 (exact on the stiff electrical pole and the filter poles).
+
+Ideal loop (``ideal=True``): ideal sensors (``x̂ = x``) and a perfect acceleration servo
+(``model.f_accel_dynamics``).  With a law that has a CasADi form the closed loop is
+continuous in time and integrated by CVODES (tolerances below); any other law is
+sampled with a zero-order hold on its demand.
+
+One sample of either loop is a single CasADi SX function ``F(carry, input, p) ->
+(carry', output)``.  Laws with a CasADi form (:class:`~fsms_design.controller.LinearLaw`,
+:class:`~fsms_design.controller.Eq28Law`) are part of it; ``F.mapaccum(N)`` runs the
+whole simulation.  ``F`` is code-generated to C, compiled with the system C compiler and
+loaded with ``casadi.external``; the shared library is cached under
+``$FSMS_CACHE`` (default ``~/.cache/fsms-design``) by a hash of its source, and the law's
+gains and the disturbance amplitude are inputs ``p`` so that a new gain needs no new
+compilation.  Without a working compiler the same function runs in CasADi's virtual
+machine.  Any other law runs in a plain Python loop over the *same* function split at
+the law (``F_pre``, ``F_post``), so both paths integrate, sense and estimate identically.
+
+A run never returns NaN silently: afterwards the outputs are scanned for non-finite
+values, divergence (``|w_tip| > max_tip_deflection_ratio · L_f`` or
+``|dq_r| > max_joint_rate``) and a singular ``M_rf`` (Eq. 28); the result stops at the
+first bad sample with that :class:`Status` and keeps everything before it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io as _io
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from enum import Enum
+from functools import cached_property
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from .controller import (
+    LinearLaw,
+    SingularLawError,
+    VibrationLaw,
+    design_servo,
+    is_symbolic,
+    reference_step,
+    servo_step,
+    zero_law,
+)
+from .errors import InputError
+from .estimator import ESTIMATORS, LinearEstimator, build_estimator
+from .io import write_atomic, write_text_atomic
+from .model import FsmsModel, state_names, state_units
+from .plant import DisturbanceSpec, ExponentialRK4, Plant, disturbance_signals, initial_mechanical_state, substep_count
+from .sensors import CHANNELS, SensorSuite
+
+Array = NDArray[np.float64]
+BACKENDS: tuple[str, ...] = ("auto", "compiled", "casadi", "python")
+#: CVODES tolerances of the continuous ideal loop: relative 1e-10, absolute 1e-12 (the
+#: modal coordinates are ~1e-3 m, the joint ~1e-2 rad); the tests check the result
+#: against an independent DOP853 solution to 1e-7.
+CVODES_OPTIONS: dict[str, Any] = {"reltol": 1e-10, "abstol": 1e-12, "max_num_steps": 200000,
+                                  "linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional"}
+#: Samples per CVODES call in the continuous ideal loop (a failure keeps earlier chunks).
+CVODES_CHUNK = 1000
+MAX_DURATION = 3600.0
+_FUNCTION_NAME = "fsms_sample"
+_UNIT_SUFFIX = {"s": "s", "rad": "rad", "rad/s": "rad_s", "rad/s^2": "rad_s2", "m": "m", "m/s": "m_s",
+                "m/s^2": "m_s2", "A": "a", "V": "v", "N": "n", "m/m": "m_m", "1": "1"}
+
+
+class Status(str, Enum):
+    """How a simulation ended."""
+
+    OK = "ok"
+    DIVERGED = "diverged"
+    SINGULAR = "singular_M_rf"
+    FAILED = "failed"
+
+
+# --------------------------------------------------------------------------- description
+@dataclass(frozen=True, eq=False)
+class SimulationSpec:
+    """What to simulate.
+
+    Parameters
+    ----------
+    model
+        The FSMS model (rig and mode count).
+    law
+        The vibration law; ``None`` means none (the servo holds the joint).
+    estimator
+        One of :data:`~fsms_design.estimator.ESTIMATORS` (realistic loop only).
+    disturbance
+        The excitation (resolved against the rig's ``[disturbance]`` values).
+    duration
+        Simulated time [s]; the samples are ``t_k = k Ts`` for ``t_k <= duration``.
+    sample_time
+        ``Ts`` [s]; default ``rig.control.sample_time``.
+    ideal
+        Ideal sensors and a perfect acceleration servo.
+    continuous
+        With ``ideal`` and a law with a CasADi form: continuous-time closed loop (else sampled).
+    seed
+        Seed of the sensor noise.
+    q_r0
+        Initial joint angle and reference [rad].
+    backend
+        ``auto`` (compiled if possible), ``compiled``, ``casadi`` (CasADi virtual machine) or
+        ``python`` (the plain sample loop).
+    """
+
+    model: FsmsModel
+    law: VibrationLaw | None = None
+    estimator: str = "kalman"
+    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+    duration: float = 10.0
+    sample_time: float | None = None
+    ideal: bool = False
+    continuous: bool = True
+    seed: int = 0
+    q_r0: float = 0.0
+    backend: str = "auto"
+
+    def __post_init__(self) -> None:
+        n = self.model.n
+        if self.law is None:
+            object.__setattr__(self, "law", zero_law(n))
+        if int(getattr(self.law, "n_states", -1)) != 2 * n + 2:
+            raise InputError(f"law with n_states = {getattr(self.law, 'n_states', None)!r}: expected {2 * n + 2}")
+        if self.estimator not in ESTIMATORS:
+            raise InputError(f"estimator = {self.estimator!r}: expected one of {list(ESTIMATORS)}")
+        ts = self.model.rig.control.sample_time if self.sample_time is None else self.sample_time
+        if not (isinstance(ts, int | float) and math.isfinite(ts) and 0 < ts <= 1.0):
+            raise InputError(f"sample time = {ts!r}: expected a number in (0, 1] [s]")
+        object.__setattr__(self, "sample_time", float(ts))
+        d = self.duration
+        if not (isinstance(d, int | float) and math.isfinite(d) and ts <= d <= MAX_DURATION):
+            raise InputError(f"duration = {d!r}: expected a number in [{ts:g}, {MAX_DURATION:g}] [s]")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or self.seed < 0:
+            raise InputError(f"seed = {self.seed!r}: expected an integer >= 0")
+        if not math.isfinite(float(self.q_r0)):
+            raise InputError(f"q_r0 = {self.q_r0!r}: expected a finite joint angle [rad]")
+        if self.backend not in BACKENDS:
+            raise InputError(f"backend = {self.backend!r}: expected one of {list(BACKENDS)}")
+        object.__setattr__(self, "disturbance", self.disturbance.resolved(self.model))
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples ``floor(duration / Ts) + 1``."""
+        return int(math.floor(self.duration / self.sample_time + 1e-9)) + 1
+
+
+# --------------------------------------------------------------------------- result
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """An immutable simulation result.
+
+    Attributes
+    ----------
+    status, message
+        How the run ended, in words.
+    data
+        ``(n_time, n_channel)`` read-only array; column 0 is the time ``t`` [s].
+    channels, units
+        Column names and units.
+    saturation
+        Counts of samples (substeps for the current limit) at a limit.
+    backend
+        ``compiled``, ``casadi``, ``python`` or ``cvodes``.
+    info
+        Numbers of the run: substeps, servo gains, estimator, wall times [s].
+    """
+
+    status: Status
+    message: str
+    data: Array
+    channels: tuple[str, ...]
+    units: tuple[str, ...]
+    saturation: Mapping[str, int]
+    backend: str
+    sample_time: float
+    ideal: bool
+    law: str
+    estimator: str | None
+    disturbance: DisturbanceSpec
+    seed: int
+    info: Mapping[str, Any]
+
+    def __post_init__(self) -> None:
+        arr = np.array(self.data, dtype=float)
+        arr.setflags(write=False)
+        object.__setattr__(self, "data", arr)
+        object.__setattr__(self, "saturation", MappingProxyType(dict(self.saturation)))
+        object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
+
+    @property
+    def t(self) -> Array:
+        """Sample times [s]."""
+        return self.data[:, 0]
+
+    @property
+    def n_time(self) -> int:
+        """Number of samples kept."""
+        return self.data.shape[0]
+
+    @property
+    def ok(self) -> bool:
+        """Whether the run completed without a problem."""
+        return self.status is Status.OK
+
+    def column(self, name: str) -> Array:
+        """The column ``name`` (read-only view)."""
+        try:
+            return self.data[:, self.channels.index(name)]
+        except ValueError:
+            raise KeyError(f"no channel {name!r}; channels: {list(self.channels)}") from None
+
+    def has(self, name: str) -> bool:
+        """Whether a channel exists."""
+        return name in self.channels
+
+    @property
+    def column_names(self) -> tuple[str, ...]:
+        """Channel names with a unit suffix, e.g. ``t_s``, ``tip_deflection_m``, ``voltage_v``."""
+        return tuple(f"{c}_{_UNIT_SUFFIX.get(u, u.replace('/', '_'))}" for c, u in zip(self.channels, self.units,
+                                                                                     strict=True))
+
+    def to_csv(self) -> str:
+        """CSV text: a header of :attr:`column_names`, one row per sample (17 significant digits)."""
+        buf = _io.StringIO()
+        np.savetxt(buf, self.data, delimiter=",", header=",".join(self.column_names), comments="", fmt="%.17g")
+        return buf.getvalue()
+
+    def write(self, out_dir: str | Path, stem: str = "simulation") -> dict[str, str]:
+        """Write ``<stem>.csv`` and ``<stem>.npz`` atomically; returns their paths."""
+        out = Path(out_dir)
+        csv = write_text_atomic(out / f"{stem}.csv", self.to_csv())
+
+        def npz(fh: Any) -> None:
+            np.savez(fh, data=self.data, columns=np.array(self.column_names), channels=np.array(self.channels),
+                     units=np.array(self.units), status=np.array(self.status.value))
+
+        nz = write_atomic(out / f"{stem}.npz", npz)
+        return {"csv": str(csv), "npz": str(nz)}
+
+
+# --------------------------------------------------------------------------- compilation
+def cache_dir() -> Path:
+    """Where compiled sample functions are kept: ``$FSMS_CACHE`` or ``~/.cache/fsms-design``."""
+    env = os.environ.get("FSMS_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "fsms-design"
+
+
+def _compiler() -> str | None:
+    cc = os.environ.get("CC", "gcc")
+    return shutil.which(cc) or shutil.which("cc")
+
+
+_CFLAGS = ("-O2", "-fPIC", "-shared")
+#: Samples per ``mapaccum`` call in the CasADi virtual-machine fallback (CasADi builds a
+#: nested accumulation whose construction time grows quickly with its length).
+VM_CHUNK = 1000
+
+_DRIVER = """
+#include <string.h>
+/* Sample loop added by fsms_design.simulate: run NAME over n samples. */
+CASADI_SYMBOL_EXPORT int NAME_run(const casadi_real* c0, const casadi_real* inputs, const casadi_real* p,
+                                  casadi_real* out, casadi_real* c_final, long long n) {
+  casadi_real c[NC], cn[NC];
+  casadi_real w[SZW];
+  casadi_int iw[SZIW];
+  const casadi_real* arg[SZARG];
+  casadi_real* res[SZRES];
+  long long k;
+  memcpy(c, c0, NC * sizeof(casadi_real));
+  for (k = 0; k < n; ++k) {
+    arg[0] = c; arg[1] = inputs + k * NIN; arg[2] = p;
+    res[0] = cn; res[1] = out + k * NOUT;
+    if (NAME(arg, res, iw, w, 0)) return 1;
+    memcpy(c, cn, NC * sizeof(casadi_real));
+  }
+  memcpy(c_final, c, NC * sizeof(casadi_real));
+  return 0;
+}
+"""
+
+
+class LoopRunner:
+    """Runs a sample function ``F(c, in, p) -> (c', out)`` over all samples.
+
+    ``backend`` is ``"compiled"`` (the generated C sample function and a C sample loop in one
+    shared library: ``casadi.external`` for the function, ``ctypes`` for the loop) or
+    ``"casadi"`` (the function in CasADi's virtual machine, ``mapaccum`` in chunks).
+    """
+
+    def __init__(self, function: ca.Function, backend: str, note: str, loop: Any = None) -> None:
+        self.function = function
+        self.backend = backend
+        self.note = note
+        self._loop = loop
+
+    def run(self, c0: Array, inputs: Array, p: Array) -> Array:
+        """Outputs ``(N, n_out)`` of the run from carry ``c0`` with inputs ``(N, n_in)``."""
+        n = inputs.shape[0]
+        n_out = self.function.size1_out(1)
+        if self._loop is not None:
+            out = np.zeros((n, n_out))
+            c_final = np.zeros(self.function.size1_in(0))
+            code = self._loop(np.ascontiguousarray(c0, float), np.ascontiguousarray(inputs, float),
+                              np.ascontiguousarray(p, float), out, c_final, n)
+            if code != 0:
+                raise RuntimeError(f"compiled sample loop returned {code}")
+            return out
+        parts, c = [], np.asarray(c0, float)
+        for k in range(0, n, VM_CHUNK):
+            block = inputs[k : k + VM_CHUNK]
+            cs, out = self.function.mapaccum(block.shape[0])(c, block.T, p)
+            c = cs.full()[:, -1]
+            parts.append(out.full().T)
+        return np.vstack(parts) if parts else np.zeros((0, n_out))
+
+
+_LOADED: dict[str, LoopRunner] = {}
+
+
+def _driver_source(f: ca.Function, name: str) -> str:
+    sizes = {"NAME": name, "NC": f.size1_in(0), "NIN": f.size1_in(1), "NOUT": f.size1_out(1),
+             "SZW": max(1, f.sz_w()), "SZIW": max(1, f.sz_iw()), "SZARG": max(3, f.sz_arg()),
+             "SZRES": max(2, f.sz_res())}
+    text = _DRIVER
+    for key in sorted(sizes, key=len, reverse=True):
+        text = text.replace(key, str(sizes[key]))
+    return text
+
+
+def _load(name: str, so: Path) -> LoopRunner:
+    import ctypes
+
+    ext = ca.external(name, str(so))
+    lib = ctypes.CDLL(str(so))
+    loop = getattr(lib, f"{name}_run")
+    vec = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+    loop.argtypes = [vec, vec, vec, vec, vec, ctypes.c_longlong]
+    loop.restype = ctypes.c_int
+    return LoopRunner(ext, "compiled", "", loop)
+
+
+def compile_function(f: ca.Function) -> LoopRunner:
+    """Compile a sample function and its loop to a cached shared library and load it.
+
+    The C source is generated by CasADi, the function renamed ``fsms_<hash of the source>``
+    and the sample loop appended; the library lives in :func:`cache_dir` under that name,
+    so an identical function is compiled once per machine.  Without a working C compiler
+    (or if loading fails) the function runs in CasADi's virtual machine instead and the
+    runner's ``note`` says why.
+    """
+    cc = _compiler()
+    if cc is None:
+        return LoopRunner(f, "casadi", "no C compiler found")
+    with tempfile.TemporaryDirectory(prefix="fsms-cg-") as tmp:
+        cg = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
+        cg.add(f)
+        cg.generate(tmp + os.sep)
+        src = Path(tmp, f"{f.name()}.c").read_text()
+    digest = hashlib.sha256((src + _DRIVER + " ".join(_CFLAGS) + ca.__version__).encode()).hexdigest()[:20]
+    name = f"fsms_{digest}"
+    if name in _LOADED:
+        runner = _LOADED[name]
+        return LoopRunner(runner.function, runner.backend, "loaded earlier in this process", runner._loop)
+    src = src.replace(f.name(), name) + _driver_source(f, name)
+    folder = cache_dir()
+    so = folder / f"{name}.so"
+    note = f"cached {so}"
+    try:
+        if not so.exists():
+            c_file = write_text_atomic(folder / f"{name}.c", src)
+            fd, tmp_so = tempfile.mkstemp(prefix=f".{name}.", suffix=".so", dir=folder)
+            os.close(fd)
+            try:
+                proc = subprocess.run([cc, *_CFLAGS, "-o", tmp_so, str(c_file), "-lm"], capture_output=True,
+                                      text=True, timeout=600, check=False)
+                if proc.returncode != 0:
+                    first = (proc.stderr.strip().splitlines() or ["?"])[0]
+                    return LoopRunner(f, "casadi", f"C compiler failed: {first}")
+                os.replace(tmp_so, so)
+            finally:
+                Path(tmp_so).unlink(missing_ok=True)
+            note = f"compiled {so}"
+        runner = _load(name, so)
+    except (OSError, RuntimeError, AttributeError, subprocess.SubprocessError) as exc:
+        return LoopRunner(f, "casadi", f"compilation unavailable ({type(exc).__name__}: {exc})")
+    _LOADED[name] = runner
+    return LoopRunner(runner.function, runner.backend, note, runner._loop)
+
+
+# --------------------------------------------------------------------------- loops
+@dataclass(frozen=True)
+class _Signal:
+    """Named slices of a flat vector."""
+
+    names: tuple[str, ...]
+    sizes: tuple[int, ...]
+
+    @property
+    def size(self) -> int:
+        return sum(self.sizes)
+
+    def split(self, v: Any) -> dict[str, Any]:
+        out, i = {}, 0
+        for nm, sz in zip(self.names, self.sizes, strict=True):
+            out[nm] = v[i : i + sz]
+            i += sz
+        return out
+
+
+def _law_parameters(law: VibrationLaw) -> Array:
+    get = getattr(law, "parameters", None)
+    return np.asarray(get(), float).ravel() if callable(get) else np.zeros(0)
+
+
+class _Loop:
+    """Common machinery of a sampled loop: pre (sense, estimate) and post (actuate, integrate)."""
+
+    carry: _Signal
+    aux: _Signal
+    n_in: int
+    out_names: tuple[str, ...]
+    out_units: tuple[str, ...]
+    flag_names: tuple[str, ...]
+
+    def __init__(self, spec: SimulationSpec) -> None:
+        self.spec = spec
+        self.model = spec.model
+        self.n = spec.model.n
+        self.ts = float(spec.sample_time)
+        self.plant = Plant(spec.model)
+        self.dist = spec.disturbance
+        self.n_par = _law_parameters(spec.law).size + 1  # law parameters + disturbance amplitude
+
+    # to be provided ------------------------------------------------------------
+    def pre(self, c: dict[str, Any], inp: Any) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def post(self, c: dict[str, Any], inp: Any, pre: dict[str, Any], a: Any, sing: Any,
+             amp: Any) -> tuple[Any, Any]:
+        raise NotImplementedError
+
+    def carry0(self) -> Array:
+        raise NotImplementedError
+
+    def inputs(self) -> Array:
+        raise NotImplementedError
+
+    # assembled -------------------------------------------------------------------
+    def _syms(self) -> tuple[ca.SX, ca.SX, ca.SX]:
+        return ca.SX.sym("c", self.carry.size), ca.SX.sym("in", self.n_in), ca.SX.sym("p", self.n_par)
+
+    def full(self, law: VibrationLaw) -> ca.Function:
+        """``F(c, in, p) -> (c', out)`` with the law's CasADi form inside."""
+        c, inp, p = self._syms()
+        cd = self.carry.split(c)
+        pre = self.pre(cd, inp)
+        a, sing = law.symbolic(pre["x_hat"], inp[0], p[:-1])  # type: ignore[attr-defined]
+        c_next, out = self.post(cd, inp, pre, a, sing, p[-1])
+        return ca.Function(_FUNCTION_NAME, [c, inp, p], [c_next, out], ["c", "in", "p"], ["c_next", "out"])
+
+    @cached_property
+    def split_functions(self) -> tuple[ca.Function, ca.Function]:
+        """``F_pre(c, in, p) -> (x_hat, aux)`` and ``F_post(c, in, aux, a, p) -> (c', out)``."""
+        c, inp, p = self._syms()
+        cd = self.carry.split(c)
+        pre = self.pre(cd, inp)
+        aux = ca.vertcat(*[pre[k] for k in self.aux.names])
+        f_pre = ca.Function("fsms_pre", [c, inp, p], [pre["x_hat"], aux])
+        aux_sym = ca.SX.sym("aux", self.aux.size)
+        a = ca.SX.sym("a")
+        c_next, out = self.post(cd, inp, self.aux.split(aux_sym), a, 0.0 * a, p[-1])
+        f_post = ca.Function("fsms_post", [c, inp, aux_sym, a, p], [c_next, out])
+        return f_pre, f_post
+
+
+    def run_python(self, law: VibrationLaw, p: Array) -> tuple[Array, Status | None, str]:
+        """The plain Python sample loop (the reference implementation)."""
+        f_pre, f_post = self.split_functions
+        inputs = self.inputs()
+        c = self.carry0()
+        rows: list[Array] = []
+        law.reset()
+        for k in range(inputs.shape[0]):
+            inp = inputs[k]
+            x_hat, aux = f_pre(c, inp, p)
+            x_hat = np.asarray(x_hat, float).ravel()
+            try:
+                a = float(law.command(x_hat, float(inp[0])))
+            except SingularLawError as exc:
+                return np.array(rows).reshape(-1, len(self.out_names)), Status.SINGULAR, str(exc)
+            except Exception as exc:  # a user law failing must not lose the run
+                return (np.array(rows).reshape(-1, len(self.out_names)), Status.FAILED,
+                        f"law raised {type(exc).__name__}: {exc} at t = {inp[0]:.6g} s")
+            if not math.isfinite(a):
+                return (np.array(rows).reshape(-1, len(self.out_names)), Status.FAILED,
+                        f"law returned {a!r} at t = {inp[0]:.6g} s")
+            c_next, out = f_post(c, inp, aux, a, p)
+            c = np.asarray(c_next, float).ravel()
+            rows.append(np.asarray(out, float).ravel())
+        return np.array(rows).reshape(-1, len(self.out_names)), None, ""
+
+    def substeps(self) -> int:
+        raise NotImplementedError
+
+
+class RealisticLoop(_Loop):
+    """Sensors, ADC, estimator, law, reference generator, PID, DAC, amplifier, plant."""
+
+    def __init__(self, spec: SimulationSpec) -> None:
+        super().__init__(spec)
+        self.sensors = SensorSuite(spec.model)
+        self.estimator: LinearEstimator = build_estimator(spec.estimator, spec.model, self.sensors, self.ts,
+                                                          spec.q_r0)
+        self.servo = design_servo(spec.model, self.ts)
+        n = self.n
+        self.n_p = self.plant.n_states
+        self.n_xi = self.n_p + self.sensors.n_analog
+        self.lam = np.r_[self.plant.lam, self.sensors.lam]
+        self.S = substep_count(spec.model, self.ts)
+        self.h = self.ts / self.S
+        self.etd = ExponentialRK4(tuple(self.lam), self.h)
+        self.carry = _Signal(("xi", "s", "q_ref", "w_ref", "z_int", "u_prev", "first"),
+                             (self.n_xi, self.estimator.n_states, 1, 1, 1, 1, 1))
+        self.aux = _Signal(("x_hat", "s_new", "y", "volts", "clipped"),
+                           (2 * n + 2, self.estimator.n_states, 6, 6, 6))
+        self.n_in = 1 + len(CHANNELS)
+        sn, su = state_names(n), state_units(n)
+        self.flag_names = ("singular", "voltage", "dac", "acceleration", "current",
+                           *(f"adc_{ch}" for ch in CHANNELS))
+        self.out_names = (*sn, "current", "voltage", *(f"adc_{ch}" for ch in CHANNELS),
+                          *(f"{s}_hat" for s in sn), "ddq_r_cmd", "ddq_r_ref", "q_r_ref", "dq_r_ref", "f_tip",
+                          *(f"flag_{f}" for f in self.flag_names))
+        self.out_units = (*su, "A", "V", *("V",) * 6, *su, "rad/s^2", "rad/s^2", "rad", "rad/s", "N",
+                          *("1",) * len(self.flag_names))
+
+    def substeps(self) -> int:
+        return self.S
+
+    def carry0(self) -> Array:
+        x0 = initial_mechanical_state(self.model, self.dist, self.spec.q_r0)
+        xi = np.r_[x0, 0.0, self.sensors.analog_initial(x0)]
+        return np.r_[xi, np.zeros(self.estimator.n_states), self.spec.q_r0, 0.0, 0.0, 0.0, 1.0]
+
+    def inputs(self) -> Array:
+        n_s = self.spec.n_samples
+        rng = np.random.default_rng(int(self.spec.seed))
+        noise = rng.standard_normal((n_s, len(CHANNELS))) * self.sensors.noise_std
+        return np.column_stack([np.arange(n_s) * self.ts, noise])
+
+    def _signals(self, t: Any, amp: Any) -> dict[str, Any]:
+        unit = DisturbanceSpec(self.dist.kind, 1.0, self.dist.width, self.dist.start)
+        sig = disturbance_signals(unit, t)
+        return {k: amp * v for k, v in sig.items()}
+
+    def pre(self, c: dict[str, Any], inp: Any) -> dict[str, Any]:
+        xi = c["xi"]
+        n = self.n
+        meas = self.sensors.sample(xi[: 2 * n + 2], xi[self.n_p :], inp[1:])
+        s_new, x_hat = self.estimator.symbolic(c["s"], meas["y"], c["u_prev"], c["first"])
+        return {"x_hat": x_hat, "s_new": s_new, "y": meas["y"], "volts": meas["volts"],
+                "clipped": meas["clipped"]}
+
+    def _integrate(self, xi: Any, t0: Any, voltage: Any, amp: Any) -> tuple[Any, Any]:
+        n = self.n
+        n_p = self.n_p
+
+        def nonlinear(y: Any, t: Any) -> Any:
+            f_tip = self._signals(t, amp)["f_tip"]
+            n_plant, a_tip = self.plant.nonlinear(y[:n_p], voltage, f_tip)
+            n_an = self.sensors.analog_nonlinear(y[n + 1], y[1 : n + 1], a_tip, y[n_p:])
+            return ca.vertcat(n_plant, n_an)
+
+        limited = 0.0
+        for j in range(self.S):
+            xi = self.etd.step(nonlinear, xi, t0 + j * self.h)
+            xp, flag = self.plant.limit_current(xi[:n_p])
+            xi = ca.vertcat(xp, xi[n_p:])
+            limited = limited + flag
+        return xi, limited
+
+    def post(self, c: dict[str, Any], inp: Any, pre: dict[str, Any], a: Any, sing: Any,
+             amp: Any) -> tuple[Any, Any]:
+        n = self.n
+        t = inp[0]
+        lim = self.model.rig.servo.acceleration_limit
+        a_lim = ca.fmin(ca.fmax(a, -lim), lim)
+        sig = self._signals(t, amp)
+        a_ref = a_lim + sig["ddq_d"]
+        q_tot = c["q_ref"] + sig["q_d"]
+        w_tot = c["w_ref"] + sig["dq_d"]
+        y = pre["y"]
+        sv = servo_step(self.servo, self.ts, self.plant.max_voltage, q_ref=q_tot, w_ref=w_tot, a_ref=a_ref,
+                        q_meas=y[0], w_meas=y[1], integrator=c["z_int"])
+        k_amp = self.model.rig.motor.amplifier_gain
+        dac_v, dac_flag = self.sensors.dac.convert(sv.v_sat / k_amp)
+        voltage = self.plant.amplifier(dac_v)
+        xi = c["xi"]
+        xi_next, limited = self._integrate(xi, t, voltage, amp)
+        q_next, w_next = reference_step(c["q_ref"], c["w_ref"], a_lim, self.ts)
+        c_next = ca.vertcat(xi_next, pre["s_new"], q_next, w_next, sv.integrator, a_ref, 0.0 * t)
+        flags = ca.vertcat(sing, sv.saturated, dac_flag, ca.fabs(a) > lim, limited, pre["clipped"])
+        out = ca.vertcat(xi[: 2 * n + 2], xi[2 * n + 2], voltage, pre["volts"], pre["x_hat"], a, a_ref, q_tot,
+                         w_tot, sig["f_tip"], flags)
+        return c_next, out
+
+
+class IdealSampledLoop(_Loop):
+    """Ideal sensors, perfect acceleration servo, the demand held over each sample (RK4 substeps)."""
+
+    def __init__(self, spec: SimulationSpec) -> None:
+        super().__init__(spec)
+        n = self.n
+        self.S = substep_count(spec.model, self.ts)
+        self.h = self.ts / self.S
+        self.rk4 = ExponentialRK4(tuple(np.zeros(2 * n + 2)), self.h)
+        self.carry = _Signal(("x",), (2 * n + 2,))
+        self.aux = _Signal(("x_hat",), (2 * n + 2,))
+        self.n_in = 1
+        self.flag_names = ("singular",)
+        sn, su = state_names(n), state_units(n)
+        self.out_names = (*sn, "ddq_r_cmd", "ddq_r_ref", "f_tip", "flag_singular")
+        self.out_units = (*su, "rad/s^2", "rad/s^2", "N", "1")
+
+    def substeps(self) -> int:
+        return self.S
+
+    def carry0(self) -> Array:
+        return initial_mechanical_state(self.model, self.dist, self.spec.q_r0)
+
+    def inputs(self) -> Array:
+        return (np.arange(self.spec.n_samples) * self.ts)[:, None]
+
+    def _signals(self, t: Any, amp: Any) -> dict[str, Any]:
+        unit = DisturbanceSpec(self.dist.kind, 1.0, self.dist.width, self.dist.start)
+        return {k: amp * v for k, v in disturbance_signals(unit, t).items()}
+
+    def pre(self, c: dict[str, Any], inp: Any) -> dict[str, Any]:
+        return {"x_hat": c["x"]}
+
+    def post(self, c: dict[str, Any], inp: Any, pre: dict[str, Any], a: Any, sing: Any,
+             amp: Any) -> tuple[Any, Any]:
+        n = self.n
+        t = inp[0]
+
+        def rhs(x: Any, tt: Any) -> Any:
+            sig = self._signals(tt, amp)
+            acc = a + sig["ddq_d"]
+            return ca.vertcat(x[n + 1 :], acc, self.plant.accel_mechanics(x, acc, sig["f_tip"]))
+
+        x = c["x"]
+        for j in range(self.S):
+            x = self.rk4.step(rhs, x, t + j * self.h)
+        sig = self._signals(t, amp)
+        out = ca.vertcat(c["x"], a, a + sig["ddq_d"], sig["f_tip"], sing)
+        return x, out
+
+
+# --------------------------------------------------------------------------- continuous ideal
+def _run_continuous(spec: SimulationSpec) -> tuple[Array, tuple[str, ...], tuple[str, ...], Status | None, str,
+                                                     dict[str, Any]]:
+    """The ideal loop in continuous time with CVODES, in chunks of :data:`CVODES_CHUNK` samples."""
+    model = spec.model
+    n = model.n
+    plant = Plant(model)
+    law = spec.law
+    p_law = _law_parameters(law)
+    x = ca.SX.sym("x", 2 * n + 2)
+    t = ca.SX.sym("t")
+    p = ca.SX.sym("p", p_law.size + 2)  # law parameters, amplitude, time offset
+    tt = t + p[-1]
+    unit = DisturbanceSpec(spec.disturbance.kind, 1.0, spec.disturbance.width, spec.disturbance.start)
+    sig = {k: p[-2] * v for k, v in disturbance_signals(unit, tt).items()}
+    cmd, sing = law.symbolic(x, tt, p[:-2])  # type: ignore[attr-defined]
+    acc = cmd + sig["ddq_d"]
+    ode = ca.vertcat(x[n + 1 :], acc, plant.accel_mechanics(x, acc, sig["f_tip"]))
+    dae = {"x": x, "t": t, "p": p, "ode": ode}
+    outputs = ca.Function("ideal_out", [x, t, p], [ca.vertcat(cmd, acc, sig["f_tip"], sing)])
+    ts = spec.sample_time
+    n_s = spec.n_samples
+    x0 = initial_mechanical_state(model, spec.disturbance, spec.q_r0)
+    integrators: dict[int, ca.Function] = {}
+    rows = [x0]
+    status: Status | None = None
+    message = ""
+    k = 1
+    par = np.r_[p_law, spec.disturbance.amplitude, 0.0]
+    while k < n_s:
+        m = min(CVODES_CHUNK, n_s - k)
+        if m not in integrators:
+            integrators[m] = ca.integrator("ideal", "cvodes", dae, 0.0, ts * np.arange(1, m + 1), CVODES_OPTIONS)
+        par[-1] = (k - 1) * ts
+        try:
+            res = integrators[m](x0=rows[-1], p=par)
+        except RuntimeError as exc:
+            status, message = Status.FAILED, f"CVODES failed after t = {(k - 1) * ts:.6g} s: {str(exc)[:200]}"
+            break
+        xs = np.asarray(res["xf"], float).T
+        rows.extend(list(xs))
+        k += m
+        if not np.all(np.isfinite(xs)) or _first_bad_state(model, xs) is not None:
+            break
+        flags = np.asarray(outputs.map(m)(xs.T, ts * np.arange(k - m, k), par), float)
+        if np.any(flags[3] > 0.5):
+            break
+    states = np.array(rows)
+    t_grid = np.arange(states.shape[0]) * ts
+    par[-1] = 0.0
+    extra = np.asarray(outputs.map(states.shape[0])(states.T, t_grid, par), float).T
+    data = np.column_stack([states, extra])
+    names = (*state_names(n), "ddq_r_cmd", "ddq_r_ref", "f_tip", "flag_singular")
+    units = (*state_units(n), "rad/s^2", "rad/s^2", "N", "1")
+    return data, names, units, status, message, {"integrator": "cvodes", **CVODES_OPTIONS}
+
+
+def _first_bad_state(model: FsmsModel, xs: Array) -> int | None:
+    """First row of mechanical states that is non-finite or beyond the divergence limits."""
+    sim = model.rig.simulation
+    n = model.n
+    bad = ~np.all(np.isfinite(xs), axis=1)
+    with np.errstate(invalid="ignore"):
+        bad |= np.abs(xs[:, 1 : n + 1] @ model.tip) > sim.max_tip_deflection_ratio * model.rig.beam.length
+        bad |= np.abs(xs[:, n + 1]) > sim.max_joint_rate
+    idx = np.flatnonzero(bad)
+    return int(idx[0]) if idx.size else None
+
+
+# --------------------------------------------------------------------------- checks and assembly
+def _scan(model: FsmsModel, data: Array, names: tuple[str, ...], ts: float) -> tuple[int | None, Status, str]:
+    """First bad sample, its status and a message (``None`` if the run is clean)."""
+    n = model.n
+    sim = model.rig.simulation
+    finite = np.all(np.isfinite(data), axis=1)
+    candidates: list[tuple[int, Status, str]] = []
+    if not finite.all():
+        k = int(np.flatnonzero(~finite)[0])
+        cols = [names[j] for j in np.flatnonzero(~np.isfinite(data[k]))][:3]
+        candidates.append((k, Status.DIVERGED, f"non-finite {', '.join(cols)} at t = {k * ts:.6g} s"))
+    xs = data[:, : 2 * n + 2]
+    k_state = _first_bad_state(model, np.where(np.isfinite(xs), xs, 0.0))
+    if k_state is not None:
+        w = float(xs[k_state, 1 : n + 1] @ model.tip)
+        candidates.append((k_state, Status.DIVERGED,
+                           f"diverged at t = {k_state * ts:.6g} s: tip deflection {w:.4g} m, joint rate "
+                           f"{xs[k_state, n + 1]:.4g} rad/s (limits {sim.max_tip_deflection_ratio:g} L_f, "
+                           f"{sim.max_joint_rate:g} rad/s)"))
+    if "flag_singular" in names:
+        sing = np.flatnonzero(data[:, names.index("flag_singular")] > 0.5)
+        if sing.size:
+            k = int(sing[0])
+            candidates.append((k, Status.SINGULAR,
+                               f"M_rf singular (|cos q_r_hat| < {sim.singular_cos:g}) at t = {k * ts:.6g} s, "
+                               f"q_r = {data[k, 0]:.4g} rad"))
+    if not candidates:
+        return None, Status.OK, ""
+    return min(candidates, key=lambda c: c[0])
+
+
+def _assemble(spec: SimulationSpec, rows: Array, names: tuple[str, ...], units: tuple[str, ...],
+              status: Status | None, message: str, backend: str, info: dict[str, Any]) -> SimulationResult:
+    model = spec.model
+    n = model.n
+    ts = spec.sample_time
+    k_bad, scan_status, scan_msg = _scan(model, rows, names, ts)
+    if k_bad is not None:
+        rows = rows[:k_bad]
+        status, message = scan_status, scan_msg
+    elif status is None:
+        status = Status.OK
+        message = f"completed {rows.shape[0]} samples ({(rows.shape[0] - 1) * ts:.6g} s)"
+    flag_cols = [j for j, nm in enumerate(names) if nm.startswith("flag_")]
+    saturation = {names[j][5:]: int(np.sum(rows[:, j])) for j in flag_cols if names[j] != "flag_singular"}
+    keep = [j for j in range(len(names)) if j not in flag_cols]
+    t = np.arange(rows.shape[0]) * ts
+    tip = rows[:, 1 : n + 1] @ model.tip if rows.size else np.zeros(0)
+    data = np.column_stack([t, rows[:, keep[: 2 * n + 2]], tip, rows[:, keep[2 * n + 2 :]]]) if rows.size else \
+        np.zeros((0, len(keep) + 2))
+    ch = ("t", *(names[j] for j in keep[: 2 * n + 2]), "tip_deflection", *(names[j] for j in keep[2 * n + 2 :]))
+    un = ("s", *(units[j] for j in keep[: 2 * n + 2]), "m", *(units[j] for j in keep[2 * n + 2 :]))
+    law = spec.law
+    return SimulationResult(
+        status=status, message=message, data=data, channels=ch, units=un, saturation=saturation,
+        backend=backend, sample_time=ts, ideal=spec.ideal, law=str(getattr(law, "name", type(law).__name__)),
+        estimator=None if spec.ideal else spec.estimator, disturbance=spec.disturbance, seed=int(spec.seed),
+        info={"requested_samples": spec.n_samples, "n_modes": n, **info},
+    )
+
+
+def build_loop(spec: SimulationSpec) -> _Loop:
+    """The sampled loop of a spec (realistic or ideal-sampled)."""
+    return IdealSampledLoop(spec) if spec.ideal else RealisticLoop(spec)
+
+
+def simulate(spec: SimulationSpec) -> SimulationResult:
+    """Run a closed-loop simulation.
+
+    Parameters
+    ----------
+    spec
+        What to simulate (:class:`SimulationSpec`).
+
+    Returns
+    -------
+    SimulationResult
+        Labelled samples up to the end or to the first bad sample, with the :class:`Status`.
+    """
+    law = spec.law
+    symbolic = is_symbolic(law)
+    started = time.perf_counter()
+    if spec.ideal and spec.continuous and symbolic and spec.backend != "python":
+        data, names, units, status, message, info = _run_continuous(spec)
+        info["run_s"] = time.perf_counter() - started
+        return _assemble(spec, data, names, units, status, message, "cvodes", info)
+    loop = build_loop(spec)
+    p = np.r_[_law_parameters(law), spec.disturbance.amplitude]
+    info: dict[str, Any] = {"substeps": loop.substeps(), "sample_time_s": loop.ts}
+    if isinstance(loop, RealisticLoop):
+        info["servo"] = loop.servo.to_json()
+        info["estimator_spectral_radius"] = loop.estimator.spectral_radius
+    backend = spec.backend
+    if backend == "auto":
+        backend = "compiled" if symbolic else "python"
+    if backend in ("compiled", "casadi") and not symbolic:
+        raise InputError(f"backend = {backend!r}: the law {type(law).__name__} has no CasADi form; use 'python'")
+    status: Status | None = None
+    message = ""
+    if backend == "python":
+        t0 = time.perf_counter()
+        rows, status, message = loop.run_python(law, p)
+        info["run_s"] = time.perf_counter() - t0
+    else:
+        t0 = time.perf_counter()
+        f = loop.full(law)
+        runner = compile_function(f) if backend == "compiled" else LoopRunner(f, "casadi", "requested")
+        backend = runner.backend
+        info["compile_note"] = runner.note
+        info["build_s"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        rows = runner.run(loop.carry0(), loop.inputs(), p)
+        info["run_s"] = time.perf_counter() - t1
+    info["wall_s"] = time.perf_counter() - started
+    return _assemble(spec, rows, loop.out_names, loop.out_units, status, message, backend, info)
+
+
+def linear_law_from(k: Array, q_r0: float = 0.0) -> LinearLaw:
+    """Convenience: ``LinearLaw(k)`` about the rest state at ``q_r0``."""
+    ref = np.zeros(np.size(k))
+    ref[0] = q_r0
+    return LinearLaw(np.asarray(k, float), ref)
+
+
+SimulationFunction = Callable[[SimulationSpec], SimulationResult]
