@@ -26,6 +26,7 @@ from typing import Any
 
 import control as ct
 import numpy as np
+import scipy.optimize as so
 from numpy.typing import NDArray
 
 from ..errors import DesignError, InputError
@@ -319,9 +320,11 @@ def pluck_peaks(dm: DesignModel, K: Array, max_samples: int = 2_000_000) -> tupl
     """Peak ``|ddq_r|`` [rad/s^2] and ``|q_r|`` [rad] of the linear closed loop after a 1 mm pluck.
 
     The response is a sum of modes ``sum_i c_i exp(lambda_i t)`` (eigen-decomposition of
-    ``A - B K``), sampled at 40 points per period of the fastest mode still significant and
-    stopped once the bound ``sum_i |c_i| exp(Re lambda_i t)`` falls below the peak found
-    (no later value can exceed it).  Sampling error <= 1 - cos(pi/40) = 0.3 %.
+    ``A - B K``), sampled at 40 points per period of the fastest mode still significant (so a
+    sampled maximum is within ``1 - cos(pi/40) = 0.3 %`` of the true one) and stopped once the
+    bound ``sum_i |c_i| exp(Re lambda_i t)`` falls below the peak found (no later value can
+    exceed it).  Every sampled local maximum within 0.5 % of the largest is then refined by
+    Brent's method between its neighbouring samples.
     """
     warnings: list[str] = []
     acl = dm.A - dm.B @ K[None, :]
@@ -334,33 +337,44 @@ def pluck_peaks(dm: DesignModel, K: Array, max_samples: int = 2_000_000) -> tupl
     coef = np.linalg.solve(vecs, pluck_state(dm).astype(complex))
     c_u = (-(K @ vecs)) * coef
     c_q = vecs[0] * coef
-    peaks = []
-    for c in (c_u, c_q):
-        peaks.append(_peak_of_modes(c, eigs, max_samples, warnings))
-    return peaks[0], peaks[1], warnings
+    return (_peak_of_modes(c_u, eigs, max_samples, warnings),
+            _peak_of_modes(c_q, eigs, max_samples, warnings), warnings)
 
 
 def _peak_of_modes(c: CArray, eigs: CArray, max_samples: int, warnings: list[str]) -> float:
+    """``max_t |sum_i c_i exp(lambda_i t)|`` for a stable, real-valued modal sum."""
+
+    def value(t: float) -> float:
+        return abs(float((np.exp(eigs * t) @ c).real))
+
     t0 = 0.0
-    peak = abs(float(np.sum(c).real))
+    peak = value(0.0)
+    candidates: list[tuple[float, float, float]] = [(peak, 0.0, 0.0)]  # (sampled value, t, dt)
     mag = np.abs(c)
     used = 0
     while True:
         env = mag * np.exp(eigs.real * t0)
         bound = float(env.sum())
         if bound <= peak * (1.0 + 1e-9) or bound < 1e-300:
-            return peak
+            break
         active = env > 1e-9 * max(bound, peak)
         dt = 2.0 * np.pi / (40.0 * float(np.max(np.abs(eigs[active]))))
-        steps = 4096
-        t = t0 + dt * np.arange(1, steps + 1)
-        vals = (np.exp(np.outer(t, eigs[active])) @ c[active]).real
-        peak = max(peak, float(np.max(np.abs(vals))))
+        t = t0 + dt * np.arange(0, 4097)
+        vals = np.abs((np.exp(np.outer(t, eigs[active])) @ c[active]).real)
+        inner = np.nonzero((vals[1:-1] >= vals[:-2]) & (vals[1:-1] >= vals[2:]) & (vals[1:-1] > 0.99 * peak))[0] + 1
+        candidates += [(float(vals[i]), float(t[i]), dt) for i in inner]
+        peak = max(peak, float(vals.max()))
         t0 = float(t[-1])
-        used += steps
+        used += len(t)
         if used >= max_samples:
             warnings.append(f"pluck response not settled after {t0:.3g} s: peak over that window")
-            return peak
+            break
+    for v, tc, dt in candidates:
+        if v >= 0.995 * peak and dt > 0.0:
+            opt = so.minimize_scalar(lambda s: -value(s), bounds=(max(0.0, tc - dt), tc + dt),
+                                     method="bounded", options={"xatol": dt * 1e-6})
+            peak = max(peak, -float(opt.fun))
+    return peak
 
 
 def summary_info(dm: DesignModel) -> dict[str, Any]:
