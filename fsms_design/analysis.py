@@ -216,6 +216,21 @@ def rms(y: ArrayLike) -> float:
     return float(np.sqrt(np.mean(y**2))) if y.size else float("nan")
 
 
+def joint_drift_rate(t: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike) -> float:
+    """Median of ``dq_r cos q_r`` over the second half of the run [rad/s].
+
+    ``d/dt sin q_r = dq_r cos q_r``: the coupling momentum ``Π = M_fr dq_r`` of Eq. 25 is
+    ``m_r L_r/2 φ(L) cos q_r dq_r``, so once the beam is quiet the literal Eq. 28 law keeps
+    this rate constant while ``dq_r`` itself grows towards the singularity (DESIGN.md
+    item 4).  A regulated joint gives 0.
+    """
+    t = np.asarray(t, float)
+    rate = np.asarray(dq_r, float) * np.cos(np.asarray(q_r, float))
+    if rate.size == 0:
+        return float("nan")
+    return float(np.median(rate[t >= 0.5 * (t[0] + t[-1])]))
+
+
 def _opt(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
@@ -254,6 +269,7 @@ def closed_loop_metrics(result: Any, *, design_damping: float | None = None, ban
         "peak_joint_rad": _opt(peak_abs(q - q[0])) if q.size else None,
         "peak_joint_rate_rad_s": _opt(peak_abs(dq)),
         "final_joint_rate_rad_s": _opt(float(np.mean(dq[last]))) if dq.size else None,
+        "joint_drift_rate_rad_s": _opt(joint_drift_rate(t, q, dq)) if dq.size else None,
         "peak_voltage_v": _opt(peak_abs(result.column("voltage"))) if result.has("voltage") else None,
         "rms_voltage_v": _opt(rms(result.column("voltage"))) if result.has("voltage") else None,
         "peak_current_a": _opt(peak_abs(result.column("current"))) if result.has("current") else None,
@@ -264,3 +280,24 @@ def closed_loop_metrics(result: Any, *, design_damping: float | None = None, ban
     if design_damping and math.isfinite(dec.zeta):
         out["damping_difference_rel"] = dec.zeta / design_damping - 1.0
     return out
+
+
+def linear_first_mode(model: Any, gain: ArrayLike, q_r0: float = 0.0) -> tuple[float, float]:
+    """Damping ratio and frequency [rad/s] of the first flexible mode of ``A − B K`` (design model).
+
+    The first flexible mode is the oscillatory closed-loop eigenvalue nearest in modulus to
+    the first locked-joint frequency (the slow joint-regulation pair, if oscillatory, is far
+    below it).  ``gain`` is the linearised law's ``K`` (zero: the servo-held open loop).
+    """
+    from .linearize import linearize
+
+    lm = linearize(model, q_r0, "design")
+    k = np.asarray(gain, float).reshape(1, -1)
+    eig = np.linalg.eigvals(lm.A - lm.B @ k)
+    scale = max(1.0, float(np.max(np.abs(eig))))
+    upper = eig[eig.imag > 1e-9 * scale]
+    if upper.size == 0:
+        return float("nan"), float("nan")
+    w1 = float(model.locked_modes[0][0])
+    lam = upper[np.argmin(np.abs(np.abs(upper) - w1))]
+    return float(-lam.real / abs(lam)), float(abs(lam))

@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fsms_design.commands.modal",
     "fsms_design.commands.study",
     "fsms_design.commands.tune",
+    "fsms_design.commands.simulate",
 )
 
 EXIT_USAGE = 2

@@ -247,7 +247,7 @@ class Servo:
     """The sampled PID position servo of the joint (the paper's servo, Section 3.2)."""
 
     bandwidth: float = _f("rad/s", POSITIVE, "position-loop bandwidth (double closed-loop pole)", default=100.0)
-    integral_rate: float = _f("rad/s", POSITIVE, "closed-loop pole of the integral action", default=2.0)
+    integral_rate: float = _f("rad/s", POSITIVE, "closed-loop pole of the integral action", default=3.0)
     max_bandwidth_sampling: float = _f(
         "1", Check(low=0.0, high=1.0, low_open=True), "cap on bandwidth * Ts", default=0.3
     )
@@ -256,6 +256,9 @@ class Servo:
         "1", FRACTION, "acceleration feed-forward, fraction of the model value", default=1.0
     )
     acceleration_limit: float = _f("rad/s^2", POSITIVE, "limit on the joint acceleration demand", default=100.0)
+    sample_time: float | None = _f(
+        "s", POSITIVE, "servo sample time, Ts/k (absent: the controller's Ts)", optional=True
+    )
 
 
 @dataclass(frozen=True)

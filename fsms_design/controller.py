@@ -8,8 +8,8 @@ can also write themselves as a CasADi expression (:meth:`LinearLaw.symbolic`,
 
 - :class:`LinearLaw`: ``u = −K (x − x_ref)`` from a design result.
 - :class:`Eq28Law`: the paper's Eq. 28 taken literally,
-  ``ddq_rd = M_rf(q_r)^+ (G_D dq_f + G_P q_f − N_fr dq_r)``, optionally plus a joint
-  regulation ``−k_p q_r − k_d dq_r``.  Without it the joint drifts (DESIGN.md item 4);
+  ``ddq_rd = M_rf(q_r)^+ (G_D dq_f + G_P q_f − N_fr dq_r)``, optionally plus a linear
+  joint regulation.  Without it the joint drifts (DESIGN.md item 4);
   near ``cos q_r = 0`` the pseudo-inverse blows up and the law reports *singular*.
 
 The servo (Section 3.2, "a position servomechanism with a PID control law"): the
@@ -135,8 +135,12 @@ class Eq28Law:
         The FSMS model (``M_rf`` of Eq. 16, ``N_fr`` of Eq. 18).
     G_P, G_D
         Modal gains ``(n, n)`` (Eq. 26), e.g. of an IMSC design.
-    joint_kp, joint_kd
-        Optional joint regulation ``−k_p q_r − k_d dq_r`` [1/s^2, 1/s]; 0 is the literal law.
+    regulation
+        Optional linear joint regulation ``−K_reg (x − x_ref)`` added to the demand, ``(2n+2,)``;
+        ``None`` (zeros) is the literal law.  :func:`law_from_design` takes it from a design:
+        ``K_reg = K − K_28`` with ``K_28`` the linearised Eq. 28 (:meth:`literal_gain`).
+    x_ref
+        Rest state the regulation returns to (default the origin).
     singular_cos
         ``|cos q_r|`` below which ``M_rf`` counts as singular (default the rig's
         ``simulation.singular_cos``).
@@ -151,8 +155,8 @@ class Eq28Law:
     model: FsmsModel
     G_P: Array
     G_D: Array
-    joint_kp: float = 0.0
-    joint_kd: float = 0.0
+    regulation: Array | None = None
+    x_ref: Array | None = None
     singular_cos: float | None = None
     name: str = "eq28"
     _cos_min: float = field(init=False, repr=False, default=0.0)
@@ -164,10 +168,11 @@ class Eq28Law:
             if g.shape != (n, n) or not np.all(np.isfinite(g)):
                 raise InputError(f"{nm} of shape {g.shape}: expected finite ({n}, {n})")
             object.__setattr__(self, nm, _readonly(g))
-        for nm in ("joint_kp", "joint_kd"):
-            v = float(getattr(self, nm))
-            if not (math.isfinite(v) and v >= 0):
-                raise InputError(f"{nm} = {v!r}: expected a finite number >= 0")
+        for nm in ("regulation", "x_ref"):
+            v = np.zeros(2 * n + 2) if getattr(self, nm) is None else np.asarray(getattr(self, nm), float).ravel()
+            if v.shape != (2 * n + 2,) or not np.all(np.isfinite(v)):
+                raise InputError(f"{nm} of shape {v.shape}: expected finite ({2 * n + 2},)")
+            object.__setattr__(self, nm, _readonly(v))
         c = self.model.rig.simulation.singular_cos if self.singular_cos is None else float(self.singular_cos)
         if not 0 < c < 1:
             raise InputError(f"singular_cos = {c!r}: expected a number in (0, 1)")
@@ -182,24 +187,26 @@ class Eq28Law:
         """Stateless."""
 
     def parameters(self) -> Array:
-        """Numbers the compiled sample function takes as an input: ``[G_P, G_D, k_p, k_d]``."""
-        return np.r_[self.G_P.ravel(order="F"), self.G_D.ravel(order="F"), self.joint_kp, self.joint_kd]
+        """Numbers the compiled sample function takes as an input: ``[G_P, G_D, K_reg, x_ref]``."""
+        return np.r_[self.G_P.ravel(order="F"), self.G_D.ravel(order="F"), self.regulation, self.x_ref]
 
-    def linear_gain(self, q_r0: float = 0.0) -> Array:
-        """``K`` of the law linearised at rest at ``q_r0`` (``u = −K (x − x_0)``).
+    def literal_gain(self, q_r0: float = 0.0) -> Array:
+        """``K_28``: Eq. 28 alone linearised at rest at ``q_r0`` (``u = −K_28 x``).
 
         At rest ``N_fr dq_r`` is quadratic and drops out:
-        ``u = φ^T (G_D dq_f + G_P q_f) / (m_r L_r/2 cos q_r0 |φ|^2) − k_p q_r − k_d dq_r``.
+        ``u = φ^T (G_D dq_f + G_P q_f) / (m_r L_r/2 cos q_r0 |φ|^2)``.
         """
         n = self.model.n
         tip = self.model.tip
         scale = 1.0 / (self.model.coupling * np.cos(q_r0) * float(tip @ tip))
         k = np.zeros(2 * n + 2)
-        k[0] = self.joint_kp
         k[1 : n + 1] = -scale * (tip @ self.G_P)
-        k[n + 1] = self.joint_kd
         k[n + 2 :] = -scale * (tip @ self.G_D)
         return k
+
+    def linear_gain(self, q_r0: float = 0.0) -> Array:
+        """``K`` of the whole law (Eq. 28 plus regulation) linearised at rest at ``q_r0``."""
+        return self.literal_gain(q_r0) + self.regulation
 
     def _parts(self, x: Any, lib: Any, p: Any = None) -> tuple[Any, Any]:
         n = self.model.n
@@ -227,8 +234,7 @@ class Eq28Law:
             raise SingularLawError(
                 f"M_rf singular: |cos q_r| = {abs(cos_q):.3g} < {self._cos_min:g} at q_r = {x[0]:.4g} rad"
             )
-        n = self.model.n
-        return float(along / cos_q - self.joint_kp * x[0] - self.joint_kd * x[n + 1])
+        return float(along / cos_q - self.regulation @ (x - self.x_ref))
 
     def symbolic(self, x_hat: ca.SX, t: ca.SX, p: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
         """The command (0 where singular) and the 0/1 singular flag as CasADi expressions.
@@ -236,11 +242,15 @@ class Eq28Law:
         ``p`` (from :meth:`parameters`) replaces the gains by symbols.
         """
         n = self.model.n
+        m = 2 * n + 2
         cos_q, along = self._parts(x_hat, ca, p)
-        kp, kd = (self.joint_kp, self.joint_kd) if p is None else (p[2 * n * n], p[2 * n * n + 1])
+        if p is None:
+            reg, ref = ca.DM(self.regulation), ca.DM(self.x_ref)
+        else:
+            reg, ref = p[2 * n * n : 2 * n * n + m], p[2 * n * n + m : 2 * n * n + 2 * m]
         singular = ca.fabs(cos_q) < self._cos_min
         safe = ca.if_else(singular, 1.0, cos_q)
-        cmd = along / safe - kp * x_hat[0] - kd * x_hat[n + 1]
+        cmd = along / safe - ca.dot(reg, x_hat - ref)
         return ca.if_else(singular, 0.0, cmd), singular
 
 
@@ -271,23 +281,27 @@ def is_symbolic(law: object) -> bool:
 
 def law_from_design(design: Any, kind: str = "linear", *, q_r0: float = 0.0, model: FsmsModel | None = None,
                     joint_regulation: bool = False) -> VibrationLaw:
-    """A law from a design result: ``LinearLaw(K)`` or, for ``kind="eq28"``, ``Eq28Law(G_P, G_D)``.
+    """A law from a design result (``K``, ``G_P``, ``G_D`` as in ``fsms_design.design``).
 
-    With ``joint_regulation`` the Eq. 28 law keeps the design's joint gains
-    ``k_p = K[0]``, ``k_d = K[n+1]`` (if positive).
+    ``kind="linear"``: ``LinearLaw(K)`` about the rest state at ``q_r0``.  ``kind="eq28"``: the
+    literal Eq. 28 with the design's ``G_P``, ``G_D``; with ``joint_regulation`` it also keeps
+    the rest of the design's row, ``K_reg = K − K_28`` (the joint regulation), so that its
+    linearisation at ``q_r0`` is exactly ``K``.
     """
     k = np.asarray(design.K, float).ravel()
-    n = k.size // 2 - 1
+    x_ref = np.zeros_like(k)
+    x_ref[0] = q_r0
+    method = str(getattr(design, "method", "linear"))
     if kind == "linear":
-        x_ref = np.zeros_like(k)
-        x_ref[0] = q_r0
-        return LinearLaw(k, x_ref, name=str(getattr(design, "method", "linear")))
+        return LinearLaw(k, x_ref, name=method)
     if kind == "eq28":
         if model is None:
             raise InputError("an Eq. 28 law needs the model")
-        kp, kd = (max(0.0, float(k[0])), max(0.0, float(k[n + 1]))) if joint_regulation else (0.0, 0.0)
-        return Eq28Law(model, np.asarray(design.G_P, float), np.asarray(design.G_D, float), kp, kd,
-                       name="eq28+joint" if joint_regulation else "eq28")
+        literal = Eq28Law(model, np.asarray(design.G_P, float), np.asarray(design.G_D, float), name="eq28")
+        if not joint_regulation:
+            return literal
+        return Eq28Law(model, literal.G_P, literal.G_D, k - literal.literal_gain(q_r0), x_ref,
+                       name=f"eq28+{method}-joint")
     raise InputError(f"law kind = {kind!r}: expected 'linear' or 'eq28'")
 
 

@@ -170,7 +170,7 @@ def phi_functions(z: ArrayLike, kmax: int = 3) -> Array:
         Shape ``(kmax + 1,) + z.shape``.
     """
     z = np.asarray(z, dtype=float)
-    out = np.empty((kmax + 1,) + z.shape)
+    out = np.empty((kmax + 1, *z.shape))
     small = np.abs(z) < 1.0
     zs = np.where(small, z, 0.0)
     zl = np.where(small, 1.0, z)

@@ -47,7 +47,7 @@ import tempfile
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from functools import cached_property
 from pathlib import Path
 from types import MappingProxyType
@@ -89,7 +89,7 @@ _UNIT_SUFFIX = {"s": "s", "rad": "rad", "rad/s": "rad_s", "rad/s^2": "rad_s2", "
                 "m/s^2": "m_s2", "A": "a", "V": "v", "N": "n", "m/m": "m_m", "1": "1"}
 
 
-class Status(str, Enum):
+class Status(StrEnum):
     """How a simulation ended."""
 
     OK = "ok"
@@ -168,7 +168,7 @@ class SimulationSpec:
     @property
     def n_samples(self) -> int:
         """Number of samples ``floor(duration / Ts) + 1``."""
-        return int(math.floor(self.duration / self.sample_time + 1e-9)) + 1
+        return math.floor(self.duration / self.sample_time + 1e-9) + 1
 
 
 # --------------------------------------------------------------------------- result
@@ -538,19 +538,20 @@ class RealisticLoop(_Loop):
         self.sensors = SensorSuite(spec.model)
         self.estimator: LinearEstimator = build_estimator(spec.estimator, spec.model, self.sensors, self.ts,
                                                           spec.q_r0)
-        self.servo = design_servo(spec.model, self.ts)
+        self.ts_servo, self.m_servo = servo_rate(spec.model, self.ts)
+        self.servo = design_servo(spec.model, self.ts_servo)
         n = self.n
         self.n_p = self.plant.n_states
         self.n_xi = self.n_p + self.sensors.n_analog
         self.lam = np.r_[self.plant.lam, self.sensors.lam]
-        self.S = substep_count(spec.model, self.ts)
-        self.h = self.ts / self.S
+        self.S = substep_count(spec.model, self.ts_servo)
+        self.h = self.ts_servo / self.S
         self.etd = ExponentialRK4(tuple(self.lam), self.h)
         self.carry = _Signal(("xi", "s", "q_ref", "w_ref", "z_int", "u_prev", "first"),
                              (self.n_xi, self.estimator.n_states, 1, 1, 1, 1, 1))
         self.aux = _Signal(("x_hat", "s_new", "y", "volts", "clipped"),
                            (2 * n + 2, self.estimator.n_states, 6, 6, 6))
-        self.n_in = 1 + len(CHANNELS)
+        self.n_in = 1 + len(CHANNELS) + 2 * (self.m_servo - 1)
         sn, su = state_names(n), state_units(n)
         self.flag_names = ("singular", "voltage", "dac", "acceleration", "current",
                            *(f"adc_{ch}" for ch in CHANNELS))
@@ -561,7 +562,7 @@ class RealisticLoop(_Loop):
                           *("1",) * len(self.flag_names))
 
     def substeps(self) -> int:
-        return self.S
+        return self.S * self.m_servo
 
     def carry0(self) -> Array:
         x0 = initial_mechanical_state(self.model, self.dist, self.spec.q_r0)
@@ -572,7 +573,9 @@ class RealisticLoop(_Loop):
         n_s = self.spec.n_samples
         rng = np.random.default_rng(int(self.spec.seed))
         noise = rng.standard_normal((n_s, len(CHANNELS))) * self.sensors.noise_std
-        return np.column_stack([np.arange(n_s) * self.ts, noise])
+        inner = rng.standard_normal((n_s, 2 * (self.m_servo - 1))) * np.tile(self.sensors.noise_std[:2],
+                                                                              self.m_servo - 1)
+        return np.column_stack([np.arange(n_s) * self.ts, noise, inner])
 
     def _signals(self, t: Any, amp: Any) -> dict[str, Any]:
         unit = DisturbanceSpec(self.dist.kind, 1.0, self.dist.width, self.dist.start)
@@ -582,7 +585,7 @@ class RealisticLoop(_Loop):
     def pre(self, c: dict[str, Any], inp: Any) -> dict[str, Any]:
         xi = c["xi"]
         n = self.n
-        meas = self.sensors.sample(xi[: 2 * n + 2], xi[self.n_p :], inp[1:])
+        meas = self.sensors.sample(xi[: 2 * n + 2], xi[self.n_p :], inp[1 : 1 + len(CHANNELS)])
         s_new, x_hat = self.estimator.symbolic(c["s"], meas["y"], c["u_prev"], c["first"])
         return {"x_hat": x_hat, "s_new": s_new, "y": meas["y"], "volts": meas["volts"],
                 "clipped": meas["clipped"]}
@@ -605,30 +608,62 @@ class RealisticLoop(_Loop):
             limited = limited + flag
         return xi, limited
 
+    def _servo_reading(self, xi: Any, noise: Any) -> tuple[Any, Any]:
+        """Potentiometer and tachometer read again inside the sample (multi-rate servo)."""
+        g = self.sensors.gains
+        v = ca.vertcat(g[0] * xi[0], g[1] * xi[self.n_p]) + noise
+        reading, clipped = self.sensors.adc.convert(v)
+        return reading / ca.DM(g[:2]), clipped
+
     def post(self, c: dict[str, Any], inp: Any, pre: dict[str, Any], a: Any, sing: Any,
              amp: Any) -> tuple[Any, Any]:
         n = self.n
         t = inp[0]
         lim = self.model.rig.servo.acceleration_limit
         a_lim = ca.fmin(ca.fmax(a, -lim), lim)
-        sig = self._signals(t, amp)
-        a_ref = a_lim + sig["ddq_d"]
-        q_tot = c["q_ref"] + sig["q_d"]
-        w_tot = c["w_ref"] + sig["dq_d"]
-        y = pre["y"]
-        sv = servo_step(self.servo, self.ts, self.plant.max_voltage, q_ref=q_tot, w_ref=w_tot, a_ref=a_ref,
-                        q_meas=y[0], w_meas=y[1], integrator=c["z_int"])
         k_amp = self.model.rig.motor.amplifier_gain
-        dac_v, dac_flag = self.sensors.dac.convert(sv.v_sat / k_amp)
-        voltage = self.plant.amplifier(dac_v)
-        xi = c["xi"]
-        xi_next, limited = self._integrate(xi, t, voltage, amp)
-        q_next, w_next = reference_step(c["q_ref"], c["w_ref"], a_lim, self.ts)
-        c_next = ca.vertcat(xi_next, pre["s_new"], q_next, w_next, sv.integrator, a_ref, 0.0 * t)
-        flags = ca.vertcat(sing, sv.saturated, dac_flag, ca.fabs(a) > lim, limited, pre["clipped"])
-        out = ca.vertcat(xi[: 2 * n + 2], xi[2 * n + 2], voltage, pre["volts"], pre["x_hat"], a, a_ref, q_tot,
-                         w_tot, sig["f_tip"], flags)
+        ts = self.ts_servo
+        xi, q_ref, w_ref, z_int = c["xi"], c["q_ref"], c["w_ref"], c["z_int"]
+        y_servo, clip_servo = pre["y"][:2], 0.0 * pre["clipped"][:2]
+        n_sat = n_dac = n_lim = 0.0
+        for j in range(self.m_servo):
+            tj = t + j * ts
+            if j > 0:
+                y_servo, clip = self._servo_reading(xi, inp[1 + len(CHANNELS) + 2 * (j - 1) :][:2])
+                clip_servo = clip_servo + clip
+            sig = self._signals(tj, amp)
+            a_ref = a_lim + sig["ddq_d"]
+            sv = servo_step(self.servo, ts, self.plant.max_voltage, q_ref=q_ref + sig["q_d"],
+                            w_ref=w_ref + sig["dq_d"], a_ref=a_ref, q_meas=y_servo[0], w_meas=y_servo[1],
+                            integrator=z_int)
+            dac_v, dac_flag = self.sensors.dac.convert(sv.v_sat / k_amp)
+            voltage = self.plant.amplifier(dac_v)
+            if j == 0:
+                first = {"voltage": voltage, "a_ref": a_ref, "q": q_ref + sig["q_d"], "w": w_ref + sig["dq_d"],
+                         "f_tip": sig["f_tip"]}
+            xi, limited = self._integrate(xi, tj, voltage, amp)
+            q_ref, w_ref = reference_step(q_ref, w_ref, a_lim, ts)
+            z_int = sv.integrator
+            n_sat, n_dac, n_lim = n_sat + sv.saturated, n_dac + dac_flag, n_lim + limited
+        c_next = ca.vertcat(xi, pre["s_new"], q_ref, w_ref, z_int, first["a_ref"], 0.0 * t)
+        clipped = pre["clipped"] + ca.vertcat(clip_servo, ca.DM.zeros(len(CHANNELS) - 2))
+        flags = ca.vertcat(sing, n_sat, n_dac, ca.fabs(a) > lim, n_lim, clipped)
+        x0 = c["xi"]
+        out = ca.vertcat(x0[: 2 * n + 2], x0[2 * n + 2], first["voltage"], pre["volts"], pre["x_hat"], a,
+                         first["a_ref"], first["q"], first["w"], first["f_tip"], flags)
         return c_next, out
+
+
+def servo_rate(model: FsmsModel, sample_time: float) -> tuple[float, int]:
+    """Servo sample time and servo samples per controller sample (``servo.sample_time`` divides Ts)."""
+    ts_s = model.rig.servo.sample_time
+    if ts_s is None:
+        return sample_time, 1
+    m = round(sample_time / ts_s)
+    if m < 1 or abs(m * ts_s - sample_time) > 1e-9 * sample_time:
+        raise InputError(f"servo.sample_time = {ts_s!r}: expected Ts / k for an integer k >= 1 "
+                         f"(Ts = {sample_time:g} s)")
+    return float(ts_s), int(m)
 
 
 class IdealSampledLoop(_Loop):
@@ -841,7 +876,7 @@ def simulate(spec: SimulationSpec) -> SimulationResult:
     p = np.r_[_law_parameters(law), spec.disturbance.amplitude]
     info: dict[str, Any] = {"substeps": loop.substeps(), "sample_time_s": loop.ts}
     if isinstance(loop, RealisticLoop):
-        info["servo"] = loop.servo.to_json()
+        info["servo"] = {**loop.servo.to_json(), "sample_time_s": loop.ts_servo}
         info["estimator_spectral_radius"] = loop.estimator.spectral_radius
     backend = spec.backend
     if backend == "auto":

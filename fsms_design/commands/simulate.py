@@ -1,0 +1,183 @@
+"""``fsms-design simulate``: the nonlinear closed loop with motor, servo, sensors and estimator."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from ..analysis import closed_loop_metrics, linear_first_mode
+from ..cli import add_common
+from ..config import check_modes, load_rig
+from ..controller import VibrationLaw, law_from_design, zero_law
+from ..errors import InputError
+from ..estimator import ESTIMATORS
+from ..io import dumps, write_json_atomic
+from ..model import FsmsModel
+from ..plant import DISTURBANCES, DisturbanceSpec
+from ..simulate import BACKENDS, MAX_DURATION, SimulationResult, SimulationSpec, simulate
+
+CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate", help="nonlinear closed-loop simulation (motor, servo, sensors, ADC, estimator)",
+        description="Simulate the rig's nonlinear sampled-data closed loop (or the ideal continuous one) "
+                    "after a disturbance and measure the damping it achieves.")
+    add_common(p)
+    p.add_argument("--modes", type=int, default=None, help="number of assumed modes (1..12)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="none",
+                   help="vibration law: none, a design method (tune), eq28 (the literal Eq. 28 with the IMSC "
+                        "G_P, G_D, no joint regulation) or eq28-joint (Eq. 28 plus the IMSC joint regulation)")
+    p.add_argument("--gains", default=None, metavar="FILE", help="gains written by `tune --out` instead of designing")
+    p.add_argument("--zeta", type=float, default=0.05, help="target damping ratio for the design (default 0.05)")
+    p.add_argument("--estimator", choices=ESTIMATORS, default="kalman", help="state estimator (default kalman)")
+    p.add_argument("--disturbance", choices=DISTURBANCES, default="pluck", help="excitation (default pluck)")
+    p.add_argument("--amplitude", type=float, default=None,
+                   help="disturbance size: m of tip deflection (pluck), rad (doublet), N (tip-doublet)")
+    p.add_argument("--duration", type=float, default=20.0, metavar="T", help="simulated time [s] (default 20)")
+    p.add_argument("--sample-time", type=float, default=None, metavar="TS",
+                   help="controller sample time [s] (default the rig's control.sample_time)")
+    p.add_argument("--ideal", action="store_true",
+                   help="ideal sensors and a perfect acceleration servo (continuous-time closed loop)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--backend", choices=BACKENDS, default="auto", help="simulation engine (default auto)")
+    p.add_argument("--out", default=None, metavar="DIR", help="write simulation.csv, simulation.npz, summary.json")
+    p.set_defaults(func=run)
+
+
+def _finite(name: str, v: float | None, low: float, high: float, *, low_open: bool = False) -> None:
+    if v is None:
+        return
+    ok = math.isfinite(v) and (v > low if low_open else v >= low) and v <= high
+    if not ok:
+        lb = "(" if low_open else "["
+        raise InputError(f"{name} = {v!r}: expected a finite number in {lb}{low:g}, {high:g}]")
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    if not (math.isfinite(args.zeta) and 0 < args.zeta < 1):
+        raise InputError(f"--zeta = {args.zeta!r}: expected a number in (0, 1)")
+    _finite("--duration", args.duration, 0.0, MAX_DURATION, low_open=True)
+    _finite("--sample-time", args.sample_time, 0.0, 1.0, low_open=True)
+    if args.amplitude is not None and not math.isfinite(args.amplitude):
+        raise InputError(f"--amplitude = {args.amplitude!r}: expected a finite number")
+    if args.seed < 0:
+        raise InputError(f"--seed = {args.seed!r}: expected an integer >= 0")
+    if args.gains is not None and args.controller == "none":
+        raise InputError("--gains needs --controller imsc|place|lqr|lmi (K) or eq28|eq28-joint (G_P, G_D)")
+    if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError(f"--out = {args.out!r}: expected a directory")
+
+
+def _design(model: FsmsModel, args: argparse.Namespace) -> Any:
+    if args.gains is not None:
+        from ..design import load_gains
+
+        res = load_gains(args.gains)
+        if res.n != model.n:
+            raise InputError(f"--gains = {args.gains!r}: designed for {res.n} mode(s), expected {model.n} "
+                             "(use --modes)")
+        return res
+    from ..design import tune
+
+    method = "imsc" if args.controller.startswith("eq28") else args.controller
+    return tune(model, method, args.zeta)
+
+
+def build_law(model: FsmsModel, args: argparse.Namespace) -> tuple[VibrationLaw, Any]:
+    """The vibration law the options ask for, and the design it came from (``None`` for none)."""
+    if args.controller == "none":
+        return zero_law(model.n), None
+    res = _design(model, args)
+    if args.controller == "eq28":
+        return law_from_design(res, "eq28", model=model), res
+    if args.controller == "eq28-joint":
+        return law_from_design(res, "eq28", model=model, joint_regulation=True), res
+    return law_from_design(res, "linear", model=model), res
+
+
+def run(args: argparse.Namespace) -> int:
+    _check_args(args)
+    modes = None if args.modes is None else check_modes(args.modes, "--modes")
+    rig = load_rig(args.config, modes=modes)
+    model = FsmsModel(rig)
+    law, res = build_law(model, args)
+    spec = SimulationSpec(
+        model, law, estimator=args.estimator,
+        disturbance=DisturbanceSpec(args.disturbance, args.amplitude), duration=args.duration,
+        sample_time=args.sample_time, ideal=args.ideal, seed=args.seed, backend=args.backend,
+    )
+    if not args.ideal:
+        from ..simulate import build_loop
+
+        build_loop(spec)  # fail on bad estimator/servo choices before anything runs
+    result = simulate(spec)
+    zeta_lin, _ = linear_first_mode(model, law.linear_gain() if hasattr(law, "linear_gain") else [0.0])
+    summary = summarize(result, args, rig.name, model.n, zeta_lin, res)
+    if args.out:
+        summary["series"] = result.write(args.out)
+        summary["series"]["summary"] = str(Path(args.out) / "summary.json")
+        write_json_atomic(Path(args.out) / "summary.json", summary)
+    if args.json:
+        print(dumps(summary))
+    else:
+        print_summary(summary)
+    return 0
+
+
+def summarize(result: SimulationResult, args: argparse.Namespace, config: str, n: int, zeta_lin: float,
+              design: Any) -> dict[str, Any]:
+    """The ``simulate --json`` object."""
+    metrics = closed_loop_metrics(result, design_damping=zeta_lin if math.isfinite(zeta_lin) else None)
+    d = result.disturbance
+    out: dict[str, Any] = {
+        "status": result.status.value,
+        "message": result.message,
+        **{k: v for k, v in metrics.items() if k != "decay"},
+        "saturation": dict(result.saturation),
+        "config": config,
+        "modes": n,
+        "controller": args.controller,
+        "law": result.law,
+        "design_min_damping": None if design is None else float(design.achieved_min_damping),
+        "estimator": result.estimator,
+        "ideal": result.ideal,
+        "backend": result.backend,
+        "disturbance": {"kind": d.kind, "amplitude": d.amplitude, "width_s": d.width, "start_s": d.start},
+        "sample_time_s": result.sample_time,
+        "simulated_s": float(result.t[-1]) if result.n_time else 0.0,
+        "seed": result.seed,
+        "decay": metrics["decay"],
+        "run": {k: v for k, v in result.info.items() if isinstance(v, int | float | str | dict)},
+        "series": None,
+    }
+    return out
+
+
+def _g(v: Any, fmt: str = ".4g") -> str:
+    return "n/a" if v is None else format(v, fmt)
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    """The readable summary of a simulation."""
+    loop = "ideal (perfect servo, ideal sensors)" if s["ideal"] else f"realistic, estimator {s['estimator']}"
+    print(f"simulate {s['config']}: {s['modes']} mode(s), controller {s['controller']} ({s['law']}), {loop}, "
+          f"{s['disturbance']['kind']} {s['disturbance']['amplitude']:g}")
+    print(f"status: {s['status']} - {s['message']}  [{s['backend']}]")
+    print(f"damping: estimated {_g(s['estimated_damping_ratio'])} (log decrement "
+          f"{_g(s['damping_log_decrement'])}, fit {_g(s['damping_fit'])}), linear design "
+          f"{_g(s['linear_damping_ratio'])}, difference {_g(s['damping_difference_rel'], '+.2%')}")
+    print(f"settling time (2 %): {_g(s['settling_time_s'])} s; peak tip deflection "
+          f"{_g(s['peak_tip_deflection_m'])} m")
+    print(f"joint: peak {_g(s['peak_joint_rad'])} rad, peak rate {_g(s['peak_joint_rate_rad_s'])} rad/s, "
+          f"final rate {_g(s['final_joint_rate_rad_s'])} rad/s")
+    if not s["ideal"]:
+        print(f"motor: peak {_g(s['peak_voltage_v'])} V, rms {_g(s['rms_voltage_v'])} V, peak current "
+              f"{_g(s['peak_current_a'])} A")
+        sat = {k: v for k, v in s["saturation"].items() if v}
+        print("saturation: " + (", ".join(f"{k} {v}" for k, v in sat.items()) if sat else "none"))
+    if s["series"]:
+        print(f"series written to {s['series']['csv']} and {s['series']['npz']}")
