@@ -16,6 +16,7 @@ $(STAMP): pyproject.toml
 
 studies: $(STAMP)
 	$(PY) -m fsms_design study --all $(STUDY_FLAGS)
+	$(PY) -m fsms_design study --check
 
 test: $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest

@@ -1,53 +1,299 @@
-"""Figures, separate from computation: each function takes results and returns a Figure.
+"""Reusable figures in the field's conventions; each function takes arrays and returns a Figure.
 
-Library code never calls ``show()``; the non-interactive Agg backend is used so figures
-render headless (CI, servers).
+- :func:`pole_map`: s-plane poles with the constant-damping rays (the damping cone) and
+  optional constant-frequency arcs;
+- :func:`time_response_figure`: stacked time responses with envelopes (± an exponential
+  decay or a measured peak envelope) and bands (e.g. Monte Carlo percentiles);
+- :func:`convergence_figure`: errors on log axes;
+- :func:`mode_shapes_figure`: approximate vs exact mode shapes and their difference.
+
+Figures are built with :class:`matplotlib.figure.Figure` directly (no pyplot state, no
+``show()``, any backend or none); axis labels always carry units in brackets.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
+from numpy.typing import ArrayLike, NDArray
+from scipy.signal import find_peaks
 
-from .modal import ModalResult
+Array = NDArray[np.float64]
+
+#: Damping ratios of the cone lines drawn by :func:`pole_map` by default.
+DEFAULT_ZETAS: tuple[float, ...] = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
 
 
-def convergence_figure(conv: Mapping[str, Mapping[str, Any]]) -> Figure:
-    """Relative frequency error of the assumed modes vs n, log axis, one line per mode and case."""
-    fig, ax = plt.subplots(figsize=(7.0, 4.2), layout="constrained")
-    markers = "osd^v"
-    for ci, (case, d) in enumerate(conv.items()):
-        errs = np.asarray(d["errors"])
-        n = np.arange(1, errs.shape[0] + 1)
-        for k in range(errs.shape[1]):
-            ok = np.isfinite(errs[:, k]) & (errs[:, k] > 0)
-            ax.semilogy(n[ok], errs[ok, k], marker=markers[k % len(markers)], color=f"C{ci}",
-                        linestyle=("-", "--", ":")[k % 3], label=f"{case}, mode {k + 1}")
-    ax.set_xlabel("number of assumed modes n [1]")
-    ax.set_ylabel("relative frequency error (assumed − exact)/exact [1]")
-    ax.set_title("Assumed-mode convergence against the exact cantilever with tip mass")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncols=2)
+def _figure(width: float = 7.0, height: float = 4.2, rows: int = 1, sharex: bool = True) -> tuple[Figure, list]:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    axes = fig.subplots(rows, 1, sharex=sharex, squeeze=False)[:, 0]
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+    return fig, list(axes)
+
+
+def label(name: str, unit: str) -> str:
+    """Axis label ``name [unit]`` (``[1]`` for dimensionless quantities)."""
+    return f"{name} [{unit or '1'}]"
+
+
+# --------------------------------------------------------------------------- pole maps
+def damping_ray(zeta: float, radius: float) -> tuple[Array, Array]:
+    """End points of the constant-damping ray ``s = ω(−ζ + j sqrt(1−ζ²))``, ω in [0, radius]."""
+    w = np.array([0.0, radius])
+    return -zeta * w, np.sqrt(1.0 - zeta**2) * w
+
+
+def pole_map(
+    poles: Mapping[str, ArrayLike],
+    *,
+    zetas: Sequence[float] = DEFAULT_ZETAS,
+    omegas: Sequence[float] = (),
+    title: str = "",
+    upper_half: bool = False,
+    markers: Sequence[str] = ("x", "o", "+", "s", "^", "d", "v"),
+) -> Figure:
+    """Poles in the s-plane with the damping cone.
+
+    Parameters
+    ----------
+    poles
+        Label -> complex poles [rad/s].  Open markers for ``o``/``s``/... so coincident sets stay visible.
+    zetas
+        Damping ratios of the rays ``ζ = −Re s/|s|`` drawn through the origin (labelled).
+    omegas
+        Natural frequencies [rad/s] of the constant-``|s|`` arcs.
+    upper_half
+        Show only ``Im s >= 0`` (one pole of each pair).
+    """
+    fig, (ax,) = _figure(7.0, 4.6)
+    allp = np.concatenate([np.atleast_1d(np.asarray(p, complex)) for p in poles.values()] or [np.zeros(0)])
+    r_max = float(np.max(np.abs(allp))) if allp.size else 1.0
+    re_min = float(np.min(allp.real)) if allp.size else -1.0
+    x_lo = 1.3 * min(re_min, -1e-3 * r_max)
+    x_hi = 0.15 * abs(x_lo)
+    y_hi = 1.12 * max(r_max, 1e-12)
+    radius = 2.0 * np.hypot(x_lo, y_hi)
+    for z in zetas:
+        xs, ys = damping_ray(z, radius)
+        for sign in ((1.0,) if upper_half else (1.0, -1.0)):
+            ax.plot(xs, sign * ys, color="0.55", lw=0.7, ls="--", zorder=1)
+        # label where the ray leaves the plotted box (top edge or left edge)
+        t_top = y_hi / np.sqrt(1 - z**2)
+        xl, yl = (-z * t_top, 0.97 * y_hi) if -z * t_top > x_lo else (0.98 * x_lo, 0.98 * x_lo * np.sqrt(1 - z**2) / -z)
+        ax.annotate(f"ζ={z:g}", (xl, yl), fontsize=7, color="0.35", ha="center", va="top", rotation=0)
+    th = np.linspace(np.pi / 2, np.pi, 200)
+    for w in omegas:
+        for sign in ((1.0,) if upper_half else (1.0, -1.0)):
+            ax.plot(w * np.cos(th), sign * w * np.sin(th), color="0.7", lw=0.6, ls=":", zorder=1)
+    for i, (name, p) in enumerate(poles.items()):
+        p = np.atleast_1d(np.asarray(p, complex))
+        if upper_half:
+            p = p[p.imag >= 0]
+        m = markers[i % len(markers)]
+        face = "none" if m in "os^dv" else None
+        ax.scatter(p.real, p.imag, marker=m, s=46, label=name, zorder=3, facecolors=face,
+                   edgecolors=f"C{i}" if face else None, color=None if face else f"C{i}")
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(0.0 if upper_half else -y_hi, y_hi)
+    ax.set_xlabel(label("real part Re s", "rad/s"))
+    ax.set_ylabel(label("imaginary part Im s", "rad/s"))
+    ax.set_title(title or "Pole map (dashed: constant damping ratio ζ)")
+    if poles:
+        ax.legend(fontsize=8, loc="lower left" if not upper_half else "upper left")
     return fig
 
 
-def mode_shape_figure(res: ModalResult, title: str = "") -> Figure:
-    """Mode shapes along the beam (unit peak, tip positive)."""
-    fig, ax = plt.subplots(figsize=(7.0, 3.6), layout="constrained")
-    for k in range(min(res.n, 4)):
-        ax.plot(res.x_m, res.mode_shapes[:, k],
-                label=f"mode {k + 1}: {res.frequencies_rad_s[k]:.4g} rad/s ({res.frequencies_hz[k]:.3g} Hz)")
+# --------------------------------------------------------------------------- time responses
+@dataclass(frozen=True)
+class Trace:
+    """One time series of a panel.
+
+    Attributes
+    ----------
+    label
+        Legend entry.
+    t, y
+        Time [s] and values (in the panel's unit); ``y = None`` draws only the envelope.
+    envelope
+        ``e(t)`` drawn as ``±e`` (dashed, black over a drawn signal), or a pair ``(lower, upper)``;
+        ``None`` for none.
+    envelope_label
+        Legend entry of the envelope.
+    band
+        ``(lower, upper)`` shaded (e.g. 5–95 % of a Monte Carlo set).
+    band_label
+        Legend entry of the band.
+    """
+
+    label: str
+    t: ArrayLike
+    y: ArrayLike | None
+    envelope: ArrayLike | tuple[ArrayLike, ArrayLike] | None = None
+    envelope_label: str = "envelope"
+    band: tuple[ArrayLike, ArrayLike] | None = None
+    band_label: str = ""
+
+
+@dataclass(frozen=True)
+class Panel:
+    """A stacked axis of :func:`time_response_figure`: quantity, unit and traces."""
+
+    quantity: str
+    unit: str
+    traces: Sequence[Trace]
+
+
+def decay_envelope(t: ArrayLike, amplitude: float, zeta: float, omega: float) -> Array:
+    """``amplitude · exp(−ζ ω t)``: the envelope of a free mode of damping ``ζ``, frequency ``ω`` [rad/s]."""
+    return amplitude * np.exp(-zeta * omega * np.asarray(t, float))
+
+
+def peak_envelope(t: ArrayLike, y: ArrayLike) -> Array:
+    """Upper envelope of ``|y|`` through its local maxima, linearly interpolated (held at the ends)."""
+    t = np.asarray(t, float)
+    a = np.abs(np.asarray(y, float))
+    idx, _ = find_peaks(a)
+    idx = np.r_[0, idx] if a.size else idx
+    if idx.size < 2:
+        return np.full_like(a, a.max() if a.size else 0.0)
+    return np.interp(t, t[idx], a[idx])
+
+
+def decay_time(t: ArrayLike, y: ArrayLike, fraction: float = 0.02) -> float:
+    """First time after which the peak envelope of ``y`` stays below ``fraction`` of its first peak [s].
+
+    ``nan`` if it never does within the record.
+    """
+    t = np.asarray(t, float)
+    env = peak_envelope(t, y)
+    if env.size == 0 or env[0] == 0:
+        return float("nan")
+    above = np.nonzero(env > fraction * env[0])[0]
+    if above.size == 0:
+        return float(t[0])
+    last = above[-1]
+    if last + 1 >= t.size:
+        return float("nan")
+    # linear interpolation of the crossing between the last sample above and the next
+    e0, e1 = env[last], env[last + 1]
+    lvl = fraction * env[0]
+    return float(t[last] + (t[last + 1] - t[last]) * (e0 - lvl) / (e0 - e1))
+
+
+def time_response_figure(panels: Sequence[Panel], *, title: str = "", xlabel: str = "time t [s]",
+                         height_per_panel: float = 2.4) -> Figure:
+    """Stacked time responses with envelopes and bands, one panel per quantity."""
+    fig, axes = _figure(7.0, max(2.8, height_per_panel * len(panels) + 0.6), rows=len(panels))
+    for ax, panel in zip(axes, panels, strict=True):
+        for i, tr in enumerate(panel.traces):
+            t = np.asarray(tr.t, float)
+            color = f"C{i}"
+            if tr.band is not None:
+                ax.fill_between(t, np.asarray(tr.band[0], float), np.asarray(tr.band[1], float),
+                                color=color, alpha=0.22, lw=0, label=tr.band_label or None)
+            if tr.y is not None:
+                ax.plot(t, np.asarray(tr.y, float), color=color, lw=0.9, label=tr.label)
+            if tr.envelope is not None:
+                if isinstance(tr.envelope, tuple):
+                    lo, hi = (np.asarray(e, float) for e in tr.envelope)
+                else:
+                    hi = np.asarray(tr.envelope, float)
+                    lo = -hi
+                # the envelope of a drawn signal in black so it shows over the oscillation
+                ecol = "k" if tr.y is not None else color
+                ax.plot(t, hi, color=ecol, lw=1.0, ls="--", alpha=0.9,
+                        label=tr.envelope_label if tr.y is not None else tr.label)
+                ax.plot(t, lo, color=ecol, lw=1.0, ls="--", alpha=0.9)
+        ax.set_ylabel(label(panel.quantity, panel.unit))
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel(xlabel)
+    if title:
+        axes[0].set_title(title)
+    return fig
+
+
+# --------------------------------------------------------------------------- convergence
+def convergence_figure(
+    curves: Mapping[str, tuple[ArrayLike, ArrayLike]],
+    *,
+    xlabel: str,
+    ylabel: str,
+    title: str = "",
+    loglog: bool = True,
+) -> Figure:
+    """Errors against a refinement parameter on log axes (non-positive errors are not drawn).
+
+    Parameters
+    ----------
+    curves
+        Label -> ``(x, error)``.  Labels sharing the text before ``", "`` share a colour,
+        the rest picks the line style and marker (e.g. ``"unitau/locked, mode 2"``).
+    xlabel, ylabel
+        Axis labels with units.
+    """
+    fig, (ax,) = _figure(7.0, 4.6)
+    groups: dict[str, int] = {}
+    subs: dict[str, int] = {}
+    styles = ("-", "--", ":", "-.")
+    marks = "osd^v<>"
+    for name, (x, e) in curves.items():
+        g, _, s = name.partition(", ")
+        gi = groups.setdefault(g, len(groups))
+        si = subs.setdefault(s, len(subs))
+        x = np.asarray(x, float)
+        e = np.asarray(e, float)
+        ok = np.isfinite(e) & (e > 0)
+        ax.plot(x[ok], e[ok], color=f"C{gi % 10}", ls=styles[si % 4], marker=marks[si % len(marks)],
+                ms=4, lw=1.0, label=name, fillstyle="none")
+    ax.set_yscale("log")
+    if loglog:
+        ax.set_xscale("log")
+        xs = np.concatenate([np.asarray(x, float) for x, _ in curves.values()] or [np.ones(1)])
+        ticks = np.unique(xs[np.isfinite(xs) & (xs > 0)])
+        if 0 < ticks.size <= 16:
+            ax.set_xticks(ticks, [f"{v:g}" for v in ticks])
+            ax.minorticks_off()
+            ax.grid(True, which="major", alpha=0.3)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    ax.legend(fontsize=6.5, ncols=2)
+    return fig
+
+
+# --------------------------------------------------------------------------- mode shapes
+def mode_shapes_figure(x: ArrayLike, approx: ArrayLike, exact: ArrayLike | None = None, *,
+                       labels: Sequence[str] = (), title: str = "", approx_label: str = "assumed modes",
+                       exact_label: str = "exact") -> Figure:
+    """Mode shapes along the beam (columns of ``approx``/``exact``, unit peak) and their difference."""
+    x = np.asarray(x, float)
+    a = np.asarray(approx, float)
+    rows = 2 if exact is not None else 1
+    fig, axes = _figure(7.0, 5.4 if rows == 2 else 3.6, rows=rows)
+    ax = axes[0]
+    for k in range(a.shape[1]):
+        lab = labels[k] if k < len(labels) else f"mode {k + 1}"
+        ax.plot(x, a[:, k], color=f"C{k}", lw=1.2, label=f"{lab} ({approx_label})")
+        if exact is not None:
+            e = np.asarray(exact, float)
+            ax.plot(x[::5], e[::5, k], color=f"C{k}", ls="none", marker="o", ms=3.5, fillstyle="none",
+                    label=f"{lab} ({exact_label})")
+            axes[1].plot(x, a[:, k] - e[:, k], color=f"C{k}", lw=1.0, label=lab)
     ax.axhline(0.0, color="k", lw=0.5)
-    ax.set_xlabel("position along the beam x [m]")
-    ax.set_ylabel("normalised deflection [1]")
-    ax.set_title(f"Mode shapes, joint {res.joint}, n = {res.n}" + (f" ({title})" if title else ""))
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.set_ylabel(label("normalised deflection", "1"))
+    ax.legend(fontsize=7, ncols=2)
+    if title:
+        ax.set_title(title)
+    if exact is not None:
+        axes[1].axhline(0.0, color="k", lw=0.5)
+        axes[1].set_ylabel(label(f"{approx_label} − {exact_label}", "1"))
+        axes[1].legend(fontsize=7)
+    axes[-1].set_xlabel(label("position along the beam x", "m"))
     return fig

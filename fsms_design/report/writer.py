@@ -1,0 +1,353 @@
+"""Write a study run to ``reports/<study>/``: page, PDF, figures, tables and data.
+
+Files of one study (all written atomically):
+
+- ``index.html``: self-contained page (figures inline as SVG, no external resources);
+- ``report.pdf``: the same HTML rendered by WeasyPrint;
+- ``<figure>.svg`` and ``<figure>.png`` for every figure;
+- ``<table>.csv`` for every table, ``cases.csv`` (every case: seed, status, time, error);
+- ``data.json``: everything above as data plus the manifest the checker uses (files,
+  sections, PDF page count, study key).  It is written last: a ``data.json`` means a
+  complete report.
+
+:func:`write_index` writes ``reports/index.html`` from every ``*/data.json`` found.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import datetime as _dt
+import io
+import json
+import os
+import platform
+import re
+import subprocess
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+from jinja2 import Environment, select_autoescape
+
+from .. import __version__
+from ..audit import audit
+from ..io import dumps, to_jsonable, write_atomic, write_text_atomic
+from ..studies.cache import code_version
+from ..studies.core import FigureOut, Table
+from ..studies.runner import Computed, StudyRun, assemble_study
+from .templates import CSS, INDEX, STUDY
+
+#: Packages whose versions every report records.
+PACKAGES = ("numpy", "scipy", "casadi", "control", "matplotlib", "cvxpy", "clarabel", "osqp", "jinja2",
+            "weasyprint", "pypdf", "tqdm", "dask", "distributed")
+#: The report's h2 sections in order (the PDF outline must show the same).
+SECTIONS_OK = ("Summary", "Figures", "Tables", "Cases", "Parameter audit", "Rig parameters", "Provenance")
+_SVG_RC = {"svg.fonttype": "none", "svg.hashsalt": "fsms-design", "svg.image_inline": True}
+_ROOT = Path(__file__).resolve().parents[2]
+
+
+def fmt(v: Any) -> str:
+    """How a cell is shown: floats with 6 significant digits, ``None`` as an en dash."""
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, list | tuple):
+        return ", ".join(fmt(x) for x in v)
+    return str(v)
+
+
+def csv_cell(v: Any) -> str:
+    """A cell as written to CSV: floats with ``repr`` (round-trip exact), ``None`` empty."""
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+# --------------------------------------------------------------------------- provenance
+@lru_cache(maxsize=1)
+def git_commit() -> str:
+    """``git describe --always --dirty`` of the source tree, or ``unknown`` (no git, not a checkout)."""
+    try:
+        out = subprocess.run(["git", "-C", str(_ROOT), "describe", "--always", "--dirty", "--abbrev=12"],
+                             capture_output=True, text=True, timeout=10, check=False)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+@lru_cache(maxsize=1)
+def package_versions() -> dict[str, str]:
+    """Installed versions of :data:`PACKAGES` (``not installed`` where absent)."""
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def provenance(run: StudyRun, command: str = "") -> dict[str, Any]:
+    """Date, run time, versions, commit and keys of a run."""
+    return {
+        "date": run.started.replace("+00:00", "Z"), "wall_s": run.wall_s,
+        "cases_s": float(sum(o.runtime_s for o in run.outcomes.values())),
+        "version": __version__, "code_version": code_version(), "git": git_commit(),
+        "source": run.study.source, "study_key": run.study_key, "command": command,
+        "python": f"{platform.python_version()} ({platform.platform()})", "packages": package_versions(),
+        "executor": run.executor,
+    }
+
+
+# --------------------------------------------------------------------------- pieces
+def figure_svg(fig: Any) -> str:
+    """SVG text of a figure (text as text, deterministic ids, no date)."""
+    buf = io.StringIO()
+    with matplotlib.rc_context(_SVG_RC):
+        fig.savefig(buf, format="svg", metadata={"Date": None})
+    return buf.getvalue()
+
+
+def inline_svg(svg: str, prefix: str) -> str:
+    """The ``<svg>`` element of an SVG file with every id prefixed, so several can share one page."""
+    body = svg[svg.index("<svg"):]
+    body = re.sub(r'\bid="([^"]+)"', lambda m: f'id="{prefix}-{m.group(1)}"', body)
+    body = re.sub(r'href="#([^"]+)"', lambda m: f'href="#{prefix}-{m.group(1)}"', body)
+    return re.sub(r"url\(#([^)]+)\)", lambda m: f"url(#{prefix}-{m.group(1)})", body)
+
+
+def table_csv(table: Table) -> str:
+    """CSV text of a table: the shown headers, then the rows."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(table.headers)
+    for row in table.rows:
+        w.writerow([csv_cell(v) for v in row])
+    return buf.getvalue()
+
+
+def cases_csv(run: StudyRun) -> str:
+    """Every case: key, status, seed, run time, cached, error."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["case", "status", "seed", "runtime [s]", "cached", "error"])
+    for o in run.outcomes.values():
+        w.writerow([o.key, "ok" if o.ok else "failed", o.seed, repr(float(o.runtime_s)), o.cached, o.error])
+    return buf.getvalue()
+
+
+def _rig_sections(run: StudyRun) -> list[dict[str, Any]]:
+    out = []
+    for label, rig in run.study.rigs:
+        out.append({"label": label, "source": rig.name, "rows": rig.describe(),
+                    "audit": [asdict(f) for f in audit(rig)], "parameters": rig.to_dict(),
+                    "assumptions": dict(rig.assumptions)})
+    return out
+
+
+# --------------------------------------------------------------------------- the report
+def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: bool = True) -> Path:
+    """Write the report of ``run`` under ``out_dir/<study name>/``; return the page path.
+
+    Parameters
+    ----------
+    run
+        The study run (a failed study gets a report that says why).
+    out_dir
+        The reports folder.
+    command
+        The command line, recorded in the provenance.
+    pdf
+        Render ``report.pdf`` (WeasyPrint).
+    """
+    import matplotlib.pyplot as plt
+
+    study = run.study
+    out = Path(out_dir) / study.name
+    out.mkdir(parents=True, exist_ok=True)
+    res = run.result
+    files: list[str] = []
+    figures = []
+    for f in (res.figures if res else ()):
+        if f.family not in study.figures:
+            continue
+        figures.append(_write_figure(f, out, files))
+        plt.close(f.figure)
+    tables = [t for t in (res.tables if res else ()) if t.name in study.tables]
+    for t in tables:
+        write_text_atomic(out / f"{t.name}.csv", table_csv(t))
+        files.append(f"{t.name}.csv")
+    write_text_atomic(out / "cases.csv", cases_csv(run))
+    files.append("cases.csv")
+    failed = list(run.outcomes.failed)
+    prov = provenance(run, command)
+    rigs = _rig_sections(run)
+    sections = [s for s in SECTIONS_OK if (s != "Figures" or figures) and (s != "Tables" or tables)]
+    ctx = {
+        "title": study.title, "name": study.name, "kind": study.kind, "quick": study.quick, "status": run.status,
+        "error": run.error, "traceback": run.traceback, "summary": res.summary if res else "",
+        "findings": res.findings if res else (), "description": study.description, "figures": figures,
+        "tables": tables, "cases": list(run.outcomes.values()), "failed": failed, "n_cached": run.outcomes.cached,
+        "executor": run.executor, "seed": study.seed, "rigs": rigs, "prov": prov, "css": CSS, "fmt": fmt,
+        "has_pdf": pdf,
+    }
+    env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
+    html = env.from_string(STUDY).render(**ctx)
+    page = write_text_atomic(out / "index.html", html)
+    files.append("index.html")
+    pages = None
+    if pdf:
+        from .pdf import write_pdf
+
+        pages = write_pdf(html, out / "report.pdf", base_url=out)
+        files.append("report.pdf")
+    data = {
+        "study": study.name, "title": study.title, "kind": study.kind, "quick": study.quick,
+        "status": run.status, "error": run.error, "summary": res.summary if res else "",
+        "findings": list(res.findings) if res else [], "description": study.description,
+        "seed": study.seed, "study_key": run.study_key, "provenance": prov, "sections": sections,
+        "pdf_pages": pages, "files": sorted([*files, "data.json"]),
+        "figures": [{k: f[k] for k in ("family", "name", "caption")} for f in figures],
+        "tables": {t.name: {"title": t.title, "columns": list(t.columns), "units": list(t.units),
+                            "headers": list(t.headers), "rows": [list(r) for r in t.rows]} for t in tables},
+        "cases": [{"key": o.key, "ok": o.ok, "seed": o.seed, "runtime_s": o.runtime_s, "cached": o.cached,
+                   "error": o.error} for o in run.outcomes.values()],
+        "rigs": {r["label"]: {k: r[k] for k in ("source", "parameters", "assumptions", "audit")} for r in rigs},
+        "data": _finite(to_jsonable(dict(res.data) if res else {})),
+    }
+    _remove_stale(out, set(data["files"]))
+    write_text_atomic(out / "data.json", dumps(data) + "\n")
+    _publish(out, data["files"])
+    return page
+
+
+def _publish(folder: Path, names: list[str]) -> None:
+    """Make report files world-readable (atomic writes create them owner-only)."""
+    for name in names:
+        with contextlib.suppress(OSError):
+            os.chmod(folder / name, 0o644)
+
+
+def _write_figure(f: FigureOut, out: Path, files: list[str]) -> dict[str, Any]:
+    svg = figure_svg(f.figure)
+    write_text_atomic(out / f"{f.name}.svg", svg)
+    write_atomic(out / f"{f.name}.png", lambda fh: f.figure.savefig(fh, format="png", dpi=120))
+    files += [f"{f.name}.svg", f"{f.name}.png"]
+    return {"family": f.family, "name": f.name, "caption": f.caption, "svg": inline_svg(svg, f"f-{f.name}")}
+
+
+def _finite(obj: Any) -> Any:
+    """NaN/inf (not JSON) to ``None``."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and not (obj == obj and abs(obj) != float("inf")):
+        return None
+    return obj
+
+
+def _remove_stale(out: Path, keep: set[str]) -> None:
+    """Remove files an earlier report of this study wrote that this one does not."""
+    try:
+        old = json.loads((out / "data.json").read_text("utf-8")).get("files", [])
+    except (OSError, ValueError):
+        return
+    for name in old:
+        if name not in keep and "/" not in name and (out / name).is_file():
+            (out / name).unlink()
+
+
+def report_is_current(out_dir: str | Path, name: str, key: str) -> bool:
+    """Whether ``out_dir/<name>/`` holds a complete, successful report with study key ``key``."""
+    folder = Path(out_dir) / name
+    try:
+        data = json.loads((folder / "data.json").read_text("utf-8"))
+    except (OSError, ValueError):
+        return False
+    return (data.get("study_key") == key and data.get("status") == "ok"
+            and all((folder / f).is_file() for f in data.get("files", ())) and (folder / "report.pdf").is_file())
+
+
+# --------------------------------------------------------------------------- a study's last steps
+@dataclass(frozen=True)
+class ReportJob:
+    """Assemble and report a computed study, possibly in another (local) process.
+
+    ``plan_fn`` is the kind's plan function: pickled by reference, it imports (and so
+    registers) the kind in the worker.
+    """
+
+    computed: Computed
+    plan_fn: Callable[..., Any]
+    out_dir: str
+    command: str = ""
+    pdf: bool = True
+
+
+def finish_study(job: ReportJob) -> dict[str, Any]:
+    """Assemble the study and write its report; return what the command line prints.
+
+    If writing the full report fails, a report of the failure (no figures, tables or
+    PDF) is written instead, so the study still shows in the index with its error.
+    """
+    run = assemble_study(job.computed, job.plan_fn)
+    try:
+        write_report(run, job.out_dir, command=job.command, pdf=job.pdf)
+    except Exception as exc:  # replaced by a report of the failure
+        import traceback
+
+        msg = f"writing the report failed: {type(exc).__name__}: {exc}"
+        run = replace(run, result=None, error=msg, traceback=traceback.format_exc())
+        write_report(run, job.out_dir, command=job.command, pdf=False)
+    return {
+        "study": run.study.name, "status": run.status, "ok": run.ok, "error": run.error,
+        "summary": run.result.summary if run.result else "", "wall_s": run.wall_s, "cases": len(run.outcomes),
+        "cached": run.outcomes.cached, "failed_cases": [{"key": o.key, "error": o.error} for o in run.outcomes.failed],
+        "report": str(Path(job.out_dir) / run.study.name / "index.html"),
+        "pdf": str(Path(job.out_dir) / run.study.name / "report.pdf"),
+    }
+
+
+# --------------------------------------------------------------------------- the index
+def index_entries(out_dir: str | Path) -> list[dict[str, Any]]:
+    """One entry per ``out_dir/*/data.json`` (sorted by study name)."""
+    entries = []
+    for p in sorted(Path(out_dir).glob("*/data.json")):
+        try:
+            d = json.loads(p.read_text("utf-8"))
+        except (OSError, ValueError):
+            continue
+        n_failed = sum(not c["ok"] for c in d.get("cases", []))
+        if d.get("status") == "failed":
+            status = f"study failed: {d.get('error', '')}"
+        elif n_failed:
+            first = next(c for c in d["cases"] if not c["ok"])
+            status = f"{n_failed} of {len(d['cases'])} cases failed (first: {first['key']}: {first['error']})"
+        else:
+            status = "ok"
+        entries.append({"name": d["study"], "title": d.get("title", d["study"]), "status": d.get("status"),
+                        "status_text": status, "summary": d.get("summary", ""), "quick": d.get("quick", False),
+                        "wall_s": d.get("provenance", {}).get("wall_s", 0.0), "pdf": d.get("pdf_pages") is not None,
+                        "date": d.get("provenance", {}).get("date", "")})
+    return entries
+
+
+def write_index(out_dir: str | Path) -> Path:
+    """``out_dir/index.html`` linking every study report found, with its one-line result and status."""
+    env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
+    date = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+    html = env.from_string(INDEX).render(entries=index_entries(out_dir), css=CSS, date=date)
+    path = write_text_atomic(Path(out_dir) / "index.html", html)
+    _publish(path.parent, [path.name])
+    return path

@@ -1,0 +1,314 @@
+"""What a study is made of: cases, their outcomes, the kind registry and the result a kind assembles.
+
+A *study kind* is one function registered with :func:`study_kind`.  It receives the
+loaded :class:`~fsms_design.studies.spec.Study` and returns a :class:`Plan`: the
+independent :class:`Case` objects to compute (in parallel, cached) and an ``assemble``
+callable that turns their :class:`Outcomes` into a :class:`StudyResult` (tables, figures,
+findings, a one-line summary) in the main process.  The report module writes that result
+to ``reports/<study>/``.
+
+A case is a small picklable description: a module-level function and its parameters
+(plain data and :class:`~fsms_design.config.Rig` objects).  The runner calls
+``func(params, rng)`` with a ``numpy.random.Generator`` seeded from the study seed and the
+case key, so every case is reproducible on its own, in any process or on any cluster.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import ConfigError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
+
+    from .spec import Study
+
+CaseFunc = Callable[[Mapping[str, Any], np.random.Generator], Any]
+
+
+class ReadOnly(Mapping[str, Any]):
+    """A read-only, picklable mapping (study tables and kind parameters)."""
+
+    def __init__(self, data: Mapping[str, Any] | None = None) -> None:
+        self._d = dict(data or {})
+
+    def __getitem__(self, key: str) -> Any:
+        return self._d[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._d)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def __repr__(self) -> str:
+        return f"ReadOnly({self._d!r})"
+
+
+# --------------------------------------------------------------------------- cases
+@dataclass(frozen=True)
+class Case:
+    """One independent computation of a study.
+
+    Attributes
+    ----------
+    key
+        Unique within the study, human-readable (``"unitau/locked/n=3"``); it names the
+        case in the report and seeds its random generator.
+    func
+        A module-level function ``func(params, rng) -> value`` (picklable by reference).
+        It must be pure: its value depends only on ``params`` and ``rng``.
+    params
+        Plain data (numbers, strings, lists, dicts) and rigs.  Together with the code
+        version it is the case's cache key.
+    """
+
+    key: str
+    func: CaseFunc
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.key or not isinstance(self.key, str):
+            raise ValueError(f"case key = {self.key!r}: expected a non-empty string")
+        if getattr(self.func, "__qualname__", "").count("<locals>"):
+            raise ValueError(f"case {self.key}: func must be a module-level function (picklable)")
+
+
+@dataclass(frozen=True)
+class CaseOutcome:
+    """What became of one case: its value, or the error that stopped it.
+
+    Attributes
+    ----------
+    key
+        The case key.
+    ok
+        Whether the case returned a value.
+    value
+        The returned value (``None`` when it failed).
+    error
+        ``"ExceptionType: message"`` when it failed, else ``""``.
+    traceback
+        The formatted traceback of a failure (for the report), else ``""``.
+    runtime_s
+        Wall time of the computation [s] (of the original run for a cached outcome).
+    seed
+        The seed of the case's generator.
+    cached
+        Whether the outcome came from the cache.
+    """
+
+    key: str
+    ok: bool
+    value: Any = None
+    error: str = ""
+    traceback: str = ""
+    runtime_s: float = 0.0
+    seed: int = 0
+    cached: bool = False
+
+
+class Outcomes(Mapping[str, CaseOutcome]):
+    """The outcomes of a study's cases, in case order, keyed by case key."""
+
+    def __init__(self, outcomes: Sequence[CaseOutcome]) -> None:
+        self._d = {o.key: o for o in outcomes}
+
+    def __getitem__(self, key: str) -> CaseOutcome:
+        return self._d[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._d)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def value(self, key: str, default: Any = None) -> Any:
+        """The value of case ``key``, or ``default`` if it failed or does not exist."""
+        o = self._d.get(key)
+        return o.value if o is not None and o.ok else default
+
+    @property
+    def failed(self) -> tuple[CaseOutcome, ...]:
+        """The failed outcomes."""
+        return tuple(o for o in self._d.values() if not o.ok)
+
+    @property
+    def cached(self) -> int:
+        """How many outcomes came from the cache."""
+        return sum(o.cached for o in self._d.values())
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class Table:
+    """A report table: column names, their units and rows of numbers or strings.
+
+    ``units`` has one entry per column (``""`` for text columns, ``"1"`` for
+    dimensionless numbers).  Cells are ``float``, ``int``, ``str`` or ``None`` (missing,
+    e.g. a failed case; NaN and infinities become ``None``).
+    """
+
+    name: str
+    title: str
+    columns: tuple[str, ...]
+    units: tuple[str, ...]
+    rows: tuple[tuple[Any, ...], ...]
+    note: str = ""
+
+    def __post_init__(self) -> None:
+        if len(self.units) != len(self.columns):
+            raise ValueError(f"table {self.name}: {len(self.columns)} columns but {len(self.units)} units")
+        rows = tuple(tuple(_cell(v) for v in r) for r in self.rows)
+        for r in rows:
+            if len(r) != len(self.columns):
+                raise ValueError(f"table {self.name}: row {r!r} does not have {len(self.columns)} cells")
+        object.__setattr__(self, "rows", rows)
+
+    @property
+    def headers(self) -> tuple[str, ...]:
+        """Column headers as shown and written to CSV: ``name [unit]`` (text columns: ``name``)."""
+        return tuple(f"{c} [{u}]" if u else c for c, u in zip(self.columns, self.units, strict=True))
+
+
+def _cell(v: Any) -> Any:
+    """Normalise a cell: numpy scalars to Python, NaN to ``None``."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, bool) or v is None or isinstance(v, str | int):
+        return v
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    raise ValueError(f"table cell {v!r}: expected a number, a string or None")
+
+
+@dataclass(frozen=True, eq=False)
+class FigureOut:
+    """A figure of a report.
+
+    Attributes
+    ----------
+    family
+        The figure name a study file selects (``figures = ["convergence"]``); several
+        figures (e.g. one per rig) may share a family.
+    name
+        Unique file stem (``mode_shapes_unitau_locked``).
+    caption
+        One or two sentences saying what is shown.
+    figure
+        The matplotlib figure (closed by the report writer).
+    """
+
+    family: str
+    name: str
+    caption: str
+    figure: Figure
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """What a kind's ``assemble`` returns: the content of the report.
+
+    Attributes
+    ----------
+    summary
+        One line with the main result (shown in ``reports/index.html``).
+    findings
+        Key results in plain words, with numbers.
+    tables, figures
+        Report tables and figures.
+    data
+        Further JSON-able data written to ``data.json`` (arrays allowed).
+    """
+
+    summary: str
+    findings: tuple[str, ...] = ()
+    tables: tuple[Table, ...] = ()
+    figures: tuple[FigureOut, ...] = ()
+    data: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A kind's plan: the cases to compute and how to assemble their outcomes."""
+
+    cases: tuple[Case, ...]
+    assemble: Callable[[Study, Outcomes], StudyResult]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cases", tuple(self.cases))
+        keys = [c.key for c in self.cases]
+        dup = sorted({k for k in keys if keys.count(k) > 1})
+        if dup:
+            raise ValueError(f"duplicate case keys {dup}")
+
+
+# --------------------------------------------------------------------------- registry
+@dataclass(frozen=True)
+class StudyKind:
+    """A registered study kind.
+
+    Attributes
+    ----------
+    name
+        The ``kind`` a study file names.
+    plan
+        ``plan(study) -> Plan``.
+    params
+        The kind's own study keys and their defaults (their types are enforced).
+    figures, tables
+        The figure families and table names the kind can produce (a study selects among them).
+    """
+
+    name: str
+    plan: Callable[[Study], Plan]
+    params: Mapping[str, Any]
+    figures: tuple[str, ...]
+    tables: tuple[str, ...]
+
+    @property
+    def doc(self) -> str:
+        """First line of the plan function's docstring."""
+        return (self.plan.__doc__ or "").strip().splitlines()[0] if self.plan.__doc__ else ""
+
+
+KINDS: dict[str, StudyKind] = {}
+
+
+def study_kind(
+    name: str, *, params: Mapping[str, Any], figures: Sequence[str], tables: Sequence[str]
+) -> Callable[[Callable[[Study], Plan]], Callable[[Study], Plan]]:
+    """Register a study kind (decorator).
+
+    Examples
+    --------
+    >>> @study_kind("my-sweep", params={"targets": [0.02, 0.05]}, figures=["poles"],
+    ...             tables=["sweep"])  # doctest: +SKIP
+    ... def my_sweep(study):
+    ...     cases = [Case(f"zeta={z}", solve_one, {"rig": study.rigs[0][1], "zeta": z})
+    ...              for z in study.params["targets"]]
+    ...     return Plan(tuple(cases), assemble_sweep)
+    """
+
+    def register(fn: Callable[[Study], Plan]) -> Callable[[Study], Plan]:
+        if name in KINDS and KINDS[name].plan is not fn:
+            raise ValueError(f"study kind {name!r} registered twice")
+        KINDS[name] = StudyKind(name, fn, ReadOnly(params), tuple(figures), tuple(tables))
+        return fn
+
+    return register
+
+
+def kind_of(name: str) -> StudyKind:
+    """The registered kind ``name`` (the built-in kinds are loaded on first use)."""
+    from . import kinds  # noqa: F401 - importing registers the built-in kinds
+
+    if name not in KINDS:
+        raise ConfigError("study.kind", name, f"one of {sorted(KINDS)}")
+    return KINDS[name]

@@ -1,0 +1,187 @@
+"""Study kind ``modal-convergence``: assumed modes (Eq. 2) against the exact cantilever with tip mass.
+
+For each rig and joint condition (locked: tip mass ``m_r + m_m``; free: the reduced tip
+mass of :meth:`~fsms_design.model.FsmsModel.free_joint_tip_mass`) and each number of
+assumed modes ``n = 1..max_modes``, the undamped natural frequencies and mode shapes of
+the model are compared with the exact solution of the clamped beam with a tip point
+mass (DESIGN.md item 6): the relative frequency error (Rayleigh–Ritz: it converges from
+above), the modal assurance criterion ``MAC = (a·e)²/((a·a)(e·e))`` and the largest
+difference of the unit-peak shapes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ...config import MAX_MODES, Rig
+from ...errors import ConfigError
+from ...modal import modal_analysis, shape_sign_fixed
+from ...model import FsmsModel
+from ...modes import cantilever_tip_mass_eigenvalues, cantilever_tip_mass_shape
+from ...plots import convergence_figure, mode_shapes_figure
+from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ..spec import Study
+
+JOINTS = ("locked", "free")
+STATIONS = 101
+
+
+def exact_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """Exact frequencies [rad/s], eigenvalues λ and unit-peak shapes of the cantilever with tip mass."""
+    rig: Rig = params["rig"]
+    count = int(params["count"])
+    beam = rig.beam
+    tip = rig.tip_mass if params["joint"] == "locked" else FsmsModel(rig, 1).free_joint_tip_mass(0.0)
+    mu = tip / (beam.mass_per_length * beam.length)
+    lam = cantilever_tip_mass_eigenvalues(count, mu)
+    xi = np.linspace(0.0, 1.0, STATIONS)
+    shapes = shape_sign_fixed(np.column_stack([cantilever_tip_mass_shape(v, mu, xi) for v in lam]))
+    omega = lam**2 * np.sqrt(beam.EI / (beam.mass_per_length * beam.length**4))
+    return {"omega_rad_s": omega, "lambda": lam, "mu": mu, "tip_mass_kg": tip,
+            "x_m": xi * beam.length, "shapes": shapes}
+
+
+def assumed_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """Undamped frequencies [rad/s] and unit-peak shapes of the first ``track`` modes with ``n`` assumed modes."""
+    res = modal_analysis(FsmsModel(params["rig"], int(params["n"])), params["joint"], 0.0, stations=STATIONS)
+    k = min(res.n, int(params["track"]))
+    return {"omega_rad_s": np.array(res.undamped_rad_s[:k]), "shapes": np.array(res.mode_shapes[:, :k]),
+            "x_m": np.array(res.x_m), "tip_mass_kg": res.tip_mass_kg}
+
+
+def _check(study: Study) -> tuple[int, tuple[str, ...], int]:
+    p = study.params
+    n_max = p["max_modes"]
+    if not 1 <= n_max <= MAX_MODES:
+        raise ConfigError("study.max_modes", n_max, f"an integer in [1, {MAX_MODES}]")
+    joints = tuple(p["joints"])
+    if not joints or any(j not in JOINTS for j in joints):
+        raise ConfigError("study.joints", list(joints), f"a non-empty list of {list(JOINTS)}")
+    track = p["track_modes"]
+    if not 1 <= track <= n_max:
+        raise ConfigError("study.track_modes", track, f"an integer in [1, max_modes = {n_max}]")
+    return n_max, joints, track
+
+
+@study_kind("modal-convergence", params={"max_modes": 12, "joints": ["locked", "free"], "track_modes": 3},
+            figures=("frequency_convergence", "shape_convergence", "mode_shapes"),
+            tables=("convergence", "exact", "shapes"))
+def modal_convergence(study: Study) -> Plan:
+    """Assumed modes vs the exact cantilever with tip mass, n = 1..max_modes, joint locked and free."""
+    n_max, joints, track = _check(study)
+    cases = []
+    for label, rig in study.rigs:
+        for joint in joints:
+            cases.append(Case(f"{label}/{joint}/exact", exact_case, {"rig": rig, "joint": joint, "count": track}))
+            cases += [Case(f"{label}/{joint}/n={n}", assumed_case,
+                           {"rig": rig, "joint": joint, "n": n, "track": track}) for n in range(1, n_max + 1)]
+    return Plan(tuple(cases), _assemble)
+
+
+def mac(a: np.ndarray, e: np.ndarray) -> float:
+    """Modal assurance criterion of two sampled shapes (1 = identical up to scale)."""
+    return float((a @ e) ** 2 / ((a @ a) * (e @ e)))
+
+
+def _assemble(study: Study, out: Outcomes) -> StudyResult:
+    n_max, joints, track = _check(study)
+    conv_rows, shape_rows, exact_rows = [], [], []
+    freq_curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    shape_curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    figures = []
+    data: dict[str, Any] = {}
+    worst = np.zeros(track)
+    for label, _rig in study.rigs:
+        for joint in joints:
+            case = f"{label}/{joint}"
+            ex = out.value(f"{case}/exact")
+            if ex is None:
+                continue
+            exact_rows.append((label, joint, ex["tip_mass_kg"], ex["mu"], *ex["omega_rad_s"][:track]))
+            err = np.full((n_max, track), np.nan)
+            one_minus_mac = np.full((n_max, track), np.nan)
+            max_diff = np.full((n_max, track), np.nan)
+            last = None
+            for n in range(1, n_max + 1):
+                v = out.value(f"{case}/n={n}")
+                if v is None:
+                    continue
+                k = v["omega_rad_s"].size
+                err[n - 1, :k] = v["omega_rad_s"] / ex["omega_rad_s"][:k] - 1.0
+                for j in range(k):
+                    one_minus_mac[n - 1, j] = 1.0 - mac(v["shapes"][:, j], ex["shapes"][:, j])
+                    max_diff[n - 1, j] = float(np.max(np.abs(v["shapes"][:, j] - ex["shapes"][:, j])))
+                conv_rows.append((label, joint, n, *[float(w) for w in v["omega_rad_s"]], *[None] * (track - k),
+                                  *[None if np.isnan(e) else float(e) for e in err[n - 1]]))
+                last = (n, v)
+            ns = np.arange(1, n_max + 1)
+            for j in range(track):
+                freq_curves[f"{case}, mode {j + 1}"] = (ns, err[:, j])
+                shape_curves[f"{case}, mode {j + 1}"] = (ns, one_minus_mac[:, j])
+            if last is not None:
+                n, v = last
+                k = v["omega_rad_s"].size
+                if n == n_max:  # the summary speaks of n = max_modes only
+                    worst[:k] = np.maximum(worst[:k], np.abs(err[n - 1, :k]))
+                for j in range(k):
+                    shape_rows.append((label, joint, n, j + 1, 1.0 - one_minus_mac[n - 1, j],
+                                       float(max_diff[n - 1, j])))
+                if study.wants_figure("mode_shapes"):
+                    figures.append(FigureOut(
+                        "mode_shapes", f"mode_shapes_{_slug(label)}_{joint}",
+                        f"First {k} mode shapes of {label}, joint {joint}: {n} assumed modes (lines) and the "
+                        "exact cantilever with tip mass (circles), unit peak with the tip positive; "
+                        "bottom: their difference.",
+                        mode_shapes_figure(v["x_m"], v["shapes"], ex["shapes"][:, :k],
+                                           labels=[f"mode {j + 1}: {w:.4g} rad/s" for j, w in
+                                                   enumerate(v["omega_rad_s"])],
+                                           title=f"{label}, joint {joint}, n = {n}")))
+            data[case] = {"frequency_error_rel": err, "one_minus_mac": one_minus_mac,
+                          "max_shape_difference": max_diff, "exact_rad_s": ex["omega_rad_s"][:track],
+                          "exact_lambda": ex["lambda"][:track], "mu": ex["mu"]}
+    if study.wants_figure("frequency_convergence"):
+        figures.insert(0, FigureOut(
+            "frequency_convergence", "frequency_convergence",
+            "Relative error of the assumed-mode natural frequencies against the exact cantilever with tip "
+            "mass, against the number of assumed modes (log axes). The error is positive: Rayleigh–Ritz "
+            "converges from above.",
+            convergence_figure(freq_curves, xlabel="number of assumed modes n [1]",
+                               ylabel="relative frequency error (ω_n − ω)/ω [1]",
+                               title="Frequency convergence of the assumed modes (Eq. 2)")))
+    if study.wants_figure("shape_convergence"):
+        figures.insert(1 if figures and figures[0].family == "frequency_convergence" else 0, FigureOut(
+            "shape_convergence", "shape_convergence",
+            "Mode-shape error 1 − MAC (modal assurance criterion against the exact shape) against the number "
+            "of assumed modes (log axes).",
+            convergence_figure(shape_curves, xlabel="number of assumed modes n [1]",
+                               ylabel="shape error 1 − MAC [1]",
+                               title="Mode-shape convergence of the assumed modes (Eq. 2)")))
+    tables = []
+    if study.wants_table("convergence"):
+        tables.append(Table(
+            "convergence", "Assumed-mode natural frequencies and their relative error against the exact "
+            "cantilever with tip mass (q_r0 = 0)", ("rig", "joint", "n", *[f"ω_{j}" for j in range(1, track + 1)],
+                                                    *[f"error_{j}" for j in range(1, track + 1)]),
+            ("", "", "1", *["rad/s"] * track, *["1"] * track), tuple(conv_rows)))
+    if study.wants_table("exact"):
+        tables.append(Table(
+            "exact", "Exact reference: cantilever with a tip point mass (effective tip mass, mass ratio μ)",
+            ("rig", "joint", "tip mass", "μ", *[f"ω_{j}" for j in range(1, track + 1)]),
+            ("", "", "kg", "1", *["rad/s"] * track), tuple(exact_rows)))
+    if study.wants_table("shapes"):
+        tables.append(Table(
+            "shapes", f"Mode shapes with the most assumed modes against the exact shapes ({STATIONS} stations)",
+            ("rig", "joint", "n", "mode", "MAC", "max |Δφ|"), ("", "", "1", "1", "1", "1"), tuple(shape_rows)))
+    findings = tuple(
+        f"mode {j + 1}: largest frequency error with n = {n_max} modes {100 * worst[j]:.3g} % "
+        f"over {len(study.rigs)} rig(s) x {len(joints)} joint condition(s)" for j in range(track))
+    summary = (f"n = {n_max}: frequency errors ≤ " + " / ".join(f"{100 * w:.3g} %" for w in worst)
+               + f" (modes 1..{track}); min MAC {min((r[4] for r in shape_rows), default=float('nan')):.6f}")
+    return StudyResult(summary=summary, findings=findings, tables=tuple(tables), figures=tuple(figures), data=data)
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in text)

@@ -1,0 +1,293 @@
+"""Study kind ``paper-reproduction``: the paper's rig, its reported observations and ours, side by side.
+
+This kind covers what needs no closed-loop simulation: for every rig (both presets in
+``studies/paper-reproduction.toml``) the modal table (n = 1..modes, joint locked and
+free, with the exact reference and the joint-to-mode coupling), the open-loop free decay
+of the beam and a side-by-side table of the paper's reported observations and ours.
+
+The open-loop response is exact, not simulated: with the joint locked (the servo holds
+``q_r``) the beam equations are linear (``M_ff ddq_f + B_f dq_f + K_ff q_f = 0``), so the
+release from a static tip deflection is propagated with the matrix exponential of the
+locked linearisation.  The decay time to 2 % is measured on its peak envelope and
+compared with ``ln(50)/(ζ ω_1)`` of the configured damping; the damping ratio is
+identified back from the logarithmic decrement.  The closed-loop entries are the
+*ideal* prediction of a design that realises the paper's ζ = 0.02 exactly on the first
+mode (the realised values come from the closed-loop studies).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+from scipy.signal import find_peaks
+
+from ...config import MAX_MODES, Rig
+from ...errors import ConfigError
+from ...linearize import GAUGE_FRACTIONS, linearize
+from ...modal import modal_analysis
+from ...model import FsmsModel
+from ...modes import cantilever_tip_mass_frequencies
+from ...plots import Panel, Trace, decay_envelope, decay_time, pole_map, time_response_figure
+from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ..spec import Study
+
+#: Envelope level that defines the decay time (2 %: the usual settling criterion).
+DECAY_FRACTION = 0.02
+
+
+def modal_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """Modal analysis of one rig with ``n`` modes and the joint locked or free (q_r0 = 0), plus its poles."""
+    model = FsmsModel(params["rig"], int(params["n"]))
+    res = modal_analysis(model, params["joint"], 0.0)
+    poles = np.linalg.eigvals(linearize(model, 0.0, params["joint"]).A)
+    keys = ("frequencies_rad_s", "damping_ratios", "undamped_rad_s", "exact_rad_s", "coupling_factor")
+    return {**{k: np.array(getattr(res, k)) for k in keys}, "tip_mass_kg": res.tip_mass_kg, "poles": poles}
+
+
+def decay_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """Free decay of the locked-joint beam released from a static tip deflection (exact, matrix exponential).
+
+    The initial shape is the static deflection under a tip force scaled to ``w0``:
+    ``q_f0 = K_ff^-1 φ(L) w0 / (φ(L)^T K_ff^-1 φ(L))``, at rest.
+    """
+    rig: Rig = params["rig"]
+    n = int(params["n"])
+    model = FsmsModel(rig, n)
+    lin = linearize(model, 0.0, "locked")
+    w0 = float(params["w0_m"])
+    flex = np.linalg.solve(model.K_ff, model.tip)
+    x0 = np.r_[flex * w0 / (model.tip @ flex), np.zeros(n)]
+    dt = float(params["dt_s"])
+    steps = round(float(params["duration_s"]) / dt)
+    phi = sla.expm(lin.A * dt)
+    xs = np.empty((steps + 1, x0.size))
+    xs[0] = x0
+    for k in range(steps):
+        xs[k + 1] = phi @ xs[k]
+    t = dt * np.arange(steps + 1)
+    out = {name: xs @ lin.C[lin.outputs.index(name)] for name in ("w_tip", "strain_1", "strain_2", "strain_3")}
+    omega1, zeta1 = _first_mode(model)
+    return {"t_s": t, **out, "decay_s": decay_time(t, out["w_tip"], DECAY_FRACTION),
+            "zeta_identified": log_decrement_zeta(t, out["w_tip"], 2 * np.pi / omega1),
+            "omega1_rad_s": omega1, "zeta1": zeta1, "w0_m": w0}
+
+
+def _first_mode(model: FsmsModel) -> tuple[float, float]:
+    res = modal_analysis(model, "locked", 0.0)
+    return float(res.frequencies_rad_s[0]), float(res.damping_ratios[0])
+
+
+def log_decrement_zeta(t: np.ndarray, y: np.ndarray, period: float) -> float:
+    """Damping ratio from the logarithmic decrement between the first and the last positive peak.
+
+    Peaks closer than 0.8 of the first-mode ``period`` are not separate cycles; the first
+    two periods are skipped so that faster higher modes have died out.
+    """
+    dt = t[1] - t[0]
+    idx, _ = find_peaks(y, distance=max(1, int(0.8 * period / dt)))
+    idx = idx[t[idx] > 2 * period]
+    if idx.size < 2:
+        return float("nan")
+    cycles = (t[idx[-1]] - t[idx[0]]) / period
+    delta = np.log(y[idx[0]] / y[idx[-1]]) / round(cycles)
+    return float(delta / np.sqrt(4 * np.pi**2 + delta**2))
+
+
+def observations_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """The rig's counterparts of the paper's reported numbers (section, density, modes, sampling, decay)."""
+    rig: Rig = params["rig"]
+    b = rig.beam
+    model = FsmsModel(rig, 1)
+    w_locked = float(cantilever_tip_mass_frequencies(b, rig.tip_mass, 1)[0])
+    w_free = float(cantilever_tip_mass_frequencies(b, model.free_joint_tip_mass(0.0), 1)[0])
+    zeta = float(b.damping_ratios(1)[0])
+    target = float(params["target_zeta"])
+    paper_ts = float(params["paper_sample_time_s"])
+    decay_ol = np.log(1 / DECAY_FRACTION) / (zeta * w_locked) if zeta > 0 else float("inf")
+    decay_cl = np.log(1 / DECAY_FRACTION) / (target * w_locked)
+    return {
+        "I_m4": b.I, "section_I_m4": b.width * b.thickness**3 / 12.0, "rho_kg_m": b.mass_per_length,
+        "density_area_kg_m": b.density * b.width * b.thickness, "omega_locked_rad_s": w_locked,
+        "omega_free_rad_s": w_free, "zeta": zeta, "sample_time_s": rig.control.sample_time,
+        "samples_per_period_paper_ts": 2 * np.pi / (w_locked * paper_ts),
+        "decay_open_loop_s": decay_ol, "decay_closed_loop_ideal_s": decay_cl,
+        "decay_ratio_ideal": decay_cl / decay_ol,
+    }
+
+
+def _check(study: Study) -> dict[str, Any]:
+    p = dict(study.params)
+    if not 1 <= p["modes"] <= MAX_MODES:
+        raise ConfigError("study.modes", p["modes"], f"an integer in [1, {MAX_MODES}]")
+    for key, lo in (("initial_tip_mm", 0.0), ("duration_s", 0.0), ("dt_s", 0.0), ("paper_decay_s", 0.0),
+                    ("paper_sample_time_s", 0.0)):
+        if not (np.isfinite(p[key]) and p[key] > lo):
+            raise ConfigError(f"study.{key}", p[key], "a finite number > 0")
+    if not 0 < p["target_zeta"] < 1:
+        raise ConfigError("study.target_zeta", p["target_zeta"], "a number in (0, 1)")
+    if p["duration_s"] / p["dt_s"] > 200_000:
+        raise ConfigError("study.dt_s", p["dt_s"], f"at most 200000 steps over duration_s = {p['duration_s']} s")
+    return p
+
+
+@study_kind(
+    "paper-reproduction",
+    params={"modes": 3, "initial_tip_mm": 20.0, "duration_s": 45.0, "dt_s": 0.005, "target_zeta": 0.02,
+            "paper_decay_s": 40.0, "paper_sample_time_s": 0.032, "paper_I_m4": 2.97e-9,
+            "paper_rho_kg_m": 0.32, "paper_decay_ratio": 0.5},
+    figures=("open_loop_decay", "pole_map"),
+    tables=("observations", "modal"),
+)
+def paper_reproduction(study: Study) -> Plan:
+    """The paper's observations against ours: parameter audit, modal table, open-loop decay (no simulation)."""
+    p = _check(study)
+    cases = []
+    for label, rig in study.rigs:
+        cases.append(Case(f"{label}/observations", observations_case,
+                          {"rig": rig, "target_zeta": p["target_zeta"],
+                           "paper_sample_time_s": p["paper_sample_time_s"]}))
+        cases.append(Case(f"{label}/decay", decay_case,
+                          {"rig": rig, "n": p["modes"], "w0_m": p["initial_tip_mm"] * 1e-3,
+                           "dt_s": p["dt_s"], "duration_s": p["duration_s"]}))
+        for joint in ("locked", "free"):
+            cases += [Case(f"{label}/modal/{joint}/n={n}", modal_case, {"rig": rig, "joint": joint, "n": n})
+                      for n in range(1, p["modes"] + 1)]
+    return Plan(tuple(cases), _assemble)
+
+
+def _assemble(study: Study, out: Outcomes) -> StudyResult:
+    p = _check(study)
+    labels = [lab for lab, _ in study.rigs]
+    obs = {lab: out.value(f"{lab}/observations") for lab in labels}
+    dec = {lab: out.value(f"{lab}/decay") for lab in labels}
+    tables, figures = [], []
+    if study.wants_table("observations"):
+        tables.append(_observations_table(p, labels, obs, dec))
+    if study.wants_table("modal"):
+        tables.append(_modal_table(p, labels, out))
+    if study.wants_figure("open_loop_decay") and any(v is not None for v in dec.values()):
+        figures.append(_decay_figure(p, dec))
+    if study.wants_figure("pole_map"):
+        for lab in labels:
+            poles = {f"joint {j}, n = {p['modes']}": v["poles"] for j in ("locked", "free")
+                     if (v := out.value(f"{lab}/modal/{j}/n={p['modes']}")) is not None}
+            if poles:
+                safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in lab)
+                figures.append(FigureOut(
+                    "pole_map", f"pole_map_{safe}",
+                    f"Open-loop poles of {lab} (linearised at q_r0 = 0) with the joint locked and free; dashed "
+                    "rays: constant damping ratio. The flexible poles sit at the configured modal damping.",
+                    pole_map(poles, upper_half=True, title=f"Open-loop poles, {lab}")))
+    findings = _findings(p, labels, obs, dec)
+    parts = [f"{lab}: ω1 = {o['omega_locked_rad_s']:.4g} rad/s, open-loop decay {o['decay_open_loop_s']:.3g} s"
+             for lab, o in obs.items() if o is not None]
+    summary = "; ".join(parts) + f" (paper: ≈ {p['paper_decay_s']:g} s)"
+    data = {lab: {k: v for k, v in d.items() if k not in ("t_s", "w_tip", "strain_1", "strain_2", "strain_3")}
+            for lab, d in dec.items() if d is not None}
+    return StudyResult(summary=summary, findings=findings, tables=tuple(tables), figures=tuple(figures),
+                       data={"observations": {k: v for k, v in obs.items() if v is not None}, "decay": data})
+
+
+def _observations_table(p: dict[str, Any], labels: list[str], obs: dict[str, Any], dec: dict[str, Any]) -> Table:
+    def row(quantity: str, unit: str, paper: str, key: str, note: str, src: dict[str, Any] = obs) -> tuple:
+        return (quantity, unit, paper, *[None if src[lab] is None else src[lab][key] for lab in labels], note)
+
+    rows = [
+        row("second moment of area I", "m^4", f"{p['paper_I_m4']:g} (Table 1)", "I_m4",
+            "Table 1's I is ten times the listed section's"),
+        row("I of the listed section, width·thickness³/12", "m^4", "–", "section_I_m4", "25.4 mm × 5.2 mm strip"),
+        row("mass per length ρ", "kg/m", f"{p['paper_rho_kg_m']:g} (Table 1)", "rho_kg_m", ""),
+        row("density × section (aluminium)", "kg/m", "–", "density_area_kg_m", "ρ is ~10 % below a solid strip"),
+        row("first beam mode, joint locked (exact)", "rad/s", "not stated", "omega_locked_rad_s",
+            "cantilever with tip mass m_r + m_m"),
+        row("first beam mode, joint free (exact)", "rad/s", "not stated", "omega_free_rad_s", "reduced tip mass"),
+        row("controller sample time", "s", f"{p['paper_sample_time_s']:g} (1000 samples in ≈ 32 s)",
+            "sample_time_s", "the workbench's unitau preset uses 1 ms"),
+        row("samples per first-mode period at the paper's Ts", "1", "–", "samples_per_period_paper_ts",
+            "≥ 10 is advisable for sampled control"),
+        row("open-loop modal damping ratio ζ", "1", "not stated", "zeta", "an assumption in both presets"),
+        row("open-loop decay to 2 %, ln(50)/(ζ ω1)", "s", f"≈ {p['paper_decay_s']:g} (Figs. 4–5)",
+            "decay_open_loop_s", "from the configured damping"),
+        row("open-loop decay to 2 %, measured on the free response", "s", f"≈ {p['paper_decay_s']:g} (Figs. 4–5)",
+            "decay_s", "peak envelope of the tip deflection (exact locked-joint response)", dec),
+        row("ζ identified from the free response (log decrement)", "1", "–", "zeta_identified",
+            "checks the damping model", dec),
+        row(f"closed-loop decay to 2 %, ideal ζ = {p['target_zeta']:g}", "s", "–", "decay_closed_loop_ideal_s",
+            "a design realising the target exactly on mode 1"),
+        row("closed-loop / open-loop decay time, ideal", "1", f"≈ {p['paper_decay_ratio']:g} ('half the time', Fig. 6)",
+            "decay_ratio_ideal", "ζ_ol/ζ_target; the closed-loop studies give the realised value"),
+    ]
+    return Table("observations", "The paper's reported observations and ours, side by side",
+                 ("quantity", "unit", "paper", *labels, "note"), ("", "", "", *[""] * len(labels), ""),
+                 tuple(rows))
+
+
+def _modal_table(p: dict[str, Any], labels: list[str], out: Outcomes) -> Table:
+    rows = []
+    for lab in labels:
+        for joint in ("locked", "free"):
+            for n in range(1, p["modes"] + 1):
+                v = out.value(f"{lab}/modal/{joint}/n={n}")
+                if v is None:
+                    continue
+                for k in range(n):
+                    w, z = float(v["frequencies_rad_s"][k]), float(v["damping_ratios"][k])
+                    ex = float(v["exact_rad_s"][k])
+                    rows.append((lab, joint, n, k + 1, w, w / (2 * np.pi), z, ex,
+                                 float(v["undamped_rad_s"][k]) / ex - 1.0, float(v["coupling_factor"][k])))
+    return Table("modal", "Modal table at q_r0 = 0: damped frequency |λ|, damping ratio, exact undamped "
+                 "reference, error of the undamped assumed-mode frequency and joint-to-mode coupling κ = b²/M_rr",
+                 ("rig", "joint", "n", "mode", "ω", "f", "ζ", "exact ω", "error", "κ"),
+                 ("", "", "1", "1", "rad/s", "Hz", "1", "rad/s", "1", "1"), tuple(rows))
+
+
+def _decay_figure(p: dict[str, Any], dec: dict[str, Any]) -> FigureOut:
+    panels = []
+    microstrain = 1e6  # strain [1] -> [µε]
+    for lab, d in dec.items():
+        if d is None:
+            continue
+        t = d["t_s"]
+        w_mm = 1e3 * d["w_tip"]
+        amp = float(np.max(np.abs(w_mm)))
+        panels.append(Panel("tip deflection", "mm", [
+            Trace(f"{lab}: free response, joint locked", t, w_mm,
+                  envelope=decay_envelope(t, amp, d["zeta1"], d["omega1_rad_s"]),
+                  envelope_label=f"± exp(−ζω1 t), ζ = {d['zeta1']:.3g}"),
+            Trace(f"ideal closed-loop envelope, ζ = {p['target_zeta']:g}", t, None,
+                  envelope=decay_envelope(t, amp, p["target_zeta"], d["omega1_rad_s"])),
+        ]))
+    strain = [Trace(f"{lab}", d["t_s"], microstrain * d["strain_1"]) for lab, d in dec.items() if d is not None]
+    panels.append(Panel(f"strain at {GAUGE_FRACTIONS[0]:g} L_f", "µε", strain))
+    fig = time_response_figure(panels, title="Open-loop free decay after a static tip deflection "
+                               f"of {p['initial_tip_mm']:g} mm (cf. Figs. 4–5)")
+    return FigureOut("open_loop_decay", "open_loop_decay",
+                     "Open-loop free decay of the beam tip and the strain-gauge signal after release from a static "
+                     f"tip deflection of {p['initial_tip_mm']:g} mm, joint locked (exact solution of the locked "
+                     "linear beam equations). Dashed: the first-mode envelope of the configured damping and the "
+                     f"ideal closed-loop envelope of ζ = {p['target_zeta']:g}.", fig)
+
+
+def _findings(p: dict[str, Any], labels: list[str], obs: dict[str, Any], dec: dict[str, Any]) -> tuple[str, ...]:
+    out = []
+    for lab in labels:
+        o, d = obs[lab], dec[lab]
+        if o is None:
+            continue
+        ratio = o["I_m4"] / o["section_I_m4"]
+        out.append(f"{lab}: I = {o['I_m4']:.4g} m^4 is {ratio:.3g} × the listed section's {o['section_I_m4']:.4g} "
+                   f"m^4; first mode {o['omega_locked_rad_s']:.4g} rad/s ({o['omega_locked_rad_s'] / 2 / np.pi:.3g} "
+                   f"Hz), {o['samples_per_period_paper_ts']:.3g} samples per period at the paper's "
+                   f"{p['paper_sample_time_s'] * 1e3:g} ms.")
+        if d is not None:
+            out.append(f"{lab}: with ζ = {o['zeta']:.3g} the open-loop oscillation decays to 2 % in "
+                       f"{d['decay_s']:.3g} s (formula {o['decay_open_loop_s']:.3g} s; "
+                       f"paper ≈ {p['paper_decay_s']:g} s); ζ identified back from the response: "
+                       f"{d['zeta_identified']:.4g}.")
+        out.append(f"{lab}: a design realising ζ = {p['target_zeta']:g} exactly would decay in "
+                   f"{o['decay_closed_loop_ideal_s']:.3g} s, {o['decay_ratio_ideal']:.2f} of the open-loop time "
+                   f"(the paper reports about {p['paper_decay_ratio']:g}).")
+    return tuple(out)

@@ -1,0 +1,177 @@
+"""Reports: what a study folder holds, the checks CI runs on it (and that they catch damage), the plots."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fsms_design.plots import (
+    DEFAULT_ZETAS,
+    decay_envelope,
+    decay_time,
+    peak_envelope,
+    pole_map,
+)
+from fsms_design.report import check_reports, check_study_report, write_index, write_report
+from fsms_design.report.check import parse_page
+from fsms_design.report.writer import csv_cell, fmt, inline_svg
+from fsms_design.studies import load_study, run_study
+
+from .test_studies_toy import write_toy
+
+
+@pytest.fixture(scope="module")
+def reports(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One reports folder: a toy study with a failed case (two figures, a table) and its index."""
+    root = tmp_path_factory.mktemp("reports")
+    run = run_study(load_study(write_toy(root.parent, "toyrep", extra='count = 3\nfail = ["c2"]')))
+    write_report(run, root / "out", command="fsms-design study toyrep")
+    write_index(root / "out")
+    return root / "out"
+
+
+@pytest.fixture
+def copy(reports: Path, tmp_path: Path) -> Path:
+    """A private copy of the reports folder to damage."""
+    return Path(shutil.copytree(reports, tmp_path / "out"))
+
+
+def test_report_contents_and_checks_pass(reports: Path) -> None:
+    folder = reports / "toyrep"
+    data = json.loads((folder / "data.json").read_text())
+    assert check_reports(reports, expect=["toyrep"]) == []
+    assert data["status"] == "failed cases"
+    assert sorted(data["files"]) == sorted(["cases.csv", "data.json", "index.html", "poles.png", "poles.svg",
+                                            "report.pdf", "trace.png", "trace.svg", "values.csv"])
+    html = (folder / "index.html").read_text()
+    # self-contained: no stylesheet or image fetched, figures inline
+    assert "<link" not in html and "<img" not in html and html.count("<svg") == 2
+    # the failed case with its error and traceback; rig parameters with units and assumptions; provenance
+    assert "deliberate failure of c2" in html and "Traceback of unitau/c2" in html
+    assert "beam.length" in html and "kg m^2" in html and "not given; uniform rod" in html
+    assert "numpy" in data["provenance"]["packages"] and data["provenance"]["git"]
+    assert any(f["level"] == "warning" for f in data["rigs"]["unitau"]["audit"])
+    assert [c["key"] for c in data["cases"]] == ["unitau/c0", "unitau/c1", "unitau/c2"]
+    assert all(isinstance(c["seed"], int) for c in data["cases"])
+    page = parse_page(folder / "index.html")
+    assert page.h2 == data["sections"] == ["Summary", "Figures", "Tables", "Cases", "Parameter audit",
+                                           "Rig parameters", "Provenance"]
+    assert len(set(page.ids)) == len(page.ids)  # the two inline SVGs' ids were prefixed apart
+    index = (reports / "index.html").read_text()
+    assert "toyrep/index.html" in index and "1 of 3 cases failed" in index
+
+
+def test_pdf_has_the_sections_and_pages(reports: Path) -> None:
+    from pypdf import PdfReader
+
+    data = json.loads((reports / "toyrep" / "data.json").read_text())
+    reader = PdfReader(str(reports / "toyrep" / "report.pdf"))
+    assert len(reader.pages) == data["pdf_pages"] >= 3
+    titles = []
+    stack = list(reader.outline)
+    while stack:
+        item = stack.pop(0)
+        if isinstance(item, list):
+            stack = item + stack
+        else:
+            titles.append(item.title)
+    assert set(data["sections"]) <= set(titles)
+    assert "Toy study toyrep" in reader.pages[0].extract_text()
+
+
+@pytest.mark.parametrize("damage", ["csv", "html-number", "figure", "link", "pdf", "summary", "index", "dup-id"])
+def test_checks_catch_damage(copy: Path, damage: str) -> None:
+    """Each check can fail: damage one thing and the checker names it."""
+    folder = copy / "toyrep"
+    html = folder / "index.html"
+    if damage == "csv":
+        text = (folder / "values.csv").read_text().splitlines()
+        cells = text[1].split(",")
+        cells[1] = repr(float(cells[1]) * (1 + 1e-15) + 1e-12)
+        (folder / "values.csv").write_text("\n".join([text[0], ",".join(cells), *text[2:]]) + "\n")
+        want = "CSV values differ"
+    elif damage == "html-number":
+        data = json.loads((folder / "data.json").read_text())
+        shown = fmt(data["tables"]["values"]["rows"][0][1])
+        html.write_text(html.read_text().replace(f">{shown}<", ">0.123<", 1))
+        want = "row 1"
+    elif damage == "figure":
+        (folder / "poles.png").unlink()
+        want = "poles.png"
+    elif damage == "link":
+        html.write_text(html.read_text().replace('href="values.csv"', 'href="valuez.csv"'))
+        want = "valuez.csv"
+    elif damage == "pdf":
+        raw = (folder / "report.pdf").read_bytes()
+        (folder / "report.pdf").write_bytes(raw[: len(raw) // 3])
+        want = "report.pdf"
+    elif damage == "summary":
+        html.write_text(html.read_text().replace('<span id="summary-text">', '<span id="summary-text">X', 1))
+        want = "one-line result"
+    elif damage == "index":
+        index = copy / "index.html"
+        index.write_text(index.read_text().replace("mean draw", "mean drawn"))
+        want = "result of toyrep"
+    else:
+        html.write_text(html.read_text().replace('id="tables"', 'id="summary"', 1))
+        want = "duplicate ids"
+    problems = check_reports(copy)
+    assert any(want in p for p in problems), problems
+
+
+def test_unbalanced_html_is_caught(copy: Path) -> None:
+    html = copy / "toyrep" / "index.html"
+    html.write_text(html.read_text().replace("</table>", "", 1))
+    assert any("closes" in p or "unclosed" in p for p in check_study_report(copy / "toyrep"))
+
+
+def test_cell_formats_round_trip() -> None:
+    for v in (0.1, 1 / 3, -2.5e-12, 6.02214076e23, 0.0):
+        assert float(csv_cell(v)) == v  # repr round-trips exactly
+        assert float(fmt(v)) == pytest.approx(v, rel=5e-6)  # 6 significant digits: half a unit in the 6th
+    assert fmt(None) == "–" and csv_cell(None) == "" and fmt(3) == "3" and fmt([0.5, 2]) == "0.5, 2"
+
+
+def test_inline_svg_prefixes_every_reference() -> None:
+    svg = ('<?xml version="1.0"?><svg xmlns:xlink="http://www.w3.org/1999/xlink"><defs><clipPath id="p1">'
+           '<rect/></clipPath><path id="m2"/></defs><g clip-path="url(#p1)"><use xlink:href="#m2"/></g></svg>')
+    out = inline_svg(svg, "f-a")
+    assert out.startswith("<svg") and 'id="f-a-p1"' in out and "url(#f-a-p1)" in out and 'href="#f-a-m2"' in out
+    assert 'id="p1"' not in out
+
+
+# --------------------------------------------------------------------------- plots
+def test_pole_map_damping_rays_have_their_damping() -> None:
+    """Each dashed ray through the origin has ζ = −Re s/|s| of its label."""
+    fig = pole_map({"p": [-0.2 + 15j, -0.2 - 15j]}, upper_half=True)
+    ax = fig.axes[0]
+    rays = [ln for ln in ax.lines if ln.get_linestyle() == "--"]
+    assert len(rays) == len(DEFAULT_ZETAS)
+    for ln, z in zip(rays, DEFAULT_ZETAS, strict=True):
+        x, y = ln.get_xdata()[1], ln.get_ydata()[1]
+        assert -x / np.hypot(x, y) == pytest.approx(z, rel=1e-12)
+    assert "[rad/s]" in ax.get_xlabel() and "[rad/s]" in ax.get_ylabel()
+    assert ax.get_xlim()[0] < -0.2 < 0 < ax.get_xlim()[1]
+
+
+def test_envelopes_and_decay_time_of_a_damped_mode() -> None:
+    """For y = e^{−ζωt} cos(ω_d t) the peak envelope follows e^{−ζωt} and the 2 % time is ln(50)/(ζω)."""
+    zeta, omega = 0.01, 12.0
+    t = np.linspace(0.0, 60.0, 60001)
+    wd = omega * np.sqrt(1 - zeta**2)
+    y = np.exp(-zeta * omega * t) * np.cos(wd * t)
+    env = decay_envelope(t, 1.0, zeta, omega)
+    pe = peak_envelope(t, y)
+    period = 2 * np.pi / wd
+    late = (t > period) & (t < t[-1] - period)  # between the first and the last peak (held beyond)
+    # between two peaks the linear interpolation of an exponential errs by at most
+    # ~(ζωT)^2/8 relative, ~3e-5 here; the peaks of a damped cosine lie slightly before the
+    # crests of the envelope (phase atan(ζ/√(1−ζ²))): another ~ζ^2/2
+    np.testing.assert_allclose(pe[late], env[late], rtol=2e-4)
+    # the crossing is located by the peak samples: within one period
+    assert decay_time(t, y, 0.02) == pytest.approx(np.log(50) / (zeta * omega), abs=period)
+    assert np.isnan(decay_time(t[:1000], y[:1000], 0.02))  # never reached within the record
