@@ -217,7 +217,8 @@ def test_cli_runs_reports_caches_and_fails_loudly(tmp_path: Path, capsys: pytest
     assert main(args) == 1
     res = json.loads(capsys.readouterr().out)
     assert res["studies"]["modal-convergence"]["ok"] and not res["studies"]["toy"]["ok"]
-    assert res["studies"]["toy"]["failed_cases"] == [{"key": "unitau/c1", "error": "ValueError: deliberate failure of c1"}]
+    failed = [{"key": "unitau/c1", "error": "ValueError: deliberate failure of c1"}]
+    assert res["studies"]["toy"]["failed_cases"] == failed
     assert check_reports(out, expect=["modal-convergence", "toy"]) == []
     index = (out / "index.html").read_text()
     assert "1 of 2 cases failed" in index and "deliberate failure of c1" in index
