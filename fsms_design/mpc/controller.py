@@ -110,7 +110,7 @@ class MpcController:
 
     kind = "mpc"
 
-    def __init__(self, description: MpcDescription, *, slack_tol: float = 1e-4) -> None:
+    def __init__(self, description: MpcDescription, *, slack_tol: float = 1e-3) -> None:
         self.description = description
         self.n_states = description.nx
         self.slack_tol = float(slack_tol)
@@ -258,9 +258,9 @@ def shift_plan_guess(plan: Plan, description: MpcDescription, steps: int = 1) ->
     us = list(plan.u[steps:])
     s = d.to_scaled(xs[-1])
     while len(us) < plan.u.size:
-        v = float(np.clip(-(d.lqr_gain @ s)[0], -1.0, 1.0))
+        v = d.lqr_v(s)
         s = a @ s + b[:, 0] * v
-        us.append(v * d.accel_limit_value)
+        us.append(v * d.input_scale)
         xs.append(d.to_physical(s))
     return np.array(xs), np.array(us)
 

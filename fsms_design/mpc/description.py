@@ -19,29 +19,37 @@ The raw state is badly scaled: modal coordinates are ~1e-3 m while the joint ang
 times the ``q_f`` ones.  A QP written in them is ill conditioned and OSQP hits its
 iteration limit.  Every controller works in
 
-    s = S (x − x_eq(q_r0)),   v = u / a_max,
+    s = S (x − x_eq(q_r0)),   v = u / σ_u,
 
 where ``S`` maps, block by block,
 
-- ``q_r − q_r0``        → ``/ joint_limit``,
-- ``dq_r``              → ``/ rate_limit``,
+- ``q_r − q_r0``        → ``/ σ_q``,
+- ``dq_r``              → ``/ σ_dq``,
 - ``q_f, dq_f``         → modal energy coordinates ``(ω_k η_k, dη_k) / sqrt(2 E_ref)`` with
   ``η = Φ^T M_ff q_f`` (``Φ`` the mass-normalised locked modes, ``Φ^T M_ff Φ = I``,
   ``Φ^T K_ff Φ = diag(ω²)``),
 
-and ``E_ref`` is the strain energy of a static tip deflection ``deflection_scale`` (a tip
-force).  Then the beam's modal energy ``E = ½ dq_f^T M_ff dq_f + ½ q_f^T K_ff q_f`` is
-exactly ``E_ref · |s_beam|²`` and every entry of ``s`` and ``v`` is O(1) at the limits.
-In these coordinates the linear prediction model is block diagonal (joint block plus one
-2×2 block per mode, coupled only through ``v``): ``Φ`` decouples ``M_ff``, ``K_ff`` and
-``B_f`` (``B_f`` is built from ``Φ``, see :mod:`fsms_design.model`).
+``E_ref`` is the strain energy of a reference pluck (a static tip deflection
+``deflection_scale`` made by a tip force), and ``(σ_q, σ_dq, σ_u)`` are the expected
+magnitudes of the joint angle, rate and acceleration for that pluck: the peaks of the
+unconstrained LQR of the same weights, kept within ``[1e-3, 1]`` of the limits
+(:attr:`MpcDescription.variable_scales`).  The beam's modal energy
+``E = ½ dq_f^T M_ff dq_f + ½ q_f^T K_ff q_f`` is then exactly ``E_ref · |s_beam|²`` and
+every entry of ``s`` and ``v`` is O(1) for a disturbance of the reference size.  (Scaling
+the joint and input by their *limits* instead fails on rigs whose limits are far above what
+the beam needs — a slow beam under a strong motor leaves the relevant motion at ~1e-3 and
+the effort weight at ~1e6; OSQP then stalls.)  In these coordinates the linear prediction
+model is block diagonal (joint block plus one 2×2 block per mode, coupled only through
+``v``): ``Φ`` decouples ``M_ff``, ``K_ff`` and ``B_f`` (``B_f`` is built from ``Φ``, see
+:mod:`fsms_design.model`).
 
-Cost (per sample, in the scaled coordinates)
+Cost (per sample, defined in physical terms)
 --------------------------------------------
-    ℓ(s, v) = w_beam · E/E_ref + w_joint · ((q_r − q_r0)/q_lim)² + w_rate · (dq_r/dq_lim)²
+    ℓ(x, u) = w_beam · E/E_ref + w_joint · ((q_r − q_r0)/q_lim)² + w_rate · (dq_r/dq_lim)²
               + w_effort · (u/a_max)²
 
-summed over ``k = 0..N−1``, plus the terminal cost ``s_N^T P s_N`` with ``P`` the solution
+summed over ``k = 0..N−1`` (in the scaled variables the weights become ``w (σ/limit)²``),
+plus the terminal cost ``s_N^T P s_N`` with ``P`` the solution
 of the discrete algebraic Riccati equation (``scipy.linalg.solve_discrete_are``) of the same
 weights, plus the exact penalty ``ρ₁ Σ e + ρ₂ Σ e²`` of the soft-constraint slacks ``e``.
 
@@ -50,16 +58,22 @@ Constraints
 Hard, on the input: ``|u| ≤ a_max`` (see :meth:`MpcDescription.accel_limit_value`).
 Soft, on the predicted states ``k = 1..N`` (with slacks ``e ≥ 0``, so the problem is
 feasible from any measured state): ``|q_r| ≤ joint_limit`` (absolute stops, symmetric
-about zero), ``|dq_r| ≤ rate_limit``, and optionally ``|w_tip| ≤ tip_limit``.  The L1
+about zero), ``|dq_r| ≤ rate_limit``, and optionally ``|w_tip| ≤ tip_limit``; soft on each
+planned move ``k = 0..N−1``: the quasi-static armature voltage (and current) the move
+needs, including the beam's reaction torque (:attr:`MpcDescription.soft_function`).  All
+are normalised by their limits; the QP controllers linearise them (the LTI one at rest,
+the LTV one along the predicted trajectory), the NMPC uses them as they are.  The L1
 weight is an exact penalty: when the hard-constrained problem is feasible and the
 weight exceeds the largest multiplier of those constraints, the soft problem has the
 same solution with zero slacks.  The multipliers grow with the disturbance: they scale
 with the optimal cost, which is at least ``V(ŝ) = ŝᵀ P ŝ`` (the unconstrained optimum).
-Measured on three rigs (unitau, a heavy and a stiff non-preset one), n = 1, 2, joint
-limits 0.05..0.3 rad and plucks 0.02..0.2 m, the largest multiplier of a feasible problem
-was ``0.35 · max(1, V(ŝ))``.  The L1 weight is therefore set at every step to
+Measured in closed loop on four rigs (unitau and the heavy, stiff and point-mass-link
+non-preset rigs of the tests), n = 2, joint limits 0.05..0.3 rad and plucks 0.02..0.2 m,
+the multipliers of problems solved with zero slack stayed below ``0.5 · max(1, V(ŝ))`` in
+all but one case (``1.4 · max(1, V(ŝ))``, point-mass link).  The L1 weight is therefore set
+at every step to
 
-    ρ₁(ŝ) = slack_l1 · max(1, V(ŝ)),   slack_l1 = 10 by default (≈30× that bound),
+    ρ₁(ŝ) = slack_l1 · max(1, V(ŝ)),   slack_l1 = 10 by default (≥ 7× the largest seen),
 
 which keeps it exact for any disturbance size without making small problems stiff
 (:meth:`MpcDescription.slack_weight`; the tests check the multipliers against it).
@@ -77,6 +91,7 @@ from dataclasses import dataclass, field, fields
 from functools import cached_property
 from typing import Any
 
+import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
@@ -211,6 +226,10 @@ class MpcDescription:
         and the servo's corrections when deriving ``accel_limit`` [1].
     tip_limit
         Optional ``|w_tip| ≤ tip_limit`` (soft) [m]; ``None``: no tip constraint.
+    amplifier_limits
+        Soft limits on the quasi-static armature voltage (and current, if the motor has a
+        current limit) the demanded motion needs, including the beam's reaction torque
+        (:attr:`soft_function`).
     beam_weight, joint_weight, rate_weight, effort_weight
         Stage-cost weights on ``E/E_ref``, ``((q_r − q_r0)/joint_limit)²``, ``(dq_r/rate_limit)²``
         and ``(u/accel_limit)²`` [1].  ``effort_weight=None`` picks it so that the unconstrained
@@ -236,6 +255,7 @@ class MpcDescription:
     torque_margin: float = _fld(0.1, "1", 0.0, 1.0, "torque reserve fraction", low_open=False,
                                 high_open=True)
     tip_limit: float | None = _fld(None, "m", 0.0, None, "tip deflection limit (default none)")
+    amplifier_limits: bool = field(default=True, metadata={"doc": "soft limits on armature voltage and current"})
     beam_weight: float = _fld(1.0, "1", 0.0, None, "weight on beam energy E/E_ref", low_open=False)
     joint_weight: float = _fld(1.0, "1", 0.0, None, "weight on ((q_r-q_r0)/joint_limit)^2", low_open=False)
     rate_weight: float = _fld(0.1, "1", 0.0, None, "weight on (dq_r/rate_limit)^2", low_open=False)
@@ -251,6 +271,10 @@ class MpcDescription:
             raise InputError(f"model = {self.model!r}: expected an FsmsModel")
         for f in fields(self):
             if f.name == "model":
+                continue
+            if f.name == "amplifier_limits":
+                if not isinstance(self.amplifier_limits, bool):
+                    raise ConfigError("mpc.amplifier_limits", self.amplifier_limits, "true or false")
                 continue
             object.__setattr__(self, f.name, _check(f.name, getattr(self, f.name), f.metadata))
         if abs(self.q_r0) >= self.joint_limit:
@@ -278,7 +302,9 @@ class MpcDescription:
         ``M_rr ddq_r + M_rf ddq_f + B_r dq_r + τ_c sign(dq_r) = τ``; reserving the fraction
         ``torque_margin`` of ``τ_max`` for the beam reaction ``M_rf ddq_f`` gives
         ``a_max = ((1 − margin) τ_max − B_r ω_max − τ_c) / M_rr`` (Eq. 15 for ``M_rr``).  Any
-        ``|u| ≤ a_max`` at any ``|dq_r| ≤ ω_max`` is then within the voltage and current limits.
+        ``|u| ≤ a_max`` at any ``|dq_r| ≤ ω_max`` is then within the voltage and current limits
+        as long as the beam's reaction stays within the reserve; the soft amplifier limits
+        (:attr:`soft_function`) cover the rest.
         """
         mot = self.model.rig.motor
         link = self.model.rig.link
@@ -335,32 +361,98 @@ class MpcDescription:
         return _readonly(equilibrium(self.n, self.q_r0))
 
     # ------------------------------------------------------------------ scaling
-    @cached_property
-    def scaling(self) -> Array:
-        """``S`` with ``s = S (x − x_eq)`` (module docstring), shape (nx, nx)."""
+    def _scaling_for(self, sigma_q: float, sigma_dq: float) -> tuple[Array, Array]:
+        """``S`` and ``S⁻¹`` for joint-angle and joint-rate scales (beam: modal energy coordinates)."""
         n = self.n
         omega, phi = self.model.locked_modes
         to_eta = phi.T @ self.model.M_ff_locked  # η = Φ^T M_ff q_f
         e = math.sqrt(2.0 * self.energy_scale)
         s = np.zeros((self.nx, self.nx))
-        s[0, 0] = 1.0 / self.joint_limit
+        s[0, 0] = 1.0 / sigma_q
         s[1 : n + 1, 1 : n + 1] = np.diag(omega) @ to_eta / e
-        s[n + 1, n + 1] = 1.0 / self.rate_limit_value
+        s[n + 1, n + 1] = 1.0 / sigma_dq
         s[n + 2 :, n + 2 :] = to_eta / e
-        return _readonly(s)
+        t = np.zeros((self.nx, self.nx))  # exact inverse: (Φ^T M_ff)⁻¹ = Φ
+        t[0, 0] = sigma_q
+        t[1 : n + 1, 1 : n + 1] = e * phi @ np.diag(1.0 / omega)
+        t[n + 1, n + 1] = sigma_dq
+        t[n + 2 :, n + 2 :] = e * phi
+        return s, t
+
+    def _problem_for(self, scales: tuple[float, float, float], r: float) -> tuple[Array, Array, Array, float]:
+        """Scaled ``(A_d, B_d, Q, R)`` for variable scales ``(σ_q, σ_dq, σ_u)`` and effort weight ``r``.
+
+        The cost is fixed in physical terms (module docstring); in scaled variables its weights
+        are ``w_joint (σ_q/q_lim)²``, ``w_rate (σ_dq/dq_lim)²``, ``w_beam`` and ``r (σ_u/a_max)²``.
+        """
+        sq, sdq, su = scales
+        s, t = self._scaling_for(sq, sdq)
+        ad, bd, _ = zoh(self.design_model.A, self.design_model.B, self.sample_time)
+        n = self.n
+        q = np.zeros(self.nx)
+        q[0] = self.joint_weight * (sq / self.joint_limit) ** 2
+        q[1 : n + 1] = self.beam_weight
+        q[n + 1] = self.rate_weight * (sdq / self.rate_limit_value) ** 2
+        q[n + 2 :] = self.beam_weight
+        return s @ ad @ t, s @ bd * su, np.diag(q), r * (su / self.accel_limit_value) ** 2
+
+    @property
+    def _limit_scales(self) -> tuple[float, float, float]:
+        return self.joint_limit, self.rate_limit_value, self.accel_limit_value
 
     @cached_property
+    def variable_scales(self) -> tuple[float, float, float]:
+        """Scales ``(σ_q, σ_dq, σ_u)`` of the joint angle [rad], rate [rad/s] and input [rad/s²].
+
+        The *expected magnitudes*: the peaks of the unconstrained, saturated LQR of the same
+        weights after the reference pluck (a static tip deflection ``deflection_scale``),
+        each kept within ``[1e-3, 1]`` of its limit.  With limits far above what the
+        disturbance needs (a slow beam, a strong motor), scaling by the limits would leave the
+        relevant joint motion and input at ~1e-3 and the effort weight at ~1e6, which stalls
+        OSQP; scaled by the expected magnitudes every variable and weight is O(1).
+        """
+        lim = self._limit_scales
+        a, b, q, r = self._problem_for(lim, self.effort_weight_value)
+        p = _dare_matrices(a, b, q, r)
+        k = np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ a)[0]
+        s_lim, _ = self._scaling_for(lim[0], lim[1])
+        x0 = pluck_state(self.model, self.deflection_scale_value, self.q_r0)
+        s = s_lim @ (x0 - self.x_eq)
+        n = self.n
+        omega1 = float(self.model.locked_modes[0][0])
+        steps = min(20000, math.ceil(10.0 / (self.damping_target * omega1 * self.sample_time)))
+        peak = np.zeros(3)
+        for _ in range(steps):
+            v = float(np.clip(-(k @ s), -1.0, 1.0))
+            peak = np.maximum(peak, [abs(s[0]), abs(s[n + 1]), abs(v)])
+            s = a @ s + b[:, 0] * v
+        return tuple(float(lm * np.clip(pk, 1e-3, 1.0)) for lm, pk in zip(lim, peak, strict=True))
+
+    @cached_property
+    def _scalings(self) -> tuple[Array, Array]:
+        sq, sdq, _ = self.variable_scales
+        s, t = self._scaling_for(sq, sdq)
+        return _readonly(s), _readonly(t)
+
+    @property
+    def scaling(self) -> Array:
+        """``S`` with ``s = S (x − x_eq)`` (module docstring and :attr:`variable_scales`), (nx, nx)."""
+        return self._scalings[0]
+
+    @property
     def unscaling(self) -> Array:
         """``S⁻¹`` (exact, from the modal blocks: ``(Φ^T M_ff)⁻¹ = Φ``)."""
-        n = self.n
-        omega, phi = self.model.locked_modes
-        e = math.sqrt(2.0 * self.energy_scale)
-        t = np.zeros((self.nx, self.nx))
-        t[0, 0] = self.joint_limit
-        t[1 : n + 1, 1 : n + 1] = e * phi @ np.diag(1.0 / omega)
-        t[n + 1, n + 1] = self.rate_limit_value
-        t[n + 2 :, n + 2 :] = e * phi
-        return _readonly(t)
+        return self._scalings[1]
+
+    @property
+    def input_scale(self) -> float:
+        """``σ_u`` [rad/s²]: the scaled input is ``v = u / σ_u``."""
+        return self.variable_scales[2]
+
+    @property
+    def input_bound(self) -> float:
+        """Hard bound on the scaled input, ``|v| ≤ a_max / σ_u``."""
+        return self.accel_limit_value / self.input_scale
 
     def to_scaled(self, x: ArrayLike) -> Array:
         """``s = S (x − x_eq)`` for states ``(..., nx)``."""
@@ -377,12 +469,19 @@ class MpcDescription:
         return linearize(self.model, self.q_r0, "design")
 
     @cached_property
+    def _problem(self) -> tuple[Array, Array, Array, float]:
+        a, b, q, r = self._problem_for(self.variable_scales, self.effort_weight_value)
+        return _readonly(a), _readonly(b), _readonly(q), r
+
+    @property
     def scaled_model(self) -> tuple[Array, Array]:
         """ZOH-discretised design model in scaled coordinates ``(A_d, B_d)``: ``s⁺ = A_d s + B_d v``."""
-        ad, bd, _ = zoh(self.design_model.A, self.design_model.B, self.sample_time)
-        a = self.scaling @ ad @ self.unscaling
-        b = self.scaling @ bd * self.accel_limit_value
-        return _readonly(a), _readonly(b)
+        return self._problem[0], self._problem[1]
+
+    @property
+    def stage_weights(self) -> tuple[Array, float]:
+        """Diagonal stage weight ``Q`` (nx, nx) on ``s`` and ``R`` on ``v`` (module docstring)."""
+        return self._problem[2], self._problem[3]
 
     @cached_property
     def effort_weight_value(self) -> float:
@@ -412,24 +511,10 @@ class MpcDescription:
         return 10.0 ** (0.5 * (lo + hi))
 
     @cached_property
-    def stage_weights(self) -> tuple[Array, float]:
-        """Diagonal stage weight ``Q`` (nx, nx) on ``s`` and ``R`` on ``v`` (see module docstring)."""
-        return _readonly(self._state_weight()), self.effort_weight_value
-
-    def _state_weight(self) -> Array:
-        q = np.zeros(self.nx)
-        n = self.n
-        q[0] = self.joint_weight
-        q[1 : n + 1] = self.beam_weight
-        q[n + 1] = self.rate_weight
-        q[n + 2 :] = self.beam_weight
-        return np.diag(q)
-
-    @cached_property
     def terminal_weight(self) -> Array:
         """DARE solution ``P`` of the scaled model with the stage weights (terminal cost)."""
-        q, r = self.stage_weights
-        return _readonly(_dare(self, q, r))
+        a, b, q, r = self._problem
+        return _readonly(_dare_matrices(a, b, q, r))
 
     @cached_property
     def lqr_gain(self) -> Array:
@@ -446,51 +531,111 @@ class MpcDescription:
         v = float(s0 @ self.terminal_weight @ s0)
         return self.slack_l1 * max(1.0, v) if math.isfinite(v) else self.slack_l1
 
+    def lqr_v(self, s: ArrayLike) -> float:
+        """Saturated LQR move in scaled units for scaled state ``s``."""
+        v = -float((self.lqr_gain @ np.asarray(s, float))[0])
+        return float(np.clip(v, -self.input_bound, self.input_bound))
+
     def lqr_command(self, x: ArrayLike) -> float:
         """Saturated LQR joint acceleration for state ``x`` [rad/s²] (the last fallback)."""
-        v = -float((self.lqr_gain @ self.to_scaled(x))[0])
-        return float(np.clip(v, -1.0, 1.0)) * self.accel_limit_value
+        return self.lqr_v(self.to_scaled(x)) * self.input_scale
 
     # ------------------------------------------------------------------ soft constraints
-    @cached_property
-    def soft_rows(self) -> tuple[Array, Array, Array]:
-        """Soft-constraint rows ``C`` (ns, nx) on ``s`` with bounds ``lb ≤ C s ≤ ub`` (scaled)."""
-        n = self.n
-        rows, lb, ub = [], [], []
-        c = np.zeros(self.nx)
-        c[0] = 1.0
-        rows.append(c)
-        lb.append((-self.joint_limit - self.q_r0) / self.joint_limit)
-        ub.append((self.joint_limit - self.q_r0) / self.joint_limit)
-        c = np.zeros(self.nx)
-        c[n + 1] = 1.0
-        rows.append(c)
-        lb.append(-1.0)
-        ub.append(1.0)
-        if self.tip_limit is not None:
-            w = np.zeros(self.nx)
-            w[1 : n + 1] = self.model.tip
-            rows.append(w @ self.unscaling / self.tip_limit)
-            lb.append(-1.0)
-            ub.append(1.0)
-        return _readonly(rows), _readonly(lb), _readonly(ub)
-
     @property
     def soft_names(self) -> tuple[str, ...]:
-        """Names of the soft constraints, in the order of :attr:`soft_rows`."""
-        return ("joint", "rate") + (("tip",) if self.tip_limit is not None else ())
+        """Names of the soft constraints, in the order of :attr:`soft_function`'s outputs."""
+        names = ["joint", "rate"]
+        if self.tip_limit is not None:
+            names.append("tip")
+        if self.amplifier_limits:
+            names.append("voltage")
+            if self.model.rig.motor.current_limit is not None:
+                names.append("current")
+        return tuple(names)
 
-    def violations(self, x: ArrayLike) -> Array:
-        """Scaled violation of each soft constraint for states ``(..., nx)``, shape ``(..., ns)``."""
-        c, lb, ub = self.soft_rows
-        y = self.to_scaled(x) @ c.T
-        return np.maximum(0.0, np.maximum(y - ub, lb - y))
+    @property
+    def soft_mixed(self) -> Array:
+        """Which soft constraints depend on the input (voltage, current): applied at ``k = 0..N−1``.
+
+        The state-only ones (joint, rate, tip) apply to the predicted states ``k = 1..N``.
+        """
+        return np.array([nm in ("voltage", "current") for nm in self.soft_names])
+
+    @cached_property
+    def soft_function(self) -> ca.Function:
+        """CasADi ``y(x, u)``: every soft-constrained output divided by its limit (``|y_j| ≤ 1``).
+
+        ``joint = q_r/joint_limit``, ``rate = dq_r/rate_limit``, ``tip = w_tip/tip_limit``, and with
+        ``amplifier_limits`` the quasi-static armature voltage and current of the motion
+        (``τ = M_rr u + M_rf(q_r) ddq_f(x, u) + B_r dq_r``, the joint row of Eq. 14 with
+        ``ddq_f`` from the flexible rows, Eqs. 15–16 and 22; ``i = τ/(n_m K_t)``,
+        ``V = R_a i + K_e n_m dq_r``) divided by what is left of the limits after the Coulomb
+        friction ``τ_c`` (which flips with the sign of ``dq_r`` and is kept as a reserve).
+        The amplifier limits bound the torque the beam's reaction ``M_rf ddq_f`` needs on top
+        of ``M_rr u``; they are met at the MPC samples (the voltage between samples follows
+        the beam's motion).
+        """
+        model, rig = self.model, self.model.rig
+        n = self.n
+        x = ca.SX.sym("x", self.nx)
+        u = ca.SX.sym("u")
+        outs = [x[0] / self.joint_limit, x[n + 1] / self.rate_limit_value]
+        if self.tip_limit is not None:
+            outs.append(ca.dot(ca.DM(model.tip), x[1 : n + 1]) / self.tip_limit)
+        if self.amplifier_limits:
+            mot = rig.motor
+            dx = model.f_accel_dynamics(x, ca.vertcat(u, 0.0))
+            m_rf = model.coupling * ca.cos(x[0]) * ca.DM(model.tip)
+            tau = model.M_rr * u + ca.dot(m_rf, dx[n + 2 :]) + rig.link.viscous_friction * x[n + 1]
+            current = tau / (mot.gear_ratio * mot.torque_constant)
+            voltage = mot.resistance * current + mot.back_emf_constant * mot.gear_ratio * x[n + 1]
+            i_c = rig.link.coulomb_friction / (mot.gear_ratio * mot.torque_constant)
+            outs.append(voltage / (mot.voltage_limit - mot.resistance * i_c))
+            if mot.current_limit is not None:
+                outs.append(current / (mot.current_limit - i_c))
+        return ca.Function("soft_outputs", [x, u], [ca.vertcat(*outs)])
+
+    @cached_property
+    def _soft_jacobian(self) -> ca.Function:
+        x = ca.SX.sym("x", self.nx)
+        u = ca.SX.sym("u")
+        y = self.soft_function(x, u)
+        return ca.Function("soft_jac", [x, u], [y, ca.jacobian(y, x), ca.jacobian(y, u)])
+
+    def soft_linear(self, xbar: ArrayLike, ubar: float) -> tuple[Array, Array, Array]:
+        """Soft outputs linearised at ``(x̄, ū)`` in scaled coordinates: ``y ≈ C s + D v + y₀``.
+
+        Returns
+        -------
+        C, D, y0
+            Shapes ``(ns, nx)``, ``(ns,)``, ``(ns,)``.
+        """
+        xbar = np.asarray(xbar, float)
+        y, jx, ju = (np.asarray(a, float) for a in self._soft_jacobian(xbar, float(ubar)))
+        c = jx @ self.unscaling
+        d = ju[:, 0] * self.input_scale
+        y0 = y[:, 0] - jx @ (xbar - self.x_eq) - ju[:, 0] * float(ubar)
+        return c, d, y0
+
+    @cached_property
+    def soft_rows(self) -> tuple[Array, Array, Array, Array]:
+        """LTI soft-constraint rows at ``(x_eq, 0)``: ``lb ≤ C s + D v ≤ ub`` (``y₀`` moved into the bounds)."""
+        c, d, y0 = self.soft_linear(self.x_eq, 0.0)
+        c[np.abs(c) < 1e-14 * max(1.0, float(np.max(np.abs(c))))] = 0.0
+        return _readonly(c), _readonly(d), _readonly(-1.0 - y0), _readonly(1.0 - y0)
+
+    def violations(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """Violation of each soft constraint (fraction of its limit) at states ``(K, nx)`` and inputs ``(K,)``."""
+        x = np.atleast_2d(np.asarray(x, float))
+        u = np.broadcast_to(np.asarray(u, float), x.shape[:1])
+        y = np.asarray(self.soft_function.map(x.shape[0])(x.T, u[None, :]), float).T
+        return np.maximum(0.0, np.abs(y) - 1.0)
 
     def stage_cost(self, x: ArrayLike, u: ArrayLike) -> Array:
         """Stage cost ℓ of states ``(..., nx)`` and inputs ``(...)`` [rad/s²], without slacks."""
         s = self.to_scaled(x)
         q, r = self.stage_weights
-        v = np.asarray(u, float) / self.accel_limit_value
+        v = np.asarray(u, float) / self.input_scale
         return np.einsum("...i,ij,...j->...", s, q, s) + r * v**2
 
     def closed_loop_cost(self, x: ArrayLike, u: ArrayLike) -> float:
@@ -507,7 +652,7 @@ class MpcDescription:
             Inputs ``(K,)`` applied over each sample [rad/s²].
         """
         x = np.asarray(x, float)
-        viol = self.violations(x)
+        viol = self.violations(x, u)
         return float(np.sum(self.stage_cost(x, u)) + self.slack_l1 * viol.sum() + self.slack_l2 * (viol**2).sum())
 
     def with_values(self, **kw: Any) -> MpcDescription:
@@ -527,6 +672,7 @@ class MpcDescription:
             n=self.n,
             rate_limit_used=self.rate_limit_value,
             accel_limit_used=self.accel_limit_value,
+            variable_scales=dict(zip(("joint_rad", "rate_rad_s", "input_rad_s2"), self.variable_scales, strict=True)),
             deflection_scale_used=self.deflection_scale_value,
             energy_scale_j=self.energy_scale,
             peak_joint_torque_nm=self.motor_limits.torque,
@@ -534,8 +680,8 @@ class MpcDescription:
         return out
 
 
-def _dare(desc: MpcDescription, q: Array, r: float) -> Array:
-    a, b = desc.scaled_model
+def _dare_matrices(a: Array, b: Array, q: Array, r: float) -> Array:
+    """Symmetrised solution of the discrete algebraic Riccati equation; DesignError if none."""
     try:
         p = sla.solve_discrete_are(a, b, q, np.array([[r]]))
     except (ValueError, np.linalg.LinAlgError) as exc:
@@ -548,15 +694,15 @@ def _dare(desc: MpcDescription, q: Array, r: float) -> Array:
 def _first_mode_damping(desc: MpcDescription, r: float) -> float:
     """Damping ratio of the closed-loop pole nearest the open-loop first mode (LQR with effort ``r``).
 
-    NaN where the Riccati equation cannot be solved (extreme ``r`` on a badly sampled rig).
+    Computed in limit-scaled coordinates (the gain, hence the poles, do not depend on the
+    scaling).  NaN where the Riccati equation cannot be solved (extreme ``r``).
     """
-    a, b = desc.scaled_model
-    q = desc._state_weight()
+    a, b, q, rs = desc._problem_for(desc._limit_scales, r)
     try:
-        p = _dare(desc, q, r)
+        p = _dare_matrices(a, b, q, rs)
     except DesignError:
         return math.nan
-    k = np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ a)
+    k = np.linalg.solve(np.array([[rs]]) + b.T @ p @ b, b.T @ p @ a)
     lam = np.log(np.linalg.eigvals(a - b @ k).astype(complex)) / desc.sample_time
     omega, _ = desc.model.locked_modes
     zeta0 = desc.model.rig.beam.damping_ratios(desc.n)[0]

@@ -13,9 +13,10 @@ with rows, in this order:
 
 - ``s_0 = ŝ``                                   (initial state, nx rows; updated every step)
 - ``s_{k+1} − A_d s_k − B_d v_k = c_k``           (dynamics, N·nx rows; ``c_k = 0`` for the LTI model)
-- ``C_j s_k − e_jk ≤ ub_j`` and ``C_j s_k + e_jk ≥ lb_j``  (soft limits, 2·ns·N rows)
+- ``C_j s_k + D_j v_k − e_jm ≤ ub_j`` and ``… + e_jm ≥ lb_j`` (soft limits, 2·ns·N rows; ``k = m + 1``
+  for the state-only limits, ``k = m`` for the input-dependent voltage and current)
 - ``e ≥ 0``                                     (ns·N rows)
-- ``−1 ≤ v_k ≤ 1``                              (hard input limit, N rows)
+- ``|v_k| ≤ a_max/σ_u``                          (hard input limit, N rows)
 
 ``P`` holds ``2Q`` per stage, ``2P_dare`` at ``k = N``, ``2R`` per input and ``2ρ₂`` per
 slack; ``q`` holds ``ρ₁(ŝ)`` per slack (updated every step, see ``MpcDescription.slack_weight``).
@@ -86,9 +87,9 @@ class Layout:
         """Offset of ``s_k``."""
         return k * self.nx
 
-    def ie(self, j: int, k: int) -> int:
-        """Index of slack ``e_{j,k}``, ``k = 1..N``."""
-        return self.off_e + j * self.horizon + (k - 1)
+    def ie(self, j: int, m: int) -> int:
+        """Index of slack ``e_{j,m}``, ``m = 0..N−1`` (see :class:`SparseQp` for its stage)."""
+        return self.off_e + j * self.horizon + m
 
     @property
     def row_dyn(self) -> int:
@@ -137,13 +138,25 @@ class SparseQp:
         The problem.
     a_mask, b_mask
         Structural patterns of ``A_d`` (nx, nx) and ``B_d`` (nx,) kept in ``A``.
+    mixed_full
+        Keep every state column in the rows of the input-dependent soft constraints
+        (voltage, current) so that their coefficients can be replaced (LTV); else only the
+        nonzeros of the LTI rows.
+
+    Notes
+    -----
+    Slack ``e_{j,m}``, ``m = 0..N−1``, belongs to stage ``k = m`` for an input-dependent soft
+    constraint (on ``s_k, v_k``) and to ``k = m + 1`` for a state-only one (on ``s_k``).
     """
 
-    def __init__(self, description: MpcDescription, a_mask: Array, b_mask: Array) -> None:
+    def __init__(self, description: MpcDescription, a_mask: Array, b_mask: Array, *,
+                 mixed_full: bool = False) -> None:
         d = description
-        c, lb, ub = d.soft_rows
+        c, dd, lb, ub = d.soft_rows
+        mixed = d.soft_mixed
         lay = Layout(d.nx, d.horizon, c.shape[0])
         self.layout = lay
+        self.mixed = mixed
         self.a_mask = np.asarray(a_mask, bool)
         self.b_mask = np.asarray(b_mask, bool)
         ad, bd = d.scaled_model
@@ -161,7 +174,6 @@ class SparseQp:
         nx, n_h = lay.nx, lay.horizon
         ai, aj = np.nonzero(self.a_mask)
         bi = np.nonzero(self.b_mask)[0]
-        self.n_dyn_a = ai.size
         per_stage = ai.size + bi.size
         for i in range(nx):
             add(i, lay.ix(0) + i, 1.0)
@@ -173,17 +185,33 @@ class SparseQp:
                 add(r0 + i, lay.ix(k) + j, -ad[i, j], k * per_stage + m)
             for m, i in enumerate(bi):
                 add(r0 + i, lay.off_u + k, -bd[i, 0], k * per_stage + ai.size + m)
+        n_dyn = n_h * per_stage
         l_vec = np.zeros(lay.n_con)
         u_vec = np.zeros(lay.n_con)
+        mixed_idx = np.nonzero(mixed)[0]
+        self.mixed_idx = mixed_idx
         for j in range(lay.ns):
-            nz = np.nonzero(c[j])[0]
-            for k in range(1, n_h + 1):
-                r_up = lay.row_soft + 2 * (j * n_h + k - 1)
-                for col in nz:
-                    add(r_up, lay.ix(k) + col, c[j, col])
-                    add(r_up + 1, lay.ix(k) + col, c[j, col])
-                add(r_up, lay.ie(j, k), -1.0)
-                add(r_up + 1, lay.ie(j, k), 1.0)
+            if not mixed[j] and dd[j] != 0.0:
+                raise ValueError(f"soft constraint {j} depends on the input but is not marked mixed")
+            full = mixed[j] and mixed_full
+            nz = np.arange(nx) if full else np.nonzero(c[j])[0]
+            for m in range(n_h):
+                k = m if mixed[j] else m + 1
+                r_up = lay.row_soft + 2 * (j * n_h + m)
+                for r, sign in ((r_up, -1.0), (r_up + 1, 1.0)):
+                    for col in nz:
+                        tag = -1
+                        if full:
+                            jm = int(np.searchsorted(mixed_idx, j))
+                            tag = n_dyn + (((jm * n_h + m) * 2 + (r - r_up)) * (nx + 1) + col)
+                        add(r, lay.ix(k) + col, c[j, col], tag)
+                    if mixed[j] and (full or dd[j] != 0.0):
+                        tag = -1
+                        if full:
+                            jm = int(np.searchsorted(mixed_idx, j))
+                            tag = n_dyn + (((jm * n_h + m) * 2 + (r - r_up)) * (nx + 1) + nx)
+                        add(r, lay.off_u + k, dd[j], tag)
+                    add(r, lay.ie(j, m), sign)
                 l_vec[r_up], u_vec[r_up] = -np.inf, ub[j]
                 l_vec[r_up + 1], u_vec[r_up + 1] = lb[j], np.inf
         for m in range(lay.ns * n_h):
@@ -191,12 +219,14 @@ class SparseQp:
             l_vec[lay.row_pos + m], u_vec[lay.row_pos + m] = 0.0, np.inf
         for k in range(n_h):
             add(lay.row_input + k, lay.off_u + k, 1.0)
-            l_vec[lay.row_input + k], u_vec[lay.row_input + k] = -1.0, 1.0
+            l_vec[lay.row_input + k], u_vec[lay.row_input + k] = -d.input_bound, d.input_bound
         self.A = _csc(np.array(rows), np.array(cols), np.array(vals), (lay.n_con, lay.n_var))
         order = np.lexsort((np.array(rows), np.array(cols)))
         tag_sorted = np.array(tags)[order]
         dyn = tag_sorted >= 0
-        self.dyn_pos = np.nonzero(dyn)[0][np.argsort(tag_sorted[dyn])]  # CSC data index of each tag
+        pos = np.nonzero(dyn)[0][np.argsort(tag_sorted[dyn])]  # CSC data index of each tag, by tag
+        self.dyn_pos = pos[:n_dyn]
+        self.mixed_pos = pos[n_dyn:]
         self.l = l_vec
         self.u = u_vec
         self.P, self.q = _cost(d, lay)
@@ -208,6 +238,19 @@ class SparseQp:
         va = -ad[:, self.ai, self.aj]
         vb = -bd[:, self.bi]
         return np.concatenate([va, vb], axis=1).ravel()
+
+    def mixed_values(self, c: Array, d: Array) -> Array:
+        """Values for the input-dependent soft rows from per-stage ``C`` (N, nm, nx) and ``D`` (N, nm).
+
+        Ordered as the tags: constraint, stage, (upper, lower) row, column (``nx`` states, then the input).
+        """
+        cd = np.concatenate([c, d[:, :, None]], axis=2)  # (N, nm, nx+1)
+        cd = cd.transpose(1, 0, 2)[:, :, None, :]  # (nm, N, 1, nx+1)
+        return np.repeat(cd, 2, axis=2).ravel()
+
+    def soft_row_index(self, j: int, m: int) -> int:
+        """Upper row of soft constraint ``j`` for slack ``m`` (the lower one follows it)."""
+        return self.layout.row_soft + 2 * (j * self.layout.horizon + m)
 
 
 def _csc(rows: Array, cols: Array, vals: Array, shape: tuple[int, int]) -> sp.csc_matrix:
@@ -256,7 +299,7 @@ class LinearMpc(MpcController):
 
     def __init__(self, description: MpcDescription, *, osqp_settings: dict[str, Any] | None = None,
                  primal_check: float = 1e-3, dual_check: float = 1e-2, shift_warm_start: bool = True,
-                 slack_tol: float = 1e-4) -> None:
+                 slack_tol: float = 1e-3) -> None:
         self.settings = {**DEFAULT_OSQP, **(osqp_settings or {})}
         self.primal_check = float(primal_check)
         self.dual_check = float(dual_check)
@@ -339,9 +382,9 @@ class LinearMpc(MpcController):
         d = self.description
         lay = self.qp.layout
         s = z[: lay.off_u].reshape(lay.horizon + 1, lay.nx)
-        v = np.clip(z[lay.off_u : lay.off_e], -1.0, 1.0)
+        v = np.clip(z[lay.off_u : lay.off_e], -d.input_bound, d.input_bound)
         e = z[lay.off_e :]
-        return Plan(t0=t, u=v * d.accel_limit_value, x=d.to_physical(s),
+        return Plan(t0=t, u=v * d.input_scale, x=d.to_physical(s),
                     slack_max=float(np.max(e)) if e.size else 0.0, iterations=iterations)
 
     def _lqr_guess(self, s0: Array) -> tuple[Array, Array]:
@@ -353,7 +396,7 @@ class LinearMpc(MpcController):
         s = s0.copy()
         for k in range(lay.horizon):
             z[lay.ix(k) : lay.ix(k) + lay.nx] = s
-            v = float(np.clip(-(d.lqr_gain @ s)[0], -1.0, 1.0))
+            v = d.lqr_v(s)
             z[lay.off_u + k] = v
             s = a @ s + b[:, 0] * v
         z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx] = s
@@ -372,7 +415,7 @@ class LinearMpc(MpcController):
         # tail: the terminal state propagated with the saturated LQR move
         a, b = d.scaled_model
         s_n = self._z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx]
-        v_n = float(np.clip(-(d.lqr_gain @ s_n)[0], -1.0, 1.0))
+        v_n = d.lqr_v(s_n)
         z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx] = a @ s_n + b[:, 0] * v_n
         z[lay.off_u + lay.horizon - 1] = v_n
         z[: lay.nx] = s0
@@ -398,18 +441,18 @@ def _shift_maps(lay: Layout) -> tuple[Array, Array]:
     for k in range(n_h - 1):
         zmap[lay.off_u + k] = lay.off_u + k + 1
     for j in range(ns):
-        for k in range(1, n_h):
-            zmap[lay.ie(j, k)] = lay.ie(j, k + 1)
+        for m in range(n_h - 1):
+            zmap[lay.ie(j, m)] = lay.ie(j, m + 1)
     ymap = -np.ones(lay.n_con, dtype=np.int64)
     for k in range(n_h - 1):
         ymap[lay.row_dyn + k * nx : lay.row_dyn + (k + 1) * nx] = np.arange(
             lay.row_dyn + (k + 1) * nx, lay.row_dyn + (k + 2) * nx)
     ymap[:nx] = np.arange(lay.row_dyn, lay.row_dyn + nx)  # initial-state rows take the first coupling duals
     for j in range(ns):
-        for k in range(1, n_h):
+        for m in range(n_h - 1):
             for r in (0, 1):
-                ymap[lay.row_soft + 2 * (j * n_h + k - 1) + r] = lay.row_soft + 2 * (j * n_h + k) + r
-            ymap[lay.row_pos + j * n_h + k - 1] = lay.row_pos + j * n_h + k
+                ymap[lay.row_soft + 2 * (j * n_h + m) + r] = lay.row_soft + 2 * (j * n_h + m + 1) + r
+            ymap[lay.row_pos + j * n_h + m] = lay.row_pos + j * n_h + m + 1
     for k in range(n_h - 1):
         ymap[lay.row_input + k] = lay.row_input + k + 1
     return zmap, ymap

@@ -13,6 +13,9 @@ exactly with ZOH including the affine term ``f(x̄, ū) − A x̄ − B ū``, an
 values into the **same** OSQP workspace: the dynamics entries of ``A`` (``update(Ax=…)``;
 the structural pattern includes the beam rows × joint columns, which are zero at rest but
 not along a moving trajectory) and the affine terms into the dynamics rows of ``l = u``.
+The input-dependent soft limits (armature voltage and current, which carry ``M_rf(q_r)``)
+are re-linearised the same way: their coefficients into ``A`` (all state columns kept in
+the pattern) and their offsets into the bounds.
 With ``iterations > 1`` it re-linearises about the new plan and solves again within the step
 (a sequential-QP iteration); the first step, without a previous plan, always makes two passes.
 """
@@ -57,6 +60,7 @@ class LtvMpc(LinearMpc):
         f = d.model.f_accel_dynamics(x, ca.vertcat(u, 0.0))
         jac = ca.Function("ltv_jac", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u), f])
         self._jac = jac.map(d.horizon)
+        self._soft_jac = d._soft_jacobian.map(d.horizon)
         super().__init__(description, **kwargs)
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
@@ -69,12 +73,12 @@ class LtvMpc(LinearMpc):
         b_extra = np.zeros(d.nx, bool)
         b_extra[beam_rows] = True
         b_extra[[0, n + 1]] = True
-        return SparseQp(d, _pattern(ad, extra), _pattern(bd[:, 0], b_extra))
+        return SparseQp(d, _pattern(ad, extra), _pattern(bd[:, 0], b_extra), mixed_full=True)
 
     def stage_models(self, xbar: Array, ubar: Array) -> tuple[Array, Array, Array]:
         """Scaled per-stage ``(A_k, B_k, c_k)`` linearised at ``(x̄_k, ū_k)``, ``k = 0..N−1``.
 
-        ``s_{k+1} = A_k s_k + B_k v_k + c_k`` with ``A_k = S A_d S⁻¹``, ``B_k = a_max S B_d`` and
+        ``s_{k+1} = A_k s_k + B_k v_k + c_k`` with ``A_k = S A_d S⁻¹``, ``B_k = σ_u S B_d`` and
         ``c_k = S (A_d x_eq + c_d − x_eq)`` (``x = x_eq + S⁻¹ s``).
         """
         d = self.description
@@ -87,9 +91,26 @@ class LtvMpc(LinearMpc):
         ad, bd, cd = zoh(a_c, b_c, d.sample_time, aff)
         s, s_inv = d.scaling, d.unscaling
         a_s = s @ ad @ s_inv
-        b_s = (s @ bd)[:, :, 0] * d.accel_limit_value
+        b_s = (s @ bd)[:, :, 0] * d.input_scale
         c_s = (np.einsum("kij,j->ki", ad, d.x_eq) + cd - d.x_eq) @ s.T
         return a_s, b_s, c_s
+
+    def stage_soft(self, xbar: Array, ubar: Array) -> tuple[Array, Array, Array]:
+        """Input-dependent soft constraints linearised per stage: ``y ≈ C_k s + D_k v + y0_k``.
+
+        Returns shapes ``(N, nm, nx)``, ``(N, nm)``, ``(N, nm)`` for the ``nm`` mixed constraints.
+        """
+        d = self.description
+        n_h, nx = d.horizon, d.nx
+        y, jx, ju = (np.asarray(a, float) for a in self._soft_jac(xbar.T, ubar[None, :]))
+        ns = y.shape[0]
+        jx = jx.reshape(ns, n_h, nx).transpose(1, 0, 2)
+        y, ju = y.T, ju.T
+        sel = self.qp.mixed_idx
+        c = jx[:, sel] @ d.unscaling
+        dd = ju[:, sel] * d.input_scale
+        y0 = y[:, sel] - np.einsum("kji,ki->kj", jx[:, sel], xbar - d.x_eq) - ju[:, sel] * ubar[:, None]
+        return c, dd, y0
 
     def _trajectory(self, x_hat: Array, t: float, previous: Plan | None) -> tuple[Array, Array]:
         d = self.description
@@ -112,6 +133,13 @@ class LtvMpc(LinearMpc):
         rows = slice(lay.row_dyn, lay.row_dyn + lay.horizon * lay.nx)
         self._l[rows] = c_s.ravel()
         self._u[rows] = c_s.ravel()
+        if qp.mixed_idx.size:
+            c_m, d_m, y0 = self.stage_soft(xbar, ubar)
+            self._A.data[qp.mixed_pos] = qp.mixed_values(c_m, d_m)
+            for i, j in enumerate(qp.mixed_idx):
+                up = qp.soft_row_index(int(j), 0) + 2 * np.arange(lay.horizon)
+                self._u[up] = 1.0 - y0[:, i]
+                self._l[up + 1] = -1.0 - y0[:, i]
         self.solver.update(Ax=self._A.data)
 
     def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:

@@ -56,7 +56,7 @@ def _rk4_scaled(d: MpcDescription, substeps: int) -> ca.Function:
     s = ca.SX.sym("s", d.nx)
     v = ca.SX.sym("v")
     x = ca.DM(d.x_eq) + ca.mtimes(ca.DM(d.unscaling), s)
-    w = ca.vertcat(d.accel_limit_value * v, 0.0)
+    w = ca.vertcat(d.input_scale * v, 0.0)
     h = d.sample_time / substeps
     f = d.model.f_accel_dynamics
     for _ in range(substeps):
@@ -90,7 +90,7 @@ class Nmpc(MpcController):
 
     def __init__(self, description: MpcDescription, *, solver: str = "ipopt", substeps: int | None = None,
                  options: dict[str, Any] | None = None, primal_check: float = 1e-5,
-                 slack_tol: float = 1e-4) -> None:
+                 slack_tol: float = 1e-3) -> None:
         if solver not in ("ipopt", "sqp"):
             raise ValueError(f"solver = {solver!r}: expected 'ipopt' or 'sqp'")
         d = description
@@ -105,8 +105,7 @@ class Nmpc(MpcController):
 
     def _build(self, d: MpcDescription, opts: dict[str, Any]) -> None:
         nx, n_h = d.nx, d.horizon
-        c, lb, ub = d.soft_rows
-        ns = c.shape[0]
+        ns = len(d.soft_names)
         step = _rk4_scaled(d, self.substeps)
         s = ca.SX.sym("s", nx, n_h + 1)
         v = ca.SX.sym("v", n_h)
@@ -122,20 +121,25 @@ class Nmpc(MpcController):
             g.append(s[:, k + 1] - step(s[:, k], v[k]))
         cost += ca.bilin(ca.DM(d.terminal_weight), s[:, n_h], s[:, n_h])
         cost += rho * ca.sum1(ca.vec(e)) + d.slack_l2 * ca.sumsqr(e)
-        c_dm = ca.DM(c)
+        soft = d.soft_function
+        mixed = d.soft_mixed
+        x_eq, s_inv = ca.DM(d.x_eq), ca.DM(d.unscaling)
         soft_up, soft_lo = [], []
-        for k in range(1, n_h + 1):
-            y = ca.mtimes(c_dm, s[:, k])
-            soft_up.append(y - e[:, k - 1])
-            soft_lo.append(y + e[:, k - 1])
+        for m in range(n_h):
+            y_now = soft(x_eq + ca.mtimes(s_inv, s[:, m]), d.input_scale * v[m])
+            y_next = soft(x_eq + ca.mtimes(s_inv, s[:, m + 1]), 0.0)
+            y = ca.vertcat(*[y_now[j] if mixed[j] else y_next[j] for j in range(ns)])
+            soft_up.append(y - e[:, m])
+            soft_lo.append(y + e[:, m])
         g_all = ca.vertcat(*g, *soft_up, *soft_lo)
         w = ca.vertcat(ca.vec(s), v, ca.vec(e))
         n_eq = nx * (n_h + 1)
         n_soft = ns * n_h
-        self._lbg = np.r_[np.zeros(n_eq), -np.inf * np.ones(n_soft), np.tile(lb, n_h)]
-        self._ubg = np.r_[np.zeros(n_eq), np.tile(ub, n_h), np.inf * np.ones(n_soft)]
-        self._lbw = np.r_[-np.inf * np.ones(nx * (n_h + 1)), -np.ones(n_h), np.zeros(ns * n_h)]
-        self._ubw = np.r_[np.inf * np.ones(nx * (n_h + 1)), np.ones(n_h), np.inf * np.ones(ns * n_h)]
+        self._lbg = np.r_[np.zeros(n_eq), -np.inf * np.ones(n_soft), -np.ones(n_soft)]
+        self._ubg = np.r_[np.zeros(n_eq), np.ones(n_soft), np.inf * np.ones(n_soft)]
+        vb = d.input_bound
+        self._lbw = np.r_[-np.inf * np.ones(nx * (n_h + 1)), -vb * np.ones(n_h), np.zeros(ns * n_h)]
+        self._ubw = np.r_[np.inf * np.ones(nx * (n_h + 1)), vb * np.ones(n_h), np.inf * np.ones(ns * n_h)]
         nlp = {"x": w, "p": p, "f": cost, "g": g_all}
         name = "ipopt" if self.solver_name == "ipopt" else "sqpmethod"
         self._nlp = ca.nlpsol("nmpc", name, nlp, opts)
@@ -157,9 +161,9 @@ class Nmpc(MpcController):
             age = max(1, round((t - previous.t0) / d.sample_time))
             x, u = shift_plan_guess(previous, d, age)
             s = d.to_scaled(x)
-            v = u / d.accel_limit_value
+            v = u / d.input_scale
         s[0] = s0
-        return np.r_[s.ravel(), np.clip(v, -1.0, 1.0), np.zeros(ns * n_h)]
+        return np.r_[s.ravel(), np.clip(v, -d.input_bound, d.input_bound), np.zeros(ns * n_h)]
 
     def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
         d = self.description
@@ -176,10 +180,10 @@ class Nmpc(MpcController):
         self._check(w, p)
         nx, n_h = self._nx, self._nh
         s = w[: nx * (n_h + 1)].reshape(n_h + 1, nx)
-        v = np.clip(w[nx * (n_h + 1) : nx * (n_h + 1) + n_h], -1.0, 1.0)
+        v = np.clip(w[nx * (n_h + 1) : nx * (n_h + 1) + n_h], -d.input_bound, d.input_bound)
         e = w[nx * (n_h + 1) + n_h :]
         iters = int(st.get("iter_count", 0))
-        return Plan(t0=t, u=v * d.accel_limit_value, x=d.to_physical(s),
+        return Plan(t0=t, u=v * d.input_scale, x=d.to_physical(s),
                     slack_max=float(np.max(e)) if e.size else 0.0, iterations=iters)
 
     def _check(self, w: Array, p: Array) -> None:
