@@ -57,7 +57,7 @@ DEFAULT_OSQP: dict[str, Any] = {
     "verbose": False,
 }
 
-ACCEPTED_STATUS = (osqp.constant("OSQP_SOLVED"), osqp.constant("OSQP_SOLVED_INACCURATE"))
+ACCEPTED_STATUS = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
 
 
 @dataclass(frozen=True)
