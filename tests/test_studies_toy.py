@@ -37,17 +37,19 @@ def toy_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, A
     """Five normal draws scaled by ``scale``; raises for the keys in ``fail``."""
     if params["key"] in params["fail"]:
         raise ValueError(f"deliberate failure of {params['key']}")
+    if params["key"] in params.get("crash", ()):
+        os._exit(3)  # a worker that dies (segfault, out of memory, ...)
     return {"x": params["scale"] * rng.normal(size=5), "pid": os.getpid(),
             "mass": params["rig"].link.mass}
 
 
-@study_kind("toy", params={"count": 3, "fail": ["none"], "scale": 1.0}, figures=("trace", "poles"),
+@study_kind("toy", params={"count": 3, "fail": ["none"], "crash": ["none"], "scale": 1.0}, figures=("trace", "poles"),
             tables=("values",))
 def toy(study: Study) -> Plan:
     """A toy kind: random draws per case, deliberate failures."""
     p = study.params
-    cases = [Case(f"{lab}/c{i}", toy_case, {"key": f"c{i}", "fail": list(p["fail"]), "scale": p["scale"],
-                                            "rig": rig})
+    cases = [Case(f"{lab}/c{i}", toy_case, {"key": f"c{i}", "fail": list(p["fail"]), "crash": list(p["crash"]),
+                                            "scale": p["scale"], "rig": rig})
              for lab, rig in study.rigs for i in range(p["count"])]
     return Plan(tuple(cases), assemble_toy)
 
@@ -132,3 +134,36 @@ def test_cache_reuse_and_invalidation(tmp_path: Path, monkeypatch: pytest.Monkey
     monkeypatch.setattr(cache_mod, "code_version", lambda: "9.9.9+other")
     code = run_study(load_study(path), cache=cache)
     assert code.outcomes.cached == 0
+
+
+def test_a_dying_worker_fails_its_cases_only(tmp_path: Path) -> None:
+    """A worker process that dies fails the cases it took down with it (reported); the pool is rebuilt
+    and the next study runs normally."""
+    crash = load_study(write_toy(tmp_path, "crash", extra='count = 3\ncrash = ["c1"]'))
+    fine = load_study(write_toy(tmp_path, "fine", extra="count = 2"))
+    with Executors(2) as ex:
+        run = run_study(crash, ex)
+        after = run_study(fine, ex)
+    assert len(run.outcomes) == 3 and not run.outcomes["unitau/c1"].ok
+    assert "worker failure" in run.outcomes["unitau/c1"].error
+    assert after.ok and len(after.outcomes) == 2
+
+
+def test_progress_only_on_a_terminal_outside_ci(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from fsms_design.studies.runner import progress_enabled
+
+    class Tty:
+        def isatty(self) -> bool:
+            return True
+
+    monkeypatch.setattr(sys, "stderr", Tty())
+    monkeypatch.delenv("CI", raising=False)
+    assert progress_enabled()
+    monkeypatch.setenv("CI", "true")
+    assert not progress_enabled()
+    monkeypatch.setenv("CI", "false")
+    assert progress_enabled()
+    monkeypatch.setattr(sys, "stderr", object.__new__(type("Pipe", (), {"isatty": lambda self: False})))
+    assert not progress_enabled()

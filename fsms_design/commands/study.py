@@ -40,8 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the cases on a Dask distributed scheduler (e.g. tcp://host:8786)")
     p.add_argument("--out", default="reports", metavar="DIR", help="reports folder (default: reports)")
-    p.add_argument("--cache", default=os.environ.get("FSMS_CACHE", ".fsms-cache"), metavar="DIR",
-                   help="result cache folder (default: .fsms-cache or $FSMS_CACHE)")
+    p.add_argument("--cache", default=os.environ.get("FSMS_STUDY_CACHE", ".fsms-cache"), metavar="DIR",
+                   help="study result cache folder (default: $FSMS_STUDY_CACHE or .fsms-cache)")
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     p.add_argument("--force", action="store_true", help="recompute every case (the cache is refreshed)")
     p.add_argument("--check", action="store_true",
