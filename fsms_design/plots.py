@@ -77,14 +77,18 @@ def pole_map(
     x_hi = 0.15 * abs(x_lo)
     y_hi = 1.12 * max(r_max, 1e-12)
     radius = 2.0 * np.hypot(x_lo, y_hi)
+    placed: list[tuple[float, float]] = []
     for z in zetas:
         xs, ys = damping_ray(z, radius)
         for sign in ((1.0,) if upper_half else (1.0, -1.0)):
             ax.plot(xs, sign * ys, color="0.55", lw=0.7, ls="--", zorder=1)
-        # label where the ray leaves the plotted box (top edge or left edge)
+        # label where the ray leaves the plotted box (top or left edge), unless it would overlap another
         t_top = y_hi / np.sqrt(1 - z**2)
         xl, yl = (-z * t_top, 0.97 * y_hi) if -z * t_top > x_lo else (0.98 * x_lo, 0.98 * x_lo * np.sqrt(1 - z**2) / -z)
-        ax.annotate(f"ζ={z:g}", (xl, yl), fontsize=7, color="0.35", ha="center", va="top", rotation=0)
+        if all(abs(xl - a) > 0.08 * (x_hi - x_lo) or abs(yl - b) > 0.06 * y_hi for a, b in placed):
+            placed.append((xl, yl))
+            ax.annotate(f"ζ={z:g}", (xl, yl), fontsize=7, color="0.35", ha="left" if xl == 0.98 * x_lo else "center",
+                        va="top")
     th = np.linspace(np.pi / 2, np.pi, 200)
     for w in omegas:
         for sign in ((1.0,) if upper_half else (1.0, -1.0)):
