@@ -177,7 +177,7 @@ def test_with_values_and_describe() -> None:
     d = MpcDescription(make_model("unitau", 1))
     d2 = d.with_values(horizon=30, joint_limit=0.5)
     assert (d2.horizon, d2.joint_limit, d.horizon) == (30, 0.5, 50)
-    with pytest.raises(ConfigError, match="mpc.nonsense"):
+    with pytest.raises(ConfigError, match=r"mpc\.nonsense"):
         d.with_values(nonsense=1)
     text = dumps(d.describe())
     assert '"accel_limit_used"' in text and '"variable_scales"' in text

@@ -329,6 +329,17 @@ class LinearMpc(MpcController):
         self._y: Array | None = None
         self._shift_maps = _shift_maps(qp.layout)
 
+    def qp_snapshot(self) -> dict[str, Any]:
+        """Copies of the current QP data and last accepted iterate (for checks and debugging).
+
+        Keys ``P`` (full symmetric, CSR), ``q``, ``A`` (CSC), ``l``, ``u`` and ``z``, ``y`` (primal
+        and dual of the last accepted solve, ``None`` if none); the problem is
+        ``min ½ zᵀPz + qᵀz  s.t.  l ≤ Az ≤ u`` with OSQP's sign convention for ``y``.
+        """
+        return {"P": self._P_full.copy(), "q": self._q.copy(), "A": self._A.copy(), "l": self._l.copy(),
+                "u": self._u.copy(), "z": None if self._z is None else self._z.copy(),
+                "y": None if self._y is None else self._y.copy(), "layout": self.qp.layout}
+
     # ------------------------------------------------------------------ per step
     def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
         return self._solve_qp(x_hat, t, shift=True)
