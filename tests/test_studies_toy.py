@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -39,17 +40,19 @@ def toy_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, A
         raise ValueError(f"deliberate failure of {params['key']}")
     if params["key"] in params.get("crash", ()):
         os._exit(3)  # a worker that dies (segfault, out of memory, ...)
+    if params["key"] in params.get("unpicklable", ()):
+        return {"view": MappingProxyType({"a": 1})}
     return {"x": params["scale"] * rng.normal(size=5), "pid": os.getpid(),
             "mass": params["rig"].link.mass}
 
 
-@study_kind("toy", params={"count": 3, "fail": ["none"], "crash": ["none"], "scale": 1.0}, figures=("trace", "poles"),
-            tables=("values",))
+@study_kind("toy", params={"count": 3, "fail": ["none"], "crash": ["none"], "unpicklable": ["none"], "scale": 1.0},
+            figures=("trace", "poles"), tables=("values",))
 def toy(study: Study) -> Plan:
     """A toy kind: random draws per case, deliberate failures."""
     p = study.params
     cases = [Case(f"{lab}/c{i}", toy_case, {"key": f"c{i}", "fail": list(p["fail"]), "crash": list(p["crash"]),
-                                            "scale": p["scale"], "rig": rig})
+                                            "unpicklable": list(p["unpicklable"]), "scale": p["scale"], "rig": rig})
              for lab, rig in study.rigs for i in range(p["count"])]
     return Plan(tuple(cases), assemble_toy)
 
@@ -93,6 +96,17 @@ def test_seeds_reproducible_and_per_case(tmp_path: Path) -> None:
     other = load_study(write_toy(tmp_path, "toy2", extra="count = 3", seed=8))
     c = run_study(other)
     assert not np.array_equal(c.outcomes["unitau/c0"].value["x"], draws[0])
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_unpicklable_value_fails_alike_everywhere(tmp_path: Path, jobs: int) -> None:
+    """A value that cannot be pickled fails its case the same way serially and in a pool (not only there)."""
+    study = load_study(write_toy(tmp_path, extra='count = 2\nunpicklable = ["c0"]'))
+    with Executors(jobs) as ex:
+        run = run_study(study, ex, CaseCache(tmp_path / "cache"))
+    bad = run.outcomes["unitau/c0"]
+    assert not bad.ok and "cannot be pickled" in bad.error and "mappingproxy" in bad.error
+    assert run.outcomes["unitau/c1"].ok
 
 
 @pytest.mark.parametrize("jobs", [1, 2])

@@ -21,6 +21,7 @@ import concurrent.futures as cf
 import datetime as _dt
 import multiprocessing
 import os
+import pickle
 import sys
 import time
 import traceback
@@ -54,6 +55,13 @@ def execute(task: Task) -> CaseOutcome:
         value = task.case.func(task.case.params, np.random.default_rng(task.seed))
     except Exception as exc:  # a failed case is reported, never raised
         return CaseOutcome(task.case.key, False, None, _error_line(exc), traceback.format_exc(),
+                           time.perf_counter() - t0, task.seed)
+    try:  # the same rule in every executor: a value must travel between processes and into the cache
+        pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as exc:
+        return CaseOutcome(task.case.key, False, None,
+                           f"the case's value cannot be pickled (return plain data: numbers, strings, lists, "
+                           f"dicts, numpy arrays): {_error_line(exc)}", traceback.format_exc(),
                            time.perf_counter() - t0, task.seed)
     return CaseOutcome(task.case.key, True, value, "", "", time.perf_counter() - t0, task.seed)
 
