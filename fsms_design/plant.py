@@ -396,6 +396,92 @@ class Plant:
         """Full ``dx_p/dt`` (for references and checks)."""
         return ca.DM(self.lam) * xp + self.nonlinear(xp, voltage, f_tip)[0]
 
+    # ----------------------------------------------------------------- integration
+    def steady_current(self, dq_r: ca.SX, voltage: ca.SX) -> ca.SX:
+        """Quasi-static armature current ``(V − K_e n_m dq_r)/R_a`` [A]."""
+        m = self.model.rig.motor
+        return (voltage - m.back_emf_constant * m.gear_ratio * dq_r) / m.resistance
+
+    def deviation_nonlinear(self, yp: ca.SX, voltage: ca.SX, f_tip: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """``N`` in deviation coordinates ``e = i_a − (V − K_e n_m dq_r)/R_a`` (``V`` held).
+
+        ``de/dt = −(R_a/L_a) e + (K_e n_m/R_a) ddq_r``: the stiff pole acts on a variable whose
+        equilibrium (0) does not move, so every stage of :class:`ExponentialRK4` sees the
+        current consistent with its own joint rate.  In current coordinates the stages would
+        lag the moving quasi-static current and, for ``R_a h/L_a >> 1``, lose the order
+        (first order instead of four; checked in the tests).
+        """
+        n = self.n
+        m = self.model.rig.motor
+        x, dev = yp[: 2 * n + 2], yp[2 * n + 2]
+        cur = dev + self.steady_current(x[n + 1], voltage)
+        ddq = self.mechanics(x, self.joint_torque(cur, x[n + 1]), f_tip)
+        a_tip = ca.dot(ca.DM(self.model.tip), ddq[1:])
+        return ca.vertcat(x[n + 1 :], ddq, m.back_emf_constant * m.gear_ratio / m.resistance * ddq[0]), a_tip
+
+    def integrate(self, scheme: ExponentialRK4, y: ca.SX, t0: ca.SX, voltage: ca.SX,
+                  f_tip: Callable[[ca.SX], ca.SX], substeps: int,
+                  extra: Callable[[ca.SX, ca.SX, ca.SX], ca.SX] | None = None) -> tuple[ca.SX, ca.SX]:
+        """Integrate ``substeps`` steps of ``scheme`` with the voltage held.
+
+        Parameters
+        ----------
+        scheme
+            The stepper; its ``λ`` covers the plant state and then any extra states.
+        y
+            ``[x_p, z]``: plant state (current coordinates) and extra states ``z``.
+        f_tip
+            Tip force as a function of time.
+        extra
+            ``N_z(y_p_in_deviation_coordinates, a_tip, z)`` of the extra states (e.g. the
+            sensors' analog filters), or ``None``.
+
+        Returns
+        -------
+        (y, limited)
+            The state after the steps and the number of substeps at the current limit.
+        """
+        n_p = self.n_states
+        k = 2 * self.n + 2
+
+        def nonlinear(yy: ca.SX, t: ca.SX) -> ca.SX:
+            n_plant, a_tip = self.deviation_nonlinear(yy[:n_p], voltage, f_tip(t))
+            if extra is None:
+                return n_plant
+            return ca.vertcat(n_plant, extra(yy[:n_p], a_tip, yy[n_p:]))
+
+        limited = 0.0
+        t = t0
+        for sub in self.graded_steps(scheme, substeps):
+            i_ss = self.steady_current(y[self.n + 1], voltage)
+            y = ca.vertcat(y[:k], y[k] - i_ss, y[n_p:])
+            y = sub.step(nonlinear, y, t)
+            y = ca.vertcat(y[:k], y[k] + self.steady_current(y[self.n + 1], voltage), y[n_p:])
+            xp, flag = self.limit_current(y[:n_p])
+            y = ca.vertcat(xp, y[n_p:])
+            limited = limited + flag
+            t = t + sub.h
+        return y, limited
+
+    def graded_steps(self, scheme: ExponentialRK4, substeps: int) -> list[ExponentialRK4]:
+        """The steps of one held-voltage interval: ``substeps`` of ``h``, the first one graded if stiff.
+
+        A voltage step starts a current boundary layer of width ``L_a/R_a``; the mechanics feel
+        it through RK4 weights, which resolve it only if the step is not much longer.  When
+        ``h R_a/L_a > 1`` the first step is split geometrically,
+        ``h/2^m, h/2^m, h/2^(m−1), …, h/2`` with ``2^m >= h R_a/L_a``, so the layer is resolved
+        (its remainder ``e^{−R_a t/L_a}`` is negligible by the time the steps have grown) at the
+        cost of ``m`` extra steps; otherwise the steps are uniform.
+        """
+        h = scheme.h
+        stiff = h * self.model.rig.motor.resistance / self.model.rig.motor.inductance
+        if stiff <= 1.0:
+            return [scheme] * substeps
+        m = math.ceil(math.log2(stiff))
+        sizes = [h / 2**m] + [h / 2 ** (m - j) for j in range(m)]
+        graded = [ExponentialRK4(scheme.lam, hs) for hs in sizes]
+        return graded + [scheme] * (substeps - 1)
+
     def limit_current(self, xp: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Apply the amplifier current limit (if any) to a state; returns it and a 0/1 flag."""
         lim = self.model.rig.motor.current_limit

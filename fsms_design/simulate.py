@@ -592,21 +592,12 @@ class RealisticLoop(_Loop):
 
     def _integrate(self, xi: Any, t0: Any, voltage: Any, amp: Any) -> tuple[Any, Any]:
         n = self.n
-        n_p = self.n_p
 
-        def nonlinear(y: Any, t: Any) -> Any:
-            f_tip = self._signals(t, amp)["f_tip"]
-            n_plant, a_tip = self.plant.nonlinear(y[:n_p], voltage, f_tip)
-            n_an = self.sensors.analog_nonlinear(y[n + 1], y[1 : n + 1], a_tip, y[n_p:])
-            return ca.vertcat(n_plant, n_an)
+        def analog(yp: Any, a_tip: Any, z: Any) -> Any:
+            return self.sensors.analog_nonlinear(yp[n + 1], yp[1 : n + 1], a_tip, z)
 
-        limited = 0.0
-        for j in range(self.S):
-            xi = self.etd.step(nonlinear, xi, t0 + j * self.h)
-            xp, flag = self.plant.limit_current(xi[:n_p])
-            xi = ca.vertcat(xp, xi[n_p:])
-            limited = limited + flag
-        return xi, limited
+        return self.plant.integrate(self.etd, xi, t0, voltage, lambda t: self._signals(t, amp)["f_tip"], self.S,
+                                    analog)
 
     def _servo_reading(self, xi: Any, noise: Any) -> tuple[Any, Any]:
         """Potentiometer and tachometer read again inside the sample (multi-rate servo)."""
