@@ -15,7 +15,7 @@ table{border-collapse:collapse;font-size:.8em;margin:.6em 0}td,th{border:1px sol
  vertical-align:top}th{background:#eee;text-align:left}td.num{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
 thead{display:table-header-group}tr{break-inside:avoid}
 figure{margin:1em 0;break-inside:avoid}figure svg{width:100%;height:auto;max-width:42em;display:block}
-figcaption{font-size:.85em;color:#333}.meta{color:#444;font-size:.9em}.summary{font-size:1.05em}
+figcaption{font-size:.85em;color:#333}table.rig{font-size:.72em}.meta{color:#444;font-size:.9em}.summary{font-size:1.05em}
 .warning{color:#8a3b00}.fail{color:#a00000;font-weight:bold}.ok{color:#106010}.assume{color:#8a5000}
 pre{font-size:.72em;white-space:pre-wrap;background:#f4f4f4;padding:.5em;overflow-wrap:anywhere}
 code{font-size:.92em}a{color:#0645ad}
@@ -77,13 +77,15 @@ sha256("{{ seed }}:&lt;case key&gt;") (study seed {{ seed }}). Every case with i
 {% endfor %}</ul>{% endfor %}
 
 <h2 id="rigs">Rig parameters</h2>
-<p>Values in SI units; the last column says which values are assumptions (not given by the paper) and why.</p>
-{% for r in rigs %}<h3 id="rig-{{ loop.index }}">{{ r.label }} <span class="meta">({{ r.source }})</span></h3>
-<table class="rig"><thead><tr><th>key</th><th>value</th><th>unit</th><th>description</th><th>assumption</th>
-</tr></thead>
-<tbody>{% for row in r.rows %}<tr><td><code>{{ row.key }}</code></td><td class="num">{{ fmt(row.value) }}</td>
-<td>{{ row.unit }}</td><td>{{ row.description }}</td><td class="assume">{{ row.assumption or '' }}</td></tr>
-{% endfor %}</tbody></table>{% endfor %}
+<p>Values in SI units, one column per rig ({% for r in rigs %}<b>{{ r.label }}</b>: {{ r.source }}
+{{- '; ' if not loop.last }}{% endfor %}); the last column says which values are assumptions (not given by
+the paper) and why.</p>
+<table class="rig" id="rig-parameters"><thead><tr><th>key</th><th>unit</th>{% for r in rigs %}<th>{{ r.label }}</th>
+{%- endfor %}<th>description</th><th>assumption</th></tr></thead>
+<tbody>{% for row in rig_rows %}<tr><td><code>{{ row.key }}</code></td><td>{{ row.unit }}</td>
+{%- for v in row.cells %}<td class="num">{{ fmt(v) }}</td>{% endfor %}<td>{{ row.description }}</td>
+<td class="assume">{{ row.assumption }}</td></tr>
+{% endfor %}</tbody></table>
 
 <h2 id="provenance">Provenance</h2>
 <table id="provenance-table"><tbody>

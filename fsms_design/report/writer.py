@@ -146,6 +146,22 @@ def cases_csv(run: StudyRun) -> str:
     return buf.getvalue()
 
 
+def rig_rows(rigs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per parameter with every rig's value side by side; an assumption shared by every rig
+    is shown once, otherwise each with its rig's label."""
+    rows = []
+    for i, first in enumerate(rigs[0]["rows"] if rigs else ()):
+        cells = [r["rows"][i] for r in rigs]
+        notes = [(r["label"], c["assumption"]) for r, c in zip(rigs, cells, strict=True) if c["assumption"]]
+        if notes and len(notes) == len(rigs) and len({n for _, n in notes}) == 1:
+            text = notes[0][1]
+        else:
+            text = "; ".join(f"{lab}: {n}" for lab, n in notes) if len(rigs) > 1 else "".join(n for _, n in notes)
+        rows.append({"key": first["key"], "unit": first["unit"], "description": first["description"],
+                     "cells": [c["value"] for c in cells], "assumption": text})
+    return rows
+
+
 def _rig_sections(run: StudyRun) -> list[dict[str, Any]]:
     out = []
     for label, rig in run.study.rigs:
@@ -199,7 +215,7 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
         "findings": res.findings if res else (), "description": study.description, "figures": figures,
         "tables": tables, "cases": list(run.outcomes.values()), "failed": failed, "n_cached": run.outcomes.cached,
         "executor": run.executor, "seed": study.seed, "rigs": rigs, "prov": prov, "css": CSS, "fmt": fmt,
-        "has_pdf": pdf,
+        "has_pdf": pdf, "rig_rows": rig_rows(rigs),
     }
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
     html = env.from_string(STUDY).render(**ctx)
