@@ -129,9 +129,9 @@ def test_terminal_weight_solves_the_riccati_equation(desc: MpcDescription) -> No
 
 def test_variable_scales_within_limits(desc: MpcDescription) -> None:
     sq, sdq, su = desc.variable_scales
-    assert 1e-3 * desc.joint_limit <= sq <= desc.joint_limit
-    assert 1e-3 * desc.rate_limit_value <= sdq <= desc.rate_limit_value
-    assert 1e-3 * desc.accel_limit_value <= su <= desc.accel_limit_value
+    assert 0.1 * desc.joint_limit <= sq <= desc.joint_limit
+    assert 0.1 * desc.rate_limit_value <= sdq <= desc.rate_limit_value
+    assert 0.1 * desc.accel_limit_value <= su <= desc.accel_limit_value
     assert desc.input_bound == pytest.approx(desc.accel_limit_value / su)
 
 

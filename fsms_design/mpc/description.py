@@ -32,7 +32,7 @@ where ``S`` maps, block by block,
 ``E_ref`` is the strain energy of a reference pluck (a static tip deflection
 ``deflection_scale`` made by a tip force), and ``(σ_q, σ_dq, σ_u)`` are the expected
 magnitudes of the joint angle, rate and acceleration for that pluck: the peaks of the
-unconstrained LQR of the same weights, kept within ``[1e-3, 1]`` of the limits
+unconstrained LQR of the same weights, kept within ``[0.1, 1]`` of the limits
 (:attr:`MpcDescription.variable_scales`).  The beam's modal energy
 ``E = ½ dq_f^T M_ff dq_f + ½ q_f^T K_ff q_f`` is then exactly ``E_ref · |s_beam|²`` and
 every entry of ``s`` and ``v`` is O(1) for a disturbance of the reference size.  (Scaling
@@ -101,6 +101,9 @@ from ..linearize import LinearModel, linearize
 from ..model import FsmsModel, equilibrium
 
 Array = NDArray[np.float64]
+
+#: Lower bound of the variable scales as a fraction of their limits (see ``variable_scales``).
+SCALE_FLOOR = 0.1
 
 #: Controller kinds and the module that builds them.
 KINDS: tuple[str, ...] = ("mpc", "mpc-ltv", "nmpc")
@@ -406,10 +409,13 @@ class MpcDescription:
 
         The *expected magnitudes*: the peaks of the unconstrained, saturated LQR of the same
         weights after the reference pluck (a static tip deflection ``deflection_scale``),
-        each kept within ``[1e-3, 1]`` of its limit.  With limits far above what the
-        disturbance needs (a slow beam, a strong motor), scaling by the limits would leave the
-        relevant joint motion and input at ~1e-3 and the effort weight at ~1e6, which stalls
-        OSQP; scaled by the expected magnitudes every variable and weight is O(1).
+        each kept within ``[SCALE_FLOOR, 1] = [0.1, 1]`` of its limit.  With limits far above
+        what the disturbance needs (a slow beam, a strong motor), scaling by the limits would
+        leave the relevant joint motion and input at ~1e-3 and the effort weight at ~1e6, which
+        stalls OSQP; scaled by the expected magnitudes every variable and weight is O(1).  The
+        floor keeps the large transients (recovery from beyond a stop, where the input runs
+        at its limit) within an order of magnitude too: measured over four rigs, floors of
+        1e-3, 0.03 and 0.1 gave the same closed loops and 0.1 the fewest OSQP iterations.
         """
         lim = self._limit_scales
         a, b, q, r = self._problem_for(lim, self.effort_weight_value)
@@ -426,7 +432,7 @@ class MpcDescription:
             v = float(np.clip(-(k @ s), -1.0, 1.0))
             peak = np.maximum(peak, [abs(s[0]), abs(s[n + 1]), abs(v)])
             s = a @ s + b[:, 0] * v
-        return tuple(float(lm * np.clip(pk, 1e-3, 1.0)) for lm, pk in zip(lim, peak, strict=True))
+        return tuple(float(lm * np.clip(pk, SCALE_FLOOR, 1.0)) for lm, pk in zip(lim, peak, strict=True))
 
     @cached_property
     def _scalings(self) -> tuple[Array, Array]:
