@@ -5,7 +5,10 @@
 - :func:`time_response_figure`: stacked time responses with envelopes (± an exponential
   decay or a measured peak envelope) and bands (e.g. Monte Carlo percentiles);
 - :func:`convergence_figure`: errors on log axes;
-- :func:`mode_shapes_figure`: approximate vs exact mode shapes and their difference.
+- :func:`mode_shapes_figure`: approximate vs exact mode shapes and their difference;
+- :func:`line_figure`: y against x for several curves (e.g. realised vs designed damping,
+  with the ``y = x`` reference);
+- :func:`distribution_figure`: Monte Carlo distributions as empirical CDFs with percentiles.
 
 Figures are built with :class:`matplotlib.figure.Figure` directly (no pyplot state, no
 ``show()``, any backend or none); axis labels always carry units in brackets.
@@ -300,4 +303,74 @@ def mode_shapes_figure(x: ArrayLike, approx: ArrayLike, exact: ArrayLike | None 
         axes[1].set_ylabel(label(f"{approx_label} − {exact_label}", "1"))
         axes[1].legend(fontsize=7)
     axes[-1].set_xlabel(label("position along the beam x", "m"))
+    return fig
+
+
+# --------------------------------------------------------------------------- lines and distributions
+def line_figure(
+    curves: Mapping[str, tuple[ArrayLike, ArrayLike]],
+    *,
+    xlabel: str,
+    ylabel: str,
+    title: str = "",
+    logx: bool = False,
+    logy: bool = False,
+    identity: bool = False,
+    markers: bool = True,
+) -> Figure:
+    """Curves ``label -> (x, y)`` on linear (or log) axes; ``identity`` adds the dashed ``y = x`` line."""
+    fig, (ax,) = _figure(7.0, 4.4)
+    lo, hi = np.inf, -np.inf
+    for i, (name, (x, y)) in enumerate(curves.items()):
+        x = np.asarray(x, float)
+        y = np.asarray(y, float)
+        ax.plot(x, y, color=f"C{i % 10}", marker="osd^v<>"[i % 7] if markers else None, ms=4, lw=1.1,
+                fillstyle="none", label=name)
+        if x.size:
+            lo, hi = min(lo, np.nanmin(x)), max(hi, np.nanmax(x))
+    if identity and np.isfinite(lo):
+        ax.plot([lo, hi], [lo, hi], color="0.4", ls="--", lw=0.8, label="y = x")
+    if logx:
+        ax.set_xscale("log")
+    if logy:
+        ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    if curves:
+        ax.legend(fontsize=7.5)
+    return fig
+
+
+def ecdf(samples: ArrayLike) -> tuple[Array, Array]:
+    """Sorted finite samples and their empirical CDF ``i/N`` (i = 1..N)."""
+    v = np.sort(np.asarray(samples, float).ravel())
+    v = v[np.isfinite(v)]
+    return v, np.arange(1, v.size + 1) / max(v.size, 1)
+
+
+def distribution_figure(samples: Mapping[str, ArrayLike], *, xlabel: str, title: str = "",
+                        percentiles: Sequence[float] = (5.0, 50.0, 95.0), reference: float | None = None,
+                        reference_label: str = "target") -> Figure:
+    """Empirical CDFs of sample sets ``label -> values`` with their percentiles marked (Monte Carlo)."""
+    fig, (ax,) = _figure(7.0, 4.4)
+    for i, (name, vals) in enumerate(samples.items()):
+        x, f = ecdf(vals)
+        if x.size == 0:
+            continue
+        pct = np.percentile(x, percentiles)
+        ax.step(x, f, where="post", color=f"C{i % 10}", lw=1.2,
+                label=f"{name} (N = {x.size}; " + ", ".join(f"P{p:g} = {v:.4g}" for p, v in
+                                                          zip(percentiles, pct, strict=True)) + ")")
+        ax.plot(pct, np.asarray(percentiles) / 100.0, ls="none", marker="|", ms=10, color=f"C{i % 10}")
+    if reference is not None:
+        ax.axvline(reference, color="k", ls="--", lw=0.8, label=f"{reference_label} = {reference:g}")
+    ax.set_ylim(0.0, 1.02)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(label("empirical cumulative probability", "1"))
+    if title:
+        ax.set_title(title)
+    if samples:
+        ax.legend(fontsize=7)
     return fig

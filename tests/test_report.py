@@ -13,6 +13,9 @@ from fsms_design.plots import (
     DEFAULT_ZETAS,
     decay_envelope,
     decay_time,
+    distribution_figure,
+    ecdf,
+    line_figure,
     peak_envelope,
     pole_map,
 )
@@ -175,3 +178,18 @@ def test_envelopes_and_decay_time_of_a_damped_mode() -> None:
     # the crossing is located by the peak samples: within one period
     assert decay_time(t, y, 0.02) == pytest.approx(np.log(50) / (zeta * omega), abs=period)
     assert np.isnan(decay_time(t[:1000], y[:1000], 0.02))  # never reached within the record
+
+
+def test_ecdf_and_distribution_figure_percentiles() -> None:
+    """The ECDF steps by 1/N at the sorted finite samples; the legend states numpy's percentiles."""
+    rng = np.random.default_rng(3)
+    vals = np.r_[rng.normal(0.02, 0.002, 200), np.nan]
+    x, f = ecdf(vals)
+    assert x.size == 200 and np.all(np.diff(x) >= 0) and f[0] == 1 / 200 and f[-1] == 1.0
+    fig = distribution_figure({"imsc": vals}, xlabel="realised ζ [1]", reference=0.02)
+    legend = fig.axes[0].get_legend().get_texts()[0].get_text()
+    assert f"P50 = {np.percentile(x, 50):.4g}" in legend and "N = 200" in legend
+    line = line_figure({"a": ([0.01, 0.02], [0.011, 0.019])}, xlabel="target ζ [1]", ylabel="realised ζ [1]",
+                       identity=True)
+    ref = next(ln for ln in line.axes[0].lines if ln.get_label() == "y = x")
+    assert list(ref.get_xdata()) == list(ref.get_ydata()) == [0.01, 0.02]
