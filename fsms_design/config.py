@@ -280,6 +280,9 @@ class Estimator:
         "rad/s^2", POSITIVE, "Kalman: rms joint-acceleration error of the servo per sample", default=2.0
     )
     force_process_noise: float = _f("N", POSITIVE, "Kalman: rms unknown tip force per sample", default=0.05)
+    chain_process_noise: float = _f(
+        "m/s^2", POSITIVE, "Kalman: rms acceleration seen by the accelerometer chain alone, per sample", default=0.05
+    )
     derivative_bandwidth: float = _f(
         "rad/s", POSITIVE, "static/least-squares: bandwidth of the modal-rate derivative", default=100.0
     )

@@ -189,8 +189,9 @@ def kalman_model(model: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> d
     Returns
     -------
     dict
-        ``A, B`` (known joint acceleration), ``G`` (process noise: joint-acceleration error
-        and tip force), ``C`` (channels in engineering units).
+        ``A, B`` (known joint acceleration), ``G`` (process noise: joint-acceleration error,
+        tip force, and an acceleration seen by the accelerometer chain alone), ``C``
+        (channels in engineering units).
     """
     n = model.n
     a, b, b_f = _accel_jacobians(model, q_r0)
@@ -202,9 +203,15 @@ def kalman_model(model: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> d
     nx, nz = 2 * n + 2, sensors.n_analog
     big_a = np.block([[a, np.zeros((nx, nz))], [e_x + np.outer(e_a, acc_x), a_z]])
     big_b = np.r_[b, e_a * acc_u]
-    big_g = np.column_stack([big_b, np.r_[b_f, e_a * acc_f]])
+    big_g = np.column_stack([big_b, np.r_[b_f, e_a * acc_f], np.r_[np.zeros(nx), e_a]])
     c_x, c_z = sensors.output_matrices()
     return {"A": big_a, "B": big_b, "G": big_g, "C": np.hstack([c_x, c_z])}
+
+
+def process_variances(model: FsmsModel) -> Array:
+    """Variances per sample of the Kalman process noise inputs (columns of ``G``)."""
+    est = model.rig.estimator
+    return np.array([est.accel_process_noise, est.force_process_noise, est.chain_process_noise]) ** 2
 
 
 def _zoh(a: Array, b: Array, ts: float) -> tuple[Array, Array]:
@@ -222,7 +229,10 @@ def kalman_estimator(model: FsmsModel, sensors: SensorSuite, sample_time: float,
     """Steady-state Kalman filter with the known acceleration input and all six channels.
 
     The process noise is piecewise constant per sample (rms ``estimator.accel_process_noise``
-    on the joint acceleration, ``estimator.force_process_noise`` on the tip force); the
+    on the joint acceleration, ``estimator.force_process_noise`` on the tip force,
+    ``estimator.chain_process_noise`` on the accelerometer chain's input: without it the
+    chain's slow 0.1 Hz states would be trusted blindly, their errors would decay only at
+    that rate and bias the joint and beam estimates for seconds); the
     measurement noise is each channel's noise plus quantisation (``LSB^2/12``).  The a-priori
     covariance solves the DARE; the filter runs in current-estimate form
     ``s_k = (I − L C)(Φ s_{k−1} + Γ u_{k−1}) + L y_k``.
@@ -233,11 +243,10 @@ def kalman_estimator(model: FsmsModel, sensors: SensorSuite, sample_time: float,
         If the DARE has no stabilising solution or the filter is not stable.
     """
     n = model.n
-    est = model.rig.estimator
     m = kalman_model(model, sensors, q_r0)
     phi, gam = _zoh(m["A"], np.column_stack([m["B"], m["G"]]), sample_time)
     gamma_u, gamma_w = gam[:, 0], gam[:, 1:]
-    q = gamma_w @ np.diag([est.accel_process_noise**2, est.force_process_noise**2]) @ gamma_w.T
+    q = gamma_w @ np.diag(process_variances(model)) @ gamma_w.T
     q = 0.5 * (q + q.T)
     r = np.diag(sensors.measurement_variance)
     c = m["C"]
