@@ -247,3 +247,13 @@ def test_motor_effort_inverts_the_torque_model(rng: np.random.Generator) -> None
         tau = current * mot.gear_ratio * mot.torque_constant
         assert m.dynamics(x, tau)[m.n + 1] == pytest.approx(u, rel=1e-9, abs=1e-9)
         assert volts == pytest.approx(mot.resistance * current + mot.back_emf_constant * mot.gear_ratio * x[3])
+
+
+def test_linear_gain_is_the_unconstrained_move(small_desc: MpcDescription) -> None:
+    """Inside the limits the MPC's first move equals −K x with K its LQR gain (DARE terminal cost)."""
+    d = small_desc
+    x = pluck_state(d.model, 0.002)  # small: no limit active
+    ctrl = LinearMpc(d, osqp_settings={"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True})
+    k = ctrl.linear_gain()
+    assert ctrl.command(x, 0.0) == pytest.approx(-k @ (x - d.x_eq), rel=1e-6)
+    assert SaturatedLqr(d).command(x, 0.0) == pytest.approx(-k @ (x - d.x_eq), rel=1e-12)

@@ -18,7 +18,9 @@ from ..model import FsmsModel
 from ..plant import DISTURBANCES, DisturbanceSpec
 from ..simulate import BACKENDS, MAX_DURATION, SimulationResult, SimulationSpec, simulate
 
-CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint")
+CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint", "mpc", "mpc-ltv",
+                                "nmpc")
+MPC_CONTROLLERS: tuple[str, ...] = ("mpc", "mpc-ltv", "nmpc")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="ideal sensors and a perfect acceleration servo (continuous-time closed loop)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     p.add_argument("--backend", choices=BACKENDS, default="auto", help="simulation engine (default auto)")
+    p.add_argument("--joint-limit", type=float, default=None, metavar="RAD",
+                   help="MPC joint stops |q_r| <= RAD (default pi/4)")
+    p.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon [samples] (default 50)")
     p.add_argument("--out", default=None, metavar="DIR", help="write simulation.csv, simulation.npz, summary.json")
     p.set_defaults(func=run)
 
@@ -66,6 +71,12 @@ def _check_args(args: argparse.Namespace) -> None:
         raise InputError(f"--amplitude = {args.amplitude!r}: expected a finite number")
     if args.seed < 0:
         raise InputError(f"--seed = {args.seed!r}: expected an integer >= 0")
+    if args.joint_limit is not None and args.controller not in MPC_CONTROLLERS:
+        raise InputError("--joint-limit needs --controller mpc|mpc-ltv|nmpc")
+    if args.horizon is not None and args.controller not in MPC_CONTROLLERS:
+        raise InputError("--horizon needs --controller mpc|mpc-ltv|nmpc")
+    if args.gains is not None and args.controller in MPC_CONTROLLERS:
+        raise InputError("--gains does not apply to --controller mpc|mpc-ltv|nmpc")
     if args.gains is not None and args.controller == "none":
         raise InputError("--gains needs --controller imsc|place|lqr|lmi (K) or eq28|eq28-joint (G_P, G_D)")
     if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
@@ -87,10 +98,25 @@ def _design(model: FsmsModel, args: argparse.Namespace) -> Any:
     return tune(model, method, args.zeta)
 
 
+def _mpc_law(model: FsmsModel, args: argparse.Namespace) -> VibrationLaw:
+    """An MPC controller; its sample time is the loop's multiple nearest above 10 ms."""
+    from ..mpc import MpcDescription, build_controller
+
+    ts_loop = args.sample_time or model.rig.control.sample_time
+    kw: dict[str, Any] = {"sample_time": ts_loop * max(1, math.ceil(0.01 / ts_loop - 1e-9))}
+    if args.joint_limit is not None:
+        kw["joint_limit"] = args.joint_limit
+    if args.horizon is not None:
+        kw["horizon"] = args.horizon
+    return build_controller(args.controller, MpcDescription(model, **kw))
+
+
 def build_law(model: FsmsModel, args: argparse.Namespace) -> tuple[VibrationLaw, Any]:
     """The vibration law the options ask for, and the design it came from (``None`` for none)."""
     if args.controller == "none":
         return zero_law(model.n), None
+    if args.controller in MPC_CONTROLLERS:
+        return _mpc_law(model, args), None
     res = _design(model, args)
     if args.controller == "eq28":
         return law_from_design(res, "eq28", model=model), res
@@ -116,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
         build_loop(spec)  # fail on bad estimator/servo choices before anything runs
     result = simulate(spec)
     zeta_lin, _ = linear_first_mode(model, law.linear_gain() if hasattr(law, "linear_gain") else [0.0])
-    summary = summarize(result, args, rig.name, model.n, zeta_lin, res)
+    summary = summarize(result, args, rig.name, model.n, zeta_lin, res, law=law)
     if args.out:
         summary["series"] = result.write(args.out)
         summary["series"]["summary"] = str(Path(args.out) / "summary.json")
@@ -129,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def summarize(result: SimulationResult, args: argparse.Namespace, config: str, n: int, zeta_lin: float,
-              design: Any) -> dict[str, Any]:
+              design: Any, *, law: VibrationLaw | None = None) -> dict[str, Any]:
     """The ``simulate --json`` object."""
     metrics = closed_loop_metrics(result, design_damping=zeta_lin if math.isfinite(zeta_lin) else None)
     d = result.disturbance
@@ -154,6 +180,12 @@ def summarize(result: SimulationResult, args: argparse.Namespace, config: str, n
         "run": {k: v for k, v in result.info.items() if isinstance(v, int | float | str | dict)},
         "series": None,
     }
+    if args.controller in MPC_CONTROLLERS and law is not None:
+        st = law.stats()  # type: ignore[attr-defined]
+        out["joint_limit_rad"] = law.description.joint_limit  # type: ignore[attr-defined]
+        out["mpc"] = {k: st[k] for k in ("solve_ms_median", "solve_ms_p99", "solve_ms_max", "infeasible_steps",
+                                          "fallbacks", "fallbacks_total", "rejected", "steps")}
+        out["mpc"]["description"] = law.description.describe()  # type: ignore[attr-defined]
     return out
 
 

@@ -177,6 +177,14 @@ class MpcController:
             "rejected": {k: self._failures.get(k, 0) for k in FAILURE_REASONS},
         }
 
+    def linear_gain(self, q_r0: float = 0.0) -> Array:
+        """The law's linearisation where no limit is active: the unconstrained LQR ``K`` (physical units).
+
+        With a DARE terminal weight and inactive constraints the MPC's first move *is* the
+        LQR's, so this is what a linear analysis of the closed loop should use.
+        """
+        return self.description.lqr_gain_physical.copy()
+
     @property
     def plan(self) -> Plan | None:
         """The last accepted plan (``None`` before the first one)."""
@@ -280,6 +288,10 @@ class SaturatedLqr:
 
     def reset(self) -> None:
         """Nothing to forget (static law)."""
+
+    def linear_gain(self, q_r0: float = 0.0) -> Array:
+        """``K`` in physical units (the law below saturation)."""
+        return self.description.lqr_gain_physical.copy()
 
     def command(self, x_hat: np.ndarray, t: float) -> float:
         """``u = sat(−K S (x̂ − x_eq))`` [rad/s²]; zero for a non-finite estimate."""

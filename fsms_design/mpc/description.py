@@ -531,6 +531,11 @@ class MpcDescription:
         k = np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ a)
         return _readonly(k)
 
+    @property
+    def lqr_gain_physical(self) -> Array:
+        """The same LQR in physical units: ``u = −K (x − x_eq)`` with ``K = σ_u K_s S``, (nx,)."""
+        return self.input_scale * (self.lqr_gain @ self.scaling)[0]
+
     def slack_weight(self, s0: ArrayLike) -> float:
         """L1 exact-penalty weight ``ρ₁ = slack_l1 · max(1, s0ᵀ P s0)`` for scaled state ``s0``."""
         s0 = np.asarray(s0, float)
