@@ -7,7 +7,9 @@
 - :class:`SaturatedLqr` — the unconstrained LQR of the same weights (fallback and reference).
 
 All controllers implement the :class:`VibrationLaw` protocol (``reset``, ``command(x_hat, t)``,
-``n_states``) and report :meth:`MpcController.stats`.
+``n_states``) and report :meth:`MpcController.stats`.  :func:`ideal_accel_loop` closes one
+around the nonlinear accel-driven model with ideal feedback (for checks; the realistic loop is
+``fsms_design.simulate``); :mod:`.speed` times the steps for the benchmark.
 """
 
 from __future__ import annotations
