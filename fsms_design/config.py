@@ -297,6 +297,10 @@ class Simulation:
     step_frequency_ratio: float = _f(
         "1", Check(low=0.0, high=1.0, low_open=True), "substep * highest modal frequency at most", default=0.5
     )
+    ideal_step_frequency_ratio: float = _f(
+        "1", Check(low=0.0, high=1.0, low_open=True),
+        "continuous ideal loop: RK4 substep * fastest closed-loop eigenvalue at most", default=0.1,
+    )
     coulomb_velocity: float = _f("rad/s", POSITIVE, "Coulomb friction smoothing velocity (tanh)", default=1.0e-3)
     singular_cos: float = _f(
         "1", Check(low=0.0, high=1.0, low_open=True, high_open=True),

@@ -228,16 +228,18 @@ class ExponentialRK4:
         return c["E"] * y + c["f1"] * n_u + c["f2"] * (n_a + n_b) + c["f3"] * n_c
 
 
-def substep_count(model: FsmsModel, sample_time: float, extra_rates: Sequence[float] = ()) -> int:
-    """Plant substeps per sample: ``h <= max_step`` and ``h ω_max <= step_frequency_ratio``.
+def substep_count(model: FsmsModel, sample_time: float, extra_rates: Sequence[float] = (),
+                  ratio: float | None = None) -> int:
+    """Plant substeps per sample: ``h <= max_step`` and ``h ω_max <= ratio``.
 
     ``ω_max`` is the highest locked-joint modal frequency (the non-stiff part RK4 must
-    resolve); ``extra_rates`` are further non-stiff rates [1/s] to resolve.  Stiff linear
-    poles are handled exactly by :class:`ExponentialRK4` and need no substeps.
+    resolve); ``extra_rates`` are further non-stiff rates [1/s] to resolve; ``ratio``
+    defaults to ``simulation.step_frequency_ratio``.  Stiff linear poles are handled exactly
+    by :class:`ExponentialRK4` and need no substeps.
     """
     sim = model.rig.simulation
     w_max = max([float(np.max(model.locked_modes[0])), *extra_rates])
-    h_max = min(sim.max_step, sim.step_frequency_ratio / w_max)
+    h_max = min(sim.max_step, (sim.step_frequency_ratio if ratio is None else ratio) / w_max)
     return max(1, math.ceil(sample_time / h_max - 1e-9))
 
 

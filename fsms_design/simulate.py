@@ -15,19 +15,25 @@ Realistic loop (``ideal=False``), every sample ``t_k = k Ts``:
 
 Ideal loop (``ideal=True``): ideal sensors (``x̂ = x``) and a perfect acceleration servo
 (``model.f_accel_dynamics``).  With a law that has a CasADi form the closed loop is
-continuous in time and integrated by CVODES (tolerances below); any other law is
+continuous in time: the law is evaluated at every stage of a fixed-step RK4 (compiled
+like the realistic loop; the step resolves the fastest closed-loop eigenvalue, its error is
+measured in the tests against DOP853 at rtol 1e-13) or, with ``ideal_integrator="cvodes"``,
+integrated by CVODES (tolerances below).  Any other law (and the ``python`` backend) is
 sampled with a zero-order hold on its demand.
 
 One sample of either loop is a single CasADi SX function ``F(carry, input, p) ->
-(carry', output)``.  Laws with a CasADi form (:class:`~fsms_design.controller.LinearLaw`,
-:class:`~fsms_design.controller.Eq28Law`) are part of it; ``F.mapaccum(N)`` runs the
-whole simulation.  ``F`` is code-generated to C, compiled with the system C compiler and
-loaded with ``casadi.external``; the shared library is cached under
-``$FSMS_CACHE`` (default ``~/.cache/fsms-design``) by a hash of its source, and the law's
-gains and the disturbance amplitude are inputs ``p`` so that a new gain needs no new
-compilation.  Without a working compiler the same function runs in CasADi's virtual
-machine.  Any other law runs in a plain Python loop over the *same* function split at
-the law (``F_pre``, ``F_post``), so both paths integrate, sense and estimate identically.
+(carry', output)``; the seeded sensor noise of every sample is generated beforehand and
+passed as an input matrix.  Laws with a CasADi form (:class:`~fsms_design.controller.LinearLaw`,
+:class:`~fsms_design.controller.Eq28Law`) are part of ``F``.  ``F`` is code-generated to C,
+a C loop over the samples is appended, and the file is compiled with the system C
+compiler into a shared library (``casadi.external`` loads ``F``, ``ctypes`` the loop: a
+``mapaccum`` over the external costs ~5 µs per sample in call overhead, the C loop
+~0.5 µs in all for n = 3).  The library is cached under ``$FSMS_CACHE`` (default
+``~/.cache/fsms-design``) by a hash of its source; the law's gains and the disturbance
+amplitude are inputs ``p``, so a new gain or seed needs no new compilation.  Without a
+working compiler the same ``F`` runs in CasADi's virtual machine (``mapaccum`` in chunks).
+Any other law runs in a plain Python loop over the *same* function split at the law
+(``F_pre``, ``F_post``), so both paths integrate, sense and estimate identically.
 
 A run never returns NaN silently: afterwards the outputs are scanned for non-finite
 values, divergence (``|w_tip| > max_tip_deflection_ratio · L_f`` or
@@ -45,7 +51,7 @@ import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
@@ -58,7 +64,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .controller import (
-    LinearLaw,
     SingularLawError,
     VibrationLaw,
     design_servo,
@@ -76,6 +81,7 @@ from .sensors import CHANNELS, SensorSuite
 
 Array = NDArray[np.float64]
 BACKENDS: tuple[str, ...] = ("auto", "compiled", "casadi", "python")
+IDEAL_INTEGRATORS: tuple[str, ...] = ("rk4", "cvodes")
 #: CVODES tolerances of the continuous ideal loop: relative 1e-10, absolute 1e-12 (the
 #: modal coordinates are ~1e-3 m, the joint ~1e-2 rad); the tests check the result
 #: against an independent DOP853 solution to 1e-7.
@@ -121,6 +127,8 @@ class SimulationSpec:
         Ideal sensors and a perfect acceleration servo.
     continuous
         With ``ideal`` and a law with a CasADi form: continuous-time closed loop (else sampled).
+    ideal_integrator
+        Continuous ideal loop: ``"rk4"`` (compiled fixed step) or ``"cvodes"`` (adaptive).
     seed
         Seed of the sensor noise.
     q_r0
@@ -138,6 +146,7 @@ class SimulationSpec:
     sample_time: float | None = None
     ideal: bool = False
     continuous: bool = True
+    ideal_integrator: str = "rk4"
     seed: int = 0
     q_r0: float = 0.0
     backend: str = "auto"
@@ -163,6 +172,8 @@ class SimulationSpec:
             raise InputError(f"q_r0 = {self.q_r0!r}: expected a finite joint angle [rad]")
         if self.backend not in BACKENDS:
             raise InputError(f"backend = {self.backend!r}: expected one of {list(BACKENDS)}")
+        if self.ideal_integrator not in IDEAL_INTEGRATORS:
+            raise InputError(f"ideal integrator = {self.ideal_integrator!r}: expected one of {list(IDEAL_INTEGRATORS)}")
         object.__setattr__(self, "disturbance", self.disturbance.resolved(self.model))
 
     @property
@@ -708,6 +719,51 @@ class IdealSampledLoop(_Loop):
         return x, out
 
 
+class IdealContinuousLoop(IdealSampledLoop):
+    """The ideal loop in continuous time: the law evaluated at every RK4 stage (CasADi laws only).
+
+    The substep resolves the fastest eigenvalue of the linearised closed loop ``A − B K`` as
+    well as the locked modes (``h |λ| <= simulation.ideal_step_frequency_ratio``, 0.1: RK4's
+    relative frequency error ``(h|λ|)^4/120`` is then below 1e-6), so a high-gain law cannot
+    make the fixed step unstable or inaccurate.
+    """
+
+    def __init__(self, spec: SimulationSpec) -> None:
+        super().__init__(spec)
+        n = self.n
+        rates: list[float] = []
+        gain = getattr(spec.law, "linear_gain", None)
+        if callable(gain):
+            from .linearize import linearize
+
+            lm = linearize(spec.model, spec.q_r0, "design")
+            k = np.asarray(gain(spec.q_r0), float).reshape(1, -1)
+            rates = [float(np.max(np.abs(np.linalg.eigvals(lm.A - lm.B @ k))))]
+        self.S = substep_count(spec.model, self.ts, rates, spec.model.rig.simulation.ideal_step_frequency_ratio)
+        self.h = self.ts / self.S
+        self.rk4 = ExponentialRK4(tuple(np.zeros(2 * n + 2)), self.h)
+
+    def full(self, law: VibrationLaw) -> ca.Function:
+        """``F(c, in, p) -> (c', out)``: RK4 substeps of the continuous closed loop."""
+        n = self.n
+        c, inp, p = self._syms()
+        t, p_law, amp = inp[0], p[:-1], p[-1]
+
+        def rhs(x: Any, tt: Any) -> Any:
+            cmd, _ = law.symbolic(x, tt, p_law)  # type: ignore[attr-defined]
+            sig = self._signals(tt, amp)
+            acc = cmd + sig["ddq_d"]
+            return ca.vertcat(x[n + 1 :], acc, self.plant.accel_mechanics(x, acc, sig["f_tip"]))
+
+        x = c
+        for j in range(self.S):
+            x = self.rk4.step(rhs, x, t + j * self.h)
+        cmd0, sing0 = law.symbolic(c, t, p_law)  # type: ignore[attr-defined]
+        sig0 = self._signals(t, amp)
+        out = ca.vertcat(c, cmd0, cmd0 + sig0["ddq_d"], sig0["f_tip"], sing0)
+        return ca.Function(_FUNCTION_NAME, [c, inp, p], [x, out], ["c", "in", "p"], ["c_next", "out"])
+
+
 # --------------------------------------------------------------------------- continuous ideal
 def _run_continuous(spec: SimulationSpec) -> tuple[Array, tuple[str, ...], tuple[str, ...], Status | None, str,
                                                      dict[str, Any]]:
@@ -839,8 +895,12 @@ def _assemble(spec: SimulationSpec, rows: Array, names: tuple[str, ...], units: 
 
 
 def build_loop(spec: SimulationSpec) -> _Loop:
-    """The sampled loop of a spec (realistic or ideal-sampled)."""
-    return IdealSampledLoop(spec) if spec.ideal else RealisticLoop(spec)
+    """The loop of a spec: realistic, ideal continuous (RK4, CasADi laws) or ideal sampled."""
+    if not spec.ideal:
+        return RealisticLoop(spec)
+    if spec.continuous and is_symbolic(spec.law) and spec.backend != "python":
+        return IdealContinuousLoop(spec)
+    return IdealSampledLoop(spec)
 
 
 def simulate(spec: SimulationSpec) -> SimulationResult:
@@ -859,13 +919,15 @@ def simulate(spec: SimulationSpec) -> SimulationResult:
     law = spec.law
     symbolic = is_symbolic(law)
     started = time.perf_counter()
-    if spec.ideal and spec.continuous and symbolic and spec.backend != "python":
+    if spec.ideal and spec.continuous and symbolic and spec.backend != "python" and spec.ideal_integrator == "cvodes":
         data, names, units, status, message, info = _run_continuous(spec)
         info["run_s"] = time.perf_counter() - started
         return _assemble(spec, data, names, units, status, message, "cvodes", info)
     loop = build_loop(spec)
     p = np.r_[_law_parameters(law), spec.disturbance.amplitude]
     info: dict[str, Any] = {"substeps": loop.substeps(), "sample_time_s": loop.ts}
+    if isinstance(loop, IdealContinuousLoop):
+        info["integrator"] = "rk4"
     if isinstance(loop, RealisticLoop):
         info["servo"] = {**loop.servo.to_json(), "sample_time_s": loop.ts_servo}
         info["estimator_spectral_radius"] = loop.estimator.spectral_radius
@@ -892,13 +954,3 @@ def simulate(spec: SimulationSpec) -> SimulationResult:
         info["run_s"] = time.perf_counter() - t1
     info["wall_s"] = time.perf_counter() - started
     return _assemble(spec, rows, loop.out_names, loop.out_units, status, message, backend, info)
-
-
-def linear_law_from(k: Array, q_r0: float = 0.0) -> LinearLaw:
-    """Convenience: ``LinearLaw(k)`` about the rest state at ``q_r0``."""
-    ref = np.zeros(np.size(k))
-    ref[0] = q_r0
-    return LinearLaw(np.asarray(k, float), ref)
-
-
-SimulationFunction = Callable[[SimulationSpec], SimulationResult]

@@ -45,7 +45,7 @@ def test_ideal_damping_matches_linear_design(name: str, n: int, method: str, zet
     zeta_lin, omega = linear_first_mode(model, law.linear_gain())
     duration = min(30.0, 5.0 / (zeta_lin * omega))  # the decay window ends at 5 % anyway
     r = simulate(SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck", 1e-3), duration=duration, ideal=True))
-    assert r.status is Status.OK and r.backend == "cvodes"
+    assert r.status is Status.OK and r.backend == "compiled" and r.info["integrator"] == "rk4"
     m = closed_loop_metrics(r, design_damping=zeta_lin)
     assert m["damping_fit"] == pytest.approx(zeta_lin, rel=0.05)
     assert m["damping_log_decrement"] == pytest.approx(zeta_lin, rel=0.05)
@@ -53,12 +53,15 @@ def test_ideal_damping_matches_linear_design(name: str, n: int, method: str, zet
     assert zeta_lin == pytest.approx(res.damping_ratios[0], rel=1e-6)
 
 
-def test_continuous_ideal_loop_matches_an_independent_integration() -> None:
-    """CVODES on the CasADi closed loop vs DOP853 on numpy ``model.accel_dynamics`` and ``law.command``."""
+@pytest.mark.parametrize("integrator", ["rk4", "cvodes"])
+def test_continuous_ideal_loop_matches_an_independent_integration(integrator: str) -> None:
+    """Compiled RK4 / CVODES on the CasADi closed loop vs DOP853 on numpy ``accel_dynamics`` and ``command``."""
     model = make_model("heavy", 2)
     law = law_from_design(_imsc(model, 0.05))
-    spec = SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck", 0.01), duration=2.0, ideal=True)
+    spec = SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck", 0.01), duration=2.0, ideal=True,
+                          ideal_integrator=integrator)
     r = simulate(spec)
+    assert r.backend == ("cvodes" if integrator == "cvodes" else "compiled")
     n = model.n
     x0 = r.data[0, 1 : 2 * n + 3]
 
@@ -68,7 +71,8 @@ def test_continuous_ideal_loop_matches_an_independent_integration() -> None:
     sol = solve_ivp(rhs, (0.0, 2.0), x0, method="DOP853", rtol=1e-12, atol=1e-14, t_eval=r.t)
     states = r.data[:, 1 : 2 * n + 3]
     scale = np.abs(sol.y.T).max(axis=0)
-    # Both solvers at ~1e-10..1e-12 tolerances: agreement to 1e-7 of each state's range.
+    # CVODES at rtol 1e-10 and RK4 at h|λ|max <= 0.1 (frequency error <= 1e-6 per unit time scale,
+    # measured ~1e-9 here): agreement to 1e-7 of the largest state.
     np.testing.assert_allclose(states, sol.y.T, atol=1e-7 * scale.max(), rtol=0)
     np.testing.assert_allclose(r.column("ddq_r_cmd"), [law.command(x, 0.0) for x in states], rtol=1e-12, atol=1e-12)
 

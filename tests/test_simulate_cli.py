@@ -57,12 +57,13 @@ def test_json_and_series(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> 
 def test_ideal_eq28_is_singular_not_an_error(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = _run(capsys, "--controller", "eq28", "--ideal", "--duration", "10", "--json")
     s = json.loads(out)
-    assert code == 0 and s["status"] == "singular_M_rf" and s["backend"] == "cvodes"
+    assert code == 0 and s["status"] == "singular_M_rf" and s["backend"] in ("compiled", "casadi")
     assert 0.15 < abs(s["joint_drift_rate_rad_s"]) < 0.25
     assert s["peak_voltage_v"] is None  # the ideal loop has no motor
-    code, out, _ = _run(capsys, "--controller", "eq28-joint", "--ideal", "--duration", "20", "--json")
+    code, out, _ = _run(capsys, "--controller", "eq28-joint", "--ideal", "--duration", "20", "--json",
+                        "--ideal-integrator", "cvodes")
     s = json.loads(out)
-    assert s["status"] == "ok" and abs(s["joint_drift_rate_rad_s"]) < 1e-3
+    assert s["status"] == "ok" and s["backend"] == "cvodes" and abs(s["joint_drift_rate_rad_s"]) < 1e-3
 
 
 def test_gains_file_and_text_output(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

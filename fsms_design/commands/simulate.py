@@ -16,7 +16,7 @@ from ..estimator import ESTIMATORS
 from ..io import dumps, write_json_atomic
 from ..model import FsmsModel
 from ..plant import DISTURBANCES, DisturbanceSpec
-from ..simulate import BACKENDS, MAX_DURATION, SimulationResult, SimulationSpec, simulate
+from ..simulate import BACKENDS, IDEAL_INTEGRATORS, MAX_DURATION, SimulationResult, SimulationSpec, simulate
 
 CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint", "mpc", "mpc-ltv",
                                 "nmpc")
@@ -44,6 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="controller sample time [s] (default the rig's control.sample_time)")
     p.add_argument("--ideal", action="store_true",
                    help="ideal sensors and a perfect acceleration servo (continuous-time closed loop)")
+    p.add_argument("--ideal-integrator", choices=IDEAL_INTEGRATORS, default="rk4",
+                   help="continuous ideal loop: compiled fixed-step rk4 (default) or adaptive cvodes")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     p.add_argument("--backend", choices=BACKENDS, default="auto", help="simulation engine (default auto)")
     p.add_argument("--joint-limit", type=float, default=None, metavar="RAD",
@@ -134,7 +136,8 @@ def run(args: argparse.Namespace) -> int:
     spec = SimulationSpec(
         model, law, estimator=args.estimator,
         disturbance=DisturbanceSpec(args.disturbance, args.amplitude), duration=args.duration,
-        sample_time=args.sample_time, ideal=args.ideal, seed=args.seed, backend=args.backend,
+        sample_time=args.sample_time, ideal=args.ideal, ideal_integrator=args.ideal_integrator, seed=args.seed,
+        backend=args.backend,
     )
     if not args.ideal:
         from ..simulate import build_loop
