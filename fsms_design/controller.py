@@ -1,10 +1,13 @@
 """The digital controller: vibration laws, reference generator and PID position servo.
 
 Vibration laws turn the estimated state into a joint-acceleration demand ``ddq_r``
-[rad/s^2] (DESIGN.md conventions).  Every law satisfies :class:`VibrationLaw`; laws that
-can also write themselves as a CasADi expression (:meth:`LinearLaw.symbolic`,
-:meth:`Eq28Law.symbolic`) run in the simulator's compiled sample function, any other law
-(e.g. MPC) in its Python sample loop.
+[rad/s^2] (DESIGN.md conventions).  Every law satisfies :class:`VibrationLaw`
+(``n_states``, ``reset()``, ``command(x_hat, t)``); laws that can also write themselves as
+a CasADi expression — a method ``symbolic(x_hat, t, p) -> (command, singular_flag)`` with
+its numbers in ``parameters()`` (:class:`LinearLaw`, :class:`Eq28Law`) — run in the
+simulator's compiled sample function; any other law (e.g. MPC) runs in its Python sample
+loop with the same plant, sensors and estimator.  A law that cannot act may raise
+:class:`SingularLawError` (the run then ends as singular) and must not return NaN.
 
 - :class:`LinearLaw`: ``u = −K (x − x_ref)`` from a design result.
 - :class:`Eq28Law`: the paper's Eq. 28 taken literally,

@@ -135,7 +135,7 @@ class SimulationSpec:
         Initial joint angle and reference [rad].
     backend
         ``auto`` (compiled if possible), ``compiled``, ``casadi`` (CasADi virtual machine) or
-        ``python`` (the plain sample loop).
+        ``python`` (the plain sample loop; the ideal loop is then sampled with a zero-order hold).
     """
 
     model: FsmsModel
@@ -223,7 +223,8 @@ class SimulationResult:
         arr.setflags(write=False)
         object.__setattr__(self, "data", arr)
         object.__setattr__(self, "saturation", MappingProxyType(dict(self.saturation)))
-        object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
+        object.__setattr__(self, "info", MappingProxyType(
+            {k: MappingProxyType(dict(v)) if isinstance(v, Mapping) else v for k, v in self.info.items()}))
 
     @property
     def t(self) -> Array:
@@ -509,7 +510,6 @@ class _Loop:
         c_next, out = self.post(cd, inp, self.aux.split(aux_sym), a, 0.0 * a, p[-1])
         f_post = ca.Function("fsms_post", [c, inp, aux_sym, a, p], [c_next, out])
         return f_pre, f_post
-
 
     def run_python(self, law: VibrationLaw, p: Array) -> tuple[Array, Status | None, str]:
         """The plain Python sample loop (the reference implementation)."""

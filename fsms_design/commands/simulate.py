@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -180,7 +181,8 @@ def summarize(result: SimulationResult, args: argparse.Namespace, config: str, n
         "simulated_s": float(result.t[-1]) if result.n_time else 0.0,
         "seed": result.seed,
         "decay": metrics["decay"],
-        "run": {k: v for k, v in result.info.items() if isinstance(v, int | float | str | dict)},
+        "run": {k: dict(v) if isinstance(v, Mapping) else v for k, v in result.info.items()
+                if isinstance(v, int | float | str | Mapping)},
         "series": None,
     }
     if args.controller in MPC_CONTROLLERS and law is not None:
