@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 QUICK ?=
 STUDY_FLAGS := $(if $(QUICK),--quick,)
 
-.PHONY: studies test lint goldens clean
+.PHONY: studies test lint goldens bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -24,6 +24,16 @@ test: $(STAMP)
 
 goldens: $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m tests.make_goldens
+
+BENCH_STAMP := $(VENV)/.installed-bench
+BENCH_FLAGS := $(if $(QUICK),--quick,)
+
+$(BENCH_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e '.[dev,bench]'
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/fsms-design bench $(BENCH_FLAGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check fsms_design tests

@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fsms_design.commands.study",
     "fsms_design.commands.tune",
     "fsms_design.commands.simulate",
+    "fsms_design.commands.bench",
 )
 
 EXIT_USAGE = 2
