@@ -312,6 +312,41 @@ class Simulation:
     max_joint_rate: float = _f("rad/s", POSITIVE, "|dq_r| above which a run counts as diverged", default=100.0)
 
 
+@dataclass(frozen=True)
+class Mpc:
+    """Model predictive control defaults (the fields of :class:`fsms_design.mpc.MpcDescription`).
+
+    Absent optional keys are derived by the MPC description: rate and acceleration limits
+    from the motor, the effort weight from ``damping_target``, the reference deflection as
+    1 % of the beam length.
+    """
+
+    horizon: int = _f("1", Check(low=1, high=2000, integer=True), "prediction horizon N [samples]", default=50)
+    sample_time: float = _f("s", Check(low=0.0, high=1.0, low_open=True), "MPC sample time (rounded up to a "
+                            "multiple of the loop's)", default=0.01)
+    joint_limit: float = _f("rad", Check(low=0.0, high=math.pi / 2, low_open=True, high_open=True),
+                            "joint stops |q_r| <= limit (soft)", default=math.pi / 4)
+    rate_limit: float | None = _f("rad/s", POSITIVE, "joint rate limit (soft; absent: half the no-load rate)",
+                                  optional=True)
+    accel_limit: float | None = _f("rad/s^2", POSITIVE, "joint acceleration limit (hard; absent: from the motor)",
+                                   optional=True)
+    torque_margin: float = _f("1", Check(low=0.0, high=1.0, high_open=True), "torque reserve fraction",
+                              default=0.1)
+    tip_limit: float | None = _f("m", POSITIVE, "tip deflection limit (soft; absent: none)", optional=True)
+    beam_weight: float = _f("1", NONNEGATIVE, "weight on beam energy E/E_ref", default=1.0)
+    joint_weight: float = _f("1", NONNEGATIVE, "weight on ((q_r-q_r0)/joint_limit)^2", default=1.0)
+    rate_weight: float = _f("1", NONNEGATIVE, "weight on (dq_r/rate_limit)^2", default=0.1)
+    effort_weight: float | None = _f("1", POSITIVE, "weight on (u/accel_limit)^2 (absent: from damping_target)",
+                                     optional=True)
+    damping_target: float = _f("1", Check(low=0.0, high=1.0, low_open=True, high_open=True),
+                               "first-mode damping of the unconstrained LQR that sets the effort weight",
+                               default=0.1)
+    deflection_scale: float | None = _f("m", POSITIVE, "reference tip deflection of the energy scale "
+                                        "(absent: 1 % of the beam length)", optional=True)
+    slack_l1: float = _f("1", POSITIVE, "L1 exact-penalty weight on slacks, per unit of max(1, V)", default=10.0)
+    slack_l2: float = _f("1", NONNEGATIVE, "quadratic weight on slacks", default=100.0)
+
+
 SECTIONS: dict[str, type] = {
     "beam": Beam,
     "link": Link,
@@ -323,6 +358,7 @@ SECTIONS: dict[str, type] = {
     "disturbance": Disturbance,
     "estimator": Estimator,
     "simulation": Simulation,
+    "mpc": Mpc,
 }
 
 
@@ -349,6 +385,7 @@ class Rig:
     disturbance: Disturbance = Disturbance()
     estimator: Estimator = Estimator()
     simulation: Simulation = Simulation()
+    mpc: Mpc = Mpc()
     name: str = "custom"
     assumptions: Mapping[str, str] = field(default_factory=FrozenMap, compare=False)
 

@@ -102,16 +102,20 @@ def _design(model: FsmsModel, args: argparse.Namespace) -> Any:
 
 
 def _mpc_law(model: FsmsModel, args: argparse.Namespace) -> VibrationLaw:
-    """An MPC controller; its sample time is the loop's multiple nearest above 10 ms."""
+    """An MPC controller from the rig's ``[mpc]`` section and the flags.
+
+    Its sample time is ``mpc.sample_time`` rounded up to a multiple of the loop's.
+    """
     from ..mpc import MpcDescription, build_controller
 
     ts_loop = args.sample_time or model.rig.control.sample_time
-    kw: dict[str, Any] = {"sample_time": ts_loop * max(1, math.ceil(0.01 / ts_loop - 1e-9))}
+    ts_mpc = model.rig.mpc.sample_time
+    kw: dict[str, Any] = {"sample_time": ts_loop * max(1, math.ceil(ts_mpc / ts_loop - 1e-9))}
     if args.joint_limit is not None:
         kw["joint_limit"] = args.joint_limit
     if args.horizon is not None:
         kw["horizon"] = args.horizon
-    return build_controller(args.controller, MpcDescription(model, **kw))
+    return build_controller(args.controller, MpcDescription.from_rig(model, **kw))
 
 
 def build_law(model: FsmsModel, args: argparse.Namespace) -> tuple[VibrationLaw, Any]:

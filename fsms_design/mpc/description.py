@@ -269,6 +269,18 @@ class MpcDescription:
     slack_l1: float = _fld(10.0, "1", 0.0, None, "L1 exact-penalty weight on slacks, per unit of max(1, V(s))")
     slack_l2: float = _fld(1.0e2, "1", 0.0, None, "quadratic weight on slacks", low_open=False)
 
+    @classmethod
+    def from_rig(cls, model: FsmsModel, **overrides: Any) -> MpcDescription:
+        """The description from the rig's ``[mpc]`` section, with ``overrides`` on top.
+
+        Absent optional keys stay ``None`` (derived here: motor limits, effort weight, scale).
+        """
+        from dataclasses import asdict
+
+        kw = asdict(model.rig.mpc)
+        kw.update(overrides)
+        return cls(model, **kw)
+
     def __post_init__(self) -> None:
         if not isinstance(self.model, FsmsModel):
             raise InputError(f"model = {self.model!r}: expected an FsmsModel")
