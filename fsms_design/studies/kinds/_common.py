@@ -1,0 +1,175 @@
+"""Helpers shared by the closed-loop study kinds (not a kind: the leading underscore keeps it unregistered).
+
+Case functions return plain data (numbers, strings, lists, dicts, numpy arrays): design and
+simulation results are turned into dicts here, with the time series decimated for figures.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ...analysis import closed_loop_metrics
+from ...config import MAX_MODES
+from ...errors import ConfigError
+
+#: Most samples of a time series kept for a figure (a 45 s record at 1 ms is decimated 18x;
+#: a 2.4 Hz oscillation keeps > 20 points per period).
+MAX_POINTS = 2500
+DEG = 180.0 / math.pi
+
+
+def slug(text: str) -> str:
+    """A file-name-safe version of ``text``."""
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in text)
+
+
+def decimate(t: np.ndarray, max_points: int = MAX_POINTS) -> slice:
+    """A stride slice that keeps at most about ``max_points`` samples of ``t``."""
+    return slice(None, None, max(1, math.ceil(len(t) / max_points)))
+
+
+def finite(v: Any) -> float | None:
+    """``float(v)`` if finite, else ``None`` (table cells, JSON)."""
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def design_plain(d: Any) -> dict[str, Any]:
+    """The numbers of a :class:`~fsms_design.design.DesignResult` as plain data."""
+    return {
+        "method": d.method, "zeta_target": d.zeta_target, "n": d.n, "K": np.array(d.K),
+        "G_P": np.array(d.G_P), "G_D": np.array(d.G_D), "eigenvalues": np.array(d.eigenvalues),
+        "damping_ratios": np.array(d.damping_ratios), "frequencies_rad_s": np.array(d.frequencies_rad_s),
+        "achieved_min_damping": d.achieved_min_damping, "gain_margin": d.gain_margin,
+        "phase_margin_deg": d.phase_margin_deg, "peak_accel_per_mm": d.peak_accel_per_mm,
+        "peak_angle_per_mm": d.peak_angle_per_mm, "warnings": list(d.info.get("warnings", [])),
+        "design_time_s": float(d.info.get("design_time_s", float("nan"))),
+        "joint_eigenvalues": list(d.info.get("joint_eigenvalues", [])),
+    }
+
+
+def sim_plain(r: Any, *, design_damping: float | None = None, channels: Iterable[str] = (),
+              floor: float = 0.05, max_points: int = MAX_POINTS) -> dict[str, Any]:
+    """A :class:`~fsms_design.simulate.SimulationResult` as plain data: status, metrics, decimated traces.
+
+    ``channels`` are kept (decimated, as ``traces[name]``) where the result has them;
+    ``metrics`` are :func:`~fsms_design.analysis.closed_loop_metrics` of the whole record.
+    """
+    metrics = closed_loop_metrics(r, design_damping=design_damping, floor=floor) if r.n_time > 1 else {}
+    sl = decimate(r.t, max_points)
+    traces = {"t": np.array(r.t[sl])}
+    for ch in channels:
+        if r.has(ch):
+            traces[ch] = np.array(r.column(ch)[sl])
+    return {"status": r.status.value, "message": r.message, "end_time_s": float(r.t[-1]) if r.n_time else 0.0,
+            "metrics": metrics, "traces": traces, "saturation": dict(r.saturation), "backend": r.backend,
+            "sample_time_s": r.sample_time}
+
+
+def metric(sim: Mapping[str, Any] | None, key: str) -> float | None:
+    """``sim["metrics"][key]`` or ``None`` (a failed case, a metric that does not apply)."""
+    if not sim:
+        return None
+    return finite(sim.get("metrics", {}).get(key))
+
+
+# --------------------------------------------------------------------------- parameter checks
+def check_modes(key: str, n: Any, high: int = MAX_MODES) -> int:
+    """An integer mode count in ``[1, high]``."""
+    if not 1 <= n <= high:
+        raise ConfigError(f"study.{key}", n, f"an integer in [1, {high}]")
+    return int(n)
+
+
+def check_positive(key: str, v: Any) -> float:
+    """A finite number > 0."""
+    if not (math.isfinite(v) and v > 0):
+        raise ConfigError(f"study.{key}", v, "a finite number > 0")
+    return float(v)
+
+
+def check_ratio(key: str, v: Any) -> float:
+    """A damping ratio in (0, 1)."""
+    if not (math.isfinite(v) and 0 < v < 1):
+        raise ConfigError(f"study.{key}", v, "a damping ratio in (0, 1)")
+    return float(v)
+
+
+def check_choices(key: str, values: Sequence[str], allowed: Sequence[str]) -> tuple[str, ...]:
+    """A non-empty list of distinct members of ``allowed``."""
+    vals = tuple(values)
+    if not vals or any(v not in allowed for v in vals) or len(set(vals)) != len(vals):
+        raise ConfigError(f"study.{key}", list(vals), f"a non-empty list of distinct values of {list(allowed)}")
+    return vals
+
+
+def check_list(key: str, values: Sequence[float], *, low: float = 0.0, high: float = math.inf) -> tuple[float, ...]:
+    """A non-empty list of finite numbers in ``(low, high)``."""
+    vals = tuple(float(v) for v in values)
+    if not vals or any(not (math.isfinite(v) and low < v < high) for v in vals):
+        raise ConfigError(f"study.{key}", list(vals), f"a non-empty list of numbers in ({low:g}, {high:g})")
+    return vals
+
+
+# --------------------------------------------------------------------------- figures
+def panel_lines_figure(panels: Sequence[tuple[Any, ...]], *, xlabel: str, ylabel: str = "", title: str = "",
+                       logx: bool = False, logy: bool = False, identity: bool = False, sharey: bool = True) -> Any:
+    """Side-by-side panels of curves ``label -> (x, y)`` (one panel per loop or per quantity).
+
+    ``panels`` holds ``(title, curves)`` or ``(title, curves, ylabel)``.  As in
+    :func:`fsms_design.plots.convergence_figure`, labels sharing the text before ``", "`` share a
+    colour and marker in every panel and the rest of the label picks the line style (so
+    ``"place, realistic"`` and ``"place, linear prediction"`` are solid and dashed in one colour).
+    ``identity`` draws the dashed ``y = x`` reference; log axes label the swept x values and
+    ``1, 2, 5`` decades in plain numbers.  Axis labels carry units (``name [unit]``).
+    """
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    fig = Figure(figsize=(7.0, 3.6), layout="constrained")
+    axes = fig.subplots(1, len(panels), sharey=sharey, squeeze=False)[0]
+    plain = FuncFormatter(lambda v, _pos: f"{v:g}")
+    groups: dict[str, int] = {}
+    subs: dict[str, int] = {}
+    for ax, panel in zip(axes, panels, strict=True):
+        name, curves = panel[0], panel[1]
+        lo, hi = math.inf, -math.inf
+        for lab, (x, y) in curves.items():
+            g, _, rest = lab.partition(", ")
+            i = groups.setdefault(g, len(groups))
+            j = subs.setdefault(rest, len(subs))
+            x, y = np.asarray(x, float), np.asarray(y, float)
+            ax.plot(x, y, color=f"C{i % 10}", marker="osd^v<>"[i % 7], ms=4, lw=1.1, fillstyle="none",
+                    ls=("-", "--", ":", "-.")[j % 4], label=lab)
+            if x.size:
+                lo, hi = min(lo, float(np.nanmin(x))), max(hi, float(np.nanmax(x)))
+        if identity and math.isfinite(lo):
+            ax.plot([lo, hi], [lo, hi], color="0.4", ls="--", lw=0.8, label="y = x")
+        xs = np.unique(np.concatenate([np.asarray(x, float) for x, _ in curves.values()] or [np.zeros(0)]))
+        if logx:
+            ax.set_xscale("log")
+            if 0 < xs.size <= 8:  # label the swept values themselves, no minor labels
+                ax.set_xticks(xs, [f"{v:g}" for v in xs])
+                ax.xaxis.set_minor_formatter(NullFormatter())
+        if logy:
+            ax.set_yscale("log")
+            ax.yaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+            ax.yaxis.set_major_formatter(plain)
+            ax.yaxis.set_minor_formatter(NullFormatter())
+        ax.grid(True, which="both", alpha=0.3)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel(xlabel, fontsize=8)
+        if len(panel) > 2:
+            ax.set_ylabel(panel[2])
+        ax.legend(fontsize=6.5) if not sharey or ax is axes[0] else None
+    if ylabel:
+        axes[0].set_ylabel(ylabel)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig

@@ -1,0 +1,256 @@
+"""Study kind ``damping-sweep``: designed against realised damping for every method and target, in three loops.
+
+For each method of :func:`fsms_design.design.tune` and each damping target the design is
+evaluated
+
+- in the **linear** design model: the first flexible mode of ``A − B K``
+  (:func:`~fsms_design.analysis.linear_first_mode`) and the least damped one;
+- in the **ideal nonlinear** loop: the nonlinear model (Eq. 14, full ``M_rf(q_r)`` and
+  ``N_fr``) with ideal sensors and a perfect acceleration servo, continuous in time;
+- in the **realistic** loop: DC motor and amplifier, the PID servo, sensors with noise and
+  quantisation, the estimator, sampling at the rig's ``Ts``;
+
+after the same pluck (a static tip deflection).  The realised damping of the two simulated
+loops is identified from the tip-deflection decay (:func:`~fsms_design.analysis.decay_damping`:
+damped-sinusoid fit, else logarithmic decrement), which the first mode dominates; the
+costs are the peak joint angle and the peak and RMS motor voltage of the realistic loop
+(and the linear prediction of the peak angle, ``peak_angle_per_mm`` times the pluck).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ...analysis import linear_first_mode
+from ...config import Rig
+from ...controller import law_from_design
+from ...design import METHODS, tune
+from ...estimator import ESTIMATORS
+from ...model import FsmsModel
+from ...plant import DisturbanceSpec
+from ...plots import Panel, Trace, time_response_figure
+from ...simulate import SimulationSpec, simulate
+from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ..spec import Study
+from ._common import (
+    DEG,
+    check_choices,
+    check_list,
+    check_modes,
+    check_positive,
+    check_ratio,
+    design_plain,
+    finite,
+    metric,
+    panel_lines_figure,
+    sim_plain,
+    slug,
+)
+
+LOOPS = ("linear", "ideal", "realistic")
+
+
+def sweep_duration(zeta: float, omega1: float, floor: float, cap: float) -> float:
+    """Record length [s]: 1.5 times the time the target's envelope needs to fall to ``floor``, plus 1 s, capped."""
+    return float(min(cap, 1.0 + 1.5 * math.log(1.0 / floor) / (zeta * omega1)))
+
+
+def sweep_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """One (method, target): the design, its linear first mode and both simulated loops after a pluck."""
+    rig: Rig = params["rig"]
+    model = FsmsModel(rig, int(params["n"]))
+    zeta = float(params["zeta"])
+    design = tune(model, params["method"], zeta)
+    z1, w1 = linear_first_mode(model, design.K)
+    floor = float(params["floor"])
+    duration = sweep_duration(zeta, float(model.locked_modes[0][0]), floor, float(params["max_duration_s"]))
+    dist = DisturbanceSpec("pluck", float(params["pluck_m"]))
+    law = law_from_design(design)
+    channels = ("q_r", "tip_deflection", "voltage") if params["traces"] else ()
+    out: dict[str, Any] = {"design": design_plain(design), "linear_zeta1": z1, "linear_omega1_rad_s": w1,
+                           "duration_s": duration}
+    for loop in ("ideal", "realistic"):
+        res = simulate(SimulationSpec(model, law, estimator=params["estimator"], disturbance=dist, duration=duration,
+                                      ideal=loop == "ideal", seed=int(rng.integers(2**31))))
+        out[loop] = sim_plain(res, design_damping=z1, channels=channels, floor=floor)
+    return out
+
+
+def _check(study: Study) -> dict[str, Any]:
+    p = dict(study.params)
+    check_modes("modes", p["modes"])
+    p["methods"] = check_choices("methods", p["methods"], METHODS)
+    p["targets"] = tuple(sorted(check_list("targets", p["targets"], low=0.0, high=1.0)))
+    for key in ("pluck_mm", "max_duration_s"):
+        check_positive(key, p[key])
+    check_ratio("floor", p["floor"])
+    check_ratio("response_target", p["response_target"])
+    check_choices("estimator", [p["estimator"]], ESTIMATORS)
+    return p
+
+
+@study_kind(
+    "damping-sweep",
+    params={"modes": 2, "methods": list(METHODS), "targets": [0.01, 0.02, 0.05, 0.1, 0.2], "pluck_mm": 20.0,
+            "max_duration_s": 40.0, "estimator": "kalman", "floor": 0.02, "response_target": 0.05},
+    figures=("realised_damping", "costs", "responses"),
+    tables=("sweep",),
+)
+def damping_sweep(study: Study) -> Plan:
+    """Designed vs realised ζ for every method: linear model, ideal nonlinear loop, realistic loop; the costs."""
+    p = _check(study)
+    cases = [Case(f"{label}/{m}/zeta={z:g}", sweep_case,
+                  {"rig": rig, "n": p["modes"], "method": m, "zeta": z, "pluck_m": 1e-3 * p["pluck_mm"],
+                   "max_duration_s": p["max_duration_s"], "estimator": p["estimator"], "floor": p["floor"],
+                   "traces": math.isclose(z, p["response_target"])})
+             for label, rig in study.rigs for m in p["methods"] for z in p["targets"]]
+    return Plan(tuple(cases), _assemble)
+
+
+def _realised(v: Mapping[str, Any], loop: str) -> float | None:
+    if loop == "linear":
+        return finite(v["linear_zeta1"])
+    return metric(v[loop], "estimated_damping_ratio")
+
+
+def _assemble(study: Study, out: Outcomes) -> StudyResult:
+    p = _check(study)
+    rows, figures, findings = [], [], []
+    data: dict[str, Any] = {}
+    for label, rig in study.rigs:
+        vals = {(m, z): out.value(f"{label}/{m}/zeta={z:g}") for m in p["methods"] for z in p["targets"]}
+        for (m, z), v in vals.items():
+            if v is None:
+                continue
+            d = v["design"]
+            ideal, real = v["ideal"], v["realistic"]
+            rows.append((label, m, z, v["linear_zeta1"], d["achieved_min_damping"], _realised(v, "ideal"),
+                         _realised(v, "realistic"), metric(ideal, "settling_time_s"), metric(real, "settling_time_s"),
+                         DEG * d["peak_angle_per_mm"] * p["pluck_mm"], DEG * (metric(real, "peak_joint_rad") or np.nan),
+                         metric(real, "peak_voltage_v"), metric(real, "rms_voltage_v"), real["status"]))
+            data[f"{label}/{m}/zeta={z:g}"] = {
+                "linear_zeta1": v["linear_zeta1"], "least_zeta": d["achieved_min_damping"], "ideal": ideal["metrics"],
+                "realistic": real["metrics"], "K": d["K"], "duration_s": v["duration_s"]}
+        figures += _figures(study, p, label, rig, vals)
+        findings += _findings(label, p, vals)
+    tables = []
+    if study.wants_table("sweep"):
+        tables.append(Table(
+            "sweep", "Designed against realised first-mode damping ratio in the three loops, settling to 2 %, and "
+            f"what each target costs after a {p['pluck_mm']:g} mm pluck (realistic loop: peak joint angle, peak and "
+            "RMS motor voltage; linear: predicted peak joint angle)",
+            ("rig", "method", "target ζ", "linear ζ_1", "linear least ζ", "ideal ζ", "realistic ζ",
+             "ideal settling", "realistic settling", "linear peak |q_r|", "realistic peak |q_r|", "peak voltage",
+             "RMS voltage", "realistic status"),
+            ("", "", "1", "1", "1", "1", "1", "s", "s", "deg", "deg", "V", "V", ""), tuple(rows),
+            note="ζ of the simulated loops is identified from the tip-deflection decay (dominated by mode 1)."))
+    return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
+                       figures=tuple(figures), data=data)
+
+
+def _curve(p: Mapping[str, Any], vals: Mapping[tuple[str, float], Any], m: str, fn: Any) -> tuple[np.ndarray, ...]:
+    xs, ys = [], []
+    for z in p["targets"]:
+        v = vals.get((m, z))
+        y = None if v is None else fn(v)
+        if y is not None:
+            xs.append(z)
+            ys.append(y)
+    return np.array(xs), np.array(ys)
+
+
+def _figures(study: Study, p: Mapping[str, Any], label: str, rig: Rig,
+             vals: Mapping[tuple[str, float], Any]) -> list[FigureOut]:
+    figs = []
+    s = slug(label)
+    names = {"linear": "linear model (eig of A − BK)", "ideal": "ideal nonlinear loop",
+             "realistic": "realistic loop"}
+    if study.wants_figure("realised_damping"):
+        panels = [(names[loop], {m: _curve(p, vals, m, lambda v, lp=loop: _realised(v, lp)) for m in p["methods"]})
+                  for loop in LOOPS]
+        figs.append(FigureOut(
+            "realised_damping", f"realised_damping_{s}",
+            f"{label}: realised against designed (target) damping ratio of the first beam mode in the three loops; "
+            f"n = {p['modes']} modes, pluck {p['pluck_mm']:g} mm. Dashed: realised = designed. The LMI design "
+            "places its poles inside a cone at least as damped as the target, so it lies above the line.",
+            panel_lines_figure(panels, xlabel="target damping ratio ζ [1]", ylabel="realised damping ratio ζ_1 [1]",
+                               logx=True, logy=True, identity=True, title=f"{label}: realised against designed ζ")))
+    if study.wants_figure("costs"):
+        joint, volts = {}, {}
+        for m in p["methods"]:
+            joint[f"{m}, realistic loop"] = _curve(
+                p, vals, m, lambda v: DEG * (metric(v["realistic"], "peak_joint_rad") or np.nan))
+            joint[f"{m}, linear prediction"] = _curve(
+                p, vals, m, lambda v: DEG * v["design"]["peak_angle_per_mm"] * p["pluck_mm"])
+            volts[f"{m}, peak"] = _curve(p, vals, m, lambda v: metric(v["realistic"], "peak_voltage_v"))
+            volts[f"{m}, RMS"] = _curve(p, vals, m, lambda v: metric(v["realistic"], "rms_voltage_v"))
+        figs.append(FigureOut(
+            "costs", f"costs_{s}",
+            f"{label}: what each damping target costs after a {p['pluck_mm']:g} mm pluck. Left: peak joint angle "
+            "(realistic loop, solid; the linear design model's prediction, dashed). Right: peak and RMS motor voltage "
+            f"of the realistic loop (amplifier limit {rig.motor.voltage_limit:g} V; the 12-bit potentiometer's "
+            "quantisation dithers the servo, which sets a floor under the voltage).",
+            panel_lines_figure([("peak joint angle", joint, "peak joint angle |q_r| [deg]"),
+                                ("motor voltage", volts, "motor voltage [V]")],
+                               xlabel="target damping ratio ζ [1]", logx=True, logy=True, sharey=False,
+                               title=f"{label}: joint angle and voltage each target costs")))
+    if study.wants_figure("responses"):
+        z = next((t for t in p["targets"] if math.isclose(t, p["response_target"])), None)
+        runs = {m: vals.get((m, z)) for m in p["methods"]} if z is not None else {}
+        runs = {m: v for m, v in runs.items() if v is not None and "t" in v["realistic"]["traces"]
+                and "q_r" in v["realistic"]["traces"]}
+        if runs:
+            panels = []
+            for key, name, unit, scale in (("tip_deflection", "tip deflection w(L_f)", "mm", 1e3),
+                                           ("q_r", "joint angle q_r", "deg", DEG),
+                                           ("voltage", "motor voltage", "V", 1)):
+                traces = [Trace(m, v["realistic"]["traces"]["t"], scale * v["realistic"]["traces"][key])
+                          for m, v in runs.items() if key in v["realistic"]["traces"]]
+                panels.append(Panel(name, unit, traces))
+            fig = time_response_figure(panels, title=f"{label}: realistic loop, target ζ = {z:g}, "
+                                       f"pluck {p['pluck_mm']:g} mm")
+            figs.append(FigureOut("responses", f"responses_{s}",
+                                  f"{label}: realistic closed loops of every method at the target ζ = {z:g} after a "
+                                  f"{p['pluck_mm']:g} mm pluck.", fig))
+    return figs
+
+
+def _ratio_range(p: Mapping[str, Any], vals: Mapping[tuple[str, float], Any], m: str, loop: str) -> tuple[float, float]:
+    """Range over the targets of realised/designed ζ_1: the linear model against the target, a simulated loop
+    against the linear model (what the design promises)."""
+    r = [z_r / (z if loop == "linear" else v["linear_zeta1"]) for z in p["targets"]
+         if (v := vals.get((m, z))) is not None and (z_r := _realised(v, loop)) is not None]
+    return (min(r), max(r)) if r else (float("nan"), float("nan"))
+
+
+def _findings(label: str, p: Mapping[str, Any], vals: Mapping[tuple[str, float], Any]) -> list[str]:
+    out = []
+    for m in p["methods"]:
+        parts = []
+        for loop in LOOPS:
+            lo, hi = _ratio_range(p, vals, m, loop)
+            parts.append(f"{loop} {lo:.3g}–{hi:.3g}")
+        top = vals.get((m, p["targets"][-1]))
+        cost = ""
+        if top is not None:
+            cost = (f"; at ζ = {p['targets'][-1]:g} the joint swings "
+                    f"{DEG * (metric(top['realistic'], 'peak_joint_rad') or np.nan):.3g} deg and the motor needs "
+                    f"{metric(top['realistic'], 'peak_voltage_v') or float('nan'):.3g} V peak")
+        out.append(f"{label}, {m}: linear ζ_1/target {parts[0].split(' ', 1)[1]}; realised/linear ζ_1 "
+                   + ", ".join(parts[1:]) + cost + ".")
+    return out
+
+
+def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
+    label = study.rigs[0][0]
+    vals = {(m, z): out.value(f"{label}/{m}/zeta={z:g}") for m in p["methods"] for z in p["targets"]}
+    parts = []
+    for m in p["methods"]:
+        lo, hi = _ratio_range(p, vals, m, "realistic")
+        parts.append(f"{m} {lo:.2f}–{hi:.2f}")
+    return (f"{label}, n = {p['modes']}, ζ = {p['targets'][0]:g}–{p['targets'][-1]:g}: realistic-loop ζ_1 / linear "
+            "design ζ_1 = " + ", ".join(parts))
