@@ -139,10 +139,27 @@ def test_per_sample_solve_ivp_loop_matches_the_workbench_loop() -> None:
     ref = simulate(sampled.make_spec(sampled.fine_model(model, 16), law, 0.06, "compiled"))
     assert ref.ok
     loop = build_loop(sampled.make_spec(model, law, 0.06))
-    states = per_sample_solve_ivp_loop(loop, law, rtol=1e-10, atol=1e-13)
+    run = per_sample_solve_ivp_loop(loop, law, rtol=1e-10, atol=1e-13)
+    states = run.states
     assert states.shape == (ref.n_time, 2 * model.n + 2)
     np.testing.assert_allclose(states[:, 1:2] @ model.tip, ref.column("tip_deflection"), rtol=0, atol=1e-8)
     np.testing.assert_allclose(states[:, 0], ref.column("q_r"), rtol=0, atol=1e-8)
+    # the same converter codes, sample by sample (the accuracy window of benchmark 2 is the whole run)
+    trace, ref_trace = sampled.Trace.of_peer(run, model), sampled.Trace.of_result(ref)
+    assert sampled.first_code_difference(trace, ref_trace) == ref.n_time
+    assert sampled.window_error(trace, ref_trace, ref.n_time - 1) <= 1e-8
+
+
+def test_code_difference_window() -> None:
+    codes = np.zeros((5, 7))
+    other = codes.copy()
+    other[3, 6] = 0.5  # a different DA code at sample 3
+    a = sampled.Trace(np.array([0.0, 1.0, 2.0, 3.0, 9.0]), codes)
+    b = sampled.Trace(np.array([0.0, 1.0, 2.5, 3.0, 3.0]), other)
+    assert sampled.first_code_difference(a, b) == 3
+    assert sampled.window_error(a, b, 3) == 0.5  # samples 0..3: the state at 3 precedes the different code
+    assert sampled.whole_deviation(a, b) == 6.0
+    assert sampled.first_code_difference(a, a) == 5
 
 
 # --------------------------------------------------------------------------- benchmark 1 at tiny size

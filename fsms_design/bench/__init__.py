@@ -60,7 +60,7 @@ def sizes(quick: bool = False, config: str | None = None) -> Sizes:
     if quick:
         return Sizes(
             continuous.ContinuousConfig(config=config, duration=4.0, rounds=2),
-            sampled.SampledConfig(config=config, duration=2.0, search_duration=1.0, rounds=2),
+            sampled.SampledConfig(config=config, duration=2.0, search_duration=0.5, rounds=2, search_rounds=1),
             mpc_step.MpcConfig(config=config, duration=1.0),
             design_rate.DesignConfig(config=config, targets=10, mc_samples=40),
         )
@@ -78,7 +78,7 @@ _EXPECTED: dict[str, tuple[tuple[str, float, str, str], ...]] = {
                    ("continuous: speed-up vs scipy LSODA at equal accuracy", 10.0, "at_least", "x")),
     "sampled": (("sampled: real-time factor of the compiled fast path (n = 3, 1 ms, Kalman)", 160.0, "at_least",
                  "x real time"),
-                ("sampled: speed-up vs per-sample solve_ivp loop at equal accuracy", 50.0, "at_least", "x")),
+                ("sampled: speed-up vs per-sample solve_ivp loop", 50.0, "at_least", "x")),
     "mpc": (("mpc: median time per step (n = 2, N = 50)", 0.5, "at_most", "ms"),
             ("mpc: p99 time per step", 2.0, "at_most", "ms"),
             ("mpc: speed-up vs do-mpc (IPOPT) on the same problem", 15.0, "at_least", "x"),

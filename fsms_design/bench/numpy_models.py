@@ -177,8 +177,27 @@ class PlantRhs:
 
 
 # --------------------------------------------------------------------------- per-sample solve_ivp loop
+@dataclass(frozen=True)
+class PeerRun:
+    """What :func:`per_sample_solve_ivp_loop` computed, one row per sample.
+
+    Attributes
+    ----------
+    states
+        Mechanical states ``(N, 2n+2)`` at the samples (before each sample's update).
+    adc_volts
+        The six AD converter readings [V] (quantised), ``(N, 6)``.
+    voltage
+        Amplifier voltage held over each sample [V], ``(N,)``.
+    """
+
+    states: Array
+    adc_volts: Array
+    voltage: Array
+
+
 def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol: float,
-                              method: str = "RK45") -> Array:
+                              method: str = "RK45") -> PeerRun:
     """The realistic sampled-data loop as a plain Python loop around ``solve_ivp``.
 
     Every sample ``t_k = k Ts``, as the workbench's loop (:mod:`fsms_design.simulate`): read
@@ -201,8 +220,8 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
 
     Returns
     -------
-    ndarray
-        Mechanical states ``(N, 2n+2)`` at the samples (the state *before* each sample's update).
+    PeerRun
+        States, converter readings and voltages at the samples.
     """
     spec = loop.spec
     _check_disturbance(spec.disturbance.kind)
@@ -230,12 +249,15 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
     s: Array | None = None
     law.reset()
     out = np.empty((inputs.shape[0], 2 * n + 2))
+    readings = np.empty((inputs.shape[0], 6))
+    voltages = np.empty(inputs.shape[0])
     for k in range(inputs.shape[0]):
         t = float(inputs[k, 0])
         out[k] = xi[: 2 * n + 2]
         z = xi[n_p:]
         volts = g * np.array([xi[0], z[0], z[1], z[2], z[3], z[6]]) + inputs[k, 1:7]
         reading, _ = adc.convert_numpy(volts)
+        readings[k] = reading
         y = reading / g
         s = est.init(y) if s is None else est.update(s, y, u_prev)
         x_hat = est.estimate(s, y)
@@ -246,10 +268,11 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
         z_int += ts * (sv.ki * e + (v_sat - v) / sv.tracking_time)
         dac_v, _ = dac.convert_numpy(np.array([v_sat / k_amp]))
         voltage = min(max(k_amp * float(dac_v[0]), -mot.voltage_limit), mot.voltage_limit)
+        voltages[k] = voltage
         sol = solve_ivp(rhs, (t, t + ts), xi, method=method, args=(voltage, 0.0), rtol=rtol, atol=atol)
         if sol.status != 0:
             raise RuntimeError(f"solve_ivp failed at t = {t:.6g} s: {sol.message}")
         xi = sol.y[:, -1]
         q_ref, w_ref = q_ref + ts * w_ref + 0.5 * ts * ts * a, w_ref + ts * a
         u_prev = a
-    return out
+    return PeerRun(out, readings, voltages)
