@@ -229,6 +229,17 @@ def test_batch_sizes() -> None:
     assert sum(design_rate.batch_sizes(1000, 8)) == 1000
 
 
+def test_relative_difference_of_nested_values() -> None:
+    a = {"k": ["x", "y"], "m": {"z": np.array([1.0, 2.0, np.nan]), "s": 3.0}}
+    b = {"k": ["x", "y"], "m": {"z": np.array([1.0, 2.0 * (1 + 1e-7), np.nan]), "s": 3.0}}
+    assert design_rate.max_relative_difference(a, a) == 0.0 and design_rate.same_values(a, a)
+    assert design_rate.max_relative_difference(a, b) == pytest.approx(1e-7, rel=1e-3)
+    assert not design_rate.same_values(a, b)
+    c = {"k": ["x", "y"], "m": {"z": np.array([1.0, 2.0, 0.0]), "s": 3.0}}
+    assert design_rate.max_relative_difference(a, c) == math.inf  # NaN against a number
+    assert design_rate.max_relative_difference(a, {"k": ["x"], "m": {}}) == math.inf
+
+
 def test_monte_carlo_batches_identical_on_one_and_two_processes() -> None:
     rig = make_rig("unitau")
     model = FsmsModel(rig, 1)
@@ -254,8 +265,8 @@ def _tiny_sizes(quick: bool = False, config: object = None) -> object:
         continuous.ContinuousConfig(config=rig, n=1, duration=0.2, rounds=1),
         sampled.SampledConfig(config=rig, n=1, duration=0.03, search_duration=0.02, rounds=1),
         mpc_step.MpcConfig(config=rig, n=1, horizon=10, duration=0.05),
-        design_rate.DesignConfig(config=rig, n=1, targets=2, methods=("imsc", "place"), mc_samples=4,
-                                 mc_batches=2),
+        design_rate.DesignConfig(config=rig, n=1, targets=2, methods=("imsc", "place"), mc_quick=True,
+                                 mc_samples=4, mc_batch=2),
     )
 
 
@@ -277,6 +288,11 @@ def test_bench_command_end_to_end(monkeypatch: pytest.MonkeyPatch, tmp_path, cap
         assert {"problem", "accuracy", "repetitions"} <= set(b)
     saved = json.loads((tmp_path / "out" / "results.json").read_text())
     assert saved["targets"] == out["targets"]
+    design = out["benchmarks"][3]
+    mc = design["problem"]["monte_carlo"]
+    assert mc["source"].startswith("robustness study") and mc["samples"] == 4 and mc["cases"] == 3
+    assert design["accuracy"]["identical"] is True and not mc["failed_cases"]
+    assert mc["max_relative_difference"] <= design_rate.AGREEMENT_RTOL
     page = (tmp_path / "out" / "index.html").read_text()
     assert "Targets" in page and "results.json" in page and "Paired ratios" in page
 

@@ -18,6 +18,7 @@ spread of the times, and pair-by-pair ratios of alternated runs (:mod:`.timing`)
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import math
 import os
@@ -62,7 +63,7 @@ def sizes(quick: bool = False, config: str | None = None) -> Sizes:
             continuous.ContinuousConfig(config=config, duration=4.0, rounds=2),
             sampled.SampledConfig(config=config, duration=2.0, search_duration=0.5, rounds=2, search_rounds=1),
             mpc_step.MpcConfig(config=config, duration=1.0),
-            design_rate.DesignConfig(config=config, targets=10, mc_samples=40),
+            design_rate.DesignConfig(config=config, targets=10, mc_quick=True),
         )
     return Sizes(continuous.ContinuousConfig(config=config), sampled.SampledConfig(config=config),
                  mpc_step.MpcConfig(config=config), design_rate.DesignConfig(config=config))
@@ -155,6 +156,8 @@ def run_benchmarks(quick: bool = False, only: Sequence[str] = BENCHMARKS, config
         section["wall_s"] = time.perf_counter() - tb
         section["load_average"] = {"before": load_before, "after": _load()}
         sections.append(section)
+        if quick:  # the targets are stated for the full problems
+            tg = [dataclasses.replace(t, note=f"quick size, indicative only; {t.note}") for t in tg]
         targets.extend(tg)
     met = sum(t.met for t in targets)
     return {

@@ -58,7 +58,7 @@ class ContinuousConfig:
     Attributes
     ----------
     config
-        Rig preset or file (``None``: the default preset).
+        A :class:`~fsms_design.config.Rig`, a preset name or a file (``None``: the default preset).
     n
         Assumed modes.
     zeta
