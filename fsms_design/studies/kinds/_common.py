@@ -119,14 +119,16 @@ def check_list(key: str, values: Sequence[float], *, low: float = 0.0, high: flo
 
 # --------------------------------------------------------------------------- figures
 def panel_lines_figure(panels: Sequence[tuple[Any, ...]], *, xlabel: str, ylabel: str = "", title: str = "",
-                       logx: bool = False, logy: bool = False, identity: bool = False, sharey: bool = True) -> Any:
+                       logx: bool = False, logy: bool | Sequence[bool] = False, identity: bool = False,
+                       sharey: bool = True) -> Any:
     """Side-by-side panels of curves ``label -> (x, y)`` (one panel per loop or per quantity).
 
     ``panels`` holds ``(title, curves)`` or ``(title, curves, ylabel)``.  As in
     :func:`fsms_design.plots.convergence_figure`, labels sharing the text before ``", "`` share a
     colour and marker in every panel and the rest of the label picks the line style (so
     ``"place, realistic"`` and ``"place, linear prediction"`` are solid and dashed in one colour).
-    ``identity`` draws the dashed ``y = x`` reference; log axes label the swept x values and
+    ``identity`` draws the dashed ``y = x`` reference; ``logy`` may be one flag per panel; log axes label
+    the swept x values and
     ``1, 2, 5`` decades in plain numbers.  Axis labels carry units (``name [unit]``).
     """
     from matplotlib.figure import Figure
@@ -137,7 +139,8 @@ def panel_lines_figure(panels: Sequence[tuple[Any, ...]], *, xlabel: str, ylabel
     plain = FuncFormatter(lambda v, _pos: f"{v:g}")
     groups: dict[str, int] = {}
     subs: dict[str, int] = {}
-    for ax, panel in zip(axes, panels, strict=True):
+    logys = [bool(logy)] * len(panels) if isinstance(logy, bool) else [bool(v) for v in logy]
+    for ax, panel, log_y in zip(axes, panels, logys, strict=True):
         name, curves = panel[0], panel[1]
         lo, hi = math.inf, -math.inf
         for lab, (x, y) in curves.items():
@@ -157,7 +160,7 @@ def panel_lines_figure(panels: Sequence[tuple[Any, ...]], *, xlabel: str, ylabel
             if 0 < xs.size <= 8:  # label the swept values themselves, no minor labels
                 ax.set_xticks(xs, [f"{v:g}" for v in xs])
                 ax.xaxis.set_minor_formatter(NullFormatter())
-        if logy:
+        if log_y:
             ax.set_yscale("log")
             ax.yaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
             ax.yaxis.set_major_formatter(plain)

@@ -69,9 +69,10 @@ def drift_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str,
     design = tune(model, "imsc", float(params["zeta"]))
     law_name = params["law"]
     if law_name == "mpc":
-        desc = MpcDescription(model, joint_limit=float(params["mpc_joint_limit_rad"]),
-                              horizon=int(params["mpc_horizon"]), sample_time=float(params["mpc_sample_time_s"]),
-                              damping_target=float(params["zeta"]))
+        desc = MpcDescription.from_rig(model, joint_limit=float(params["mpc_joint_limit_rad"]),
+                                       horizon=int(params["mpc_horizon"]),
+                                       sample_time=float(params["mpc_sample_time_s"]),
+                                       damping_target=float(params["zeta"]))
         law: Any = LinearMpc(desc)
     else:
         law = law_from_design(design, "eq28", model=model, joint_regulation=law_name == "eq28+regulation")

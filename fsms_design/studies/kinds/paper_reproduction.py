@@ -1,18 +1,32 @@
 """Study kind ``paper-reproduction``: the paper's rig, its reported observations and ours, side by side.
 
-This kind covers what needs no closed-loop simulation: for every rig (both presets in
-``studies/paper-reproduction.toml``) the modal table (n = 1..modes, joint locked and
-free, with the exact reference and the joint-to-mode coupling), the open-loop free decay
-of the beam and a side-by-side table of the paper's reported observations and ours.
+For every rig (both presets in ``studies/paper-reproduction.toml``): the modal table
+(n = 1..modes, joint locked and free, with the exact reference and the joint-to-mode
+coupling), the exact open-loop free decay of the beam, the paper's Figs. 4–7 in the
+realistic loop, and a side-by-side table of the paper's reported observations and ours.
+
+Figs. 4–7 (Section 5): the rig is excited by a doublet (here a raised-cosine doublet of
+the joint reference, ``doublet_rad`` and ``doublet_width_s``) and left to the servo alone
+(open loop, Figs. 4–5) or to the paper's law with a damping of 0.02 (Figs. 6–7): Eq. 28
+with the gains of the IMSC design for ``target_zeta`` on ``closed_loop_modes`` modes, plus
+the design's slow joint regulation (the literal law drifts, see the ``eq28-drift`` study).
+Both run in the realistic loop (DC motor, PID servo, sensors with noise and 12-bit
+quantisation, the estimator, the rig's sample time); the strain-gauge signal is the
+AD-converted voltage of the gauge at ``L_f/4``, the tip deflection that of the model.  The
+damping ratio is identified from the tip-deflection decay after the doublet (damped-sinusoid
+fit above 5 % of the first peak) and the decay time to 2 % is ``ln(50)/σ`` of that fit: the
+realistic loop settles on a noise floor (the servo dithers on the potentiometer's 12-bit
+steps) too close to 2 % for the envelope's own 2 % crossing to be a stable measure (it is
+kept in the data as ``decay_envelope_s``).
 
 The open-loop response is exact, not simulated: with the joint locked (the servo holds
 ``q_r``) the beam equations are linear (``M_ff ddq_f + B_f dq_f + K_ff q_f = 0``), so the
 release from a static tip deflection is propagated with the matrix exponential of the
 locked linearisation.  The decay time to 2 % is measured on its peak envelope and
 compared with ``ln(50)/(ζ ω_1)`` of the configured damping; the damping ratio is
-identified back from the logarithmic decrement.  The closed-loop entries are the
-*ideal* prediction of a design that realises the paper's ζ = 0.02 exactly on the first
-mode (the realised values come from the closed-loop studies).
+identified back from the logarithmic decrement.  The "ideal" closed-loop entries are
+the prediction of a design that realises the paper's ζ = 0.02 exactly on the first mode,
+beside the realised values of the realistic loop.
 """
 
 from __future__ import annotations
@@ -25,14 +39,20 @@ import scipy.linalg as sla
 from scipy.signal import find_peaks
 
 from ...config import MAX_MODES, Rig
+from ...controller import law_from_design
+from ...design import tune
 from ...errors import ConfigError
+from ...estimator import ESTIMATORS
 from ...linearize import GAUGE_FRACTIONS, linearize
 from ...modal import modal_analysis
 from ...model import FsmsModel
 from ...modes import cantilever_tip_mass_frequencies
+from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, decay_envelope, decay_time, pole_map, time_response_figure
+from ...simulate import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
+from ._common import DEG, metric, sim_plain
 
 #: Envelope level that defines the decay time (2 %: the usual settling criterion).
 DECAY_FRACTION = 0.02
@@ -118,6 +138,34 @@ def observations_case(params: Mapping[str, Any], rng: np.random.Generator) -> di
     }
 
 
+LOOP_CHANNELS = ("tip_deflection", "adc_strain_1", "q_r", "voltage")
+
+
+def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """Figs. 4–7: the realistic loop after a joint-reference doublet, open loop or with the 0.02 law (Eq. 28)."""
+    rig: Rig = params["rig"]
+    model = FsmsModel(rig, int(params["n"]))
+    design = tune(model, "imsc", float(params["zeta"]))
+    law = (law_from_design(design, "eq28", model=model, joint_regulation=True) if params["closed"] else None)
+    dist = DisturbanceSpec("doublet", float(params["doublet_rad"]), float(params["doublet_width_s"]))
+    res = simulate(SimulationSpec(model, law, estimator=params["estimator"], disturbance=dist,
+                                  duration=float(params["duration_s"]), seed=int(rng.integers(2**31))))
+    out = sim_plain(res, design_damping=float(design.damping_ratios[0]) if params["closed"] else None,
+                    channels=LOOP_CHANNELS)
+    t, w = res.t, res.column("tip_deflection")
+    after = t >= res.disturbance.end_time
+    out["decay_envelope_s"] = (decay_time(t[after], w[after], DECAY_FRACTION) - float(t[after][0])
+                               if after.sum() > 2 else float("nan"))
+    sigma = (out["metrics"].get("decay") or {}).get("sigma_1_s") if out["metrics"] else None
+    # The realistic loop's tip settles on a noise floor (servo dither, ~0.1 mm) near 2 % of the doublet's
+    # response, so the 2 % time of the envelope is fragile; ln(50)/σ of the decay identified above 5 % is not.
+    out["decay_s"] = float(np.log(1.0 / DECAY_FRACTION) / sigma) if sigma and sigma > 0 else out["decay_envelope_s"]
+    out["excitation_end_s"] = res.disturbance.end_time
+    out["omega1_rad_s"] = float(model.locked_modes[0][0])
+    out["sample_time_s"] = res.sample_time
+    return out
+
+
 def _check(study: Study) -> dict[str, Any]:
     p = dict(study.params)
     if not 1 <= p["modes"] <= MAX_MODES:
@@ -128,6 +176,13 @@ def _check(study: Study) -> dict[str, Any]:
             raise ConfigError(f"study.{key}", p[key], "a finite number > 0")
     if not 0 < p["target_zeta"] < 1:
         raise ConfigError("study.target_zeta", p["target_zeta"], "a number in (0, 1)")
+    for key in ("closed_loop_duration_s", "doublet_rad", "doublet_width_s"):
+        if not (np.isfinite(p[key]) and p[key] > 0):
+            raise ConfigError(f"study.{key}", p[key], "a finite number > 0")
+    if not 1 <= p["closed_loop_modes"] <= 3:
+        raise ConfigError("study.closed_loop_modes", p["closed_loop_modes"], "an integer in [1, 3]")
+    if p["estimator"] not in ESTIMATORS:
+        raise ConfigError("study.estimator", p["estimator"], f"one of {list(ESTIMATORS)}")
     if p["duration_s"] / p["dt_s"] > 200_000:
         raise ConfigError("study.dt_s", p["dt_s"], f"at most 200000 steps over duration_s = {p['duration_s']} s")
     return p
@@ -137,12 +192,13 @@ def _check(study: Study) -> dict[str, Any]:
     "paper-reproduction",
     params={"modes": 3, "initial_tip_mm": 20.0, "duration_s": 45.0, "dt_s": 0.005, "target_zeta": 0.02,
             "paper_decay_s": 40.0, "paper_sample_time_s": 0.032, "paper_I_m4": 2.97e-9,
-            "paper_rho_kg_m": 0.32, "paper_decay_ratio": 0.5},
-    figures=("open_loop_decay", "pole_map"),
+            "paper_rho_kg_m": 0.32, "paper_decay_ratio": 0.5, "closed_loop": True, "closed_loop_modes": 1,
+            "closed_loop_duration_s": 45.0, "doublet_rad": 0.05, "doublet_width_s": 0.2, "estimator": "kalman"},
+    figures=("open_loop_decay", "closed_loop", "pole_map"),
     tables=("observations", "modal"),
 )
 def paper_reproduction(study: Study) -> Plan:
-    """The paper's observations against ours: parameter audit, modal table, open-loop decay (no simulation)."""
+    """The paper's observations against ours: parameter audit, modal table, open-loop decay, Figs. 4–7."""
     p = _check(study)
     cases = []
     for label, rig in study.rigs:
@@ -155,6 +211,12 @@ def paper_reproduction(study: Study) -> Plan:
         for joint in ("locked", "free"):
             cases += [Case(f"{label}/modal/{joint}/n={n}", modal_case, {"rig": rig, "joint": joint, "n": n})
                       for n in range(1, p["modes"] + 1)]
+        if p["closed_loop"]:
+            cases += [Case(f"{label}/loop/{'law' if closed else 'open'}", loop_case,
+                           {"rig": rig, "n": p["closed_loop_modes"], "zeta": p["target_zeta"], "closed": closed,
+                            "doublet_rad": p["doublet_rad"], "doublet_width_s": p["doublet_width_s"],
+                            "estimator": p["estimator"], "duration_s": p["closed_loop_duration_s"]})
+                      for closed in (False, True)]
     return Plan(tuple(cases), _assemble)
 
 
@@ -163,13 +225,20 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
     labels = [lab for lab, _ in study.rigs]
     obs = {lab: out.value(f"{lab}/observations") for lab in labels}
     dec = {lab: out.value(f"{lab}/decay") for lab in labels}
+    loops = {lab: _loop_summary(out.value(f"{lab}/loop/open"), out.value(f"{lab}/loop/law"), study.rig(lab))
+             for lab in labels} if p["closed_loop"] else {}
     tables, figures = [], []
     if study.wants_table("observations"):
-        tables.append(_observations_table(p, labels, obs, dec))
+        tables.append(_observations_table(p, labels, obs, dec, loops))
     if study.wants_table("modal"):
         tables.append(_modal_table(p, labels, out))
     if study.wants_figure("open_loop_decay") and any(v is not None for v in dec.values()):
         figures.append(_decay_figure(p, dec))
+    if study.wants_figure("closed_loop"):
+        for lab in labels:
+            pair = (out.value(f"{lab}/loop/open"), out.value(f"{lab}/loop/law"))
+            if any(v is not None for v in pair):
+                figures.append(_loop_figure(p, lab, *pair))
     if study.wants_figure("pole_map"):
         for lab in labels:
             poles = {f"joint {j}, n = {p['modes']}": v["poles"] for j in ("locked", "free")
@@ -181,19 +250,29 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                     f"Open-loop poles of {lab} (linearised at q_r0 = 0) with the joint locked and free; dashed "
                     "rays: constant damping ratio. The flexible poles sit at the configured modal damping.",
                     pole_map(poles, upper_half=True, title=f"Open-loop poles, {lab}")))
-    findings = _findings(p, labels, obs, dec)
-    parts = [f"{lab}: ω1 = {o['omega_locked_rad_s']:.4g} rad/s, open-loop decay {o['decay_open_loop_s']:.3g} s"
-             for lab, o in obs.items() if o is not None]
-    summary = "; ".join(parts) + f" (paper: ≈ {p['paper_decay_s']:g} s)"
+    findings = (*_findings(p, labels, obs, dec), *_loop_findings(p, loops))
+    parts = []
+    for lab, o in obs.items():
+        if o is None:
+            continue
+        text = f"{lab}: ω1 = {o['omega_locked_rad_s']:.4g} rad/s, open-loop decay {o['decay_open_loop_s']:.3g} s"
+        lp = loops.get(lab) or {}
+        if lp.get("decay_ratio") is not None:
+            text += (f", realistic loop {lp['decay_open_s']:.3g} s → {lp['decay_law_s']:.3g} s with the "
+                     f"{p['target_zeta']:g} law (ratio {lp['decay_ratio']:.2f})")
+        parts.append(text)
+    summary = "; ".join(parts) + f" (paper: ≈ {p['paper_decay_s']:g} s, ratio ≈ {p['paper_decay_ratio']:g})"
     data = {lab: {k: v for k, v in d.items() if k not in ("t_s", "w_tip", "strain_1", "strain_2", "strain_3")}
             for lab, d in dec.items() if d is not None}
     return StudyResult(summary=summary, findings=findings, tables=tuple(tables), figures=tuple(figures),
-                       data={"observations": {k: v for k, v in obs.items() if v is not None}, "decay": data})
+                       data={"observations": {k: v for k, v in obs.items() if v is not None}, "decay": data,
+                             "closed_loop": {k: v for k, v in loops.items() if v is not None}})
 
 
-def _observations_table(p: dict[str, Any], labels: list[str], obs: dict[str, Any], dec: dict[str, Any]) -> Table:
+def _observations_table(p: dict[str, Any], labels: list[str], obs: dict[str, Any], dec: dict[str, Any],
+                        loops: dict[str, Any]) -> Table:
     def row(quantity: str, unit: str, paper: str, key: str, note: str, src: dict[str, Any] = obs) -> tuple:
-        return (quantity, unit, paper, *[None if src[lab] is None else src[lab][key] for lab in labels], note)
+        return (quantity, unit, paper, *[None if src.get(lab) is None else src[lab][key] for lab in labels], note)
 
     rows = [
         row("second moment of area I", "m^4", f"{p['paper_I_m4']:g} (Table 1)", "I_m4",
@@ -218,8 +297,28 @@ def _observations_table(p: dict[str, Any], labels: list[str], obs: dict[str, Any
         row(f"closed-loop decay to 2 %, ideal ζ = {p['target_zeta']:g}", "s", "–", "decay_closed_loop_ideal_s",
             "a design realising the target exactly on mode 1"),
         row("closed-loop / open-loop decay time, ideal", "1", f"≈ {p['paper_decay_ratio']:g} ('half the time', Fig. 6)",
-            "decay_ratio_ideal", "ζ_ol/ζ_target; the closed-loop studies give the realised value"),
+            "decay_ratio_ideal", "ζ_ol/ζ_target; the realistic loop below gives the realised value"),
     ]
+    if loops:
+        tz = p["target_zeta"]
+        rows += [
+            row("time of 1000 controller samples", "s", "≈ 32 (Fig. 6: 1000 samples, 32.29 s)", "thousand_samples_s",
+                "1000 × Ts", loops),
+            row("open-loop decay to 2 % after the doublet, realistic loop", "s",
+                f"≈ {p['paper_decay_s']:g} (Figs. 4–5)", "decay_open_s",
+                "servo holds the joint; ln(50)/σ of the identified decay", loops),
+            row("ζ identified from the open-loop doublet response", "1", "–", "zeta_open",
+                "damped-sinusoid fit (else log decrement)", loops),
+            row(f"closed-loop decay to 2 %, {tz:g} law, realistic loop", "s", "about half the open loop (Fig. 6)",
+                "decay_law_s", "Eq. 28 with the IMSC gains and joint regulation; ln(50)/σ", loops),
+            row("ζ identified from the closed-loop response", "1", f"{tz:g} (the law's damping)", "zeta_law",
+                "the realised damping of the law", loops),
+            row("closed-loop / open-loop decay time, realistic loop", "1",
+                f"≈ {p['paper_decay_ratio']:g} ('half the time', Fig. 6)", "decay_ratio", "measured", loops),
+            row(f"peak joint angle, {tz:g} law", "deg", "not stated", "peak_joint_deg", "doublet included", loops),
+            row(f"peak motor voltage, {tz:g} law", "V", "not stated", "peak_voltage_v",
+                "amplifier limit in the rig parameters", loops),
+        ]
     return Table("observations", "The paper's reported observations and ours, side by side",
                  ("quantity", "unit", "paper", *labels, "note"), ("", "", "", *[""] * len(labels), ""),
                  tuple(rows))
@@ -291,3 +390,86 @@ def _findings(p: dict[str, Any], labels: list[str], obs: dict[str, Any], dec: di
                    f"{o['decay_closed_loop_ideal_s']:.3g} s, {o['decay_ratio_ideal']:.2f} of the open-loop time "
                    f"(the paper reports about {p['paper_decay_ratio']:g}).")
     return tuple(out)
+
+
+def _loop_summary(open_v: dict[str, Any] | None, law_v: dict[str, Any] | None, rig: Rig) -> dict[str, Any] | None:
+    """The closed-loop numbers of one rig for the observation table (``None`` if both runs failed)."""
+    if open_v is None and law_v is None:
+        return None
+
+    def num(v: dict[str, Any] | None, key: str) -> float | None:
+        if v is None:
+            return None
+        x = float(v[key])
+        return x if np.isfinite(x) else None
+
+    d_open, d_law = num(open_v, "decay_s"), num(law_v, "decay_s")
+    q = metric(law_v, "peak_joint_rad")
+    return {"thousand_samples_s": 1000.0 * rig.control.sample_time, "decay_open_s": d_open,
+            "zeta_open": metric(open_v, "estimated_damping_ratio"), "decay_law_s": d_law,
+            "zeta_law": metric(law_v, "estimated_damping_ratio"),
+            "decay_ratio": d_law / d_open if d_open and d_law is not None else None,
+            "peak_joint_deg": None if q is None else DEG * q, "peak_voltage_v": metric(law_v, "peak_voltage_v"),
+            "status_open": None if open_v is None else open_v["status"],
+            "status_law": None if law_v is None else law_v["status"]}
+
+
+def _loop_findings(p: dict[str, Any], loops: dict[str, Any]) -> list[str]:
+    out = []
+    for lab, lp in loops.items():
+        if lp is None:
+            continue
+
+        def f(v: float | None, fmt: str = ".3g") -> str:
+            return "–" if v is None else format(v, fmt)
+
+        out.append(f"{lab}, realistic loop after the doublet: open loop decays to 2 % in {f(lp['decay_open_s'])} s "
+                   f"(ζ {f(lp['zeta_open'])}; paper ≈ {p['paper_decay_s']:g} s); the {p['target_zeta']:g} law in "
+                   f"{f(lp['decay_law_s'])} s (ζ {f(lp['zeta_law'])}), {f(lp['decay_ratio'], '.2f')} of the open-loop "
+                   f"time (paper: about {p['paper_decay_ratio']:g}); peak joint angle {f(lp['peak_joint_deg'])} deg, "
+                   f"peak voltage {f(lp['peak_voltage_v'])} V.")
+    return out
+
+
+def _envelope(v: dict[str, Any], t: np.ndarray, scale: float) -> tuple[np.ndarray, float] | None:
+    """``±A e^{−σ(t − t_0)}`` of the identified decay from the end of the excitation (NaN before it)."""
+    dec = v["metrics"].get("decay", {}) if v["metrics"] else {}
+    sigma, wd = dec.get("sigma_1_s"), dec.get("omega_d_rad_s")
+    if sigma is None or wd is None:
+        return None
+    t0 = v["excitation_end_s"]
+    w = scale * v["traces"]["tip_deflection"]
+    amp = float(np.max(np.abs(w[t >= t0]))) if np.any(t >= t0) else 0.0
+    zeta = sigma / np.hypot(sigma, wd)
+    env = decay_envelope(t - t0, amp, zeta, float(np.hypot(sigma, wd)))
+    return np.where(t >= t0, env, np.nan), float(zeta)
+
+
+def _loop_figure(p: dict[str, Any], lab: str, open_v: dict[str, Any] | None, law_v: dict[str, Any] | None) -> FigureOut:
+    runs = {name: v for name, v in (("open loop (servo only)", open_v), (f"{p['target_zeta']:g} law", law_v))
+            if v is not None}
+    strain, q, volt, tips = [], [], [], []
+    for i, (name, v) in enumerate(runs.items()):
+        tr = v["traces"]
+        t = tr["t"]
+        strain.append(Trace(name, t, tr["adc_strain_1"]))
+        q.append(Trace(name, t, DEG * tr["q_r"]))
+        volt.append(Trace(name, t, tr["voltage"]))
+        env = _envelope(v, t, 1e3)
+        tip = Trace(name, t, 1e3 * tr["tip_deflection"], envelope=None if env is None else env[0],
+                    envelope_label="" if env is None else f"± e^(−ζω(t − t_0)), ζ = {env[1]:.3g} (identified)")
+        # empty traces (nothing drawn) keep each run's colour the same in every panel
+        tips.append(Panel("tip w(L_f)", "mm", [Trace("", t, None)] * i + [tip]))
+    panels = [Panel(f"gauge at {GAUGE_FRACTIONS[0]:g} L_f (ADC)", "V", strain), *tips,
+              Panel("joint angle q_r", "deg", q), Panel("motor voltage", "V", volt)]
+    ts = next(iter(runs.values()))["sample_time_s"]
+    fig = time_response_figure(
+        panels, height_per_panel=1.9,
+        title=f"{lab}: doublet of {p['doublet_rad']:g} rad, Ts = {1e3 * ts:g} ms (cf. Figs. 4–7)")
+    return FigureOut(
+        "closed_loop", f"closed_loop_{''.join(c if c.isalnum() or c in '-_' else '_' for c in lab)}",
+        f"{lab}, realistic loop: response to a joint-reference doublet of {p['doublet_rad']:g} rad "
+        f"({p['doublet_width_s']:g} s per half), open loop (the servo holds the joint, cf. Figs. 4–5) and with the "
+        f"paper's law for ζ = {p['target_zeta']:g} (Eq. 28 with joint regulation, cf. Figs. 6–7): the strain-gauge "
+        "signal as read by the AD converter, the tip deflection (open loop, then the law) with the envelope of the "
+        "identified damping, the joint angle and the motor voltage.", fig)

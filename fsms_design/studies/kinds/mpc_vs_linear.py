@@ -1,0 +1,248 @@
+"""Study kind ``mpc-vs-linear``: MPC against linear laws under joint limits, for growing plucks.
+
+Linear laws ignore the joint's stops: their joint excursion grows in proportion to the
+disturbance.  The linear MPC of :mod:`fsms_design.mpc` (OSQP, soft joint and rate limits,
+hard acceleration limit, soft amplifier limits) keeps the joint within its limit by
+construction.  For each pluck size the study runs, in the realistic loop (motor, PID servo,
+sensors, Kalman filter, the rig's ``Ts``; the MPC re-plans every ``mpc_sample_time_s``):
+
+- ``mpc``: :class:`~fsms_design.mpc.LinearMpc` of the rig's ``[mpc]`` description with the
+  study's joint limit and horizon;
+- ``lqr``: :class:`~fsms_design.mpc.SaturatedLqr`, the unconstrained LQR of the *same* weights
+  saturated at the acceleration limit (what the MPC does when no limit is active);
+- ``place``: a pole-placement design (:func:`~fsms_design.design.tune`) for the MPC's
+  unconstrained damping target, as a linear law.
+
+It reports the peak joint angle against the limit, the motor voltage, the realised beam
+damping, the MPC's fallbacks and infeasible steps, and its solve times (wall and CPU time
+per MPC step, measured in the worker on a shared machine: indicative only).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ...config import Rig
+from ...controller import law_from_design
+from ...design import tune
+from ...estimator import ESTIMATORS
+from ...model import FsmsModel
+from ...mpc import LinearMpc, MpcDescription, SaturatedLqr
+from ...plant import DisturbanceSpec
+from ...plots import Panel, Trace, time_response_figure
+from ...simulate import SimulationSpec, simulate
+from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ..spec import Study
+from ._common import (
+    DEG,
+    check_choices,
+    check_list,
+    check_modes,
+    check_positive,
+    metric,
+    panel_lines_figure,
+    sim_plain,
+    slug,
+)
+
+LAWS = ("mpc", "lqr", "place")
+LAW_LABELS = {"mpc": "MPC", "lqr": "saturated LQR (MPC weights)", "place": "pole placement"}
+
+
+def description(model: FsmsModel, params: Mapping[str, Any]) -> MpcDescription:
+    """The MPC problem: the rig's ``[mpc]`` section with the study's joint limit, horizon and sample time."""
+    return MpcDescription.from_rig(model, joint_limit=float(params["joint_limit_rad"]),
+                                   horizon=int(params["horizon"]), sample_time=float(params["mpc_sample_time_s"]))
+
+
+def limits_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """One law after one pluck in the realistic loop: peaks against the limits, damping, MPC statistics."""
+    rig: Rig = params["rig"]
+    model = FsmsModel(rig, int(params["n"]))
+    desc = description(model, params)
+    name = params["law"]
+    if name == "mpc":
+        law: Any = LinearMpc(desc)
+    elif name == "lqr":
+        law = SaturatedLqr(desc)
+    else:
+        law = law_from_design(tune(model, "place", desc.damping_target))
+    spec = SimulationSpec(model, law, estimator=params["estimator"],
+                          disturbance=DisturbanceSpec("pluck", float(params["pluck_m"])),
+                          duration=float(params["duration_s"]), seed=int(rng.integers(2**31)))
+    res = simulate(spec)
+    channels = ("q_r", "tip_deflection", "voltage") if params["traces"] else ()
+    out = sim_plain(res, channels=channels, floor=0.02)
+    out["mpc"] = law.stats() if name == "mpc" else None
+    out["joint_limit_rad"] = desc.joint_limit
+    out["voltage_limit_v"] = rig.motor.voltage_limit
+    out["accel_limit"] = desc.accel_limit_value
+    return out
+
+
+def _check(study: Study) -> dict[str, Any]:
+    p = dict(study.params)
+    check_modes("modes", p["modes"])
+    p["laws"] = check_choices("laws", p["laws"], LAWS)
+    p["plucks_mm"] = tuple(sorted(check_list("plucks_mm", p["plucks_mm"])))
+    for key in ("joint_limit_rad", "duration_s", "mpc_sample_time_s"):
+        check_positive(key, p[key])
+    check_modes("horizon", p["horizon"], 2000)
+    check_choices("estimator", [p["estimator"]], ESTIMATORS)
+    return p
+
+
+@study_kind(
+    "mpc-vs-linear",
+    params={"modes": 2, "joint_limit_rad": 0.05, "plucks_mm": [5.0, 10.0, 20.0, 40.0, 80.0], "laws": list(LAWS),
+            "duration_s": 6.0, "horizon": 50, "mpc_sample_time_s": 0.01, "estimator": "kalman"},
+    figures=("limits", "responses"),
+    tables=("runs",),
+)
+def mpc_vs_linear(study: Study) -> Plan:
+    """MPC vs linear laws under joint limits for growing plucks: peak |q_r| vs limit, voltage, damping, solve times."""
+    p = _check(study)
+    top = p["plucks_mm"][-1]
+    cases = [Case(f"{label}/pluck={mm:g}mm/{law}", limits_case,
+                  {"rig": rig, "n": p["modes"], "law": law, "pluck_m": 1e-3 * mm,
+                   "joint_limit_rad": p["joint_limit_rad"], "horizon": p["horizon"],
+                   "mpc_sample_time_s": p["mpc_sample_time_s"], "duration_s": p["duration_s"],
+                   "estimator": p["estimator"], "traces": mm == top})
+             for label, rig in study.rigs for mm in p["plucks_mm"] for law in p["laws"]]
+    return Plan(tuple(cases), _assemble)
+
+
+def _assemble(study: Study, out: Outcomes) -> StudyResult:
+    p = _check(study)
+    rows, figures, findings = [], [], []
+    data: dict[str, Any] = {}
+    for label, _rig in study.rigs:
+        vals = {(mm, law): out.value(f"{label}/pluck={mm:g}mm/{law}") for mm in p["plucks_mm"] for law in p["laws"]}
+        for (mm, law), v in vals.items():
+            if v is None:
+                continue
+            mpc = v["mpc"] or {}
+            q = metric(v, "peak_joint_rad")
+            rows.append((label, mm, LAW_LABELS[law], v["status"], None if q is None else DEG * q,
+                         None if q is None else q / v["joint_limit_rad"], metric(v, "peak_voltage_v"),
+                         metric(v, "rms_voltage_v"), v["saturation"].get("voltage"),
+                         metric(v, "estimated_damping_ratio"),
+                         metric(v, "settling_time_s"), mpc.get("fallbacks_total"), mpc.get("infeasible_steps"),
+                         mpc.get("solve_ms_median"), mpc.get("solve_ms_p99"), mpc.get("solve_ms_max"),
+                         mpc.get("solve_cpu_ms_median")))
+            data[f"{label}/pluck={mm:g}mm/{law}"] = {"status": v["status"], "metrics": v["metrics"], "mpc": v["mpc"],
+                                                     "joint_limit_rad": v["joint_limit_rad"]}
+        figures += _figures(study, p, label, vals)
+        findings += _findings(label, p, vals)
+    tables = []
+    if study.wants_table("runs"):
+        tables.append(Table(
+            "runs", f"Every law after every pluck (realistic loop): peak joint angle and its ratio to the limit "
+            f"±{DEG * p['joint_limit_rad']:.3g} deg, motor voltage (and samples at the amplifier limit), realised beam "
+            "damping and settling, MPC fallbacks, infeasible steps (the limits could not all be met) and solve times",
+            ("rig", "pluck", "law", "status", "peak |q_r|", "peak |q_r| / limit", "peak voltage", "RMS voltage",
+             "samples at voltage limit", "ζ estimated", "settling", "MPC fallbacks", "MPC infeasible steps",
+             "solve median", "solve p99", "solve max", "solve CPU median"),
+            ("", "mm", "", "", "deg", "1", "V", "V", "1", "1", "s", "1", "1", "ms", "ms", "ms", "ms"), tuple(rows),
+            note="Solve times are wall (and CPU) times per MPC step in a study worker, which shares the machine with "
+                 "other cases: indicative, not a benchmark."))
+    return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
+                       figures=tuple(figures), data=data)
+
+
+def _series(p: Mapping[str, Any], vals: Mapping[tuple[float, str], Any], law: str, fn: Any) -> tuple[np.ndarray, ...]:
+    xs, ys = [], []
+    for mm in p["plucks_mm"]:
+        v = vals.get((mm, law))
+        y = None if v is None else fn(v)
+        if y is not None:
+            xs.append(mm)
+            ys.append(y)
+    return np.array(xs), np.array(ys)
+
+
+def _figures(study: Study, p: Mapping[str, Any], label: str,
+             vals: Mapping[tuple[float, str], Any]) -> list[FigureOut]:
+    figs = []
+    any_v = next((v for v in vals.values() if v is not None), None)
+    if any_v is None:
+        return figs
+    plucks = np.array(p["plucks_mm"])
+    if study.wants_figure("limits"):
+        def q_ratio(v: Any) -> float | None:
+            q = metric(v, "peak_joint_rad")
+            return None if q is None else q / v["joint_limit_rad"]
+
+        joint = {LAW_LABELS[law]: _series(p, vals, law, q_ratio) for law in p["laws"]}
+        joint["joint limit"] = (plucks, np.ones(plucks.size))
+        volts = {LAW_LABELS[law]: _series(p, vals, law, lambda v: metric(v, "peak_voltage_v")) for law in p["laws"]}
+        volts["amplifier limit"] = (plucks, np.full(plucks.size, any_v["voltage_limit_v"]))
+        zeta = {LAW_LABELS[law]: _series(p, vals, law, lambda v: metric(v, "estimated_damping_ratio"))
+                for law in p["laws"]}
+        figs.append(FigureOut(
+            "limits", f"limits_{slug(label)}",
+            f"{label}: peak joint angle over the joint limit ±{DEG * p['joint_limit_rad']:.3g} deg, peak motor voltage "
+            "and realised beam damping against the pluck size (realistic loop).",
+            panel_lines_figure([("joint angle", joint, "peak |q_r| / joint limit [1]"),
+                                ("motor voltage", volts, "peak motor voltage [V]"),
+                                ("beam damping", zeta, "realised damping ratio ζ [1]")],
+                               xlabel="pluck (initial tip deflection) [mm]", logx=True, logy=(True, True, False),
+                               sharey=False,
+                               title=f"{label}: MPC vs linear laws under a joint limit")))
+    top = p["plucks_mm"][-1]
+    runs = {law: v for law in p["laws"] if (v := vals.get((top, law))) is not None and "q_r" in v["traces"]}
+    if study.wants_figure("responses") and runs:
+        t_any = next(iter(runs.values()))["traces"]["t"]
+        t_line = np.array([t_any[0], t_any[-1]])
+        lim = DEG * p["joint_limit_rad"]
+        vlim = any_v["voltage_limit_v"]
+        q = [Trace(LAW_LABELS[law], v["traces"]["t"], DEG * v["traces"]["q_r"]) for law, v in runs.items()]
+        q.append(Trace(f"joint limit ±{lim:.3g} deg", t_line, None, envelope=(np.full(2, -lim), np.full(2, lim))))
+        tip = [Trace(LAW_LABELS[law], v["traces"]["t"], 1e3 * v["traces"]["tip_deflection"]) for law, v in runs.items()]
+        volt = [Trace(LAW_LABELS[law], v["traces"]["t"], v["traces"]["voltage"]) for law, v in runs.items()
+                if "voltage" in v["traces"]]
+        volt.append(Trace(f"amplifier limit ±{vlim:g} V", t_line, None, envelope=(np.full(2, -vlim), np.full(2, vlim))))
+        fig = time_response_figure([Panel("joint angle q_r", "deg", q), Panel("tip deflection w(L_f)", "mm", tip),
+                                    Panel("motor voltage", "V", volt)],
+                                   title=f"{label}: pluck of {top:g} mm, realistic loop")
+        figs.append(FigureOut("responses", f"responses_{slug(label)}",
+                              f"{label}: the largest pluck ({top:g} mm) under each law; dashed: the joint limit and "
+                              "the amplifier's voltage limit.", fig))
+    return figs
+
+
+def _findings(label: str, p: Mapping[str, Any], vals: Mapping[tuple[float, str], Any]) -> list[str]:
+    out = []
+    for law in p["laws"]:
+        over = [mm for mm in p["plucks_mm"] if (v := vals.get((mm, law))) is not None
+                and (metric(v, "peak_joint_rad") or 0.0) > 1.01 * v["joint_limit_rad"]]
+        first = f"from {over[0]:g} mm on" if over else "never"
+        text = f"{label}, {LAW_LABELS[law]}: exceeds the joint limit {first}"
+        if law == "mpc":
+            st = [v["mpc"] for mm in p["plucks_mm"] if (v := vals.get((mm, law))) is not None and v["mpc"]]
+            if st:
+                text += (f"; {sum(s['fallbacks_total'] for s in st)} fallbacks and "
+                         f"{sum(s['infeasible_steps'] for s in st)} infeasible steps in all runs, median solve "
+                         f"{np.median([s['solve_ms_median'] for s in st]):.3g} ms, worst "
+                         f"{max(s['solve_ms_max'] for s in st):.3g} ms")
+        out.append(text + ".")
+    return out
+
+
+def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
+    label = study.rigs[0][0]
+    top = p["plucks_mm"][-1]
+    parts = []
+    for law in p["laws"]:
+        v = out.value(f"{label}/pluck={top:g}mm/{law}")
+        q = metric(v, "peak_joint_rad") if v else None
+        if q is not None:
+            parts.append(f"{law} {q / v['joint_limit_rad']:.2f}")
+    mpc = out.value(f"{label}/pluck={top:g}mm/mpc")
+    tail = ""
+    if mpc and mpc["mpc"]:
+        tail = f"; MPC median solve {mpc['mpc']['solve_ms_median']:.2g} ms, {mpc['mpc']['fallbacks_total']} fallbacks"
+    return f"{label}, pluck {top:g} mm: peak |q_r| / limit " + ", ".join(parts) + tail

@@ -1,0 +1,298 @@
+"""Study kind ``sampling-servo``: controller sample time (1 ms vs the paper's 32 ms), servo bandwidth, estimator.
+
+The design is continuous (the design model); the realistic loop samples it.  Three
+experiments on the same pluck, each in the realistic loop:
+
+- **sampling × estimator**: every sample time of ``sample_times_s`` with every estimator
+  (``static``: the paper's one strain gauge as ``q_f1``; ``least-squares``: the three gauges;
+  ``kalman``: all channels), closed loop, plus the open loop at each sample time.  The PID
+  servo's bandwidth is capped at ``servo.max_bandwidth_sampling / Ts`` (9.4 rad/s at 32 ms,
+  below the first beam mode of the default rig);
+- **servo bandwidth**: every bandwidth of ``servo_bandwidths`` at ``servo_sample_time_s``,
+  open and closed loop, with the Kalman filter;
+
+each with the realised first-mode damping identified from the tip decay, beside the
+prediction of the continuous servo-loop model (:func:`fsms_design.robustness.servo_loop_matrix`:
+motor and PID in continuous time, ideal estimate), the estimation error of ``q_f1`` and the
+motor voltage.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ...config import Rig
+from ...controller import design_servo, law_from_design
+from ...design import METHODS, tune
+from ...estimator import ESTIMATORS
+from ...model import FsmsModel
+from ...plant import DisturbanceSpec
+from ...plots import Panel, Trace, decay_envelope, time_response_figure
+from ...robustness import flexible_damping, servo_loop_matrix
+from ...simulate import SimulationSpec, servo_rate, simulate
+from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ..spec import Study
+from ._common import (
+    DEG,
+    check_choices,
+    check_list,
+    check_modes,
+    check_positive,
+    check_ratio,
+    finite,
+    metric,
+    panel_lines_figure,
+    sim_plain,
+    slug,
+)
+
+
+def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """One realistic run (sample time, servo bandwidth, estimator, open or closed) and its linear prediction."""
+    rig: Rig = params["rig"]
+    if params.get("servo_bandwidth") is not None:
+        rig = rig.with_values(servo={"bandwidth": float(params["servo_bandwidth"])})
+    model = FsmsModel(rig, int(params["n"]))
+    ts = float(params["sample_time_s"])
+    design = tune(model, params["method"], float(params["zeta"]))
+    closed = bool(params["closed"])
+    k = np.array(design.K) if closed else np.zeros_like(design.K)
+    servo = design_servo(model, servo_rate(model, ts)[0])
+    z_lin, _ = flexible_damping(model, servo_loop_matrix(model, k, servo))
+    res = simulate(SimulationSpec(model, law_from_design(design) if closed else None, estimator=params["estimator"],
+                                  disturbance=DisturbanceSpec("pluck", float(params["pluck_m"])),
+                                  duration=float(params["duration_s"]), sample_time=ts,
+                                  seed=int(rng.integers(2**31))))
+    channels = ("tip_deflection", "q_r") if params["traces"] else ()
+    out = sim_plain(res, design_damping=float(design.damping_ratios[0]) if closed else None, channels=channels)
+    if res.n_time > 1 and res.has("q_f1_hat"):
+        err = res.column("q_f1_hat") - res.column("q_f1")
+        ref = float(np.sqrt(np.mean(res.column("q_f1") ** 2)))
+        out["estimate_error_rel"] = float(np.sqrt(np.mean(err**2))) / ref if ref > 0 else float("nan")
+    else:
+        out["estimate_error_rel"] = float("nan")
+    out.update({"linear_zeta1": float(z_lin[0]), "design_zeta1": float(design.damping_ratios[0]),
+                "servo_bandwidth_rad_s": servo.bandwidth, "omega1_rad_s": float(model.locked_modes[0][0]),
+                "samples_per_period": 2 * np.pi / (float(model.locked_modes[0][0]) * ts)})
+    return out
+
+
+def _check(study: Study) -> dict[str, Any]:
+    p = dict(study.params)
+    check_modes("modes", p["modes"], 3)
+    check_choices("method", [p["method"]], METHODS)
+    check_ratio("target_zeta", p["target_zeta"])
+    p["sample_times_s"] = tuple(sorted(check_list("sample_times_s", p["sample_times_s"], high=1.0)))
+    p["estimators"] = check_choices("estimators", p["estimators"], ESTIMATORS)
+    p["servo_bandwidths"] = tuple(sorted(check_list("servo_bandwidths", p["servo_bandwidths"])))
+    for key in ("servo_sample_time_s", "pluck_mm", "duration_s"):
+        check_positive(key, p[key])
+    check_choices("servo_estimator", [p["servo_estimator"]], ESTIMATORS)
+    return p
+
+
+@study_kind(
+    "sampling-servo",
+    params={"modes": 1, "method": "imsc", "target_zeta": 0.05, "sample_times_s": [0.001, 0.032],
+            "estimators": list(ESTIMATORS), "servo_bandwidths": [10.0, 30.0, 100.0, 300.0],
+            "servo_sample_time_s": 0.001, "servo_estimator": "kalman", "pluck_mm": 20.0, "duration_s": 30.0},
+    figures=("sampling", "servo", "responses"),
+    tables=("runs",),
+)
+def sampling_servo(study: Study) -> Plan:
+    """Ts = 1 ms vs the paper's 32 ms with each estimator, and the servo bandwidth, in the realistic loop."""
+    p = _check(study)
+    common = {"n": p["modes"], "method": p["method"], "zeta": p["target_zeta"], "pluck_m": 1e-3 * p["pluck_mm"],
+              "duration_s": p["duration_s"]}
+    cases = []
+    for label, rig in study.rigs:
+        for ts in p["sample_times_s"]:
+            tag = f"{label}/Ts={1e3 * ts:g}ms"
+            cases.append(Case(f"{tag}/open", loop_case, {"rig": rig, **common, "sample_time_s": ts, "closed": False,
+                                                         "estimator": p["servo_estimator"], "traces": True}))
+            cases += [Case(f"{tag}/{est}", loop_case,
+                           {"rig": rig, **common, "sample_time_s": ts, "closed": True, "estimator": est,
+                            "traces": est == p["servo_estimator"]}) for est in p["estimators"]]
+        for bw in p["servo_bandwidths"]:
+            for closed in (False, True):
+                cases.append(Case(f"{label}/servo={bw:g}/{'closed' if closed else 'open'}", loop_case,
+                                  {"rig": rig, **common, "sample_time_s": p["servo_sample_time_s"], "closed": closed,
+                                   "estimator": p["servo_estimator"], "servo_bandwidth": bw, "traces": False}))
+    return Plan(tuple(cases), _assemble)
+
+
+def _row(label: str, experiment: str, ts: float, bw: float | None, est: str, law: str, v: Mapping[str, Any]) -> tuple:
+    return (label, experiment, 1e3 * ts, bw, v["servo_bandwidth_rad_s"], v["samples_per_period"], est, law,
+            v["status"], metric(v, "estimated_damping_ratio"), v["linear_zeta1"],
+            v["design_zeta1"] if law == "closed" else None, metric(v, "settling_time_s"),
+            finite(v["estimate_error_rel"]) if law == "closed" else None,
+            DEG * (metric(v, "peak_joint_rad") or np.nan), metric(v, "peak_voltage_v"), metric(v, "rms_voltage_v"))
+
+
+def _assemble(study: Study, out: Outcomes) -> StudyResult:
+    p = _check(study)
+    rows, figures, findings = [], [], []
+    data: dict[str, Any] = {}
+    for label, _rig in study.rigs:
+        samp: dict[tuple[float, str], Any] = {}
+        for ts in p["sample_times_s"]:
+            tag = f"{label}/Ts={1e3 * ts:g}ms"
+            for est in ("open", *p["estimators"]):
+                v = out.value(f"{tag}/{est}")
+                if v is None:
+                    continue
+                samp[(ts, est)] = v
+                rows.append(_row(label, "sampling", ts, None, p["servo_estimator"] if est == "open" else est,
+                                 "open" if est == "open" else "closed", v))
+                data[f"{tag}/{est}"] = {"metrics": v["metrics"], "linear_zeta1": v["linear_zeta1"],
+                                        "estimate_error_rel": v["estimate_error_rel"], "status": v["status"]}
+        serv: dict[tuple[float, str], Any] = {}
+        for bw in p["servo_bandwidths"]:
+            for law in ("open", "closed"):
+                v = out.value(f"{label}/servo={bw:g}/{law}")
+                if v is None:
+                    continue
+                serv[(bw, law)] = v
+                rows.append(_row(label, "servo", p["servo_sample_time_s"], bw, p["servo_estimator"], law, v))
+                data[f"{label}/servo={bw:g}/{law}"] = {"metrics": v["metrics"], "linear_zeta1": v["linear_zeta1"],
+                                                       "status": v["status"]}
+        figures += _figures(study, p, label, samp, serv)
+        findings += _findings(label, p, samp, serv)
+    tables = []
+    if study.wants_table("runs"):
+        tables.append(Table(
+            "runs", "Every run after the pluck (realistic loop): controller sample time, servo bandwidth requested and "
+            "in use (capped at max_bandwidth_sampling/Ts), samples per first-mode period, estimator, realised "
+            "first-mode damping (identified from the tip decay) beside the continuous servo-loop model and the "
+            "design, settling, RMS error of the q_f1 estimate relative to the RMS of q_f1, joint angle and voltage",
+            ("rig", "experiment", "Ts", "servo bandwidth requested", "servo bandwidth in use", "samples per period",
+             "estimator", "law", "status", "ζ realised", "ζ servo-loop model", "ζ design", "settling",
+             "estimate error", "peak |q_r|", "peak voltage", "RMS voltage"),
+            ("", "", "ms", "rad/s", "rad/s", "1", "", "", "", "1", "1", "1", "s", "1", "deg", "V", "V"), tuple(rows)))
+    return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
+                       figures=tuple(figures), data=data)
+
+
+def _pick(d: Mapping[tuple[float, str], Any], keys: tuple[float, ...], which: str, fn: Any) -> tuple[np.ndarray, ...]:
+    xs, ys = [], []
+    for k in keys:
+        v = d.get((k, which))
+        y = None if v is None else fn(v)
+        if y is not None:
+            xs.append(k)
+            ys.append(y)
+    return np.array(xs), np.array(ys)
+
+
+def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any],
+             serv: Mapping[tuple[float, str], Any]) -> list[FigureOut]:
+    figs = []
+    s = slug(label)
+    ts_ms = tuple(p["sample_times_s"])
+
+    def zeta(v: Any) -> float | None:
+        return metric(v, "estimated_damping_ratio")
+
+    def ms(xy: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+        return 1e3 * xy[0], xy[1]
+
+    if study.wants_figure("sampling") and samp:
+        left = {f"{est}, simulated": ms(_pick(samp, ts_ms, est, zeta)) for est in p["estimators"]}
+        left["open loop, simulated"] = ms(_pick(samp, ts_ms, "open", zeta))
+        left["servo-loop model, closed"] = ms(_pick(samp, ts_ms, p["servo_estimator"], lambda v: v["linear_zeta1"]))
+        left["servo-loop model, open"] = ms(_pick(samp, ts_ms, "open", lambda v: v["linear_zeta1"]))
+        right = {f"{est}, simulated": ms(_pick(samp, ts_ms, est, lambda v: finite(v["estimate_error_rel"])))
+                 for est in p["estimators"]}
+        figs.append(FigureOut(
+            "sampling", f"sampling_{s}",
+            f"{label}: realised first-mode damping (left) and the RMS error of the q_f1 estimate relative to the RMS "
+            f"of q_f1 (right) against the controller sample time, per estimator ({p['method']}, target ζ = "
+            f"{p['target_zeta']:g}). The continuous servo-loop model includes the servo bandwidth cap but not the "
+            "sampling of the law.",
+            panel_lines_figure([("realised damping", left, "damping ratio ζ_1 [1]"),
+                                ("estimation error", right, "RMS error of q_f1 / RMS q_f1 [1]")],
+                               xlabel="controller sample time Ts [ms]", logx=True, logy=True, sharey=False,
+                               title=f"{label}: sample time and estimator")))
+    if study.wants_figure("servo") and serv:
+        bws = tuple(p["servo_bandwidths"])
+        left = {"closed loop, simulated": _pick(serv, bws, "closed", zeta),
+                "closed loop, servo-loop model": _pick(serv, bws, "closed", lambda v: v["linear_zeta1"]),
+                "open loop, simulated": _pick(serv, bws, "open", zeta),
+                "open loop, servo-loop model": _pick(serv, bws, "open", lambda v: v["linear_zeta1"])}
+        right = {"closed loop, peak": _pick(serv, bws, "closed", lambda v: metric(v, "peak_voltage_v")),
+                 "closed loop, RMS": _pick(serv, bws, "closed", lambda v: metric(v, "rms_voltage_v")),
+                 "open loop, peak": _pick(serv, bws, "open", lambda v: metric(v, "peak_voltage_v")),
+                 "open loop, RMS": _pick(serv, bws, "open", lambda v: metric(v, "rms_voltage_v"))}
+        figs.append(FigureOut(
+            "servo", f"servo_{s}",
+            f"{label}: first-mode damping (left) and motor voltage (right) against the PID servo's bandwidth at "
+            f"Ts = {1e3 * p['servo_sample_time_s']:g} ms. A soft servo lets the joint move with the beam (the open "
+            "loop is then damped, or fed, by the servo); a stiff one amplifies the potentiometer's quantisation.",
+            panel_lines_figure([("damping", left, "damping ratio ζ_1 [1]"), ("voltage", right, "motor voltage [V]")],
+                               xlabel="servo bandwidth ω_s [rad/s]", logx=True, logy=True, sharey=False,
+                               title=f"{label}: servo bandwidth")))
+    if study.wants_figure("responses") and samp:
+        tips, joint = [], []
+        for ts in ts_ms:
+            tip = []
+            for est in ("open", p["servo_estimator"]):
+                v = samp.get((ts, est))
+                if v is None or "tip_deflection" not in v["traces"]:
+                    continue
+                tr = v["traces"]
+                kind = "open loop" if est == "open" else "closed loop"
+                z = metric(v, "estimated_damping_ratio")
+                env = None
+                if z is not None and est != "open":
+                    env = decay_envelope(tr["t"], p["pluck_mm"], z, v["omega1_rad_s"])
+                tip.append(Trace(kind, tr["t"], 1e3 * tr["tip_deflection"], envelope=env,
+                                 envelope_label=f"± e^(−ζωt), ζ = {z:.3g} (identified)" if env is not None else ""))
+                joint.append(Trace(f"Ts = {1e3 * ts:g} ms, {kind}", tr["t"], DEG * tr["q_r"]))
+            if tip:
+                tips.append(Panel(f"tip deflection, Ts = {1e3 * ts:g} ms", "mm", tip))
+        if tips:
+            fig = time_response_figure(
+                [*tips, Panel("joint angle q_r", "deg", joint)],
+                title=f"{label}: pluck of {p['pluck_mm']:g} mm, {p['servo_estimator']} estimator")
+            figs.append(FigureOut(
+                "responses", f"responses_{s}",
+                f"{label}: tip deflection and joint angle after the pluck at each sample time, open and closed loop "
+                f"({p['method']}, target ζ = {p['target_zeta']:g}); dashed: the decay envelope of the identified "
+                "damping.", fig))
+    return figs
+
+
+def _findings(label: str, p: Mapping[str, Any], samp: Mapping[tuple[float, str], Any],
+              serv: Mapping[tuple[float, str], Any]) -> list[str]:
+    out = []
+    for ts in p["sample_times_s"]:
+        parts = [f"{est} {metric(v, 'estimated_damping_ratio') or float('nan'):.3g}"
+                 for est in p["estimators"] if (v := samp.get((ts, est))) is not None]
+        o = samp.get((ts, "open"))
+        if parts:
+            extra = ""
+            if o is not None:
+                extra = (f"; open loop {metric(o, 'estimated_damping_ratio') or float('nan'):.3g} (servo "
+                         f"{o['servo_bandwidth_rad_s']:.3g} rad/s, {o['samples_per_period']:.3g} samples per period)")
+            out.append(f"{label}, Ts = {1e3 * ts:g} ms: realised ζ_1 " + ", ".join(parts) + extra + ".")
+    if serv:
+        parts = [f"{bw:g} rad/s: open {metric(o, 'estimated_damping_ratio') or float('nan'):.3g} / closed "
+                 f"{metric(c, 'estimated_damping_ratio') or float('nan'):.3g}"
+                 for bw in p["servo_bandwidths"] if (o := serv.get((bw, "open"))) is not None
+                 and (c := serv.get((bw, "closed"))) is not None]
+        out.append(f"{label}, servo bandwidth (ζ_1): " + "; ".join(parts) + ".")
+    return out
+
+
+def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
+    label = study.rigs[0][0]
+    parts = []
+    for ts in p["sample_times_s"]:
+        v = out.value(f"{label}/Ts={1e3 * ts:g}ms/{p['servo_estimator']}")
+        if v is not None:
+            parts.append(f"Ts = {1e3 * ts:g} ms: ζ_1 {metric(v, 'estimated_damping_ratio') or float('nan'):.3g}")
+    return (f"{label}, {p['method']} ζ = {p['target_zeta']:g}, {p['servo_estimator']}: " + ", ".join(parts)
+            + f" ({len(p['estimators'])} estimators, {len(p['servo_bandwidths'])} servo bandwidths in the report)")

@@ -1,0 +1,211 @@
+"""The closed-loop study kinds at tiny size: each asserts physics the study could get wrong.
+
+Every study runs through :func:`fsms_design.studies.run_study` from a study file written here
+(non-preset rigs where the kind allows it), so the planning, the cases and the assembly are
+exercised together; the numbers checked come from the assembled result.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fsms_design.controller import law_from_design
+from fsms_design.design import tune
+from fsms_design.linearize import linearize
+from fsms_design.model import FsmsModel
+from fsms_design.plant import DisturbanceSpec
+from fsms_design.simulate import SimulationSpec, Status, simulate
+from fsms_design.studies import load_study, run_study
+from fsms_design.studies.kinds.eq28_drift import predicted_drift_rate
+from fsms_design.studies.kinds.method_comparison import pad_gain
+from fsms_design.studies.kinds.robustness import sensitivity
+
+from .conftest import make_rig
+from .test_studies import _inline
+
+DEG = 180.0 / np.pi
+
+
+def _run(tmp_path: Path, kind: str, body: str):
+    path = tmp_path / f"{kind}.toml"
+    path.write_text(f'[study]\nname = "{kind}"\nkind = "{kind}"\n{body}\n')
+    run = run_study(load_study(path))
+    assert run.ok, (run.error, [(o.key, o.error) for o in run.outcomes.failed])
+    return run
+
+
+def _table(run, name: str):
+    t = next(t for t in run.result.tables if t.name == name)
+    return [dict(zip(t.columns, r, strict=True)) for r in t.rows]
+
+
+# --------------------------------------------------------------------------- eq28-drift
+def test_literal_eq28_momentum_balance_holds_exactly() -> None:
+    """Ideal loop, literal Eq. 28 on a non-preset rig with two modes: d/dt(cos q_r dq_r) = φ^T(G_D dq_f +
+    G_P q_f)/(c|φ|²) integrates to cos q_r dq_r = φ^T G_D (q_f − q_f0)/(c|φ|²) (IMSC keeps the frequencies, so
+    G_P = 0) at every sample. CVODES runs at rtol 1e-10, so 1e-6 of the drift rate is ample."""
+    model = FsmsModel(make_rig("stiff"), 2)
+    d = tune(model, "imsc", 0.05)
+    assert np.max(np.abs(d.G_P)) <= 1e-9 * np.max(np.abs(d.G_D))
+    res = simulate(SimulationSpec(model, law_from_design(d, "eq28", model=model), ideal=True,
+                                  disturbance=DisturbanceSpec("pluck", 0.01), duration=1.0))
+    q_f = np.column_stack([res.column("q_f1"), res.column("q_f2")])
+    lhs = np.cos(res.column("q_r")) * res.column("dq_r")
+    tip = model.tip
+    rhs = (q_f - q_f[0]) @ d.G_D.T @ tip / (model.coupling * float(tip @ tip))
+    rate = predicted_drift_rate(model, d.G_P, d.G_D, q_f[0])
+    assert abs(rate) > 0
+    np.testing.assert_allclose(lhs, rhs, atol=1e-6 * abs(rate))
+
+
+def test_eq28_drift_study_singular_vs_home(tmp_path: Path) -> None:
+    """The literal law ends SINGULAR (a result) after drifting at the predicted rate; the regulated law and
+    MPC bring the joint home."""
+    run = _run(tmp_path, "eq28-drift", 'rigs = ["stiff"]\nduration_s = 6.0\nloops = ["ideal"]\n'
+               f'pluck_mm = 5.0\n{_inline("stiff")}')
+    rows = {r["law"]: r for r in _table(run, "runs")}
+    lit, reg, mpc = rows["literal Eq. 28"], rows["Eq. 28 + joint regulation"], rows["MPC (joint limits)"]
+    assert lit["status"] == Status.SINGULAR.value and lit["end time"] < 6.0
+    # the median over the second half of the run still carries the decaying beam term φ^T G_D q_f(t):
+    # with ζ = 0.05 at 38 rad/s it is below e^{-ζω t} ~ 1e-2 of the rate by then, so 2 %
+    assert lit["drift rate"] == pytest.approx(lit["predicted drift rate"], rel=0.02)
+    assert abs(lit["peak |q_r|"]) > 80.0  # ran into the ±87° singular band
+    for r in (reg, mpc):
+        assert r["status"] == "ok" and r["end time"] == pytest.approx(6.0)
+        assert r["final |q_r|"] < 0.05 * r["peak |q_r|"]  # back home
+        assert abs(r["drift rate"]) < 0.01 * abs(lit["drift rate"])
+        assert r["predicted drift rate"] is None
+    assert mpc["MPC fallbacks"] == 0
+
+
+# --------------------------------------------------------------------------- method-comparison
+def test_pad_gain_and_the_spillover_eigenvalues(tmp_path: Path) -> None:
+    """Padding keeps the modelled entries in place; the study's spillover ζ equal the eigenvalues of the larger
+    closed loop computed here independently; place/LQR realise the target on every modelled mode while IMSC's
+    modelled mode 2 stays near its open-loop damping (Eq. 28 realises only the part along M_fr)."""
+    k = np.arange(1.0, 7.0)  # n = 2: [q_r, q_f1, q_f2, dq_r, dq_f1, dq_f2]
+    np.testing.assert_array_equal(pad_gain(k, 2, 4), [1, 2, 3, 0, 0, 4, 5, 6, 0, 0])
+    np.testing.assert_array_equal(pad_gain(k, 2, 2), k)
+    run = _run(tmp_path, "method-comparison", f'rigs = ["heavy"]\nmax_modes = 2\neval_modes = 4\n{_inline("heavy")}')
+    rig = load_study(tmp_path / "method-comparison.toml").rig("heavy")
+    modes = _table(run, "modes")
+    for r in modes:
+        if r["method"] in ("place", "lqr"):
+            # placement is exact; the LQR weight search stops at 1e-4 relative of the least-damped mode, and
+            # its other modes may be more damped
+            assert r["ζ"] >= 0.05 * (1 - 1e-4)
+    imsc2 = next(r for r in modes if r["method"] == "imsc" and r["n"] == 2 and r["mode"] == 2)
+    assert imsc2["ζ"] < 0.5 * 0.05 and imsc2["ζ"] == pytest.approx(imsc2["open-loop ζ"], rel=0.5)
+    big = FsmsModel(rig, 4)
+    lin = linearize(big, 0.0, "design")
+    spill = _table(run, "spillover")
+    assert len(spill) == 2 * 4 * 4  # n = 1, 2 x four methods x four modes
+    for m in ("imsc", "lqr"):
+        k_small = run.result.data[f"heavy/n=1/{m}"]["K"]
+        eig = np.linalg.eigvals(lin.A - lin.B @ pad_gain(k_small, 1, 4)[None, :])
+        upper = eig[eig.imag > 1e-6]
+        for r in (r for r in spill if r["method"] == m and r["n"] == 1 and r["mode"] >= 2):
+            lam = upper[np.argmin(np.abs(np.abs(upper) - r["closed-loop ω"]))]
+            # same eigenvalue problem, two codes: round-off of a 10x10 eig
+            assert r["closed-loop ζ"] == pytest.approx(-lam.real / abs(lam), rel=1e-8, abs=1e-12)
+
+
+# --------------------------------------------------------------------------- damping-sweep
+def test_damping_sweep_linear_ideal_realistic(tmp_path: Path) -> None:
+    """Pole placement realises the target exactly in the linear column; the ideal nonlinear loop agrees to the
+    accuracy of the decay fit (the nonlinear terms are O(q_r²) ~ 1e-3 here); the realistic loop loses a little
+    to the servo's lag (≤ 5 %); the LMI design is at least as damped as asked; the realistic joint swing is
+    the linear prediction to within the servo's tracking error (10 %)."""
+    run = _run(tmp_path, "damping-sweep", f'rigs = ["stiff"]\nmodes = 1\nmethods = ["place", "lmi"]\n'
+               f'targets = [0.05]\nmax_duration_s = 6.0\nresponse_target = 0.05\n{_inline("stiff")}')
+    rows = {r["method"]: r for r in _table(run, "sweep")}
+    place, lmi = rows["place"], rows["lmi"]
+    assert place["linear ζ_1"] == pytest.approx(0.05, rel=1e-9)
+    assert place["ideal ζ"] == pytest.approx(place["linear ζ_1"], rel=0.02)
+    assert place["realistic ζ"] == pytest.approx(place["linear ζ_1"], rel=0.05)
+    assert lmi["linear least ζ"] >= 0.05
+    for r in rows.values():
+        assert r["realistic status"] == "ok"
+        assert r["realistic peak |q_r|"] == pytest.approx(r["linear peak |q_r|"], rel=0.10)
+    assert {f.family for f in run.result.figures} == {"realised_damping", "costs", "responses"}
+
+
+# --------------------------------------------------------------------------- mpc-vs-linear
+def test_mpc_keeps_the_joint_limit_where_the_lqr_does_not(tmp_path: Path) -> None:
+    """A 60 mm pluck with a 0.05 rad joint limit: the saturated LQR of the same weights swings the joint past
+    the limit, the MPC keeps it within 1 % (soft constraint, exact penalty) with no fallback."""
+    run = _run(tmp_path, "mpc-vs-linear", 'modes = 1\nplucks_mm = [60.0]\nlaws = ["mpc", "lqr"]\n'
+               'duration_s = 3.0\njoint_limit_rad = 0.05\nhorizon = 30')
+    rows = {r["law"]: r for r in _table(run, "runs")}
+    mpc, lqr = rows["MPC"], rows["saturated LQR (MPC weights)"]
+    assert lqr["peak |q_r| / limit"] > 1.2
+    assert mpc["peak |q_r| / limit"] <= 1.01
+    assert mpc["MPC fallbacks"] == 0 and mpc["status"] == "ok"
+    assert mpc["peak voltage"] <= 24.0 * 1.01
+    assert mpc["ζ estimated"] > 0.02  # still damping the beam (open loop 0.0064)
+    assert mpc["solve median"] is not None and lqr["solve median"] is None
+
+
+# --------------------------------------------------------------------------- sampling-servo
+def test_sampling_servo_against_the_servo_loop_model(tmp_path: Path) -> None:
+    """At 1 ms the realised damping matches the continuous servo-loop model (sampling delay ω₁Ts/2 ≈ 0.4°,
+    noise and the fit: 3 %), open and closed loop, for each servo bandwidth; a soft servo damps the open
+    loop more; the bandwidth in use is min(requested, 0.3/Ts)."""
+    run = _run(tmp_path, "sampling-servo", 'sample_times_s = [0.001, 0.005]\nestimators = ["kalman"]\n'
+               'servo_bandwidths = [30.0, 100.0]\nduration_s = 10.0')
+    rows = _table(run, "runs")
+    servo = [r for r in rows if r["experiment"] == "servo"]
+    for r in servo:
+        assert r["ζ realised"] == pytest.approx(r["ζ servo-loop model"], rel=0.03)
+    opens = {r["servo bandwidth requested"]: r["ζ realised"] for r in servo if r["law"] == "open"}
+    assert opens[30.0] > 2 * opens[100.0]
+    for r in rows:
+        if r["experiment"] == "sampling":
+            assert r["servo bandwidth in use"] == pytest.approx(min(100.0, 0.3 / (1e-3 * r["Ts"])), rel=1e-12)
+
+
+# --------------------------------------------------------------------------- robustness
+def test_robustness_study_batches_and_sensitivity(tmp_path: Path) -> None:
+    """Batches add up to the requested samples; the table percentiles are those of the data; with only the
+    payload spread, the sensitivity of ζ to the payload is the only non-zero slope (others have no spread)
+    and it matches the finite difference of the nominal design."""
+    body = ('rigs = ["stiff"]\nmodes = 1\nmethods = ["place"]\nsamples = 7\nbatch = 3\n'
+            f'[study.spreads]\n"link.mass" = 0.2\n{_inline("stiff")}')
+    run = _run(tmp_path, "robustness", body)
+    assert len(run.outcomes) == 1 + 3
+    dist = {r["loop"]: r for r in _table(run, "distribution")}
+    assert dist["ideal servo"]["samples"] == 7 and dist["servo loop"]["fraction stable"] == 1.0
+    rig = load_study(tmp_path / "robustness.toml").rig("stiff")
+    k = tune(FsmsModel(rig, 1), "place", 0.05).K
+    from fsms_design.robustness import evaluate, perturbed_rig
+
+    servo_model = FsmsModel(rig, 1)
+    from fsms_design.controller import design_servo
+
+    sv = design_servo(servo_model, rig.control.sample_time)
+    z = [evaluate(FsmsModel(perturbed_rig(rig, ("link.mass",), (f,)), 1), k, sv)["zeta_servo"] for f in (0.99, 1.01)]
+    slope = (z[1] - z[0]) / 0.02
+    sens = _table(run, "sensitivity")
+    assert len(sens) == 1 and sens[0]["parameter"] == "link.mass"
+    # a straight-line fit over ±20 % against the central difference: the curvature of ζ(m) over the range, ~10 %
+    assert sens[0]["dζ per 100 %"] == pytest.approx(slope, rel=0.1)
+    f = np.linspace(0.8, 1.2, 9)[:, None]
+    assert sensitivity(f, 0.3 + 2.0 * (f[:, 0] - 1))[0] == pytest.approx(2.0, rel=1e-12)
+
+
+# --------------------------------------------------------------------------- paper reproduction
+def test_paper_reproduction_closed_loop(tmp_path: Path) -> None:
+    """Figs. 4–7 in the realistic loop of the default rig: the open loop keeps about its configured damping
+    (the stiff servo adds a little: +10 % at most), the 0.02 law realises 0.02 less the servo's lag (5 %), and
+    the vibration is gone in well under half the open-loop time (the paper: 'half the time')."""
+    run = _run(tmp_path, "paper-reproduction", 'rigs = ["unitau"]\nmodes = 1\nduration_s = 5.0\ndt_s = 0.01\n'
+               'closed_loop_duration_s = 30.0')
+    obs = {r["quantity"]: r["unitau"] for r in _table(run, "observations")}
+    assert obs["ζ identified from the open-loop doublet response"] == pytest.approx(0.0064, rel=0.1)
+    assert obs["ζ identified from the closed-loop response"] == pytest.approx(0.02, rel=0.05)
+    assert obs["closed-loop / open-loop decay time, realistic loop"] < 0.5
+    assert obs["time of 1000 controller samples"] == pytest.approx(1.0)
+    assert {f.name for f in run.result.figures if f.family == "closed_loop"} == {"closed_loop_unitau"}
