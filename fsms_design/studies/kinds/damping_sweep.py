@@ -233,7 +233,7 @@ def _findings(label: str, p: Mapping[str, Any], vals: Mapping[tuple[str, float],
         parts = []
         for loop in LOOPS:
             lo, hi = _ratio_range(p, vals, m, loop)
-            parts.append(f"{loop} {lo:.3g}–{hi:.3g}")
+            parts.append(f"{loop} {lo:.3f}–{hi:.3f}")
         top = vals.get((m, p["targets"][-1]))
         cost = ""
         if top is not None:

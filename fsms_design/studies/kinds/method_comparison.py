@@ -9,7 +9,11 @@ the design model with ``N = eval_modes > n`` assumed modes (the assumed-mode bas
 so the first ``n`` coordinates mean the same in both) by padding ``K`` with zeros for the
 extra coordinates, ``K_N = [K_qr, K_qf, 0, K_dqr, K_dqf, 0]``; the eigenvalues of
 ``A_N − B_N K_N`` show how the unmodelled modes fare (their damping, and whether the loop
-stays stable).  Two kinds of spillover appear: IMSC's Eq. 28 realises only the part of its
+stays stable).  The controller then reads the first ``n`` coefficients of the larger
+expansion; the assumed-mode functions of Eq. 2 are not orthogonal, so these are not the
+coefficients of the best ``n``-term fit, and the modelled modes move too (mode 1 of an
+``n = 3`` placement lands at ζ ≈ 0.043 instead of 0.05 on the default rig).  Two kinds of
+spillover appear: IMSC's Eq. 28 realises only the part of its
 modal law along ``M_fr`` (so even its modelled modes 2..n keep about their open-loop
 damping), and every design moves the modes it does not model.
 """

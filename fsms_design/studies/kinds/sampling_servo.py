@@ -279,11 +279,19 @@ def _findings(label: str, p: Mapping[str, Any], samp: Mapping[tuple[float, str],
                          f"{o['servo_bandwidth_rad_s']:.3g} rad/s, {o['samples_per_period']:.3g} samples per period)")
             out.append(f"{label}, Ts = {1e3 * ts:g} ms: realised ζ_1 " + ", ".join(parts) + extra + ".")
     if serv:
-        parts = [f"{bw:g} rad/s: open {metric(o, 'estimated_damping_ratio') or float('nan'):.3g} / closed "
-                 f"{metric(c, 'estimated_damping_ratio') or float('nan'):.3g}"
-                 for bw in p["servo_bandwidths"] if (o := serv.get((bw, "open"))) is not None
-                 and (c := serv.get((bw, "closed"))) is not None]
+        def z(v: Any) -> str:
+            x = metric(v, "estimated_damping_ratio")
+            return "no decay identified" if x is None else f"{x:.3g}"
+
+        parts = [f"{bw:g} rad/s: open {z(o)} / closed {z(c)}" for bw in p["servo_bandwidths"]
+                 if (o := serv.get((bw, "open"))) is not None and (c := serv.get((bw, "closed"))) is not None]
         out.append(f"{label}, servo bandwidth (ζ_1): " + "; ".join(parts) + ".")
+        for (bw, law), v in serv.items():
+            rms_v, n_sat = metric(v, "rms_voltage_v"), v["saturation"].get("voltage", 0)
+            if n_sat:
+                out.append(f"{label}, servo {bw:g} rad/s, {law} loop: the motor voltage is at the amplifier limit in "
+                           f"{n_sat} samples (RMS {rms_v or float('nan'):.3g} V): the stiff servo turns the "
+                           "potentiometer's quantisation steps into a limit cycle.")
     return out
 
 
