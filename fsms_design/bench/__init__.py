@@ -32,6 +32,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import InputError
 from ..io import write_json_atomic, write_text_atomic
 from . import continuous, design_rate, mpc_step, sampled
@@ -180,15 +182,8 @@ def finite(obj: Any) -> Any:
         return {str(k): finite(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
         return [finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
+    if isinstance(obj, float | np.floating) and not math.isfinite(float(obj)):
         return None
-    try:
-        import numpy as np
-
-        if isinstance(obj, np.floating) and not np.isfinite(obj):
-            return None
-    except ImportError:  # pragma: no cover
-        pass
     return obj
 
 
