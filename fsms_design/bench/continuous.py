@@ -249,6 +249,7 @@ def run(cfg: ContinuousConfig, progress: Callable[[str], None] | None = None) ->
                      "peer_tolerances": f"rtol from {RTOLS[0]:g} down by decades, atol = {ATOL_RATIO:g} rtol; "
                                         "the loosest that passes is timed"},
         "repetitions": cfg.rounds, "order": list(rounds.order),
+        "workbench_split_s": {k: first.value.info.get(k) for k in ("build_s", "run_s", "wall_s")},
         "times_s": {k: rounds.stats(k) for k in rounds.order},
         "ratios": ratios,
     }

@@ -237,6 +237,8 @@ def run(cfg: SampledConfig, progress: Callable[[str], None] | None = None) -> tu
                      "runners": accuracy},
         "repetitions": cfg.rounds, "order": list(rounds.order),
         "first_run_s": first.wall_s, "backend": backend,
+        "workbench_split_s": {k: rounds.values["workbench-compiled"].info.get(k)
+                              for k in ("build_s", "run_s", "wall_s")},
         "compile_note": str(first.value.info.get("compile_note", "")),
         "times_s": {k: rounds.stats(k) for k in rounds.order},
         "ratios": ratios,
