@@ -370,3 +370,13 @@ def test_margins_use_python_control(designs) -> None:
     gm, pm, *_ = ct.stability_margins(ct.ss(lin.A, lin.B, res.K[None, :], 0))
     assert res.phase_margin_deg == pytest.approx(pm, rel=1e-6)
     assert res.gain_margin == pytest.approx(gm, rel=1e-6) or (np.isinf(gm) and np.isinf(res.gain_margin))
+
+
+def test_lmi_gains_do_not_depend_on_earlier_solves() -> None:
+    # Same inputs -> same gains: the parametrised SDP is re-solved for each target, and a
+    # solver workspace carried over between solves once moved K by ~1e-8 relative.
+    model = make_model("unitau", 2)
+    first = tune(model, "lmi", 0.1).K
+    for z in (0.05, 0.3):
+        tune(model, "lmi", z)
+    np.testing.assert_array_equal(tune(model, "lmi", 0.1).K, first)

@@ -151,7 +151,9 @@ class _Problem:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # "solution may be inaccurate": status says it
-                self.problem.solve(solver=solver)
+                # warm_start=False: cvxpy would otherwise reuse the previous Clarabel workspace, making
+                # the result depend on what was solved before (same inputs must give the same gains).
+                self.problem.solve(solver=solver, warm_start=False)
         except cp.error.SolverError as exc:
             raise DesignError(f"lmi: the SDP solver {solver} failed ({exc})") from None
         elapsed = time.perf_counter() - t0
