@@ -18,9 +18,14 @@ studies: $(STAMP)
 	$(PY) -m fsms_design study --all $(STUDY_FLAGS)
 	$(PY) -m fsms_design study --check
 
+# The whole suite: pytest (threads pinned), ruff, then every study at reduced size into
+# build/ci-reports with the report checker (HTML, links, figures, PDF, numbers vs data).
 test: $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest
 	$(VENV)/bin/ruff check fsms_design tests
+	rm -rf build/ci-reports
+	$(PY) -m fsms_design study --all --quick --no-cache --out build/ci-reports
+	$(PY) -m fsms_design study --check --out build/ci-reports
 
 goldens: $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m tests.make_goldens
