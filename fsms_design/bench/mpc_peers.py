@@ -23,6 +23,7 @@ of the description, as the workbench's controller does, and is counted.
 from __future__ import annotations
 
 import warnings
+from abc import ABC, abstractmethod
 from typing import Any
 
 import casadi as ca
@@ -52,7 +53,7 @@ def qp_data(d: MpcDescription) -> dict[str, Any]:
             "N": int(d.horizon), "nx": int(d.nx), "rho2": float(d.slack_l2)}
 
 
-class _PeerController:
+class _PeerController(ABC):
     """Shared part: protocol, LQR fallback, statistics."""
 
     kind = "peer"
@@ -79,8 +80,9 @@ class _PeerController:
         a_max = d.accel_limit_value
         return float(np.clip(v * d.input_scale, -a_max, a_max))
 
-    def _solve(self, s0: Array, rho1: float) -> float | None:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def _solve(self, s0: Array, rho1: float) -> float | None:
+        """First planned move ``v_0`` (scaled) from ``s0`` with L1 slack weight ``rho1``; ``None`` if it failed."""
 
 
 class CvxpyMpc(_PeerController):

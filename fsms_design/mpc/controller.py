@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
@@ -92,7 +93,7 @@ class SolveRejectedError(Exception):
         self.detail = detail
 
 
-class MpcController:
+class MpcController(ABC):
     """Base of the MPC controllers: sampling, fallback chain and statistics.
 
     Parameters
@@ -196,11 +197,12 @@ class MpcController:
         return np.asarray(self._times_ms, dtype=float)
 
     # ------------------------------------------------------------------ internals
-    def _reset_solver(self) -> None:  # pragma: no cover - overridden
-        """Reset warm starts of the solver (subclasses)."""
+    def _reset_solver(self) -> None:  # noqa: B027 - an optional hook, deliberately not abstract
+        """Reset warm starts of the solver (subclasses that keep any)."""
 
-    def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
+        """One MPC solve from ``x_hat`` at ``t`` [s]; raises :class:`SolveRejectedError` if not acceptable."""
 
     def _step(self, x_hat: Array, t: float) -> float:
         self._steps += 1
