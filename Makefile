@@ -8,10 +8,10 @@ STUDY_FLAGS := $(if $(QUICK),--quick,)
 
 .PHONY: studies test lint goldens bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q -e '.[dev,bench]'
 	touch $(STAMP)
 
 studies: $(STAMP)
@@ -30,14 +30,9 @@ test: $(STAMP)
 goldens: $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m tests.make_goldens
 
-BENCH_STAMP := $(VENV)/.installed-bench
 BENCH_FLAGS := $(if $(QUICK),--quick,)
 
-$(BENCH_STAMP): $(STAMP)
-	$(PY) -m pip install -q -e '.[dev,bench]'
-	touch $(BENCH_STAMP)
-
-bench: $(BENCH_STAMP)
+bench: $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/fsms-design bench $(BENCH_FLAGS)
 
 lint: $(STAMP)

@@ -190,6 +190,7 @@ def test_mpc_peers_solve_the_workbench_qp() -> None:
     solve to ~1e-8; the workbench runs OSQP with tight tolerances (1e-9) and polishing here,
     so all plans agree to 1e-5 of the input bound.
     """
+    pytest.importorskip("do_mpc", reason="the peers are in the bench extra (make installs it)")
     from fsms_design.bench.mpc_peers import CvxpyMpc, DoMpc
 
     d = _tiny_mpc()
@@ -271,6 +272,7 @@ def _tiny_sizes(quick: bool = False, config: object = None) -> object:
 
 
 def test_bench_command_end_to_end(monkeypatch: pytest.MonkeyPatch, tmp_path, capsys) -> None:
+    pytest.importorskip("do_mpc", reason="the peers are in the bench extra (make installs it)")
     import fsms_design.bench as bench
     from fsms_design.cli import main
 
