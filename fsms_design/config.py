@@ -17,42 +17,18 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
+from .frozen import FrozenMap
 
 MAX_MODES = 12
 PRESETS = ("unitau", "paper-table1")
 DEFAULT_PRESET = "unitau"
-
-
-class FrozenMap(Mapping[str, str]):
-    """An immutable, hashable, picklable ``str -> str`` mapping (the rig's assumptions)."""
-
-    def __init__(self, data: Mapping[str, str] | None = None) -> None:
-        self._d = dict(data or {})
-
-    def __getitem__(self, key: str) -> str:
-        return self._d[key]
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._d)
-
-    def __len__(self) -> int:
-        return len(self._d)
-
-    def __hash__(self) -> int:
-        return hash(tuple(sorted(self._d.items())))
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, Mapping) and dict(self.items()) == dict(other.items())
-
-    def __repr__(self) -> str:
-        return f"FrozenMap({self._d!r})"
 
 
 # --------------------------------------------------------------------------- checks

@@ -7,13 +7,13 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from ..frozen import freeze
 from ..model import state_names, state_units
 from .options import METHODS
 
@@ -47,14 +47,6 @@ def _finite_json(obj: Any) -> Any:
     if isinstance(obj, float | np.floating):
         v = float(obj)
         return v if math.isfinite(v) else None
-    return obj
-
-
-def _freeze(obj: Any) -> Any:
-    if isinstance(obj, Mapping):
-        return MappingProxyType({k: _freeze(v) for k, v in obj.items()})
-    if isinstance(obj, list):
-        return tuple(_freeze(v) for v in obj)
     return obj
 
 
@@ -129,7 +121,7 @@ class DesignResult:
         for name in ("zeta_target", "q_r0", "achieved_min_damping", "gain_margin", "phase_margin_deg",
                      "peak_accel_per_mm", "peak_angle_per_mm"):
             object.__setattr__(self, name, float(getattr(self, name)))
-        object.__setattr__(self, "info", _freeze(_finite_json(self.info)))
+        object.__setattr__(self, "info", freeze(_finite_json(self.info)))
 
     @property
     def states(self) -> list[str]:

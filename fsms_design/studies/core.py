@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..frozen import FrozenMap
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -30,25 +31,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from .spec import Study
 
 CaseFunc = Callable[[Mapping[str, Any], np.random.Generator], Any]
-
-
-class ReadOnly(Mapping[str, Any]):
-    """A read-only, picklable mapping (study tables and kind parameters)."""
-
-    def __init__(self, data: Mapping[str, Any] | None = None) -> None:
-        self._d = dict(data or {})
-
-    def __getitem__(self, key: str) -> Any:
-        return self._d[key]
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._d)
-
-    def __len__(self) -> int:
-        return len(self._d)
-
-    def __repr__(self) -> str:
-        return f"ReadOnly({self._d!r})"
 
 
 # --------------------------------------------------------------------------- cases
@@ -299,7 +281,7 @@ def study_kind(
     def register(fn: Callable[[Study], Plan]) -> Callable[[Study], Plan]:
         if name in KINDS and KINDS[name].plan is not fn:
             raise ValueError(f"study kind {name!r} registered twice")
-        KINDS[name] = StudyKind(name, fn, ReadOnly(params), tuple(figures), tuple(tables))
+        KINDS[name] = StudyKind(name, fn, FrozenMap(params), tuple(figures), tuple(tables))
         return fn
 
     return register

@@ -36,7 +36,8 @@ from typing import Any
 
 from ..config import PRESETS, Rig, load_rig
 from ..errors import ConfigError
-from .core import ReadOnly, StudyKind, kind_of
+from ..frozen import FrozenMap
+from .core import StudyKind, kind_of
 
 #: Keys every study understands (besides its kind's own).
 GENERIC_KEYS: dict[str, Any] = {
@@ -205,9 +206,9 @@ def load_study(path: str | Path, quick: bool = False, rig: Rig | None = None) ->
     return Study(
         name=name, title=str(table.get("title") or name), kind=kind.name,
         description=str(table.get("description", "")), rigs=rigs, seed=int(seed),
-        params=ReadOnly(params),
+        params=FrozenMap(params),
         figures=_selection("figures", table, kind.figures), tables=_selection("tables", table, kind.tables),
-        quick=quick, source=str(path), table=ReadOnly(table),
+        quick=quick, source=str(path), table=FrozenMap(table),
     )
 
 
