@@ -30,9 +30,10 @@ from typing import Any, Protocol, runtime_checkable
 
 import casadi as ca
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from .errors import FsmsError, InputError
+from .frozen import readonly
 from .model import FsmsModel
 
 Array = NDArray[np.float64]
@@ -55,12 +56,6 @@ class VibrationLaw(Protocol):
     def command(self, x_hat: np.ndarray, t: float) -> float:
         """Joint-acceleration demand [rad/s^2] for the estimated state ``x_hat`` at time ``t``."""
         ...
-
-
-def _readonly(a: ArrayLike) -> Array:
-    arr = np.array(a, dtype=float)
-    arr.setflags(write=False)
-    return arr
 
 
 # --------------------------------------------------------------------------- laws
@@ -86,11 +81,11 @@ class LinearLaw:
         k = np.asarray(self.K, dtype=float).ravel()
         if k.size < 4 or k.size % 2 or not np.all(np.isfinite(k)):
             raise InputError(f"gain K of shape {np.shape(self.K)}: expected finite (2n+2,) with n >= 1")
-        object.__setattr__(self, "K", _readonly(k))
+        object.__setattr__(self, "K", readonly(k))
         ref = np.zeros_like(k) if self.x_ref is None else np.asarray(self.x_ref, float).ravel()
         if ref.shape != k.shape:
             raise InputError(f"x_ref of shape {ref.shape}: expected {k.shape}")
-        object.__setattr__(self, "x_ref", _readonly(ref))
+        object.__setattr__(self, "x_ref", readonly(ref))
 
     @property
     def n_states(self) -> int:
@@ -170,12 +165,12 @@ class Eq28Law:
             g = np.asarray(getattr(self, nm), dtype=float)
             if g.shape != (n, n) or not np.all(np.isfinite(g)):
                 raise InputError(f"{nm} of shape {g.shape}: expected finite ({n}, {n})")
-            object.__setattr__(self, nm, _readonly(g))
+            object.__setattr__(self, nm, readonly(g))
         for nm in ("regulation", "x_ref"):
             v = np.zeros(2 * n + 2) if getattr(self, nm) is None else np.asarray(getattr(self, nm), float).ravel()
             if v.shape != (2 * n + 2,) or not np.all(np.isfinite(v)):
                 raise InputError(f"{nm} of shape {v.shape}: expected finite ({2 * n + 2},)")
-            object.__setattr__(self, nm, _readonly(v))
+            object.__setattr__(self, nm, readonly(v))
         c = self.model.rig.simulation.singular_cos if self.singular_cos is None else float(self.singular_cos)
         if not 0 < c < 1:
             raise InputError(f"singular_cos = {c!r}: expected a number in (0, 1)")

@@ -38,6 +38,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import DesignError, InputError
+from .frozen import readonly
 from .model import FsmsModel, equilibrium, state_names
 from .sensors import ANALOG_STATES, SensorSuite
 
@@ -77,9 +78,7 @@ class LinearEstimator:
 
     def __post_init__(self) -> None:
         for name in ("F", "G_y", "G_u", "H", "J", "G0"):
-            arr = np.array(getattr(self, name), dtype=float)
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
+            object.__setattr__(self, name, readonly(getattr(self, name)))
 
     @property
     def n_states(self) -> int:

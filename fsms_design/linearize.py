@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .frozen import readonly
 from .model import FsmsModel, equilibrium, state_names, state_units
 
 Array = NDArray[np.float64]
@@ -65,9 +66,7 @@ class LinearModel:
 
     def __post_init__(self) -> None:
         for name in ("A", "B", "C", "D"):
-            arr = np.array(getattr(self, name), dtype=float)
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
+            object.__setattr__(self, name, readonly(getattr(self, name)))
 
     @property
     def ss(self) -> ct.StateSpace:

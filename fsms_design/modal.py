@@ -19,6 +19,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .frozen import readonly
 from .linearize import linearize
 from .model import FsmsModel
 from .modes import cantilever_tip_mass_frequencies
@@ -66,9 +67,7 @@ class ModalResult:
     def __post_init__(self) -> None:
         for k, v in self.__dict__.items():
             if isinstance(v, np.ndarray):
-                v = v.copy()
-                v.setflags(write=False)
-                object.__setattr__(self, k, v)
+                object.__setattr__(self, k, readonly(v, None))
 
     @property
     def frequencies_hz(self) -> Array:

@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 from .config import Rig
 from .controller import ServoGains, design_servo
 from .errors import InputError
+from .frozen import readonly
 from .linearize import linearize
 from .model import FsmsModel
 from .plant import pluck_shape
@@ -291,18 +292,9 @@ class MonteCarloResult:
     metrics: Mapping[str, Mapping[str, Array]]
 
     def __post_init__(self) -> None:
-        f = np.array(self.factors, float)
-        f.setflags(write=False)
-        object.__setattr__(self, "factors", f)
-        frozen = {}
-        for d, m in self.metrics.items():
-            inner = {}
-            for k, v in m.items():
-                arr = np.array(v, float)
-                arr.setflags(write=False)
-                inner[k] = arr
-            frozen[d] = inner
-        object.__setattr__(self, "metrics", frozen)
+        object.__setattr__(self, "factors", readonly(self.factors))
+        metrics = {d: {k: readonly(v) for k, v in m.items()} for d, m in self.metrics.items()}
+        object.__setattr__(self, "metrics", metrics)
 
     def to_plain(self) -> dict[str, Any]:
         """Plain data (lists and arrays) for a study case or a JSON file."""

@@ -30,6 +30,7 @@ import scipy.optimize as so
 from numpy.typing import NDArray
 
 from ..errors import DesignError, InputError
+from ..frozen import readonly
 from ..linearize import linearize
 from ..model import FsmsModel
 from .options import DesignOptions
@@ -42,12 +43,6 @@ PBH_TOL = 1e-8
 
 #: Initial tip deflection of the "pluck" response the peaks are normalised to [m].
 PLUCK_M = 1.0e-3
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -184,11 +179,11 @@ def prepare(model: FsmsModel, q_r0: float, options: DesignOptions) -> DesignMode
     T = scaling(model, omega, phi, wj)
     Tinv = np.linalg.inv(T)
     dm = DesignModel(
-        model=model, q_r0=q_r0, n=model.n, A=_readonly(A), B=_readonly(B), omega=_readonly(omega),
-        zeta0=_readonly(zeta0), phi=_readonly(phi), T=_readonly(T), Tinv=_readonly(Tinv),
-        At=_readonly(Tinv @ A @ T), Bt=_readonly(Tinv @ B), joint_bandwidth=float(wj),
+        model=model, q_r0=q_r0, n=model.n, A=readonly(A, None), B=readonly(B, None), omega=readonly(omega, None),
+        zeta0=readonly(zeta0, None), phi=readonly(phi, None), T=readonly(T, None), Tinv=readonly(Tinv, None),
+        At=readonly(Tinv @ A @ T, None), Bt=readonly(Tinv @ B, None), joint_bandwidth=float(wj),
         joint_damping=float(options.joint_damping), omega_ref=float(omega[0]),
-        M_fr=_readonly(model.M_rf(q_r0)),
+        M_fr=readonly(model.M_rf(q_r0), None),
     )
     margins = pbh_margins(dm)
     bad = [k for k, m in enumerate(margins) if m < PBH_TOL]
@@ -282,11 +277,11 @@ def split_modes(dm: DesignModel, K: Array) -> ModeSplit:
     order_w = np.argsort(omegas)
     inv = {int(j): i for i, j in enumerate(order_w)}
     return ModeSplit(
-        eigenvalues=_readonly(sort_eigs(eigs)),
-        joint=_readonly(sort_eigs(eigs[list(joint_idx)])),
-        flexible=_readonly(np.asarray(flex, complex)[order_w]),
-        damping_ratios=_readonly(np.asarray(zetas, float)[order_w]),
-        frequencies_rad_s=_readonly(np.asarray(omegas, float)[order_w]),
+        eigenvalues=readonly(sort_eigs(eigs), None),
+        joint=readonly(sort_eigs(eigs[list(joint_idx)]), None),
+        flexible=readonly(np.asarray(flex, complex)[order_w], None),
+        damping_ratios=readonly(np.asarray(zetas, float)[order_w], None),
+        frequencies_rad_s=readonly(np.asarray(omegas, float)[order_w], None),
         overdamped=tuple(sorted(inv[k] for k in over)),
     )
 

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-from ..frozen import freeze
+from ..frozen import freeze, readonly
 from ..model import state_names, state_units
 from .options import METHODS
 
@@ -22,12 +22,6 @@ Array = NDArray[np.float64]
 #: Marker of a gains file, so ``simulate --gains`` can refuse anything else.
 FORMAT = "fsms-design-gains"
 FORMAT_VERSION = 1
-
-
-def _ro(a: Any, dtype: type = float) -> np.ndarray:
-    arr = np.array(a, dtype=dtype)
-    arr.setflags(write=False)
-    return arr
 
 
 def _finite_json(obj: Any) -> Any:
@@ -111,8 +105,8 @@ class DesignResult:
         n = int(self.n)
         object.__setattr__(self, "n", n)
         for name in ("K", "G_P", "G_D", "damping_ratios", "frequencies_rad_s"):
-            object.__setattr__(self, name, _ro(getattr(self, name)))
-        object.__setattr__(self, "eigenvalues", _ro(self.eigenvalues, complex))
+            object.__setattr__(self, name, readonly(getattr(self, name)))
+        object.__setattr__(self, "eigenvalues", readonly(self.eigenvalues, complex))
         shapes = {"K": (2 * n + 2,), "G_P": (n, n), "G_D": (n, n), "damping_ratios": (n,),
                   "frequencies_rad_s": (n,), "eigenvalues": (2 * n + 2,)}
         for name, shape in shapes.items():

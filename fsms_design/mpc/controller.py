@@ -32,6 +32,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from ..frozen import readonly
 from .description import MpcDescription
 
 Array = NDArray[np.float64]
@@ -79,9 +80,7 @@ class Plan:
 
     def __post_init__(self) -> None:
         for name in ("u", "x"):
-            arr = np.array(getattr(self, name), dtype=float)
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
+            object.__setattr__(self, name, readonly(getattr(self, name)))
 
 
 class SolveRejectedError(Exception):

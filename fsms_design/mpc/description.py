@@ -97,6 +97,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ConfigError, DesignError, InputError
+from ..frozen import readonly
 from ..linearize import LinearModel, linearize
 from ..model import FsmsModel, equilibrium
 
@@ -117,12 +118,6 @@ def _meta(unit: str, low: float | None, high: float | None, doc: str, *, integer
 
 def _fld(default: Any, unit: str, low: float | None, high: float | None, doc: str, **kw: Any) -> Any:
     return field(default=default, metadata=_meta(unit, low, high, doc, **kw))
-
-
-def _readonly(a: ArrayLike) -> Array:
-    arr = np.array(a, dtype=float)
-    arr.setflags(write=False)
-    return arr
 
 
 def zoh(a: ArrayLike, b: ArrayLike, ts: float, c: ArrayLike | None = None) -> tuple[Array, Array, Array]:
@@ -373,7 +368,7 @@ class MpcDescription:
     @cached_property
     def x_eq(self) -> Array:
         """Rest state at the home angle."""
-        return _readonly(equilibrium(self.n, self.q_r0))
+        return readonly(equilibrium(self.n, self.q_r0))
 
     # ------------------------------------------------------------------ scaling
     def _scaling_for(self, sigma_q: float, sigma_dq: float) -> tuple[Array, Array]:
@@ -450,7 +445,7 @@ class MpcDescription:
     def _scalings(self) -> tuple[Array, Array]:
         sq, sdq, _ = self.variable_scales
         s, t = self._scaling_for(sq, sdq)
-        return _readonly(s), _readonly(t)
+        return readonly(s), readonly(t)
 
     @property
     def scaling(self) -> Array:
@@ -489,7 +484,7 @@ class MpcDescription:
     @cached_property
     def _problem(self) -> tuple[Array, Array, Array, float]:
         a, b, q, r = self._problem_for(self.variable_scales, self.effort_weight_value)
-        return _readonly(a), _readonly(b), _readonly(q), r
+        return readonly(a), readonly(b), readonly(q), r
 
     @property
     def scaled_model(self) -> tuple[Array, Array]:
@@ -532,7 +527,7 @@ class MpcDescription:
     def terminal_weight(self) -> Array:
         """DARE solution ``P`` of the scaled model with the stage weights (terminal cost)."""
         a, b, q, r = self._problem
-        return _readonly(_dare_matrices(a, b, q, r))
+        return readonly(_dare_matrices(a, b, q, r))
 
     @cached_property
     def lqr_gain(self) -> Array:
@@ -541,7 +536,7 @@ class MpcDescription:
         _, r = self.stage_weights
         p = self.terminal_weight
         k = np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ a)
-        return _readonly(k)
+        return readonly(k)
 
     @property
     def lqr_gain_physical(self) -> Array:
@@ -645,7 +640,7 @@ class MpcDescription:
         """LTI soft-constraint rows at ``(x_eq, 0)``: ``lb ≤ C s + D v ≤ ub`` (``y₀`` moved into the bounds)."""
         c, d, y0 = self.soft_linear(self.x_eq, 0.0)
         c[np.abs(c) < 1e-14 * max(1.0, float(np.max(np.abs(c))))] = 0.0
-        return _readonly(c), _readonly(d), _readonly(-1.0 - y0), _readonly(1.0 - y0)
+        return readonly(c), readonly(d), readonly(-1.0 - y0), readonly(1.0 - y0)
 
     def violations(self, x: ArrayLike, u: ArrayLike) -> Array:
         """Violation of each soft constraint (fraction of its limit) at states ``(K, nx)`` and inputs ``(K,)``."""

@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from ..frozen import readonly
 from ..model import FsmsModel
 from .controller import VibrationLaw
 
@@ -53,9 +54,7 @@ class IdealLoopResult:
 
     def __post_init__(self) -> None:
         for name in ("t", "x", "u", "voltage", "current"):
-            arr = np.array(getattr(self, name), dtype=float)
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
+            object.__setattr__(self, name, readonly(getattr(self, name)))
 
 
 def substeps_for(model: FsmsModel, dt: float) -> int:
