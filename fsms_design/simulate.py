@@ -35,6 +35,18 @@ working compiler the same ``F`` runs in CasADi's virtual machine (``mapaccum`` i
 Any other law runs in a plain Python loop over the *same* function split at the law
 (``F_pre``, ``F_post``), so both paths integrate, sense and estimate identically.
 
+Building ``F`` (the SX graph, its C source and its hash) costs about as much as running
+40 s of the ideal loop, so the built runners are kept in memory (:func:`function_cache_info`,
+:func:`clear_function_cache`, at most :data:`FUNCTION_CACHE_SIZE`, least recently used
+dropped) under a key of everything the graph depends on: the loop kind, the rig and ``n``,
+``Ts``, the substeps, the disturbance's kind, width and start, ``q_r0``, the estimator
+(realistic loop), the backend and the law's *structure* (:func:`law_structure_key`).  The
+numbers that are inputs of ``F`` — the law's gains, the disturbance amplitude, the noise
+(seed), the initial state — are not part of the key, so a new gain, amplitude or seed reuses
+the built function and gives bit-identical results to a fresh build.  A law without a known
+structure is built every time.  The CVODES loop and the split functions of the Python loop
+are cached the same way.
+
 A run never returns NaN silently: afterwards the outputs are scanned for non-finite
 values, divergence (``|w_tip| > max_tip_deflection_ratio · L_f`` or
 ``|dq_r| > max_joint_rate``) and a singular ``M_rf`` (Eq. 28); the result stops at the
@@ -50,8 +62,10 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
-from collections.abc import Mapping
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
@@ -64,6 +78,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .controller import (
+    Eq28Law,
+    LinearLaw,
     SingularLawError,
     VibrationLaw,
     design_servo,
@@ -318,6 +334,85 @@ CASADI_SYMBOL_EXPORT int NAME_run(const casadi_real* c0, const casadi_real* inpu
 """
 
 
+#: Most built sample functions (and CVODES / split-function sets) kept in memory.
+FUNCTION_CACHE_SIZE = 32
+#: Most loaded shared libraries kept by :func:`compile_function` (by source hash).
+LIBRARY_CACHE_SIZE = 64
+
+
+class LruCache:
+    """A bounded, thread-safe least-recently-used mapping with hit and miss counts.
+
+    Parameters
+    ----------
+    maxsize
+        Most entries kept (>= 1); putting one more drops the least recently used.
+    """
+
+    def __init__(self, maxsize: int) -> None:
+        if int(maxsize) < 1:
+            raise ValueError(f"maxsize = {maxsize!r}: expected >= 1")
+        self.maxsize = int(maxsize)
+        self._data: OrderedDict[Hashable, Any] = OrderedDict()
+        self._lock = threading.Lock()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key: Hashable) -> Any:
+        """The value under ``key`` (now the most recent) or ``None``."""
+        with self._lock:
+            if key in self._data:
+                self._data.move_to_end(key)
+                self.hits += 1
+                return self._data[key]
+            self.misses += 1
+            return None
+
+    def put(self, key: Hashable, value: Any) -> None:
+        """Store ``value`` under ``key``, dropping the least recently used beyond :attr:`maxsize`."""
+        with self._lock:
+            self._data[key] = value
+            self._data.move_to_end(key)
+            while len(self._data) > self.maxsize:
+                self._data.popitem(last=False)
+
+    def clear(self) -> None:
+        """Drop every entry and reset the counts."""
+        with self._lock:
+            self._data.clear()
+            self.hits = self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._data
+
+    def info(self) -> dict[str, int]:
+        """``size``, ``maxsize``, ``hits``, ``misses``."""
+        return {"size": len(self._data), "maxsize": self.maxsize, "hits": self.hits, "misses": self.misses}
+
+
+def law_structure_key(law: object) -> Hashable | None:
+    """What a law's CasADi form depends on besides its :meth:`parameters` (``None``: unknown).
+
+    :class:`~fsms_design.controller.LinearLaw`: its size.  :class:`~fsms_design.controller.Eq28Law`:
+    its model (rig and ``n``: ``φ(L)``, ``m_r L_r/2``) and the singular threshold.  Any other
+    law may provide a method ``structure_key()`` returning a hashable value that changes
+    whenever its ``symbolic`` graph changes for the same parameters; without one the
+    simulator builds its sample function every time.  Subclasses are not trusted to share
+    their base's graph, so only the exact classes are recognised.
+    """
+    own = getattr(law, "structure_key", None)
+    if callable(own):
+        return ("custom", type(law).__module__, type(law).__qualname__, own())
+    if type(law) is LinearLaw:
+        return ("LinearLaw", law.n_states)
+    if type(law) is Eq28Law:
+        return ("Eq28Law", law.model.rig, law.model.n, law.singular_cos)
+    return None
+
+
 class LoopRunner:
     """Runs a sample function ``F(c, in, p) -> (c', out)`` over all samples.
 
@@ -353,7 +448,19 @@ class LoopRunner:
         return np.vstack(parts) if parts else np.zeros((0, n_out))
 
 
-_LOADED: dict[str, LoopRunner] = {}
+_LOADED = LruCache(LIBRARY_CACHE_SIZE)  # source hash -> runner of a loaded library
+_FUNCTIONS = LruCache(FUNCTION_CACHE_SIZE)  # structure key -> built runner / function set
+
+
+def function_cache_info() -> dict[str, int]:
+    """Size, bound, hits and misses of the in-memory cache of built sample functions."""
+    return _FUNCTIONS.info()
+
+
+def clear_function_cache() -> None:
+    """Forget every built sample function and loaded library (the on-disk cache stays)."""
+    _FUNCTIONS.clear()
+    _LOADED.clear()
 
 
 def _driver_source(f: ca.Function, name: str) -> str:
@@ -383,7 +490,11 @@ def compile_function(f: ca.Function) -> LoopRunner:
 
     The C source is generated by CasADi, the function renamed ``fsms_<hash of the source>``
     and the sample loop appended; the library lives in :func:`cache_dir` under that name,
-    so an identical function is compiled once per machine.  Without a working C compiler
+    so an identical function is compiled once per machine.  Processes compiling the same
+    library at the same time (study workers) cannot load a half-written file: the C source
+    is written atomically and the compiler writes to a unique temporary name in the same
+    folder, renamed over ``<name>.so`` (``os.replace``, atomic) only once complete; the
+    last rename wins with identical content.  Without a working C compiler
     (or if loading fails) the function runs in CasADi's virtual machine instead and the
     runner's ``note`` says why.
     """
@@ -397,9 +508,9 @@ def compile_function(f: ca.Function) -> LoopRunner:
         src = Path(tmp, f"{f.name()}.c").read_text()
     digest = hashlib.sha256((src + _DRIVER + " ".join(_CFLAGS) + ca.__version__).encode()).hexdigest()[:20]
     name = f"fsms_{digest}"
-    if name in _LOADED:
-        runner = _LOADED[name]
-        return LoopRunner(runner.function, runner.backend, "loaded earlier in this process", runner._loop)
+    loaded = _LOADED.get(name)
+    if loaded is not None:
+        return LoopRunner(loaded.function, loaded.backend, "loaded earlier in this process", loaded._loop)
     src = src.replace(f.name(), name) + _driver_source(f, name)
     folder = cache_dir()
     so = folder / f"{name}.so"
@@ -422,7 +533,7 @@ def compile_function(f: ca.Function) -> LoopRunner:
         runner = _load(name, so)
     except (OSError, RuntimeError, AttributeError, subprocess.SubprocessError) as exc:
         return LoopRunner(f, "casadi", f"compilation unavailable ({type(exc).__name__}: {exc})")
-    _LOADED[name] = runner
+    _LOADED.put(name, runner)
     return LoopRunner(runner.function, runner.backend, note, runner._loop)
 
 
@@ -484,6 +595,16 @@ class _Loop:
     def inputs(self) -> Array:
         raise NotImplementedError
 
+    def structure_key(self) -> tuple[Hashable, ...]:
+        """Everything :meth:`full` (besides the law) and :attr:`split_functions` depend on.
+
+        The rig and ``n`` (plant, sensors, servo, limits), ``Ts``, the substeps, the
+        disturbance's shape (its amplitude is an input), ``q_r0`` and the parameter count.
+        """
+        d = self.dist
+        return (type(self).__qualname__, self.model.rig, self.n, self.ts, self.substeps(), d.kind, d.width, d.start,
+                float(self.spec.q_r0), self.n_par)
+
     # assembled -------------------------------------------------------------------
     def _syms(self) -> tuple[ca.SX, ca.SX, ca.SX]:
         return ca.SX.sym("c", self.carry.size), ca.SX.sym("in", self.n_in), ca.SX.sym("p", self.n_par)
@@ -511,9 +632,13 @@ class _Loop:
         f_post = ca.Function("fsms_post", [c, inp, aux_sym, a, p], [c_next, out])
         return f_pre, f_post
 
-    def run_python(self, law: VibrationLaw, p: Array) -> tuple[Array, Status | None, str]:
-        """The plain Python sample loop (the reference implementation)."""
-        f_pre, f_post = self.split_functions
+    def run_python(self, law: VibrationLaw, p: Array, functions: tuple[ca.Function, ca.Function] | None = None
+                   ) -> tuple[Array, Status | None, str]:
+        """The plain Python sample loop (the reference implementation).
+
+        ``functions`` are :attr:`split_functions` built earlier for the same structure.
+        """
+        f_pre, f_post = self.split_functions if functions is None else functions
         inputs = self.inputs()
         c = self.carry0()
         rows: list[Array] = []
@@ -574,6 +699,10 @@ class RealisticLoop(_Loop):
 
     def substeps(self) -> int:
         return self.S * self.m_servo
+
+    def structure_key(self) -> tuple[Hashable, ...]:
+        """The common key plus the estimator kind and the servo rate."""
+        return (*super().structure_key(), self.spec.estimator, self.ts_servo, self.m_servo)
 
     def carry0(self) -> Array:
         x0 = initial_mechanical_state(self.model, self.dist, self.spec.q_r0)
@@ -765,29 +894,59 @@ class IdealContinuousLoop(IdealSampledLoop):
 
 
 # --------------------------------------------------------------------------- continuous ideal
+@dataclass(frozen=True, eq=False)
+class _CvodesFunctions:
+    """The CVODES problem of the continuous ideal loop and its integrators by chunk length."""
+
+    dae: dict[str, Any]
+    outputs: ca.Function
+    sample_time: float
+    integrators: LruCache = field(default_factory=lambda: LruCache(8))
+
+    def integrator(self, m: int) -> ca.Function:
+        """The integrator over ``m`` samples (built once per length)."""
+        f = self.integrators.get(m)
+        if f is None:
+            f = ca.integrator("ideal", "cvodes", self.dae, 0.0, self.sample_time * np.arange(1, m + 1),
+                              CVODES_OPTIONS)
+            self.integrators.put(m, f)
+        return f
+
+
+def _cvodes_functions(spec: SimulationSpec, n_law: int) -> _CvodesFunctions:
+    """Build the CVODES right-hand side and the output function of a spec (law gains as parameters)."""
+    model = spec.model
+    n = model.n
+    plant = Plant(model)
+    x = ca.SX.sym("x", 2 * n + 2)
+    t = ca.SX.sym("t")
+    p = ca.SX.sym("p", n_law + 2)  # law parameters, amplitude, time offset
+    tt = t + p[-1]
+    unit = DisturbanceSpec(spec.disturbance.kind, 1.0, spec.disturbance.width, spec.disturbance.start)
+    sig = {k: p[-2] * v for k, v in disturbance_signals(unit, tt).items()}
+    cmd, sing = spec.law.symbolic(x, tt, p[:-2])  # type: ignore[union-attr]
+    acc = cmd + sig["ddq_d"]
+    ode = ca.vertcat(x[n + 1 :], acc, plant.accel_mechanics(x, acc, sig["f_tip"]))
+    outputs = ca.Function("ideal_out", [x, t, p], [ca.vertcat(cmd, acc, sig["f_tip"], sing)])
+    return _CvodesFunctions({"x": x, "t": t, "p": p, "ode": ode}, outputs, float(spec.sample_time))
+
+
 def _run_continuous(spec: SimulationSpec) -> tuple[Array, tuple[str, ...], tuple[str, ...], Status | None, str,
                                                      dict[str, Any]]:
     """The ideal loop in continuous time with CVODES, in chunks of :data:`CVODES_CHUNK` samples."""
     model = spec.model
     n = model.n
-    plant = Plant(model)
     law = spec.law
     p_law = _law_parameters(law)
-    x = ca.SX.sym("x", 2 * n + 2)
-    t = ca.SX.sym("t")
-    p = ca.SX.sym("p", p_law.size + 2)  # law parameters, amplitude, time offset
-    tt = t + p[-1]
-    unit = DisturbanceSpec(spec.disturbance.kind, 1.0, spec.disturbance.width, spec.disturbance.start)
-    sig = {k: p[-2] * v for k, v in disturbance_signals(unit, tt).items()}
-    cmd, sing = law.symbolic(x, tt, p[:-2])  # type: ignore[attr-defined]
-    acc = cmd + sig["ddq_d"]
-    ode = ca.vertcat(x[n + 1 :], acc, plant.accel_mechanics(x, acc, sig["f_tip"]))
-    dae = {"x": x, "t": t, "p": p, "ode": ode}
-    outputs = ca.Function("ideal_out", [x, t, p], [ca.vertcat(cmd, acc, sig["f_tip"], sing)])
+    law_key = law_structure_key(law)
+    d = spec.disturbance
+    key = None if law_key is None else ("cvodes", model.rig, n, law_key, d.kind, d.width, d.start,
+                                        spec.sample_time, p_law.size)
+    fns, cache_state = _cached(key, lambda: _cvodes_functions(spec, p_law.size))
+    outputs = fns.outputs
     ts = spec.sample_time
     n_s = spec.n_samples
     x0 = initial_mechanical_state(model, spec.disturbance, spec.q_r0)
-    integrators: dict[int, ca.Function] = {}
     rows = [x0]
     status: Status | None = None
     message = ""
@@ -795,11 +954,10 @@ def _run_continuous(spec: SimulationSpec) -> tuple[Array, tuple[str, ...], tuple
     par = np.r_[p_law, spec.disturbance.amplitude, 0.0]
     while k < n_s:
         m = min(CVODES_CHUNK, n_s - k)
-        if m not in integrators:
-            integrators[m] = ca.integrator("ideal", "cvodes", dae, 0.0, ts * np.arange(1, m + 1), CVODES_OPTIONS)
+        integrator = fns.integrator(m)
         par[-1] = (k - 1) * ts
         try:
-            res = integrators[m](x0=rows[-1], p=par)
+            res = integrator(x0=rows[-1], p=par)
         except RuntimeError as exc:
             status, message = Status.FAILED, f"CVODES failed after t = {(k - 1) * ts:.6g} s: {str(exc)[:200]}"
             break
@@ -818,7 +976,8 @@ def _run_continuous(spec: SimulationSpec) -> tuple[Array, tuple[str, ...], tuple
     data = np.column_stack([states, extra])
     names = (*state_names(n), "ddq_r_cmd", "ddq_r_ref", "f_tip", "flag_singular")
     units = (*state_units(n), "rad/s^2", "rad/s^2", "N", "1")
-    return data, names, units, status, message, {"integrator": "cvodes", **CVODES_OPTIONS}
+    return data, names, units, status, message, {"integrator": "cvodes", "function_cache": cache_state,
+                                                 **CVODES_OPTIONS}
 
 
 def _first_bad_state(model: FsmsModel, xs: Array) -> int | None:
@@ -894,6 +1053,24 @@ def _assemble(spec: SimulationSpec, rows: Array, names: tuple[str, ...], units: 
     )
 
 
+def _cached(key: Hashable | None, build: Callable[[], Any],
+            keep: Callable[[Any], bool] = lambda _v: True) -> tuple[Any, str]:
+    """``build()`` or its earlier value under ``key``, and ``"hit"``, ``"miss"`` or ``"off"`` (no key).
+
+    A built value is stored only if ``keep(value)`` (a compilation fallback is not, so the
+    next call tries to compile again).
+    """
+    if key is None:
+        return build(), "off"
+    value = _FUNCTIONS.get(key)
+    if value is not None:
+        return value, "hit"
+    value = build()
+    if keep(value):
+        _FUNCTIONS.put(key, value)
+    return value, "miss"
+
+
 def build_loop(spec: SimulationSpec) -> _Loop:
     """The loop of a spec: realistic, ideal continuous (RK4, CasADi laws) or ideal sampled."""
     if not spec.ideal:
@@ -940,14 +1117,24 @@ def simulate(spec: SimulationSpec) -> SimulationResult:
     message = ""
     if backend == "python":
         t0 = time.perf_counter()
-        rows, status, message = loop.run_python(law, p)
-        info["run_s"] = time.perf_counter() - t0
+        functions, info["function_cache"] = _cached(("split", loop.structure_key()), lambda: loop.split_functions)
+        info["build_s"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        rows, status, message = loop.run_python(law, p, functions)
+        info["run_s"] = time.perf_counter() - t1
     else:
         t0 = time.perf_counter()
-        f = loop.full(law)
-        runner = compile_function(f) if backend == "compiled" else LoopRunner(f, "casadi", "requested")
+        law_key = law_structure_key(law)
+        key = None if law_key is None else ("full", loop.structure_key(), law_key, backend)
+
+        def build() -> LoopRunner:
+            f = loop.full(law)
+            return compile_function(f) if backend == "compiled" else LoopRunner(f, "casadi", "requested")
+
+        runner, info["function_cache"] = _cached(key, build, lambda r: r.backend == backend)
         backend = runner.backend
-        info["compile_note"] = runner.note
+        info["compile_note"] = runner.note if info["function_cache"] != "hit" else \
+            f"built earlier in this process ({runner.note or backend})"
         info["build_s"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         rows = runner.run(loop.carry0(), loop.inputs(), p)

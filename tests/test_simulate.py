@@ -306,13 +306,14 @@ def test_fallback_without_a_compiler(monkeypatch: pytest.MonkeyPatch, tmp_path) 
     model = make_model("unitau", 1)
     law = law_from_design(_imsc(model, 0.05))
     ref = simulate(SimulationSpec(model, law, duration=0.3))
-    sim_mod._LOADED.clear()
+    sim_mod.clear_function_cache()  # build again: nothing in memory
     monkeypatch.setattr(sim_mod, "_compiler", lambda: None)
     r = simulate(SimulationSpec(model, law, duration=0.3))
     assert r.backend == "casadi" and "no C compiler" in r.info["compile_note"]
     np.testing.assert_allclose(r.data, ref.data, rtol=1e-9, atol=1e-12)
     monkeypatch.setattr(sim_mod, "_compiler", lambda: "/bin/false")
     monkeypatch.setenv("FSMS_CACHE", str(tmp_path))  # an empty cache: it has to compile
+    sim_mod.clear_function_cache()
     r2 = simulate(SimulationSpec(model, law, duration=0.3))
     assert r2.backend == "casadi" and "compiler failed" in r2.info["compile_note"]
 
