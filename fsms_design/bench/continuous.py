@@ -6,7 +6,7 @@ joint_regulation=True)``), ideal sensors, after the rig's pluck, for ``duration`
 output every ``Ts`` (the rig's sample time: 40 001 samples for 40 s at 1 ms).
 
 - *workbench*: :func:`fsms_design.simulate.simulate` with ``ideal=True`` (the continuous
-  loop with its default integrator and backend; timed end to end, building included);
+  loop with its default integrator and backend), timed end to end per call;
 - *python-control*: :class:`control.NonlinearIOSystem` (``nlsys``) of the numpy right-hand
   side :class:`~fsms_design.bench.numpy_models.IdealLoopRhs` and
   :func:`control.input_output_response` (its default ``RK45`` method);
@@ -17,6 +17,18 @@ Accuracy: every runner's tip deflection on the sample grid is compared with a re
 error is at most ``accuracy`` (1e-6 m).  Each peer's tolerance is loosened as far as the
 accuracy allows (``rtol`` from 1e-2 down by decades, ``atol = 1e-3 · rtol``: the first that
 passes is the one timed); the workbench runs with its own defaults.
+
+Timing.  Every runner's one-time setup is done before the timed rounds and reused by
+them: the peers' numpy right-hand side (built with the problem; its tables are computed on
+the first call of the tolerance search), and the workbench's built sample function (graph,
+generated C, loaded library: ``simulate``'s in-memory function cache, filled by the
+accuracy run, which is reported separately as ``first_run_s`` with its build/run split).
+The python-control system object is made inside each timed call (~20 µs).  The targets use
+these warm calls.  Because the peers' setup costs next to nothing while the workbench's does
+not, a *workbench-cold* runner is timed in the same rounds: the function cache is cleared
+before each call, so every call rebuilds the graph and C source and reloads the library
+(the compiled library on disk is kept, as after the first run on a machine); its ratios
+are reported beside the targets' (``python-control/workbench-cold`` …).
 
 The workbench's continuous loop has a perfect acceleration servo: the motor and the PID
 servo exist only in its sampled loop (benchmark 2), so they are not part of this problem.
@@ -36,7 +48,7 @@ from ..controller import law_from_design
 from ..design import tune
 from ..model import FsmsModel
 from ..plant import DisturbanceSpec, initial_mechanical_state
-from ..simulate import SimulationResult, SimulationSpec, simulate
+from ..simulate import SimulationResult, SimulationSpec, clear_function_cache, simulate
 from .common import resolve_rig
 from .numpy_models import IdealLoopRhs
 from .timing import Target, alternate, first_passing, timed
@@ -124,6 +136,12 @@ def run_workbench_result(p: ContinuousProblem) -> SimulationResult:
 def run_workbench(p: ContinuousProblem) -> Array:
     """Tip deflection from the workbench's continuous loop."""
     return np.asarray(run_workbench_result(p).column("tip_deflection"))
+
+
+def run_workbench_cold(p: ContinuousProblem) -> Array:
+    """As :func:`run_workbench` after clearing the in-memory function cache (rebuild, reload)."""
+    clear_function_cache()
+    return run_workbench(p)
 
 
 def describe_run(res: SimulationResult) -> str:
@@ -219,7 +237,8 @@ def run(cfg: ContinuousConfig, progress: Callable[[str], None] | None = None) ->
                                               "settings": describe_run(first.value),
                                               "first_run_s": first.wall_s}}
     accuracy["workbench"]["passed"] = accuracy["workbench"]["error_m"] <= cfg.accuracy
-    runners: dict[str, Callable[[], Any]] = {"workbench": lambda: run_workbench(p)}
+    runners: dict[str, Callable[[], Any]] = {"workbench": lambda: run_workbench(p),
+                                             "workbench-cold": lambda: run_workbench_cold(p)}
     for name, run_peer in peer_runners(p).items():
         say(f"continuous: tuning {name}")
         rtol, records = tune_tolerance(run_peer, w_ref, cfg.accuracy)
@@ -229,8 +248,13 @@ def run(cfg: ContinuousConfig, progress: Callable[[str], None] | None = None) ->
             runners[name] = (lambda f, r: (lambda: f(r)))(run_peer, rtol)
     rounds = alternate(runners, cfg.rounds, lambda m: say(f"continuous: {m}"))
     for name in runners:
-        accuracy[name]["timed_error_m"] = max_error(rounds.values[name], w_ref)
+        if name in accuracy:
+            accuracy[name]["timed_error_m"] = max_error(rounds.values[name], w_ref)
+    accuracy["workbench"]["cold_identical"] = bool(np.array_equal(rounds.values["workbench-cold"],
+                                                                  rounds.values["workbench"]))
     ratios = {f"{k}/workbench": rounds.ratio_stats(k, "workbench") for k in runners if k != "workbench"}
+    ratios.update({f"{k}/workbench-cold": rounds.ratio_stats(k, "workbench-cold") for k in runners
+                   if not k.startswith("workbench")})
     section = {
         "name": "continuous",
         "title": "Continuous-time closed loop (ideal sensors): workbench vs python-control and scipy",
@@ -250,6 +274,8 @@ def run(cfg: ContinuousConfig, progress: Callable[[str], None] | None = None) ->
                                         "the loosest that passes is timed"},
         "repetitions": cfg.rounds, "order": list(rounds.order),
         "workbench_split_s": {k: first.value.info.get(k) for k in ("build_s", "run_s", "wall_s")},
+        "timing": "warm calls for every runner (one-time setup reused, see the module docstring); "
+                  "workbench-cold rebuilds its sample function every call",
         "times_s": {k: rounds.stats(k) for k in rounds.order},
         "ratios": ratios,
     }
@@ -270,6 +296,9 @@ def _ratio_target(name: str, threshold: float, ratios: dict[str, Any], peer: str
     med = ratios[key]["median"]
     note = (f"median of {ratios[key]['n']} paired ratios (range {ratios[key]['min']:.3g}..{ratios[key]['max']:.3g}); "
             f"{peer} at rtol {accuracy[peer]['rtol']:g}")
+    cold = ratios.get(f"{peer}/workbench-cold")
+    if cold is not None and cold["median"] is not None:
+        note += f"; {cold['median']:.3g}x against the workbench rebuilding its sample function every call"
     if not accuracy["workbench"]["passed"]:
         note += f"; the workbench itself missed the accuracy ({accuracy['workbench']['error_m']:.3g} m)"
     return Target(name, threshold, "at_least", med, "x", note)
