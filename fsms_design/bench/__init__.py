@@ -28,7 +28,6 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +35,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import write_json_atomic, write_text_atomic
+from ..provenance import git_commit, package_versions
 from . import continuous, design_rate, mpc_step, sampled
 from .timing import Target
 
@@ -44,8 +44,6 @@ BENCHMARKS: tuple[str, ...] = ("continuous", "sampled", "mpc", "design")
 #: Report format marker.
 FORMAT = "fsms-design-bench"
 FORMAT_VERSION = 1
-#: Packages whose versions the report records.
-PACKAGES = ("fsms-design", "numpy", "scipy", "casadi", "control", "osqp", "cvxpy", "clarabel", "do-mpc")
 
 
 @dataclass(frozen=True)
@@ -101,16 +99,6 @@ def parse_only(text: str | None) -> tuple[str, ...]:
     return tuple(b for b in BENCHMARKS if b in names)
 
 
-def _versions() -> dict[str, str]:
-    out = {}
-    for name in PACKAGES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
-
-
 def _load() -> list[float] | None:
     try:
         return [round(v, 2) for v in os.getloadavg()]
@@ -123,12 +111,6 @@ def machine() -> dict[str, Any]:
     return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
             "processor": platform.processor() or platform.machine(),
             "threads": {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}}
-
-
-def _git() -> str:
-    from ..report.writer import git_commit
-
-    return git_commit()
 
 
 def run_benchmarks(quick: bool = False, only: Sequence[str] = BENCHMARKS, config: str | None = None,
@@ -164,7 +146,7 @@ def run_benchmarks(quick: bool = False, only: Sequence[str] = BENCHMARKS, config
     met = sum(t.met for t in targets)
     return {
         "format": FORMAT, "version": FORMAT_VERSION, "quick": bool(quick), "date": started,
-        "wall_s": time.perf_counter() - t0, "machine": machine(), "packages": _versions(), "git": _git(),
+        "wall_s": time.perf_counter() - t0, "machine": machine(), "packages": package_versions(), "git": git_commit(),
         "command": " ".join(["fsms-design", "bench", *sys.argv[2:]]) if sys.argv[1:2] == ["bench"] else "",
         "benchmarks": sections, "targets": [t.to_json() for t in targets],
         "targets_met": met, "targets_total": len(targets),

@@ -23,11 +23,8 @@ import json
 import os
 import platform
 import re
-import subprocess
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
-from functools import lru_cache
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -37,18 +34,15 @@ from jinja2 import Environment, select_autoescape
 from .. import __version__
 from ..audit import audit
 from ..io import dumps, to_jsonable, write_atomic, write_text_atomic
+from ..provenance import git_commit, package_versions
 from ..studies.cache import code_version
 from ..studies.core import FigureOut, Table
 from ..studies.runner import Computed, StudyRun, assemble_study
 from .templates import CSS, INDEX, STUDY
 
-#: Packages whose versions every report records.
-PACKAGES = ("numpy", "scipy", "casadi", "control", "matplotlib", "cvxpy", "clarabel", "osqp", "jinja2",
-            "weasyprint", "pypdf", "tqdm", "dask", "distributed")
 #: The report's h2 sections in order (the PDF outline must show the same).
 SECTIONS_OK = ("Summary", "Figures", "Tables", "Cases", "Parameter audit", "Rig parameters", "Provenance")
 _SVG_RC = {"svg.fonttype": "none", "svg.hashsalt": "fsms-design", "svg.image_inline": True}
-_ROOT = Path(__file__).resolve().parents[2]
 
 
 def fmt(v: Any) -> str:
@@ -74,29 +68,6 @@ def csv_cell(v: Any) -> str:
 
 
 # --------------------------------------------------------------------------- provenance
-@lru_cache(maxsize=1)
-def git_commit() -> str:
-    """``git describe --always --dirty`` of the source tree, or ``unknown`` (no git, not a checkout)."""
-    try:
-        out = subprocess.run(["git", "-C", str(_ROOT), "describe", "--always", "--dirty", "--abbrev=12"],
-                             capture_output=True, text=True, timeout=10, check=False)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-@lru_cache(maxsize=1)
-def package_versions() -> dict[str, str]:
-    """Installed versions of :data:`PACKAGES` (``not installed`` where absent)."""
-    out = {}
-    for name in PACKAGES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
-
-
 def provenance(run: StudyRun, command: str = "") -> dict[str, Any]:
     """Date, run time, versions, commit and keys of a run."""
     return {
