@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import secrets
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
@@ -40,8 +40,30 @@ def dumps(obj: Any, indent: int | None = 2) -> str:
     return json.dumps(to_jsonable(obj), indent=indent, allow_nan=False)
 
 
+#: Flags of the temporary file: new (never an existing file or link), write-only, binary.
+_TMP_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0) | getattr(os, "O_CLOEXEC", 0)
+
+
+def _open_temp(path: Path) -> tuple[int, Path]:
+    """A new ``.<name>.<random>.tmp`` beside ``path``, created with mode ``0o666`` less the umask.
+
+    :func:`tempfile.mkstemp` would create it ``0o600`` (owner only), which the rename would
+    carry over to the output; ``os.open`` lets the kernel apply the umask (or the folder's
+    default ACL) as for any file a program creates.
+    """
+    for _ in range(100):
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+        try:
+            return os.open(tmp, _TMP_FLAGS, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name beside {path}")  # pragma: no cover - 2^32 names
+
+
 def write_atomic(path: str | Path, writer: Callable[[IO[bytes]], None]) -> Path:
     """Write ``path`` through ``writer(fileobj)`` into a temporary file, then rename it.
+
+    The file gets the usual mode of a new file (``0o666`` less the umask).
 
     Parameters
     ----------
@@ -52,13 +74,13 @@ def write_atomic(path: str | Path, writer: Callable[[IO[bytes]], None]) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _open_temp(path)
     try:
         with os.fdopen(fd, "wb") as fh:
             writer(fh)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
 

@@ -15,12 +15,10 @@ Files of one study (all written atomically):
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import datetime as _dt
 import io
 import json
-import os
 import platform
 import re
 from collections.abc import Callable
@@ -214,15 +212,7 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
     }
     _remove_stale(out, set(data["files"]))
     write_text_atomic(out / "data.json", dumps(data) + "\n")
-    _publish(out, data["files"])
     return page
-
-
-def _publish(folder: Path, names: list[str]) -> None:
-    """Make report files world-readable (atomic writes create them owner-only)."""
-    for name in names:
-        with contextlib.suppress(OSError):
-            os.chmod(folder / name, 0o644)
 
 
 def _write_figure(f: FigureOut, out: Path, files: list[str]) -> dict[str, Any]:
@@ -335,6 +325,4 @@ def write_index(out_dir: str | Path) -> Path:
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
     date = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
     html = env.from_string(INDEX).render(entries=index_entries(out_dir), css=CSS, date=date)
-    path = write_text_atomic(Path(out_dir) / "index.html", html)
-    _publish(path.parent, [path.name])
-    return path
+    return write_text_atomic(Path(out_dir) / "index.html", html)
