@@ -16,7 +16,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from .controller import FALLBACK_KINDS, MpcController, Plan, SaturatedLqr, VibrationLaw
+from ..controller import VibrationLaw
+from .controller import FALLBACK_KINDS, MpcController, Plan, SaturatedLqr
 from .description import KINDS, MotorLimits, MpcDescription, pluck_state, zoh
 from .harness import IdealLoopResult, ideal_accel_loop
 from .linear import LinearMpc

@@ -1,9 +1,10 @@
 """The controller interface, the fallback chain and the statistics shared by every MPC.
 
-A simulator calls a controller through the :class:`VibrationLaw` protocol: ``reset()``,
-then ``command(x_hat, t)`` once per loop sample, which returns the joint acceleration
-demand ``ddq_r`` [rad/s²].  :class:`MpcController` implements it on top of a subclass's
-``_solve`` and guarantees a finite command within the acceleration limit at every call:
+A simulator calls a controller through the :class:`~fsms_design.controller.VibrationLaw`
+protocol (the one every vibration law satisfies): ``reset()``, then ``command(x_hat, t)``
+once per loop sample, which returns the joint acceleration demand ``ddq_r`` [rad/s²].
+:class:`MpcController` implements it on top of a subclass's ``_solve`` and guarantees a
+finite command within the acceleration limit at every call:
 
 1. a non-finite ``x_hat`` is not solved (counted as ``invalid_state``);
 2. a solve is accepted only if the solver reports success **and** the subclass's own
@@ -27,7 +28,7 @@ import time
 from abc import ABC, abstractmethod
 from collections import Counter
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,19 +40,6 @@ Array = NDArray[np.float64]
 
 FALLBACK_KINDS: tuple[str, ...] = ("shifted_plan", "lqr", "zero")
 FAILURE_REASONS: tuple[str, ...] = ("invalid_state", "solver_status", "residual", "exception")
-
-
-@runtime_checkable
-class VibrationLaw(Protocol):
-    """What the sampled-data simulator calls (``fsms_design.simulate``)."""
-
-    n_states: int
-
-    def reset(self) -> None:
-        """Forget all state (plans, warm starts, statistics)."""
-
-    def command(self, x_hat: np.ndarray, t: float) -> float:
-        """Joint acceleration demand ``ddq_r`` [rad/s²] for the estimated state at time ``t`` [s]."""
 
 
 @dataclass(frozen=True)

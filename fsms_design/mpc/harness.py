@@ -1,7 +1,7 @@
 """An *ideal* sampled loop for checking MPC designs: full state, perfect acceleration servo.
 
 This is not the realistic simulator (motor, servo, sensors, estimator live in
-``fsms_design.simulate``).  It closes a :class:`~fsms_design.mpc.controller.VibrationLaw`
+``fsms_design.simulate``).  It closes a :class:`~fsms_design.controller.VibrationLaw`
 around the **nonlinear** acceleration-driven model ``model.f_accel_dynamics`` (the joint
 acceleration is imposed exactly, the beam follows Eq. 22 with the full ``M_fr(q_r)``
 and ``N_fr`` terms), holding each command over the loop sample and integrating it with
@@ -19,9 +19,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from ..controller import VibrationLaw
 from ..frozen import readonly
 from ..model import FsmsModel
-from .controller import VibrationLaw
 
 Array = NDArray[np.float64]
 
