@@ -63,20 +63,28 @@ def substeps_for(model: FsmsModel, dt: float) -> int:
     return max(1, math.ceil(omega_max * dt / 0.25))
 
 
+def rk4_accel(model: FsmsModel, x: ca.SX, ddq_r: ca.SX, dt: float, substeps: int) -> ca.SX:
+    """The state after ``dt`` [s] of the nonlinear model with ``ddq_r`` held (no tip force).
+
+    ``substeps`` classical RK4 steps of ``f_accel_dynamics(x, [ddq_r, 0])`` (Eq. 14 with the
+    joint acceleration prescribed), symbolically.
+    """
+    h = dt / substeps
+    f = model.f_accel_dynamics
+    w = ca.vertcat(ddq_r, 0.0)
+    for _ in range(substeps):
+        k1 = f(x, w)
+        k2 = f(x + 0.5 * h * k1, w)
+        k3 = f(x + 0.5 * h * k2, w)
+        k4 = f(x + h * k3, w)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
 def _step_function(model: FsmsModel, dt: float, substeps: int) -> ca.Function:
     x = ca.SX.sym("x", 2 * model.n + 2)
     u = ca.SX.sym("u")
-    h = dt / substeps
-    f = model.f_accel_dynamics
-    w = ca.vertcat(u, 0.0)
-    xi = x
-    for _ in range(substeps):
-        k1 = f(xi, w)
-        k2 = f(xi + 0.5 * h * k1, w)
-        k3 = f(xi + 0.5 * h * k2, w)
-        k4 = f(xi + h * k3, w)
-        xi = xi + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("accel_step", [x, u], [xi])
+    return ca.Function("accel_step", [x, u], [rk4_accel(model, x, u, dt, substeps)])
 
 
 def accel_step(model: FsmsModel, dt: float, substeps: int | None = None) -> ca.Function:

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from .controller import MpcController, Plan, SolveRejectedError, shift_plan_guess
 from .description import MpcDescription
+from .harness import rk4_accel
 
 Array = NDArray[np.float64]
 
@@ -56,15 +57,7 @@ def _rk4_scaled(d: MpcDescription, substeps: int) -> ca.Function:
     s = ca.SX.sym("s", d.nx)
     v = ca.SX.sym("v")
     x = ca.DM(d.x_eq) + ca.mtimes(ca.DM(d.unscaling), s)
-    w = ca.vertcat(d.input_scale * v, 0.0)
-    h = d.sample_time / substeps
-    f = d.model.f_accel_dynamics
-    for _ in range(substeps):
-        k1 = f(x, w)
-        k2 = f(x + 0.5 * h * k1, w)
-        k3 = f(x + 0.5 * h * k2, w)
-        k4 = f(x + h * k3, w)
-        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = rk4_accel(d.model, x, d.input_scale * v, d.sample_time, substeps)
     s_next = ca.mtimes(ca.DM(d.scaling), x - ca.DM(d.x_eq))
     return ca.Function("F_scaled", [s, v], [s_next])
 
