@@ -7,9 +7,10 @@ a failed or interrupted run never leaves a half-written output.
 from __future__ import annotations
 
 import json
+import math
 import os
 import secrets
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
 
@@ -32,6 +33,30 @@ def to_jsonable(obj: Any) -> Any:
         return bool(obj)
     if isinstance(obj, complex):
         return [obj.real, obj.imag]
+    return obj
+
+
+def finite_jsonable(obj: Any) -> Any:
+    """A plain JSON copy of ``obj`` with non-finite floats as ``None`` (JSON has no inf/NaN).
+
+    Like :func:`to_jsonable`, and any mapping (not only ``dict``) becomes a ``dict`` with
+    string keys, complex numbers ``[re, im]``.
+    """
+    if isinstance(obj, Mapping):
+        return {str(k): finite_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [finite_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return finite_jsonable(obj.tolist())
+    if isinstance(obj, complex | np.complexfloating):
+        return [finite_jsonable(float(obj.real)), finite_jsonable(float(obj.imag))]
+    if isinstance(obj, np.bool_ | bool):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
     return obj
 
 

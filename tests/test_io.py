@@ -1,15 +1,19 @@
-"""Atomic writes create files with the mode any new file gets: ``0o666`` less the umask."""
+"""Output helpers: atomic writes (mode ``0o666`` less the umask, as any new file) and JSON conversion."""
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import stat
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from fsms_design.io import write_atomic, write_json_atomic, write_text_atomic
+from fsms_design.frozen import FrozenMap
+from fsms_design.io import finite_jsonable, write_atomic, write_json_atomic, write_text_atomic
 
 
 @pytest.fixture
@@ -40,3 +44,13 @@ def test_temp_names_do_not_collide(tmp_path: Path) -> None:
     for i in range(50):
         write_text_atomic(target, str(i))
     assert target.read_text() == "49" and [q.name for q in tmp_path.iterdir()] == ["out.txt"]
+
+
+def test_finite_jsonable_gives_plain_json_without_non_finite_numbers() -> None:
+    obj = {1: FrozenMap({"a": np.array([1.0, np.nan, np.inf])}), "c": complex(math.inf, 2.0),
+           "z": np.complex64(1 - 2j), "b": (np.bool_(True), np.int32(3), np.float32(-np.inf)), "s": "x", "n": None}
+    out = finite_jsonable(obj)
+    assert out == {"1": {"a": [1.0, None, None]}, "c": [None, 2.0], "z": [1.0, -2.0], "b": [True, 3, None],
+                   "s": "x", "n": None}
+    assert type(out["b"][0]) is bool and type(out["b"][1]) is int
+    assert json.loads(json.dumps(out, allow_nan=False)) == out

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
-import math
 import os
 import platform
 import sys
@@ -31,10 +30,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import InputError
-from ..io import write_json_atomic, write_text_atomic
+from ..io import finite_jsonable, write_json_atomic, write_text_atomic
 from ..provenance import git_commit, package_versions
 from . import continuous, design_rate, mpc_step, sampled
 from .timing import Target
@@ -158,23 +155,12 @@ def run_benchmarks(quick: bool = False, only: Sequence[str] = BENCHMARKS, config
     }
 
 
-def finite(obj: Any) -> Any:
-    """A copy with non-finite floats replaced by ``None`` (JSON has no inf/NaN)."""
-    if isinstance(obj, dict):
-        return {str(k): finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [finite(v) for v in obj]
-    if isinstance(obj, float | np.floating) and not math.isfinite(float(obj)):
-        return None
-    return obj
-
-
 def write_report(report: dict[str, Any], out_dir: str | Path) -> dict[str, str]:
     """Write ``results.json`` and ``index.html`` into ``out_dir`` atomically; returns their paths."""
     from .page import render
 
     out = Path(out_dir)
-    clean = finite(report)
+    clean = finite_jsonable(report)
     js = write_json_atomic(out / "results.json", clean)
     html = write_text_atomic(out / "index.html", render(clean))
     return {"json": str(js), "html": str(html)}

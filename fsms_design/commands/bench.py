@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..cli import add_common
 from ..errors import InputError
-from ..io import dumps
+from ..io import dumps, finite_jsonable
 
 DEFAULT_OUT = Path("reports") / "bench"
 
@@ -49,9 +49,7 @@ def run(args: argparse.Namespace) -> int:
             report = run_benchmarks(args.quick, only, args.config, _progress)
     paths = write_report(report, out)
     if args.json:
-        from ..bench import finite
-
-        print(dumps({**finite(report), "files": paths}))
+        print(dumps({**finite_jsonable(report), "files": paths}))
         return 0
     print(f"Benchmarks ({'quick' if args.quick else 'full'} size): {report['targets_met']} of "
           f"{report['targets_total']} targets met in {report['wall_s']:.1f} s")

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..frozen import freeze, readonly
+from ..io import finite_jsonable
 from ..model import state_names, state_units
 from .options import METHODS
 
@@ -22,26 +23,6 @@ Array = NDArray[np.float64]
 #: Marker of a gains file, so ``simulate --gains`` can refuse anything else.
 FORMAT = "fsms-design-gains"
 FORMAT_VERSION = 1
-
-
-def _finite_json(obj: Any) -> Any:
-    """JSON-able copy with non-finite floats as ``None`` (JSON has no inf/NaN)."""
-    if isinstance(obj, Mapping):
-        return {str(k): _finite_json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite_json(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _finite_json(obj.tolist())
-    if isinstance(obj, complex | np.complexfloating):
-        return [_finite_json(float(obj.real)), _finite_json(float(obj.imag))]
-    if isinstance(obj, np.bool_ | bool):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    return obj
 
 
 def _thaw(obj: Any) -> Any:
@@ -115,7 +96,7 @@ class DesignResult:
         for name in ("zeta_target", "q_r0", "achieved_min_damping", "gain_margin", "phase_margin_deg",
                      "peak_accel_per_mm", "peak_angle_per_mm"):
             object.__setattr__(self, name, float(getattr(self, name)))
-        object.__setattr__(self, "info", freeze(_finite_json(self.info)))
+        object.__setattr__(self, "info", freeze(finite_jsonable(self.info)))
 
     @property
     def states(self) -> list[str]:
@@ -129,7 +110,7 @@ class DesignResult:
 
     def to_json(self) -> dict[str, Any]:
         """The ``tune --json`` object (also what ``--out`` writes and :func:`load_gains` reads)."""
-        return _finite_json({
+        return finite_jsonable({
             "format": FORMAT,
             "version": FORMAT_VERSION,
             "method": self.method,

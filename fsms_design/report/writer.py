@@ -31,7 +31,7 @@ from jinja2 import Environment, select_autoescape
 
 from .. import __version__
 from ..audit import audit
-from ..io import dumps, to_jsonable, write_atomic, write_text_atomic
+from ..io import dumps, finite_jsonable, write_atomic, write_text_atomic
 from ..provenance import git_commit, package_versions
 from ..studies.cache import code_version
 from ..studies.core import FigureOut, Table
@@ -208,7 +208,7 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
         "cases": [{"key": o.key, "ok": o.ok, "seed": o.seed, "runtime_s": o.runtime_s, "cached": o.cached,
                    "error": o.error} for o in run.outcomes.values()],
         "rigs": {r["label"]: {k: r[k] for k in ("source", "parameters", "assumptions", "audit")} for r in rigs},
-        "data": _finite(to_jsonable(dict(res.data) if res else {})),
+        "data": finite_jsonable(dict(res.data) if res else {}),
     }
     _remove_stale(out, set(data["files"]))
     write_text_atomic(out / "data.json", dumps(data) + "\n")
@@ -221,17 +221,6 @@ def _write_figure(f: FigureOut, out: Path, files: list[str]) -> dict[str, Any]:
     write_atomic(out / f"{f.name}.png", lambda fh: f.figure.savefig(fh, format="png", dpi=120))
     files += [f"{f.name}.svg", f"{f.name}.png"]
     return {"family": f.family, "name": f.name, "caption": f.caption, "svg": inline_svg(svg, f"f-{f.name}")}
-
-
-def _finite(obj: Any) -> Any:
-    """NaN/inf (not JSON) to ``None``."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not (obj == obj and abs(obj) != float("inf")):
-        return None
-    return obj
 
 
 def _remove_stale(out: Path, keep: set[str]) -> None:
