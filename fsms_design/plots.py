@@ -71,8 +71,12 @@ def pole_map(
         Natural frequencies [rad/s] of the constant-``|s|`` arcs.
     upper_half
         Show only ``Im s >= 0`` (one pole of each pair).
+
+    Notes
+    -----
+    The legend is a figure legend below the axes, never over the data.
     """
-    fig, (ax,) = _figure(7.0, 4.6)
+    fig, (ax,) = _figure(7.0, 4.6 + 0.2 * ((len(poles) + 2) // 3))
     allp = np.concatenate([np.atleast_1d(np.asarray(p, complex)) for p in poles.values()] or [np.zeros(0)])
     r_max = float(np.max(np.abs(allp))) if allp.size else 1.0
     re_min = float(np.min(allp.real)) if allp.size else -1.0
@@ -112,7 +116,10 @@ def pole_map(
     ax.set_ylabel(label("imaginary part Im s", "rad/s"))
     ax.set_title(title or "Pole map (dashed: constant damping ratio ζ)")
     if poles:
-        ax.legend(fontsize=8, loc="lower left" if not upper_half else "upper left")
+        # Outside the axes (below them), so that no pole can be hidden behind the legend:
+        # the poles of a map cluster anywhere, e.g. near the imaginary axis at the top.
+        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=min(len(poles), 3),
+                   fontsize=8)
     return fig
 
 

@@ -6,8 +6,9 @@ steady-state Kalman filter, the Eq. 28 law with the IMSC gains and joint regulat
 rig's sample time (1 ms) and its pluck, ``duration`` seconds (40 s: 40 001 samples).
 
 - *workbench (compiled)*: :func:`fsms_design.simulate.simulate` with ``backend="compiled"``
-  (the generated C sample loop; the shared library is cached on disk, so after the first
-  run — reported separately — a run builds the CasADi function and loads the cached library);
+  (the generated C sample loop; the shared library is cached on disk and the built function
+  in memory, so after the first run — reported separately — a run reuses both; the Python
+  loop below likewise reuses its built split functions);
 - *workbench (Python loop)*: the same simulator with ``backend="python"``;
 - *per-sample solve_ivp*: :func:`~fsms_design.bench.numpy_models.per_sample_solve_ivp_loop`,
   numpy controller and ``solve_ivp`` (RK45) once per sample, same rig, noise and controller,
