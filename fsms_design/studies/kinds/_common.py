@@ -7,7 +7,7 @@ simulation results are turned into dicts here, with the time series decimated fo
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -77,6 +77,18 @@ def metric(sim: Mapping[str, Any] | None, key: str) -> float | None:
     if not sim:
         return None
     return finite(sim.get("metrics", {}).get(key))
+
+
+def xy_series(xs: Iterable[Any], value: Callable[[Any], Any], fn: Callable[[Any], Any]) -> tuple[np.ndarray, ...]:
+    """``(x, y)`` arrays of a figure line: ``y = fn(value(x))`` for each ``x`` where both exist (not ``None``)."""
+    px, py = [], []
+    for x in xs:
+        v = value(x)
+        y = None if v is None else fn(v)
+        if y is not None:
+            px.append(x)
+            py.append(y)
+    return np.array(px), np.array(py)
 
 
 # --------------------------------------------------------------------------- parameter checks

@@ -49,6 +49,7 @@ from ._common import (
     panel_lines_figure,
     sim_plain,
     slug,
+    xy_series,
 )
 
 LOOPS = ("linear", "ideal", "realistic")
@@ -153,14 +154,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
 
 
 def _curve(p: Mapping[str, Any], vals: Mapping[tuple[str, float], Any], m: str, fn: Any) -> tuple[np.ndarray, ...]:
-    xs, ys = [], []
-    for z in p["targets"]:
-        v = vals.get((m, z))
-        y = None if v is None else fn(v)
-        if y is not None:
-            xs.append(z)
-            ys.append(y)
-    return np.array(xs), np.array(ys)
+    return xy_series(p["targets"], lambda z: vals.get((m, z)), fn)
 
 
 def _figures(study: Study, p: Mapping[str, Any], label: str, rig: Rig,

@@ -46,6 +46,7 @@ from ._common import (
     panel_lines_figure,
     sim_plain,
     slug,
+    xy_series,
 )
 
 LAWS = ("mpc", "lqr", "place")
@@ -154,14 +155,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
 
 
 def _series(p: Mapping[str, Any], vals: Mapping[tuple[float, str], Any], law: str, fn: Any) -> tuple[np.ndarray, ...]:
-    xs, ys = [], []
-    for mm in p["plucks_mm"]:
-        v = vals.get((mm, law))
-        y = None if v is None else fn(v)
-        if y is not None:
-            xs.append(mm)
-            ys.append(y)
-    return np.array(xs), np.array(ys)
+    return xy_series(p["plucks_mm"], lambda mm: vals.get((mm, law)), fn)
 
 
 def _figures(study: Study, p: Mapping[str, Any], label: str,

@@ -47,6 +47,7 @@ from ._common import (
     panel_lines_figure,
     sim_plain,
     slug,
+    xy_series,
 )
 
 
@@ -177,14 +178,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
 
 
 def _pick(d: Mapping[tuple[float, str], Any], keys: tuple[float, ...], which: str, fn: Any) -> tuple[np.ndarray, ...]:
-    xs, ys = [], []
-    for k in keys:
-        v = d.get((k, which))
-        y = None if v is None else fn(v)
-        if y is not None:
-            xs.append(k)
-            ys.append(y)
-    return np.array(xs), np.array(ys)
+    return xy_series(keys, lambda k: d.get((k, which)), fn)
 
 
 def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any],
