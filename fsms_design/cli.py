@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
+from .config import Rig, check_modes, load_rig
 from .errors import FsmsError
 
 #: Subcommand modules, in the order of ``fsms-design --help``.
@@ -41,6 +42,17 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, metavar="FILE_OR_PRESET",
                    help="preset name (unitau, paper-table1) or TOML file; default unitau")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def add_modes(p: argparse.ArgumentParser) -> None:
+    """Add ``--modes`` (the number of assumed modes; default: the rig's ``[model] modes``)."""
+    p.add_argument("--modes", type=int, default=None, help="number of assumed modes (1..12)")
+
+
+def rig_from_args(args: argparse.Namespace) -> Rig:
+    """The rig of ``--config`` with ``--modes`` applied (checked, naming the option in errors)."""
+    modes = None if args.modes is None else check_modes(args.modes, "--modes")
+    return load_rig(args.config, modes=modes)
 
 
 def build_parser() -> ArgumentParser:

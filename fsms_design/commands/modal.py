@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..cli import add_common
-from ..config import check_modes, load_rig
+from ..cli import add_common, add_modes, rig_from_args
 from ..io import dumps
 from ..modal import modal_analysis
 from ..model import FsmsModel
@@ -15,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("modal", help="modal analysis (frequencies, damping, exact reference)",
                        description="Modal analysis of the linearised rig with the joint locked or free.")
     add_common(p)
-    p.add_argument("--modes", type=int, default=None, help="number of assumed modes (1..12)")
+    add_modes(p)
     p.add_argument("--joint", choices=("locked", "free"), default="locked",
                    help="locked: ideal servo holds q_r; free: zero joint torque")
     p.add_argument("--angle", type=float, default=0.0, metavar="RAD", help="joint angle q_r0 [rad]")
@@ -23,8 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    modes = None if args.modes is None else check_modes(args.modes, "--modes")
-    rig = load_rig(args.config, modes=modes)
+    rig = rig_from_args(args)
     res = modal_analysis(FsmsModel(rig), args.joint, args.angle)
     if args.json:
         out = res.to_json()

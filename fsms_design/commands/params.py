@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..audit import audit, findings_json
-from ..cli import add_common
-from ..config import check_modes, load_rig
+from ..cli import add_common, add_modes, rig_from_args
 from ..io import dumps
 
 
@@ -15,13 +14,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Consistency checks on a rig: section vs I, density vs mass "
                                    "per length, frequencies, sampling, motor.")
     add_common(p)
-    p.add_argument("--modes", type=int, default=None, help="number of assumed modes (1..12)")
+    add_modes(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    modes = None if args.modes is None else check_modes(args.modes, "--modes")
-    rig = load_rig(args.config, modes=modes)
+    rig = rig_from_args(args)
     findings = audit(rig)
     if args.json:
         print(dumps(findings_json(rig, findings)))

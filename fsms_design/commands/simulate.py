@@ -9,8 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..analysis import closed_loop_metrics, linear_first_mode
-from ..cli import add_common
-from ..config import check_modes, load_rig
+from ..cli import add_common, add_modes, rig_from_args
 from ..controller import VibrationLaw, law_from_design, zero_law
 from ..errors import InputError
 from ..estimator import ESTIMATORS
@@ -30,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Simulate the rig's nonlinear sampled-data closed loop (or the ideal continuous one) "
                     "after a disturbance and measure the damping it achieves.")
     add_common(p)
-    p.add_argument("--modes", type=int, default=None, help="number of assumed modes (1..12)")
+    add_modes(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="none",
                    help="vibration law: none, a design method (tune), eq28 (the literal Eq. 28 with the IMSC "
                         "G_P, G_D, no joint regulation) or eq28-joint (Eq. 28 plus the IMSC joint regulation)")
@@ -134,8 +133,7 @@ def build_law(model: FsmsModel, args: argparse.Namespace) -> tuple[VibrationLaw,
 
 def run(args: argparse.Namespace) -> int:
     _check_args(args)
-    modes = None if args.modes is None else check_modes(args.modes, "--modes")
-    rig = load_rig(args.config, modes=modes)
+    rig = rig_from_args(args)
     model = FsmsModel(rig)
     law, res = build_law(model, args)
     spec = SimulationSpec(

@@ -6,8 +6,7 @@ import argparse
 
 import numpy as np
 
-from ..cli import add_common
-from ..config import check_modes, load_rig
+from ..cli import add_common, add_modes, rig_from_args
 from ..design import METHODS, DesignResult, tune
 from ..io import dumps, write_json_atomic
 from ..model import FsmsModel, state_names
@@ -18,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Synthesise the feedback u = ddq_r = -K x (and the paper's G_P, G_D) that "
                                    "damps the beam to a target ratio; report the realised closed loop.")
     add_common(p)
-    p.add_argument("--modes", type=int, default=None, help="number of assumed modes (1..12)")
+    add_modes(p)
     p.add_argument("--zeta", type=float, required=True, help="target damping ratio of the beam modes, in (0, 1)")
     p.add_argument("--method", choices=METHODS, required=True, help="design method")
     p.add_argument("--angle", type=float, default=0.0, metavar="RAD", help="joint angle q_r0 [rad]")
@@ -27,8 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    modes = None if args.modes is None else check_modes(args.modes, "--modes")
-    rig = load_rig(args.config, modes=modes)
+    rig = rig_from_args(args)
     res = tune(FsmsModel(rig), args.method, args.zeta, args.angle)
     obj = res.to_json()
     if args.out:
