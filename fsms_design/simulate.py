@@ -70,7 +70,6 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -90,6 +89,7 @@ from .controller import (
 )
 from .errors import InputError
 from .estimator import ESTIMATORS, LinearEstimator, build_estimator
+from .frozen import FrozenMap
 from .io import write_atomic, write_text_atomic
 from .model import FsmsModel, state_names, state_units
 from .plant import DisturbanceSpec, ExponentialRK4, Plant, disturbance_signals, initial_mechanical_state, substep_count
@@ -238,9 +238,10 @@ class SimulationResult:
         arr = np.array(self.data, dtype=float)
         arr.setflags(write=False)
         object.__setattr__(self, "data", arr)
-        object.__setattr__(self, "saturation", MappingProxyType(dict(self.saturation)))
-        object.__setattr__(self, "info", MappingProxyType(
-            {k: MappingProxyType(dict(v)) if isinstance(v, Mapping) else v for k, v in self.info.items()}))
+        # FrozenMap, not MappingProxyType: results must pickle (study workers return them).
+        object.__setattr__(self, "saturation", FrozenMap(self.saturation))
+        object.__setattr__(self, "info", FrozenMap(
+            {k: FrozenMap(v) if isinstance(v, Mapping) else v for k, v in self.info.items()}))
 
     @property
     def t(self) -> Array:

@@ -64,10 +64,6 @@ def test_design_result_round_trip(design: DesignResult) -> None:
         back.info["method"] = "x"  # type: ignore[index]
 
 
-# simulate.py (owned by another change in progress) still freezes ``saturation``/``info`` with
-# types.MappingProxyType, which does not pickle; the fix is ``FrozenMap`` from fsms_design.frozen
-# in SimulationResult.__post_init__.  Strict: once fixed this XPASSes and fails, so drop the mark.
-@pytest.mark.xfail(strict=True, raises=TypeError, reason="SimulationResult uses MappingProxyType (simulate.py)")
 def test_simulation_result_round_trip(design: DesignResult) -> None:
     """A short realistic run (servo, converters, nested ``info``) survives pickling and still works."""
     model = make_model("heavy", 2)
