@@ -64,6 +64,7 @@ import subprocess
 import tempfile
 import threading
 import time
+from abc import ABC, abstractmethod
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field
@@ -563,7 +564,7 @@ def _law_parameters(law: VibrationLaw) -> Array:
     return np.asarray(get(), float).ravel() if callable(get) else np.zeros(0)
 
 
-class _Loop:
+class _Loop(ABC):
     """Common machinery of a sampled loop: pre (sense, estimate) and post (actuate, integrate)."""
 
     carry: _Signal
@@ -582,19 +583,23 @@ class _Loop:
         self.dist = spec.disturbance
         self.n_par = _law_parameters(spec.law).size + 1  # law parameters + disturbance amplitude
 
-    # to be provided ------------------------------------------------------------
+    # provided by each loop ------------------------------------------------------
+    @abstractmethod
     def pre(self, c: dict[str, Any], inp: Any) -> dict[str, Any]:
-        raise NotImplementedError
+        """Symbolic part of a sample before the law: the estimate ``x_hat`` and auxiliaries."""
 
+    @abstractmethod
     def post(self, c: dict[str, Any], inp: Any, pre: dict[str, Any], a: Any, sing: Any,
              amp: Any) -> tuple[Any, Any]:
-        raise NotImplementedError
+        """Symbolic part after the law: next carry and the sample's output row."""
 
+    @abstractmethod
     def carry0(self) -> Array:
-        raise NotImplementedError
+        """Initial carried state (plant, sensors, estimator, servo)."""
 
+    @abstractmethod
     def inputs(self) -> Array:
-        raise NotImplementedError
+        """Per-sample input rows (time, noise, disturbance shape)."""
 
     def structure_key(self) -> tuple[Hashable, ...]:
         """Everything :meth:`full` (besides the law) and :attr:`split_functions` depend on.
@@ -663,8 +668,9 @@ class _Loop:
             rows.append(np.asarray(out, float).ravel())
         return np.array(rows).reshape(-1, len(self.out_names)), None, ""
 
+    @abstractmethod
     def substeps(self) -> int:
-        raise NotImplementedError
+        """Plant integration substeps per sample."""
 
 
 class RealisticLoop(_Loop):
