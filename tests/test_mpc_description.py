@@ -84,7 +84,14 @@ def test_motor_limits_meet_the_voltage_limit_exactly() -> None:
     d = MpcDescription(m, torque_margin=0.2)
     mot, link = rig.motor, rig.link
     omega = d.rate_limit_value
-    assert omega == pytest.approx(0.5 * mot.voltage_limit / (mot.back_emf_constant * mot.gear_ratio))
+    # the default rate is half the usable one, where the torque less the 20 % reserve only
+    # balances the joint friction (below V/(2 K_e n_m) = 6 rad/s once B_r > 0)
+    usable = 2.0 * omega
+    k_drive = mot.gear_ratio * mot.torque_constant
+    spare = (0.8 * k_drive * (mot.voltage_limit - mot.back_emf_constant * mot.gear_ratio * usable) / mot.resistance
+             - link.viscous_friction * usable - link.coulomb_friction)
+    assert spare == pytest.approx(0.0, abs=1e-12 * k_drive * mot.voltage_limit / mot.resistance)
+    assert omega < 0.5 * mot.voltage_limit / (mot.back_emf_constant * mot.gear_ratio)
     m_rr = 0.25 * link.mass * link.length**2 + link.inertia + mot.gear_ratio**2 * mot.rotor_inertia
     tau = m_rr * d.accel_limit_value + link.viscous_friction * omega + link.coulomb_friction
     current = tau / (0.8 * mot.gear_ratio * mot.torque_constant)  # 20 % reserve on top

@@ -215,8 +215,10 @@ class MpcDescription:
         Joint stops ``|q_r| ≤ joint_limit`` (soft) [rad]; default π/4 keeps at least
         ``cos(π/4) ≈ 71 %`` of the coupling ``M_rf`` (Eq. 16) and stays far from ``cos q_r = 0``.
     rate_limit
-        ``|dq_r| ≤ rate_limit`` (soft) [rad/s]; ``None``: half the amplifier's no-load joint
-        rate ``V/(K_e n_m)``, which leaves half the supply voltage for the current.
+        ``|dq_r| ≤ rate_limit`` (soft) [rad/s]; ``None``: half the usable joint rate
+        (:func:`usable_joint_rate`: the no-load rate ``V/(K_e n_m)`` lowered by the joint
+        friction and the torque reserve), which leaves at least half the torque at rest for
+        acceleration.
     accel_limit
         ``|u| ≤ accel_limit`` (hard) [rad/s²]; ``None``: derived from the motor (:attr:`motor_limits`).
     torque_margin
@@ -248,7 +250,7 @@ class MpcDescription:
     sample_time: float = _fld(0.01, "s", 0.0, 1.0, "MPC sample time Ts")
     joint_limit: float = _fld(math.pi / 4, "rad", 0.0, math.pi / 2, "joint stops |q_r| <= limit",
                               high_open=True)
-    rate_limit: float | None = _fld(None, "rad/s", 0.0, None, "joint rate limit (default V/(2 K_e n_m))")
+    rate_limit: float | None = _fld(None, "rad/s", 0.0, None, "joint rate limit (default half the usable rate)")
     accel_limit: float | None = _fld(None, "rad/s^2", 0.0, None, "joint acceleration limit (default: motor)")
     torque_margin: float = _fld(0.1, "1", 0.0, 1.0, "torque reserve fraction", low_open=False,
                                 high_open=True)
@@ -315,11 +317,16 @@ class MpcDescription:
         ``|u| ≤ a_max`` at any ``|dq_r| ≤ ω_max`` is then within the voltage and current limits
         as long as the beam's reaction stays within the reserve; the soft amplifier limits
         (:attr:`soft_function`) cover the rest.
+
+        The default ``ω_max`` is half the usable rate :func:`usable_joint_rate` (the rate at
+        which the torque less the reserve only balances the friction; ``V/(K_e n_m)`` for a
+        frictionless joint), so ``a_max`` is at least half its value at rest.
         """
         mot = self.model.rig.motor
         link = self.model.rig.link
         no_load = mot.voltage_limit / (mot.back_emf_constant * mot.gear_ratio)
-        rate = 0.5 * no_load if self.rate_limit is None else self.rate_limit
+        usable = usable_joint_rate(self.model, self.torque_margin)
+        rate = 0.5 * usable if self.rate_limit is None else self.rate_limit
         current = (mot.voltage_limit - mot.back_emf_constant * mot.gear_ratio * rate) / mot.resistance
         if mot.current_limit is not None:
             current = min(current, mot.current_limit)
@@ -328,8 +335,8 @@ class MpcDescription:
         accel = avail / self.model.M_rr
         if self.accel_limit is None and accel <= 0.0:
             raise ConfigError("mpc.rate_limit", rate,
-                              f"a joint rate below the motor's usable range (< {no_load:g} rad/s "
-                              "leaving torque for acceleration)")
+                              f"a joint rate below the motor's usable range (< {usable:g} rad/s, where the "
+                              "torque less the reserve still exceeds the joint friction)")
         return MotorLimits(rate_limit=rate, no_load_rate=no_load, current=current, torque=torque,
                            accel_limit=accel)
 
@@ -501,8 +508,7 @@ class MpcDescription:
         """Effort weight in use: given, or tuned to :attr:`damping_target` (bisection in log r)."""
         if self.effort_weight is not None:
             return float(self.effort_weight)
-        grid = np.linspace(-6.0, 10.0, 17)  # log10 r; ζ₁ falls from overdamped towards open loop
-        zeta = np.array([_first_mode_damping(self, 10.0**g) for g in grid])
+        grid, zeta = _effort_scan(self)
         ok = np.isfinite(zeta)
         above = ok & (zeta > self.damping_target)
         below = ok & (zeta <= self.damping_target)
@@ -700,13 +706,78 @@ class MpcDescription:
 
 def _dare_matrices(a: Array, b: Array, q: Array, r: float) -> Array:
     """Symmetrised solution of the discrete algebraic Riccati equation; DesignError if none."""
+    # The input is rescaled to unit weight (b / sqrt(r), weight 1): the same P (it depends on
+    # b r^-1 b^T only), but the Schur reordering no longer fails when r is many decades from q
+    # (a strong motor, whose acceleration limit makes the effort weight ~1e9, on a slow beam).
     try:
-        p = sla.solve_discrete_are(a, b, q, np.array([[r]]))
+        p = sla.solve_discrete_are(a, b / math.sqrt(r), q, np.eye(1))
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise DesignError(f"the MPC's Riccati equation (terminal cost) has no solution: {exc}") from None
     if not np.all(np.isfinite(p)):
         raise DesignError("the MPC's Riccati equation (terminal cost) returned non-finite values")
     return 0.5 * (p + p.T)
+
+
+#: Scan of ``log10 r`` for the effort weight: the first decades, then the widening steps.
+EFFORT_GRID = np.linspace(-6.0, 10.0, 17)
+#: Furthest the scan widens the grid, decade by decade, on either side [log10 r].
+EFFORT_GRID_LIMITS = (-20.0, 40.0)
+
+
+def _effort_scan(desc: MpcDescription) -> tuple[Array, Array]:
+    """``log10 r`` and the first-mode damping of the LQR there, until the target is bracketed.
+
+    The effort weight is relative to ``(u/a_max)²``, so the ``r`` that gives a damping target
+    grows with the motor's acceleration limit over what the beam needs (``a_max`` of a strong
+    motor on a slow beam is ~1e4 rad/s² and ``r`` ~1e11).  The scan starts on
+    :data:`EFFORT_GRID` and widens a decade at a time, upwards while every damping found is
+    above the target and downwards while every one is at or below it, up to
+    :data:`EFFORT_GRID_LIMITS`.
+    """
+    target = desc.damping_target
+    grid = list(EFFORT_GRID)
+    zeta = [_first_mode_damping(desc, 10.0**g) for g in grid]
+
+    def finite() -> list[float]:
+        return [z for z in zeta if math.isfinite(z)]
+
+    while grid[-1] < EFFORT_GRID_LIMITS[1] and finite() and min(finite()) > target:
+        grid.append(grid[-1] + 1.0)
+        zeta.append(_first_mode_damping(desc, 10.0 ** grid[-1]))
+    while grid[0] > EFFORT_GRID_LIMITS[0] and finite() and max(finite()) <= target:
+        grid.insert(0, grid[0] - 1.0)
+        zeta.insert(0, _first_mode_damping(desc, 10.0 ** grid[0]))
+    return np.asarray(grid), np.asarray(zeta)
+
+
+def usable_joint_rate(model: FsmsModel, torque_margin: float = 0.0) -> float:
+    """Joint rate at which the motor's torque, less the reserve, only balances the friction [rad/s].
+
+    The available torque ``(1 − m) n_m K_t i(ω) − B_r ω − τ_c`` with
+    ``i(ω) = min((V_lim − K_e n_m ω)/R_a, I_lim)`` falls linearly on each piece; its root is
+    the smaller of the two pieces' roots.  Without friction and current limit it is the
+    no-load rate ``V_lim/(K_e n_m)``; viscous friction lowers it (a direct drive with
+    ``B_r`` comparable to ``n_m² K_t K_e/R_a`` loses half of it).
+
+    Raises
+    ------
+    ConfigError
+        If even at rest the torque less the reserve does not exceed the Coulomb friction.
+    """
+    mot, link = model.rig.motor, model.rig.link
+    keep = 1.0 - torque_margin
+    k_drive = mot.gear_ratio * mot.torque_constant
+    stall = keep * k_drive * mot.voltage_limit / mot.resistance
+    if mot.current_limit is not None:
+        stall = min(stall, keep * k_drive * mot.current_limit)
+    if stall <= link.coulomb_friction:
+        raise ConfigError("link.coulomb_friction", link.coulomb_friction,
+                          f"a friction torque below the motor's stall torque less the reserve ({stall:.4g} N m)")
+    slope = keep * k_drive * mot.back_emf_constant * mot.gear_ratio / mot.resistance + link.viscous_friction
+    rate = (keep * k_drive * mot.voltage_limit / mot.resistance - link.coulomb_friction) / slope
+    if mot.current_limit is not None and link.viscous_friction > 0.0:
+        rate = min(rate, (keep * k_drive * mot.current_limit - link.coulomb_friction) / link.viscous_friction)
+    return float(rate)
 
 
 def _first_mode_damping(desc: MpcDescription, r: float) -> float:
