@@ -34,7 +34,9 @@ class ModalResult:
     Attributes
     ----------
     frequencies_rad_s, damping_ratios
-        ``|λ|`` [rad/s] and ``−Re λ/|λ|`` [1] of each flexible eigenvalue pair.
+        ``|λ|`` [rad/s] and ``−Re λ/|λ|`` [1] of each flexible eigenvalue pair; a mode the free
+        joint's friction damps beyond critical has ``sqrt(λ_1 λ_2)`` and a ratio ``>= 1``
+        (:func:`overdamped_split`).
     undamped_rad_s
         Natural frequencies of the undamped problem [rad/s].
     exact_rad_s
@@ -115,6 +117,51 @@ def flexible_pairs(eigs: Array, count: int) -> tuple[Array, Array]:
     return upper, np.sort_complex(rest)
 
 
+def overdamped_split(model: FsmsModel, eigs: Array, vecs: Array) -> tuple[Array, Array, Array]:
+    """Flexible modes of a free-joint linearisation where some became overdamped.
+
+    With the joint free, the joint friction ``B_r`` couples each beam mode to the link's
+    inertia; a light joint inertia against a heavy link (``J_r << m_r L_r^2/4``) and a large
+    ``B_r`` can damp a mode beyond critical, leaving two real eigenvalues instead of a pair.
+    The two joint eigenvalues are those whose eigenvectors carry the smallest share of beam
+    energy (locked modal coordinates, ``|ω_k η_k|^2 + |η'_k|^2`` against the joint's
+    ``M_rr (ω_1^2 |q_r|^2 + |q'_r|^2)``); of the rest, each pair ``Im λ > 0`` is a mode and the
+    real ones, in ascending order, pair up as overdamped modes with ``ω = sqrt(λ_1 λ_2)``,
+    ``ζ = −(λ_1 + λ_2)/(2ω) >= 1``.
+
+    Returns
+    -------
+    omega, zeta, rest
+        Per flexible mode in ascending ``ω`` [rad/s], [1]; the two joint eigenvalues.
+    """
+    n = model.n
+    omega1, phi = model.locked_modes
+    to_eta = phi.T @ model.M_ff_locked
+    eta, deta = to_eta @ vecs[1 : n + 1], to_eta @ vecs[n + 2 : 2 * n + 2]
+    beam = np.sum(np.abs(omega1[:, None] * eta) ** 2 + np.abs(deta) ** 2, axis=0)
+    joint = model.M_rr * (omega1[0] ** 2 * np.abs(vecs[0]) ** 2 + np.abs(vecs[n + 1]) ** 2)
+    share = beam / np.maximum(beam + joint, np.finfo(float).tiny)
+    scale = max(1.0, float(np.max(np.abs(eigs))))
+    real = np.abs(eigs.imag) <= 1e-9 * scale
+    # the joint pair: real eigenvalues (rigid-body zero and friction pole) of least beam share
+    candidates = np.flatnonzero(real)
+    joint_idx = candidates[np.argsort(share[candidates])][:2]
+    keep = np.ones(eigs.size, bool)
+    keep[joint_idx] = False
+    upper = eigs[keep & ~real & (eigs.imag > 0)]
+    reals = np.sort(eigs[keep & real].real)
+    if len(upper) + reals.size // 2 != n or reals.size % 2:
+        raise InputError(f"modal analysis found {len(upper)} oscillatory and {reals.size} real flexible "
+                         f"eigenvalues, which do not make {n} modes")
+    w = list(np.abs(upper))
+    z = list(-upper.real / np.abs(upper))
+    for a, b in zip(reals[0::2], reals[1::2], strict=True):
+        w.append(float(np.sqrt(a * b)))
+        z.append(float(-(a + b) / (2.0 * w[-1])))
+    order = np.argsort(w)
+    return np.asarray(w)[order], np.asarray(z)[order], np.sort_complex(eigs[joint_idx])
+
+
 def shape_sign_fixed(shapes: Array) -> Array:
     """Normalise columns to unit peak, signed so the tip (last row) is positive.
 
@@ -152,9 +199,15 @@ def modal_analysis(
         raise InputError(f"joint = {joint!r}: expected 'locked' or 'free'")
     n = model.n
     lin = linearize(model, q_r0, joint)
-    flex, rest = flexible_pairs(np.linalg.eigvals(lin.A), n)
-    omega = np.abs(flex)
-    zeta = -flex.real / omega
+    eigs, vecs = np.linalg.eig(np.asarray(lin.A))
+    try:
+        flex, rest = flexible_pairs(eigs, n)
+        omega = np.abs(flex)
+        zeta = -flex.real / omega
+    except InputError:
+        if joint == "locked":  # the locked beam has the configured ratios < 1: always oscillatory
+            raise
+        omega, zeta, rest = overdamped_split(model, eigs, vecs)
 
     if joint == "locked":
         w2, vecs = sla.eigh(model.K_ff, model.M_ff_locked)

@@ -13,8 +13,12 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
 
 from fsms_design.config import Rig, load_rig
+from fsms_design.controller import ELECTRICAL_POLE_RATIO, ServoGains, design_servo
+from fsms_design.linearize import linearize
+from fsms_design.modal import modal_analysis
 from fsms_design.model import FsmsModel
 from fsms_design.mpc import MpcDescription
 
@@ -113,3 +117,155 @@ def test_mpc_weights_on_a_strong_motor_and_a_slow_beam(values: dict[str, dict]) 
     omega1, zeta1 = model.locked_modes[0][0], model.rig.beam.damping_ratios(2)[0]
     pole = lam[np.argmin(np.abs(lam - complex(-zeta1 * omega1, omega1)))]
     assert -pole.real / abs(pole) == pytest.approx(d.damping_target, abs=1e-6)
+
+
+# --------------------------------------------------------------------------- servo
+#: A slow armature (L_a/R_a = 19 ms) on a light link, sampled at 0.84 ms: the servo designed
+#: with the electrical pole neglected put its pair at zeta = 0.04 (continuous) and was
+#: unstable sampled (the joint limit-cycled at the supply voltage; with MPC it spun 19 rad).
+SLOW_ARMATURE: dict[str, dict] = {
+    "beam": {"length": 0.775, "youngs_modulus": 2.19e11, "width": 0.0417, "thickness": 0.00108,
+             "mass_per_length": 0.401, "damping_ratio": [0.0183, 0.0467], "density": 7850.0},
+    "link": {"mass": 0.284, "length": 0.0908, "inertia": 0.0, "viscous_friction": 0.0611, "hub_mass": 0.0,
+             "coulomb_friction": 0.0071},
+    "motor": {"resistance": 0.342, "inductance": 0.00648, "torque_constant": 0.0168, "back_emf_constant": 0.0168,
+              "rotor_inertia": 3.53e-5, "gear_ratio": 11.7, "voltage_limit": 19.46},
+    "control": {"sample_time": 0.00084},
+}
+
+#: A motor whose own back-emf damping exceeds what the servo poles need (K_d would be < 0):
+#: flooring K_d at 0 and keeping K_p, K_i of the placement left a 0.5 rad/s, zeta = 0.1 pair.
+STRONG_BACK_EMF: dict[str, dict] = {
+    "beam": {"length": 1.01, "youngs_modulus": 6.46e10, "width": 0.054, "thickness": 0.00862,
+             "mass_per_length": 1.16, "damping_ratio": 0.045, "density": 2700.0},
+    "link": {"mass": 0.555, "length": 0.0744, "inertia": 0.0, "viscous_friction": 0.0821, "hub_mass": 0.0,
+             "coulomb_friction": 0.098},
+    "motor": {"resistance": 0.981, "inductance": 3.87e-4, "torque_constant": 0.217, "back_emf_constant": 0.217,
+              "rotor_inertia": 1.94e-6, "gear_ratio": 6.26, "voltage_limit": 6.34},
+    "control": {"sample_time": 0.0209},
+}
+
+
+def rigid_servo_matrix(model: FsmsModel, g: ServoGains) -> np.ndarray:
+    """Rigid joint, armature and PID ``V = −K_p q + z − K_d ω``, ``z' = −K_i q``: state ``[q, ω, i, z]``."""
+    rig = model.rig
+    m, b_r, m_rr = rig.motor, rig.link.viscous_friction, model.M_rr
+    k, ke = m.gear_ratio * m.torque_constant, m.back_emf_constant * m.gear_ratio
+    return np.array([[0.0, 1.0, 0.0, 0.0],
+                     [0.0, -b_r / m_rr, k / m_rr, 0.0],
+                     [-g.kp / m.inductance, -(g.kd + ke) / m.inductance, -m.resistance / m.inductance,
+                      1.0 / m.inductance],
+                     [-g.ki, 0.0, 0.0, 0.0]])
+
+
+def sampled_servo_eigenvalues(model: FsmsModel, g: ServoGains, ts: float) -> np.ndarray:
+    """Continuous-equivalent poles ``log(z)/Ts`` of the sampled servo of the realistic loop.
+
+    The rigid joint and armature held over ``Ts`` (exact ZOH), the tachometer's first-order
+    filter, and the PID read at the start of each sample with its forward-Euler integrator,
+    as :func:`fsms_design.controller.servo_step` and the realistic loop apply them.
+    """
+    rig = model.rig
+    m = rig.motor
+    a = rigid_servo_matrix(model, ServoGains(g.bandwidth, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, g.j_v, g.b_v))[:3, :3]
+    wt = 2.0 * np.pi * rig.sensors.tach_bandwidth
+    a4 = np.zeros((4, 4))
+    a4[:3, :3] = a
+    a4[3, 1], a4[3, 3] = wt, -wt
+    aug = np.zeros((5, 5))
+    aug[:4, :4] = a4
+    aug[2, 4] = 1.0 / m.inductance
+    e = sla.expm(aug * ts)
+    phi, gam = e[:4, :4], e[:4, 4]
+    row = np.array([-g.kp, 0.0, 0.0, -g.kd])  # V = -K_p q + z - K_d (filtered rate)
+    acl = np.zeros((5, 5))
+    acl[:4, :4] = phi + np.outer(gam, row)
+    acl[:4, 4] = gam
+    acl[4, 0], acl[4, 4] = -ts * g.ki, 1.0
+    return np.log(np.linalg.eigvals(acl).astype(complex)) / ts
+
+
+def test_servo_places_four_poles_with_the_armature() -> None:
+    """Direct drive, L_a/R_a = 6 ms: the armature's pole is placed too, >= 2 omega_s (bandwidth capped).
+
+    With the armature neglected the sampled servo had a zeta = 0.09 pair and limit-cycled at
+    the supply voltage with two modes.
+    """
+    model = FsmsModel(rig_of(DIRECT_DRIVE), 1)
+    ts = model.rig.control.sample_time
+    g = design_servo(model, ts)
+    m = model.rig.motor
+    w, wi = g.bandwidth, min(model.rig.servo.integral_rate, g.bandwidth)
+    p_e = m.resistance / m.inductance + model.rig.link.viscous_friction / model.M_rr - 2 * w - wi
+    assert g.kd > 0.0 and w < model.rig.servo.max_bandwidth_sampling / ts
+    assert p_e == pytest.approx(ELECTRICAL_POLE_RATIO * w, rel=1e-12)
+    eig = np.sort_complex(np.linalg.eigvals(rigid_servo_matrix(model, g)))
+    # A double real pole is defective: numerically it splits by ~sqrt(eps) relative.
+    np.testing.assert_allclose(eig, np.sort_complex(np.array([-p_e, -w, -w, -wi], complex)), rtol=1e-6)
+    s = sampled_servo_eigenvalues(model, g, ts)
+    assert (-s.real / np.abs(s)).min() > 0.5
+
+
+@pytest.mark.parametrize("values", [SLOW_ARMATURE, STRONG_BACK_EMF], ids=["slow-armature", "strong-back-emf"])
+def test_servo_without_derivative_places_the_remaining_poles(values: dict[str, dict]) -> None:
+    """K_d = 0 where the motor damps enough: -omega_s and -omega_i exact, the motor's pair faster still."""
+    model = FsmsModel(rig_of(values), 1)
+    ts = model.rig.control.sample_time
+    g = design_servo(model, ts)
+    w, wi = g.bandwidth, min(model.rig.servo.integral_rate, g.bandwidth)
+    assert g.kd == 0.0 and wi < w
+    eig = np.linalg.eigvals(rigid_servo_matrix(model, g))
+    near = [int(np.argmin(np.abs(eig - target))) for target in (-w, -wi)]
+    for i, target in zip(near, (-w, -wi), strict=True):
+        assert abs(eig[i] - target) < 1e-9 * np.max(np.abs(eig))  # simple poles: to round-off
+    rest = np.delete(eig, near)
+    # their sum is -(p_e + omega_s) with p_e >= 2 omega_s: each real part <= -1.5 omega_s
+    assert np.all(rest.real <= -1.5 * w * (1 - 1e-9))
+    s = sampled_servo_eigenvalues(model, g, ts)
+    assert np.max(s.real) < 0.0 and (-s.real / np.abs(s)).min() > 0.5
+
+
+def test_servo_tends_to_the_rigid_design_as_the_armature_inductance_vanishes() -> None:
+    """L_a -> 0: K_p, K_i, K_d of J_v (s + omega_s)^2 (s + omega_i), the design the armature pole refines."""
+    rig = load_rig()
+    g = design_servo(FsmsModel(rig.with_values(motor={"inductance": 1e-9}), 1), rig.control.sample_time)
+    w, wi, j_v, b_v = g.bandwidth, rig.servo.integral_rate, g.j_v, g.b_v
+    # The relative corrections are O((2 omega_s + omega_i) L_a / R_a) = 1e-7 here.
+    assert g.kp == pytest.approx(j_v * (w**2 + 2 * w * wi), rel=1e-6)
+    assert g.ki == pytest.approx(j_v * w**2 * wi, rel=1e-6)
+    assert g.kd == pytest.approx(j_v * (2 * w + wi) - b_v, rel=1e-6)
+
+
+# --------------------------------------------------------------------------- modal
+#: A heavy point-mass link (J_r = 0, 4.7 kg at 0.37 m) on a slender 2.6 m beam with strong
+#: joint friction: with the joint free, B_r couples the first mode to the link so hard that
+#: it is overdamped, and ``modal --joint free`` refused ("found 0 oscillatory modes").
+OVERDAMPED_FREE: dict[str, dict] = {
+    "beam": {"length": 2.60, "youngs_modulus": 6.80e10, "width": 0.01485, "thickness": 0.00394,
+             "mass_per_length": 0.1753, "damping_ratio": [0.0325, 0.0182, 0.0039], "density": 2700.0},
+    "link": {"mass": 4.674, "length": 0.7307, "inertia": 0.0, "viscous_friction": 0.0778, "hub_mass": 0.0,
+             "coulomb_friction": 0.0354},
+    "motor": {"resistance": 1.25, "inductance": 6.6e-4, "torque_constant": 0.0149, "back_emf_constant": 0.0149,
+              "rotor_inertia": 2.49e-6, "gear_ratio": 1.64, "voltage_limit": 9.55},
+    "control": {"sample_time": 0.0065},
+}
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_free_joint_modal_analysis_reports_an_overdamped_mode(n: int) -> None:
+    """The first free-joint mode is overdamped: reported with zeta >= 1, its two real eigenvalues real roots."""
+    model = FsmsModel(rig_of(OVERDAMPED_FREE), n)
+    res = modal_analysis(model, "free", 0.0)
+    assert res.n == n and res.damping_ratios[0] > 1.0 and np.all(res.damping_ratios[1:] < 1.0)
+    eigs = np.linalg.eigvals(np.asarray(linearize(model, 0.0, "free").A))
+    w, z = res.frequencies_rad_s[0], res.damping_ratios[0]
+    pair = w * (-z + np.array([1.0, -1.0]) * np.sqrt(z * z - 1.0))  # the overdamped pair it stands for
+    for lam in pair:  # both are eigenvalues of A (to the eigensolver's round-off)
+        assert np.min(np.abs(eigs - lam)) < 1e-9 * np.max(np.abs(eigs))
+    # the joint pair: the rigid-body zero (q_r is cyclic) and the friction pole, both real
+    assert np.all(res.rigid_eigenvalues.imag == 0) and np.min(np.abs(res.rigid_eigenvalues)) < 1e-9
+    # the friction does it: without it the same mode is an oscillatory pair (the beam's B_f, sized for the
+    # locked tip mass, still damps the lighter free-joint beam more: zeta = 0.21 measured)
+    smooth = modal_analysis(FsmsModel(model.rig.with_values(link={"viscous_friction": 0.0}), n), "free", 0.0)
+    assert smooth.damping_ratios[0] < 0.5
+    np.testing.assert_allclose(smooth.undamped_rad_s, res.undamped_rad_s, rtol=1e-12)  # B_r is not a stiffness

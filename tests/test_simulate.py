@@ -169,8 +169,8 @@ def test_open_loop_decay_and_the_002_law() -> None:
     closed = simulate(SimulationSpec(model, law_from_design(_imsc(model, 0.02)), duration=60.0))
     t_open = closed_loop_metrics(open_loop)["settling_time_s"]
     t_closed = closed_loop_metrics(closed)["settling_time_s"]
-    assert 32.0 < t_open < 48.0, t_open  # 36.9 s measured
-    assert 0.2 < t_closed / t_open < 0.6, (t_closed, t_open)  # 0.35 measured (paper: "half")
+    assert 32.0 < t_open < 48.0, t_open  # 37.8 s measured
+    assert 0.2 < t_closed / t_open < 0.6, (t_closed, t_open)  # 0.34 measured (paper: "half")
     m = closed_loop_metrics(closed, design_damping=0.02)
     assert abs(m["damping_difference_rel"]) < 0.1  # realistic loop: -2 % measured, reported not hidden
     assert m["peak_voltage_v"] > 0 and m["rms_voltage_v"] > 0 and m["peak_current_a"] > 0

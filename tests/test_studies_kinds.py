@@ -199,12 +199,13 @@ def test_robustness_study_batches_and_sensitivity(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- paper reproduction
 def test_paper_reproduction_closed_loop(tmp_path: Path) -> None:
     """Figs. 4–7 in the realistic loop of the default rig: the open loop keeps about its configured damping
-    (the stiff servo adds a little: +10 % at most), the 0.02 law realises 0.02 less the servo's lag (5 %), and
-    the vibration is gone in well under half the open-loop time (the paper: 'half the time')."""
+    (the stiff servo adds a little: +10 % measured with its poles placed armature included, 15 % allowed), the
+    0.02 law realises 0.02 less the servo's lag (5 %), and the vibration is gone in well under half the
+    open-loop time (the paper: 'half the time')."""
     run = _run(tmp_path, "paper-reproduction", 'rigs = ["unitau"]\nmodes = 1\nduration_s = 5.0\ndt_s = 0.01\n'
                'closed_loop_duration_s = 30.0')
     obs = {r["quantity"]: r["unitau"] for r in _table(run, "observations")}
-    assert obs["ζ identified from the open-loop doublet response"] == pytest.approx(0.0064, rel=0.1)
+    assert obs["ζ identified from the open-loop doublet response"] == pytest.approx(0.0064, rel=0.15)
     assert obs["ζ identified from the closed-loop response"] == pytest.approx(0.02, rel=0.05)
     assert obs["closed-loop / open-loop decay time, realistic loop"] < 0.5
     assert obs["time of 1000 controller samples"] == pytest.approx(1.0)
