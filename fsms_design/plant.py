@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .config import Rig
 from .errors import InputError
 from .model import FsmsModel, equilibrium
 
@@ -244,6 +245,16 @@ def substep_count(model: FsmsModel, sample_time: float, extra_rates: Sequence[fl
 
 
 # --------------------------------------------------------------------------- the plant
+def drive_voltage(rig: Rig) -> float:
+    """Largest voltage the amplifier puts on the motor: ``min(voltage_limit, amplifier_gain · dac_range)`` [V].
+
+    The DA converter's full scale times the amplifier gain can fall short of the supply
+    (a 48 V supply behind unitau's 2.4 V/V amplifier reaches 24 V only).
+    """
+    m = rig.motor
+    return min(m.voltage_limit, m.amplifier_gain * rig.sensors.dac_range)
+
+
 @dataclass(frozen=True)
 class Plant:
     """FSMS mechanics plus DC motor, gear, friction and amplifier (continuous time).
@@ -287,9 +298,8 @@ class Plant:
 
     @property
     def max_voltage(self) -> float:
-        """Largest amplifier output: ``min(voltage_limit, amplifier_gain · dac_range)`` [V]."""
-        m = self.model.rig.motor
-        return min(m.voltage_limit, m.amplifier_gain * self.model.rig.sensors.dac_range)
+        """Largest amplifier output: :func:`drive_voltage` [V]."""
+        return drive_voltage(self.model.rig)
 
     # ----------------------------------------------------------------- mechanics
     @cached_property

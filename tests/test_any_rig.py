@@ -21,6 +21,7 @@ from fsms_design.linearize import linearize
 from fsms_design.modal import modal_analysis
 from fsms_design.model import FsmsModel
 from fsms_design.mpc import MpcDescription
+from fsms_design.plant import drive_voltage
 
 #: A near direct drive (gear 1.3) with joint friction on a long, slow steel beam: at half
 #: the electrical no-load rate V/(K_e n_m) = 640 rad/s the friction B_r * rate exceeds the
@@ -81,13 +82,15 @@ def test_default_rate_limit_leaves_torque_on_a_direct_drive_with_friction() -> N
     k_drive = mot.gear_ratio * mot.torque_constant
     keep = 1.0 - d.torque_margin
 
+    v_max = drive_voltage(rig)  # 24 V: the amplifier's reach, below the 26.6 V supply
+
     def spare(rate: float) -> float:
         """Torque left for acceleration at a joint rate [N m] (voltage-limited current)."""
-        current = (mot.voltage_limit - mot.back_emf_constant * mot.gear_ratio * rate) / mot.resistance
+        current = (v_max - mot.back_emf_constant * mot.gear_ratio * rate) / mot.resistance
         return keep * k_drive * current - link.viscous_friction * rate - link.coulomb_friction
 
     rate = d.rate_limit_value
-    assert rate < 0.05 * mot.voltage_limit / (mot.back_emf_constant * mot.gear_ratio)  # friction dominates
+    assert rate < 0.05 * v_max / (mot.back_emf_constant * mot.gear_ratio)  # friction dominates
     # spare() is linear in the rate: zero at twice the limit, half its rest value at the limit
     # (1e-12: a few roundings of terms of the size of the stall torque).
     assert spare(2.0 * rate) == pytest.approx(0.0, abs=1e-12 * spare(0.0))
@@ -117,6 +120,26 @@ def test_mpc_weights_on_a_strong_motor_and_a_slow_beam(values: dict[str, dict]) 
     omega1, zeta1 = model.locked_modes[0][0], model.rig.beam.damping_ratios(2)[0]
     pole = lam[np.argmin(np.abs(lam - complex(-zeta1 * omega1, omega1)))]
     assert -pole.real / abs(pole) == pytest.approx(d.damping_target, abs=1e-6)
+
+
+def test_mpc_motor_limits_use_the_voltage_the_amplifier_reaches() -> None:
+    """A 48 V supply behind unitau's 2.4 V/V amplifier and +-10 V converter drives the motor with 24 V only.
+
+    The MPC derived its rate and acceleration limits (and its soft voltage limit) from the
+    48 V supply and planned moves the realistic loop's amplifier cannot make.
+    """
+    base = load_rig()
+    assert base.motor.amplifier_gain * base.sensors.dac_range == 24.0 == base.motor.voltage_limit
+    d48 = MpcDescription(FsmsModel(base.with_values(motor={"voltage_limit": 48.0}), 1))
+    d24 = MpcDescription(FsmsModel(base, 1))
+    # the same motor seen through the same 24 V: identical limits (to round-off)
+    assert d48.rate_limit_value == pytest.approx(d24.rate_limit_value, rel=1e-12)
+    assert d48.accel_limit_value == pytest.approx(d24.accel_limit_value, rel=1e-12)
+    x = np.zeros(4)
+    x[2] = 0.5 * d24.rate_limit_value
+    y48 = np.asarray(d48.soft_function(x, 10.0)).ravel()
+    y24 = np.asarray(d24.soft_function(x, 10.0)).ravel()
+    np.testing.assert_allclose(y48, y24, rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- servo

@@ -100,6 +100,7 @@ from ..errors import ConfigError, DesignError, InputError
 from ..frozen import readonly
 from ..linearize import LinearModel, linearize
 from ..model import FsmsModel, equilibrium
+from ..plant import drive_voltage
 
 Array = NDArray[np.float64]
 
@@ -309,7 +310,9 @@ class MpcDescription:
 
         At joint rate ``ω`` the armature sees ``V = R_a i + K_e n_m ω`` (quasi-static: the
         electrical time constant ``L_a/R_a`` is far below ``Ts``), so the current available
-        at the rate limit is ``i_max = min((V_lim − K_e n_m ω_max)/R_a, I_lim)`` and the peak
+        at the rate limit is ``i_max = min((V_lim − K_e n_m ω_max)/R_a, I_lim)`` (``V_lim`` the
+        drive voltage :func:`~fsms_design.plant.drive_voltage`, which the DA converter and
+        amplifier may hold below the supply) and the peak
         joint torque ``τ_max = n_m K_t i_max``.  The joint row of Eq. 14 reads
         ``M_rr ddq_r + M_rf ddq_f + B_r dq_r + τ_c sign(dq_r) = τ``; reserving the fraction
         ``torque_margin`` of ``τ_max`` for the beam reaction ``M_rf ddq_f`` gives
@@ -324,10 +327,11 @@ class MpcDescription:
         """
         mot = self.model.rig.motor
         link = self.model.rig.link
-        no_load = mot.voltage_limit / (mot.back_emf_constant * mot.gear_ratio)
+        v_max = drive_voltage(self.model.rig)
+        no_load = v_max / (mot.back_emf_constant * mot.gear_ratio)
         usable = usable_joint_rate(self.model, self.torque_margin)
         rate = 0.5 * usable if self.rate_limit is None else self.rate_limit
-        current = (mot.voltage_limit - mot.back_emf_constant * mot.gear_ratio * rate) / mot.resistance
+        current = (v_max - mot.back_emf_constant * mot.gear_ratio * rate) / mot.resistance
         if mot.current_limit is not None:
             current = min(current, mot.current_limit)
         torque = mot.gear_ratio * mot.torque_constant * current
@@ -614,7 +618,7 @@ class MpcDescription:
             current = tau / (mot.gear_ratio * mot.torque_constant)
             voltage = mot.resistance * current + mot.back_emf_constant * mot.gear_ratio * x[n + 1]
             i_c = rig.link.coulomb_friction / (mot.gear_ratio * mot.torque_constant)
-            outs.append(voltage / (mot.voltage_limit - mot.resistance * i_c))
+            outs.append(voltage / (drive_voltage(rig) - mot.resistance * i_c))
             if mot.current_limit is not None:
                 outs.append(current / (mot.current_limit - i_c))
         return ca.Function("soft_outputs", [x, u], [ca.vertcat(*outs)])
@@ -765,16 +769,17 @@ def usable_joint_rate(model: FsmsModel, torque_margin: float = 0.0) -> float:
         If even at rest the torque less the reserve does not exceed the Coulomb friction.
     """
     mot, link = model.rig.motor, model.rig.link
+    v_max = drive_voltage(model.rig)
     keep = 1.0 - torque_margin
     k_drive = mot.gear_ratio * mot.torque_constant
-    stall = keep * k_drive * mot.voltage_limit / mot.resistance
+    stall = keep * k_drive * v_max / mot.resistance
     if mot.current_limit is not None:
         stall = min(stall, keep * k_drive * mot.current_limit)
     if stall <= link.coulomb_friction:
         raise ConfigError("link.coulomb_friction", link.coulomb_friction,
                           f"a friction torque below the motor's stall torque less the reserve ({stall:.4g} N m)")
     slope = keep * k_drive * mot.back_emf_constant * mot.gear_ratio / mot.resistance + link.viscous_friction
-    rate = (keep * k_drive * mot.voltage_limit / mot.resistance - link.coulomb_friction) / slope
+    rate = (keep * k_drive * v_max / mot.resistance - link.coulomb_friction) / slope
     if mot.current_limit is not None and link.viscous_friction > 0.0:
         rate = min(rate, (keep * k_drive * mot.current_limit - link.coulomb_friction) / link.viscous_friction)
     return float(rate)
