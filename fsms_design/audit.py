@@ -13,6 +13,7 @@ import numpy as np
 
 from .config import Rig
 from .modes import cantilever_tip_mass_frequencies
+from .plant import drive_voltage
 
 GRAVITY = 9.80665  # [m/s^2], standard gravity, only for the plain-words sag figure
 #: Relative mismatch above which a derived quantity is flagged (well above rounding in
@@ -20,6 +21,16 @@ GRAVITY = 9.80665  # [m/s^2], standard gravity, only for the plain-words sag fig
 MISMATCH = 0.05
 #: Samples per period of the first mode below which sampled control gets hard.
 MIN_SAMPLES_PER_PERIOD = 10.0
+#: Servo bandwidth over the first locked mode below which the servo-held joint is not nearly
+#: locked (unitau: 6.5; at 2 the drawn rigs' realistic open loops had 2-3 times the configured
+#: beam damping, at 1 up to 50 times).
+MIN_SERVO_RATIO = 5.0
+#: Share of the drive voltage by which the potentiometer's quantisation step, through K_p,
+#: may dither the motor (unitau: 2 %).
+MAX_DITHER = 0.1
+#: Share of the peak joint torque the beam's reaction to the default pluck may take (the
+#: servo needs the rest to hold the joint and to damp).
+MAX_HOLD_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -58,7 +69,9 @@ def audit(rig: Rig, modes: int | None = None) -> list[Finding]:
     out += _check_mass_per_length(rig)
     out += _check_frequencies_and_sampling(rig, n)
     out += _check_static(rig)
+    out += _check_drive(rig)
     out += _check_motor(rig)
+    out += _check_servo(rig)
     out += _check_damping(rig, n)
     return sorted(out, key=lambda f: f.level != "warning")
 
@@ -152,14 +165,88 @@ def _check_static(rig: Rig) -> list[Finding]:
                     {"tip_compliance_m_per_n": per_newton, "gravity_sag_m": sag})]
 
 
-def _check_motor(rig: Rig) -> list[Finding]:
+def _peak_torque(rig: Rig) -> float:
+    """Stall torque at the joint with the drive voltage (and the current limit) [N m]."""
     m = rig.motor
-    stall = m.gear_ratio * m.torque_constant * m.voltage_limit / m.resistance
+    stall = m.gear_ratio * m.torque_constant * drive_voltage(rig) / m.resistance
     if m.current_limit is not None:
         stall = min(stall, m.gear_ratio * m.torque_constant * m.current_limit)
+    return stall
+
+
+def _check_drive(rig: Rig) -> list[Finding]:
+    """The amplifier's reach through the DA converter against the supply."""
+    m, s = rig.motor, rig.sensors
+    reach = m.amplifier_gain * s.dac_range
+    vals = {"amplifier_reach_v": reach, "voltage_limit_v": m.voltage_limit,
+            "matching_gain_v_per_v": m.voltage_limit / s.dac_range}
+    if reach < (1.0 - MISMATCH) * m.voltage_limit:
+        return [Finding("warning", "motor.amplifier_gain",
+                        f"amplifier_gain*dac_range = {m.amplifier_gain:.4g}*{s.dac_range:.4g} = {reach:.4g} V: the "
+                        f"motor gets at most {reach:.4g} V of the {m.voltage_limit:.4g} V supply (the servo, the "
+                        f"MPC limits and the motor figures use {reach:.4g} V); amplifier_gain = "
+                        f"{m.voltage_limit / s.dac_range:.4g} V/V would reach it", vals)]
+    if reach > (1.0 + MISMATCH) * m.voltage_limit:
+        return [Finding("note", "motor.amplifier_gain",
+                        f"the {m.voltage_limit:.4g} V supply clips the amplifier: only +/-"
+                        f"{m.voltage_limit / m.amplifier_gain:.4g} V ({100 * m.voltage_limit / reach:.3g} %) of the DA "
+                        f"converter's +/-{s.dac_range:.4g} V range drive the motor", vals)]
+    return []
+
+
+def _check_servo(rig: Rig) -> list[Finding]:
+    """The joint servo the realistic loop designs: bandwidth against the beam, dither, holding torque."""
+    from .controller import design_servo
+    from .model import FsmsModel
+
+    model = FsmsModel(rig, 1)
+    ts = rig.servo.sample_time if rig.servo.sample_time is not None else rig.control.sample_time
+    g = design_servo(model, ts)
+    w1 = float(_first_modes(rig, 1)[0])
+    out: list[Finding] = []
+    caps = []
+    if g.bandwidth < rig.servo.bandwidth * (1 - 1e-12):
+        if g.bandwidth >= rig.servo.max_bandwidth_sampling / ts * (1 - 1e-12):
+            caps.append(f"servo.max_bandwidth_sampling/Ts = {rig.servo.max_bandwidth_sampling / ts:.4g} rad/s")
+        else:
+            caps.append(f"the armature (L_a/R_a = {1e3 * rig.motor.inductance / rig.motor.resistance:.3g} ms)")
+    vals = {"servo_bandwidth_rad_s": g.bandwidth, "beam_mode_1_rad_s": w1, "ratio": g.bandwidth / w1}
+    used = f"servo bandwidth {g.bandwidth:.4g} rad/s" + (f" (capped by {caps[0]})" if caps else "")
+    if g.bandwidth < MIN_SERVO_RATIO * w1:
+        out.append(Finding("warning", "servo.bandwidth",
+                           f"{used} is only {g.bandwidth / w1:.3g} times the first mode ({w1:.4g} rad/s): the "
+                           f"servo-held joint is not nearly locked, so in the realistic loop the servo's compliance "
+                           f"changes the beam's damping (at least {MIN_SERVO_RATIO:g} times is advisable)", vals))
+    else:
+        out.append(Finding("note", "servo.bandwidth", f"{used}, {g.bandwidth / w1:.3g} times the first mode", vals))
+    sen = rig.sensors
+    step = 2.0 * sen.adc_range / 2**sen.adc_bits / sen.pot_gain  # potentiometer step [rad]
+    dither = g.kp * step
+    v_max = drive_voltage(rig)
+    if dither > MAX_DITHER * v_max:
+        out.append(Finding("warning", "servo.bandwidth",
+                           f"the potentiometer's {1e3 * step:.3g} mrad step times K_p = {g.kp:.4g} V/rad dithers the "
+                           f"motor by {dither:.3g} V, {100 * dither / v_max:.3g} % of the {v_max:.4g} V drive (a "
+                           f"heavy joint, M_rr = {model.M_rr:.4g} kg m^2, needs a lower servo bandwidth or a finer "
+                           "sensor)", {"dither_v": dither, "pot_step_rad": step, "kp_v_per_rad": g.kp}))
+    hold = model.coupling * w1**2 * abs(rig.disturbance.pluck_deflection)
+    peak = _peak_torque(rig)
+    if hold > MAX_HOLD_SHARE * peak:
+        out.append(Finding("warning", "motor",
+                           f"after the default pluck ({1e3 * rig.disturbance.pluck_deflection:.3g} mm) the beam's "
+                           f"reaction on the joint reaches ~m_r L_r/2 w_1^2 d = {hold:.3g} N m, "
+                           f"{100 * hold / peak:.3g} % of the motor's {peak:.3g} N m peak torque: the servo cannot "
+                           "hold the joint (the link is thrown about)",
+                           {"reaction_torque_n_m": hold, "peak_joint_torque_n_m": peak}))
+    return out
+
+
+def _check_motor(rig: Rig) -> list[Finding]:
+    m = rig.motor
+    stall = _peak_torque(rig)
     m_rr = 0.25 * rig.link.mass * rig.link.length**2 + rig.joint_inertia
     tau_e = m.inductance / m.resistance
-    speed = m.voltage_limit / (m.back_emf_constant * m.gear_ratio)
+    speed = drive_voltage(rig) / (m.back_emf_constant * m.gear_ratio)
     out = [Finding("note", "motor",
                    f"peak joint torque {stall:.3g} N m -> joint acceleration up to {stall / m_rr:.4g} rad/s^2 "
                    f"(M_rr = {m_rr:.4g} kg m^2); no-load joint speed {speed:.3g} rad/s; electrical time "

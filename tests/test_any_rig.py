@@ -15,11 +15,13 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+from fsms_design.audit import Finding, audit
 from fsms_design.config import Rig, load_rig
 from fsms_design.controller import ELECTRICAL_POLE_RATIO, ServoGains, design_servo
 from fsms_design.linearize import linearize
 from fsms_design.modal import modal_analysis
 from fsms_design.model import FsmsModel
+from fsms_design.modes import cantilever_tip_mass_frequencies
 from fsms_design.mpc import MpcDescription
 from fsms_design.plant import drive_voltage
 
@@ -292,3 +294,65 @@ def test_free_joint_modal_analysis_reports_an_overdamped_mode(n: int) -> None:
     smooth = modal_analysis(FsmsModel(model.rig.with_values(link={"viscous_friction": 0.0}), n), "free", 0.0)
     assert smooth.damping_ratios[0] < 0.5
     np.testing.assert_allclose(smooth.undamped_rad_s, res.undamped_rad_s, rtol=1e-12)  # B_r is not a stiffness
+
+
+# --------------------------------------------------------------------------- audit
+#: A near direct drive (gear 1.1, 0.24 N m stall at 10 V) on a 41 rad/s beam with a 0.38 kg
+#: link: after the default 20 mm pluck the beam's reaction is ~13 times what the motor can
+#: give, so every law lost the joint (3.5 rad, past the potentiometer) with no audit warning.
+WEAK_DIRECT_DRIVE: dict[str, dict] = {
+    "beam": {"length": 0.549, "youngs_modulus": 7.15e10, "width": 0.0351, "thickness": 0.00603,
+             "mass_per_length": 0.568, "damping_ratio": [0.0278, 0.0399]},
+    "link": {"mass": 0.378, "length": 0.510, "inertia": 0.0107, "viscous_friction": 0.0015, "hub_mass": 0.0},
+    "motor": {"resistance": 1.91, "inductance": 7.6e-4, "torque_constant": 0.0395, "back_emf_constant": 0.0395,
+              "rotor_inertia": 1.0e-5, "gear_ratio": 1.12, "voltage_limit": 10.34},
+    "control": {"sample_time": 0.00517},
+}
+
+
+def findings_of(rig: Rig, key: str) -> list[Finding]:
+    return [f for f in audit(rig) if f.key == key]
+
+
+def test_audit_flags_a_supply_the_amplifier_cannot_reach() -> None:
+    """48 V behind a 2.4 V/V amplifier and a +-10 V converter: 24 V reach the motor, and the audit says so."""
+    rig = load_rig().with_values(motor={"voltage_limit": 48.0})
+    (f,) = findings_of(rig, "motor.amplifier_gain")
+    assert f.level == "warning" and f.values["amplifier_reach_v"] == pytest.approx(24.0, rel=1e-15)
+    assert f.values["matching_gain_v_per_v"] == pytest.approx(4.8, rel=1e-15)
+    assert not findings_of(rig.with_values(motor={"amplifier_gain": 4.8}), "motor.amplifier_gain")
+    # the motor figures use the 24 V: the stall torque is n_m K_t 24 V / R_a
+    (motor,) = [f for f in findings_of(rig, "motor") if "peak_joint_accel_rad_s2" in f.values]
+    m = rig.motor
+    assert motor.values["peak_joint_torque_n_m"] == pytest.approx(m.gear_ratio * m.torque_constant * 24.0
+                                                                  / m.resistance, rel=1e-14)
+
+
+def test_audit_warns_when_the_motor_cannot_hold_the_joint() -> None:
+    """The pluck's reaction m_r L_r/2 w_1^2 d against the stall torque; the servo's bandwidth against w_1."""
+    rig = rig_of(WEAK_DIRECT_DRIVE)
+    (hold,) = [f for f in findings_of(rig, "motor") if "reaction_torque_n_m" in f.values]
+    w1 = cantilever_tip_mass_frequencies(rig.beam, rig.tip_mass, 1)[0]
+    link, m = rig.link, rig.motor
+    reaction = link.mass * link.length / 2 * w1**2 * rig.disturbance.pluck_deflection
+    stall = m.gear_ratio * m.torque_constant * m.voltage_limit / m.resistance
+    assert hold.level == "warning"
+    assert hold.values["reaction_torque_n_m"] == pytest.approx(reaction, rel=1e-12)
+    assert hold.values["peak_joint_torque_n_m"] == pytest.approx(stall, rel=1e-12) and reaction > 10 * stall
+    servo = findings_of(rig, "servo.bandwidth")
+    ratio = next(f for f in servo if "ratio" in f.values)
+    assert ratio.level == "warning" and ratio.values["ratio"] < 2.0  # 58 rad/s (0.3/Ts) on a 41 rad/s beam
+    # the same motor through a 100:1 gear gives 89 times the stall torque (21 N m): it holds the joint
+    geared = rig.with_values(motor={"gear_ratio": 100.0})
+    assert not [f for f in findings_of(geared, "motor") if "reaction_torque_n_m" in f.values]
+
+
+def test_audit_warns_of_quantisation_dither_on_a_heavy_joint() -> None:
+    """K_p of a 100 rad/s servo on a heavy joint times the 1.5 mrad potentiometer step, against the drive."""
+    rig = load_rig().with_values(link={"mass": 3.7, "length": 0.51, "inertia": 0.08})
+    (f,) = [f for f in findings_of(rig, "servo.bandwidth") if "dither_v" in f.values]
+    step = 20.0 / 4096 / rig.sensors.pot_gain
+    g = design_servo(FsmsModel(rig, 1), rig.control.sample_time)
+    assert f.level == "warning" and f.values["pot_step_rad"] == pytest.approx(step, rel=1e-14)
+    assert f.values["dither_v"] == pytest.approx(g.kp * step, rel=1e-14) and f.values["dither_v"] > 2.4
+    assert not [f for f in findings_of(load_rig(), "servo.bandwidth") if "dither_v" in f.values]  # 0.46 V
