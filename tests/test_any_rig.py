@@ -15,15 +15,18 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+from fsms_design.analysis import closed_loop_metrics, linear_first_mode
 from fsms_design.audit import Finding, audit
 from fsms_design.config import Rig, load_rig
-from fsms_design.controller import ELECTRICAL_POLE_RATIO, ServoGains, design_servo
+from fsms_design.controller import ELECTRICAL_POLE_RATIO, ServoGains, design_servo, law_from_design
+from fsms_design.design import tune
 from fsms_design.linearize import linearize
 from fsms_design.modal import modal_analysis
 from fsms_design.model import FsmsModel
 from fsms_design.modes import cantilever_tip_mass_frequencies
 from fsms_design.mpc import MpcDescription
 from fsms_design.plant import drive_voltage
+from fsms_design.simulate import SimulationSpec, Status, simulate
 
 #: A near direct drive (gear 1.3) with joint friction on a long, slow steel beam: at half
 #: the electrical no-load rate V/(K_e n_m) = 640 rad/s the friction B_r * rate exceeds the
@@ -259,6 +262,27 @@ def test_servo_tends_to_the_rigid_design_as_the_armature_inductance_vanishes() -
     assert g.kp == pytest.approx(j_v * (w**2 + 2 * w * wi), rel=1e-6)
     assert g.ki == pytest.approx(j_v * w**2 * wi, rel=1e-6)
     assert g.kd == pytest.approx(j_v * (2 * w + wi) - b_v, rel=1e-6)
+
+
+@pytest.mark.parametrize(("values", "method", "duration"), [(SLOW_ARMATURE, "lqr", 6.0), (DIRECT_DRIVE, "imsc", 40.0)],
+                         ids=["slow-armature", "direct-drive"])
+def test_realistic_loop_realises_the_design_with_these_motors(values: dict[str, dict], method: str,
+                                                              duration: float) -> None:
+    """End to end, two modes: the sampled loop with motor, servo, sensors and Kalman filter damps the pluck.
+
+    Before the servo placed the armature's pole, both runs ended with the servo limit-cycling at
+    the supply voltage: slow armature, the joint spun 60 rad and the decay fit gave zeta = -0.04;
+    direct drive, zeta = -0.08 (the joint oscillating at 1 rad/s with 24 V bang-bang).
+    """
+    model = FsmsModel(rig_of(values), 2)
+    design = tune(model, method, 0.05)
+    r = simulate(SimulationSpec(model, law_from_design(design), duration=duration))
+    m = closed_loop_metrics(r, design_damping=linear_first_mode(model, design.K)[0])  # the first mode's
+    assert r.status is Status.OK and r.saturation["voltage"] == 0
+    # The realistic loop realises the linear design to a few % (measured -2.4 % and -0.1 %): the
+    # servo's lag and the estimator; 10 % allowed.
+    assert abs(m["damping_difference_rel"]) < 0.1
+    assert m["peak_joint_rad"] < 0.5
 
 
 # --------------------------------------------------------------------------- modal
