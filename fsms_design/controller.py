@@ -332,7 +332,11 @@ class ServoGains:
     tolerate), ``K_d = 0`` and the poles are ``−ω_s``, ``−ω_i`` and the pair the motor's
     damping then fixes (faster than ``ω_s``).  For ``L_a → 0`` this is the rigid-joint
     design ``J_v (s + ω_s)^2 (s + ω_i)`` with ``J_v = R_a M_rr/k`` [V s^2/rad].  The
-    feed-forward is ``V_ff = k_v ω_ref + k_a a_ref``.
+    feed-forward is ``V_ff = k_v ω_ref + k_a a_ref + k_c tanh(ω_ref/v_c)``; the last term is the
+    voltage of the joint's Coulomb friction ``R_a τ_c/k`` (smoothed like the plant's, over
+    ``simulation.coulomb_velocity``), which the PID would otherwise have to build from a
+    tracking error ``k_c/K_p`` at every reversal of the joint (a large share of the motion on
+    a light joint with a strong friction, where the realised beam damping fell by 40 %).
 
     The slow integral pole ``ω_i`` (``servo.integral_rate``) matters for the beam: seen
     from the beam, the servo-held joint has the impedance ``K_p + jω(K_d + b_v) − jK_i/ω``,
@@ -349,6 +353,9 @@ class ServoGains:
         [V/rad], [V/(rad s)], [V s/rad].
     kv, ka
         Feed-forward gains [V s/rad], [V s^2/rad] (model values times the configured fractions).
+    kc, coulomb_velocity
+        Coulomb-friction feed-forward [V] (``velocity_feedforward`` times ``R_a τ_c/(n_m K_t)``) and
+        its smoothing rate [rad/s].
     tracking_time
         Back-calculation anti-windup time constant ``sqrt(T_i T_d)`` (``T_i`` if ``K_d = 0``) [s].
     """
@@ -362,12 +369,14 @@ class ServoGains:
     tracking_time: float
     j_v: float
     b_v: float
+    kc: float = 0.0
+    coulomb_velocity: float = 1.0e-3
 
     def to_json(self) -> dict[str, float]:
         """Plain numbers with units in the keys."""
         return {"bandwidth_rad_s": self.bandwidth, "kp_v_per_rad": self.kp, "ki_v_per_rad_s": self.ki,
                 "kd_v_s_per_rad": self.kd, "kv_v_s_per_rad": self.kv, "ka_v_s2_per_rad": self.ka,
-                "tracking_time_s": self.tracking_time}
+                "kc_v": self.kc, "tracking_time_s": self.tracking_time}
 
 
 def design_servo(model: FsmsModel, sample_time: float) -> ServoGains:
@@ -397,8 +406,9 @@ def design_servo(model: FsmsModel, sample_time: float) -> ServoGains:
     ki = lead * poly[4]
     ti = kp / ki
     tt = math.sqrt(ti * kd / kp) if kd > 0 else ti
+    kc = sv.velocity_feedforward * m.resistance * rig.link.coulomb_friction / k_drive
     return ServoGains(w, kp, ki, kd, sv.velocity_feedforward * b_v, sv.acceleration_feedforward * j_v, tt,
-                      j_v, b_v)
+                      j_v, b_v, kc, rig.simulation.coulomb_velocity)
 
 
 @dataclass(frozen=True)
@@ -415,13 +425,15 @@ def servo_step(gains: ServoGains, sample_time: float, v_max: float, *, q_ref: ca
                a_ref: ca.SX, q_meas: ca.SX, w_meas: ca.SX, integrator: ca.SX) -> ServoStep:
     """One PID sample with feed-forward and back-calculation anti-windup (CasADi).
 
-    ``V = K_p e + z + K_d (ω_ref − ω_meas) + k_v ω_mid + k_a a_ref`` with
+    ``V = K_p e + z + K_d (ω_ref − ω_meas) + k_v ω_mid + k_a a_ref + k_c tanh(ω_mid/v_c)`` with
     ``ω_mid = ω_ref + a_ref Ts/2`` (the mean reference rate over the held sample),
     ``V_sat = sat(V, ±v_max)`` and ``z ← z + Ts (K_i e + (V_sat − V)/T_t)``.
     """
     e = q_ref - q_meas
     w_mid = w_ref + 0.5 * sample_time * a_ref
     v = gains.kp * e + integrator + gains.kd * (w_ref - w_meas) + gains.kv * w_mid + gains.ka * a_ref
+    if gains.kc:
+        v = v + gains.kc * ca.tanh(w_mid / gains.coulomb_velocity)
     v_sat = ca.fmin(ca.fmax(v, -v_max), v_max)
     z_next = integrator + sample_time * (gains.ki * e + (v_sat - v) / gains.tracking_time)
     return ServoStep(v, v_sat, ca.fabs(v) > v_max, z_next)

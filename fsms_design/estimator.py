@@ -249,8 +249,12 @@ def kalman_estimator(model: FsmsModel, sensors: SensorSuite, sample_time: float,
     q = 0.5 * (q + q.T)
     r = np.diag(sensors.measurement_variance)
     c = m["C"]
+    # Solved with whitened measurements (C / sigma, unit covariance): the same P, but the Schur
+    # method stays accurate when the channels' variances span many decades (quiet sensors and
+    # fine converters give 1e-21 against 1e-13; unwhitened, the "stable" filter had rho = 980).
+    sigma = np.sqrt(sensors.measurement_variance)
     try:
-        p = sla.solve_discrete_are(phi.T, c.T, q, r)
+        p = sla.solve_discrete_are(phi.T, (c / sigma[:, None]).T, q, np.eye(c.shape[0]))
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise DesignError(f"Kalman filter: the Riccati equation has no stabilising solution ({exc})") from None
     if not np.all(np.isfinite(p)):

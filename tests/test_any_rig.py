@@ -20,12 +20,14 @@ from fsms_design.audit import Finding, audit
 from fsms_design.config import Rig, load_rig
 from fsms_design.controller import ELECTRICAL_POLE_RATIO, ServoGains, design_servo, law_from_design
 from fsms_design.design import tune
+from fsms_design.estimator import kalman_estimator, kalman_model, process_variances
 from fsms_design.linearize import linearize
 from fsms_design.modal import modal_analysis
 from fsms_design.model import FsmsModel
 from fsms_design.modes import cantilever_tip_mass_frequencies
 from fsms_design.mpc import MpcDescription
 from fsms_design.plant import drive_voltage
+from fsms_design.sensors import SensorSuite
 from fsms_design.simulate import SimulationSpec, Status, simulate
 
 #: A near direct drive (gear 1.3) with joint friction on a long, slow steel beam: at half
@@ -285,6 +287,37 @@ def test_realistic_loop_realises_the_design_with_these_motors(values: dict[str, 
     assert m["peak_joint_rad"] < 0.5
 
 
+#: A light joint (M_rr = 1.2e-3 kg m^2) with a strong Coulomb friction (0.097 N m, 1.6 V of
+#: armature voltage) on a slow 1.2 m beam: without a friction feed-forward the PID built the
+#: 1.6 V from a ~0.1 rad tracking error at every reversal and the 0.05 design realised 0.029.
+COULOMB_JOINT: dict[str, dict] = {
+    "beam": {"length": 1.196, "youngs_modulus": 7.21e10, "width": 0.0421, "thickness": 0.00204,
+             "mass_per_length": 0.241, "damping_ratio": 0.029},
+    "link": {"mass": 0.302, "length": 0.1055, "inertia": 1.46e-4, "viscous_friction": 0.042, "hub_mass": 0.0197,
+             "coulomb_friction": 0.0967},
+    "motor": {"resistance": 1.025, "inductance": 0.0096, "torque_constant": 0.0309, "back_emf_constant": 0.0309,
+              "rotor_inertia": 3.95e-5, "gear_ratio": 2.033, "voltage_limit": 24.0},
+    "control": {"sample_time": 0.0104},
+}
+
+
+def test_servo_feeds_the_coulomb_friction_forward() -> None:
+    """k_c = R_a tau_c/(n_m K_t); in the realistic loop the 0.05 design then holds after a 20 mm pluck."""
+    rig = rig_of(COULOMB_JOINT)
+    model = FsmsModel(rig, 1)
+    g = design_servo(model, rig.control.sample_time)
+    m = rig.motor
+    assert g.kc == pytest.approx(m.resistance * rig.link.coulomb_friction / (m.gear_ratio * m.torque_constant),
+                                 rel=1e-14)
+    assert design_servo(FsmsModel(load_rig(), 1), 1e-3).kc == 0.0  # unitau has no Coulomb friction
+    design = tune(model, "imsc", 0.05)
+    r = simulate(SimulationSpec(model, law_from_design(design), duration=25.0))
+    met = closed_loop_metrics(r, design_damping=0.05)
+    assert r.status is Status.OK
+    # measured +0.9 % (was -42 %); the friction makes the decay slightly non-exponential: 10 % allowed
+    assert abs(met["damping_difference_rel"]) < 0.1
+
+
 # --------------------------------------------------------------------------- modal
 #: A heavy point-mass link (J_r = 0, 4.7 kg at 0.37 m) on a slender 2.6 m beam with strong
 #: joint friction: with the joint free, B_r couples the first mode to the link so hard that
@@ -380,3 +413,40 @@ def test_audit_warns_of_quantisation_dither_on_a_heavy_joint() -> None:
     assert f.level == "warning" and f.values["pot_step_rad"] == pytest.approx(step, rel=1e-14)
     assert f.values["dither_v"] == pytest.approx(g.kp * step, rel=1e-14) and f.values["dither_v"] > 2.4
     assert not [f for f in findings_of(load_rig(), "servo.bandwidth") if "dither_v" in f.values]  # 0.46 V
+
+
+# --------------------------------------------------------------------------- estimator
+#: Perfect sensors: no analog noise and 24-bit converters (both valid values).  The Kalman
+#: filter's Riccati equation, solved with the raw measurement covariances (1e-21..1e-13),
+#: returned a "stabilising" solution whose filter had spectral radius 980, and simulate refused.
+QUIET_SENSORS: dict[str, dict] = {
+    "sensors": {"adc_bits": 24, "dac_bits": 24, "pot_noise": 0.0, "tach_noise": 0.0, "strain_noise": 0.0,
+                "accel_noise": 0.0},
+}
+
+
+def test_kalman_filter_with_quiet_sensors() -> None:
+    """The steady-state Kalman filter exists and is stable; its P solves the (whitened) filter DARE."""
+    model = FsmsModel(load_rig().with_values(**QUIET_SENSORS), 1)
+    sensors = SensorSuite(model)
+    ts = model.rig.control.sample_time
+    est = kalman_estimator(model, sensors, ts)
+    assert est.spectral_radius < 1.0
+    km = kalman_model(model, sensors)
+    aug = np.zeros((km["A"].shape[0] + 4, km["A"].shape[0] + 4))
+    nx = km["A"].shape[0]
+    aug[:nx, :nx] = km["A"]
+    aug[:nx, nx:] = np.column_stack([km["B"], km["G"]])
+    e = sla.expm(aug * ts)
+    phi, gam_w = e[:nx, :nx], e[:nx, nx + 1:]
+    q = gam_w @ np.diag(process_variances(model)) @ gam_w.T
+    c_w = km["C"] / np.sqrt(sensors.measurement_variance)[:, None]
+    p = est.info["covariance"]
+    pc = phi @ p @ c_w.T
+    res = phi @ p @ phi.T - pc @ np.linalg.solve(np.eye(c_w.shape[0]) + c_w @ p @ c_w.T, pc.T) + q - p
+    # a backward-stable DARE solve: residual of a few eps times the size of the terms
+    assert np.abs(res).max() < 1e-9 * max(np.abs(p).max(), np.abs(q).max())
+    design = tune(model, "imsc", 0.05)
+    r = simulate(SimulationSpec(model, law_from_design(design), duration=5.0))
+    m = closed_loop_metrics(r, design_damping=0.05)
+    assert r.status is Status.OK and abs(m["damping_difference_rel"]) < 0.05  # near-ideal sensors: 5 %

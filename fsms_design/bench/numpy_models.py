@@ -263,7 +263,10 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
         x_hat = est.estimate(s, y)
         a = min(max(float(law.command(x_hat, t)), -a_lim), a_lim)
         e = q_ref - y[0]
-        v = sv.kp * e + z_int + sv.kd * (w_ref - y[1]) + sv.kv * (w_ref + 0.5 * ts * a) + sv.ka * a
+        w_mid = w_ref + 0.5 * ts * a
+        v = sv.kp * e + z_int + sv.kd * (w_ref - y[1]) + sv.kv * w_mid + sv.ka * a
+        if sv.kc:
+            v += sv.kc * math.tanh(w_mid / sv.coulomb_velocity)
         v_sat = min(max(v, -v_max), v_max)
         z_int += ts * (sv.ki * e + (v_sat - v) / sv.tracking_time)
         dac_v, _ = dac.convert_numpy(np.array([v_sat / k_amp]))
