@@ -307,7 +307,7 @@ def law_from_design(design: Any, kind: str = "linear", *, q_r0: float = 0.0, mod
 #: Smallest ratio of the armature's closed-loop pole to the servo bandwidth (:class:`ServoGains`):
 #: at 2 the armature stays out of the servo's band, so the sampled loop (tachometer filter, hold)
 #: keeps its damping: measured on 40 drawn rigs, the least-damped sampled servo pole went from
-#: zeta = -0.03 (unstable) to >= 0.4 except where the motor itself resonates.
+#: zeta = -0.03 (unstable) to >= 0.39, except where the motor itself resonates (zeta_em ~ 0.06).
 ELECTRICAL_POLE_RATIO = 2.0
 
 
