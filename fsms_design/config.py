@@ -418,8 +418,14 @@ class Rig:
 
 
 # --------------------------------------------------------------------------- loading
-def _check_value(key: str, raw: Any, check: Check, unit: str) -> float | int:
-    """Type- and range-check one scalar."""
+def check_value(key: str, raw: Any, check: Check, unit: str) -> float | int:
+    """Type- and range-check one scalar against a :class:`Check`; the one check every entry point uses.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``key``, the value and what was expected (with the unit).
+    """
     if isinstance(raw, bool) or not isinstance(raw, int | float):
         raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
     if check.integer:
@@ -435,7 +441,8 @@ def _check_value(key: str, raw: Any, check: Check, unit: str) -> float | int:
     return v
 
 
-def _build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
+def build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
+    """Build the section dataclass ``cls`` from ``data``, checking every key by its field metadata."""
     if not isinstance(data, Mapping):
         raise ConfigError(sec, data, f"a table [{sec}]")
     known = {f.name: f for f in fields(cls)}
@@ -456,9 +463,9 @@ def _build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
             items = raw if isinstance(raw, list) else [raw]
             if not 1 <= len(items) <= MAX_MODES:
                 raise ConfigError(key, raw, f"one number or a list of 1..{MAX_MODES} numbers in [0, 1)")
-            kwargs[name] = tuple(float(_check_value(key, x, check, unit)) for x in items)
+            kwargs[name] = tuple(float(check_value(key, x, check, unit)) for x in items)
         else:
-            kwargs[name] = _check_value(key, raw, check, unit)
+            kwargs[name] = check_value(key, raw, check, unit)
     return cls(**kwargs)
 
 
@@ -475,7 +482,7 @@ def build_rig(
     for sec in data:
         if sec not in SECTIONS:
             raise ConfigError(sec, data[sec], f"one of the sections {sorted(SECTIONS)} (unknown section)")
-    parts = {sec: _build_section(sec, cls, data.get(sec, {})) for sec, cls in SECTIONS.items()}
+    parts = {sec: build_section(sec, cls, data.get(sec, {})) for sec, cls in SECTIONS.items()}
     return Rig(**parts, name=name, assumptions=FrozenMap(assumptions))
 
 
@@ -553,4 +560,4 @@ def load_rig(spec: str | Path | None = None, *, modes: int | None = None) -> Rig
 
 def check_modes(n: object, key: str = "modes") -> int:
     """Validate a mode count (1..12) given on the command line or in code."""
-    return int(_check_value(key, n, MODE_COUNT, "1"))
+    return int(check_value(key, n, MODE_COUNT, "1"))

@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import DesignError, InputError
 from .frozen import readonly
 from .model import FsmsModel, equilibrium, state_names
+from .numerics import zoh
 from .sensors import ANALOG_STATES, SensorSuite
 
 Array = NDArray[np.float64]
@@ -213,16 +214,6 @@ def process_variances(model: FsmsModel) -> Array:
     return np.array([est.accel_process_noise, est.force_process_noise, est.chain_process_noise]) ** 2
 
 
-def _zoh(a: Array, b: Array, ts: float) -> tuple[Array, Array]:
-    """Zero-order-hold discretisation ``(e^{A Ts}, ∫_0^Ts e^{Aτ} dτ B)`` by one matrix exponential."""
-    nx, nu = a.shape[0], b.shape[1]
-    m = np.zeros((nx + nu, nx + nu))
-    m[:nx, :nx] = a
-    m[:nx, nx:] = b
-    e = sla.expm(m * ts)
-    return e[:nx, :nx], e[:nx, nx:]
-
-
 def kalman_estimator(model: FsmsModel, sensors: SensorSuite, sample_time: float,
                      q_r0: float = 0.0) -> LinearEstimator:
     """Steady-state Kalman filter with the known acceleration input and all six channels.
@@ -243,7 +234,7 @@ def kalman_estimator(model: FsmsModel, sensors: SensorSuite, sample_time: float,
     """
     n = model.n
     m = kalman_model(model, sensors, q_r0)
-    phi, gam = _zoh(m["A"], np.column_stack([m["B"], m["G"]]), sample_time)
+    phi, gam, _ = zoh(m["A"], np.column_stack([m["B"], m["G"]]), sample_time)
     gamma_u, gamma_w = gam[:, 0], gam[:, 1:]
     q = gamma_w @ np.diag(process_variances(model)) @ gamma_w.T
     q = 0.5 * (q + q.T)

@@ -14,7 +14,7 @@ On top of :class:`~fsms_design.model.FsmsModel` (Eq. 14 with ``tau_r`` the joint
   that the perfect acceleration servo of the ideal loop can follow them.
 
 The electrical pole ``−R_a/L_a`` (−1000 1/s on the presets, arbitrarily fast for a small
-``L_a``) makes the plant stiff.  :class:`ExponentialRK4` integrates it with the
+``L_a``) makes the plant stiff.  :class:`~fsms_design.numerics.ExponentialRK4` integrates it with the
 exponential time-differencing RK4 of Cox & Matthews (2002): the diagonal linear part
 ``λ ∘ y`` (the electrical pole, the sensors' analog filter poles) is integrated exactly,
 the rest with RK4 weights; for ``λ = 0`` the scheme *is* classical RK4, for ``λ h → −∞``
@@ -25,18 +25,19 @@ convergence is checked in the tests against a tight implicit reference.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
 
 import casadi as ca
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from .config import Rig
 from .errors import InputError
 from .model import FsmsModel, equilibrium
+from .numerics import ExponentialRK4, pluck_shape
 
 Array = NDArray[np.float64]
 DisturbanceKind = Literal["none", "pluck", "doublet", "tip-doublet"]
@@ -141,107 +142,12 @@ def disturbance_signals(spec: DisturbanceSpec, t: ca.SX) -> dict[str, ca.SX]:
     return out
 
 
-def pluck_shape(model: FsmsModel) -> Array:
-    """Modal coordinates of the static deflection under a tip force, unit tip deflection.
-
-    ``K_ff q_f = φ(L) F`` scaled so that ``φ(L)^T q_f = 1`` [m/m].
-    """
-    y = np.linalg.solve(model.K_ff, model.tip)
-    return y / float(model.tip @ y)
-
-
 def initial_mechanical_state(model: FsmsModel, spec: DisturbanceSpec, q_r0: float = 0.0) -> Array:
     """Mechanical state at ``t = 0``: rest at ``q_r0``, deflected by a pluck if ``spec`` is one."""
     x = equilibrium(model.n, q_r0)
     if spec.kind == "pluck":
         x[1 : model.n + 1] = float(spec.amplitude or 0.0) * pluck_shape(model)
     return x
-
-
-# --------------------------------------------------------------------------- exponential RK4
-def phi_functions(z: ArrayLike, kmax: int = 3) -> Array:
-    """``φ_0..φ_kmax`` of ETD schemes, ``φ_0 = e^z``, ``φ_{k+1}(z) = (φ_k(z) − 1/k!)/z``.
-
-    For ``|z| < 1`` a 30-term Taylor series ``φ_k = Σ z^j/(j+k)!`` avoids the cancellation of
-    the recurrence (the series' truncation error is below 1e-30 there).
-
-    Returns
-    -------
-    ndarray
-        Shape ``(kmax + 1,) + z.shape``.
-    """
-    z = np.asarray(z, dtype=float)
-    out = np.empty((kmax + 1, *z.shape))
-    small = np.abs(z) < 1.0
-    zs = np.where(small, z, 0.0)
-    zl = np.where(small, 1.0, z)
-    for k in range(kmax + 1):
-        series = sum(zs**j / math.factorial(j + k) for j in range(30))
-        if k == 0:
-            rec = np.exp(zl)
-        else:
-            rec = (out[k - 1] - 1.0 / math.factorial(k - 1)) / zl
-        out[k] = np.where(small, series, rec)
-    return out
-
-
-@dataclass(frozen=True)
-class ExponentialRK4:
-    """ETDRK4 (Cox & Matthews 2002) for ``y' = λ ∘ y + N(y, t)`` with a constant diagonal ``λ``.
-
-    Parameters
-    ----------
-    lam
-        The diagonal linear part [1/s] (0 for the non-stiff components, which then follow
-        classical RK4 exactly).
-    h
-        Step [s].
-    """
-
-    lam: tuple[float, ...]
-    h: float
-
-    @cached_property
-    def coefficients(self) -> dict[str, Array]:
-        """``E = e^{λh}``, ``E2 = e^{λh/2}``, ``Q = (h/2) φ1(λh/2)`` and the weights ``f1..f3``."""
-        z = np.asarray(self.lam, float) * self.h
-        p = phi_functions(z)
-        p_half = phi_functions(0.5 * z)
-        h = self.h
-        return {
-            "E": p[0], "E2": p_half[0], "Q": 0.5 * h * p_half[1],
-            "f1": h * (p[1] - 3.0 * p[2] + 4.0 * p[3]),
-            "f2": h * (2.0 * p[2] - 4.0 * p[3]),
-            "f3": h * (4.0 * p[3] - p[2]),
-        }
-
-    def step(self, nonlinear: Callable[[ca.SX, ca.SX], ca.SX], y: ca.SX, t: ca.SX) -> ca.SX:
-        """One step from ``(y, t)``; ``nonlinear(y, t)`` is ``N``.  Works on SX or DM."""
-        c = {k: ca.DM(v) for k, v in self.coefficients.items()}
-        h = self.h
-        n_u = nonlinear(y, t)
-        a = c["E2"] * y + c["Q"] * n_u
-        n_a = nonlinear(a, t + 0.5 * h)
-        b = c["E2"] * y + c["Q"] * n_a
-        n_b = nonlinear(b, t + 0.5 * h)
-        cc = c["E2"] * a + c["Q"] * (2.0 * n_b - n_u)
-        n_c = nonlinear(cc, t + h)
-        return c["E"] * y + c["f1"] * n_u + c["f2"] * (n_a + n_b) + c["f3"] * n_c
-
-
-def substep_count(model: FsmsModel, sample_time: float, extra_rates: Sequence[float] = (),
-                  ratio: float | None = None) -> int:
-    """Plant substeps per sample: ``h <= max_step`` and ``h ω_max <= ratio``.
-
-    ``ω_max`` is the highest locked-joint modal frequency (the non-stiff part RK4 must
-    resolve); ``extra_rates`` are further non-stiff rates [1/s] to resolve; ``ratio``
-    defaults to ``simulation.step_frequency_ratio``.  Stiff linear poles are handled exactly
-    by :class:`ExponentialRK4` and need no substeps.
-    """
-    sim = model.rig.simulation
-    w_max = max([float(np.max(model.locked_modes[0])), *extra_rates])
-    h_max = min(sim.max_step, (sim.step_frequency_ratio if ratio is None else ratio) / w_max)
-    return max(1, math.ceil(sample_time / h_max - 1e-9))
 
 
 # --------------------------------------------------------------------------- the plant

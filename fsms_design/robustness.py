@@ -55,7 +55,7 @@ from .errors import InputError
 from .frozen import readonly
 from .linearize import linearize
 from .model import FsmsModel
-from .plant import pluck_shape
+from .numerics import pluck_shape
 
 Array = NDArray[np.float64]
 

@@ -18,7 +18,7 @@ Channels, in this order everywhere (:data:`CHANNELS`):
     a third-order high-pass with no DC response.
 
 The analog filter states are integrated with the plant (their poles go into the exact
-diagonal part of :class:`~fsms_design.plant.ExponentialRK4`).  At each sample the
+diagonal part of :class:`~fsms_design.numerics.ExponentialRK4`).  At each sample the
 channel voltages get seeded white noise (rms per sample) and pass the AD converter:
 mid-tread rounding ``code = floor(v/LSB + 1/2)`` clipped to the ``bits``-bit range,
 ``LSB = 2 range / 2^bits``.  The DA converter quantises the motor command the same way,

@@ -68,7 +68,6 @@ from abc import ABC, abstractmethod
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field
-from enum import StrEnum
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -93,8 +92,10 @@ from .estimator import ESTIMATORS, LinearEstimator, build_estimator
 from .frozen import FrozenMap
 from .io import write_atomic, write_text_atomic
 from .model import FsmsModel, state_names, state_units
-from .plant import DisturbanceSpec, ExponentialRK4, Plant, disturbance_signals, initial_mechanical_state, substep_count
+from .numerics import ExponentialRK4, substep_count
+from .plant import DisturbanceSpec, Plant, disturbance_signals, initial_mechanical_state
 from .sensors import CHANNELS, SensorSuite
+from .status import Status
 
 Array = NDArray[np.float64]
 BACKENDS: tuple[str, ...] = ("auto", "compiled", "casadi", "python")
@@ -110,15 +111,6 @@ MAX_DURATION = 3600.0
 _FUNCTION_NAME = "fsms_sample"
 _UNIT_SUFFIX = {"s": "s", "rad": "rad", "rad/s": "rad_s", "rad/s^2": "rad_s2", "m": "m", "m/s": "m_s",
                 "m/s^2": "m_s2", "A": "a", "V": "v", "N": "n", "m/m": "m_m", "1": "1"}
-
-
-class Status(StrEnum):
-    """How a simulation ended."""
-
-    OK = "ok"
-    DIVERGED = "diverged"
-    SINGULAR = "singular_M_rf"
-    FAILED = "failed"
 
 
 # --------------------------------------------------------------------------- description

@@ -23,7 +23,8 @@ from fsms_design.bench.timing import Rounds, Target, alternate, first_passing, s
 from fsms_design.controller import Eq28Law, LinearLaw, law_from_design
 from fsms_design.design import tune
 from fsms_design.model import FsmsModel
-from fsms_design.mpc import LinearMpc, MpcDescription, SaturatedLqr, ideal_accel_loop, pluck_state
+from fsms_design.mpc import LinearMpc, MpcDescription, SaturatedLqr, ideal_accel_loop
+from fsms_design.numerics import pluck_state
 from fsms_design.plant import Plant
 from fsms_design.robustness import monte_carlo
 from fsms_design.sensors import SensorSuite

@@ -22,9 +22,9 @@ from fsms_design.mpc import (
     VibrationLaw,
     build_controller,
     ideal_accel_loop,
-    pluck_state,
 )
 from fsms_design.mpc.harness import accel_step, motor_effort
+from fsms_design.numerics import pluck_state
 from tests.conftest import make_model, make_rig
 
 

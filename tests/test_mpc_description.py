@@ -18,7 +18,8 @@ from fsms_design.errors import ConfigError
 from fsms_design.io import dumps
 from fsms_design.linearize import linearize
 from fsms_design.model import FsmsModel
-from fsms_design.mpc import MpcDescription, pluck_state
+from fsms_design.mpc import MpcDescription
+from fsms_design.numerics import pluck_state
 from tests.conftest import make_model, make_rig
 
 CASES = [("unitau", 1), ("unitau", 3), ("heavy", 2), ("stiff", 2), ("point_link", 2)]

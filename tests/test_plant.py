@@ -11,16 +11,8 @@ from scipy.integrate import solve_ivp
 
 from fsms_design.errors import InputError
 from fsms_design.model import FsmsModel
-from fsms_design.plant import (
-    DisturbanceSpec,
-    ExponentialRK4,
-    Plant,
-    disturbance_signals,
-    initial_mechanical_state,
-    phi_functions,
-    pluck_shape,
-    substep_count,
-)
+from fsms_design.numerics import ExponentialRK4, phi_functions, pluck_shape, substep_count
+from fsms_design.plant import DisturbanceSpec, Plant, disturbance_signals, initial_mechanical_state
 
 from .conftest import make_model, make_rig
 

@@ -29,8 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model import FsmsModel
-from ..mpc import LinearMpc, MpcDescription, SaturatedLqr, pluck_state
+from ..mpc import LinearMpc, MpcDescription, SaturatedLqr
 from ..mpc.harness import accel_step
+from ..numerics import pluck_state
 from .common import resolve_rig
 from .mpc_peers import CVXPY_OSQP, IPOPT_OPTIONS, CvxpyMpc, DoMpc
 from .timing import Target, summary, tail_summary, timed

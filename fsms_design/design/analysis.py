@@ -33,6 +33,7 @@ from ..errors import DesignError, InputError
 from ..frozen import readonly
 from ..linearize import linearize
 from ..model import FsmsModel
+from ..numerics import pluck_state
 from .options import DesignOptions
 
 Array = NDArray[np.float64]
@@ -298,19 +299,6 @@ def loop_margins(dm: DesignModel, K: Array) -> tuple[float, float]:
     return float(gm), float(pm)
 
 
-def pluck_state(dm: DesignModel) -> Array:
-    """Initial state of a 1 mm "pluck": the beam released from the static shape of a tip load.
-
-    ``q_f = d K_ff^-1 phi(L) / (phi(L)^T K_ff^-1 phi(L))`` with ``d = 1 mm`` at the tip, joint at rest.
-    """
-    n = dm.n
-    tip = dm.model.tip
-    shape = np.linalg.solve(dm.model.K_ff, tip)
-    x0 = np.zeros(dm.size)
-    x0[1 : n + 1] = PLUCK_M * shape / float(tip @ shape)
-    return x0
-
-
 def pluck_peaks(dm: DesignModel, K: Array, max_samples: int = 2_000_000) -> tuple[float, float, list[str]]:
     """Peak ``|ddq_r|`` [rad/s^2] and ``|q_r|`` [rad] of the linear closed loop after a 1 mm pluck.
 
@@ -329,7 +317,7 @@ def pluck_peaks(dm: DesignModel, K: Array, max_samples: int = 2_000_000) -> tupl
     cond = np.linalg.cond(dm.Tinv @ vecs)
     if cond > 1e10:
         warnings.append(f"closed-loop eigenvectors nearly dependent (cond {cond:.2g}): pluck peaks approximate")
-    coef = np.linalg.solve(vecs, pluck_state(dm).astype(complex))
+    coef = np.linalg.solve(vecs, pluck_state(dm.model, PLUCK_M).astype(complex))
     c_u = (-(K @ vecs)) * coef
     c_q = vecs[0] * coef
     return (_peak_of_modes(c_u, eigs, max_samples, warnings),

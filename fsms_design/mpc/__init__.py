@@ -18,7 +18,7 @@ from typing import Any
 
 from ..controller import VibrationLaw
 from .controller import FALLBACK_KINDS, MpcController, Plan, SaturatedLqr
-from .description import KINDS, MotorLimits, MpcDescription, pluck_state, zoh
+from .description import KINDS, MotorLimits, MpcDescription
 from .harness import IdealLoopResult, ideal_accel_loop
 from .linear import LinearMpc
 from .ltv import LtvMpc
@@ -27,7 +27,6 @@ from .nmpc import Nmpc
 __all__ = [
     "FALLBACK_KINDS", "KINDS", "IdealLoopResult", "LinearMpc", "LtvMpc", "MotorLimits", "MpcController",
     "MpcDescription", "Nmpc", "Plan", "SaturatedLqr", "VibrationLaw", "build_controller", "ideal_accel_loop",
-    "pluck_state", "zoh",
 ]
 
 

@@ -10,7 +10,7 @@ The plant is the design linearisation at the home angle ``q_r0`` (``linearize(mo
 "design")``): the joint is a double integrator of ``u`` and the beam obeys
 ``M_ff ddq_f + B_f dq_f + K_ff q_f = −M_fr(q_r0) u`` (Eqs. 22–24 with Eq. 16 at ``q_r0``).
 It is discretised exactly with a zero-order hold on the input at ``Ts``
-(:func:`zoh`, ``expm`` of the augmented matrix).
+(:func:`~fsms_design.numerics.zoh`, ``expm`` of the augmented matrix).
 
 Scaled coordinates (why and how)
 --------------------------------
@@ -100,6 +100,7 @@ from ..errors import ConfigError, DesignError, InputError
 from ..frozen import readonly
 from ..linearize import LinearModel, linearize
 from ..model import FsmsModel, equilibrium
+from ..numerics import pluck_state, tip_compliance, zoh
 from ..plant import drive_voltage
 
 Array = NDArray[np.float64]
@@ -121,56 +122,12 @@ def _fld(default: Any, unit: str, low: float | None, high: float | None, doc: st
     return field(default=default, metadata=_meta(unit, low, high, doc, **kw))
 
 
-def zoh(a: ArrayLike, b: ArrayLike, ts: float, c: ArrayLike | None = None) -> tuple[Array, Array, Array]:
-    """Exact zero-order-hold discretisation of ``dx/dt = A x + B u + c``.
-
-    Parameters
-    ----------
-    a, b
-        Continuous matrices, shapes ``(..., nx, nx)`` and ``(..., nx, nu)`` (a batch is allowed).
-    ts
-        Sample time [s].
-    c
-        Optional constant drift ``(..., nx)`` (affine term of a linearisation off equilibrium).
-
-    Returns
-    -------
-    Ad, Bd, cd
-        ``x[k+1] = Ad x[k] + Bd u[k] + cd`` exactly for ``u`` held over the sample:
-        the blocks of ``expm(Ts [[A, B, c], [0, 0, 0]])``.
-    """
-    a = np.asarray(a, float)
-    b = np.asarray(b, float)
-    nx, nu = a.shape[-1], b.shape[-1]
-    batch = a.shape[:-2]
-    cc = np.zeros((*batch, nx)) if c is None else np.asarray(c, float)
-    m = np.zeros((*batch, nx + nu + 1, nx + nu + 1))
-    m[..., :nx, :nx] = a
-    m[..., :nx, nx : nx + nu] = b
-    m[..., :nx, -1] = cc
-    e = sla.expm(m * ts)
-    return e[..., :nx, :nx], e[..., :nx, nx : nx + nu], e[..., :nx, -1]
-
-
 def rest_energy_scale(model: FsmsModel, deflection: float) -> float:
     """Strain energy of a static tip deflection ``deflection`` made by a tip force [J].
 
     ``q_f = K_ff⁻¹ φ(L) F`` gives ``w = φ^T K_ff⁻¹ φ F``, hence ``V = ½ w² / (φ^T K_ff⁻¹ φ)``.
     """
-    compliance = float(model.tip @ np.linalg.solve(model.K_ff, model.tip))
-    return 0.5 * deflection**2 / compliance
-
-
-def pluck_state(model: FsmsModel, deflection: float, q_r: float = 0.0) -> Array:
-    """State at rest with the beam statically deflected by ``deflection`` at the tip [m].
-
-    The shape is the static response to a tip force (``q_f ∝ K_ff⁻¹ φ(L)``), as a pluck.
-    """
-    q_f = np.linalg.solve(model.K_ff, model.tip)
-    q_f *= deflection / float(model.tip @ q_f)
-    x = equilibrium(model.n, q_r)
-    x[1 : model.n + 1] = q_f
-    return x
+    return 0.5 * deflection**2 / tip_compliance(model)
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from ..controller import VibrationLaw
 from ..frozen import readonly
 from ..model import FsmsModel
+from ..numerics import rk4, substep_count
 
 Array = NDArray[np.float64]
 
@@ -58,9 +59,8 @@ class IdealLoopResult:
 
 
 def substeps_for(model: FsmsModel, dt: float) -> int:
-    """RK4 substeps per sample so that ``ω_max h ≤ 0.25``."""
-    omega_max = float(np.max(model.locked_modes[0]))
-    return max(1, math.ceil(omega_max * dt / 0.25))
+    """RK4 substeps per sample so that ``ω_max h ≤ 0.25`` (:func:`~fsms_design.numerics.substep_count`)."""
+    return substep_count(model, dt, ratio=0.25, max_step=math.inf)
 
 
 def rk4_accel(model: FsmsModel, x: ca.SX, ddq_r: ca.SX, dt: float, substeps: int) -> ca.SX:
@@ -69,16 +69,9 @@ def rk4_accel(model: FsmsModel, x: ca.SX, ddq_r: ca.SX, dt: float, substeps: int
     ``substeps`` classical RK4 steps of ``f_accel_dynamics(x, [ddq_r, 0])`` (Eq. 14 with the
     joint acceleration prescribed), symbolically.
     """
-    h = dt / substeps
     f = model.f_accel_dynamics
     w = ca.vertcat(ddq_r, 0.0)
-    for _ in range(substeps):
-        k1 = f(x, w)
-        k2 = f(x + 0.5 * h * k1, w)
-        k3 = f(x + 0.5 * h * k2, w)
-        k4 = f(x + h * k3, w)
-        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return x
+    return rk4(lambda y, _t: f(y, w), x, 0.0, dt / substeps, substeps)
 
 
 def _step_function(model: FsmsModel, dt: float, substeps: int) -> ca.Function:

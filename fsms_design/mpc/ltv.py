@@ -28,8 +28,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from ..numerics import zoh
 from .controller import Plan, SolveRejectedError, shift_plan_guess
-from .description import MpcDescription, zoh
+from .description import MpcDescription
 from .linear import LinearMpc, SparseQp, _pattern
 
 Array = NDArray[np.float64]

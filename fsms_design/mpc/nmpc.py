@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from ..numerics import substep_count
 from .controller import MpcController, Plan, SolveRejectedError, shift_plan_guess
 from .description import MpcDescription
 from .harness import rk4_accel
@@ -87,8 +88,7 @@ class Nmpc(MpcController):
         if solver not in ("ipopt", "sqp"):
             raise ValueError(f"solver = {solver!r}: expected 'ipopt' or 'sqp'")
         d = description
-        omega_max = float(np.max(d.model.locked_modes[0]))
-        self.substeps = substeps or max(1, math.ceil(omega_max * d.sample_time / 0.5))
+        self.substeps = substeps or substep_count(d.model, d.sample_time, ratio=0.5, max_step=math.inf)
         self.solver_name = solver
         self.primal_check = float(primal_check)
         base = IPOPT_OPTIONS if solver == "ipopt" else SQP_OPTIONS

@@ -15,7 +15,8 @@ from typing import Any
 from ..config import load_rig
 from ..io import dumps
 from ..model import FsmsModel
-from . import KINDS, MpcDescription, build_controller, ideal_accel_loop, pluck_state
+from ..numerics import pluck_state
+from . import KINDS, MpcDescription, build_controller, ideal_accel_loop
 
 
 def step_benchmark(config: str | None = None, *, kind: str = "mpc", modes: int = 2, horizon: int = 50,

@@ -1,0 +1,200 @@
+"""Numerical building blocks shared by every stage: discretisation, integrators, substeps, pluck shape.
+
+One place for each piece of numerics the workbench uses more than once:
+
+- :func:`zoh` — exact zero-order-hold discretisation of ``dx/dt = A x + B u (+ c)`` by one
+  matrix exponential (the Kalman filter, the MPC prediction models, the loop prediction);
+- :func:`phi_functions` and :class:`ExponentialRK4` — the exponential time-differencing RK4
+  of Cox & Matthews (2002) for ``y' = λ ∘ y + N(y, t)`` with a constant diagonal ``λ``;
+  with ``λ = 0`` it *is* classical RK4, so :func:`rk4` is the same stepper (the ideal loop
+  and the nonlinear MPC integrate with it);
+- :func:`substep_count` — the one rule for how many integration substeps a sample needs;
+- :func:`pluck_shape` and :func:`pluck_state` — the static deflection under a tip force, the
+  shape every "pluck" starts from (simulation, design peaks, MPC energy scale, robustness).
+
+Nothing here knows about controllers or sensors; the model appears only as the source of
+the beam matrices and frequencies.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:  # the model imports nothing from here; keep the import graph one-way
+    from .model import FsmsModel
+
+Array = NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------- discretisation
+def zoh(a: ArrayLike, b: ArrayLike, ts: float, c: ArrayLike | None = None) -> tuple[Array, Array, Array]:
+    """Exact zero-order-hold discretisation of ``dx/dt = A x + B u + c``.
+
+    Parameters
+    ----------
+    a, b
+        Continuous matrices, shapes ``(..., nx, nx)`` and ``(..., nx, nu)`` (a batch is allowed).
+    ts
+        Sample time [s].
+    c
+        Optional constant drift ``(..., nx)`` (affine term of a linearisation off equilibrium).
+
+    Returns
+    -------
+    Ad, Bd, cd
+        ``x[k+1] = Ad x[k] + Bd u[k] + cd`` exactly for ``u`` held over the sample:
+        the blocks of ``expm(Ts [[A, B, c], [0, 0, 0]])``.
+    """
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    nx, nu = a.shape[-1], b.shape[-1]
+    batch = a.shape[:-2]
+    cc = np.zeros((*batch, nx)) if c is None else np.asarray(c, float)
+    m = np.zeros((*batch, nx + nu + 1, nx + nu + 1))
+    m[..., :nx, :nx] = a
+    m[..., :nx, nx : nx + nu] = b
+    m[..., :nx, -1] = cc
+    e = sla.expm(m * ts)
+    return e[..., :nx, :nx], e[..., :nx, nx : nx + nu], e[..., :nx, -1]
+
+
+# --------------------------------------------------------------------------- exponential RK4
+def phi_functions(z: ArrayLike, kmax: int = 3) -> Array:
+    """``φ_0..φ_kmax`` of ETD schemes, ``φ_0 = e^z``, ``φ_{k+1}(z) = (φ_k(z) − 1/k!)/z``.
+
+    For ``|z| < 1`` a 30-term Taylor series ``φ_k = Σ z^j/(j+k)!`` avoids the cancellation of
+    the recurrence (the series' truncation error is below 1e-30 there).
+
+    Returns
+    -------
+    ndarray
+        Shape ``(kmax + 1,) + z.shape``.
+    """
+    z = np.asarray(z, dtype=float)
+    out = np.empty((kmax + 1, *z.shape))
+    small = np.abs(z) < 1.0
+    zs = np.where(small, z, 0.0)
+    zl = np.where(small, 1.0, z)
+    for k in range(kmax + 1):
+        series = sum(zs**j / math.factorial(j + k) for j in range(30))
+        if k == 0:
+            rec = np.exp(zl)
+        else:
+            rec = (out[k - 1] - 1.0 / math.factorial(k - 1)) / zl
+        out[k] = np.where(small, series, rec)
+    return out
+
+
+@dataclass(frozen=True)
+class ExponentialRK4:
+    """ETDRK4 (Cox & Matthews 2002) for ``y' = λ ∘ y + N(y, t)`` with a constant diagonal ``λ``.
+
+    The diagonal linear part is integrated exactly, the rest with RK4 weights; for ``λ = 0``
+    the scheme is classical RK4, for ``λ h → −∞`` it gives the quasi-static value of the stiff
+    components, so it is stable for any stiffness.
+
+    Parameters
+    ----------
+    lam
+        The diagonal linear part [1/s] (0 for the non-stiff components, which then follow
+        classical RK4 exactly).
+    h
+        Step [s].
+    """
+
+    lam: tuple[float, ...]
+    h: float
+
+    @cached_property
+    def coefficients(self) -> dict[str, Array]:
+        """``E = e^{λh}``, ``E2 = e^{λh/2}``, ``Q = (h/2) φ1(λh/2)`` and the weights ``f1..f3``."""
+        z = np.asarray(self.lam, float) * self.h
+        p = phi_functions(z)
+        p_half = phi_functions(0.5 * z)
+        h = self.h
+        return {
+            "E": p[0], "E2": p_half[0], "Q": 0.5 * h * p_half[1],
+            "f1": h * (p[1] - 3.0 * p[2] + 4.0 * p[3]),
+            "f2": h * (2.0 * p[2] - 4.0 * p[3]),
+            "f3": h * (4.0 * p[3] - p[2]),
+        }
+
+    def step(self, nonlinear: Callable[[Any, Any], Any], y: Any, t: Any) -> Any:
+        """One step from ``(y, t)``; ``nonlinear(y, t)`` is ``N``.  Works on SX or DM."""
+        c = {k: ca.DM(v) for k, v in self.coefficients.items()}
+        h = self.h
+        n_u = nonlinear(y, t)
+        a = c["E2"] * y + c["Q"] * n_u
+        n_a = nonlinear(a, t + 0.5 * h)
+        b = c["E2"] * y + c["Q"] * n_a
+        n_b = nonlinear(b, t + 0.5 * h)
+        cc = c["E2"] * a + c["Q"] * (2.0 * n_b - n_u)
+        n_c = nonlinear(cc, t + h)
+        return c["E"] * y + c["f1"] * n_u + c["f2"] * (n_a + n_b) + c["f3"] * n_c
+
+
+def rk4(rhs: Callable[[Any, Any], Any], y: Any, t: Any, h: float, steps: int = 1) -> Any:
+    """``steps`` classical RK4 steps of ``dy/dt = rhs(y, t)`` from ``(y, t)`` (CasADi SX/DM).
+
+    The same stepper as :class:`ExponentialRK4` with ``λ = 0`` (whose weights reduce to
+    RK4's ``1/6, 1/3, 1/3, 1/6``), so the workbench has one RK4.
+    """
+    size = int(y.numel()) if hasattr(y, "numel") else len(y)
+    scheme = ExponentialRK4(tuple(np.zeros(size)), float(h))
+    for j in range(steps):
+        y = scheme.step(rhs, y, t + j * h)
+    return y
+
+
+# --------------------------------------------------------------------------- substeps
+def substep_count(model: FsmsModel, sample_time: float, extra_rates: Sequence[float] = (),
+                  ratio: float | None = None, max_step: float | None = None) -> int:
+    """Integration substeps per sample: ``h <= max_step`` and ``h ω_max <= ratio``.
+
+    ``ω_max`` is the highest locked-joint modal frequency (the non-stiff part RK4 must
+    resolve); ``extra_rates`` are further non-stiff rates [1/s] to resolve; ``ratio``
+    defaults to ``simulation.step_frequency_ratio`` and ``max_step`` to
+    ``simulation.max_step``.  Stiff linear poles are handled exactly by
+    :class:`ExponentialRK4` and need no substeps.
+    """
+    sim = model.rig.simulation
+    w_max = max([float(np.max(model.locked_modes[0])), *extra_rates])
+    h_max = min(sim.max_step if max_step is None else max_step,
+                (sim.step_frequency_ratio if ratio is None else ratio) / w_max)
+    return max(1, math.ceil(sample_time / h_max - 1e-9))
+
+
+# --------------------------------------------------------------------------- pluck
+def pluck_shape(model: FsmsModel) -> Array:
+    """Modal coordinates of the static deflection under a tip force, unit tip deflection [m/m].
+
+    ``K_ff q_f = φ(L) F`` scaled so that ``φ(L)^T q_f = 1``.
+    """
+    y = np.linalg.solve(model.K_ff, model.tip)
+    return y / float(model.tip @ y)
+
+
+def pluck_state(model: FsmsModel, deflection: float, q_r: float = 0.0) -> Array:
+    """State at rest at joint angle ``q_r`` with the beam deflected statically by ``deflection`` at the tip.
+
+    The shape is :func:`pluck_shape` (the static response to a tip force), as a pluck.
+    """
+    y = np.linalg.solve(model.K_ff, model.tip)
+    x = np.zeros(2 * model.n + 2)
+    x[0] = q_r
+    x[1 : model.n + 1] = float(deflection) * y / float(model.tip @ y)
+    return x
+
+
+def tip_compliance(model: FsmsModel) -> float:
+    """Static tip deflection per unit tip force, ``φ(L)^T K_ff⁻¹ φ(L)`` [m/N]."""
+    return float(model.tip @ np.linalg.solve(model.K_ff, model.tip))
