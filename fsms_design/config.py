@@ -82,12 +82,33 @@ RATIO = Check(low=0.0, high=1.0, high_open=True)
 MODE_COUNT = Check(low=1, high=MAX_MODES, integer=True)
 
 
-def _f(unit: str, check: Check, doc: str, *, default: Any = None, optional: bool = False):
-    """Dataclass field with its unit, range check and description."""
+def setting(unit: str, check: Check, doc: str, *, default: Any = None, optional: bool = False) -> Any:
+    """A dataclass field with its unit, range check and description (the metadata every check reads).
+
+    Used by the rig sections here and by any other frozen description whose numbers a user
+    sets (design options, simulation specs, MPC settings); :func:`check_fields` validates them.
+    """
     meta = {"unit": unit, "check": check, "doc": doc, "optional": optional}
     if optional or default is not None:
         return field(default=default, metadata=meta)
     return field(metadata=meta)
+
+
+def check_fields(obj: Any, prefix: str = "") -> None:
+    """Check every field of a dataclass instance that carries :func:`setting` metadata.
+
+    ``None`` passes for optional fields; everything else goes through :func:`check_value`, so
+    the error names ``<prefix><field>``, the value and the valid range with its unit.
+    Integer fields are stored back as ``int``, numbers as ``float`` (the instance may be frozen).
+    """
+    for f in fields(obj):
+        meta = f.metadata
+        if "check" not in meta:
+            continue
+        v = getattr(obj, f.name)
+        if v is None and meta["optional"]:
+            continue
+        object.__setattr__(obj, f.name, check_value(f"{prefix}{f.name}", v, meta["check"], meta["unit"]))
 
 
 # --------------------------------------------------------------------------- sections
@@ -95,18 +116,18 @@ def _f(unit: str, check: Check, doc: str, *, default: Any = None, optional: bool
 class Beam:
     """The flexible Ma-M: a uniform cantilevered Euler–Bernoulli beam."""
 
-    length: float = _f("m", POSITIVE, "L_f, free length of the beam")
-    youngs_modulus: float = _f("Pa", POSITIVE, "E, Young's modulus")
-    width: float = _f("m", POSITIVE, "section width (bending is across the thickness)")
-    thickness: float = _f("m", POSITIVE, "section thickness, in the bending direction")
-    mass_per_length: float = _f("kg/m", POSITIVE, "rho, mass per unit length")
-    damping_ratio: tuple[float, ...] = _f(
+    length: float = setting("m", POSITIVE, "L_f, free length of the beam")
+    youngs_modulus: float = setting("Pa", POSITIVE, "E, Young's modulus")
+    width: float = setting("m", POSITIVE, "section width (bending is across the thickness)")
+    thickness: float = setting("m", POSITIVE, "section thickness, in the bending direction")
+    mass_per_length: float = setting("kg/m", POSITIVE, "rho, mass per unit length")
+    damping_ratio: tuple[float, ...] = setting(
         "1", RATIO, "open-loop modal damping ratio, one number or one per mode"
     )
-    area_moment: float | None = _f(
+    area_moment: float | None = setting(
         "m^4", POSITIVE, "I, second moment of area (default width*thickness^3/12)", optional=True
     )
-    density: float = _f(
+    density: float = setting(
         "kg/m^3", POSITIVE, "material density, used only by the parameter audit", default=2700.0
     )
 
@@ -141,12 +162,12 @@ class Beam:
 class Link:
     """The rigid Mi-M link and its joint."""
 
-    mass: float = _f("kg", POSITIVE, "m_r, link mass incl. motor, gear and sensors")
-    length: float = _f("m", POSITIVE, "L_r, link length (centre of mass at L_r/2)")
-    inertia: float = _f("kg m^2", NONNEGATIVE, "link inertia about its centre of mass")
-    viscous_friction: float = _f("N m s/rad", NONNEGATIVE, "B_r, joint viscous friction")
-    hub_mass: float = _f("kg", NONNEGATIVE, "m_m, mass at the beam tip not turning with the link")
-    coulomb_friction: float = _f(
+    mass: float = setting("kg", POSITIVE, "m_r, link mass incl. motor, gear and sensors")
+    length: float = setting("m", POSITIVE, "L_r, link length (centre of mass at L_r/2)")
+    inertia: float = setting("kg m^2", NONNEGATIVE, "link inertia about its centre of mass")
+    viscous_friction: float = setting("N m s/rad", NONNEGATIVE, "B_r, joint viscous friction")
+    hub_mass: float = setting("kg", NONNEGATIVE, "m_m, mass at the beam tip not turning with the link")
+    coulomb_friction: float = setting(
         "N m", NONNEGATIVE, "joint Coulomb friction torque", default=0.0
     )
 
@@ -155,17 +176,17 @@ class Link:
 class Motor:
     """DC permanent-magnet motor, gear and linear power amplifier."""
 
-    resistance: float = _f("ohm", POSITIVE, "R_a, armature resistance")
-    inductance: float = _f("H", POSITIVE, "L_a, armature inductance")
-    torque_constant: float = _f("N m/A", POSITIVE, "K_t, torque constant")
-    back_emf_constant: float = _f("V s/rad", POSITIVE, "K_e, back-emf constant")
-    rotor_inertia: float = _f("kg m^2", NONNEGATIVE, "rotor inertia on the motor shaft")
-    gear_ratio: float = _f("1", POSITIVE, "n_m, motor turns per joint turn")
-    voltage_limit: float = _f("V", POSITIVE, "amplifier output voltage limit")
-    current_limit: float | None = _f(
+    resistance: float = setting("ohm", POSITIVE, "R_a, armature resistance")
+    inductance: float = setting("H", POSITIVE, "L_a, armature inductance")
+    torque_constant: float = setting("N m/A", POSITIVE, "K_t, torque constant")
+    back_emf_constant: float = setting("V s/rad", POSITIVE, "K_e, back-emf constant")
+    rotor_inertia: float = setting("kg m^2", NONNEGATIVE, "rotor inertia on the motor shaft")
+    gear_ratio: float = setting("1", POSITIVE, "n_m, motor turns per joint turn")
+    voltage_limit: float = setting("V", POSITIVE, "amplifier output voltage limit")
+    current_limit: float | None = setting(
         "A", POSITIVE, "amplifier current limit (absent: none)", optional=True
     )
-    amplifier_gain: float = _f(
+    amplifier_gain: float = setting(
         "V/V", POSITIVE, "linear power amplifier voltage gain (DA converter volts in)", default=2.4
     )
 
@@ -174,14 +195,14 @@ class Motor:
 class Model:
     """Model options."""
 
-    modes: int = _f("1", MODE_COUNT, "number of assumed modes n", default=1)
+    modes: int = setting("1", MODE_COUNT, "number of assumed modes n", default=1)
 
 
 @dataclass(frozen=True)
 class Control:
     """Digital controller options."""
 
-    sample_time: float = _f("s", POSITIVE, "controller sample time Ts", default=1.0e-3)
+    sample_time: float = setting("s", POSITIVE, "controller sample time Ts", default=1.0e-3)
 
 
 # Sections of the realistic closed loop (plant, sensors, servo, estimator, simulation).
@@ -195,44 +216,46 @@ GAUGE_INDEX = Check(low=1, high=3, integer=True)
 class Sensors:
     """The rig's sensors and converters (Section 4 of the paper)."""
 
-    pot_gain: float = _f("V/rad", POSITIVE, "one-turn joint potentiometer gain", default=3.183098861837907)
-    pot_noise: float = _f("V", NONNEGATIVE, "potentiometer noise (rms per sample)", default=2.0e-3)
-    tach_belt_ratio: float = _f("1", POSITIVE, "n_r, tachometer turns per joint turn (5:1 belt)", default=5.0)
-    tach_gain: float = _f("V s/rad", POSITIVE, "DC tachometer gain on its own shaft", default=0.2)
-    tach_bandwidth: float = _f("Hz", POSITIVE, "tachometer ripple filter (first order)", default=100.0)
-    tach_noise: float = _f("V", NONNEGATIVE, "tachometer noise and ripple (rms per sample)", default=5.0e-3)
-    gauge_factor: float = _f("1", POSITIVE, "strain-gauge factor", default=2.1)
-    bridge_excitation: float = _f("V", POSITIVE, "half-bridge excitation voltage", default=5.0)
-    strain_amplifier_gain: float = _f("V/V", POSITIVE, "bridge amplifier gain", default=2000.0)
-    strain_bandwidth: float = _f("Hz", POSITIVE, "bridge amplifier bandwidth (first order)", default=100.0)
-    strain_noise: float = _f("V", NONNEGATIVE, "bridge amplifier output noise (rms per sample)", default=2.0e-3)
-    accel_gain: float = _f(
+    pot_gain: float = setting("V/rad", POSITIVE, "one-turn joint potentiometer gain", default=3.183098861837907)
+    pot_noise: float = setting("V", NONNEGATIVE, "potentiometer noise (rms per sample)", default=2.0e-3)
+    tach_belt_ratio: float = setting("1", POSITIVE, "n_r, tachometer turns per joint turn (5:1 belt)", default=5.0)
+    tach_gain: float = setting("V s/rad", POSITIVE, "DC tachometer gain on its own shaft", default=0.2)
+    tach_bandwidth: float = setting("Hz", POSITIVE, "tachometer ripple filter (first order)", default=100.0)
+    tach_noise: float = setting("V", NONNEGATIVE, "tachometer noise and ripple (rms per sample)", default=5.0e-3)
+    gauge_factor: float = setting("1", POSITIVE, "strain-gauge factor", default=2.1)
+    bridge_excitation: float = setting("V", POSITIVE, "half-bridge excitation voltage", default=5.0)
+    strain_amplifier_gain: float = setting("V/V", POSITIVE, "bridge amplifier gain", default=2000.0)
+    strain_bandwidth: float = setting("Hz", POSITIVE, "bridge amplifier bandwidth (first order)", default=100.0)
+    strain_noise: float = setting("V", NONNEGATIVE, "bridge amplifier output noise (rms per sample)", default=2.0e-3)
+    accel_gain: float = setting(
         "V/m", POSITIVE, "tip accelerometer chain (charge amp + double integrator) per metre", default=200.0
     )
-    accel_highpass: float = _f("Hz", POSITIVE, "charge-amplifier high-pass corner", default=0.1)
-    accel_integrator_corner: float = _f("Hz", POSITIVE, "corner of each leaky integrator", default=0.1)
-    accel_noise: float = _f("V", NONNEGATIVE, "accelerometer chain output noise (rms per sample)", default=5.0e-3)
-    adc_bits: int = _f("bit", BITS, "AD converter resolution", default=12)
-    adc_range: float = _f("V", POSITIVE, "AD converter input range +/-", default=10.0)
-    dac_bits: int = _f("bit", BITS, "DA converter resolution", default=12)
-    dac_range: float = _f("V", POSITIVE, "DA converter output range +/-", default=10.0)
+    accel_highpass: float = setting("Hz", POSITIVE, "charge-amplifier high-pass corner", default=0.1)
+    accel_integrator_corner: float = setting("Hz", POSITIVE, "corner of each leaky integrator", default=0.1)
+    accel_noise: float = setting("V", NONNEGATIVE, "accelerometer chain output noise (rms per sample)", default=5.0e-3)
+    adc_bits: int = setting("bit", BITS, "AD converter resolution", default=12)
+    adc_range: float = setting("V", POSITIVE, "AD converter input range +/-", default=10.0)
+    dac_bits: int = setting("bit", BITS, "DA converter resolution", default=12)
+    dac_range: float = setting("V", POSITIVE, "DA converter output range +/-", default=10.0)
 
 
 @dataclass(frozen=True)
 class Servo:
     """The sampled PID position servo of the joint (the paper's servo, Section 3.2)."""
 
-    bandwidth: float = _f("rad/s", POSITIVE, "position-loop bandwidth (double closed-loop pole)", default=100.0)
-    integral_rate: float = _f("rad/s", POSITIVE, "closed-loop pole of the integral action", default=3.0)
-    max_bandwidth_sampling: float = _f(
+    bandwidth: float = setting("rad/s", POSITIVE, "position-loop bandwidth (double closed-loop pole)", default=100.0)
+    integral_rate: float = setting("rad/s", POSITIVE, "closed-loop pole of the integral action", default=3.0)
+    max_bandwidth_sampling: float = setting(
         "1", Check(low=0.0, high=1.0, low_open=True), "cap on bandwidth * Ts", default=0.3
     )
-    velocity_feedforward: float = _f("1", FRACTION, "velocity feed-forward, fraction of the model value", default=1.0)
-    acceleration_feedforward: float = _f(
+    velocity_feedforward: float = setting(
+        "1", FRACTION, "velocity feed-forward, fraction of the model value", default=1.0
+    )
+    acceleration_feedforward: float = setting(
         "1", FRACTION, "acceleration feed-forward, fraction of the model value", default=1.0
     )
-    acceleration_limit: float = _f("rad/s^2", POSITIVE, "limit on the joint acceleration demand", default=100.0)
-    sample_time: float | None = _f(
+    acceleration_limit: float = setting("rad/s^2", POSITIVE, "limit on the joint acceleration demand", default=100.0)
+    sample_time: float | None = setting(
         "s", POSITIVE, "servo sample time, Ts/k (absent: the controller's Ts)", optional=True
     )
 
@@ -241,51 +264,51 @@ class Servo:
 class Disturbance:
     """Default sizes and timing of the excitations."""
 
-    pluck_deflection: float = _f("m", Check(), "initial tip deflection of a pluck", default=0.02)
-    doublet_amplitude: float = _f("rad", Check(), "joint-reference doublet amplitude", default=0.05)
-    tip_force: float = _f("N", Check(), "tip-force doublet amplitude", default=1.0)
-    pulse_width: float = _f("s", POSITIVE, "width of each half of a doublet", default=0.2)
-    start: float = _f("s", NONNEGATIVE, "start time of a doublet", default=0.1)
+    pluck_deflection: float = setting("m", Check(), "initial tip deflection of a pluck", default=0.02)
+    doublet_amplitude: float = setting("rad", Check(), "joint-reference doublet amplitude", default=0.05)
+    tip_force: float = setting("N", Check(), "tip-force doublet amplitude", default=1.0)
+    pulse_width: float = setting("s", POSITIVE, "width of each half of a doublet", default=0.2)
+    start: float = setting("s", NONNEGATIVE, "start time of a doublet", default=0.1)
 
 
 @dataclass(frozen=True)
 class Estimator:
     """Modal-coordinate estimators of the digital controller."""
 
-    accel_process_noise: float = _f(
+    accel_process_noise: float = setting(
         "rad/s^2", POSITIVE, "Kalman: rms joint-acceleration error of the servo per sample", default=2.0
     )
-    force_process_noise: float = _f("N", POSITIVE, "Kalman: rms unknown tip force per sample", default=0.05)
-    chain_process_noise: float = _f(
+    force_process_noise: float = setting("N", POSITIVE, "Kalman: rms unknown tip force per sample", default=0.05)
+    chain_process_noise: float = setting(
         "m/s^2", POSITIVE, "Kalman: rms acceleration seen by the accelerometer chain alone, per sample", default=0.05
     )
-    derivative_bandwidth: float = _f(
+    derivative_bandwidth: float = setting(
         "rad/s", POSITIVE, "static/least-squares: bandwidth of the modal-rate derivative", default=100.0
     )
-    static_gauge: int = _f("1", GAUGE_INDEX, "static estimator: gauge used (1..3 = L/4, L/2, 3L/4)", default=1)
+    static_gauge: int = setting("1", GAUGE_INDEX, "static estimator: gauge used (1..3 = L/4, L/2, 3L/4)", default=1)
 
 
 @dataclass(frozen=True)
 class Simulation:
     """Numerical options of the closed-loop simulation."""
 
-    max_step: float = _f("s", POSITIVE, "largest plant integration substep", default=5.0e-4)
-    step_frequency_ratio: float = _f(
+    max_step: float = setting("s", POSITIVE, "largest plant integration substep", default=5.0e-4)
+    step_frequency_ratio: float = setting(
         "1", Check(low=0.0, high=1.0, low_open=True), "substep * highest modal frequency at most", default=0.5
     )
-    ideal_step_frequency_ratio: float = _f(
+    ideal_step_frequency_ratio: float = setting(
         "1", Check(low=0.0, high=1.0, low_open=True),
         "continuous ideal loop: RK4 substep * fastest closed-loop eigenvalue at most", default=0.1,
     )
-    coulomb_velocity: float = _f("rad/s", POSITIVE, "Coulomb friction smoothing velocity (tanh)", default=1.0e-3)
-    singular_cos: float = _f(
+    coulomb_velocity: float = setting("rad/s", POSITIVE, "Coulomb friction smoothing velocity (tanh)", default=1.0e-3)
+    singular_cos: float = setting(
         "1", Check(low=0.0, high=1.0, low_open=True, high_open=True),
         "|cos q_r| below which M_rf counts as singular (Eq. 28)", default=0.05,
     )
-    max_tip_deflection_ratio: float = _f(
+    max_tip_deflection_ratio: float = setting(
         "1", POSITIVE, "|w_tip| / L_f above which a run counts as diverged", default=0.5
     )
-    max_joint_rate: float = _f("rad/s", POSITIVE, "|dq_r| above which a run counts as diverged", default=100.0)
+    max_joint_rate: float = setting("rad/s", POSITIVE, "|dq_r| above which a run counts as diverged", default=100.0)
 
 
 @dataclass(frozen=True)
@@ -297,30 +320,30 @@ class Mpc:
     1 % of the beam length.
     """
 
-    horizon: int = _f("1", Check(low=1, high=2000, integer=True), "prediction horizon N [samples]", default=50)
-    sample_time: float = _f("s", Check(low=0.0, high=1.0, low_open=True), "MPC sample time (rounded up to a "
+    horizon: int = setting("1", Check(low=1, high=2000, integer=True), "prediction horizon N [samples]", default=50)
+    sample_time: float = setting("s", Check(low=0.0, high=1.0, low_open=True), "MPC sample time (rounded up to a "
                             "multiple of the loop's)", default=0.01)
-    joint_limit: float = _f("rad", Check(low=0.0, high=math.pi / 2, low_open=True, high_open=True),
+    joint_limit: float = setting("rad", Check(low=0.0, high=math.pi / 2, low_open=True, high_open=True),
                             "joint stops |q_r| <= limit (soft)", default=math.pi / 4)
-    rate_limit: float | None = _f("rad/s", POSITIVE, "joint rate limit (soft; absent: half the no-load rate)",
+    rate_limit: float | None = setting("rad/s", POSITIVE, "joint rate limit (soft; absent: half the no-load rate)",
                                   optional=True)
-    accel_limit: float | None = _f("rad/s^2", POSITIVE, "joint acceleration limit (hard; absent: from the motor)",
+    accel_limit: float | None = setting("rad/s^2", POSITIVE, "joint acceleration limit (hard; absent: from the motor)",
                                    optional=True)
-    torque_margin: float = _f("1", Check(low=0.0, high=1.0, high_open=True), "torque reserve fraction",
+    torque_margin: float = setting("1", Check(low=0.0, high=1.0, high_open=True), "torque reserve fraction",
                               default=0.1)
-    tip_limit: float | None = _f("m", POSITIVE, "tip deflection limit (soft; absent: none)", optional=True)
-    beam_weight: float = _f("1", NONNEGATIVE, "weight on beam energy E/E_ref", default=1.0)
-    joint_weight: float = _f("1", NONNEGATIVE, "weight on ((q_r-q_r0)/joint_limit)^2", default=1.0)
-    rate_weight: float = _f("1", NONNEGATIVE, "weight on (dq_r/rate_limit)^2", default=0.1)
-    effort_weight: float | None = _f("1", POSITIVE, "weight on (u/accel_limit)^2 (absent: from damping_target)",
+    tip_limit: float | None = setting("m", POSITIVE, "tip deflection limit (soft; absent: none)", optional=True)
+    beam_weight: float = setting("1", NONNEGATIVE, "weight on beam energy E/E_ref", default=1.0)
+    joint_weight: float = setting("1", NONNEGATIVE, "weight on ((q_r-q_r0)/joint_limit)^2", default=1.0)
+    rate_weight: float = setting("1", NONNEGATIVE, "weight on (dq_r/rate_limit)^2", default=0.1)
+    effort_weight: float | None = setting("1", POSITIVE, "weight on (u/accel_limit)^2 (absent: from damping_target)",
                                      optional=True)
-    damping_target: float = _f("1", Check(low=0.0, high=1.0, low_open=True, high_open=True),
+    damping_target: float = setting("1", Check(low=0.0, high=1.0, low_open=True, high_open=True),
                                "first-mode damping of the unconstrained LQR that sets the effort weight",
                                default=0.1)
-    deflection_scale: float | None = _f("m", POSITIVE, "reference tip deflection of the energy scale "
+    deflection_scale: float | None = setting("m", POSITIVE, "reference tip deflection of the energy scale "
                                         "(absent: 1 % of the beam length)", optional=True)
-    slack_l1: float = _f("1", POSITIVE, "L1 exact-penalty weight on slacks, per unit of max(1, V)", default=10.0)
-    slack_l2: float = _f("1", NONNEGATIVE, "quadratic weight on slacks", default=100.0)
+    slack_l1: float = setting("1", POSITIVE, "L1 exact-penalty weight on slacks, per unit of max(1, V)", default=10.0)
+    slack_l2: float = setting("1", NONNEGATIVE, "quadratic weight on slacks", default=100.0)
 
 
 SECTIONS: dict[str, type] = {

@@ -198,3 +198,31 @@ def pluck_state(model: FsmsModel, deflection: float, q_r: float = 0.0) -> Array:
 def tip_compliance(model: FsmsModel) -> float:
     """Static tip deflection per unit tip force, ``φ(L)^T K_ff⁻¹ φ(L)`` [m/N]."""
     return float(model.tip @ np.linalg.solve(model.K_ff, model.tip))
+
+
+# --------------------------------------------------------------------------- acceleration-driven model
+def accel_substeps(model: FsmsModel, dt: float) -> int:
+    """RK4 substeps per sample of the acceleration-driven model: ``ω_max h ≤ 0.25`` (:func:`substep_count`)."""
+    return substep_count(model, dt, ratio=0.25, max_step=math.inf)
+
+
+def rk4_accel(model: FsmsModel, x: ca.SX, ddq_r: ca.SX, dt: float, substeps: int) -> ca.SX:
+    """The state after ``dt`` [s] of the nonlinear model with ``ddq_r`` held (no tip force).
+
+    ``substeps`` classical RK4 steps of ``f_accel_dynamics(x, [ddq_r, 0])`` (Eq. 14 with the
+    joint acceleration prescribed), symbolically.
+    """
+    f = model.f_accel_dynamics
+    w = ca.vertcat(ddq_r, 0.0)
+    return rk4(lambda y, _t: f(y, w), x, 0.0, dt / substeps, substeps)
+
+
+def _step_function(model: FsmsModel, dt: float, substeps: int) -> ca.Function:
+    x = ca.SX.sym("x", 2 * model.n + 2)
+    u = ca.SX.sym("u")
+    return ca.Function("accel_step", [x, u], [rk4_accel(model, x, u, dt, substeps)])
+
+
+def accel_step(model: FsmsModel, dt: float, substeps: int | None = None) -> ca.Function:
+    """CasADi ``x⁺ = F(x, ddq_r)``: one held sample of the nonlinear accel-driven model (:func:`rk4_accel`)."""
+    return _step_function(model, float(dt), substeps or accel_substeps(model, dt))

@@ -417,3 +417,21 @@ class Plant:
         v = ca.SX.sym("V")
         f = ca.SX.sym("F")
         return ca.Function("plant_rhs", [xp, v, f], [self.rhs(xp, v, f)], ["xp", "V", "F"], ["dxp"])
+
+
+def motor_effort(model: FsmsModel, x: Array, u: float) -> tuple[float, float]:
+    """Quasi-static armature voltage [V] and current [A] for state ``x`` and joint acceleration ``u``.
+
+    The joint row of Eq. 14 gives the joint torque ``τ = M_rr u + M_rf(q_r) ddq_f + B_r dq_r
+    + τ_c sign(dq_r)`` with ``ddq_f`` from the flexible rows (``f_accel_dynamics``).
+    """
+    n = model.n
+    dx = model.accel_dynamics(x, u)
+    rig = model.rig
+    q_r, dq_r = float(x[0]), float(x[n + 1])
+    tau = (model.M_rr * u + float(model.M_rf(q_r) @ dx[n + 2 :]) + rig.link.viscous_friction * dq_r
+           + rig.link.coulomb_friction * float(np.sign(dq_r)))
+    mot = rig.motor
+    current = tau / (mot.gear_ratio * mot.torque_constant)
+    voltage = mot.resistance * current + mot.back_emf_constant * mot.gear_ratio * dq_r
+    return voltage, current

@@ -23,8 +23,8 @@ from fsms_design.mpc import (
     build_controller,
     ideal_accel_loop,
 )
-from fsms_design.mpc.harness import accel_step, motor_effort
-from fsms_design.numerics import pluck_state
+from fsms_design.numerics import accel_step, pluck_state
+from fsms_design.plant import motor_effort
 from tests.conftest import make_model, make_rig
 
 

@@ -17,8 +17,7 @@ import scipy.signal as sig
 from fsms_design.linearize import linearize
 from fsms_design.model import FsmsModel
 from fsms_design.mpc import LinearMpc, LtvMpc, MpcDescription
-from fsms_design.mpc.harness import accel_step
-from fsms_design.numerics import pluck_state
+from fsms_design.numerics import accel_step, pluck_state
 from tests.conftest import make_model, make_rig
 
 TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 200000}

@@ -6,7 +6,7 @@ acceleration limit (hard): :class:`fsms_design.mpc.MpcDescription` with its defa
 otherwise.  Scenario: a pluck of ``pluck`` metres — large enough that the unconstrained LQR
 of the same weights would pass the joint stops, so the limits are active — closed around the
 nonlinear model with a perfect acceleration servo and ideal state feedback
-(``fsms_design.mpc.harness.accel_step``, the step of ``ideal_accel_loop``), for ``duration``
+(``fsms_design.numerics.accel_step``, the step of ``ideal_accel_loop``), for ``duration``
 seconds.
 
 The three controllers run in lockstep: at every sample each one plans from its own closed
@@ -30,8 +30,7 @@ from numpy.typing import NDArray
 
 from ..model import FsmsModel
 from ..mpc import LinearMpc, MpcDescription, SaturatedLqr
-from ..mpc.harness import accel_step
-from ..numerics import pluck_state
+from ..numerics import accel_step, pluck_state
 from .common import resolve_rig
 from .mpc_peers import CVXPY_OSQP, IPOPT_OPTIONS, CvxpyMpc, DoMpc
 from .timing import Target, summary, tail_summary, timed

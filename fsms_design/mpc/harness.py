@@ -12,17 +12,16 @@ quasi-static armature voltage and current the demanded motion needs.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
 from ..controller import VibrationLaw
 from ..frozen import readonly
 from ..model import FsmsModel
-from ..numerics import rk4, substep_count
+from ..numerics import accel_step
+from ..plant import motor_effort
 
 Array = NDArray[np.float64]
 
@@ -58,51 +57,6 @@ class IdealLoopResult:
             object.__setattr__(self, name, readonly(getattr(self, name)))
 
 
-def substeps_for(model: FsmsModel, dt: float) -> int:
-    """RK4 substeps per sample so that ``ω_max h ≤ 0.25`` (:func:`~fsms_design.numerics.substep_count`)."""
-    return substep_count(model, dt, ratio=0.25, max_step=math.inf)
-
-
-def rk4_accel(model: FsmsModel, x: ca.SX, ddq_r: ca.SX, dt: float, substeps: int) -> ca.SX:
-    """The state after ``dt`` [s] of the nonlinear model with ``ddq_r`` held (no tip force).
-
-    ``substeps`` classical RK4 steps of ``f_accel_dynamics(x, [ddq_r, 0])`` (Eq. 14 with the
-    joint acceleration prescribed), symbolically.
-    """
-    f = model.f_accel_dynamics
-    w = ca.vertcat(ddq_r, 0.0)
-    return rk4(lambda y, _t: f(y, w), x, 0.0, dt / substeps, substeps)
-
-
-def _step_function(model: FsmsModel, dt: float, substeps: int) -> ca.Function:
-    x = ca.SX.sym("x", 2 * model.n + 2)
-    u = ca.SX.sym("u")
-    return ca.Function("accel_step", [x, u], [rk4_accel(model, x, u, dt, substeps)])
-
-
-def accel_step(model: FsmsModel, dt: float, substeps: int | None = None) -> ca.Function:
-    """CasADi ``x⁺ = F(x, ddq_r)``: one held sample of the nonlinear accel-driven model (RK4)."""
-    return _step_function(model, float(dt), substeps or substeps_for(model, dt))
-
-
-def motor_effort(model: FsmsModel, x: Array, u: float) -> tuple[float, float]:
-    """Quasi-static armature voltage [V] and current [A] for state ``x`` and joint acceleration ``u``.
-
-    The joint row of Eq. 14 gives the joint torque ``τ = M_rr u + M_rf(q_r) ddq_f + B_r dq_r
-    + τ_c sign(dq_r)`` with ``ddq_f`` from the flexible rows (``f_accel_dynamics``).
-    """
-    n = model.n
-    dx = model.accel_dynamics(x, u)
-    rig = model.rig
-    q_r, dq_r = float(x[0]), float(x[n + 1])
-    tau = (model.M_rr * u + float(model.M_rf(q_r) @ dx[n + 2 :]) + rig.link.viscous_friction * dq_r
-           + rig.link.coulomb_friction * float(np.sign(dq_r)))
-    mot = rig.motor
-    current = tau / (mot.gear_ratio * mot.torque_constant)
-    voltage = mot.resistance * current + mot.back_emf_constant * mot.gear_ratio * dq_r
-    return voltage, current
-
-
 def ideal_accel_loop(model: FsmsModel, law: VibrationLaw, x0: Array, duration: float,
                      sample_time: float, *, substeps: int | None = None) -> IdealLoopResult:
     """Close ``law`` around the nonlinear accel-driven model with ideal state feedback.
@@ -120,7 +74,7 @@ def ideal_accel_loop(model: FsmsModel, law: VibrationLaw, x0: Array, duration: f
     sample_time
         Loop sample time [s] (commands held over it).
     substeps
-        RK4 substeps per sample; default :func:`substeps_for`.
+        RK4 substeps per sample; default :func:`~fsms_design.numerics.accel_substeps`.
     """
     step = accel_step(model, sample_time, substeps)
     k_max = round(duration / sample_time)

@@ -23,10 +23,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from ..numerics import substep_count
+from ..numerics import rk4_accel, substep_count
 from .controller import MpcController, Plan, SolveRejectedError, shift_plan_guess
 from .description import MpcDescription
-from .harness import rk4_accel
 
 Array = NDArray[np.float64]
 
