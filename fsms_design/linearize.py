@@ -48,6 +48,9 @@ class LinearModel:
         State-space matrices (read-only arrays).
     states, inputs, outputs
         Signal names; ``*_units`` give their units.
+    sample_time
+        ``None`` for a continuous-time model, else the sample time [s] of a discrete one
+        (``x[k+1] = A x[k] + B u[k]``).
     """
 
     kind: str
@@ -63,6 +66,7 @@ class LinearModel:
     state_units: tuple[str, ...]
     input_units: tuple[str, ...]
     output_units: tuple[str, ...]
+    sample_time: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("A", "B", "C", "D"):
@@ -74,7 +78,7 @@ class LinearModel:
         return ct.ss(
             self.A, self.B, self.C, self.D,
             states=list(self.states), inputs=list(self.inputs), outputs=list(self.outputs),
-            name=f"fsms_{self.kind}",
+            name=f"fsms_{self.kind}", dt=0 if self.sample_time is None else self.sample_time,
         )
 
     def input_column(self, name: str) -> Array:
