@@ -2,7 +2,7 @@
 
 Each subcommand lives in a module of :mod:`fsms_design.commands` with a
 ``register(subparsers)`` function that adds its parser and sets ``func``.  Bad input
-gives one line on stderr and exit status 2, never a traceback; ``--json`` prints one
+gives one line on stderr (control characters escaped) and exit status 2, never a traceback; ``--json`` prints one
 JSON object on stdout and nothing else.
 """
 
@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from .config import Rig, check_modes, load_rig
-from .errors import FsmsError
+from .errors import FsmsError, InputError, one_line
 
 #: Subcommand modules, in the order of ``fsms-design --help``.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -34,7 +34,7 @@ class ArgumentParser(argparse.ArgumentParser):
     """An argparse parser whose errors are one line and exit status 2."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_USAGE, f"{one_line(f'{self.prog}: error: {message}')}\n")
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
@@ -51,7 +51,7 @@ def add_modes(p: argparse.ArgumentParser) -> None:
 
 def rig_from_args(args: argparse.Namespace) -> Rig:
     """The rig of ``--config`` with ``--modes`` applied (checked, naming the option in errors)."""
-    modes = None if args.modes is None else check_modes(args.modes, "--modes")
+    modes = None if args.modes is None else check_modes(args.modes, "--modes", error=InputError)
     return load_rig(args.config, modes=modes)
 
 
@@ -76,7 +76,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except FsmsError as exc:
-        print(f"fsms-design {args.command}: error: {exc}", file=sys.stderr)
+        print(one_line(f"fsms-design {args.command}: error: {exc}"), file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("fsms-design: interrupted", file=sys.stderr)

@@ -16,119 +16,117 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
+from .checks import (
+    BOOL,
+    FINITE,
+    MAX_MODES,
+    MAX_TOML_DEPTH,
+    MODE_COUNT,
+    NONNEGATIVE,
+    POSITIVE,
+    RATIO,
+    ZETA,
+    AnyCheck,
+    BadValueError,
+    Check,
+    Choice,
+    Items,
+    Pair,
+    check_angle,
+    check_fields,
+    check_modes,
+    check_setting,
+    check_value,
+    check_zeta,
+    read_toml,
+    setting,
+)
+from .errors import ConfigError, InputError
 from .frozen import FrozenMap
 
-MAX_MODES = 12
+__all__ = [
+    "BANDWIDTH", "BITS", "BOOL", "DEFAULT_PRESET", "DURATION", "FINITE", "FRACTION", "GAIN", "GAUGE_INDEX", "HORIZON",
+    "JOINT_LIMIT", "LENGTH", "MASS", "MAX_DURATION", "MAX_MODES", "MAX_SAMPLES", "MAX_STEPS", "MAX_TIP_MASS_RATIO",
+    "MAX_TOML_DEPTH", "MIN_JOINT_LIMIT", "MIN_SAMPLE_TIME", "MODE_COUNT", "NOISE", "NONNEGATIVE", "POSITIVE",
+    "PRESETS", "RATIO", "SAMPLE_TIME", "SECTION", "SECTIONS", "SEED", "ZETA", "AnyCheck", "BadValueError", "Beam",
+    "Check", "Choice", "Control", "Disturbance", "Estimator", "Items", "Link", "Model", "Motor", "Mpc", "Pair", "Rig",
+    "Sensors", "Servo", "Simulation", "build_rig", "build_section", "check_angle", "check_fields", "check_modes",
+    "check_sample_count", "check_setting", "check_value", "check_zeta", "load_rig", "read_toml", "setting",
+]
+
 PRESETS = ("unitau", "paper-table1")
 DEFAULT_PRESET = "unitau"
 
-
-# --------------------------------------------------------------------------- checks
-@dataclass(frozen=True)
-class Check:
-    """A range check for one numeric key.
-
-    Parameters
-    ----------
-    low, high
-        Bounds; ``None`` means unbounded.
-    low_open, high_open
-        Whether the bound itself is excluded.
-    integer
-        Whether the value must be a whole number.
-    """
-
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False
-    high_open: bool = False
-    integer: bool = False
-
-    def describe(self) -> str:
-        """Say in words what is valid, e.g. ``a number > 0``."""
-        kind = "an integer" if self.integer else "a finite number"
-        lo = None if self.low is None else ("> " if self.low_open else ">= ") + _fmt(self.low)
-        hi = None if self.high is None else ("< " if self.high_open else "<= ") + _fmt(self.high)
-        if lo and hi:
-            lb = "(" if self.low_open else "["
-            hb = ")" if self.high_open else "]"
-            return f"{kind} in {lb}{_fmt(self.low)}, {_fmt(self.high)}{hb}"
-        return " ".join(p for p in (kind, lo or hi) if p)
-
-    def ok(self, v: float) -> bool:
-        """Whether ``v`` lies in the range."""
-        if self.low is not None and (v <= self.low if self.low_open else v < self.low):
-            return False
-        if self.high is not None and (v >= self.high if self.high_open else v > self.high):
-            return False
-        return True
-
-
-def _fmt(x: float) -> str:
-    return f"{x:g}"
-
-
-POSITIVE = Check(low=0.0, low_open=True)
-NONNEGATIVE = Check(low=0.0)
-RATIO = Check(low=0.0, high=1.0, high_open=True)
-MODE_COUNT = Check(low=1, high=MAX_MODES, integer=True)
-
-
-def setting(unit: str, check: Check, doc: str, *, default: Any = None, optional: bool = False) -> Any:
-    """A dataclass field with its unit, range check and description (the metadata every check reads).
-
-    Used by the rig sections here and by any other frozen description whose numbers a user
-    sets (design options, simulation specs, MPC settings); :func:`check_fields` validates them.
-    """
-    meta = {"unit": unit, "check": check, "doc": doc, "optional": optional}
-    if optional or default is not None:
-        return field(default=default, metadata=meta)
-    return field(metadata=meta)
-
-
-def check_fields(obj: Any, prefix: str = "") -> None:
-    """Check every field of a dataclass instance that carries :func:`setting` metadata.
-
-    ``None`` passes for optional fields; everything else goes through :func:`check_value`, so
-    the error names ``<prefix><field>``, the value and the valid range with its unit.
-    Integer fields are stored back as ``int``, numbers as ``float`` (the instance may be frozen).
-    """
-    for f in fields(obj):
-        meta = f.metadata
-        if "check" not in meta:
-            continue
-        v = getattr(obj, f.name)
-        if v is None and meta["optional"]:
-            continue
-        object.__setattr__(obj, f.name, check_value(f"{prefix}{f.name}", v, meta["check"], meta["unit"]))
+#: Shortest sample time [s] of the controller and the servo: 100 kHz, faster than the digital
+#: controllers of such rigs (the paper samples at 31 Hz, the default at 1 kHz).  Far below it the
+#: sampled loop stops being computable: the Kalman filter's Riccati pencil has its eigenvalues
+#: e^(lambda Ts) within ~lambda Ts of the unit circle and the solver gives up (observed at 1e-7 s
+#: on unitau with six modes); 1e-5 s keeps two decades of margin.
+MIN_SAMPLE_TIME = 1.0e-5
+SAMPLE_TIME = Check(low=MIN_SAMPLE_TIME, high=1.0)
+#: Longest simulated time [s] (one hour of rig time).
+MAX_DURATION = 3600.0
+DURATION = Check(low=0.0, high=MAX_DURATION, low_open=True)
+#: Most samples of one simulation (duration / Ts + 1): the hour at the default 1 ms.  It bounds the
+#: work and the result (536 bytes per sample with 12 modes, about 2 GB at the cap).
+MAX_SAMPLES = 4_000_000
+#: Most plant integration substeps of one simulation (samples times substeps per sample, see
+#: :func:`fsms_design.numerics.substep_count`): the hour with 12 modes of paper-table1 needs 3.7e8;
+#: at the ~3 us per compiled substep measured with 12 modes the cap is about an hour of work.
+MAX_STEPS = 1_000_000_000
+#: A seed of a random generator.
+SEED = Check(low=0, integer=True)
+#: Largest tip-mass ratio mu = (m_r + m_m) / (rho L).  The locked beam's mass matrix M_ff has a
+#: condition number of about 3e8 mu with 12 modes: at 1e4 the modes are as accurate as at mu = 1,
+#: at 1e8 the highest loses its accuracy and at 1e12 M_ff is numerically indefinite.
+MAX_TIP_MASS_RATIO = 1.0e4
+#: Narrowest MPC joint stops [rad]: 1 mrad, below the 1.5 mrad step of a 12-bit one-turn
+#: potentiometer (narrower stops cannot be measured) and far above the limits at which the
+#: normalised joint weight ((q_r - q_r0) / limit)^2 makes the scaled MPC problem singular.
+MIN_JOINT_LIMIT = 1.0e-3
+JOINT_LIMIT = Check(low=MIN_JOINT_LIMIT, high=math.pi / 2, high_open=True)
+#: MPC prediction horizon [samples].
+HORIZON = Check(low=1, high=2000, integer=True)
 
 
 # --------------------------------------------------------------------------- sections
+# Ranges.  Every key has a physical range about two decades beyond the rigs the workbench is
+# for (a desk-top flexure of a few cm to a space-station arm of 17 m; motors of a few watts to
+# tens of kilowatts).  Together the ranges keep every derived quantity finite and far inside the
+# float range: EI in [1e-16, 2e12] N m^2, the beam mass rho L in [1e-8, 1e6] kg, K_ff ~ EI/L^3
+# below 1e21 N/m, the locked frequencies in [1e-16, 1e17] rad/s (12 modes), J_r below 1e10 kg m^2;
+# the tip-mass ratio is bounded by MAX_TIP_MASS_RATIO when the rig is built.
+LENGTH = Check(1.0e-2, 1.0e2)
+SECTION = Check(1.0e-5, 1.0)
+MASS = Check(1.0e-4, 1.0e5)
+BANDWIDTH = Check(1.0e-2, 1.0e6)
+NOISE = Check(0.0, 1.0e3)
+GAIN = Check(1.0e-6, 1.0e6)
+
+
 @dataclass(frozen=True)
 class Beam:
     """The flexible Ma-M: a uniform cantilevered Euler–Bernoulli beam."""
 
-    length: float = setting("m", POSITIVE, "L_f, free length of the beam")
-    youngs_modulus: float = setting("Pa", POSITIVE, "E, Young's modulus")
-    width: float = setting("m", POSITIVE, "section width (bending is across the thickness)")
-    thickness: float = setting("m", POSITIVE, "section thickness, in the bending direction")
-    mass_per_length: float = setting("kg/m", POSITIVE, "rho, mass per unit length")
+    length: float = setting("m", LENGTH, "L_f, free length of the beam")
+    youngs_modulus: float = setting("Pa", Check(1.0e6, 2.0e12), "E, Young's modulus (rubber to diamond)")
+    width: float = setting("m", SECTION, "section width (bending is across the thickness)")
+    thickness: float = setting("m", SECTION, "section thickness, in the bending direction")
+    mass_per_length: float = setting("kg/m", Check(1.0e-6, 1.0e4), "rho, mass per unit length")
     damping_ratio: tuple[float, ...] = setting(
-        "1", RATIO, "open-loop modal damping ratio, one number or one per mode"
+        "1", Items(RATIO, high=MAX_MODES, scalar=True), "open-loop modal damping ratio, one number or one per mode"
     )
     area_moment: float | None = setting(
-        "m^4", POSITIVE, "I, second moment of area (default width*thickness^3/12)", optional=True
+        "m^4", Check(1.0e-22, 1.0), "I, second moment of area (default width*thickness^3/12)", optional=True
     )
     density: float = setting(
-        "kg/m^3", POSITIVE, "material density, used only by the parameter audit", default=2700.0
+        "kg/m^3", Check(1.0, 1.0e5), "material density, used only by the parameter audit", default=2700.0
     )
 
     @property
@@ -162,13 +160,13 @@ class Beam:
 class Link:
     """The rigid Mi-M link and its joint."""
 
-    mass: float = setting("kg", POSITIVE, "m_r, link mass incl. motor, gear and sensors")
-    length: float = setting("m", POSITIVE, "L_r, link length (centre of mass at L_r/2)")
-    inertia: float = setting("kg m^2", NONNEGATIVE, "link inertia about its centre of mass")
-    viscous_friction: float = setting("N m s/rad", NONNEGATIVE, "B_r, joint viscous friction")
-    hub_mass: float = setting("kg", NONNEGATIVE, "m_m, mass at the beam tip not turning with the link")
+    mass: float = setting("kg", MASS, "m_r, link mass incl. motor, gear and sensors")
+    length: float = setting("m", Check(1.0e-3, 1.0e2), "L_r, link length (centre of mass at L_r/2)")
+    inertia: float = setting("kg m^2", Check(0.0, 1.0e8), "link inertia about its centre of mass")
+    viscous_friction: float = setting("N m s/rad", Check(0.0, 1.0e6), "B_r, joint viscous friction")
+    hub_mass: float = setting("kg", Check(0.0, 1.0e5), "m_m, mass at the beam tip not turning with the link")
     coulomb_friction: float = setting(
-        "N m", NONNEGATIVE, "joint Coulomb friction torque", default=0.0
+        "N m", Check(0.0, 1.0e6), "joint Coulomb friction torque", default=0.0
     )
 
 
@@ -176,18 +174,18 @@ class Link:
 class Motor:
     """DC permanent-magnet motor, gear and linear power amplifier."""
 
-    resistance: float = setting("ohm", POSITIVE, "R_a, armature resistance")
-    inductance: float = setting("H", POSITIVE, "L_a, armature inductance")
-    torque_constant: float = setting("N m/A", POSITIVE, "K_t, torque constant")
-    back_emf_constant: float = setting("V s/rad", POSITIVE, "K_e, back-emf constant")
-    rotor_inertia: float = setting("kg m^2", NONNEGATIVE, "rotor inertia on the motor shaft")
-    gear_ratio: float = setting("1", POSITIVE, "n_m, motor turns per joint turn")
-    voltage_limit: float = setting("V", POSITIVE, "amplifier output voltage limit")
+    resistance: float = setting("ohm", Check(1.0e-3, 1.0e3), "R_a, armature resistance")
+    inductance: float = setting("H", Check(1.0e-7, 1.0), "L_a, armature inductance")
+    torque_constant: float = setting("N m/A", Check(1.0e-4, 1.0e2), "K_t, torque constant")
+    back_emf_constant: float = setting("V s/rad", Check(1.0e-4, 1.0e2), "K_e, back-emf constant")
+    rotor_inertia: float = setting("kg m^2", Check(0.0, 1.0e2), "rotor inertia on the motor shaft")
+    gear_ratio: float = setting("1", Check(1.0e-2, 1.0e4), "n_m, motor turns per joint turn")
+    voltage_limit: float = setting("V", Check(0.1, 1.0e4), "amplifier output voltage limit")
     current_limit: float | None = setting(
-        "A", POSITIVE, "amplifier current limit (absent: none)", optional=True
+        "A", Check(1.0e-3, 1.0e4), "amplifier current limit (absent: none)", optional=True
     )
     amplifier_gain: float = setting(
-        "V/V", POSITIVE, "linear power amplifier voltage gain (DA converter volts in)", default=2.4
+        "V/V", Check(1.0e-3, 1.0e4), "linear power amplifier voltage gain (DA converter volts in)", default=2.4
     )
 
 
@@ -202,7 +200,7 @@ class Model:
 class Control:
     """Digital controller options."""
 
-    sample_time: float = setting("s", POSITIVE, "controller sample time Ts", default=1.0e-3)
+    sample_time: float = setting("s", SAMPLE_TIME, "controller sample time Ts", default=1.0e-3)
 
 
 # Sections of the realistic closed loop (plant, sensors, servo, estimator, simulation).
@@ -216,35 +214,36 @@ GAUGE_INDEX = Check(low=1, high=3, integer=True)
 class Sensors:
     """The rig's sensors and converters (Section 4 of the paper)."""
 
-    pot_gain: float = setting("V/rad", POSITIVE, "one-turn joint potentiometer gain", default=3.183098861837907)
-    pot_noise: float = setting("V", NONNEGATIVE, "potentiometer noise (rms per sample)", default=2.0e-3)
-    tach_belt_ratio: float = setting("1", POSITIVE, "n_r, tachometer turns per joint turn (5:1 belt)", default=5.0)
-    tach_gain: float = setting("V s/rad", POSITIVE, "DC tachometer gain on its own shaft", default=0.2)
-    tach_bandwidth: float = setting("Hz", POSITIVE, "tachometer ripple filter (first order)", default=100.0)
-    tach_noise: float = setting("V", NONNEGATIVE, "tachometer noise and ripple (rms per sample)", default=5.0e-3)
-    gauge_factor: float = setting("1", POSITIVE, "strain-gauge factor", default=2.1)
-    bridge_excitation: float = setting("V", POSITIVE, "half-bridge excitation voltage", default=5.0)
-    strain_amplifier_gain: float = setting("V/V", POSITIVE, "bridge amplifier gain", default=2000.0)
-    strain_bandwidth: float = setting("Hz", POSITIVE, "bridge amplifier bandwidth (first order)", default=100.0)
-    strain_noise: float = setting("V", NONNEGATIVE, "bridge amplifier output noise (rms per sample)", default=2.0e-3)
+    pot_gain: float = setting("V/rad", GAIN, "one-turn joint potentiometer gain", default=3.183098861837907)
+    pot_noise: float = setting("V", NOISE, "potentiometer noise (rms per sample)", default=2.0e-3)
+    tach_belt_ratio: float = setting("1", Check(1.0e-2, 1.0e3), "n_r, tachometer turns per joint turn (5:1 belt)",
+                                     default=5.0)
+    tach_gain: float = setting("V s/rad", GAIN, "DC tachometer gain on its own shaft", default=0.2)
+    tach_bandwidth: float = setting("Hz", BANDWIDTH, "tachometer ripple filter (first order)", default=100.0)
+    tach_noise: float = setting("V", NOISE, "tachometer noise and ripple (rms per sample)", default=5.0e-3)
+    gauge_factor: float = setting("1", Check(1.0e-2, 1.0e3), "strain-gauge factor", default=2.1)
+    bridge_excitation: float = setting("V", Check(1.0e-3, 1.0e3), "half-bridge excitation voltage", default=5.0)
+    strain_amplifier_gain: float = setting("V/V", GAIN, "bridge amplifier gain", default=2000.0)
+    strain_bandwidth: float = setting("Hz", BANDWIDTH, "bridge amplifier bandwidth (first order)", default=100.0)
+    strain_noise: float = setting("V", NOISE, "bridge amplifier output noise (rms per sample)", default=2.0e-3)
     accel_gain: float = setting(
-        "V/m", POSITIVE, "tip accelerometer chain (charge amp + double integrator) per metre", default=200.0
+        "V/m", GAIN, "tip accelerometer chain (charge amp + double integrator) per metre", default=200.0
     )
-    accel_highpass: float = setting("Hz", POSITIVE, "charge-amplifier high-pass corner", default=0.1)
-    accel_integrator_corner: float = setting("Hz", POSITIVE, "corner of each leaky integrator", default=0.1)
-    accel_noise: float = setting("V", NONNEGATIVE, "accelerometer chain output noise (rms per sample)", default=5.0e-3)
+    accel_highpass: float = setting("Hz", Check(1.0e-4, 1.0e4), "charge-amplifier high-pass corner", default=0.1)
+    accel_integrator_corner: float = setting("Hz", Check(1.0e-4, 1.0e4), "corner of each leaky integrator", default=0.1)
+    accel_noise: float = setting("V", NOISE, "accelerometer chain output noise (rms per sample)", default=5.0e-3)
     adc_bits: int = setting("bit", BITS, "AD converter resolution", default=12)
-    adc_range: float = setting("V", POSITIVE, "AD converter input range +/-", default=10.0)
+    adc_range: float = setting("V", Check(1.0e-3, 1.0e3), "AD converter input range +/-", default=10.0)
     dac_bits: int = setting("bit", BITS, "DA converter resolution", default=12)
-    dac_range: float = setting("V", POSITIVE, "DA converter output range +/-", default=10.0)
+    dac_range: float = setting("V", Check(1.0e-3, 1.0e3), "DA converter output range +/-", default=10.0)
 
 
 @dataclass(frozen=True)
 class Servo:
     """The sampled PID position servo of the joint (the paper's servo, Section 3.2)."""
 
-    bandwidth: float = setting("rad/s", POSITIVE, "position-loop bandwidth (double closed-loop pole)", default=100.0)
-    integral_rate: float = setting("rad/s", POSITIVE, "closed-loop pole of the integral action", default=3.0)
+    bandwidth: float = setting("rad/s", BANDWIDTH, "position-loop bandwidth (double closed-loop pole)", default=100.0)
+    integral_rate: float = setting("rad/s", BANDWIDTH, "closed-loop pole of the integral action", default=3.0)
     max_bandwidth_sampling: float = setting(
         "1", Check(low=0.0, high=1.0, low_open=True), "cap on bandwidth * Ts", default=0.3
     )
@@ -254,9 +253,10 @@ class Servo:
     acceleration_feedforward: float = setting(
         "1", FRACTION, "acceleration feed-forward, fraction of the model value", default=1.0
     )
-    acceleration_limit: float = setting("rad/s^2", POSITIVE, "limit on the joint acceleration demand", default=100.0)
+    acceleration_limit: float = setting("rad/s^2", Check(1.0e-3, 1.0e8), "limit on the joint acceleration demand",
+                                        default=100.0)
     sample_time: float | None = setting(
-        "s", POSITIVE, "servo sample time, Ts/k (absent: the controller's Ts)", optional=True
+        "s", SAMPLE_TIME, "servo sample time, Ts/k (absent: the controller's Ts)", optional=True
     )
 
 
@@ -264,11 +264,12 @@ class Servo:
 class Disturbance:
     """Default sizes and timing of the excitations."""
 
-    pluck_deflection: float = setting("m", Check(), "initial tip deflection of a pluck", default=0.02)
-    doublet_amplitude: float = setting("rad", Check(), "joint-reference doublet amplitude", default=0.05)
-    tip_force: float = setting("N", Check(), "tip-force doublet amplitude", default=1.0)
-    pulse_width: float = setting("s", POSITIVE, "width of each half of a doublet", default=0.2)
-    start: float = setting("s", NONNEGATIVE, "start time of a doublet", default=0.1)
+    pluck_deflection: float = setting("m", Check(-1.0e2, 1.0e2), "initial tip deflection of a pluck", default=0.02)
+    doublet_amplitude: float = setting("rad", Check(-math.pi, math.pi), "joint-reference doublet amplitude",
+                                       default=0.05)
+    tip_force: float = setting("N", Check(-1.0e6, 1.0e6), "tip-force doublet amplitude", default=1.0)
+    pulse_width: float = setting("s", Check(1.0e-4, 1.0e3), "width of each half of a doublet", default=0.2)
+    start: float = setting("s", Check(0.0, MAX_DURATION), "start time of a doublet", default=0.1)
 
 
 @dataclass(frozen=True)
@@ -276,14 +277,14 @@ class Estimator:
     """Modal-coordinate estimators of the digital controller."""
 
     accel_process_noise: float = setting(
-        "rad/s^2", POSITIVE, "Kalman: rms joint-acceleration error of the servo per sample", default=2.0
+        "rad/s^2", GAIN, "Kalman: rms joint-acceleration error of the servo per sample", default=2.0
     )
-    force_process_noise: float = setting("N", POSITIVE, "Kalman: rms unknown tip force per sample", default=0.05)
+    force_process_noise: float = setting("N", GAIN, "Kalman: rms unknown tip force per sample", default=0.05)
     chain_process_noise: float = setting(
-        "m/s^2", POSITIVE, "Kalman: rms acceleration seen by the accelerometer chain alone, per sample", default=0.05
+        "m/s^2", GAIN, "Kalman: rms acceleration seen by the accelerometer chain alone, per sample", default=0.05
     )
     derivative_bandwidth: float = setting(
-        "rad/s", POSITIVE, "static/least-squares: bandwidth of the modal-rate derivative", default=100.0
+        "rad/s", BANDWIDTH, "static/least-squares: bandwidth of the modal-rate derivative", default=100.0
     )
     static_gauge: int = setting("1", GAUGE_INDEX, "static estimator: gauge used (1..3 = L/4, L/2, 3L/4)", default=1)
 
@@ -292,7 +293,7 @@ class Estimator:
 class Simulation:
     """Numerical options of the closed-loop simulation."""
 
-    max_step: float = setting("s", POSITIVE, "largest plant integration substep", default=5.0e-4)
+    max_step: float = setting("s", Check(1.0e-7, 1.0), "largest plant integration substep", default=5.0e-4)
     step_frequency_ratio: float = setting(
         "1", Check(low=0.0, high=1.0, low_open=True), "substep * highest modal frequency at most", default=0.5
     )
@@ -300,15 +301,17 @@ class Simulation:
         "1", Check(low=0.0, high=1.0, low_open=True),
         "continuous ideal loop: RK4 substep * fastest closed-loop eigenvalue at most", default=0.1,
     )
-    coulomb_velocity: float = setting("rad/s", POSITIVE, "Coulomb friction smoothing velocity (tanh)", default=1.0e-3)
+    coulomb_velocity: float = setting("rad/s", Check(1.0e-9, 1.0e3), "Coulomb friction smoothing velocity (tanh)",
+                                      default=1.0e-3)
     singular_cos: float = setting(
         "1", Check(low=0.0, high=1.0, low_open=True, high_open=True),
         "|cos q_r| below which M_rf counts as singular (Eq. 28)", default=0.05,
     )
     max_tip_deflection_ratio: float = setting(
-        "1", POSITIVE, "|w_tip| / L_f above which a run counts as diverged", default=0.5
+        "1", Check(0.0, 1.0e3, low_open=True), "|w_tip| / L_f above which a run counts as diverged", default=0.5
     )
-    max_joint_rate: float = setting("rad/s", POSITIVE, "|dq_r| above which a run counts as diverged", default=100.0)
+    max_joint_rate: float = setting("rad/s", Check(0.0, 1.0e6, low_open=True),
+                                    "|dq_r| above which a run counts as diverged", default=100.0)
 
 
 @dataclass(frozen=True)
@@ -320,10 +323,10 @@ class Mpc:
     1 % of the beam length.
     """
 
-    horizon: int = setting("1", Check(low=1, high=2000, integer=True), "prediction horizon N [samples]", default=50)
+    horizon: int = setting("1", HORIZON, "prediction horizon N [samples]", default=50)
     sample_time: float = setting("s", Check(low=0.0, high=1.0, low_open=True), "MPC sample time (rounded up to a "
                             "multiple of the loop's)", default=0.01)
-    joint_limit: float = setting("rad", Check(low=0.0, high=math.pi / 2, low_open=True, high_open=True),
+    joint_limit: float = setting("rad", JOINT_LIMIT,
                             "joint stops |q_r| <= limit (soft)", default=math.pi / 4)
     rate_limit: float | None = setting("rad/s", POSITIVE, "joint rate limit (soft; absent: half the no-load rate)",
                                   optional=True)
@@ -441,29 +444,6 @@ class Rig:
 
 
 # --------------------------------------------------------------------------- loading
-def check_value(key: str, raw: Any, check: Check, unit: str) -> float | int:
-    """Type- and range-check one scalar against a :class:`Check`; the one check every entry point uses.
-
-    Raises
-    ------
-    ConfigError
-        Naming ``key``, the value and what was expected (with the unit).
-    """
-    if isinstance(raw, bool) or not isinstance(raw, int | float):
-        raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
-    if check.integer:
-        if isinstance(raw, float) and not raw.is_integer():
-            raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
-        v: float | int = int(raw)
-    else:
-        v = float(raw)
-        if not math.isfinite(v):
-            raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
-    if not check.ok(v):
-        raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
-    return v
-
-
 def build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
     """Build the section dataclass ``cls`` from ``data``, checking every key by its field metadata."""
     if not isinstance(data, Mapping):
@@ -479,16 +459,7 @@ def build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
             if f.metadata["optional"] or f.default is not MISSING:
                 continue
             raise ConfigError(key, None, f"a value (required, {f.metadata['doc']})")
-        raw = data[name]
-        check: Check = f.metadata["check"]
-        unit = f.metadata["unit"]
-        if name == "damping_ratio":
-            items = raw if isinstance(raw, list) else [raw]
-            if not 1 <= len(items) <= MAX_MODES:
-                raise ConfigError(key, raw, f"one number or a list of 1..{MAX_MODES} numbers in [0, 1)")
-            kwargs[name] = tuple(float(check_value(key, x, check, unit)) for x in items)
-        else:
-            kwargs[name] = check_value(key, raw, check, unit)
+        kwargs[name] = check_value(key, data[name], f.metadata["check"], f.metadata["unit"])
     return cls(**kwargs)
 
 
@@ -506,21 +477,44 @@ def build_rig(
         if sec not in SECTIONS:
             raise ConfigError(sec, data[sec], f"one of the sections {sorted(SECTIONS)} (unknown section)")
     parts = {sec: build_section(sec, cls, data.get(sec, {})) for sec, cls in SECTIONS.items()}
-    return Rig(**parts, name=name, assumptions=FrozenMap(assumptions))
+    rig = Rig(**parts, name=name, assumptions=FrozenMap(assumptions))
+    _check_rig(rig)
+    return rig
 
 
-def _read_toml_text(text: str, source: str) -> dict[str, Any]:
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("config", source, f"valid TOML ({exc})") from None
+def _check_rig(rig: Rig) -> None:
+    """The checks that need more than one key: damping ratios per mode and the tip-mass ratio."""
+    rig.beam.damping_ratios(rig.model.modes)  # a list must cover the modes the rig's model uses
+    beam_mass = rig.beam.mass_per_length * rig.beam.length
+    mu = rig.tip_mass / beam_mass
+    if mu > MAX_TIP_MASS_RATIO:
+        key, value = ("link.mass", rig.link.mass) if rig.link.mass >= rig.link.hub_mass else \
+            ("link.hub_mass", rig.link.hub_mass)
+        raise ConfigError(key, value, f"a tip mass link.mass + link.hub_mass <= {MAX_TIP_MASS_RATIO:g} times the "
+                                      f"beam's mass beam.mass_per_length * beam.length = {beam_mass:.4g} kg (tip-mass "
+                                      f"ratio {mu:.3g}; beyond it the beam's mass matrix is too ill-conditioned)")
+
+
+def check_sample_count(duration: float, sample_time: float, key: str = "duration",
+                       error: type[ConfigError | InputError] = ConfigError) -> int:
+    """The samples ``floor(duration / Ts) + 1`` of a simulation, at most :data:`MAX_SAMPLES`.
+
+    ``duration`` and ``sample_time`` are already checked against :data:`DURATION` and
+    :data:`SAMPLE_TIME`; the error names ``key`` (the duration) and the longest duration that fits.
+    """
+    samples = math.floor(duration / sample_time + 1e-9) + 1
+    if samples > MAX_SAMPLES:
+        longest = (MAX_SAMPLES - 1) * sample_time
+        raise error(key, duration, f"at most {MAX_SAMPLES} samples, i.e. <= {longest:.6g} s at a sample time of "
+                                   f"{sample_time:g} s (this would be {samples} samples)")
+    return samples
 
 
 def _preset_data(preset: str) -> tuple[dict[str, Any], dict[str, str]]:
     if preset not in PRESETS:
         raise ConfigError("config", preset, f"a preset name {list(PRESETS)} or an existing TOML file")
     text = resources.files("fsms_design.presets").joinpath(f"{preset}.toml").read_text("utf-8")
-    data = _read_toml_text(text, preset)
+    data = read_toml(text, preset)
     assumptions = data.pop("assumptions", {})
     return data, dict(assumptions)
 
@@ -565,7 +559,7 @@ def load_rig(spec: str | Path | None = None, *, modes: int | None = None) -> Rig
             text = path.read_text("utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError("config", spec, f"a readable UTF-8 TOML file ({exc})") from None
-        user = _read_toml_text(text, spec)
+        user = read_toml(text, spec)
         base = user.pop("base", DEFAULT_PRESET)
         if not isinstance(base, str) or base not in PRESETS:
             raise ConfigError("base", base, f"one of the presets {list(PRESETS)}")
@@ -579,8 +573,3 @@ def load_rig(spec: str | Path | None = None, *, modes: int | None = None) -> Rig
         data.setdefault("model", {})["modes"] = modes
         assumptions.pop("model.modes", None)
     return build_rig(data, name=name, assumptions=assumptions)
-
-
-def check_modes(n: object, key: str = "modes") -> int:
-    """Validate a mode count (1..12) given on the command line or in code."""
-    return int(check_value(key, n, MODE_COUNT, "1"))

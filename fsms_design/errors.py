@@ -1,6 +1,32 @@
-"""Exceptions that the command line turns into one clear line and exit status 2."""
+"""Exceptions that the command line turns into one clear line and exit status 2.
+
+Every bad value is reported in one format, ``<key> = <value>: expected <what>``: a
+:class:`ConfigError` for a key of a rig or study file (or a description built like one), an
+:class:`InputError` for an argument of a function or a command-line flag.  Both escape
+control characters in the key and the value (:func:`one_line`), so a message is always one
+printable line.
+"""
 
 from __future__ import annotations
+
+_NO_VALUE = object()
+
+
+def one_line(text: object) -> str:
+    """``str(text)`` with every non-printable character escaped as ``repr`` would (``\\n``, ``\\x1b``).
+
+    Error lines pass through it before they are printed, so a key or a file name read from a
+    user's file can neither break the one-line format nor send terminal control sequences.
+    """
+    s = str(text)
+    if s.isprintable():
+        return s
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in s)
+
+
+def keyed_message(key: str, value: object, expected: str) -> str:
+    """The one error format: ``<key> = <value!r>: expected <expected>``, on one printable line."""
+    return one_line(f"{key} = {value!r}: expected {expected}")
 
 
 class FsmsError(Exception):
@@ -24,11 +50,24 @@ class ConfigError(FsmsError, ValueError):
         self.key = key
         self.value = value
         self.expected = expected
-        super().__init__(f"{key} = {value!r}: expected {expected}")
+        super().__init__(keyed_message(key, value, expected))
 
 
 class InputError(FsmsError, ValueError):
-    """A request (not a configuration key) cannot be honoured, e.g. an angle where M_rf vanishes."""
+    """A request (not a configuration key) cannot be honoured, e.g. an angle where M_rf vanishes.
+
+    ``InputError(message)``, or ``InputError(key, value, expected)`` for a bad argument or
+    flag, formatted like :class:`ConfigError` (``key``, ``value`` and ``expected`` are then set).
+    """
+
+    def __init__(self, message: str, value: object = _NO_VALUE, expected: str | None = None) -> None:
+        if value is _NO_VALUE:
+            super().__init__(one_line(message))
+            return
+        self.key = message
+        self.value = value
+        self.expected = expected
+        super().__init__(keyed_message(message, value, str(expected)))
 
 
 class DesignError(FsmsError, RuntimeError):

@@ -22,6 +22,7 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
+from .config import check_angle
 from .errors import InputError
 from .frozen import readonly
 from .model import FsmsModel, equilibrium, state_names, state_units
@@ -131,13 +132,6 @@ def _output_rows(model: FsmsModel, q_r0: float) -> tuple[list[str], list[str], A
     return names, units, np.array(rows)
 
 
-def _check_angle(q_r0: float) -> float:
-    q = float(q_r0)
-    if not np.isfinite(q):
-        raise InputError(f"angle = {q_r0!r}: expected a finite joint angle [rad]")
-    return q
-
-
 def linearize(model: FsmsModel, q_r0: float = 0.0, joint: Joint = "design") -> LinearModel:
     """Linearise the model at rest at joint angle ``q_r0``.
 
@@ -159,7 +153,7 @@ def linearize(model: FsmsModel, q_r0: float = 0.0, joint: Joint = "design") -> L
     """
     if joint not in JOINTS:
         raise InputError(f"joint = {joint!r}: expected one of {list(JOINTS)}")
-    q_r0 = _check_angle(q_r0)
+    q_r0 = check_angle(q_r0)
     n = model.n
     x0 = equilibrium(n, q_r0)
     names, units, c_full = _output_rows(model, q_r0)

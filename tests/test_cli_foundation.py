@@ -95,7 +95,7 @@ def test_console_script_in_subprocess(tmp_path: Path) -> None:
     proc = subprocess.run([*env_cmd, "modal", "--config", str(bad)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
-    assert "beam.length = -1.0" in proc.stderr and "> 0" in proc.stderr
+    assert "beam.length = -1.0" in proc.stderr and "in [0.01, 100] [m]" in proc.stderr
     proc = subprocess.run([*env_cmd, "modal", "--modes", "2", "--json"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and proc.stderr == ""
     assert len(json.loads(proc.stdout)["frequencies_rad_s"]) == 2

@@ -93,14 +93,15 @@ def test_bad_config_gives_one_line_and_status_2(
 
 
 def test_damping_list_shorter_than_modes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """Two ratios for three modes: the model refuses (exit 2); the audit loads it and warns."""
+    """Two ratios for three modes: the rig refuses to build, so modal and check-params agree (exit 2)."""
     path = tmp_path / "short.toml"
     path.write_text("[beam]\ndamping_ratio = [0.01, 0.02]\n[model]\nmodes = 3\n", encoding="utf-8")
-    status, out, err = _run_cli(["modal", "--config", str(path)], capsys)
-    _assert_one_line_error(status, out, err, "beam.damping_ratio", "[0.01, 0.02]", "at least 3 values")
-    status, out, err = _run_cli(["check-params", "--config", str(path), "--json"], capsys)
-    assert status == 0 and err == ""
-    assert any(w["key"] == "beam.damping_ratio" for w in json.loads(out)["warnings"])
+    for command in ("modal", "check-params"):
+        status, out, err = _run_cli([command, "--config", str(path)], capsys)
+        _assert_one_line_error(status, out, err, "beam.damping_ratio", "[0.01, 0.02]", "at least 3 values")
+    path.write_text("[beam]\ndamping_ratio = [0.01, 0.02]\n", encoding="utf-8")  # 1 mode: valid, until --modes 3
+    status, out, err = _run_cli(["check-params", "--config", str(path), "--modes", "3"], capsys)
+    _assert_one_line_error(status, out, err, "beam.damping_ratio", "at least 3 values")
     # and --modes 2 makes the same file valid for the modal analysis
     status, out, err = _run_cli(["modal", "--config", str(path), "--modes", "2", "--json"], capsys)
     assert status == 0 and json.loads(out)["damping_ratios"] == pytest.approx([0.01, 0.02], abs=1e-12)
@@ -142,7 +143,7 @@ def test_config_error_names_key_value_and_range() -> None:
     err = info.value
     assert err.key == "beam.damping_ratio" and err.value == 1.0
     assert str(err) == "beam.damping_ratio = 1.0: expected a finite number in [0, 1) [1]"
-    with pytest.raises(ConfigError, match=r"link\.length = -0\.3: expected a finite number > 0 \[m\]"):
+    with pytest.raises(ConfigError, match=r"link\.length = -0\.3: expected a finite number in \[0\.001, 100\] \[m\]"):
         make_rig("unitau").with_values(link={"length": -0.3})
     with pytest.raises(ConfigError, match=r"model\.modes = 13: expected an integer in \[1, 12\]"):
         load_rig(modes=13)

@@ -23,8 +23,8 @@ def test_simulate_mpc_json(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 @pytest.mark.parametrize(("argv", "needle"), [
-    (["--controller", "mpc", "--joint-limit", "2"], "mpc.joint_limit = 2.0"),
-    (["--controller", "nmpc", "--horizon", "0"], "mpc.horizon = 0"),
+    (["--controller", "mpc", "--joint-limit", "2"], "--joint-limit = 2.0: expected a finite number in [0.001, 1.5708)"),
+    (["--controller", "nmpc", "--horizon", "0"], "--horizon = 0: expected an integer in [1, 2000]"),
     (["--controller", "lqr", "--joint-limit", "0.2"], "--joint-limit needs --controller"),
     (["--controller", "mpc", "--gains", "g.json"], "--gains does not apply"),
 ])

@@ -10,17 +10,35 @@ from typing import Any
 
 from ..analysis import closed_loop_metrics, linear_first_mode
 from ..cli import add_common, add_modes, rig_from_args
+from ..config import (
+    DURATION,
+    FINITE,
+    JOINT_LIMIT,
+    MAX_STEPS,
+    SAMPLE_TIME,
+    SEED,
+    Disturbance,
+    Mpc,
+    check_sample_count,
+    check_setting,
+    check_value,
+    check_zeta,
+)
 from ..controller import VibrationLaw, law_from_design, zero_law
-from ..errors import InputError
+from ..errors import ConfigError, FsmsError, InputError
 from ..estimator import ESTIMATORS
 from ..io import dumps, write_json_atomic
 from ..model import FsmsModel
+from ..numerics import substep_count
 from ..plant import DISTURBANCES, DisturbanceSpec
-from ..simulate import BACKENDS, IDEAL_INTEGRATORS, MAX_DURATION, SimulationResult, SimulationSpec, simulate
+from ..simulate import BACKENDS, IDEAL_INTEGRATORS, SimulationResult, SimulationSpec, simulate
 
 CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint", "mpc", "mpc-ltv",
                                 "nmpc")
 MPC_CONTROLLERS: tuple[str, ...] = ("mpc", "mpc-ltv", "nmpc")
+#: The ``[disturbance]`` key whose range ``--amplitude`` has, per disturbance.
+AMPLITUDE_KEYS: dict[str, str] = {"pluck": "pluck_deflection", "doublet": "doublet_amplitude",
+                                  "tip-doublet": "tip_force"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -55,24 +73,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _finite(name: str, v: float | None, low: float, high: float, *, low_open: bool = False) -> None:
-    if v is None:
-        return
-    ok = math.isfinite(v) and (v > low if low_open else v >= low) and v <= high
-    if not ok:
-        lb = "(" if low_open else "["
-        raise InputError(f"{name} = {v!r}: expected a finite number in {lb}{low:g}, {high:g}]")
-
-
 def _check_args(args: argparse.Namespace) -> None:
-    if not (math.isfinite(args.zeta) and 0 < args.zeta < 1):
-        raise InputError(f"--zeta = {args.zeta!r}: expected a number in (0, 1)")
-    _finite("--duration", args.duration, 0.0, MAX_DURATION, low_open=True)
-    _finite("--sample-time", args.sample_time, 0.0, 1.0, low_open=True)
-    if args.amplitude is not None and not math.isfinite(args.amplitude):
-        raise InputError(f"--amplitude = {args.amplitude!r}: expected a finite number")
-    if args.seed < 0:
-        raise InputError(f"--seed = {args.seed!r}: expected an integer >= 0")
+    """Check the flags with the checks of the quantities they set (ranges stated once, in config)."""
+    args.zeta = check_zeta(args.zeta, "--zeta")
+    args.duration = check_value("--duration", args.duration, DURATION, "s", InputError)
+    if args.sample_time is not None:
+        args.sample_time = check_value("--sample-time", args.sample_time, SAMPLE_TIME, "s", InputError)
+    if args.amplitude is not None:
+        amplitude = AMPLITUDE_KEYS.get(args.disturbance)
+        args.amplitude = (check_value("--amplitude", args.amplitude, FINITE, error=InputError) if amplitude is None
+                          else check_setting(Disturbance, amplitude, args.amplitude, "--amplitude"))
+    check_value("--seed", args.seed, SEED, error=InputError)
+    if args.joint_limit is not None:
+        args.joint_limit = check_setting(Mpc, "joint_limit", args.joint_limit, "--joint-limit")
+    if args.horizon is not None:
+        args.horizon = check_setting(Mpc, "horizon", args.horizon, "--horizon")
     if args.joint_limit is not None and args.controller not in MPC_CONTROLLERS:
         raise InputError("--joint-limit needs --controller mpc|mpc-ltv|nmpc")
     if args.horizon is not None and args.controller not in MPC_CONTROLLERS:
@@ -83,6 +98,21 @@ def _check_args(args: argparse.Namespace) -> None:
         raise InputError("--gains needs --controller imsc|place|lqr|lmi (K) or eq28|eq28-joint (G_P, G_D)")
     if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out = {args.out!r}: expected a directory")
+
+
+def check_work(model: FsmsModel, args: argparse.Namespace) -> None:
+    """Refuse a run beyond :data:`~fsms_design.config.MAX_SAMPLES` samples or :data:`~fsms_design.config.MAX_STEPS`
+    integration substeps before anything runs (the error names ``--duration`` and the longest that fits)."""
+    ts = args.sample_time or model.rig.control.sample_time
+    samples = check_sample_count(args.duration, ts, "--duration", InputError)
+    per_sample = substep_count(model, ts)
+    if samples * per_sample > MAX_STEPS:
+        w_max = float(max(model.locked_modes[0]))
+        longest = (MAX_STEPS // per_sample - 1) * ts
+        fits = f"<= {longest:.4g} s" if longest >= ts else "no duration (fewer --modes or a softer beam)"
+        raise InputError("--duration", args.duration,
+                         f"at most {MAX_STEPS:g} plant integration substeps: the highest modal frequency "
+                         f"{w_max:.4g} rad/s needs {per_sample} substeps per {ts:g} s sample, so {fits}")
 
 
 def _design(model: FsmsModel, args: argparse.Namespace) -> Any:
@@ -114,7 +144,41 @@ def _mpc_law(model: FsmsModel, args: argparse.Namespace) -> VibrationLaw:
         kw["joint_limit"] = args.joint_limit
     if args.horizon is not None:
         kw["horizon"] = args.horizon
-    return build_controller(args.controller, MpcDescription.from_rig(model, **kw))
+    try:
+        desc = MpcDescription.from_rig(model, **kw)
+    except ConfigError as exc:
+        if args.joint_limit is None or exc.key != "mpc.damping_target":
+            raise
+        raise _joint_limit_error(model, kw, exc) from None
+    return build_controller(args.controller, desc)
+
+
+def _joint_limit_error(model: FsmsModel, kw: dict[str, Any], exc: ConfigError) -> FsmsError:
+    """Blame ``--joint-limit`` when it is what keeps the effort-weight LQR below ``mpc.damping_target``.
+
+    The MPC weights the joint by ``((q_r - q_r0) / joint_limit)^2``, so narrow stops hold the
+    joint still and the LQR that sets the effort weight cannot damp the beam enough.  The
+    narrowest limit that works is found by bisection (in log scale, to 2 %).
+    """
+    from ..mpc import MpcDescription
+
+    def works(limit: float) -> bool:
+        try:
+            MpcDescription.from_rig(model, **{**kw, "joint_limit": limit})
+        except ConfigError:
+            return False
+        return True
+
+    bad, good = kw["joint_limit"], model.rig.mpc.joint_limit
+    if good <= bad or not works(good):
+        return exc  # even the rig's own stops do not reach the target: the target is the problem
+    while good / bad > 1.02:
+        mid = math.sqrt(bad * good)
+        bad, good = (bad, mid) if works(mid) else (mid, good)
+    return InputError("--joint-limit", kw["joint_limit"],
+                      f"a finite number in [{good:.3g}, {JOINT_LIMIT.high:g}) [rad] on this rig: narrower stops weight "
+                      "the joint so much that the LQR setting the MPC effort weight cannot reach mpc.damping_target = "
+                      f"{exc.value:g}")
 
 
 def build_law(model: FsmsModel, args: argparse.Namespace) -> tuple[VibrationLaw, Any]:
@@ -135,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
     _check_args(args)
     rig = rig_from_args(args)
     model = FsmsModel(rig)
+    check_work(model, args)
     law, res = build_law(model, args)
     spec = SimulationSpec(
         model, law, estimator=args.estimator,

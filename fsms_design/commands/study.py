@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from ..cli import add_common
-from ..config import load_rig
-from ..errors import InputError
+from ..config import Check, check_value, load_rig
+from ..errors import InputError, one_line
 from ..io import dumps
 
 #: Exit status when a case or a study failed (reports written all the same).
@@ -62,8 +62,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.check:
         return _check(args)
-    if args.jobs is not None and args.jobs < 1:
-        raise InputError(f"--jobs = {args.jobs}: expected an integer >= 1")
+    if args.jobs is not None:
+        check_value("--jobs", args.jobs, Check(low=1, integer=True), error=InputError)
     if args.all:
         paths = study_files()
     elif args.names:
@@ -128,7 +128,7 @@ def _collect(args: argparse.Namespace, results: dict[str, Any], name: str, get: 
     except Exception as exc:  # one broken report must not stop the others
         r = {"study": name, "status": "failed", "ok": False, "error": f"report failed: {type(exc).__name__}: {exc}",
              "failed_cases": []}
-        print(f"fsms-design study: error: {name}: {r['error']}", file=sys.stderr)
+        print(one_line(f"fsms-design study: error: {name}: {r['error']}"), file=sys.stderr)
         results[name] = r
         return
     results[name] = r
@@ -136,7 +136,7 @@ def _collect(args: argparse.Namespace, results: dict[str, Any], name: str, get: 
     _say(args, f"{name}: {state}: {r['summary']} [{r['cases']} cases, {r['cached']} cached, "
                f"{len(r['failed_cases'])} failed; {r['wall_s']:.1f} s] -> {r['report']}")
     for c in r["failed_cases"]:
-        print(f"fsms-design study: {name}: case {c['key']} failed: {c['error']}", file=sys.stderr)
+        print(one_line(f"fsms-design study: {name}: case {c['key']} failed: {c['error']}"), file=sys.stderr)
 
 
 def _say(args: argparse.Namespace, text: str) -> None:

@@ -29,6 +29,7 @@ import numpy as np
 import scipy.optimize as so
 from numpy.typing import NDArray
 
+from ..config import check_angle
 from ..errors import DesignError, InputError
 from ..frozen import readonly
 from ..linearize import linearize
@@ -133,29 +134,6 @@ def scaling(model: FsmsModel, omega: Array, phi: Array, joint_bandwidth: float) 
     return T
 
 
-def check_zeta(zeta: object) -> float:
-    """A damping-ratio target in (0, 1), else :class:`InputError`."""
-    if isinstance(zeta, bool) or not isinstance(zeta, int | float | np.floating) or not np.isfinite(zeta) \
-            or not 0.0 < float(zeta) < 1.0:
-        raise InputError(f"zeta = {zeta!r}: expected a damping ratio in (0, 1)")
-    return float(zeta)
-
-
-def check_angle(q_r0: object, min_cos: float) -> float:
-    """A joint angle where ``M_rf`` does not vanish: ``|cos q_r0| >= min_cos`` (see options)."""
-    if isinstance(q_r0, bool) or not isinstance(q_r0, int | float | np.floating) or not np.isfinite(q_r0):
-        raise InputError(f"angle = {q_r0!r}: expected a finite joint angle [rad]")
-    c = abs(np.cos(float(q_r0)))
-    if c < min_cos:
-        lim = np.degrees(np.arccos(min_cos))
-        raise InputError(
-            f"angle = {float(q_r0):g} rad ({np.degrees(float(q_r0)):.1f} deg): |cos q_r0| = {c:.3g} < {min_cos:g}; "
-            f"M_rf ~ cos q_r0 vanishes near +-90 deg, so the joint cannot damp the beam there "
-            f"(expected |q_r0| within {lim:.1f} deg of 0 or 180 deg)"
-        )
-    return float(q_r0)
-
-
 def prepare(model: FsmsModel, q_r0: float, options: DesignOptions) -> DesignModel:
     """Linearise, scale and check the design model (angle threshold, controllability).
 
@@ -166,7 +144,7 @@ def prepare(model: FsmsModel, q_r0: float, options: DesignOptions) -> DesignMode
     DesignError
         A mode the joint cannot reach (PBH test in the scaled basis).
     """
-    q_r0 = check_angle(q_r0, options.min_cos_angle)
+    q_r0 = check_angle(q_r0, options.min_cos_angle)  # finite, and M_rf ~ cos q_r0 far from zero
     lin = linearize(model, q_r0, "design")
     A, B = np.array(lin.A), np.array(lin.B)
     omega, phi = model.locked_modes

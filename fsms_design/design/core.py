@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from ..config import check_zeta
 from ..errors import InputError
 from ..io import dumps
 from ..model import FsmsModel
@@ -16,7 +17,6 @@ from . import imsc, lmi, lqr, place
 from .analysis import (
     Array,
     DesignModel,
-    check_zeta,
     loop_margins,
     pluck_peaks,
     prepare,

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+from ..config import BOOL, FINITE, POSITIVE, ZETA, Check, Choice, Items, Pair, check_fields, setting
 from ..errors import InputError
 
 #: Methods of :func:`fsms_design.design.tune`, in the order of the documentation.
@@ -13,36 +14,8 @@ METHODS: tuple[str, ...] = ("imsc", "place", "lqr", "lmi")
 
 #: ``|cos q_r0|`` below which a design is refused (see :attr:`DesignOptions.min_cos_angle`).
 DEFAULT_MIN_COS = 0.1
-
-
-def _bad(name: str, value: object, expected: str) -> InputError:
-    return InputError(f"options.{name} = {value!r}: expected {expected}")
-
-
-def _check_number(name: str, v: object, *, low: float | None = None, high: float | None = None,
-                  low_open: bool = True, high_open: bool = True, optional: bool = False) -> None:
-    if v is None and optional:
-        return
-    lo = "" if low is None else (f"> {low:g}" if low_open else f">= {low:g}")
-    hi = "" if high is None else (f"< {high:g}" if high_open else f"<= {high:g}")
-    expected = "a finite number " + " and ".join(p for p in (lo, hi) if p)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise _bad(name, v, expected.strip())
-    if low is not None and (v <= low if low_open else v < low):
-        raise _bad(name, v, expected.strip())
-    if high is not None and (v >= high if high_open else v > high):
-        raise _bad(name, v, expected.strip())
-
-
-def _check_range(name: str, v: object, *, positive: bool) -> None:
-    if v is None:
-        return
-    ok = (isinstance(v, tuple | list) and len(v) == 2
-          and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v)
-          and v[0] <= v[1] and (not positive or v[0] > 0))
-    if not ok:
-        what = "positive " if positive else ""
-        raise _bad(name, v, f"a pair (low, high) of finite {what}numbers with low <= high")
+#: An open fraction (0, 1).
+_FRACTION = Check(low=0.0, high=1.0, low_open=True, high_open=True)
 
 
 @dataclass(frozen=True)
@@ -111,61 +84,39 @@ class DesignOptions:
         beyond that a linear design is meaningless.
     """
 
-    joint_bandwidth: float | None = None
-    joint_bandwidth_ratio: float = 0.1
-    joint_damping: float = 0.7
-    joint_compensation: bool = True
-    target_frequencies: tuple[float, ...] | None = None
-    frequency_scale: float = 1.0
-    lqr_modes: str = "least"
-    lqr_kinetic_weight: float = 10.0
-    mass_range: tuple[float, float] | None = None
-    mass_tolerance: float = 0.1
-    angle_range: tuple[float, float] | None = None
-    angle_tolerance: float = 0.2
-    decay_rate: float | None = None
-    max_radius: float | None = None
-    radius_factor: float = 2.0
-    grid_points: int = 21
-    lmi_margin: float = 1.0e-3
-    lmi_refinements: int = 3
-    lmi_solver: str = "CLARABEL"
-    min_cos_angle: float = DEFAULT_MIN_COS
+    joint_bandwidth: float | None = setting("rad/s", POSITIVE, "joint regulation bandwidth (absent: ratio * omega_1)",
+                                            optional=True)
+    joint_bandwidth_ratio: float = setting("1", _FRACTION, "default joint bandwidth / omega_1", default=0.1)
+    joint_damping: float = setting("1", ZETA, "damping ratio of the joint pair", default=0.7)
+    joint_compensation: bool = setting("", BOOL, "IMSC: regulate the beam-corrected joint coordinate", default=True)
+    target_frequencies: tuple[float, ...] | None = setting(
+        "rad/s", Items(POSITIVE), "closed-loop frequency per flexible mode (absent: the open-loop ones)", optional=True)
+    frequency_scale: float = setting("1", POSITIVE, "factor on the kept frequencies", default=1.0)
+    lqr_modes: str = setting("", Choice(("least", "all")), "LQR: the least-damped mode or every mode", default="least")
+    lqr_kinetic_weight: float = setting("1", POSITIVE, "LQR: kinetic against potential energy weight", default=10.0)
+    mass_range: tuple[float, float] | None = setting(
+        "kg", Pair(POSITIVE), "LMI: link mass range (absent: nominal -+ mass_tolerance)", optional=True)
+    mass_tolerance: float = setting("1", Check(low=0.0, high=1.0, high_open=True),
+                                    "LMI: default relative payload uncertainty", default=0.1)
+    angle_range: tuple[float, float] | None = setting(
+        "rad", Pair(FINITE), "LMI: joint angle range (absent: q_r0 -+ angle_tolerance)", optional=True)
+    angle_tolerance: float = setting("rad", Check(low=0.0, high=math.pi / 2, high_open=True),
+                                     "LMI: default joint-angle half range", default=0.2)
+    decay_rate: float | None = setting("1/s", POSITIVE, "LMI: minimum decay rate of every pole", optional=True)
+    max_radius: float | None = setting("rad/s", POSITIVE, "LMI: maximum pole modulus", optional=True)
+    radius_factor: float = setting("1", Check(low=1.0, low_open=True), "LMI: default radius / highest frequency",
+                                   default=2.0)
+    grid_points: int = setting("1", Check(low=2, high=201, integer=True), "LMI: grid points per uncertain axis",
+                               default=21)
+    lmi_margin: float = setting("1", Check(low=0.0, high=0.1, high_open=True), "LMI: margin on the damping cone",
+                                default=1.0e-3)
+    lmi_refinements: int = setting("1", Check(low=0, high=10, integer=True), "LMI: worst-point refinements",
+                                   default=3)
+    lmi_solver: str = setting("", Choice(("CLARABEL", "SCS")), "LMI: conic solver", default="CLARABEL")
+    min_cos_angle: float = setting("1", _FRACTION, "smallest |cos q_r0| accepted", default=DEFAULT_MIN_COS)
 
     def __post_init__(self) -> None:
-        _check_number("joint_bandwidth", self.joint_bandwidth, low=0.0, optional=True)
-        _check_number("joint_bandwidth_ratio", self.joint_bandwidth_ratio, low=0.0, high=1.0)
-        _check_number("joint_damping", self.joint_damping, low=0.0, high=1.0)
-        if not isinstance(self.joint_compensation, bool):
-            raise _bad("joint_compensation", self.joint_compensation, "true or false")
-        if self.target_frequencies is not None:
-            tf = self.target_frequencies
-            if not isinstance(tf, tuple | list) or not tf:
-                raise _bad("target_frequencies", tf, "a list of positive frequencies [rad/s], one per mode")
-            for x in tf:
-                _check_number("target_frequencies", x, low=0.0)
-            object.__setattr__(self, "target_frequencies", tuple(float(x) for x in tf))
-        _check_number("frequency_scale", self.frequency_scale, low=0.0)
-        if self.lqr_modes not in ("least", "all"):
-            raise _bad("lqr_modes", self.lqr_modes, "'least' or 'all'")
-        _check_number("lqr_kinetic_weight", self.lqr_kinetic_weight, low=0.0)
-        _check_range("mass_range", self.mass_range, positive=True)
-        _check_number("mass_tolerance", self.mass_tolerance, low=0.0, high=1.0, low_open=False)
-        _check_range("angle_range", self.angle_range, positive=False)
-        _check_number("angle_tolerance", self.angle_tolerance, low=0.0, high=math.pi / 2, low_open=False)
-        _check_number("decay_rate", self.decay_rate, low=0.0, optional=True)
-        _check_number("max_radius", self.max_radius, low=0.0, optional=True)
-        _check_number("radius_factor", self.radius_factor, low=1.0)
-        gp = self.grid_points
-        if isinstance(gp, bool) or not isinstance(gp, int) or not 2 <= gp <= 201:
-            raise _bad("grid_points", self.grid_points, "an integer in [2, 201]")
-        _check_number("lmi_margin", self.lmi_margin, low=0.0, high=0.1, low_open=False)
-        if isinstance(self.lmi_refinements, bool) or not isinstance(self.lmi_refinements, int) \
-                or not 0 <= self.lmi_refinements <= 10:
-            raise _bad("lmi_refinements", self.lmi_refinements, "an integer in [0, 10]")
-        if self.lmi_solver not in ("CLARABEL", "SCS"):
-            raise _bad("lmi_solver", self.lmi_solver, "'CLARABEL' or 'SCS'")
-        _check_number("min_cos_angle", self.min_cos_angle, low=0.0, high=1.0)
+        check_fields(self, "options.", InputError)
 
     def to_json(self) -> dict[str, Any]:
         """Plain dict of every option (recorded in a result's ``info``)."""

@@ -28,13 +28,12 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config import PRESETS, Rig, load_rig
+from ..config import PRESETS, SEED, Rig, check_value, load_rig, read_toml
 from ..errors import ConfigError
 from ..frozen import FrozenMap
 from .core import StudyKind, kind_of
@@ -113,9 +112,9 @@ def list_studies(directory: str | Path | None = None) -> dict[str, str]:
     out: dict[str, str] = {}
     for p in sorted(Path(directory or study_dir()).glob("*.toml")):
         try:
-            s = tomllib.loads(p.read_text("utf-8")).get("study", {})
+            s = read_toml(p.read_text("utf-8"), str(p), "study").get("study", {})
             out[str(s.get("name", p.stem))] = str(s.get("title", p.stem))
-        except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError, AttributeError):
+        except (ConfigError, OSError, UnicodeDecodeError, AttributeError):
             out[p.stem] = "(unreadable study file)"
     return out
 
@@ -136,9 +135,9 @@ def find_study(spec: str, directory: str | Path | None = None) -> Path:
         return cand
     for p in study_files(folder):
         try:
-            if tomllib.loads(p.read_text("utf-8")).get("study", {}).get("name") == spec:
+            if read_toml(p.read_text("utf-8"), str(p), "study").get("study", {}).get("name") == spec:
                 return p
-        except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError, AttributeError):
+        except (ConfigError, OSError, UnicodeDecodeError, AttributeError):
             continue
     raise ConfigError("study", spec, f"a study name in {sorted(list_studies(folder))} or a study TOML file")
 
@@ -164,9 +163,7 @@ def load_study(path: str | Path, quick: bool = False, rig: Rig | None = None) ->
     """
     path = Path(path)
     try:
-        doc = tomllib.loads(path.read_text("utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("study", str(path), f"valid TOML ({exc})") from None
+        doc = read_toml(path.read_text("utf-8"), str(path), "study")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError("study", str(path), f"a readable UTF-8 TOML file ({exc})") from None
     for top in doc:
@@ -192,16 +189,12 @@ def load_study(path: str | Path, quick: bool = False, rig: Rig | None = None) ->
     name = table.get("name")
     if not isinstance(name, str) or not _NAME.match(name):
         raise ConfigError("study.name", name, "a lower-case name of letters, digits, '-' and '_'")
-    inline = doc.get("rigs", {})
-    if not isinstance(inline, dict):
-        raise ConfigError("rigs", inline, "tables [rigs.NAME] with a base and section overrides")
+    inline = _inline_rigs(doc.get("rigs", {}))
     rigs = ((("config", rig),) if rig is not None
             else tuple((str(s), _resolve_rig(s, path.parent, inline)) for s in table.get("rigs", ["unitau"])))
     if not rigs:
         raise ConfigError("study.rigs", table.get("rigs"), "at least one rig")
-    seed = table.get("seed", 0)
-    if seed < 0:
-        raise ConfigError("study.seed", seed, "an integer >= 0")
+    seed = check_value("study.seed", table.get("seed", 0), SEED)
     params = {k: table.get(k, v) for k, v in kind.params.items()}
     return Study(
         name=name, title=str(table.get("title") or name), kind=kind.name,
@@ -250,6 +243,17 @@ def _selection(key: str, table: Mapping[str, Any], available: tuple[str, ...]) -
         if item not in available:
             raise ConfigError(f"study.{key}", item, f"one of {list(available)}")
     return tuple(chosen)
+
+
+def _inline_rigs(inline: Any) -> Mapping[str, Any]:
+    """The ``[rigs.NAME]`` tables: each a table of a ``base`` and section overrides."""
+    what = "tables [rigs.NAME] with a base and section overrides"
+    if not isinstance(inline, dict):
+        raise ConfigError("rigs", inline, what)
+    for label, over in inline.items():
+        if not isinstance(over, dict):
+            raise ConfigError(f"rigs.{label}", over, what)
+    return inline
 
 
 def _resolve_rig(spec: Any, folder: Path, inline: Mapping[str, Any]) -> Rig:

@@ -13,8 +13,7 @@ from typing import Any
 import numpy as np
 
 from ...analysis import closed_loop_metrics
-from ...config import MAX_MODES
-from ...errors import ConfigError
+from ...config import AnyCheck, Choice, Items, check_value
 
 #: Most samples of a time series kept for a figure (a 45 s record at 1 ms is decimated 18x;
 #: a 2.4 Hz oscillation keeps > 20 points per period).
@@ -92,41 +91,20 @@ def xy_series(xs: Iterable[Any], value: Callable[[Any], Any], fn: Callable[[Any]
 
 
 # --------------------------------------------------------------------------- parameter checks
-def check_modes(key: str, n: Any, high: int = MAX_MODES) -> int:
-    """An integer mode count in ``[1, high]``."""
-    if not 1 <= n <= high:
-        raise ConfigError(f"study.{key}", n, f"an integer in [1, {high}]")
-    return int(n)
+def check_params(params: Mapping[str, Any], checks: Mapping[str, AnyCheck]) -> dict[str, Any]:
+    """A kind's parameters with every key of ``checks`` checked and converted by the one mechanism.
+
+    Lists come back as tuples; an error names ``study.<key>`` (:func:`fsms_design.config.check_value`).
+    """
+    p = dict(params)
+    for key, check in checks.items():
+        p[key] = check_value(f"study.{key}", p[key], check)
+    return p
 
 
-def check_positive(key: str, v: Any) -> float:
-    """A finite number > 0."""
-    if not (math.isfinite(v) and v > 0):
-        raise ConfigError(f"study.{key}", v, "a finite number > 0")
-    return float(v)
-
-
-def check_ratio(key: str, v: Any) -> float:
-    """A damping ratio in (0, 1)."""
-    if not (math.isfinite(v) and 0 < v < 1):
-        raise ConfigError(f"study.{key}", v, "a damping ratio in (0, 1)")
-    return float(v)
-
-
-def check_choices(key: str, values: Sequence[str], allowed: Sequence[str]) -> tuple[str, ...]:
-    """A non-empty list of distinct members of ``allowed``."""
-    vals = tuple(values)
-    if not vals or any(v not in allowed for v in vals) or len(set(vals)) != len(vals):
-        raise ConfigError(f"study.{key}", list(vals), f"a non-empty list of distinct values of {list(allowed)}")
-    return vals
-
-
-def check_list(key: str, values: Sequence[float], *, low: float = 0.0, high: float = math.inf) -> tuple[float, ...]:
-    """A non-empty list of finite numbers in ``(low, high)``."""
-    vals = tuple(float(v) for v in values)
-    if not vals or any(not (math.isfinite(v) and low < v < high) for v in vals):
-        raise ConfigError(f"study.{key}", list(vals), f"a non-empty list of numbers in ({low:g}, {high:g})")
-    return vals
+def distinct(choices: Sequence[str]) -> Items:
+    """A non-empty list of distinct members of ``choices``."""
+    return Items(Choice(tuple(choices)), distinct=True)
 
 
 # --------------------------------------------------------------------------- figures

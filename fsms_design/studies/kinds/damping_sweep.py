@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ...analysis import linear_first_mode
-from ...config import Rig
+from ...config import MODE_COUNT, POSITIVE, ZETA, Choice, Items, Rig
 from ...controller import law_from_design
 from ...design import METHODS, tune
 from ...estimator import ESTIMATORS
@@ -38,12 +38,9 @@ from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_ki
 from ..spec import Study
 from ._common import (
     DEG,
-    check_choices,
-    check_list,
-    check_modes,
-    check_positive,
-    check_ratio,
+    check_params,
     design_plain,
+    distinct,
     finite,
     metric,
     panel_lines_figure,
@@ -82,15 +79,10 @@ def sweep_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str,
 
 
 def _check(study: Study) -> dict[str, Any]:
-    p = dict(study.params)
-    check_modes("modes", p["modes"])
-    p["methods"] = check_choices("methods", p["methods"], METHODS)
-    p["targets"] = tuple(sorted(check_list("targets", p["targets"], low=0.0, high=1.0)))
-    for key in ("pluck_mm", "max_duration_s"):
-        check_positive(key, p[key])
-    check_ratio("floor", p["floor"])
-    check_ratio("response_target", p["response_target"])
-    check_choices("estimator", [p["estimator"]], ESTIMATORS)
+    p = check_params(study.params, {
+        "modes": MODE_COUNT, "methods": distinct(METHODS), "targets": Items(ZETA), "pluck_mm": POSITIVE,
+        "max_duration_s": POSITIVE, "floor": ZETA, "response_target": ZETA, "estimator": Choice(ESTIMATORS)})
+    p["targets"] = tuple(sorted(p["targets"]))
     return p
 
 

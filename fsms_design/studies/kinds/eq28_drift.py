@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from ...analysis import settling_time
-from ...config import Rig
+from ...config import HORIZON, MODE_COUNT, POSITIVE, ZETA, Rig
 from ...controller import law_from_design
 from ...design import tune
 from ...model import FsmsModel
@@ -40,7 +40,7 @@ from ...plots import Panel, Trace, time_response_figure
 from ...simulate import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import DEG, check_choices, check_modes, check_positive, check_ratio, finite, metric, sim_plain, slug
+from ._common import DEG, check_params, distinct, finite, metric, sim_plain, slug
 
 LAWS = ("eq28", "eq28+regulation", "mpc")
 LOOPS = ("ideal", "realistic")
@@ -95,15 +95,10 @@ def drift_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str,
 
 
 def _check(study: Study) -> dict[str, Any]:
-    p = dict(study.params)
-    check_modes("modes", p["modes"])
-    check_ratio("target_zeta", p["target_zeta"])
-    for key in ("pluck_mm", "duration_s", "mpc_joint_limit_rad", "mpc_sample_time_s"):
-        check_positive(key, p[key])
-    check_modes("mpc_horizon", p["mpc_horizon"], 2000)
-    p["laws"] = check_choices("laws", p["laws"], LAWS)
-    p["loops"] = check_choices("loops", p["loops"], LOOPS)
-    return p
+    return check_params(study.params, {
+        "modes": MODE_COUNT, "target_zeta": ZETA, "pluck_mm": POSITIVE, "duration_s": POSITIVE,
+        "mpc_joint_limit_rad": POSITIVE, "mpc_sample_time_s": POSITIVE, "mpc_horizon": HORIZON,
+        "laws": distinct(LAWS), "loops": distinct(LOOPS)})
 
 
 @study_kind(

@@ -25,15 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from ...config import MAX_MODES, Rig
+from ...config import MAX_MODES, MODE_COUNT, ZETA, Check, Rig, check_value
 from ...design import METHODS, DesignOptions, tune
 from ...design.analysis import prepare, split_modes
-from ...errors import ConfigError
 from ...model import FsmsModel
 from ...plots import line_figure, pole_map
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import check_choices, check_modes, check_ratio, design_plain, finite, slug
+from ._common import check_params, design_plain, distinct, finite, slug
 
 
 def pad_gain(K: np.ndarray, n: int, big: int) -> np.ndarray:
@@ -59,12 +58,9 @@ def method_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
 
 
 def _check(study: Study) -> dict[str, Any]:
-    p = dict(study.params)
-    check_modes("max_modes", p["max_modes"])
-    check_ratio("target_zeta", p["target_zeta"])
-    p["methods"] = check_choices("methods", p["methods"], METHODS)
-    if not p["max_modes"] < p["eval_modes"] <= MAX_MODES:
-        raise ConfigError("study.eval_modes", p["eval_modes"], f"an integer in (max_modes, {MAX_MODES}]")
+    p = check_params(study.params, {"max_modes": MODE_COUNT, "target_zeta": ZETA, "methods": distinct(METHODS)})
+    more = Check(low=p["max_modes"], high=MAX_MODES, low_open=True, integer=True)  # more modes than designed
+    p["eval_modes"] = check_value("study.eval_modes", p["eval_modes"], more)
     return p
 
 

@@ -16,14 +16,14 @@ from typing import Any
 
 import numpy as np
 
-from ...config import MAX_MODES, Rig
-from ...errors import ConfigError
+from ...config import MODE_COUNT, Check, Choice, Items, Rig, check_value
 from ...modal import modal_analysis, shape_sign_fixed
 from ...model import FsmsModel
 from ...modes import cantilever_tip_mass_eigenvalues, cantilever_tip_mass_shape
 from ...plots import convergence_figure, mode_shapes_figure
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
+from ._common import check_params
 
 JOINTS = ("locked", "free")
 STATIONS = 101
@@ -53,17 +53,9 @@ def assumed_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[st
 
 
 def _check(study: Study) -> tuple[int, tuple[str, ...], int]:
-    p = study.params
-    n_max = p["max_modes"]
-    if not 1 <= n_max <= MAX_MODES:
-        raise ConfigError("study.max_modes", n_max, f"an integer in [1, {MAX_MODES}]")
-    joints = tuple(p["joints"])
-    if not joints or any(j not in JOINTS for j in joints):
-        raise ConfigError("study.joints", list(joints), f"a non-empty list of {list(JOINTS)}")
-    track = p["track_modes"]
-    if not 1 <= track <= n_max:
-        raise ConfigError("study.track_modes", track, f"an integer in [1, max_modes = {n_max}]")
-    return n_max, joints, track
+    p = check_params(study.params, {"max_modes": MODE_COUNT, "joints": Items(Choice(JOINTS))})
+    track = check_value("study.track_modes", p["track_modes"], Check(low=1, high=p["max_modes"], integer=True))
+    return p["max_modes"], p["joints"], track
 
 
 @study_kind("modal-convergence", params={"max_modes": 12, "joints": ["locked", "free"], "track_modes": 3},

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ...config import Rig
+from ...config import HORIZON, MODE_COUNT, POSITIVE, Choice, Items, Rig
 from ...controller import law_from_design
 from ...design import tune
 from ...estimator import ESTIMATORS
@@ -38,10 +38,8 @@ from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_ki
 from ..spec import Study
 from ._common import (
     DEG,
-    check_choices,
-    check_list,
-    check_modes,
-    check_positive,
+    check_params,
+    distinct,
     metric,
     panel_lines_figure,
     sim_plain,
@@ -85,14 +83,10 @@ def limits_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
 
 
 def _check(study: Study) -> dict[str, Any]:
-    p = dict(study.params)
-    check_modes("modes", p["modes"])
-    p["laws"] = check_choices("laws", p["laws"], LAWS)
-    p["plucks_mm"] = tuple(sorted(check_list("plucks_mm", p["plucks_mm"])))
-    for key in ("joint_limit_rad", "duration_s", "mpc_sample_time_s"):
-        check_positive(key, p[key])
-    check_modes("horizon", p["horizon"], 2000)
-    check_choices("estimator", [p["estimator"]], ESTIMATORS)
+    p = check_params(study.params, {
+        "modes": MODE_COUNT, "laws": distinct(LAWS), "plucks_mm": Items(POSITIVE), "joint_limit_rad": POSITIVE,
+        "duration_s": POSITIVE, "mpc_sample_time_s": POSITIVE, "horizon": HORIZON, "estimator": Choice(ESTIMATORS)})
+    p["plucks_mm"] = tuple(sorted(p["plucks_mm"]))
     return p
 
 

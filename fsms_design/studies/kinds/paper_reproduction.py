@@ -38,7 +38,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.signal import find_peaks
 
-from ...config import MAX_MODES, Rig
+from ...config import MODE_COUNT, POSITIVE, ZETA, Check, Choice, Rig
 from ...controller import law_from_design
 from ...design import tune
 from ...errors import ConfigError
@@ -52,7 +52,7 @@ from ...plots import Panel, Trace, decay_envelope, decay_time, pole_map, time_re
 from ...simulate import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import DEG, metric, sim_plain
+from ._common import DEG, check_params, metric, sim_plain
 
 #: Envelope level that defines the decay time (2 %: the usual settling criterion).
 DECAY_FRACTION = 0.02
@@ -167,22 +167,11 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
 
 
 def _check(study: Study) -> dict[str, Any]:
-    p = dict(study.params)
-    if not 1 <= p["modes"] <= MAX_MODES:
-        raise ConfigError("study.modes", p["modes"], f"an integer in [1, {MAX_MODES}]")
-    for key, lo in (("initial_tip_mm", 0.0), ("duration_s", 0.0), ("dt_s", 0.0), ("paper_decay_s", 0.0),
-                    ("paper_sample_time_s", 0.0)):
-        if not (np.isfinite(p[key]) and p[key] > lo):
-            raise ConfigError(f"study.{key}", p[key], "a finite number > 0")
-    if not 0 < p["target_zeta"] < 1:
-        raise ConfigError("study.target_zeta", p["target_zeta"], "a number in (0, 1)")
-    for key in ("closed_loop_duration_s", "doublet_rad", "doublet_width_s"):
-        if not (np.isfinite(p[key]) and p[key] > 0):
-            raise ConfigError(f"study.{key}", p[key], "a finite number > 0")
-    if not 1 <= p["closed_loop_modes"] <= 3:
-        raise ConfigError("study.closed_loop_modes", p["closed_loop_modes"], "an integer in [1, 3]")
-    if p["estimator"] not in ESTIMATORS:
-        raise ConfigError("study.estimator", p["estimator"], f"one of {list(ESTIMATORS)}")
+    positive = ("initial_tip_mm", "duration_s", "dt_s", "paper_decay_s", "paper_sample_time_s",
+                "closed_loop_duration_s", "doublet_rad", "doublet_width_s")
+    p = check_params(study.params, {
+        "modes": MODE_COUNT, "target_zeta": ZETA, "closed_loop_modes": Check(low=1, high=3, integer=True),
+        "estimator": Choice(ESTIMATORS), **dict.fromkeys(positive, POSITIVE)})
     if p["duration_s"] / p["dt_s"] > 200_000:
         raise ConfigError("study.dt_s", p["dt_s"], f"at most 200000 steps over duration_s = {p['duration_s']} s")
     return p

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ...config import Rig
+from ...config import MODE_COUNT, POSITIVE, ZETA, Check, Rig
 from ...controller import design_servo
 from ...design import METHODS, tune
 from ...errors import ConfigError, InputError
@@ -27,7 +27,7 @@ from ...robustness import DEFAULT_SPREADS, check_spreads, evaluate, monte_carlo
 from ...simulate import servo_rate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import DEG, check_choices, check_modes, check_positive, check_ratio, finite, slug
+from ._common import DEG, check_params, distinct, finite, slug
 
 LOOP_KEYS = {"ideal servo": "zeta_ideal", "servo loop": "zeta_servo"}
 
@@ -60,16 +60,10 @@ def nominal_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[st
 
 
 def _check(study: Study) -> dict[str, Any]:
-    p = dict(study.params)
-    check_modes("modes", p["modes"])
-    check_ratio("target_zeta", p["target_zeta"])
-    p["methods"] = check_choices("methods", p["methods"], METHODS)
-    for key in ("pluck_mm", "duration_s"):
-        check_positive(key, p[key])
-    if p["samples"] < 1:
-        raise ConfigError("study.samples", p["samples"], "an integer >= 1")
-    if not 1 <= p["batch"] <= 10_000:
-        raise ConfigError("study.batch", p["batch"], "an integer in [1, 10000]")
+    p = check_params(study.params, {
+        "modes": MODE_COUNT, "target_zeta": ZETA, "methods": distinct(METHODS), "pluck_mm": POSITIVE,
+        "duration_s": POSITIVE, "samples": Check(low=1, integer=True),
+        "batch": Check(low=1, high=10_000, integer=True)})
     for _label, rig in study.rigs:
         try:
             p["spreads"] = check_spreads(rig, p["spreads"])

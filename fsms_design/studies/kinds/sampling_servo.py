@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ...config import Rig
+from ...config import POSITIVE, SAMPLE_TIME, ZETA, Check, Choice, Items, Rig
 from ...controller import design_servo, law_from_design
 from ...design import METHODS, tune
 from ...estimator import ESTIMATORS
@@ -37,11 +37,8 @@ from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_ki
 from ..spec import Study
 from ._common import (
     DEG,
-    check_choices,
-    check_list,
-    check_modes,
-    check_positive,
-    check_ratio,
+    check_params,
+    distinct,
     finite,
     metric,
     panel_lines_figure,
@@ -82,16 +79,13 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
 
 
 def _check(study: Study) -> dict[str, Any]:
-    p = dict(study.params)
-    check_modes("modes", p["modes"], 3)
-    check_choices("method", [p["method"]], METHODS)
-    check_ratio("target_zeta", p["target_zeta"])
-    p["sample_times_s"] = tuple(sorted(check_list("sample_times_s", p["sample_times_s"], high=1.0)))
-    p["estimators"] = check_choices("estimators", p["estimators"], ESTIMATORS)
-    p["servo_bandwidths"] = tuple(sorted(check_list("servo_bandwidths", p["servo_bandwidths"])))
-    for key in ("servo_sample_time_s", "pluck_mm", "duration_s"):
-        check_positive(key, p[key])
-    check_choices("servo_estimator", [p["servo_estimator"]], ESTIMATORS)
+    p = check_params(study.params, {
+        "modes": Check(low=1, high=3, integer=True), "method": Choice(METHODS), "target_zeta": ZETA,
+        "sample_times_s": Items(SAMPLE_TIME), "estimators": distinct(ESTIMATORS), "servo_bandwidths": Items(POSITIVE),
+        "servo_sample_time_s": SAMPLE_TIME, "pluck_mm": POSITIVE, "duration_s": POSITIVE,
+        "servo_estimator": Choice(ESTIMATORS)})
+    for key in ("sample_times_s", "servo_bandwidths"):
+        p[key] = tuple(sorted(p[key]))
     return p
 
 
