@@ -13,8 +13,10 @@ one of
 
 Every failure is one line, ``<key> = <value>: expected <what> [<unit>]``, raised as
 :class:`~fsms_design.errors.ConfigError` (a key of a file or a description) or
-:class:`~fsms_design.errors.InputError` (an argument or a flag).  :mod:`fsms_design.config`
-re-exports everything here.
+:class:`~fsms_design.errors.InputError` (an argument or a flag).  The ranges shared by
+descriptions and flags (sample time, duration, work caps) are stated here once;
+:mod:`fsms_design.config` uses the mechanism for the rig and re-exports ``setting``,
+``check_fields``, ``check_value``, ``check_modes`` and ``Check``.
 """
 
 from __future__ import annotations
@@ -218,6 +220,27 @@ MODE_COUNT = Check(low=1, high=MAX_MODES, integer=True)
 BOOL = Choice((True, False))
 
 
+#: Shortest sample time [s] of the controller and the servo: 100 kHz, faster than the digital
+#: controllers of such rigs (the paper samples at 31 Hz, the default at 1 kHz).  Far below it the
+#: sampled loop stops being computable: the Kalman filter's Riccati pencil has its eigenvalues
+#: e^(lambda Ts) within ~lambda Ts of the unit circle and the solver gives up (observed at 1e-7 s
+#: on unitau with six modes); 1e-5 s keeps two decades of margin.
+MIN_SAMPLE_TIME = 1.0e-5
+SAMPLE_TIME = Check(low=MIN_SAMPLE_TIME, high=1.0)
+#: Longest simulated time [s] (one hour of rig time).
+MAX_DURATION = 3600.0
+DURATION = Check(low=0.0, high=MAX_DURATION, low_open=True)
+#: Most samples of one simulation (duration / Ts + 1): the hour at the default 1 ms.  It bounds the
+#: work and the result (536 bytes per sample with 12 modes, about 2 GB at the cap).
+MAX_SAMPLES = 4_000_000
+#: Most plant integration substeps of one simulation (samples times substeps per sample, see
+#: :func:`fsms_design.numerics.substep_count`): the hour with 12 modes of paper-table1 needs 3.7e8;
+#: at the ~3 us per compiled substep measured with 12 modes the cap is about an hour of work.
+MAX_STEPS = 1_000_000_000
+#: A seed of a random generator.
+SEED = Check(low=0, integer=True)
+
+
 # --------------------------------------------------------------------------- the mechanism
 def setting(unit: str, check: AnyCheck, doc: str, *, default: Any = None, optional: bool = False) -> Any:
     """A dataclass field with its unit, check and description (the metadata every check reads).
@@ -305,6 +328,23 @@ def check_angle(q_r0: object, min_cos: float = 0.0, key: str = "angle",
                                f"of 0 or 180 deg (here {math.degrees(q):.1f} deg, |cos q_r0| = {c:.3g}: M_rf ~ "
                                "cos q_r0 vanishes near +-90 deg, so the joint cannot damp the beam there)")
     return q
+
+
+def check_sample_count(duration: float, sample_time: float, key: str = "duration",
+                       error: type[ConfigError | InputError] = ConfigError) -> int:
+    """The samples ``floor(duration / Ts) + 1`` of a simulation: at least two, at most :data:`MAX_SAMPLES`.
+
+    ``duration`` and ``sample_time`` are already checked against :data:`DURATION` and
+    :data:`SAMPLE_TIME`; the error names ``key`` (the duration) and the longest duration that fits.
+    """
+    if duration < sample_time:
+        raise error(key, duration, f"at least one sample time, {sample_time:g} s")
+    samples = math.floor(duration / sample_time + 1e-9) + 1
+    if samples > MAX_SAMPLES:
+        longest = (MAX_SAMPLES - 1) * sample_time
+        raise error(key, duration, f"at most {MAX_SAMPLES} samples, i.e. <= {longest:.6g} s at a sample time of "
+                                   f"{sample_time:g} s (this would be {samples} samples)")
+    return samples
 
 
 # --------------------------------------------------------------------------- TOML files

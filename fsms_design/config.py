@@ -4,9 +4,11 @@ A configuration is a preset shipped with the package (``unitau``, ``paper-table1
 TOML file.  A file overrides any subset of a preset: it starts from ``unitau`` unless it
 names another with a top-level ``base = "paper-table1"``.
 
-Every value is checked when the dataclasses are built: unknown keys, wrong types,
-NaN/inf and non-physical values raise :class:`~fsms_design.errors.ConfigError`, whose
-one-line message names the key, the value and the valid range.
+Every value is checked when the dataclasses are built (by :mod:`fsms_design.checks`): unknown
+keys, wrong types, NaN/inf and values outside each key's physical range raise
+:class:`~fsms_design.errors.ConfigError`, whose one-line message names the key, the value and
+the valid range.  The ranges keep every derived quantity finite; what needs more than one key
+(damping ratios per mode, the tip-mass ratio, the first locked mode) is checked on the whole rig.
 
 Preset files mark each value the paper does not give in an ``[assumptions]`` table
 (``"section.key" = "reason"``); a value a user file overrides is no longer an assumption.
@@ -15,6 +17,7 @@ Preset files mark each value the paper does not give in an ``[assumptions]`` tab
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
@@ -23,69 +26,37 @@ from pathlib import Path
 from typing import Any
 
 from .checks import (
-    BOOL,
-    FINITE,
+    MAX_DURATION,
     MAX_MODES,
-    MAX_TOML_DEPTH,
     MODE_COUNT,
     NONNEGATIVE,
     POSITIVE,
     RATIO,
-    ZETA,
-    AnyCheck,
-    BadValueError,
+    SAMPLE_TIME,
     Check,
-    Choice,
     Items,
-    Pair,
-    check_angle,
-    check_fields,
-    check_modes,
-    check_setting,
     check_value,
-    check_zeta,
     read_toml,
     setting,
 )
-from .errors import ConfigError, InputError
+from .checks import check_fields as check_fields  # the mechanism, re-exported for the descriptions
+from .checks import check_modes as check_modes
+from .errors import ConfigError
 from .frozen import FrozenMap
-
-__all__ = [
-    "BANDWIDTH", "BITS", "BOOL", "DEFAULT_PRESET", "DURATION", "FINITE", "FRACTION", "GAIN", "GAUGE_INDEX", "HORIZON",
-    "JOINT_LIMIT", "LENGTH", "MASS", "MAX_DURATION", "MAX_MODES", "MAX_SAMPLES", "MAX_STEPS", "MAX_TIP_MASS_RATIO",
-    "MAX_TOML_DEPTH", "MIN_JOINT_LIMIT", "MIN_SAMPLE_TIME", "MODE_COUNT", "NOISE", "NONNEGATIVE", "POSITIVE",
-    "PRESETS", "RATIO", "SAMPLE_TIME", "SECTION", "SECTIONS", "SEED", "ZETA", "AnyCheck", "BadValueError", "Beam",
-    "Check", "Choice", "Control", "Disturbance", "Estimator", "Items", "Link", "Model", "Motor", "Mpc", "Pair", "Rig",
-    "Sensors", "Servo", "Simulation", "build_rig", "build_section", "check_angle", "check_fields", "check_modes",
-    "check_sample_count", "check_setting", "check_value", "check_zeta", "load_rig", "read_toml", "setting",
-]
 
 PRESETS = ("unitau", "paper-table1")
 DEFAULT_PRESET = "unitau"
 
-#: Shortest sample time [s] of the controller and the servo: 100 kHz, faster than the digital
-#: controllers of such rigs (the paper samples at 31 Hz, the default at 1 kHz).  Far below it the
-#: sampled loop stops being computable: the Kalman filter's Riccati pencil has its eigenvalues
-#: e^(lambda Ts) within ~lambda Ts of the unit circle and the solver gives up (observed at 1e-7 s
-#: on unitau with six modes); 1e-5 s keeps two decades of margin.
-MIN_SAMPLE_TIME = 1.0e-5
-SAMPLE_TIME = Check(low=MIN_SAMPLE_TIME, high=1.0)
-#: Longest simulated time [s] (one hour of rig time).
-MAX_DURATION = 3600.0
-DURATION = Check(low=0.0, high=MAX_DURATION, low_open=True)
-#: Most samples of one simulation (duration / Ts + 1): the hour at the default 1 ms.  It bounds the
-#: work and the result (536 bytes per sample with 12 modes, about 2 GB at the cap).
-MAX_SAMPLES = 4_000_000
-#: Most plant integration substeps of one simulation (samples times substeps per sample, see
-#: :func:`fsms_design.numerics.substep_count`): the hour with 12 modes of paper-table1 needs 3.7e8;
-#: at the ~3 us per compiled substep measured with 12 modes the cap is about an hour of work.
-MAX_STEPS = 1_000_000_000
-#: A seed of a random generator.
-SEED = Check(low=0, integer=True)
 #: Largest tip-mass ratio mu = (m_r + m_m) / (rho L).  The locked beam's mass matrix M_ff has a
 #: condition number of about 3e8 mu with 12 modes: at 1e4 the modes are as accurate as at mu = 1,
 #: at 1e8 the highest loses its accuracy and at 1e12 M_ff is numerically indefinite.
 MAX_TIP_MASS_RATIO = 1.0e4
+#: Range of the first locked beam mode [rad/s] (0.0016 Hz to 160 Hz): the flexible, slow
+#: structures the workbench is for.  Above it the 12-mode model reaches ~4e5 rad/s and the design's
+#: frequency-response polynomials (degree 52 in s) leave the float range (python-control's margins
+#: overflow); below it the modes are too slow to be controllable (the designs' Riccati and
+#: controllability tests fail at 1e-3 rad/s and under).
+FIRST_MODE = Check(low=1.0e-2, high=1.0e3)
 #: Narrowest MPC joint stops [rad]: 1 mrad, below the 1.5 mrad step of a 12-bit one-turn
 #: potentiometer (narrower stops cannot be measured) and far above the limits at which the
 #: normalised joint weight ((q_r - q_r0) / limit)^2 makes the scaled MPC problem singular.
@@ -99,12 +70,13 @@ HORIZON = Check(low=1, high=2000, integer=True)
 # Ranges.  Every key has a physical range about two decades beyond the rigs the workbench is
 # for (a desk-top flexure of a few cm to a space-station arm of 17 m; motors of a few watts to
 # tens of kilowatts).  Together the ranges keep every derived quantity finite and far inside the
-# float range: EI in [1e-16, 2e12] N m^2, the beam mass rho L in [1e-8, 1e6] kg, K_ff ~ EI/L^3
-# below 1e21 N/m, the locked frequencies in [1e-16, 1e17] rad/s (12 modes), J_r below 1e10 kg m^2;
-# the tip-mass ratio is bounded by MAX_TIP_MASS_RATIO when the rig is built.
+# float range: EI in [1e-16, 2e12] N m^2, the beam mass rho L in [1e-8, 1e6] kg, K_ff ~ EI (n pi)^4/L^3
+# below 1e25 N/m, J_r below 2e10 kg m^2; with the tip-mass ratio (MAX_TIP_MASS_RATIO) and the first
+# mode (FIRST_MODE) checked on the whole rig, the 12 locked frequencies lie in [1e-2, 1e8] rad/s.
 LENGTH = Check(1.0e-2, 1.0e2)
+YOUNGS_MODULUS = Check(1.0e6, 2.0e12)
 SECTION = Check(1.0e-5, 1.0)
-MASS = Check(1.0e-4, 1.0e5)
+MASS = Check(1.0e-6, 1.0e5)
 BANDWIDTH = Check(1.0e-2, 1.0e6)
 NOISE = Check(0.0, 1.0e3)
 GAIN = Check(1.0e-6, 1.0e6)
@@ -115,7 +87,7 @@ class Beam:
     """The flexible Ma-M: a uniform cantilevered Euler–Bernoulli beam."""
 
     length: float = setting("m", LENGTH, "L_f, free length of the beam")
-    youngs_modulus: float = setting("Pa", Check(1.0e6, 2.0e12), "E, Young's modulus (rubber to diamond)")
+    youngs_modulus: float = setting("Pa", YOUNGS_MODULUS, "E, Young's modulus (rubber to diamond)")
     width: float = setting("m", SECTION, "section width (bending is across the thickness)")
     thickness: float = setting("m", SECTION, "section thickness, in the bending direction")
     mass_per_length: float = setting("kg/m", Check(1.0e-6, 1.0e4), "rho, mass per unit length")
@@ -175,7 +147,7 @@ class Motor:
     """DC permanent-magnet motor, gear and linear power amplifier."""
 
     resistance: float = setting("ohm", Check(1.0e-3, 1.0e3), "R_a, armature resistance")
-    inductance: float = setting("H", Check(1.0e-7, 1.0), "L_a, armature inductance")
+    inductance: float = setting("H", Check(1.0e-10, 1.0), "L_a, armature inductance")
     torque_constant: float = setting("N m/A", Check(1.0e-4, 1.0e2), "K_t, torque constant")
     back_emf_constant: float = setting("V s/rad", Check(1.0e-4, 1.0e2), "K_e, back-emf constant")
     rotor_inertia: float = setting("kg m^2", Check(0.0, 1.0e2), "rotor inertia on the motor shaft")
@@ -483,9 +455,10 @@ def build_rig(
 
 
 def _check_rig(rig: Rig) -> None:
-    """The checks that need more than one key: damping ratios per mode and the tip-mass ratio."""
+    """The checks that need more than one key: damping ratios per mode, tip-mass ratio, first mode."""
     rig.beam.damping_ratios(rig.model.modes)  # a list must cover the modes the rig's model uses
-    beam_mass = rig.beam.mass_per_length * rig.beam.length
+    b = rig.beam
+    beam_mass = b.mass_per_length * b.length
     mu = rig.tip_mass / beam_mass
     if mu > MAX_TIP_MASS_RATIO:
         key, value = ("link.mass", rig.link.mass) if rig.link.mass >= rig.link.hub_mass else \
@@ -493,21 +466,47 @@ def _check_rig(rig: Rig) -> None:
         raise ConfigError(key, value, f"a tip mass link.mass + link.hub_mass <= {MAX_TIP_MASS_RATIO:g} times the "
                                       f"beam's mass beam.mass_per_length * beam.length = {beam_mass:.4g} kg (tip-mass "
                                       f"ratio {mu:.3g}; beyond it the beam's mass matrix is too ill-conditioned)")
+    w1 = first_mode_estimate(b, rig.tip_mass)
+    if not FIRST_MODE.ok(w1):
+        raise _first_mode_error(b, rig.tip_mass, w1)
 
 
-def check_sample_count(duration: float, sample_time: float, key: str = "duration",
-                       error: type[ConfigError | InputError] = ConfigError) -> int:
-    """The samples ``floor(duration / Ts) + 1`` of a simulation, at most :data:`MAX_SAMPLES`.
+def first_mode_estimate(beam: Beam, tip_mass: float) -> float:
+    """Rayleigh's estimate of the first locked mode [rad/s], ``w1^2 = 3 EI / (L^3 (M_tip + 0.2357 rho L))``.
 
-    ``duration`` and ``sample_time`` are already checked against :data:`DURATION` and
-    :data:`SAMPLE_TIME`; the error names ``key`` (the duration) and the longest duration that fits.
+    Within 1.5 % of the exact frequency for every tip-mass ratio (exact as mu -> inf), and cheap:
+    a rig is built for every Monte Carlo sample.
     """
-    samples = math.floor(duration / sample_time + 1e-9) + 1
-    if samples > MAX_SAMPLES:
-        longest = (MAX_SAMPLES - 1) * sample_time
-        raise error(key, duration, f"at most {MAX_SAMPLES} samples, i.e. <= {longest:.6g} s at a sample time of "
-                                   f"{sample_time:g} s (this would be {samples} samples)")
-    return samples
+    return math.sqrt(3.0 * beam.EI / (beam.length**3 * (tip_mass + 0.2357 * beam.mass_per_length * beam.length)))
+
+
+def _first_mode_error(beam: Beam, tip_mass: float, w1: float) -> ConfigError:
+    """Name the Young's modulus (w1 ~ sqrt(E)) or else the length, with the range that puts w1 in range."""
+    lo, hi = FIRST_MODE.low, FIRST_MODE.high
+    why = f"its first locked mode, {w1:.3g} rad/s, must lie in [{lo:g}, {hi:g}] rad/s"
+    e = beam.youngs_modulus
+    e_lo, e_hi = max(YOUNGS_MODULUS.low, e * (lo / w1) ** 2), min(YOUNGS_MODULUS.high, e * (hi / w1) ** 2)
+    if e_lo <= e_hi:
+        return ConfigError("beam.youngs_modulus", beam.youngs_modulus,
+                           f"a finite number in [{e_lo:.3g}, {e_hi:.3g}] [Pa] with this section and tip mass: {why}")
+
+    def w_at(length: float) -> float:
+        return first_mode_estimate(dataclasses.replace(beam, length=length), tip_mass)
+
+    span = [LENGTH.low, LENGTH.high]  # w1 falls with the length: bisect (in log scale) for each end
+    ends = []
+    for target in (hi, lo):
+        a, z = span
+        for _ in range(60):
+            mid = math.sqrt(a * z)
+            a, z = (mid, z) if w_at(mid) > target else (a, mid)
+        ends.append(z if target == hi else a)
+    if w_at(ends[0]) <= hi and w_at(ends[1]) >= lo and ends[0] <= ends[1]:
+        return ConfigError("beam.length", beam.length, f"a finite number in [{ends[0]:.3g}, {ends[1]:.3g}] [m] with "
+                                                       f"this section and tip mass: {why}")
+    return ConfigError("beam.youngs_modulus", beam.youngs_modulus,
+                       f"a beam whose first locked mode ({w1:.3g} rad/s) lies in [{lo:g}, {hi:g}] rad/s (no Young's "
+                       "modulus or length in range gives that: change the section or the tip mass)")
 
 
 def _preset_data(preset: str) -> tuple[dict[str, Any], dict[str, str]]:

@@ -25,7 +25,12 @@ def one_line(text: object) -> str:
 
 
 def keyed_message(key: str, value: object, expected: str) -> str:
-    """The one error format: ``<key> = <value!r>: expected <expected>``, on one printable line."""
+    """The one error format: ``<key> = <value!r>: expected <expected>``, on one printable line.
+
+    A numpy scalar is shown as the Python number it holds (``1.5``, not ``np.float64(1.5)``).
+    """
+    if getattr(value, "shape", None) == () and hasattr(value, "item"):
+        value = value.item()
     return one_line(f"{key} = {value!r}: expected {expected}")
 
 

@@ -22,7 +22,7 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
-from .config import check_angle
+from .checks import check_angle
 from .errors import InputError
 from .frozen import readonly
 from .model import FsmsModel, equilibrium, state_names, state_units

@@ -8,22 +8,22 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..analysis import closed_loop_metrics, linear_first_mode
-from ..cli import add_common, add_modes, rig_from_args
-from ..config import (
+from ..checks import (
     DURATION,
     FINITE,
-    JOINT_LIMIT,
     MAX_STEPS,
     SAMPLE_TIME,
     SEED,
-    Disturbance,
-    Mpc,
     check_sample_count,
     check_setting,
     check_value,
     check_zeta,
 )
+from ..cli import add_common, add_modes, rig_from_args
+from ..config import JOINT_LIMIT, Disturbance, Mpc
 from ..controller import VibrationLaw, law_from_design, zero_law
 from ..errors import ConfigError, FsmsError, InputError
 from ..estimator import ESTIMATORS
@@ -101,7 +101,7 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 def check_work(model: FsmsModel, args: argparse.Namespace) -> None:
-    """Refuse a run beyond :data:`~fsms_design.config.MAX_SAMPLES` samples or :data:`~fsms_design.config.MAX_STEPS`
+    """Refuse a run beyond :data:`~fsms_design.checks.MAX_SAMPLES` samples or :data:`~fsms_design.checks.MAX_STEPS`
     integration substeps before anything runs (the error names ``--duration`` and the longest that fits)."""
     ts = args.sample_time or model.rig.control.sample_time
     samples = check_sample_count(args.duration, ts, "--duration", InputError)
@@ -135,7 +135,7 @@ def _mpc_law(model: FsmsModel, args: argparse.Namespace) -> VibrationLaw:
 
     Its sample time is ``mpc.sample_time`` rounded up to a multiple of the loop's.
     """
-    from ..mpc import MpcDescription, build_controller
+    from ..mpc import build_controller
 
     ts_loop = args.sample_time or model.rig.control.sample_time
     ts_mpc = model.rig.mpc.sample_time
@@ -145,12 +145,21 @@ def _mpc_law(model: FsmsModel, args: argparse.Namespace) -> VibrationLaw:
     if args.horizon is not None:
         kw["horizon"] = args.horizon
     try:
-        desc = MpcDescription.from_rig(model, **kw)
+        desc = _mpc_description(model, kw)
     except ConfigError as exc:
         if args.joint_limit is None or exc.key != "mpc.damping_target":
             raise
         raise _joint_limit_error(model, kw, exc) from None
     return build_controller(args.controller, desc)
+
+
+def _mpc_description(model: FsmsModel, kw: dict[str, Any]) -> Any:
+    """``MpcDescription.from_rig``; its effort scan takes the log of closed-loop eigenvalues, of which
+    narrow joint stops make some exactly zero (a deadbeat pole, skipped by the scan): no warning lines."""
+    from ..mpc import MpcDescription
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return MpcDescription.from_rig(model, **kw)
 
 
 def _joint_limit_error(model: FsmsModel, kw: dict[str, Any], exc: ConfigError) -> FsmsError:
@@ -160,11 +169,9 @@ def _joint_limit_error(model: FsmsModel, kw: dict[str, Any], exc: ConfigError) -
     joint still and the LQR that sets the effort weight cannot damp the beam enough.  The
     narrowest limit that works is found by bisection (in log scale, to 2 %).
     """
-    from ..mpc import MpcDescription
-
     def works(limit: float) -> bool:
         try:
-            MpcDescription.from_rig(model, **{**kw, "joint_limit": limit})
+            _mpc_description(model, {**kw, "joint_limit": limit})
         except ConfigError:
             return False
         return True

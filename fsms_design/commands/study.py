@@ -16,8 +16,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..checks import Check, check_value
 from ..cli import add_common
-from ..config import Check, check_value, load_rig
+from ..config import load_rig
 from ..errors import InputError, one_line
 from ..io import dumps
 

@@ -29,7 +29,7 @@ import numpy as np
 import scipy.optimize as so
 from numpy.typing import NDArray
 
-from ..config import check_angle
+from ..checks import check_angle
 from ..errors import DesignError, InputError
 from ..frozen import readonly
 from ..linearize import linearize

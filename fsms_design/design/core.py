@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import check_zeta
+from ..checks import check_zeta
 from ..errors import InputError
 from ..io import dumps
 from ..model import FsmsModel

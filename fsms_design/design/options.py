@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-from ..config import BOOL, FINITE, POSITIVE, ZETA, Check, Choice, Items, Pair, check_fields, setting
+from ..checks import BOOL, FINITE, POSITIVE, ZETA, Check, Choice, Items, Pair, check_fields, setting
 from ..errors import InputError
 
 #: Methods of :func:`fsms_design.design.tune`, in the order of the documentation.

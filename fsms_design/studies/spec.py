@@ -33,7 +33,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config import PRESETS, SEED, Rig, check_value, load_rig, read_toml
+from ..checks import SEED, check_value, read_toml
+from ..config import PRESETS, Rig, load_rig
 from ..errors import ConfigError
 from ..frozen import FrozenMap
 from .core import StudyKind, kind_of
@@ -247,12 +248,11 @@ def _selection(key: str, table: Mapping[str, Any], available: tuple[str, ...]) -
 
 def _inline_rigs(inline: Any) -> Mapping[str, Any]:
     """The ``[rigs.NAME]`` tables: each a table of a ``base`` and section overrides."""
-    what = "tables [rigs.NAME] with a base and section overrides"
     if not isinstance(inline, dict):
-        raise ConfigError("rigs", inline, what)
+        raise ConfigError("rigs", inline, "tables [rigs.NAME] with a base and section overrides")
     for label, over in inline.items():
         if not isinstance(over, dict):
-            raise ConfigError(f"rigs.{label}", over, what)
+            raise ConfigError(f"rigs.{label}", over, f"a table [rigs.{label}] with a base and section overrides")
     return inline
 
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ...analysis import closed_loop_metrics
-from ...config import AnyCheck, Choice, Items, check_value
+from ...checks import AnyCheck, Choice, Items, check_value
 
 #: Most samples of a time series kept for a figure (a 45 s record at 1 ms is decimated 18x;
 #: a 2.4 Hz oscillation keeps > 20 points per period).
@@ -94,7 +94,7 @@ def xy_series(xs: Iterable[Any], value: Callable[[Any], Any], fn: Callable[[Any]
 def check_params(params: Mapping[str, Any], checks: Mapping[str, AnyCheck]) -> dict[str, Any]:
     """A kind's parameters with every key of ``checks`` checked and converted by the one mechanism.
 
-    Lists come back as tuples; an error names ``study.<key>`` (:func:`fsms_design.config.check_value`).
+    Lists come back as tuples; an error names ``study.<key>`` (:func:`fsms_design.checks.check_value`).
     """
     p = dict(params)
     for key, check in checks.items():

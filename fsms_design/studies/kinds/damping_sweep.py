@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from ...analysis import linear_first_mode
-from ...config import MODE_COUNT, POSITIVE, ZETA, Choice, Items, Rig
+from ...checks import MODE_COUNT, POSITIVE, ZETA, Choice, Items
+from ...config import Rig
 from ...controller import law_from_design
 from ...design import METHODS, tune
 from ...estimator import ESTIMATORS

@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from ...analysis import settling_time
-from ...config import HORIZON, MODE_COUNT, POSITIVE, ZETA, Rig
+from ...checks import MODE_COUNT, POSITIVE, ZETA
+from ...config import HORIZON, Rig
 from ...controller import law_from_design
 from ...design import tune
 from ...model import FsmsModel

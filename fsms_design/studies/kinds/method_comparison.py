@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from ...config import MAX_MODES, MODE_COUNT, ZETA, Check, Rig, check_value
+from ...checks import MODE_COUNT, ZETA, Check, check_value
+from ...config import MAX_MODES, Rig
 from ...design import METHODS, DesignOptions, tune
 from ...design.analysis import prepare, split_modes
 from ...model import FsmsModel

@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from ...config import MODE_COUNT, Check, Choice, Items, Rig, check_value
+from ...checks import MODE_COUNT, Check, Choice, Items, check_value
+from ...config import Rig
 from ...modal import modal_analysis, shape_sign_fixed
 from ...model import FsmsModel
 from ...modes import cantilever_tip_mass_eigenvalues, cantilever_tip_mass_shape

@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from ...config import HORIZON, MODE_COUNT, POSITIVE, Choice, Items, Rig
+from ...checks import MODE_COUNT, POSITIVE, Choice, Items
+from ...config import HORIZON, Rig
 from ...controller import law_from_design
 from ...design import tune
 from ...estimator import ESTIMATORS

@@ -38,7 +38,8 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.signal import find_peaks
 
-from ...config import MODE_COUNT, POSITIVE, ZETA, Check, Choice, Rig
+from ...checks import MODE_COUNT, POSITIVE, ZETA, Check, Choice
+from ...config import Rig
 from ...controller import law_from_design
 from ...design import tune
 from ...errors import ConfigError

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ...config import MODE_COUNT, POSITIVE, ZETA, Check, Rig
+from ...checks import MODE_COUNT, POSITIVE, ZETA, Check
+from ...config import Rig
 from ...controller import design_servo
 from ...design import METHODS, tune
 from ...errors import ConfigError, InputError

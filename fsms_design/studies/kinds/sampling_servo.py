@@ -24,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from ...config import POSITIVE, SAMPLE_TIME, ZETA, Check, Choice, Items, Rig
+from ...checks import POSITIVE, SAMPLE_TIME, ZETA, Check, Choice, Items
+from ...config import Rig
 from ...controller import design_servo, law_from_design
 from ...design import METHODS, tune
 from ...estimator import ESTIMATORS
