@@ -285,19 +285,15 @@ def closed_loop_metrics(result: Any, *, design_damping: float | None = None, ban
 def linear_first_mode(model: Any, gain: ArrayLike, q_r0: float = 0.0) -> tuple[float, float]:
     """Damping ratio and frequency [rad/s] of the first flexible mode of ``A − B K`` (design model).
 
-    The first flexible mode is the oscillatory closed-loop eigenvalue nearest in modulus to
-    the first locked-joint frequency (the slow joint-regulation pair, if oscillatory, is far
-    below it).  ``gain`` is the linearised law's ``K`` (zero: the servo-held open loop).
+    The first flexible mode is the lowest of the beam modes of
+    :func:`fsms_design.modal.beam_modes` (picked by modal participation, the rule ``tune``
+    reports its modes by).  ``gain`` is the linearised law's ``K`` (zero: the servo-held
+    open loop).
     """
     from .linearize import linearize
+    from .modal import beam_modes
 
     lm = linearize(model, q_r0, "design")
     k = np.asarray(gain, float).reshape(1, -1)
-    eig = np.linalg.eigvals(lm.A - lm.B @ k)
-    scale = max(1.0, float(np.max(np.abs(eig))))
-    upper = eig[eig.imag > 1e-9 * scale]
-    if upper.size == 0:
-        return float("nan"), float("nan")
-    w1 = float(model.locked_modes[0][0])
-    lam = upper[np.argmin(np.abs(np.abs(upper) - w1))]
-    return float(-lam.real / abs(lam)), float(abs(lam))
+    modes = beam_modes(model, *np.linalg.eig(lm.A - lm.B @ k))
+    return float(modes.damping_ratios[0]), float(modes.frequencies_rad_s[0])

@@ -1,8 +1,11 @@
 """Modal analysis: natural frequencies, damping ratios, mode shapes and joint controllability.
 
 Frequencies and damping ratios are those of the eigenvalues of the linearised model
-(``ω = |λ|``, ``ζ = −Re λ / |λ|``): the flexible modes are the complex pairs, the
-joint's rigid-body poles (free joint) are real.  Mode shapes come from the undamped
+(``ω = |λ|``, ``ζ = −Re λ / |λ|``).  Which eigenvalues are the flexible modes is decided
+by one rule, :func:`beam_modes`, for this module and for every closed loop of the package
+(design, robustness, simulation's linear prediction, MPC): the eigenvalues whose
+eigenvectors carry the largest share of beam energy in the locked modal coordinates
+(modal participation), never the ones nearest to a frequency.  Mode shapes come from the undamped
 problem of the same joint condition, normalised to unit peak and signed so that the
 tip deflection is positive.  The exact reference is the cantilever with a tip point
 mass (DESIGN.md item 6): ``m_r + m_m`` with the joint locked, the reduced mass of
@@ -16,7 +19,7 @@ from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg as sla
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
 from .frozen import readonly
@@ -25,6 +28,7 @@ from .model import FsmsModel
 from .modes import cantilever_tip_mass_frequencies
 
 Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
 
 
 @dataclass(frozen=True)
@@ -36,7 +40,7 @@ class ModalResult:
     frequencies_rad_s, damping_ratios
         ``|λ|`` [rad/s] and ``−Re λ/|λ|`` [1] of each flexible eigenvalue pair; a mode the free
         joint's friction damps beyond critical has ``sqrt(λ_1 λ_2)`` and a ratio ``>= 1``
-        (:func:`overdamped_split`).
+        (:func:`beam_modes`).
     undamped_rad_s
         Natural frequencies of the undamped problem [rad/s].
     exact_rad_s
@@ -97,69 +101,180 @@ class ModalResult:
         return out
 
 
-def flexible_pairs(eigs: Array, count: int) -> tuple[Array, Array]:
-    """Split eigenvalues into ``count`` flexible pairs (upper half-plane) and the rest.
+#: ``|Im λ|`` below this times ``max(1, max|λ|)`` counts as a real eigenvalue (eigensolver round-off).
+REAL_TOL = 1e-9
 
-    The flexible ones are the ``count`` complex eigenvalues with ``Im > 0`` of largest
-    imaginary part relative to the round-off of the problem; real eigenvalues (and the
-    lower-half conjugates) are returned as the rest.
-    """
+
+def sort_eigs(eigs: ArrayLike) -> CArray:
+    """Eigenvalues sorted by modulus, then imaginary part (the order results store)."""
     eigs = np.asarray(eigs, complex)
-    scale = max(1.0, float(np.max(np.abs(eigs))))
-    upper = eigs[eigs.imag > 1e-9 * scale]
-    if len(upper) < count:
-        raise InputError(
-            f"modal analysis found {len(upper)} oscillatory modes, expected {count} "
-            "(an overdamped flexible mode?)"
-        )
-    upper = upper[np.argsort(np.abs(upper))][:count]
-    rest = eigs[np.abs(eigs.imag) <= 1e-9 * scale]
-    return upper, np.sort_complex(rest)
+    return eigs[np.lexsort((eigs.imag, np.round(np.abs(eigs), 12)))]
 
 
-def overdamped_split(model: FsmsModel, eigs: Array, vecs: Array) -> tuple[Array, Array, Array]:
-    """Flexible modes of a free-joint linearisation where some became overdamped.
+@dataclass(frozen=True)
+class BeamModes:
+    """The beam modes of a closed loop and the other poles, as :func:`beam_modes` identifies them.
 
-    With the joint free, the joint friction ``B_r`` couples each beam mode to the link's
-    inertia; a light joint inertia against a heavy link (``J_r << m_r L_r^2/4``) and a large
-    ``B_r`` can damp a mode beyond critical, leaving two real eigenvalues instead of a pair.
-    The two joint eigenvalues are those whose eigenvectors carry the smallest share of beam
-    energy (locked modal coordinates, ``|ω_k η_k|^2 + |η'_k|^2`` against the joint's
-    ``M_rr (ω_1^2 |q_r|^2 + |q'_r|^2)``); of the rest, each pair ``Im λ > 0`` is a mode and the
-    real ones, in ascending order, pair up as overdamped modes with ``ω = sqrt(λ_1 λ_2)``,
-    ``ζ = −(λ_1 + λ_2)/(2ω) >= 1``.
+    Attributes
+    ----------
+    eigenvalues
+        One per beam mode, ascending frequency [1/s]: the eigenvalue with ``Im λ > 0``, or
+        ``−ζ ω`` (real) for a mode that became overdamped.  Continuous time (``ln z / T_s``
+        of a sampled loop's ``z``).
+    damping_ratios, frequencies_rad_s
+        ``ζ = −Re λ/|λ|`` [1] and ``ω = |λ|`` [rad/s]; an overdamped mode (two real
+        eigenvalues ``λ_1, λ_2``) has ``ω = sqrt(λ_1 λ_2)``, ``ζ = −(λ_1 + λ_2)/(2ω) >= 1``.
+    participation
+        Beam-energy share of each mode's eigenvector [1] (:func:`beam_energy_share`; the
+        smaller of the two for an overdamped mode).
+    overdamped
+        Indices of the overdamped modes.
+    other
+        Every other eigenvalue (joint, servo, motor current, filters, estimator) [1/s],
+        sorted by modulus then imaginary part.
+    """
+
+    eigenvalues: CArray
+    damping_ratios: Array
+    frequencies_rad_s: Array
+    participation: Array
+    overdamped: tuple[int, ...]
+    other: CArray
+
+    def __post_init__(self) -> None:
+        for k, v in self.__dict__.items():
+            if isinstance(v, np.ndarray):
+                object.__setattr__(self, k, readonly(v, None))
+
+
+def beam_energy_share(model: FsmsModel, vectors: ArrayLike, extra_energy: ArrayLike | None = None) -> Array:
+    """Share of each eigenvector's energy that is the beam's, in locked modal coordinates.
+
+    For a state ``[q_r, q_f, dq_r, dq_f, e]`` (``e``: any further states) and the locked
+    modes ``q_f = Φ η`` (``Φ^T M_ff Φ = I``, frequencies ``ω_k``), the beam's energy is
+    ``Σ_k ω_k² |η_k|² + |η̇_k|²`` (twice the modal energy, Eqs. 6/7) and the joint's
+    ``M_rr (ω_1² |q_r|² + |q̇_r|²)``: the joint has no stiffness of its own, so its angle is
+    weighted like a beam displacement at the lowest beam frequency (a slow joint pole then
+    scores as the joint's, also the rigid-body zero ``q̇_r = 0``).  Further states carry no
+    energy unless ``extra_energy`` (a Hermitian positive semi-definite weight on ``e``, in the
+    same units: J per unit² times 2) gives them one, e.g. an estimator's error states.
+
+    Parameters
+    ----------
+    model
+        Its ``n`` modes are the beam coordinates (a truth plant: its ``P`` modes).
+    vectors
+        ``(2n + 2 + m, N)`` eigenvectors (columns), ``m >= 0`` further states.
+    extra_energy
+        ``(m, m)`` weight of the further states, or ``None``.
 
     Returns
     -------
-    omega, zeta, rest
-        Per flexible mode in ascending ``ω`` [rad/s], [1]; the two joint eigenvalues.
+    Array
+        ``(N,)`` shares in [0, 1].
     """
     n = model.n
-    omega1, phi = model.locked_modes
+    v = np.asarray(vectors, complex)
+    omega, phi = model.locked_modes
     to_eta = phi.T @ model.M_ff_locked
-    eta, deta = to_eta @ vecs[1 : n + 1], to_eta @ vecs[n + 2 : 2 * n + 2]
-    beam = np.sum(np.abs(omega1[:, None] * eta) ** 2 + np.abs(deta) ** 2, axis=0)
-    joint = model.M_rr * (omega1[0] ** 2 * np.abs(vecs[0]) ** 2 + np.abs(vecs[n + 1]) ** 2)
-    share = beam / np.maximum(beam + joint, np.finfo(float).tiny)
-    scale = max(1.0, float(np.max(np.abs(eigs))))
-    real = np.abs(eigs.imag) <= 1e-9 * scale
-    # the joint pair: real eigenvalues (rigid-body zero and friction pole) of least beam share
-    candidates = np.flatnonzero(real)
-    joint_idx = candidates[np.argsort(share[candidates])][:2]
-    keep = np.ones(eigs.size, bool)
-    keep[joint_idx] = False
-    upper = eigs[keep & ~real & (eigs.imag > 0)]
-    reals = np.sort(eigs[keep & real].real)
-    if len(upper) + reals.size // 2 != n or reals.size % 2:
-        raise InputError(f"modal analysis found {len(upper)} oscillatory and {reals.size} real flexible "
-                         f"eigenvalues, which do not make {n} modes")
-    w = list(np.abs(upper))
-    z = list(-upper.real / np.abs(upper))
+    eta, deta = to_eta @ v[1 : n + 1], to_eta @ v[n + 2 : 2 * n + 2]
+    beam = np.sum(np.abs(omega[:, None] * eta) ** 2 + np.abs(deta) ** 2, axis=0)
+    total = beam + model.M_rr * (omega[0] ** 2 * np.abs(v[0]) ** 2 + np.abs(v[n + 1]) ** 2)
+    if extra_energy is not None:
+        e = v[2 * n + 2 :]
+        total = total + np.maximum(np.real(np.sum(e.conj() * (np.asarray(extra_energy, complex) @ e), axis=0)), 0.0)
+    return beam / np.maximum(total, np.finfo(float).tiny)
+
+
+def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike, *,
+               sample_time: float | None = None, extra_energy: ArrayLike | None = None) -> BeamModes:
+    """The ``n`` beam modes of a closed loop, picked by modal participation.
+
+    The one rule for "which eigenvalues are the flexible modes": the state must start with
+    ``[q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]`` of ``model`` and may carry any further states
+    after them (servo, motor current, filters, estimator).  Each eigenvector is scored by its
+    beam-energy share (:func:`beam_energy_share`); the eigenvalues of the ``N − 2n`` lowest
+    scores are the other poles (a conjugate pair counted together, two slots), the ``2n``
+    highest the beam's.  Never by "nearest to a frequency": a mode the loop moved far, or an
+    unmodelled mode of a truth plant (``model`` with ``P > n`` modes), is found where it is.
+    Of the beam's eigenvalues, each pair (``Im λ > 0``) is one mode and the real ones, in
+    ascending order, pair up as overdamped modes.
+
+    Parameters
+    ----------
+    model
+        Gives the beam's locked modal coordinates and the mode count.
+    eigenvalues, eigenvectors
+        ``np.linalg.eig`` of the closed-loop matrix: ``(N,)`` and ``(2n + 2 + m, N)``.
+    sample_time
+        ``None``: continuous-time eigenvalues.  Else those of a sampled loop's transition
+        matrix (``z``), reported as ``ln z / T_s`` (a real ``z < 0`` lies at the Nyquist rate).
+    extra_energy
+        Optional weight of the further states (:func:`beam_energy_share`).
+
+    Raises
+    ------
+    InputError
+        Fewer than ``2n`` eigenvalues or eigenvectors of the wrong shape.
+    """
+    n = model.n
+    z = np.asarray(eigenvalues, complex).ravel()
+    v = np.asarray(eigenvectors, complex)
+    if z.size < 2 * n or v.ndim != 2 or v.shape[1] != z.size or v.shape[0] < 2 * n + 2:
+        raise InputError(f"beam_modes: {z.size} eigenvalues with eigenvectors of shape {v.shape}: expected at "
+                         f"least {2 * n} eigenvalues and ({2 * n + 2} or more, {z.size}) eigenvectors")
+    share = beam_energy_share(model, v, extra_energy)
+    real = np.abs(z.imag) <= REAL_TOL * max(1.0, float(np.max(np.abs(z))))
+    others = _other_poles(z, real, share, z.size - 2 * n)
+    if sample_time is None:
+        s = z
+    else:
+        with np.errstate(divide="ignore"):
+            s = np.log(z) / float(sample_time)
+    beam = [i for i in range(z.size) if i not in others]
+    upper = [i for i in beam if not real[i] and z[i].imag > 0]
+    reals = sorted((i for i in beam if real[i]), key=lambda i: s[i].real)
+    return _modes(s, share, upper, reals, sorted(others))
+
+
+def _other_poles(z: CArray, real: NDArray[np.bool_], share: Array, slots: int) -> set[int]:
+    """Indices of the ``slots`` eigenvalues of least beam share, a conjugate pair filling two slots."""
+    out: set[int] = set()
+    for i in np.argsort(share, kind="stable"):
+        if len(out) >= slots:
+            break
+        if i in out:
+            continue
+        if real[i]:
+            out.add(int(i))
+        elif slots - len(out) >= 2:
+            rest = [j for j in range(z.size) if j != i and j not in out and not real[j]]
+            out |= {int(i), min(rest, key=lambda j: abs(z[j] - z[i].conjugate()))}
+    return out
+
+
+def _modes(s: CArray, share: Array, upper: list[int], reals: list[int], others: list[int]) -> BeamModes:
+    """Frequencies, ratios and participation of the chosen beam eigenvalues, ascending frequency."""
+    lam, omegas, zetas, part, over = [], [], [], [], []
+    for i in upper:
+        lam.append(s[i])
+        omegas.append(abs(s[i]))
+        zetas.append(-s[i].real / abs(s[i]))
+        part.append(share[i])
     for a, b in zip(reals[0::2], reals[1::2], strict=True):
-        w.append(float(np.sqrt(a * b)))
-        z.append(float(-(a + b) / (2.0 * w[-1])))
-    order = np.argsort(w)
-    return np.asarray(w)[order], np.asarray(z)[order], np.sort_complex(eigs[joint_idx])
+        w = np.sqrt(abs(s[a].real * s[b].real))
+        omegas.append(w)
+        zetas.append(-(s[a].real + s[b].real) / (2.0 * w) if w > 0 else np.inf)
+        lam.append(complex(-w * zetas[-1], 0.0))
+        part.append(min(share[a], share[b]))
+        over.append(len(omegas) - 1)
+    order = np.argsort(omegas)
+    rank = {int(j): k for k, j in enumerate(order)}
+    return BeamModes(
+        eigenvalues=np.asarray(lam, complex)[order], damping_ratios=np.asarray(zetas, float)[order],
+        frequencies_rad_s=np.asarray(omegas, float)[order], participation=np.asarray(part, float)[order],
+        overdamped=tuple(sorted(rank[k] for k in over)), other=sort_eigs(s[others]),
+    )
 
 
 def shape_sign_fixed(shapes: Array) -> Array:
@@ -200,14 +315,10 @@ def modal_analysis(
     n = model.n
     lin = linearize(model, q_r0, joint)
     eigs, vecs = np.linalg.eig(np.asarray(lin.A))
-    try:
-        flex, rest = flexible_pairs(eigs, n)
-        omega = np.abs(flex)
-        zeta = -flex.real / omega
-    except InputError:
-        if joint == "locked":  # the locked beam has the configured ratios < 1: always oscillatory
-            raise
-        omega, zeta, rest = overdamped_split(model, eigs, vecs)
+    if joint == "locked":  # states [q_f, dq_f]: the full state's eigenvectors with the joint at rest
+        vecs = np.insert(vecs, [0, n], 0.0, axis=0)
+    modes = beam_modes(model, eigs, vecs)
+    omega, zeta, rest = modes.frequencies_rad_s, modes.damping_ratios, np.sort_complex(modes.other)
 
     if joint == "locked":
         w2, vecs = sla.eigh(model.K_ff, model.M_ff_locked)

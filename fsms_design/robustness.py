@@ -30,8 +30,8 @@ each design's *nominal* gain row ``K`` is evaluated on it in two linear closed l
     (``x̂ = x``), saturations and Coulomb friction.
 
 The *realised damping* is the least damping ratio of the flexible modes of each closed
-loop (the ``n`` oscillatory eigenvalues with the largest share of beam energy in their
-eigenvectors); the *peak joint angle* is ``max |q_r − q_r0|`` of the servo loop released
+loop (:func:`fsms_design.modal.beam_modes`: the eigenvalues with the largest share of beam
+energy in their eigenvectors); the *peak joint angle* is ``max |q_r − q_r0|`` of the servo loop released
 from a pluck (a static tip deflection, the rig's ``disturbance.pluck_deflection``).
 
 Samples come from a ``numpy.random.Generator`` passed in, so a batch is reproducible on
@@ -54,6 +54,7 @@ from .controller import ServoGains, design_servo
 from .errors import InputError
 from .frozen import readonly
 from .linearize import linearize
+from .modal import beam_modes
 from .model import FsmsModel
 from .numerics import pluck_shape
 
@@ -178,34 +179,12 @@ def servo_loop_matrix(model: FsmsModel, K: Array, servo: ServoGains, q_r0: float
 def flexible_damping(model: FsmsModel, a_cl: Array) -> tuple[Array, Array]:
     """Damping ratios [1] and natural frequencies [rad/s] of the ``n`` flexible modes of a closed loop.
 
-    The state must start with ``x = [q_r, q_f, dq_r, dq_f]``.  Each oscillatory eigenvalue
-    (``Im λ > 0``) is scored by the share of beam energy in its eigenvector, measured in
-    locked modal coordinates (``|ω_k η_k|² + |η̇_k|²`` against the same plus the joint's
-    ``M_rr (ω_1² |q_r|² + |dq_r|²)``); the ``n`` highest scores are the flexible modes,
-    returned in ascending frequency.  A flexible mode that became overdamped has no
-    oscillatory eigenvalue left: it is then reported as ``ζ = 1`` at the modulus of the
-    real eigenvalue with the largest beam share.
+    The state must start with ``x = [q_r, q_f, dq_r, dq_f]``; the modes are those of
+    :func:`fsms_design.modal.beam_modes` (largest beam-energy share of the eigenvectors),
+    in ascending frequency; an overdamped one has ``ζ >= 1``.
     """
-    n = model.n
-    eigs, vecs = np.linalg.eig(a_cl)
-    omega, phi = model.locked_modes
-    to_eta = phi.T @ model.M_ff_locked
-    eta, deta = to_eta @ vecs[1 : n + 1], to_eta @ vecs[n + 2 : 2 * n + 2]
-    beam = np.sum(np.abs(omega[:, None] * eta) ** 2 + np.abs(deta) ** 2, axis=0)
-    joint = model.M_rr * (omega[0] ** 2 * np.abs(vecs[0]) ** 2 + np.abs(vecs[n + 1]) ** 2)
-    share = beam / np.maximum(beam + joint, np.finfo(float).tiny)
-    scale = max(1.0, float(np.max(np.abs(eigs))))
-    osc = np.flatnonzero(eigs.imag > 1e-9 * scale)
-    chosen = list(osc[np.argsort(-share[osc])][:n])
-    zetas = [float(-eigs[i].real / abs(eigs[i])) for i in chosen]
-    freqs = [float(abs(eigs[i])) for i in chosen]
-    if len(chosen) < n:
-        real = np.flatnonzero(np.abs(eigs.imag) <= 1e-9 * scale)
-        for i in real[np.argsort(-share[real])][: n - len(chosen)]:
-            zetas.append(1.0)
-            freqs.append(float(abs(eigs[i])))
-    order = np.argsort(freqs)
-    return np.asarray(zetas)[order], np.asarray(freqs)[order]
+    modes = beam_modes(model, *np.linalg.eig(a_cl))
+    return modes.damping_ratios, modes.frequencies_rad_s
 
 
 def peak_response(a_cl: Array, x0: Array, row: Array, duration: float, max_steps: int = 40_000) -> float:

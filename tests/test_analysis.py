@@ -96,3 +96,19 @@ def test_linear_first_mode_open_loop(name: str) -> None:
     zeta, omega = linear_first_mode(model, np.zeros(6))
     assert zeta == pytest.approx(model.rig.beam.damping_ratios(2)[0], rel=1e-9)
     assert omega == pytest.approx(model.locked_modes[0][0], rel=1e-9)
+
+
+def test_linear_first_mode_is_tunes_first_mode() -> None:
+    """``simulate``'s linear first mode and ``tune``'s are one rule: an oscillatory joint pair closer to
+    omega_1 in modulus than the moved first mode (the old "nearest to omega_1" pick) is not taken."""
+    from fsms_design.design import DesignOptions, tune
+
+    model = make_model("unitau", 2)
+    opts = DesignOptions(joint_bandwidth_ratio=0.9, joint_damping=0.5, frequency_scale=1.4)
+    res = tune(model, "place", 0.1, options=opts)
+    zeta, omega = linear_first_mode(model, res.K)
+    assert (zeta, omega) == (res.damping_ratios[0], res.frequencies_rad_s[0])  # the same numbers exactly
+    w1 = model.locked_modes[0][0]
+    joint = np.asarray(res.info["joint_eigenvalues"])
+    assert abs(np.hypot(*joint[0]) - w1) < abs(omega - w1)  # the joint pair is the nearest to omega_1
+    assert zeta == pytest.approx(0.1, rel=1e-6) and omega == pytest.approx(1.4 * w1, rel=1e-6)

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
 
 from fsms_design.config import MAX_MODES, Rig
 from fsms_design.errors import InputError
-from fsms_design.modal import flexible_pairs, joint_controllability, modal_analysis, shape_sign_fixed
+from fsms_design.modal import beam_modes, joint_controllability, modal_analysis, shape_sign_fixed
 from fsms_design.model import FsmsModel
 from fsms_design.modes import (
     cantilever_tip_mass_eigenvalues,
@@ -209,13 +210,93 @@ def test_no_coupling_at_right_angle(rig: Rig) -> None:
 
 
 # --------------------------------------------------------------------------- plumbing
-def test_flexible_pairs_split() -> None:
-    eigs = np.array([0.0, -0.5, -1 + 10j, -1 - 10j, -2 + 30j, -2 - 30j])
-    flex, rest = flexible_pairs(eigs, 2)
-    np.testing.assert_array_equal(flex, [-1 + 10j, -2 + 30j])
-    np.testing.assert_array_equal(rest, [-0.5, 0.0])
-    with pytest.raises(InputError, match="oscillatory"):
-        flexible_pairs(np.array([-1.0, -2.0, -1 + 1j, -1 - 1j]), 2)
+def _synthetic_loop(model: FsmsModel, joint: list[complex], modes: list[tuple[int, complex]],
+                    extra: list[tuple[complex, float]] = ()) -> np.ndarray:
+    """A real closed-loop matrix with chosen eigenvalues and eigenvectors ``[q_r, q_f, dq_r, dq_f, e]``.
+
+    ``joint``: eigenvalues of joint-only vectors (``q_r = 1``, ``dq_r = λ``); ``modes``: (locked mode k,
+    λ) with ``q_f = φ_k`` plus a small joint part; ``extra``: (λ, size) of a further state whose vector
+    is ``size`` times mode 1's beam motion and 1 in its own states.  Complex λ bring their conjugates.
+    """
+    n = model.n
+    _, phi = model.locked_modes
+    m = len([lam for lam, _ in extra for _ in range(2 if lam.imag else 1)])
+    size = 2 * n + 2 + m
+    cols, lams = [], []
+
+    def add(v: np.ndarray, lam: complex) -> None:
+        for c, la in ((v, lam), (v.conj(), np.conj(lam)))[: 2 if lam.imag else 1]:
+            cols.append(c)
+            lams.append(la)
+
+    for lam in joint:
+        v = np.zeros(size, complex)
+        v[0], v[n + 1] = 1.0, lam
+        add(v, lam)
+    for k, lam in modes:
+        v = np.zeros(size, complex)
+        v[0], v[1 : n + 1] = 0.05, phi[:, k]
+        v[n + 1], v[n + 2 : 2 * n + 2] = 0.05 * lam, lam * phi[:, k]
+        add(v, lam)
+    j = 2 * n + 2
+    for lam, scale in extra:
+        v = np.zeros(size, complex)
+        v[1 : n + 1], v[n + 2 : 2 * n + 2] = scale * phi[:, 0], scale * lam * phi[:, 0]
+        v[j] = 1.0
+        if lam.imag:
+            v[j + 1] = 1j
+        add(v, lam)
+        j += 2 if lam.imag else 1
+    vecs = np.array(cols).T
+    a = vecs @ np.diag(lams) @ np.linalg.inv(vecs)
+    assert np.max(np.abs(a.imag)) < 1e-9 * np.max(np.abs(a))
+    return a.real
+
+
+def test_beam_modes_split() -> None:
+    """The beam's eigenvalues by participation, the joint's the rest (the old ``flexible_pairs`` case)."""
+    model = make_model("unitau", 2)
+    a = _synthetic_loop(model, [0.0, -0.5], [(0, -1 + 10j), (1, -2 + 30j)])
+    res = beam_modes(model, *np.linalg.eig(a))
+    # eigenvalues of a matrix built from condition-~1e2 eigenvectors: round-off ~1e-13 relative
+    np.testing.assert_allclose(res.eigenvalues, [-1 + 10j, -2 + 30j], rtol=1e-10)
+    np.testing.assert_allclose(np.sort_complex(res.other), [-0.5, 0.0], atol=1e-10)
+    np.testing.assert_allclose(res.damping_ratios, [1 / np.hypot(1, 10), 2 / np.hypot(2, 30)], rtol=1e-10)
+    with pytest.raises(InputError, match="eigenvalues"):
+        beam_modes(model, np.array([-1.0, -2.0, -1 + 1j]), np.eye(6)[:, :3])
+
+
+def test_beam_modes_by_participation_not_frequency() -> None:
+    """An oscillatory joint pair between the beam modes, an overdamped beam mode and a further state whose
+    eigenvector's mechanical part is pure beam: each lands where its eigenvector says."""
+    model = make_model("unitau", 3)
+    joint = [-3 + 20j]  # between the two oscillatory beam modes: "smallest modulus" would take it
+    over = [(0, -4.0), (0, -25.0)]  # mode 1 overdamped: two real eigenvalues, beam vectors
+    a = _synthetic_loop(model, joint, [*over, (1, -1 + 10j), (2, -2 + 30j)], extra=[(-40 + 12j, 1e-3)])
+    eigs, vecs = np.linalg.eig(a)
+    res = beam_modes(model, eigs, vecs, extra_energy=np.eye(2))
+    np.testing.assert_allclose(res.frequencies_rad_s, [10.0, np.hypot(1, 10), np.hypot(2, 30)], rtol=1e-10)
+    assert res.overdamped == (0,)
+    assert res.damping_ratios[0] == pytest.approx(29.0 / 20.0, rel=1e-10)  # -(l1 + l2) / (2 sqrt(l1 l2))
+    np.testing.assert_allclose(np.sort_complex(res.other), np.sort_complex([-3 - 20j, -3 + 20j, -40 - 12j,
+                                                                           -40 + 12j]), rtol=1e-10)
+    # without a weight the further state's vector is all beam (share 1) and outranks a beam mode whose
+    # vector has some joint motion: the weight is what tells an estimator-like state from the beam
+    plain = beam_modes(model, eigs, vecs)
+    assert np.any(np.isclose(plain.eigenvalues, -40 + 12j, rtol=1e-9))
+
+
+def test_beam_modes_of_a_sampled_loop() -> None:
+    """``ln z / T_s`` of the transition matrix gives the continuous loop's modes back."""
+    model = make_model("stiff", 2)
+    a = _synthetic_loop(model, [-2 + 1j], [(0, -1 + 10j), (1, -2 + 30j)])
+    ts = 0.01
+    cont = beam_modes(model, *np.linalg.eig(a))
+    z, v = np.linalg.eig(sla.expm(a * ts))
+    samp = beam_modes(model, z, v, sample_time=ts)
+    # expm and log to ~1e-14; relative 1e-9 covers the eigenvector conditioning
+    np.testing.assert_allclose(samp.eigenvalues, cont.eigenvalues, rtol=1e-9)
+    np.testing.assert_allclose(samp.other, cont.other, rtol=1e-9)
 
 
 def test_result_is_immutable_and_serialisable() -> None:

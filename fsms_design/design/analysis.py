@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from ..errors import DesignError, InputError
 from ..frozen import readonly
 from ..linearize import linearize
+from ..modal import beam_modes, sort_eigs
 from ..model import FsmsModel
 from ..numerics import pluck_state
 from .options import DesignOptions
@@ -230,60 +231,21 @@ class ModeSplit:
     overdamped: tuple[int, ...]  # indices of flexible modes that became a real pair
 
 
-def sort_eigs(eigs: CArray) -> CArray:
-    """Eigenvalues sorted by modulus, then imaginary part (the order stored in results)."""
-    eigs = np.asarray(eigs, complex)
-    return eigs[np.lexsort((eigs.imag, np.round(np.abs(eigs), 12)))]
-
-
 def split_modes(dm: DesignModel, K: Array) -> ModeSplit:
     """Eigen-analysis of ``A - B K``: which pair is the joint, and each flexible mode's ζ, ω.
 
-    The joint pair is the one whose eigenvectors carry the largest share of joint kinetic
-    energy ``M_rr |dq_r|^2`` against the beam's ``|deta|^2`` (read off the energy coordinates).
-    A flexible mode that became overdamped (two real eigenvalues ``l1, l2``) is reported with
-    ``omega = sqrt(l1 l2)`` and ``zeta = -(l1 + l2) / (2 omega) >= 1``.
+    The flexible modes are picked by :func:`fsms_design.modal.beam_modes` (the largest
+    beam-energy shares of the eigenvectors in the locked modal coordinates); the other two
+    eigenvalues are the joint pair.  A flexible mode that became overdamped (two real
+    eigenvalues ``l1, l2``) is reported with ``omega = sqrt(l1 l2)`` and
+    ``zeta = -(l1 + l2) / (2 omega) >= 1``.
     """
-    n = dm.n
-    acl = dm.A - dm.B @ K[None, :]
-    eigs, vecs = np.linalg.eig(acl)
-    v = dm.Tinv @ vecs
-    kin_j = np.abs(v[n + 1]) ** 2
-    kin_f = np.sum(np.abs(v[n + 2 :]) ** 2, axis=0)
-    share = kin_j / np.maximum(kin_j + kin_f, np.finfo(float).tiny)
-    scale = max(1.0, float(np.max(np.abs(eigs))))
-    is_real = np.abs(eigs.imag) <= 1e-9 * scale
-    order = list(np.argsort(-share))
-    first = order[0]
-    if is_real[first]:
-        second = next(i for i in order[1:] if is_real[i])
-    else:
-        others = [i for i in range(len(eigs)) if i != first]
-        second = min(others, key=lambda i: abs(eigs[i] - eigs[first].conjugate()))
-    joint_idx = {first, second}
-    rest = np.array([eigs[i] for i in range(len(eigs)) if i not in joint_idx])
-    rest_real = np.abs(rest.imag) <= 1e-9 * scale
-    flex = list(rest[(~rest_real) & (rest.imag > 0)])
-    reals = np.sort(rest[rest_real].real)
-    omegas, zetas, over = [], [], []
-    for lam in flex:
-        omegas.append(abs(lam))
-        zetas.append(-lam.real / abs(lam))
-    for a, b in zip(reals[0::2], reals[1::2], strict=True):
-        w = np.sqrt(abs(a * b))
-        omegas.append(w)
-        zetas.append(-(a + b) / (2.0 * w) if w > 0 else np.inf)
-        flex.append(complex(-w * zetas[-1], 0.0))
-        over.append(len(omegas) - 1)
-    order_w = np.argsort(omegas)
-    inv = {int(j): i for i, j in enumerate(order_w)}
+    eigs, vecs = np.linalg.eig(dm.A - dm.B @ K[None, :])
+    modes = beam_modes(dm.model, eigs, vecs)
     return ModeSplit(
-        eigenvalues=readonly(sort_eigs(eigs), None),
-        joint=readonly(sort_eigs(eigs[list(joint_idx)]), None),
-        flexible=readonly(np.asarray(flex, complex)[order_w], None),
-        damping_ratios=readonly(np.asarray(zetas, float)[order_w], None),
-        frequencies_rad_s=readonly(np.asarray(omegas, float)[order_w], None),
-        overdamped=tuple(sorted(inv[k] for k in over)),
+        eigenvalues=readonly(sort_eigs(eigs), None), joint=modes.other, flexible=modes.eigenvalues,
+        damping_ratios=modes.damping_ratios, frequencies_rad_s=modes.frequencies_rad_s,
+        overdamped=modes.overdamped,
     )
 
 
