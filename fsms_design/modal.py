@@ -147,6 +147,20 @@ class BeamModes:
                 object.__setattr__(self, k, readonly(v, None))
 
 
+def _modal_coordinates(model: FsmsModel, v: CArray) -> tuple[CArray, CArray]:
+    """``η = Φ^T M_ff q_f`` and ``η̇`` of each column of ``v`` (locked modal coordinates)."""
+    n = model.n
+    _, phi = model.locked_modes
+    to_eta = phi.T @ model.M_ff_locked
+    return to_eta @ v[1 : n + 1], to_eta @ v[n + 2 : 2 * n + 2]
+
+
+def _modal_energy(model: FsmsModel, v: CArray) -> Array:
+    """``ω_k² |η_k|² + |η̇_k|²`` per locked mode (rows) and column of ``v``."""
+    eta, deta = _modal_coordinates(model, v)
+    return np.abs(model.locked_modes[0][:, None] * eta) ** 2 + np.abs(deta) ** 2
+
+
 def beam_energy_share(model: FsmsModel, vectors: ArrayLike, extra_energy: ArrayLike | None = None) -> Array:
     """Share of each eigenvector's energy that is the beam's, in locked modal coordinates.
 
@@ -175,10 +189,8 @@ def beam_energy_share(model: FsmsModel, vectors: ArrayLike, extra_energy: ArrayL
     """
     n = model.n
     v = np.asarray(vectors, complex)
-    omega, phi = model.locked_modes
-    to_eta = phi.T @ model.M_ff_locked
-    eta, deta = to_eta @ v[1 : n + 1], to_eta @ v[n + 2 : 2 * n + 2]
-    beam = np.sum(np.abs(omega[:, None] * eta) ** 2 + np.abs(deta) ** 2, axis=0)
+    omega = model.locked_modes[0]
+    beam = np.sum(_modal_energy(model, v), axis=0)
     total = beam + model.M_rr * (omega[0] ** 2 * np.abs(v[0]) ** 2 + np.abs(v[n + 1]) ** 2)
     if extra_energy is not None:
         e = v[2 * n + 2 :]
@@ -208,7 +220,9 @@ def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike
         ``np.linalg.eig`` of the closed-loop matrix: ``(N,)`` and ``(2n + 2 + m, N)``.
     sample_time
         ``None``: continuous-time eigenvalues.  Else those of a sampled loop's transition
-        matrix (``z``), reported as ``ln z / T_s`` (a real ``z < 0`` lies at the Nyquist rate).
+        matrix (``z``), reported as ``s = ln z / T_s`` on the branch of each eigenvector's own
+        modal rate (a mode above the Nyquist rate keeps its true frequency, and its place in
+        the ascending order).
     extra_energy
         Optional weight of the further states (:func:`beam_energy_share`).
 
@@ -226,15 +240,33 @@ def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike
     share = beam_energy_share(model, v, extra_energy)
     real = np.abs(z.imag) <= REAL_TOL * max(1.0, float(np.max(np.abs(z))))
     others = _other_poles(z, real, share, z.size - 2 * n)
-    if sample_time is None:
-        s = z
-    else:
-        with np.errstate(divide="ignore"):
-            s = np.log(z) / float(sample_time)
+    s = z if sample_time is None else _continuous(model, z, v, real, float(sample_time))
+    nyquist = real & (z.real < 0) if sample_time is not None else np.zeros(z.size, bool)
     beam = [i for i in range(z.size) if i not in others]
     upper = [i for i in beam if not real[i] and z[i].imag > 0]
     reals = sorted((i for i in beam if real[i]), key=lambda i: s[i].real)
-    return _modes(s, share, upper, reals, sorted(others))
+    return _modes(s, share, upper, reals, nyquist, sorted(others))
+
+
+def _continuous(model: FsmsModel, z: CArray, v: CArray, real: NDArray[np.bool_], ts: float) -> CArray:
+    """``ln z / T_s`` on the branch the eigenvector itself says (modes above the Nyquist rate alias).
+
+    ``z`` fixes ``s`` only up to multiples of ``2π i / T_s``; a sampled eigenvector still holds
+    the displacement and the rate of its dominant locked mode ``k``, whose ratio ``η̇_k / η_k``
+    is ``s`` of a mode the loop hardly moves, so the branch nearest to it is taken.  A real
+    ``z > 0`` keeps its real ``s``.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.log(z) / ts
+        eta, deta = _modal_coordinates(model, v)
+        k = np.argmax(_modal_energy(model, v), axis=0)
+        cols = np.arange(z.size)
+        rate = deta[k, cols] / eta[k, cols]
+        step = 2.0 * np.pi / ts
+        shift = np.round((rate.imag - s.imag) / step)
+    shift = np.where(np.isfinite(shift) & ~(real & (z.real > 0)), shift, 0.0)
+    s = s + 1j * step * shift
+    return np.where(real & (z.real > 0), s.real + 0j, s)
 
 
 def _other_poles(z: CArray, real: NDArray[np.bool_], share: Array, slots: int) -> set[int]:
@@ -253,15 +285,25 @@ def _other_poles(z: CArray, real: NDArray[np.bool_], share: Array, slots: int) -
     return out
 
 
-def _modes(s: CArray, share: Array, upper: list[int], reals: list[int], others: list[int]) -> BeamModes:
-    """Frequencies, ratios and participation of the chosen beam eigenvalues, ascending frequency."""
+def _modes(s: CArray, share: Array, upper: list[int], reals: list[int], nyquist: NDArray[np.bool_],
+           others: list[int]) -> BeamModes:
+    """Frequencies, ratios and participation of the chosen beam eigenvalues, ascending frequency.
+
+    Two real ``z < 0`` of a sampled loop (a mode at an odd multiple of the Nyquist rate) make
+    one oscillatory mode with their mean decay rate, not an overdamped one.
+    """
     lam, omegas, zetas, part, over = [], [], [], [], []
-    for i in upper:
-        lam.append(s[i])
-        omegas.append(abs(s[i]))
-        zetas.append(-s[i].real / abs(s[i]))
-        part.append(share[i])
-    for a, b in zip(reals[0::2], reals[1::2], strict=True):
+    pairs = list(zip(reals[0::2], reals[1::2], strict=True))
+    aliased = [(a, b) for a, b in pairs if nyquist[a] or nyquist[b]]
+    for x, p in [(s[i], share[i]) for i in upper] + [
+            (complex(0.5 * (s[a].real + s[b].real), 0.5 * (abs(s[a].imag) + abs(s[b].imag))),
+             min(share[a], share[b])) for a, b in aliased]:
+        x = x if x.imag >= 0 else x.conjugate()
+        lam.append(x)
+        omegas.append(abs(x))
+        zetas.append(-x.real / abs(x))
+        part.append(p)
+    for a, b in (ab for ab in pairs if ab not in aliased):
         w = np.sqrt(abs(s[a].real * s[b].real))
         omegas.append(w)
         zetas.append(-(s[a].real + s[b].real) / (2.0 * w) if w > 0 else np.inf)

@@ -14,6 +14,7 @@ import scipy.linalg as sla
 
 from fsms_design.config import MAX_MODES, Rig
 from fsms_design.errors import InputError
+from fsms_design.linearize import linearize
 from fsms_design.modal import beam_modes, joint_controllability, modal_analysis, shape_sign_fixed
 from fsms_design.model import FsmsModel
 from fsms_design.modes import (
@@ -286,17 +287,34 @@ def test_beam_modes_by_participation_not_frequency() -> None:
     assert np.any(np.isclose(plain.eigenvalues, -40 + 12j, rtol=1e-9))
 
 
-def test_beam_modes_of_a_sampled_loop() -> None:
-    """``ln z / T_s`` of the transition matrix gives the continuous loop's modes back."""
+@pytest.mark.parametrize("ts", [0.01, 0.15])
+def test_beam_modes_of_a_sampled_loop(ts: float) -> None:
+    """``ln z / T_s`` of the transition matrix gives the continuous loop's modes back, also a mode above
+    the Nyquist rate (30 rad/s against pi/0.15 = 21 rad/s), on the branch of its eigenvector's rate."""
     model = make_model("stiff", 2)
     a = _synthetic_loop(model, [-2 + 1j], [(0, -1 + 10j), (1, -2 + 30j)])
-    ts = 0.01
     cont = beam_modes(model, *np.linalg.eig(a))
     z, v = np.linalg.eig(sla.expm(a * ts))
     samp = beam_modes(model, z, v, sample_time=ts)
     # expm and log to ~1e-14; relative 1e-9 covers the eigenvector conditioning
     np.testing.assert_allclose(samp.eigenvalues, cont.eigenvalues, rtol=1e-9)
     np.testing.assert_allclose(samp.other, cont.other, rtol=1e-9)
+
+
+def test_sampled_open_loop_above_nyquist() -> None:
+    """The servo-held design model sampled at the paper's 32 ms: modes 2 and 3 of the paper's rig lie far
+    above the Nyquist rate (98 rad/s), yet each is reported at its locked frequency and configured ratio."""
+    model = make_model("paper-table1", 3)
+    lin = linearize(model, 0.0, "design")
+    ts = 0.032
+    omega = model.locked_modes[0]
+    assert omega[1] > np.pi / ts
+    z, v = np.linalg.eig(sla.expm(np.asarray(lin.A) * ts))
+    res = beam_modes(model, z, v, sample_time=ts)
+    zeta = model.rig.beam.damping_ratios(3)
+    # |lambda| of the locked damped mode is omega_k; expm and log leave ~1e-12 relative (measured)
+    np.testing.assert_allclose(res.frequencies_rad_s, omega, rtol=1e-9)
+    np.testing.assert_allclose(res.damping_ratios, zeta, rtol=1e-9)
 
 
 def test_result_is_immutable_and_serialisable() -> None:
