@@ -301,6 +301,19 @@ def test_beam_modes_of_a_sampled_loop(ts: float) -> None:
     np.testing.assert_allclose(samp.other, cont.other, rtol=1e-9)
 
 
+def test_beam_mode_at_the_nyquist_rate() -> None:
+    """A mode at exactly pi/T_s samples to two real z < 0: one oscillatory mode at the Nyquist rate."""
+    model = make_model("stiff", 2)
+    ts = 0.1
+    a = _synthetic_loop(model, [-2 + 1j], [(0, -1 + 1j * np.pi / ts), (1, -2 + 60j)])
+    z, v = np.linalg.eig(sla.expm(a * ts))
+    assert np.sum(np.abs(z.imag) < 1e-9) == 2 and np.all(z[np.abs(z.imag) < 1e-9].real < 0)
+    res = beam_modes(model, z, v, sample_time=ts)
+    # a double eigenvalue of expm: its two real eigenvectors span the mode's plane to round-off
+    np.testing.assert_allclose(res.eigenvalues[0], -1 + 1j * np.pi / ts, rtol=1e-7)
+    assert res.overdamped == ()
+
+
 def test_sampled_open_loop_above_nyquist() -> None:
     """The servo-held design model sampled at the paper's 32 ms: modes 2 and 3 of the paper's rig lie far
     above the Nyquist rate (98 rad/s), yet each is reported at its locked frequency and configured ratio."""
