@@ -1,4 +1,7 @@
-"""Metrics of a closed-loop response: damping from the decay, settling time, peaks and RMS.
+"""Metrics of a closed-loop response: damping and decay time from the decay, envelope, settling, peaks, RMS.
+
+This module is the one place where a decay is measured (damping ratio, decay time, peak
+envelope); studies and plots take their numbers from here.
 
 The damping ratio of the dominant (first) mode is estimated from a free decay two ways:
 
@@ -110,6 +113,42 @@ def half_cycle_peaks(t: ArrayLike, y: ArrayLike, hysteresis: float | None = None
         tp.append(t[j])
         yp.append(y[j])
     return np.asarray(tp), np.asarray(yp)
+
+
+def peak_envelope(t: ArrayLike, y: ArrayLike, *, noise: float = 0.0) -> Array:
+    """Upper envelope of ``|y|`` through its half-cycle peaks (:func:`half_cycle_peaks`).
+
+    Linear between ``|y(t_0)|`` and the peaks, held after the last one; ``noise`` is the
+    dead band of the half-cycles (0: every sign change ends one).
+    """
+    t = np.asarray(t, float)
+    a = np.abs(np.asarray(y, float))
+    tp, yp = half_cycle_peaks(t, y, hysteresis=noise)
+    if tp.size == 0:
+        return np.full_like(a, a.max() if a.size else 0.0)
+    return np.interp(t, np.r_[t[0], tp], np.r_[a[0], np.abs(yp)])
+
+
+def decay_time(t: ArrayLike, y: ArrayLike, fraction: float = 0.02, *, noise: float = 0.0) -> float:
+    """First time after which the peak envelope of ``y`` stays below ``fraction`` of ``|y(t_0)|`` [s].
+
+    :func:`peak_envelope` with the dead band ``noise``; the crossing is interpolated between
+    the last envelope sample above and the next.  ``nan`` if it never falls below within
+    the record (or ``y(t_0) = 0``).
+    """
+    t = np.asarray(t, float)
+    env = peak_envelope(t, y, noise=noise)
+    if env.size == 0 or env[0] == 0:
+        return float("nan")
+    lvl = fraction * env[0]
+    above = np.nonzero(env > lvl)[0]
+    if above.size == 0:
+        return float(t[0])
+    last = above[-1]
+    if last + 1 >= t.size:
+        return float("nan")
+    e0, e1 = env[last], env[last + 1]
+    return float(t[last] + (t[last + 1] - t[last]) * (e0 - lvl) / (e0 - e1))
 
 
 def _nan_estimate(window: tuple[float, float], n_peaks: int, message: str) -> DecayEstimate:

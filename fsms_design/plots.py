@@ -22,7 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import find_peaks
 
 Array = NDArray[np.float64]
 
@@ -166,38 +165,6 @@ class Panel:
 def decay_envelope(t: ArrayLike, amplitude: float, zeta: float, omega: float) -> Array:
     """``amplitude · exp(−ζ ω t)``: the envelope of a free mode of damping ``ζ``, frequency ``ω`` [rad/s]."""
     return amplitude * np.exp(-zeta * omega * np.asarray(t, float))
-
-
-def peak_envelope(t: ArrayLike, y: ArrayLike) -> Array:
-    """Upper envelope of ``|y|`` through its local maxima, linearly interpolated (held at the ends)."""
-    t = np.asarray(t, float)
-    a = np.abs(np.asarray(y, float))
-    idx, _ = find_peaks(a)
-    idx = np.r_[0, idx] if a.size else idx
-    if idx.size < 2:
-        return np.full_like(a, a.max() if a.size else 0.0)
-    return np.interp(t, t[idx], a[idx])
-
-
-def decay_time(t: ArrayLike, y: ArrayLike, fraction: float = 0.02) -> float:
-    """First time after which the peak envelope of ``y`` stays below ``fraction`` of its first peak [s].
-
-    ``nan`` if it never does within the record.
-    """
-    t = np.asarray(t, float)
-    env = peak_envelope(t, y)
-    if env.size == 0 or env[0] == 0:
-        return float("nan")
-    above = np.nonzero(env > fraction * env[0])[0]
-    if above.size == 0:
-        return float(t[0])
-    last = above[-1]
-    if last + 1 >= t.size:
-        return float("nan")
-    # linear interpolation of the crossing between the last sample above and the next
-    e0, e1 = env[last], env[last + 1]
-    lvl = fraction * env[0]
-    return float(t[last] + (t[last + 1] - t[last]) * (e0 - lvl) / (e0 - e1))
 
 
 def time_response_figure(panels: Sequence[Panel], *, title: str = "", xlabel: str = "time t [s]",

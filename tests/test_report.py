@@ -9,14 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fsms_design.analysis import decay_time, peak_envelope
 from fsms_design.plots import (
     DEFAULT_ZETAS,
     decay_envelope,
-    decay_time,
     distribution_figure,
     ecdf,
     line_figure,
-    peak_envelope,
     pole_map,
 )
 from fsms_design.report import check_reports, check_study_report, write_index, write_report

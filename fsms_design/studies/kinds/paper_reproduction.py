@@ -24,9 +24,10 @@ The open-loop response is exact, not simulated: with the joint locked (the servo
 release from a static tip deflection is propagated with the matrix exponential of the
 locked linearisation.  The decay time to 2 % is measured on its peak envelope and
 compared with ``ln(50)/(ζ ω_1)`` of the configured damping; the damping ratio is
-identified back from the logarithmic decrement.  The "ideal" closed-loop entries are
-the prediction of a design that realises the paper's ζ = 0.02 exactly on the first mode,
-beside the realised values of the realistic loop.
+identified back by the damped-sinusoid fit (decrement as fallback) of
+:func:`~fsms_design.analysis.decay_damping`, the measurement the realistic loop uses too.
+The "ideal" closed-loop entries are the prediction of a design that realises the paper's
+ζ = 0.02 exactly on the first mode, beside the realised values of the realistic loop.
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.signal import find_peaks
 
+from ...analysis import decay_damping, decay_time
 from ...config import MAX_MODES, Rig
 from ...controller import law_from_design
 from ...design import tune
@@ -48,7 +49,7 @@ from ...modal import modal_analysis
 from ...model import FsmsModel
 from ...modes import cantilever_tip_mass_frequencies
 from ...plant import DisturbanceSpec
-from ...plots import Panel, Trace, decay_envelope, decay_time, pole_map, time_response_figure
+from ...plots import Panel, Trace, decay_envelope, pole_map, time_response_figure
 from ...simulate import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
@@ -90,30 +91,15 @@ def decay_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str,
     t = dt * np.arange(steps + 1)
     out = {name: xs @ lin.C[lin.outputs.index(name)] for name in ("w_tip", "strain_1", "strain_2", "strain_3")}
     omega1, zeta1 = _first_mode(model)
+    # two first-mode periods skipped: the static shape's faster higher modes have died out by then
+    fit = decay_damping(t, out["w_tip"], t_start=4 * np.pi / omega1)
     return {"t_s": t, **out, "decay_s": decay_time(t, out["w_tip"], DECAY_FRACTION),
-            "zeta_identified": log_decrement_zeta(t, out["w_tip"], 2 * np.pi / omega1),
-            "omega1_rad_s": omega1, "zeta1": zeta1, "w0_m": w0}
+            "zeta_identified": fit.zeta, "omega1_rad_s": omega1, "zeta1": zeta1, "w0_m": w0}
 
 
 def _first_mode(model: FsmsModel) -> tuple[float, float]:
     res = modal_analysis(model, "locked", 0.0)
     return float(res.frequencies_rad_s[0]), float(res.damping_ratios[0])
-
-
-def log_decrement_zeta(t: np.ndarray, y: np.ndarray, period: float) -> float:
-    """Damping ratio from the logarithmic decrement between the first and the last positive peak.
-
-    Peaks closer than 0.8 of the first-mode ``period`` are not separate cycles; the first
-    two periods are skipped so that faster higher modes have died out.
-    """
-    dt = t[1] - t[0]
-    idx, _ = find_peaks(y, distance=max(1, int(0.8 * period / dt)))
-    idx = idx[t[idx] > 2 * period]
-    if idx.size < 2:
-        return float("nan")
-    cycles = (t[idx[-1]] - t[idx[0]]) / period
-    delta = np.log(y[idx[0]] / y[idx[-1]]) / round(cycles)
-    return float(delta / np.sqrt(4 * np.pi**2 + delta**2))
 
 
 def observations_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
@@ -292,7 +278,7 @@ def _observations_table(p: dict[str, Any], labels: list[str], obs: dict[str, Any
             "decay_open_loop_s", "from the configured damping"),
         row("open-loop decay to 2 %, measured on the free response", "s", f"≈ {p['paper_decay_s']:g} (Figs. 4–5)",
             "decay_s", "peak envelope of the tip deflection (exact locked-joint response)", dec),
-        row("ζ identified from the free response (log decrement)", "1", "–", "zeta_identified",
+        row("ζ identified from the free response (damped-sinusoid fit)", "1", "–", "zeta_identified",
             "checks the damping model", dec),
         row(f"closed-loop decay to 2 %, ideal ζ = {p['target_zeta']:g}", "s", "–", "decay_closed_loop_ideal_s",
             "a design realising the target exactly on mode 1"),
