@@ -54,6 +54,8 @@ def print_table(res: DesignResult, config: str, out: str | None) -> None:
         print("joint poles: " + ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in joint))
     state = "met" if res.target_met else "MISSED"
     print(f"least flexible damping {res.achieved_min_damping:.5f} (target {state})")
+    verdict = res.verdict
+    print(f"verdict: {verdict.status.value} ({verdict.reason})")
     print(f"margins at the plant input: gain {_fmt_margin(res.gain_margin)}, "
           f"phase {_fmt_margin(res.phase_margin_deg, ' deg')}")
     print(f"after a 1 mm tip pluck: peak joint acceleration {res.peak_accel_per_mm:.4g} rad/s^2, "

@@ -25,7 +25,7 @@ from .analysis import (
     summary_info,
 )
 from .options import METHODS, DesignOptions
-from .result import DesignResult
+from .result import TARGET_SHARE, TARGET_WARNING, UNSTABLE_WARNING, DesignResult
 
 Designer = Callable[[DesignModel, float, DesignOptions], tuple[Array, Array, Array, dict[str, Any]]]
 
@@ -103,9 +103,9 @@ def analyse(dm: DesignModel, method: str, zeta: float, K: Array, g_p: Array, g_d
     if split.overdamped:
         warnings.append(f"flexible mode(s) {[k + 1 for k in split.overdamped]} overdamped (real pole pair)")
     if np.max(split.eigenvalues.real) >= 0.0:
-        warnings.append("closed loop not asymptotically stable")
-    if achieved < 0.99 * zeta:
-        warnings.append(f"target missed: least flexible damping {achieved:.4g} < target {zeta:g}")
+        warnings.append(UNSTABLE_WARNING)
+    if achieved < TARGET_SHARE * zeta:
+        warnings.append(f"{TARGET_WARNING}: least flexible damping {achieved:.4g} < target {zeta:g}")
     info["warnings"] = warnings
     info["joint_eigenvalues"] = [[float(z.real), float(z.imag)] for z in split.joint]
     info["target_error_rel"] = achieved / zeta - 1.0

@@ -16,6 +16,7 @@ from ..errors import InputError
 from ..frozen import freeze, readonly
 from ..io import finite_jsonable
 from ..model import state_names, state_units
+from ..status import Status, Verdict, worst
 from .options import METHODS
 
 Array = NDArray[np.float64]
@@ -23,6 +24,13 @@ Array = NDArray[np.float64]
 #: Marker of a gains file, so ``simulate --gains`` can refuse anything else.
 FORMAT = "fsms-design-gains"
 FORMAT_VERSION = 1
+
+#: How :func:`~fsms_design.design.core.analyse` words the two warnings the verdict has its own
+#: status for; every other warning makes the verdict ``warning``.
+UNSTABLE_WARNING = "closed loop not asymptotically stable"
+TARGET_WARNING = "target missed"
+#: A design meets its target when its least flexible damping is at least this share of it.
+TARGET_SHARE = 0.99
 
 
 def _thaw(obj: Any) -> Any:
@@ -63,6 +71,9 @@ class DesignResult:
     info
         Method-specific details (weights found, conditioning, spillover, joint regulation,
         uncertain-set check, warnings), JSON-able.
+
+    The :attr:`verdict` (``ok``, ``warning``, ``target-missed``, ``unstable``) is derived from
+    these numbers, so a result read back from a file has it too.
     """
 
     method: str
@@ -106,7 +117,32 @@ class DesignResult:
     @property
     def target_met(self) -> bool:
         """Whether the least flexible damping is within 1 % below the target, or above it."""
-        return self.achieved_min_damping >= 0.99 * self.zeta_target
+        return self.achieved_min_damping >= TARGET_SHARE * self.zeta_target
+
+    @property
+    def verdict(self) -> Verdict:
+        """How the design stands (:mod:`fsms_design.status`), the worst that applies.
+
+        ``unstable`` (an eigenvalue of ``A - B K`` with ``Re >= 0``), ``target-missed`` (least
+        flexible damping below 0.99 of the target), ``warning`` (any other warning of
+        ``info["warnings"]``) or ``ok``; each with a one-line reason and its numbers.
+        """
+        max_re = float(np.max(self.eigenvalues.real))
+        zmin, target = self.achieved_min_damping, self.zeta_target
+        found = []
+        if max_re >= 0.0:
+            found.append(Verdict(Status.UNSTABLE, f"closed loop not asymptotically stable: max Re λ = {max_re:.4g} 1/s",
+                                 {"max_real_eigenvalue": max_re}))
+        if not self.target_met:
+            found.append(Verdict(Status.TARGET_MISSED, f"least flexible damping {zmin:.4g} < {TARGET_SHARE:g} × "
+                                 f"target {target:g}", {"achieved_min_damping": zmin, "zeta_target": target}))
+        other = [w for w in self.info.get("warnings", ()) if not w.startswith((UNSTABLE_WARNING, TARGET_WARNING))]
+        if other:
+            found.append(Verdict(Status.WARNING, "; ".join(other), {"warnings": len(other)}))
+        if not found:
+            return Verdict(Status.OK, f"stable, least flexible damping {zmin:.4g} for target {target:g}",
+                           {"achieved_min_damping": zmin, "zeta_target": target, "max_real_eigenvalue": max_re})
+        return worst(found)
 
     def to_json(self) -> dict[str, Any]:
         """The ``tune --json`` object (also what ``--out`` writes and :func:`load_gains` reads)."""
@@ -130,6 +166,7 @@ class DesignResult:
             },
             "achieved_min_damping": self.achieved_min_damping,
             "target_met": self.target_met,
+            "verdict": self.verdict.to_json(),
             "gain_margin": self.gain_margin,
             "phase_margin_deg": self.phase_margin_deg,
             "peak_accel_per_mm": self.peak_accel_per_mm,
@@ -163,6 +200,7 @@ class DesignResult:
             raise InputError("gains: closed_loop: expected an object")
         K = _array(d, "K", (2 * n + 2,))
         eig = _array(cl, "eigenvalues", (2 * n + 2, 2), prefix="closed_loop.")
+        _check_verdict(d.get("verdict"))
         return cls(
             method=method, zeta_target=_number(d, "zeta_target"), q_r0=_number(d, "q_r0"), n=n, K=K,
             G_P=_array(d, "G_P", (n, n)), G_D=_array(d, "G_D", (n, n)),
@@ -176,6 +214,18 @@ class DesignResult:
             peak_angle_per_mm=_number(d, "peak_angle_per_mm", none_is=math.inf),
             info=d.get("info") or {},
         )
+
+
+def _check_verdict(v: Any) -> None:
+    """A stored verdict (optional: files before it have none) must name a known status.
+
+    The result recomputes its verdict from its numbers, so a stored one is checked for form only.
+    """
+    if v is None:
+        return
+    status = v.get("status") if isinstance(v, Mapping) else None
+    if status not in {s.value for s in Status}:
+        raise InputError(f"gains: verdict.status = {status!r}: expected one of {[s.value for s in Status]}")
 
 
 def _number(d: Mapping[str, Any], key: str, none_is: float | None = None) -> float:
