@@ -39,9 +39,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import DesignError, InputError
 from .frozen import readonly
-from .model import FsmsModel, equilibrium, state_names
+from .linearize import LinearModel
+from .model import FsmsModel, equilibrium, state_names, state_units
 from .numerics import zoh
-from .sensors import ANALOG_STATES, SensorSuite
+from .sensors import ANALOG_STATES, ANALOG_UNITS, CHANNEL_UNITS, CHANNELS, SensorSuite
 
 Array = NDArray[np.float64]
 ESTIMATORS: tuple[str, ...] = ("static", "least-squares", "kalman")
@@ -183,15 +184,19 @@ def _accel_jacobians(model: FsmsModel, q_r0: float) -> tuple[Array, Array, Array
     return a, b[:, 0], b[:, 1]
 
 
-def kalman_model(model: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> dict[str, Array]:
+def kalman_model(model: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> LinearModel:
     """Continuous augmented model ``[x; z]`` of the design model and the analog sensor chain.
 
     Returns
     -------
-    dict
-        ``A, B`` (known joint acceleration), ``G`` (process noise: joint-acceleration error,
-        tip force, and an acceleration seen by the accelerometer chain alone), ``C``
-        (channels in engineering units).
+    LinearModel
+        ``kind = "sensed"``; states ``x`` (:func:`~fsms_design.model.state_names`) and the
+        analog states ``z`` (:data:`~fsms_design.sensors.ANALOG_STATES`); inputs the known
+        joint acceleration ``ddq_r``, the tip force ``F_tip`` and ``a_chain``, an acceleration
+        seen by the accelerometer chain alone; outputs the channels
+        (:data:`~fsms_design.sensors.CHANNELS`) in engineering units, ``D = 0``.  The process
+        noise enters through all three inputs (an error of the joint acceleration, a tip
+        force, the chain's own input): its ``G`` is ``B``.
     """
     n = model.n
     a, b, b_f = _accel_jacobians(model, q_r0)
@@ -202,10 +207,15 @@ def kalman_model(model: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> d
     acc_f = float(tip @ b_f[n + 2 :])
     nx, nz = 2 * n + 2, sensors.n_analog
     big_a = np.block([[a, np.zeros((nx, nz))], [e_x + np.outer(e_a, acc_x), a_z]])
-    big_b = np.r_[b, e_a * acc_u]
-    big_g = np.column_stack([big_b, np.r_[b_f, e_a * acc_f], np.r_[np.zeros(nx), e_a]])
+    big_b = np.column_stack([np.r_[b, e_a * acc_u], np.r_[b_f, e_a * acc_f], np.r_[np.zeros(nx), e_a]])
     c_x, c_z = sensors.output_matrices()
-    return {"A": big_a, "B": big_b, "G": big_g, "C": np.hstack([c_x, c_z])}
+    c = np.hstack([c_x, c_z])
+    return LinearModel(
+        kind="sensed", q_r0=float(q_r0), n=n, A=big_a, B=big_b, C=c, D=np.zeros((c.shape[0], 3)),
+        states=(*state_names(n), *ANALOG_STATES), inputs=("ddq_r", "F_tip", "a_chain"), outputs=CHANNELS,
+        state_units=(*state_units(n), *ANALOG_UNITS), input_units=("rad/s^2", "N", "m/s^2"),
+        output_units=CHANNEL_UNITS,
+    )
 
 
 def process_variances(model: FsmsModel) -> Array:
@@ -234,12 +244,13 @@ def kalman_estimator(model: FsmsModel, sensors: SensorSuite, sample_time: float,
     """
     n = model.n
     m = kalman_model(model, sensors, q_r0)
-    phi, gam, _ = zoh(m["A"], np.column_stack([m["B"], m["G"]]), sample_time)
+    # the known input, then the process noise on each input (G = B)
+    phi, gam, _ = zoh(m.A, np.column_stack([m.input_column("ddq_r"), m.B]), sample_time)
     gamma_u, gamma_w = gam[:, 0], gam[:, 1:]
     q = gamma_w @ np.diag(process_variances(model)) @ gamma_w.T
     q = 0.5 * (q + q.T)
     r = np.diag(sensors.measurement_variance)
-    c = m["C"]
+    c = m.C
     # Solved with whitened measurements (C / sigma, unit covariance): the same P, but the Schur
     # method stays accurate when the channels' variances span many decades (quiet sensors and
     # fine converters give 1e-21 against 1e-13; unwhitened, the "stable" filter had rho = 980).

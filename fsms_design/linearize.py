@@ -41,7 +41,8 @@ class LinearModel:
     Attributes
     ----------
     kind
-        ``"locked"``, ``"free"`` or ``"design"``.
+        ``"locked"``, ``"free"`` or ``"design"`` (:func:`linearize`), or ``"sensed"`` (the
+        design model with the analog sensor chain, :func:`fsms_design.estimator.kalman_model`).
     q_r0
         Joint angle of the operating point [rad].
     A, B, C, D

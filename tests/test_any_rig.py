@@ -433,14 +433,14 @@ def test_kalman_filter_with_quiet_sensors() -> None:
     est = kalman_estimator(model, sensors, ts)
     assert est.spectral_radius < 1.0
     km = kalman_model(model, sensors)
-    aug = np.zeros((km["A"].shape[0] + 4, km["A"].shape[0] + 4))
-    nx = km["A"].shape[0]
-    aug[:nx, :nx] = km["A"]
-    aug[:nx, nx:] = np.column_stack([km["B"], km["G"]])
+    aug = np.zeros((km.A.shape[0] + 4, km.A.shape[0] + 4))
+    nx = km.A.shape[0]
+    aug[:nx, :nx] = km.A
+    aug[:nx, nx:] = np.column_stack([km.input_column("ddq_r"), km.B])
     e = sla.expm(aug * ts)
     phi, gam_w = e[:nx, :nx], e[:nx, nx + 1:]
     q = gam_w @ np.diag(process_variances(model)) @ gam_w.T
-    c_w = km["C"] / np.sqrt(sensors.measurement_variance)[:, None]
+    c_w = km.C / np.sqrt(sensors.measurement_variance)[:, None]
     p = est.info["covariance"]
     pc = phi @ p @ c_w.T
     res = phi @ p @ phi.T - pc @ np.linalg.solve(np.eye(c_w.shape[0]) + c_w @ p @ c_w.T, pc.T) + q - p

@@ -380,3 +380,16 @@ def test_lmi_gains_do_not_depend_on_earlier_solves() -> None:
     for z in (0.05, 0.3):
         tune(model, "lmi", z)
     np.testing.assert_array_equal(tune(model, "lmi", 0.1).K, first)
+
+
+def test_design_model_holds_its_linear_model() -> None:
+    """``prepare`` keeps the labelled design model it scaled; ``A``, ``B`` are its matrices."""
+    model = make_model("heavy", 2)
+    dm = prepare(model, 0.4, DesignOptions())
+    lin = linearize(model, 0.4, "design")
+    assert dm.linear.kind == "design" and dm.linear.q_r0 == 0.4 and dm.linear.inputs == ("ddq_r",)
+    assert dm.linear.states == lin.states and dm.A is dm.linear.A and dm.B is dm.linear.B
+    np.testing.assert_array_equal(dm.A, lin.A)
+    np.testing.assert_array_equal(dm.B, lin.B)
+    # the scaling undone: round-off times cond(T) ~ 1e3 (measured 2e-16 relative); 1e-12 is ample
+    np.testing.assert_allclose(dm.T @ dm.At @ dm.Tinv, dm.A, atol=1e-12 * np.abs(dm.A).max())

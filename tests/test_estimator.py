@@ -9,7 +9,8 @@ import pytest
 
 from fsms_design.errors import InputError
 from fsms_design.estimator import BUILDERS, ESTIMATORS, LinearEstimator, build_estimator, kalman_model
-from fsms_design.sensors import SensorSuite
+from fsms_design.model import state_names
+from fsms_design.sensors import ANALOG_STATES, CHANNELS, SensorSuite
 
 from .conftest import make_model
 
@@ -88,13 +89,13 @@ def test_kalman_gain_solves_the_riccati_equation(name: str, n: int, ts: float) -
     sensors = SensorSuite(model)
     est = build_estimator("kalman", model, sensors, ts)
     m = kalman_model(model, sensors)
-    sysd = ct.c2d(ct.ss(m["A"], np.column_stack([m["B"], m["G"]]), m["C"], 0), ts, method="zoh")
+    sysd = ct.c2d(ct.ss(m.A, np.column_stack([m.input_column("ddq_r"), m.B]), m.C, 0), ts, method="zoh")
     phi, gw = sysd.A, sysd.B[:, 1:]
     est_cfg = model.rig.estimator
     variances = [est_cfg.accel_process_noise**2, est_cfg.force_process_noise**2, est_cfg.chain_process_noise**2]
     q = gw @ np.diag(variances) @ gw.T
     r = np.diag(sensors.measurement_variance)
-    c = m["C"]
+    c = m.C
     p = est.info["covariance"]
     s = c @ p @ c.T + r
     resid = phi @ p @ phi.T - phi @ p @ c.T @ np.linalg.solve(s, c @ p @ phi.T) + q - p
@@ -113,7 +114,7 @@ def test_kalman_converges_on_noise_free_data(name: str, n: int) -> None:
     ts = model.rig.control.sample_time
     est = build_estimator("kalman", model, sensors, ts)
     m = kalman_model(model, sensors)
-    sysd = ct.c2d(ct.ss(m["A"], m["B"][:, None], m["C"], 0), ts, method="zoh")
+    sysd = ct.c2d(ct.ss(m.A, m.input_column("ddq_r")[:, None], m.C, 0), ts, method="zoh")
     rng = np.random.default_rng(7)
     xi = np.zeros(sysd.nstates)
     xi[1 : n + 1] = 2e-3 * rng.normal(size=n)  # a deflection the filter does not know
@@ -121,10 +122,31 @@ def test_kalman_converges_on_noise_free_data(name: str, n: int) -> None:
     s = None
     errs = []
     for k in range(3000):
-        y = m["C"] @ xi
+        y = m.C @ xi
         s = est.init(y) if s is None else est.update(s, y, u_prev)
         errs.append(np.max(np.abs(est.estimate(s, y) - xi[: 2 * n + 2])))
         u_prev = float(np.sin(0.01 * k))
         xi = sysd.A @ xi + sysd.B[:, 0] * u_prev
     # The error decays at least like the spectral radius (< 1) towards rounding.
     assert errs[-1] < 1e-6 * max(errs[0], 1e-6) + 1e-12
+
+
+def test_kalman_model_is_a_labelled_linear_model() -> None:
+    """The augmented model is a continuous ``LinearModel`` with named signals; a held static deflection
+    settles the analog filters, and the channels then read the joint angle and the gauge strains."""
+    n = 2
+    model = make_model("unitau", n)
+    sensors = SensorSuite(model)
+    m = kalman_model(model, sensors)
+    nx = 2 * n + 2
+    assert m.kind == "sensed" and m.sample_time is None and m.ss.nstates == nx + len(ANALOG_STATES)
+    assert m.states == (*state_names(n), *ANALOG_STATES) and m.outputs == CHANNELS
+    assert m.inputs == ("ddq_r", "F_tip", "a_chain") and m.D.shape == (len(CHANNELS), 3) and not m.D.any()
+    x = np.zeros(nx)
+    x[0], x[1 : n + 1] = 0.1, [2e-3, -3e-4]
+    z = -np.linalg.solve(m.A[nx:, nx:], m.A[nx:, :nx] @ x)  # the filters at rest under the held state
+    y = m.C @ np.r_[x, z]
+    assert y[0] == 0.1 and y[1] == 0.0  # pot reads q_r, the tach dq_r = 0
+    # unit DC gain of the first-order strain filters: exact to the solve's round-off
+    np.testing.assert_allclose(y[2:5], sensors.strain_matrix @ x[1 : n + 1], rtol=1e-12)
+    assert abs(y[5]) < 1e-12 * abs(x[1])  # the accelerometer chain is high-passed: no static reading

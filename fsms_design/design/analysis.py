@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from ..errors import DesignError, InputError
 from ..frozen import readonly
-from ..linearize import linearize
+from ..linearize import LinearModel, linearize
 from ..modal import beam_modes, sort_eigs
 from ..model import FsmsModel
 from ..numerics import pluck_state
@@ -53,8 +53,10 @@ class DesignModel:
 
     Attributes
     ----------
-    A, B
-        Design-model matrices of :func:`fsms_design.linearize.linearize` (``"design"``).
+    linear
+        The design model it was built from, :func:`fsms_design.linearize.linearize`
+        (``"design"``) at ``q_r0``: labelled states, input and outputs; :attr:`A`, :attr:`B`
+        are its matrices.
     omega, zeta0, phi
         Locked-joint frequencies [rad/s], open-loop damping ratios [1] and mass-normalised
         modes (columns) [1/sqrt(kg)].
@@ -71,8 +73,7 @@ class DesignModel:
     model: FsmsModel
     q_r0: float
     n: int
-    A: Array
-    B: Array
+    linear: LinearModel
     omega: Array
     zeta0: Array
     phi: Array
@@ -84,6 +85,16 @@ class DesignModel:
     joint_damping: float
     omega_ref: float
     M_fr: Array
+
+    @property
+    def A(self) -> Array:  # noqa: N802 - the state-space symbol
+        """State matrix of the design model [1/s, 1/s^2]."""
+        return self.linear.A
+
+    @property
+    def B(self) -> Array:  # noqa: N802
+        """Input column of the joint acceleration ``(2n + 2, 1)``."""
+        return self.linear.B
 
     @property
     def size(self) -> int:
@@ -169,7 +180,7 @@ def prepare(model: FsmsModel, q_r0: float, options: DesignOptions) -> DesignMode
     """
     q_r0 = check_angle(q_r0, options.min_cos_angle)
     lin = linearize(model, q_r0, "design")
-    A, B = np.array(lin.A), np.array(lin.B)
+    A, B = lin.A, lin.B
     omega, phi = model.locked_modes
     zeta0 = np.asarray(model.rig.beam.damping_ratios(model.n), float)
     wj = options.joint_bandwidth if options.joint_bandwidth is not None else options.joint_bandwidth_ratio * omega[0]
@@ -181,7 +192,7 @@ def prepare(model: FsmsModel, q_r0: float, options: DesignOptions) -> DesignMode
     T = scaling(model, omega, phi, wj)
     Tinv = np.linalg.inv(T)
     dm = DesignModel(
-        model=model, q_r0=q_r0, n=model.n, A=readonly(A, None), B=readonly(B, None), omega=readonly(omega, None),
+        model=model, q_r0=q_r0, n=model.n, linear=lin, omega=readonly(omega, None),
         zeta0=readonly(zeta0, None), phi=readonly(phi, None), T=readonly(T, None), Tinv=readonly(Tinv, None),
         At=readonly(Tinv @ A @ T, None), Bt=readonly(Tinv @ B, None), joint_bandwidth=float(wj),
         joint_damping=float(options.joint_damping), omega_ref=float(omega[0]),
