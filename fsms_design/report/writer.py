@@ -33,7 +33,7 @@ from .. import __version__
 from ..audit import audit
 from ..io import dumps, finite_jsonable, write_atomic, write_text_atomic
 from ..provenance import git_commit, package_versions
-from ..studies.cache import code_version
+from ..studies.cache import package_digest
 from ..studies.core import FigureOut, Table
 from ..studies.runner import Computed, StudyRun, assemble_study
 from .templates import CSS, INDEX, STUDY
@@ -71,7 +71,7 @@ def provenance(run: StudyRun, command: str = "") -> dict[str, Any]:
     return {
         "date": run.started.replace("+00:00", "Z"), "wall_s": run.wall_s,
         "cases_s": float(sum(o.runtime_s for o in run.outcomes.values())),
-        "version": __version__, "code_version": code_version(), "git": git_commit(),
+        "version": __version__, "code_version": package_digest(), "git": git_commit(),
         "source": run.study.source, "study_key": run.study_key, "command": command,
         "python": f"{platform.python_version()} ({platform.platform()})", "packages": package_versions(),
         "executor": run.executor,

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .cache import CaseCache, case_key, case_seed, code_version, digest
+from .cache import CaseCache, case_key, case_seed, digest, package_digest
 from .core import Case, CaseOutcome, Outcomes, Plan, StudyResult, kind_of
 from .spec import Study
 
@@ -183,7 +183,8 @@ class StudyRun:
     error, traceback
         Why the study itself failed (planning or assembling), else ``""``.
     study_key
-        Hash of the study table, its rigs, the code version and every case key.
+        Hash of the study table, its rigs, the whole package (:func:`~.cache.package_digest`:
+        a template edit re-renders the report) and every case key.
     wall_s
         Wall time of planning, the cases and assembling [s].
     started
@@ -217,7 +218,7 @@ class StudyRun:
 
 def study_key(study: Study, case_keys: Sequence[str]) -> str:
     """Hash of everything a study's report depends on (table, rigs, code, cases)."""
-    return digest({"table": study.table, "rigs": [list(r) for r in study.rigs], "code": code_version(),
+    return digest({"table": study.table, "rigs": [list(r) for r in study.rigs], "code": package_digest(),
                    "figures": study.figures, "tables": study.tables, "cases": list(case_keys)})
 
 
