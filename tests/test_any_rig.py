@@ -87,7 +87,7 @@ def test_default_rate_limit_leaves_torque_on_a_direct_drive_with_friction() -> N
     d = mpc_of(model)
     mot, link = rig.motor, rig.link
     k_drive = mot.gear_ratio * mot.torque_constant
-    keep = 1.0 - d.torque_margin
+    keep = 1.0 - d.settings.torque_margin
 
     v_max = drive_voltage(rig)  # 24 V: the amplifier's reach, below the 26.6 V supply
 
@@ -112,7 +112,7 @@ def test_mpc_weights_on_a_strong_motor_and_a_slow_beam(values: dict[str, dict]) 
     model = FsmsModel(rig_of(values), 2)
     d = mpc_of(model)
     assert d.effort_weight_value > 1e9  # the old scan stopped at 1e10 and missed the second rig
-    a, b = d.scaled_model
+    a, b = d.scaled_model.A, d.scaled_model.B
     q, r = d.stage_weights
     p = d.terminal_weight
     g = b.T @ p @ a
@@ -123,10 +123,10 @@ def test_mpc_weights_on_a_strong_motor_and_a_slow_beam(values: dict[str, dict]) 
     # The LQR of these weights damps the first mode at the target; the bisection runs 50
     # halvings of a decade of r, so the damping is on target to far better than 1e-6.
     k = d.lqr_gain
-    lam = np.log(np.linalg.eigvals(a - b @ k).astype(complex)) / d.sample_time
+    lam = np.log(np.linalg.eigvals(a - b @ k).astype(complex)) / d.settings.sample_time
     omega1, zeta1 = model.locked_modes[0][0], model.rig.beam.damping_ratios(2)[0]
     pole = lam[np.argmin(np.abs(lam - complex(-zeta1 * omega1, omega1)))]
-    assert -pole.real / abs(pole) == pytest.approx(d.damping_target, abs=1e-6)
+    assert -pole.real / abs(pole) == pytest.approx(d.settings.damping_target, abs=1e-6)
 
 
 def test_mpc_motor_limits_use_the_voltage_the_amplifier_reaches() -> None:
@@ -137,8 +137,8 @@ def test_mpc_motor_limits_use_the_voltage_the_amplifier_reaches() -> None:
     """
     base = load_rig()
     assert base.motor.amplifier_gain * base.sensors.dac_range == 24.0 == base.motor.voltage_limit
-    d48 = MpcDescription(FsmsModel(base.with_values(motor={"voltage_limit": 48.0}), 1))
-    d24 = MpcDescription(FsmsModel(base, 1))
+    d48 = MpcDescription.from_rig(FsmsModel(base.with_values(motor={"voltage_limit": 48.0}), 1))
+    d24 = MpcDescription.from_rig(FsmsModel(base, 1))
     # the same motor seen through the same 24 V: identical limits (to round-off)
     assert d48.rate_limit_value == pytest.approx(d24.rate_limit_value, rel=1e-12)
     assert d48.accel_limit_value == pytest.approx(d24.accel_limit_value, rel=1e-12)

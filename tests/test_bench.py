@@ -181,7 +181,7 @@ def test_continuous_benchmark_accuracy_at_tiny_size() -> None:
 
 # --------------------------------------------------------------------------- benchmark 3 pieces
 def _tiny_mpc() -> MpcDescription:
-    return MpcDescription(make_model("stiff", 1), horizon=10, sample_time=0.01, joint_limit=0.05)
+    return MpcDescription.from_rig(make_model("stiff", 1), horizon=10, sample_time=0.01, joint_limit=0.05)
 
 
 def test_mpc_peers_solve_the_workbench_qp() -> None:
@@ -210,15 +210,15 @@ def test_mpc_peers_solve_the_workbench_qp() -> None:
     assert u_cv == pytest.approx(u_wb, abs=tol * d.input_scale)
     assert u_dm == pytest.approx(u_wb, abs=tol * d.input_scale)
     # the joint stop is active in the plan (else the limits would not be tested)
-    assert np.max(np.abs(np.asarray(wb.plan.x)[:, 0])) > 0.9 * d.joint_limit
+    assert np.max(np.abs(np.asarray(wb.plan.x)[:, 0])) > 0.9 * d.settings.joint_limit
 
 
 def test_lockstep_equals_the_workbench_harness() -> None:
     d = _tiny_mpc()
     x0 = pluck_state(d.model, 0.02)
-    run = mpc_step.lockstep(d.model, {"lqr": SaturatedLqr(d), "mpc": LinearMpc(d)}, x0, 0.1, d.sample_time)
+    run = mpc_step.lockstep(d.model, {"lqr": SaturatedLqr(d), "mpc": LinearMpc(d)}, x0, 0.1, d.settings.sample_time)
     for name, law in (("lqr", SaturatedLqr(d)), ("mpc", LinearMpc(d))):
-        ref = ideal_accel_loop(d.model, law, x0, 0.1, d.sample_time)
+        ref = ideal_accel_loop(d.model, law, x0, 0.1, d.settings.sample_time)
         np.testing.assert_allclose(run.x[name], ref.x, rtol=0, atol=1e-12)
         np.testing.assert_allclose(run.u[name], ref.u, rtol=0, atol=1e-12)
         assert run.step_ms[name].shape == ref.u.shape

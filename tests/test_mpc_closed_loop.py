@@ -32,7 +32,7 @@ from tests.conftest import make_model, make_rig
 def weak_desc() -> MpcDescription:
     """Default rig on a 1.5 V amplifier: a_max ≈ 19 rad/s², rate limit 0.75 rad/s, n = 2."""
     m = FsmsModel(make_rig("unitau").with_values(motor={"voltage_limit": 1.5}), 2)
-    return MpcDescription(m, joint_limit=0.1, horizon=50, sample_time=0.01)
+    return MpcDescription.from_rig(m, joint_limit=0.1, horizon=50, sample_time=0.01)
 
 
 def _beam_energy(m: FsmsModel, x: np.ndarray) -> np.ndarray:
@@ -46,14 +46,14 @@ def test_limits_hold_where_the_lqr_exceeds_them(weak_desc: MpcDescription) -> No
     d = weak_desc
     m = d.model
     x0 = pluck_state(m, 0.045)
-    lqr = ideal_accel_loop(m, SaturatedLqr(d), x0, 5.0, d.sample_time)
-    assert np.abs(lqr.x[:, 0]).max() > 1.2 * d.joint_limit  # the same weights without limits
+    lqr = ideal_accel_loop(m, SaturatedLqr(d), x0, 5.0, d.settings.sample_time)
+    assert np.abs(lqr.x[:, 0]).max() > 1.2 * d.settings.joint_limit  # the same weights without limits
     ctrl = LinearMpc(d)
-    run = ideal_accel_loop(m, ctrl, x0, 5.0, d.sample_time)
+    run = ideal_accel_loop(m, ctrl, x0, 5.0, d.settings.sample_time)
     assert run.status == "ok"
     n = m.n
     # Soft limits: violation below 1 % of each limit (the QP's own accuracy is ~1e-4).
-    assert np.abs(run.x[:, 0]).max() <= 1.01 * d.joint_limit
+    assert np.abs(run.x[:, 0]).max() <= 1.01 * d.settings.joint_limit
     assert np.abs(run.x[:, n + 1]).max() <= 1.01 * d.rate_limit_value
     # The voltage is constrained through the linear model at q_r0; the truth differs by the
     # cos q_r and centripetal terms, O(q_r²) ≈ 1 %.
@@ -72,25 +72,25 @@ def test_an_unreachable_start_is_reported_not_hidden(weak_desc: MpcDescription) 
     d = weak_desc
     m = d.model
     ctrl = LinearMpc(d)
-    run = ideal_accel_loop(m, ctrl, pluck_state(m, 0.06), 3.0, d.sample_time)
+    run = ideal_accel_loop(m, ctrl, pluck_state(m, 0.06), 3.0, d.settings.sample_time)
     st = ctrl.stats()
     assert st["infeasible_steps"] >= 1 and st["fallbacks_total"] == 0
     over = np.count_nonzero(np.abs(run.voltage) > 1.01 * m.rig.motor.voltage_limit)
     assert 1 <= over <= st["infeasible_steps"]
-    assert np.abs(run.x[:, 0]).max() <= 1.01 * d.joint_limit
+    assert np.abs(run.x[:, 0]).max() <= 1.01 * d.settings.joint_limit
 
 
 @pytest.mark.parametrize("kind", ["mpc", "mpc-ltv", "nmpc"])
 def test_recovers_from_outside_the_joint_limits(kind: str) -> None:
     m = make_model("heavy", 1)
-    d = MpcDescription(m, joint_limit=0.1, horizon=20, sample_time=0.02)
+    d = MpcDescription.from_rig(m, joint_limit=0.1, horizon=20, sample_time=0.02)
     x0 = pluck_state(m, 0.02, 0.13) + np.r_[0, 0, 0.3, 0]  # 30 % beyond the stop, moving outwards
     ctrl = build_controller(kind, d)
-    run = ideal_accel_loop(m, ctrl, x0, 3.0, d.sample_time)
+    run = ideal_accel_loop(m, ctrl, x0, 3.0, d.settings.sample_time)
     assert run.status == "ok" and np.all(np.isfinite(run.u))
     assert run.u[0] < 0.0  # brakes
-    back = round(1.5 / d.sample_time)
-    assert np.abs(run.x[back:, 0]).max() <= 1.01 * d.joint_limit
+    back = round(1.5 / d.settings.sample_time)
+    assert np.abs(run.x[back:, 0]).max() <= 1.01 * d.settings.joint_limit
     st = ctrl.stats()
     assert st["infeasible_steps"] >= 1 and st["fallbacks_total"] == 0
 
@@ -100,12 +100,12 @@ def test_ltv_and_nmpc_beat_linear_mpc_at_large_joint_angles() -> None:
     the beam while the joint stays beyond 45° (where M_rf ∝ cos q_r has lost ≥ 29 %) for most
     of the run; the LTV and nonlinear ones, which know the weaker coupling, do it cheaper."""
     m = make_model("unitau", 1)
-    d = MpcDescription(m, joint_limit=1.3, horizon=20, sample_time=0.02, joint_weight=0.01)
+    d = MpcDescription.from_rig(m, joint_limit=1.3, horizon=20, sample_time=0.02, joint_weight=0.01)
     x0 = pluck_state(m, 0.15, 0.9)
     costs = {}
     for kind in ("mpc", "mpc-ltv", "nmpc"):
         ctrl = build_controller(kind, d)
-        run = ideal_accel_loop(m, ctrl, x0, 4.0, d.sample_time)
+        run = ideal_accel_loop(m, ctrl, x0, 4.0, d.settings.sample_time)
         assert ctrl.stats()["fallbacks_total"] == 0
         assert np.mean(np.abs(run.x[:, 0]) >= math.pi / 4) > 0.5  # measured 0.67..0.83
         assert _beam_energy(m, run.x[-1]) < 1e-2 * _beam_energy(m, x0)
@@ -117,7 +117,7 @@ def test_ltv_and_nmpc_beat_linear_mpc_at_large_joint_angles() -> None:
 
 def test_nmpc_ipopt_and_sqp_solve_the_same_problem() -> None:
     m = make_model("stiff", 1)
-    d = MpcDescription(m, joint_limit=0.2, horizon=10, sample_time=0.01)
+    d = MpcDescription.from_rig(m, joint_limit=0.2, horizon=10, sample_time=0.01)
     x0 = pluck_state(m, 0.02, 0.1)
     u = [Nmpc(d, solver=s).command(x0, 0.0) for s in ("ipopt", "sqp")]
     # both converge to tol 1e-8 on an O(1)-scaled problem
@@ -127,27 +127,27 @@ def test_nmpc_ipopt_and_sqp_solve_the_same_problem() -> None:
 # --------------------------------------------------------------------------- fallbacks
 @pytest.fixture(scope="module")
 def small_desc() -> MpcDescription:
-    return MpcDescription(make_model("unitau", 1), joint_limit=0.2, horizon=15, sample_time=0.01)
+    return MpcDescription.from_rig(make_model("unitau", 1), joint_limit=0.2, horizon=15, sample_time=0.01)
 
 
 def test_solver_failures_fall_back_to_the_shifted_plan_then_lqr(small_desc: MpcDescription) -> None:
     d = small_desc
     ctrl = LinearMpc(d)
-    step = accel_step(d.model, d.sample_time)
+    step = accel_step(d.model, d.settings.sample_time)
     x = pluck_state(d.model, 0.03)
     for k in range(3):
-        x = np.asarray(step(x, ctrl.command(x, k * d.sample_time))).ravel()
+        x = np.asarray(step(x, ctrl.command(x, k * d.settings.sample_time))).ravel()
     plan = ctrl.plan
     ctrl.solver.update_settings(max_iter=1, eps_abs=1e-15, eps_rel=1e-15)  # every further solve stops unsolved
     us = []
-    for k in range(3, 3 + d.horizon + 5):
-        us.append(ctrl.command(x, k * d.sample_time))
+    for k in range(3, 3 + d.settings.horizon + 5):
+        us.append(ctrl.command(x, k * d.settings.sample_time))
         x = np.asarray(step(x, us[-1])).ravel()
     st = ctrl.stats()
-    assert st["rejected"]["solver_status"] == d.horizon + 5
+    assert st["rejected"]["solver_status"] == d.settings.horizon + 5
     # the plan computed at k = 2 covers ages 1..N-1, then the saturated LQR takes over
-    assert st["fallbacks"] == {"shifted_plan": d.horizon - 1, "lqr": 6, "zero": 0}
-    assert np.allclose(us[: d.horizon - 1], plan.u[1:])
+    assert st["fallbacks"] == {"shifted_plan": d.settings.horizon - 1, "lqr": 6, "zero": 0}
+    assert np.allclose(us[: d.settings.horizon - 1], plan.u[1:])
     assert np.all(np.isfinite(us)) and np.abs(us).max() <= d.accel_limit_value
     assert ctrl.plan is plan
 
@@ -186,7 +186,7 @@ def test_other_controllers_fall_back_too(small_desc: MpcDescription, kind: str) 
     x = pluck_state(small_desc.model, 0.03)
     if kind == "mpc-ltv":
         ctrl.solver.update_settings(max_iter=1, eps_abs=1e-15, eps_rel=1e-15)
-    us = [ctrl.command(x, k * small_desc.sample_time) for k in range(3)]
+    us = [ctrl.command(x, k * small_desc.settings.sample_time) for k in range(3)]
     us.append(ctrl.command(np.full(small_desc.nx, np.nan), 0.03))
     st = ctrl.stats()
     assert np.all(np.isfinite(us))

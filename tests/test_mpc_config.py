@@ -16,11 +16,11 @@ from fsms_design.mpc import MpcDescription
 def test_description_takes_the_rig_section_and_overrides() -> None:
     rig = load_rig().with_values(mpc={"joint_limit": 0.3, "horizon": 20, "rate_limit": 2.0})
     desc = MpcDescription.from_rig(FsmsModel(rig, 1))
-    assert (desc.joint_limit, desc.horizon, desc.rate_limit) == (0.3, 20, 2.0)
+    assert (desc.settings.joint_limit, desc.settings.horizon, desc.settings.rate_limit) == (0.3, 20, 2.0)
     # An explicit override wins over the file, and absent optional keys stay derived.
     desc2 = MpcDescription.from_rig(FsmsModel(rig, 1), joint_limit=0.25)
-    assert desc2.joint_limit == 0.25
-    assert desc2.accel_limit is None and desc2.motor_limits.accel_limit > 0
+    assert desc2.settings.joint_limit == 0.25
+    assert desc2.settings.accel_limit is None and desc2.motor_limits.accel_limit > 0
 
 
 def test_simulate_uses_the_file_limit(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

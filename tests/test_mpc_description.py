@@ -8,15 +8,18 @@ rig's raw values) on the default rig and on rigs that are not presets.
 from __future__ import annotations
 
 import math
+from dataclasses import fields
+from pathlib import Path
 
 import control as ct
 import numpy as np
 import pytest
 import scipy.signal as sig
 
+from fsms_design.config import Mpc, load_rig
 from fsms_design.errors import ConfigError
 from fsms_design.io import dumps
-from fsms_design.linearize import linearize
+from fsms_design.linearize import LinearModel, linearize
 from fsms_design.model import FsmsModel
 from fsms_design.mpc import MpcDescription
 from fsms_design.numerics import pluck_state
@@ -28,7 +31,7 @@ CASES = [("unitau", 1), ("unitau", 3), ("heavy", 2), ("stiff", 2), ("point_link"
 @pytest.fixture(scope="module", params=CASES, ids=[f"{r}-n{n}" for r, n in CASES])
 def desc(request: pytest.FixtureRequest) -> MpcDescription:
     rig, n = request.param
-    return MpcDescription(make_model(rig, n), joint_limit=0.3, horizon=20)
+    return MpcDescription.from_rig(make_model(rig, n), joint_limit=0.3, horizon=20)
 
 
 def test_scaling_is_modal_energy(desc: MpcDescription, rng: np.random.Generator) -> None:
@@ -61,8 +64,8 @@ def test_scaled_model_is_exact_zoh(desc: MpcDescription) -> None:
     """The scaled model equals scipy's ZOH of the design linearisation, transformed by S."""
     lm = linearize(desc.model, desc.q_r0, "design")
     nx = desc.nx
-    ad, bd, *_ = sig.cont2discrete((lm.A, lm.B, np.eye(nx), np.zeros((nx, 1))), desc.sample_time, "zoh")
-    a, b = desc.scaled_model
+    ad, bd, *_ = sig.cont2discrete((lm.A, lm.B, np.eye(nx), np.zeros((nx, 1))), desc.settings.sample_time, "zoh")
+    a, b = desc.scaled_model.A, desc.scaled_model.B
     ref_a = desc.scaling @ ad @ desc.unscaling
     ref_b = desc.scaling @ bd[:, 0] * desc.input_scale
     # Two expm implementations on the same matrix: agreement to ~1e-12 of the entries' size.
@@ -73,7 +76,7 @@ def test_scaled_model_is_exact_zoh(desc: MpcDescription) -> None:
     beam = np.r_[1 : n + 1, n + 2 : 2 * n + 2]
     # The joint is a double integrator of u: the beam does not enter its rows.
     assert np.abs(a[np.ix_(joint, beam)]).max() < 1e-12
-    assert a[0, n + 1] == pytest.approx(desc.sample_time * desc.variable_scales[1] / desc.variable_scales[0],
+    assert a[0, n + 1] == pytest.approx(desc.settings.sample_time * desc.variable_scales[1] / desc.variable_scales[0],
                                         rel=1e-10)
 
 
@@ -82,7 +85,7 @@ def test_motor_limits_meet_the_voltage_limit_exactly() -> None:
     rig = make_rig("heavy").with_values(motor={"voltage_limit": 12.0, "resistance": 3.0},
                                         link={"coulomb_friction": 0.02})
     m = FsmsModel(rig, 2)
-    d = MpcDescription(m, torque_margin=0.2)
+    d = MpcDescription.from_rig(m, torque_margin=0.2)
     mot, link = rig.motor, rig.link
     omega = d.rate_limit_value
     # the default rate is half the usable one, where the torque less the 20 % reserve only
@@ -102,7 +105,7 @@ def test_motor_limits_meet_the_voltage_limit_exactly() -> None:
 
 def test_motor_limits_with_current_limit() -> None:
     rig = make_rig("unitau").with_values(motor={"current_limit": 1.5})
-    d = MpcDescription(FsmsModel(rig, 1), rate_limit=2.0, torque_margin=0.0)
+    d = MpcDescription.from_rig(FsmsModel(rig, 1), rate_limit=2.0, torque_margin=0.0)
     assert d.motor_limits.current == pytest.approx(1.5)  # (24 − 2)/2 = 11 A > 1.5 A
     expected = (20 * 0.05 * 1.5 - rig.link.viscous_friction * 2.0) / FsmsModel(rig, 1).M_rr
     assert d.accel_limit_value == pytest.approx(expected, rel=1e-12)
@@ -112,13 +115,13 @@ def test_motor_limits_with_current_limit() -> None:
 @pytest.mark.parametrize(("rig", "n", "zeta"), [("unitau", 2, 0.1), ("heavy", 2, 0.3), ("stiff", 1, 0.05)])
 def test_effort_weight_reaches_the_damping_target(rig: str, n: int, zeta: float) -> None:
     """The tuned LQR damps the first mode at the target; its gain matches python-control's dlqr."""
-    d = MpcDescription(make_model(rig, n), damping_target=zeta)
-    a, b = d.scaled_model
+    d = MpcDescription.from_rig(make_model(rig, n), damping_target=zeta)
+    a, b = d.scaled_model.A, d.scaled_model.B
     q, r = d.stage_weights
     k_ref, _, _ = ct.dlqr(a, b, q, np.array([[r]]))
     # Two DARE solvers on a problem of moderate conditioning: 1e-6 relative.
     assert np.allclose(d.lqr_gain, k_ref, rtol=1e-6, atol=1e-9 * np.abs(k_ref).max())
-    lam = np.log(np.linalg.eigvals(a - b @ k_ref).astype(complex)) / d.sample_time
+    lam = np.log(np.linalg.eigvals(a - b @ k_ref).astype(complex)) / d.settings.sample_time
     omega1 = d.model.locked_modes[0][0]
     pole = lam[np.argmin(np.abs(lam - 1j * omega1))]
     # Bisection to 50 halvings of one decade of r: ζ is continuous in r, so 1e-6 is loose.
@@ -126,7 +129,7 @@ def test_effort_weight_reaches_the_damping_target(rig: str, n: int, zeta: float)
 
 
 def test_terminal_weight_solves_the_riccati_equation(desc: MpcDescription) -> None:
-    a, b = desc.scaled_model
+    a, b = desc.scaled_model.A, desc.scaled_model.B
     q, r = desc.stage_weights
     p = desc.terminal_weight
     g = b.T @ p @ a
@@ -137,7 +140,7 @@ def test_terminal_weight_solves_the_riccati_equation(desc: MpcDescription) -> No
 
 def test_variable_scales_within_limits(desc: MpcDescription) -> None:
     sq, sdq, su = desc.variable_scales
-    assert 0.1 * desc.joint_limit <= sq <= desc.joint_limit
+    assert 0.1 * desc.settings.joint_limit <= sq <= desc.settings.joint_limit
     assert 0.1 * desc.rate_limit_value <= sdq <= desc.rate_limit_value
     assert 0.1 * desc.accel_limit_value <= su <= desc.accel_limit_value
     assert desc.input_bound == pytest.approx(desc.accel_limit_value / su)
@@ -146,7 +149,7 @@ def test_variable_scales_within_limits(desc: MpcDescription) -> None:
 def test_soft_outputs_are_normalised_limits() -> None:
     """Soft outputs: q_r/limit, dq_r/rate, w_tip/limit, V/V_lim with V from the joint row of Eq. 14."""
     m = make_model("unitau", 2)
-    d = MpcDescription(m, joint_limit=0.4, tip_limit=0.05)
+    d = MpcDescription.from_rig(m, joint_limit=0.4, tip_limit=0.05)
     assert d.soft_names == ("joint", "rate", "tip", "voltage")
     x = np.array([0.3, 1e-3, -2e-4, 0.5, 0.02, -0.1])
     u = 7.0
@@ -177,15 +180,59 @@ def test_soft_outputs_are_normalised_limits() -> None:
 ])
 def test_bad_values_name_the_key(kw: dict, key: str) -> None:
     with pytest.raises(ConfigError) as exc:
-        MpcDescription(make_model("unitau", 1), **kw)
+        MpcDescription.from_rig(make_model("unitau", 1), **kw)
     assert str(exc.value).startswith(f"{key} = ")
 
 
 def test_with_values_and_describe() -> None:
-    d = MpcDescription(make_model("unitau", 1))
+    d = MpcDescription.from_rig(make_model("unitau", 1))
     d2 = d.with_values(horizon=30, joint_limit=0.5)
-    assert (d2.horizon, d2.joint_limit, d.horizon) == (30, 0.5, 50)
+    assert (d2.settings.horizon, d2.settings.joint_limit, d.settings.horizon) == (30, 0.5, 50)
     with pytest.raises(ConfigError, match=r"mpc\.nonsense"):
         d.with_values(nonsense=1)
     text = dumps(d.describe())
     assert '"accel_limit_used"' in text and '"variable_scales"' in text
+
+
+def test_settings_are_the_config_section_in_one_format(tmp_path: Path) -> None:
+    """The description holds the rig's ``[mpc]`` section itself, and a bad value in code fails
+    exactly as the same value in a file does (one definition, one check)."""
+    rig = make_rig("unitau")
+    d = MpcDescription.from_rig(FsmsModel(rig, 1))
+    assert d.settings == rig.mpc
+    assert not {f.name for f in fields(d)} & {f.name for f in fields(Mpc)}
+    cfg = tmp_path / "bad.toml"
+    for key, value in (("horizon", 0), ("damping_target", 1.5), ("slack_l1", -1.0)):
+        cfg.write_text(f"[mpc]\n{key} = {value}\n")
+        with pytest.raises(ConfigError) as from_file:
+            load_rig(cfg)
+        with pytest.raises(ConfigError) as from_code:
+            MpcDescription.from_rig(FsmsModel(rig, 1), **{key: value})
+        assert str(from_code.value) == str(from_file.value)
+        with pytest.raises(ConfigError) as direct:  # settings built without the loader are checked too
+            MpcDescription(FsmsModel(rig, 1), Mpc(**{key: value}))
+        assert str(direct.value) == str(from_file.value)
+
+
+def test_none_means_derived_for_optional_settings_only() -> None:
+    m = make_model("unitau", 1)
+    d = MpcDescription.from_rig(m, rate_limit=2.0).with_values(rate_limit=None)
+    assert d.settings.rate_limit is None and d.rate_limit_value == MpcDescription.from_rig(m).rate_limit_value
+    with pytest.raises(ConfigError, match=r"^mpc\.horizon = None"):
+        MpcDescription.from_rig(m, horizon=None)
+
+
+def test_scaled_model_is_a_labelled_discrete_model(desc: MpcDescription) -> None:
+    """``scaled_model`` is the project's LinearModel: discrete at ``Ts``, named scaled states, and
+    block diagonal by mode in those names (Φ decouples the beam; the joint is a double integrator)."""
+    lm = desc.scaled_model
+    n = desc.n
+    assert isinstance(lm, LinearModel) and lm.sample_time == desc.settings.sample_time
+    assert lm.ss.dt == desc.settings.sample_time and lm.ss.nstates == desc.nx and lm.inputs == ("v",)
+    assert lm.states[:2] == ("s_q_r", "s_eta1") and lm.states[n + 1 : n + 3] == ("s_dq_r", "s_deta1")
+    assert np.array_equal(lm.C, np.eye(desc.nx)) and lm.outputs == lm.states
+    for k in range(1, n + 1):
+        block = [lm.states.index(f"s_eta{k}"), lm.states.index(f"s_deta{k}")]
+        others = [i for i in range(desc.nx) if i not in block]
+        # Coupled only through v: entries outside the 2x2 block are round-off of the modal decoupling.
+        assert np.abs(lm.A[np.ix_(block, others)]).max() < 1e-10 * np.abs(lm.A[np.ix_(block, block)]).max()

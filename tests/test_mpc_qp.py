@@ -27,26 +27,27 @@ TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 2000
 def weak() -> MpcDescription:
     """A heavy non-preset rig on a 3 V amplifier: joint, rate and voltage limits all matter."""
     m = FsmsModel(make_rig("heavy").with_values(motor={"voltage_limit": 3.0}), 2)
-    return MpcDescription(m, joint_limit=0.1, horizon=20, sample_time=0.01)
+    return MpcDescription.from_rig(m, joint_limit=0.1, horizon=20, sample_time=0.01)
 
 
 def _oracle(d: MpcDescription, x0: np.ndarray) -> tuple[cp.Problem, cp.Variable]:
     """The soft-constrained MPC problem in physical coordinates (module docstring)."""
     m, rig = d.model, d.model.rig
     mot = rig.motor
-    n, nx, n_h = m.n, d.nx, d.horizon
+    n, nx, n_h = m.n, d.nx, d.settings.horizon
     lm = linearize(m, d.q_r0, "design")
-    ad, bd, *_ = sig.cont2discrete((lm.A, lm.B, np.eye(nx), np.zeros((nx, 1))), d.sample_time, "zoh")
+    ad, bd, *_ = sig.cont2discrete((lm.A, lm.B, np.eye(nx), np.zeros((nx, 1))), d.settings.sample_time, "zoh")
     x = cp.Variable((n_h + 1, nx))
     u = cp.Variable(n_h)
-    lim, rate, amax = d.joint_limit, d.rate_limit_value, d.accel_limit_value
+    lim, rate, amax = d.settings.joint_limit, d.rate_limit_value, d.accel_limit_value
     cost = 0
     cons = [x[0] == x0 - d.x_eq]
     for k in range(n_h):
         cons.append(x[k + 1] == ad @ x[k] + bd[:, 0] * u[k])
         energy = 0.5 * cp.quad_form(x[k, n + 2 :], m.M_ff_locked) + 0.5 * cp.quad_form(x[k, 1 : n + 1], m.K_ff)
-        cost += (d.beam_weight * energy / d.energy_scale + d.joint_weight * cp.square(x[k, 0] / lim)
-                 + d.rate_weight * cp.square(x[k, n + 1] / rate) + d.effort_weight_value * cp.square(u[k] / amax))
+        w = d.settings
+        cost += (w.beam_weight * energy / d.energy_scale + w.joint_weight * cp.square(x[k, 0] / lim)
+                 + w.rate_weight * cp.square(x[k, n + 1] / rate) + d.effort_weight_value * cp.square(u[k] / amax))
     p_phys = d.scaling.T @ d.terminal_weight @ d.scaling
     cost += cp.quad_form(x[n_h], cp.psd_wrap(0.5 * (p_phys + p_phys.T)))
     cons.append(cp.abs(u) <= amax)
@@ -61,7 +62,7 @@ def _oracle(d: MpcDescription, x0: np.ndarray) -> tuple[cp.Problem, cp.Variable]
     cons += [cp.abs(x[1:, 0] + d.q_r0) <= lim * (1 + e_q), cp.abs(x[1:, n + 1]) <= rate * (1 + e_r),
              cp.abs(volts) <= mot.voltage_limit * (1 + e_v)]
     for e in (e_q, e_r, e_v):
-        cost += rho * cp.sum(e) + d.slack_l2 * cp.sum_squares(e)
+        cost += rho * cp.sum(e) + d.settings.slack_l2 * cp.sum_squares(e)
     prob = cp.Problem(cp.Minimize(cost), cons)
     prob.solve(solver=cp.CLARABEL)
     return prob, u
@@ -129,11 +130,11 @@ def test_kkt_residuals_of_the_osqp_solution(weak: MpcDescription, where: str) ->
 
 def _scaled_hard(d: MpcDescription, x0: np.ndarray) -> tuple[cp.Problem, cp.Variable, list]:
     """The MPC problem with the state limits hard (scaled coordinates; no amplifier limits)."""
-    a, b = d.scaled_model
+    a, b = d.scaled_model.A, d.scaled_model.B
     q, r = d.stage_weights
     c, _, lb, ub = d.soft_rows
     assert not d.soft_mixed.any()
-    n_h, nx = d.horizon, d.nx
+    n_h, nx = d.settings.horizon, d.nx
     s = cp.Variable((n_h + 1, nx))
     v = cp.Variable(n_h)
     cost = sum(cp.quad_form(s[k], q) + r * cp.square(v[k]) for k in range(n_h))
@@ -150,7 +151,7 @@ def _scaled_hard(d: MpcDescription, x0: np.ndarray) -> tuple[cp.Problem, cp.Vari
 def test_exact_penalty_reproduces_the_hard_solution() -> None:
     """Where the hard problem is feasible and active, its multipliers are below ρ₁(ŝ) and the
     soft problem returns the hard solution with zero slack (exact penalty)."""
-    d = MpcDescription(make_model("unitau", 2), joint_limit=0.1, horizon=30, amplifier_limits=False)
+    d = MpcDescription.from_rig(make_model("unitau", 2), joint_limit=0.1, horizon=30, amplifier_limits=False)
     x0 = pluck_state(d.model, 0.02, 0.08) + np.r_[0, 0, 0, 0.4, 0, 0]
     prob, v, limits = _scaled_hard(d, x0)
     assert prob.status == cp.OPTIMAL
@@ -163,11 +164,11 @@ def test_exact_penalty_reproduces_the_hard_solution() -> None:
     assert c.plan.slack_max < 1e-8
     assert _objective(c.qp_snapshot()) == pytest.approx(prob.value, rel=1e-7)
     assert abs(u0 - v.value[0] * d.input_scale) <= 1e-5 * d.accel_limit_value
-    assert np.max(np.abs(c.plan.x[:, 0])) <= d.joint_limit * (1 + 1e-8)
+    assert np.max(np.abs(c.plan.x[:, 0])) <= d.settings.joint_limit * (1 + 1e-8)
 
 
 def test_outside_the_limits_only_the_soft_problem_is_feasible() -> None:
-    d = MpcDescription(make_model("unitau", 2), joint_limit=0.1, horizon=30, amplifier_limits=False)
+    d = MpcDescription.from_rig(make_model("unitau", 2), joint_limit=0.1, horizon=30, amplifier_limits=False)
     x0 = pluck_state(d.model, 0.02, 0.13) + np.r_[0, 0, 0, 0.5, 0, 0]
     prob, _, _ = _scaled_hard(d, x0)
     assert prob.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
@@ -181,13 +182,13 @@ def test_outside_the_limits_only_the_soft_problem_is_feasible() -> None:
 # --------------------------------------------------------------------------- LTV
 @pytest.fixture(scope="module")
 def ltv() -> LtvMpc:
-    return LtvMpc(MpcDescription(make_model("unitau", 2), joint_limit=1.3, horizon=10, sample_time=0.01))
+    return LtvMpc(MpcDescription.from_rig(make_model("unitau", 2), joint_limit=1.3, horizon=10, sample_time=0.01))
 
 
 def test_ltv_stage_model_at_rest_is_the_lti_model(ltv: LtvMpc) -> None:
     d = ltv.description
-    a_s, b_s, c_s = ltv.stage_models(np.repeat(d.x_eq[None], d.horizon, 0), np.zeros(d.horizon))
-    a, b = d.scaled_model
+    a_s, b_s, c_s = ltv.stage_models(np.repeat(d.x_eq[None], d.settings.horizon, 0), np.zeros(d.settings.horizon))
+    a, b = d.scaled_model.A, d.scaled_model.B
     # Same Jacobian at the same point, same expm: equal to round-off.
     assert np.abs(a_s - a).max() < 1e-12 and np.abs(b_s - b[:, 0]).max() < 1e-12
     assert np.abs(c_s).max() < 1e-12
@@ -198,12 +199,12 @@ def test_ltv_stage_model_predicts_the_nonlinear_step_at_large_angles(
     """At a large, moving joint angle the LTV one-step prediction is far better than the LTI one."""
     d = ltv.description
     m = d.model
-    n_h = d.horizon
+    n_h = d.settings.horizon
     xbar = pluck_state(m, 0.02, 1.0) + np.r_[0, 0, 0, 2.0, 0, 0]
     ubar = 20.0
     a_s, b_s, c_s = ltv.stage_models(np.repeat(xbar[None], n_h, 0), np.full(n_h, ubar))
-    step = accel_step(m, d.sample_time, substeps=40)
-    a_lti, b_lti = d.scaled_model
+    step = accel_step(m, d.settings.sample_time, substeps=40)
+    a_lti, b_lti = d.scaled_model.A, d.scaled_model.B
     direction = rng.normal(size=d.nx) * np.r_[0.05, 1e-4, 1e-4, 0.3, 2e-3, 2e-3]
     for h in (0.0, 0.5, 1.0):
         x = xbar + h * direction
@@ -226,9 +227,9 @@ def test_ltv_keeps_the_sparsity_pattern(ltv: LtvMpc) -> None:
     ltv.reset()
     before = ltv.qp_snapshot()["A"]
     x = pluck_state(d.model, 0.05, 0.9) + np.r_[0, 0, 0, 1.5, 0, 0]
-    step = accel_step(d.model, d.sample_time)
+    step = accel_step(d.model, d.settings.sample_time)
     for k in range(5):
-        u = ltv.command(x, k * d.sample_time)
+        u = ltv.command(x, k * d.settings.sample_time)
         x = np.asarray(step(x, u)).ravel()
     after = ltv.qp_snapshot()["A"]
     assert np.array_equal(before.indices, after.indices) and np.array_equal(before.indptr, after.indptr)

@@ -44,13 +44,13 @@ IPOPT_OPTIONS = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0, "ip
 
 def qp_data(d: MpcDescription) -> dict[str, Any]:
     """The QP's matrices from the description (scaled model, weights, soft rows, bounds)."""
-    a, b = d.scaled_model
+    lm = d.scaled_model
     q, r = d.stage_weights
     c, dd, lb, ub = d.soft_rows
-    return {"A": np.asarray(a), "B": np.asarray(b)[:, 0], "Q": np.asarray(q), "R": float(r),
+    return {"A": np.asarray(lm.A), "B": np.asarray(lm.B)[:, 0], "Q": np.asarray(q), "R": float(r),
             "P": np.asarray(d.terminal_weight), "C": np.asarray(c), "D": np.asarray(dd), "lb": np.asarray(lb),
             "ub": np.asarray(ub), "mixed": np.asarray(d.soft_mixed, bool), "v_max": float(d.input_bound),
-            "N": int(d.horizon), "nx": int(d.nx), "rho2": float(d.slack_l2)}
+            "N": int(d.settings.horizon), "nx": int(d.nx), "rho2": float(d.settings.slack_l2)}
 
 
 class _PeerController(ABC):
@@ -178,7 +178,7 @@ class DoMpc(_PeerController):
         model.setup()
         mpc = do_mpc.controller.MPC(model)
         mpc.settings.n_horizon = q["N"]
-        mpc.settings.t_step = description.sample_time
+        mpc.settings.t_step = description.settings.sample_time
         mpc.settings.n_robust = 0
         mpc.settings.store_full_solution = False
         mpc.settings.nlpsol_opts = dict(IPOPT_OPTIONS if ipopt_options is None else ipopt_options)
@@ -232,5 +232,5 @@ class DoMpc(_PeerController):
 
     def planned_moves(self) -> Array:
         """The scaled moves ``v_0..v_{N-1}`` of the last solve."""
-        n_h = self.description.horizon
+        n_h = self.description.settings.horizon
         return np.array([float(np.asarray(self.mpc.opt_x_num["_u", k, 0]).ravel()[0]) for k in range(n_h)])

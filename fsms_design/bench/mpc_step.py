@@ -54,7 +54,8 @@ class MpcConfig:
 def description(cfg: MpcConfig) -> MpcDescription:
     """The MPC problem of the benchmark."""
     model = FsmsModel(resolve_rig(cfg.config), cfg.n)
-    return MpcDescription(model, horizon=cfg.horizon, sample_time=cfg.sample_time, joint_limit=cfg.joint_limit)
+    return MpcDescription.from_rig(model, horizon=cfg.horizon, sample_time=cfg.sample_time,
+                                   joint_limit=cfg.joint_limit)
 
 
 @dataclass(frozen=True)

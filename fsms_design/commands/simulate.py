@@ -189,7 +189,7 @@ def summarize(result: SimulationResult, args: argparse.Namespace, config: str, n
     }
     if args.controller in MPC_CONTROLLERS and law is not None:
         st = law.stats()  # type: ignore[attr-defined]
-        out["joint_limit_rad"] = law.description.joint_limit  # type: ignore[attr-defined]
+        out["joint_limit_rad"] = law.description.settings.joint_limit  # type: ignore[attr-defined]
         out["mpc"] = {k: st[k] for k in ("solve_ms_median", "solve_ms_p99", "solve_ms_max", "infeasible_steps",
                                           "fallbacks", "fallbacks_total", "rejected", "steps")}
         out["mpc"]["description"] = law.description.describe()  # type: ignore[attr-defined]

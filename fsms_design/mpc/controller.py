@@ -124,7 +124,7 @@ class MpcController(ABC):
     def command(self, x_hat: np.ndarray, t: float) -> float:
         """Joint acceleration demand [rad/s²]; re-plans at the MPC sample instants (module docstring)."""
         t = float(t)
-        ts = self.description.sample_time
+        ts = self.description.settings.sample_time
         if t >= self._next_t - 1e-6 * ts or t < self._last_t:
             self._held = self._step(np.asarray(x_hat, dtype=float).ravel(), t)
             self._next_t = t + ts
@@ -227,7 +227,7 @@ class MpcController(ABC):
         a_max = self.description.accel_limit_value
         plan = self._plan
         if plan is not None:
-            age = round((t - plan.t0) / self.description.sample_time)
+            age = round((t - plan.t0) / self.description.settings.sample_time)
             if 0 <= age < plan.u.size and math.isfinite(plan.u[age]):
                 self._fallbacks["shifted_plan"] += 1
                 return float(np.clip(plan.u[age], -a_max, a_max))
@@ -250,13 +250,13 @@ def shift_plan_guess(plan: Plan, description: MpcDescription, steps: int = 1) ->
     """
     d = description
     steps = int(min(max(steps, 0), plan.u.size))
-    a, b = d.scaled_model
+    lm = d.scaled_model
     xs = list(plan.x[steps:])
     us = list(plan.u[steps:])
     s = d.to_scaled(xs[-1])
     while len(us) < plan.u.size:
         v = d.lqr_v(s)
-        s = a @ s + b[:, 0] * v
+        s = lm.A @ s + lm.B[:, 0] * v
         us.append(v * d.input_scale)
         xs.append(d.to_physical(s))
     return np.array(xs), np.array(us)

@@ -1,7 +1,7 @@
 """Linear MPC on the design model, solved by one OSQP workspace built once.
 
 Sparse formulation (states are variables), scaled coordinates of
-:mod:`fsms_design.mpc.description`.  Decision vector
+:mod:`fsms_design.mpc.scaling`.  Decision vector
 
     z = [s_0 … s_N, v_0 … v_{N−1}, e_{1,1} … e_{ns,N}]
 
@@ -40,6 +40,7 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from ..linearize import LinearModel
 from .controller import MpcController, Plan, SolveRejectedError
 from .description import MpcDescription
 
@@ -129,6 +130,34 @@ def _pattern(a: Array, extra: Array | None = None) -> Array:
     return mask
 
 
+class _Entries:
+    """Coordinate entries of the constraint matrix, each tagged −1 (static) or with the index of its dynamic value."""
+
+    def __init__(self) -> None:
+        self.rows: list[int] = []
+        self.cols: list[int] = []
+        self.vals: list[float] = []
+        self.tags: list[int] = []
+
+    def add(self, row: int, col: int, value: float, tag: int = -1) -> None:
+        """One entry of ``A`` (an explicit zero stays structural)."""
+        self.rows.append(row)
+        self.cols.append(col)
+        self.vals.append(value)
+        self.tags.append(tag)
+
+    def matrix(self, shape: tuple[int, int]) -> sp.csc_matrix:
+        """The CSC matrix of the entries."""
+        return _csc(np.array(self.rows), np.array(self.cols), np.array(self.vals), shape)
+
+    def tag_positions(self) -> Array:
+        """CSC data index of every tagged entry, ordered by tag."""
+        order = np.lexsort((np.array(self.rows), np.array(self.cols)))
+        tag_sorted = np.array(self.tags)[order]
+        dyn = tag_sorted >= 0
+        return np.nonzero(dyn)[0][np.argsort(tag_sorted[dyn])]
+
+
 class SparseQp:
     """The QP data with a fixed sparsity pattern and the indices needed to update it.
 
@@ -153,85 +182,84 @@ class SparseQp:
                  mixed_full: bool = False) -> None:
         d = description
         c, dd, lb, ub = d.soft_rows
-        mixed = d.soft_mixed
-        lay = Layout(d.nx, d.horizon, c.shape[0])
-        self.layout = lay
-        self.mixed = mixed
+        self.layout = lay = Layout(d.nx, d.settings.horizon, c.shape[0])
+        self.mixed = d.soft_mixed
+        self.mixed_idx = np.nonzero(self.mixed)[0]
         self.a_mask = np.asarray(a_mask, bool)
         self.b_mask = np.asarray(b_mask, bool)
-        ad, bd = d.scaled_model
-        rows: list[int] = []
-        cols: list[int] = []
-        vals: list[float] = []
-        tags: list[int] = []  # -1 static, else index into the dynamic-value vector
+        self.ai, self.aj = np.nonzero(self.a_mask)
+        self.bi = np.nonzero(self.b_mask)[0]
+        self.per_stage = self.ai.size + self.bi.size
+        self.l = np.zeros(lay.n_con)
+        self.u = np.zeros(lay.n_con)
+        entries = _Entries()
+        self._add_dynamics(entries, d.scaled_model)
+        self._add_soft(entries, (c, dd, lb, ub), mixed_full)
+        self._add_bounds(entries, d.input_bound)
+        self.A = entries.matrix((lay.n_con, lay.n_var))
+        pos = entries.tag_positions()
+        n_dyn = lay.horizon * self.per_stage
+        self.dyn_pos = pos[:n_dyn]
+        self.mixed_pos = pos[n_dyn:]
+        self.P, self.q = _cost(d, lay)
 
-        def add(r: int, cc: int, v: float, tag: int = -1) -> None:
-            rows.append(r)
-            cols.append(cc)
-            vals.append(v)
-            tags.append(tag)
+    def _add_dynamics(self, entries: _Entries, model: LinearModel) -> None:
+        """Rows ``s_0 = ŝ`` and ``s_{k+1} − A_d s_k − B_d v_k = c_k``; the ``A_d``, ``B_d`` entries are dynamic.
 
-        nx, n_h = lay.nx, lay.horizon
-        ai, aj = np.nonzero(self.a_mask)
-        bi = np.nonzero(self.b_mask)[0]
-        per_stage = ai.size + bi.size
+        Their tags run stage by stage: the masked ``A_d`` entries, then the masked ``B_d`` ones.
+        """
+        lay = self.layout
+        nx, ai, aj, bi = lay.nx, self.ai, self.aj, self.bi
+        ad, bd = model.A, model.B
         for i in range(nx):
-            add(i, lay.ix(0) + i, 1.0)
-        for k in range(n_h):
+            entries.add(i, lay.ix(0) + i, 1.0)
+        for k in range(lay.horizon):
             r0 = lay.row_dyn + k * nx
             for i in range(nx):
-                add(r0 + i, lay.ix(k + 1) + i, 1.0)
+                entries.add(r0 + i, lay.ix(k + 1) + i, 1.0)
             for m, (i, j) in enumerate(zip(ai, aj, strict=True)):
-                add(r0 + i, lay.ix(k) + j, -ad[i, j], k * per_stage + m)
+                entries.add(r0 + i, lay.ix(k) + j, -ad[i, j], k * self.per_stage + m)
             for m, i in enumerate(bi):
-                add(r0 + i, lay.off_u + k, -bd[i, 0], k * per_stage + ai.size + m)
-        n_dyn = n_h * per_stage
-        l_vec = np.zeros(lay.n_con)
-        u_vec = np.zeros(lay.n_con)
-        mixed_idx = np.nonzero(mixed)[0]
-        self.mixed_idx = mixed_idx
+                entries.add(r0 + i, lay.off_u + k, -bd[i, 0], k * self.per_stage + ai.size + m)
+
+    def _add_soft(self, entries: _Entries, rows: tuple[Array, Array, Array, Array], mixed_full: bool) -> None:
+        """Rows ``C_j s_k + D_j v_k − e_jm ≤ ub_j`` and ``C_j s_k + D_j v_k + e_jm ≥ lb_j`` (Notes for ``k``).
+
+        With ``mixed_full`` the rows of the input-dependent constraints keep every state column
+        and their entries are dynamic, tagged after the dynamics ones in the order of
+        :meth:`mixed_values`.
+        """
+        c, dd, lb, ub = rows
+        lay, mixed = self.layout, self.mixed
+        n_dyn = lay.horizon * self.per_stage
         for j in range(lay.ns):
             if not mixed[j] and dd[j] != 0.0:
                 raise ValueError(f"soft constraint {j} depends on the input but is not marked mixed")
-            full = mixed[j] and mixed_full
-            nz = np.arange(nx) if full else np.nonzero(c[j])[0]
-            for m in range(n_h):
+            full = bool(mixed[j] and mixed_full)
+            nz = np.arange(lay.nx) if full else np.nonzero(c[j])[0]
+            jm = int(np.searchsorted(self.mixed_idx, j))
+            for m in range(lay.horizon):
                 k = m if mixed[j] else m + 1
-                r_up = lay.row_soft + 2 * (j * n_h + m)
-                for r, sign in ((r_up, -1.0), (r_up + 1, 1.0)):
+                r_up = self.soft_row_index(j, m)
+                for side, sign in ((0, -1.0), (1, 1.0)):
+                    base = n_dyn + ((jm * lay.horizon + m) * 2 + side) * (lay.nx + 1) if full else -1
                     for col in nz:
-                        tag = -1
-                        if full:
-                            jm = int(np.searchsorted(mixed_idx, j))
-                            tag = n_dyn + (((jm * n_h + m) * 2 + (r - r_up)) * (nx + 1) + col)
-                        add(r, lay.ix(k) + col, c[j, col], tag)
+                        entries.add(r_up + side, lay.ix(k) + col, c[j, col], base + col if full else -1)
                     if mixed[j] and (full or dd[j] != 0.0):
-                        tag = -1
-                        if full:
-                            jm = int(np.searchsorted(mixed_idx, j))
-                            tag = n_dyn + (((jm * n_h + m) * 2 + (r - r_up)) * (nx + 1) + nx)
-                        add(r, lay.off_u + k, dd[j], tag)
-                    add(r, lay.ie(j, m), sign)
-                l_vec[r_up], u_vec[r_up] = -np.inf, ub[j]
-                l_vec[r_up + 1], u_vec[r_up + 1] = lb[j], np.inf
-        for m in range(lay.ns * n_h):
-            add(lay.row_pos + m, lay.off_e + m, 1.0)
-            l_vec[lay.row_pos + m], u_vec[lay.row_pos + m] = 0.0, np.inf
-        for k in range(n_h):
-            add(lay.row_input + k, lay.off_u + k, 1.0)
-            l_vec[lay.row_input + k], u_vec[lay.row_input + k] = -d.input_bound, d.input_bound
-        self.A = _csc(np.array(rows), np.array(cols), np.array(vals), (lay.n_con, lay.n_var))
-        order = np.lexsort((np.array(rows), np.array(cols)))
-        tag_sorted = np.array(tags)[order]
-        dyn = tag_sorted >= 0
-        pos = np.nonzero(dyn)[0][np.argsort(tag_sorted[dyn])]  # CSC data index of each tag, by tag
-        self.dyn_pos = pos[:n_dyn]
-        self.mixed_pos = pos[n_dyn:]
-        self.l = l_vec
-        self.u = u_vec
-        self.P, self.q = _cost(d, lay)
-        self.per_stage = per_stage
-        self.ai, self.aj, self.bi = ai, aj, bi
+                        entries.add(r_up + side, lay.off_u + k, dd[j], base + lay.nx if full else -1)
+                    entries.add(r_up + side, lay.ie(j, m), sign)
+                self.l[r_up], self.u[r_up] = -np.inf, ub[j]
+                self.l[r_up + 1], self.u[r_up + 1] = lb[j], np.inf
+
+    def _add_bounds(self, entries: _Entries, v_max: float) -> None:
+        """Rows ``e ≥ 0`` and the hard input limit ``|v_k| ≤ v_max``."""
+        lay = self.layout
+        for m in range(lay.ns * lay.horizon):
+            entries.add(lay.row_pos + m, lay.off_e + m, 1.0)
+            self.l[lay.row_pos + m], self.u[lay.row_pos + m] = 0.0, np.inf
+        for k in range(lay.horizon):
+            entries.add(lay.row_input + k, lay.off_u + k, 1.0)
+            self.l[lay.row_input + k], self.u[lay.row_input + k] = -v_max, v_max
 
     def dyn_values(self, ad: Array, bd: Array) -> Array:
         """Values for the dynamic entries from per-stage ``A_d`` (N, nx, nx) and ``B_d`` (N, nx)."""
@@ -269,10 +297,10 @@ def _cost(d: MpcDescription, lay: Layout) -> tuple[sp.csc_matrix, Array]:
     blocks = [sp.csc_matrix(2.0 * q_w)] * lay.horizon + [sp.csc_matrix(2.0 * np.triu(p_n))]
     n_e = lay.ns * lay.horizon
     blocks.append(sp.identity(lay.horizon, format="csc") * (2.0 * r_w))
-    blocks.append(sp.identity(n_e, format="csc") * (2.0 * d.slack_l2))
+    blocks.append(sp.identity(n_e, format="csc") * (2.0 * d.settings.slack_l2))
     p = sp.block_diag(blocks, format="csc")
     q = np.zeros(lay.n_var)
-    q[lay.off_e :] = d.slack_l1
+    q[lay.off_e :] = d.settings.slack_l1
     return p, q
 
 
@@ -310,8 +338,8 @@ class LinearMpc(MpcController):
         super().__init__(description, slack_tol=slack_tol)
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
-        ad, bd = description.scaled_model
-        return SparseQp(description, _pattern(ad), _pattern(bd[:, 0]))
+        lm = description.scaled_model
+        return SparseQp(description, _pattern(lm.A), _pattern(lm.B[:, 0]))
 
     def _reset_solver(self) -> None:
         self.solver = osqp.OSQP()
@@ -402,7 +430,7 @@ class LinearMpc(MpcController):
         """Primal guess from the saturated LQR rolled out from ``s0``; duals of inactive limits."""
         d = self.description
         lay = self.qp.layout
-        a, b = d.scaled_model
+        a, b = d.scaled_model.A, d.scaled_model.B
         z = np.zeros(lay.n_var)
         s = s0.copy()
         for k in range(lay.horizon):
@@ -424,7 +452,7 @@ class LinearMpc(MpcController):
         lay = self.qp.layout
         z = np.where(zmap >= 0, self._z[np.maximum(zmap, 0)], 0.0)
         # tail: the terminal state propagated with the saturated LQR move
-        a, b = d.scaled_model
+        a, b = d.scaled_model.A, d.scaled_model.B
         s_n = self._z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx]
         v_n = d.lqr_v(s_n)
         z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx] = a @ s_n + b[:, 0] * v_n

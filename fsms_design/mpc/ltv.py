@@ -60,21 +60,21 @@ class LtvMpc(LinearMpc):
         u = ca.SX.sym("u")
         f = d.model.f_accel_dynamics(x, ca.vertcat(u, 0.0))
         jac = ca.Function("ltv_jac", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u), f])
-        self._jac = jac.map(d.horizon)
-        self._soft_jac = d._soft_jacobian.map(d.horizon)
+        self._jac = jac.map(d.settings.horizon)
+        self._soft_jac = d.soft_jacobian.map(d.settings.horizon)
         super().__init__(description, **kwargs)
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
         d = description
         n = d.n
-        ad, bd = d.scaled_model
+        lm = d.scaled_model
         extra = np.zeros((d.nx, d.nx), bool)
         beam_rows = np.r_[1 : n + 1, n + 2 : 2 * n + 2]
         extra[np.ix_(beam_rows, [0, n + 1])] = True  # beam rows × joint columns (sin/cos terms)
         b_extra = np.zeros(d.nx, bool)
         b_extra[beam_rows] = True
         b_extra[[0, n + 1]] = True
-        return SparseQp(d, _pattern(ad, extra), _pattern(bd[:, 0], b_extra), mixed_full=True)
+        return SparseQp(d, _pattern(lm.A, extra), _pattern(lm.B[:, 0], b_extra), mixed_full=True)
 
     def stage_models(self, xbar: Array, ubar: Array) -> tuple[Array, Array, Array]:
         """Scaled per-stage ``(A_k, B_k, c_k)`` linearised at ``(x̄_k, ū_k)``, ``k = 0..N−1``.
@@ -84,12 +84,12 @@ class LtvMpc(LinearMpc):
         """
         d = self.description
         a_c, b_c, f0 = self._jac(xbar.T, ubar[None, :])
-        n_h, nx = d.horizon, d.nx
+        n_h, nx = d.settings.horizon, d.nx
         a_c = np.asarray(a_c).reshape(nx, n_h, nx).transpose(1, 0, 2)  # [A_0 | A_1 | …] → (N, nx, nx)
         b_c = np.asarray(b_c).reshape(nx, n_h).T[:, :, None]
         f0 = np.asarray(f0).T
         aff = f0 - np.einsum("kij,kj->ki", a_c, xbar) - b_c[:, :, 0] * ubar[:, None]
-        ad, bd, cd = zoh(a_c, b_c, d.sample_time, aff)
+        ad, bd, cd = zoh(a_c, b_c, d.settings.sample_time, aff)
         s, s_inv = d.scaling, d.unscaling
         a_s = s @ ad @ s_inv
         b_s = (s @ bd)[:, :, 0] * d.input_scale
@@ -102,7 +102,7 @@ class LtvMpc(LinearMpc):
         Returns shapes ``(N, nm, nx)``, ``(N, nm)``, ``(N, nm)`` for the ``nm`` mixed constraints.
         """
         d = self.description
-        n_h, nx = d.horizon, d.nx
+        n_h, nx = d.settings.horizon, d.nx
         y, jx, ju = (np.asarray(a, float) for a in self._soft_jac(xbar.T, ubar[None, :]))
         ns = y.shape[0]
         jx = jx.reshape(ns, n_h, nx).transpose(1, 0, 2)
@@ -116,8 +116,9 @@ class LtvMpc(LinearMpc):
     def _trajectory(self, x_hat: Array, t: float, previous: Plan | None) -> tuple[Array, Array]:
         d = self.description
         if previous is None:
-            return np.repeat(x_hat[None, :], d.horizon, axis=0), np.zeros(d.horizon)
-        age = round((t - previous.t0) / d.sample_time)
+            n_h = d.settings.horizon
+            return np.repeat(x_hat[None, :], n_h, axis=0), np.zeros(n_h)
+        age = round((t - previous.t0) / d.settings.sample_time)
         x, u = shift_plan_guess(previous, d, max(age, 1))
         x = x.copy()
         x[0] = x_hat

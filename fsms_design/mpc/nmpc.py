@@ -57,7 +57,7 @@ def _rk4_scaled(d: MpcDescription, substeps: int) -> ca.Function:
     s = ca.SX.sym("s", d.nx)
     v = ca.SX.sym("v")
     x = ca.DM(d.x_eq) + ca.mtimes(ca.DM(d.unscaling), s)
-    x = rk4_accel(d.model, x, d.input_scale * v, d.sample_time, substeps)
+    x = rk4_accel(d.model, x, d.input_scale * v, d.settings.sample_time, substeps)
     s_next = ca.mtimes(ca.DM(d.scaling), x - ca.DM(d.x_eq))
     return ca.Function("F_scaled", [s, v], [s_next])
 
@@ -87,7 +87,7 @@ class Nmpc(MpcController):
         if solver not in ("ipopt", "sqp"):
             raise ValueError(f"solver = {solver!r}: expected 'ipopt' or 'sqp'")
         d = description
-        self.substeps = substeps or substep_count(d.model, d.sample_time, ratio=0.5, max_step=math.inf)
+        self.substeps = substeps or substep_count(d.model, d.settings.sample_time, ratio=0.5, max_step=math.inf)
         self.solver_name = solver
         self.primal_check = float(primal_check)
         base = IPOPT_OPTIONS if solver == "ipopt" else SQP_OPTIONS
@@ -96,7 +96,7 @@ class Nmpc(MpcController):
         super().__init__(description, slack_tol=slack_tol)
 
     def _build(self, d: MpcDescription, opts: dict[str, Any]) -> None:
-        nx, n_h = d.nx, d.horizon
+        nx, n_h = d.nx, d.settings.horizon
         ns = len(d.soft_names)
         step = _rk4_scaled(d, self.substeps)
         s = ca.SX.sym("s", nx, n_h + 1)
@@ -112,7 +112,7 @@ class Nmpc(MpcController):
             cost += ca.bilin(q_dm, s[:, k], s[:, k]) + r_w * v[k] ** 2
             g.append(s[:, k + 1] - step(s[:, k], v[k]))
         cost += ca.bilin(ca.DM(d.terminal_weight), s[:, n_h], s[:, n_h])
-        cost += rho * ca.sum1(ca.vec(e)) + d.slack_l2 * ca.sumsqr(e)
+        cost += rho * ca.sum1(ca.vec(e)) + d.settings.slack_l2 * ca.sumsqr(e)
         soft = d.soft_function
         mixed = d.soft_mixed
         x_eq, s_inv = ca.DM(d.x_eq), ca.DM(d.unscaling)
@@ -150,7 +150,7 @@ class Nmpc(MpcController):
             s = np.repeat(s0[None, :], n_h + 1, axis=0)
             v = np.zeros(n_h)
         else:
-            age = max(1, round((t - previous.t0) / d.sample_time))
+            age = max(1, round((t - previous.t0) / d.settings.sample_time))
             x, u = shift_plan_guess(previous, d, age)
             s = d.to_scaled(x)
             v = u / d.input_scale

@@ -28,7 +28,7 @@ def step_benchmark(config: str | None = None, *, kind: str = "mpc", modes: int =
     limit and a 50 mm pluck, which drives the unconstrained LQR of the same weights to 0.15 rad.
     """
     model = FsmsModel(load_rig(config, modes=modes))
-    desc = MpcDescription(model, horizon=horizon, sample_time=sample_time, joint_limit=joint_limit)
+    desc = MpcDescription.from_rig(model, horizon=horizon, sample_time=sample_time, joint_limit=joint_limit)
     ctrl = build_controller(kind, desc, **(options or {}))
     run = ideal_accel_loop(model, ctrl, pluck_state(model, pluck), duration, sample_time)
     out = ctrl.stats()

@@ -70,7 +70,7 @@ def limits_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
     elif name == "lqr":
         law = SaturatedLqr(desc)
     else:
-        law = law_from_design(tune(model, "place", desc.damping_target))
+        law = law_from_design(tune(model, "place", desc.settings.damping_target))
     spec = SimulationSpec(model, law, estimator=params["estimator"],
                           disturbance=DisturbanceSpec("pluck", float(params["pluck_m"])),
                           duration=float(params["duration_s"]), seed=int(rng.integers(2**31)))
@@ -78,7 +78,7 @@ def limits_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
     channels = ("q_r", "tip_deflection", "voltage") if params["traces"] else ()
     out = sim_plain(res, channels=channels, floor=0.02)
     out["mpc"] = law.stats() if name == "mpc" else None
-    out["joint_limit_rad"] = desc.joint_limit
+    out["joint_limit_rad"] = desc.settings.joint_limit
     out["voltage_limit_v"] = rig.motor.voltage_limit
     out["accel_limit"] = desc.accel_limit_value
     return out
