@@ -313,7 +313,7 @@ class Simulation:
 
 @dataclass(frozen=True)
 class Mpc:
-    """Model predictive control defaults (the fields of :class:`fsms_design.mpc.MpcDescription`).
+    """Model predictive control settings: the one definition (``settings`` of :class:`fsms_design.mpc.MpcDescription`).
 
     Absent optional keys are derived by the MPC description: rate and acceleration limits
     from the motor, the effort weight from ``damping_target``, the reference deflection as
@@ -325,7 +325,7 @@ class Mpc:
                             "multiple of the loop's)", default=0.01)
     joint_limit: float = setting("rad", Check(low=0.0, high=math.pi / 2, low_open=True, high_open=True),
                             "joint stops |q_r| <= limit (soft)", default=math.pi / 4)
-    rate_limit: float | None = setting("rad/s", POSITIVE, "joint rate limit (soft; absent: half the no-load rate)",
+    rate_limit: float | None = setting("rad/s", POSITIVE, "joint rate limit (soft; absent: half the usable rate)",
                                   optional=True)
     accel_limit: float | None = setting("rad/s^2", POSITIVE, "joint acceleration limit (hard; absent: from the motor)",
                                    optional=True)
