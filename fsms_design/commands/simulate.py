@@ -190,8 +190,9 @@ def summarize(result: SimulationResult, args: argparse.Namespace, config: str, n
     if args.controller in MPC_CONTROLLERS and law is not None:
         st = law.stats()  # type: ignore[attr-defined]
         out["joint_limit_rad"] = law.description.settings.joint_limit  # type: ignore[attr-defined]
-        out["mpc"] = {k: st[k] for k in ("solve_ms_median", "solve_ms_p99", "solve_ms_max", "infeasible_steps",
-                                          "fallbacks", "fallbacks_total", "rejected", "steps")}
+        out["mpc"] = {k: st[k] for k in ("solve_ms_median", "solve_ms_p99", "solve_ms_max", "period_ms",
+                                          "infeasible_steps", "fallbacks", "fallbacks_total", "rejected", "steps",
+                                          "verdict")}
         out["mpc"]["description"] = law.description.describe()  # type: ignore[attr-defined]
     return out
 
@@ -218,5 +219,9 @@ def print_summary(s: dict[str, Any]) -> None:
               f"{_g(s['peak_current_a'])} A")
         sat = {k: v for k, v in s["saturation"].items() if v}
         print("saturation: " + (", ".join(f"{k} {v}" for k, v in sat.items()) if sat else "none"))
+    if s.get("mpc"):
+        mpc, verdict = s["mpc"], s["mpc"]["verdict"]
+        print(f"mpc: {verdict['status']} - {verdict['reason']}; slowest step {_g(mpc['solve_ms_max'])} ms "
+              f"(period {_g(mpc['period_ms'])} ms)")
     if s["series"]:
         print(f"series written to {s['series']['csv']} and {s['series']['npz']}")

@@ -13,7 +13,10 @@ finite command within the acceleration limit at every call:
    accepted plan scheduled for this sample), else from the *saturated LQR* of the same
    weights (:meth:`MpcDescription.lqr_command`), else (no usable state) *zero*.
 
-Every fallback is counted by kind and every rejected solve by reason.
+Every fallback is counted by kind and every rejected solve by reason, and the run gets a
+:class:`~fsms_design.status.Verdict` (:meth:`MpcController.verdict`): ``ok`` when every step
+was solved within tolerance, ``warning`` with the counts when steps fell back or could not
+meet the soft limits but the loop went on, ``failed`` when no step was solved.
 
 Multi-rate use: the MPC re-plans every ``Ts`` of its description.  A loop that samples
 faster gets the planned move held between MPC samples (the prediction assumes exactly
@@ -34,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..frozen import readonly
+from ..status import Status, Verdict
 from .description import MpcDescription
 
 Array = NDArray[np.float64]
@@ -140,6 +144,8 @@ class MpcController(ABC):
         operating system gave to other processes (the spread of wall times on a shared machine).
         ``infeasible_steps`` counts accepted plans whose slacks exceed ``slack_tol`` (the state
         limits could not all be met from that state); ``rejected`` counts refused solves by reason.
+        ``period_ms`` is the MPC sample time (a step slower than it would miss its sample) and
+        ``verdict`` the run's :meth:`verdict` as JSON.
         """
         times = np.asarray(self._times_ms)
         cpu = np.asarray(self._cpu_ms)
@@ -163,7 +169,34 @@ class MpcController(ABC):
             "fallbacks": {k: self._fallbacks.get(k, 0) for k in FALLBACK_KINDS},
             "fallbacks_total": int(sum(self._fallbacks.values())),
             "rejected": {k: self._failures.get(k, 0) for k in FAILURE_REASONS},
+            "period_ms": 1e3 * self.description.settings.sample_time,
+            "verdict": self.verdict().to_json(),
         }
+
+    def verdict(self) -> Verdict:
+        """How the run went: ``ok``, ``warning`` (fallbacks or infeasible steps) or ``failed`` (none solved).
+
+        The reason gives the counts; ``numbers`` holds them with the worst step time and the period.
+        """
+        steps, solved, infeasible = self._steps, len(self._iterations), self._infeasible
+        fallbacks = int(sum(self._fallbacks.values()))
+        numbers = {"steps": steps, "solved": solved, "fallbacks": fallbacks, "infeasible_steps": infeasible,
+                   "solve_ms_max": max(self._times_ms, default=None),
+                   "period_ms": 1e3 * self.description.settings.sample_time}
+        if steps == 0:
+            return Verdict(Status.WARNING, "no MPC step has run", numbers)
+        fell_back = (f"{fallbacks} of {steps} MPC steps fell back ({_counts(self._fallbacks)}; "
+                     f"rejected: {_counts(self._failures)})")
+        if solved == 0:
+            last = " ".join(self.last_failure.split())  # one line, whatever the solver wrote
+            return Verdict(Status.FAILED, f"no MPC step was solved: {fell_back}; last: {last}", numbers)
+        parts = [fell_back] if fallbacks else []
+        if infeasible:
+            parts.append(f"{infeasible} of {solved} solved steps could not meet the soft limits "
+                         f"(slack > {self.slack_tol:g})")
+        if parts:
+            return Verdict(Status.WARNING, "; ".join(parts), numbers)
+        return Verdict(Status.OK, f"all {steps} MPC steps solved within tolerance", numbers)
 
     def linear_gain(self, q_r0: float = 0.0) -> Array:
         """The law's linearisation where no limit is active: the unconstrained LQR ``K`` (physical units).
@@ -238,6 +271,11 @@ class MpcController(ABC):
                 return u
         self._fallbacks["zero"] += 1
         return 0.0
+
+
+def _counts(counter: Counter[str]) -> str:
+    """``"kind n, kind n"`` of the non-zero entries of a counter."""
+    return ", ".join(f"{k} {v}" for k, v in counter.items() if v)
 
 
 def shift_plan_guess(plan: Plan, description: MpcDescription, steps: int = 1) -> tuple[Array, Array]:
