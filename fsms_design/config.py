@@ -237,6 +237,19 @@ class Sensors:
     adc_range: float = setting("V", POSITIVE, "AD converter input range +/-", default=10.0)
     dac_bits: int = setting("bit", BITS, "DA converter resolution", default=12)
     dac_range: float = setting("V", POSITIVE, "DA converter output range +/-", default=10.0)
+    antialias_order: int = setting(
+        "1", Check(low=0, high=4, integer=True),
+        "anti-alias filter of every channel: number of identical real poles (0: none)", default=2,
+    )
+    antialias_corner: float | None = setting(
+        "Hz", POSITIVE, "anti-alias -3 dB frequency (absent: antialias_corner_ratio x the channel's Nyquist)",
+        optional=True,
+    )
+    antialias_corner_ratio: float = setting(
+        "1", Check(low=0.0, high=1.0, low_open=True),
+        "anti-alias -3 dB frequency as a fraction of the Nyquist frequency of the channel's sampling",
+        default=0.4,
+    )
 
 
 @dataclass(frozen=True)

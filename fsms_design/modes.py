@@ -13,7 +13,7 @@ DESIGN.md item 1) and both integrals are evaluated by Gauss–Legendre quadratur
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,6 +33,12 @@ def quadrature_points(n: int) -> int:
     against the closed form of ``K_ff``).
     """
     return max(48, 16 * n)
+
+
+@lru_cache(maxsize=16)
+def _legendre_rule(points: int) -> tuple[Array, Array]:
+    """Gauss–Legendre nodes and weights on ``[-1, 1]`` (cached: every model of a rig family reuses them)."""
+    return np.polynomial.legendre.leggauss(points)
 
 
 @dataclass(frozen=True)
@@ -93,7 +99,7 @@ class AssumedModes:
 
     @cached_property
     def _gauss(self) -> tuple[Array, Array]:
-        xg, wg = np.polynomial.legendre.leggauss(quadrature_points(self.n))
+        xg, wg = _legendre_rule(quadrature_points(self.n))
         return 0.5 * self.length * (xg + 1.0), 0.5 * self.length * wg
 
     def integrate_outer(self, which: str = "phi") -> Array:
@@ -155,7 +161,7 @@ def cantilever_tip_mass_eigenvalues(count: int, mu: float) -> Array:
         raise ValueError(f"mu = {mu!r}: expected a finite number >= 0")
     roots: list[float] = []
     grid = np.linspace(1e-6, (count + 1) * np.pi + 1.0, 400 * (count + 2))
-    vals = np.array([_cantilever_tip_mass_equation(g, mu) for g in grid])
+    vals = _cantilever_tip_mass_equation(grid, mu)  # vectorised: the grid is scanned once
     for a, b, fa, fb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:], strict=True):
         if fa == 0.0:
             roots.append(a)

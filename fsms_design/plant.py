@@ -435,3 +435,80 @@ def motor_effort(model: FsmsModel, x: Array, u: float) -> tuple[float, float]:
     current = tau / (mot.gear_ratio * mot.torque_constant)
     voltage = mot.resistance * current + mot.back_emf_constant * mot.gear_ratio * dq_r
     return voltage, current
+
+
+# --------------------------------------------------------------------------- truth plant order
+#: Most assumed modes of a truth plant (the model's range, :data:`~fsms_design.config.MAX_MODES`).
+MAX_PLANT_MODES = 12
+#: Fewest unmodelled modes a default truth plant carries beyond the design's ``n``.
+EXTRA_PLANT_MODES = 3
+
+
+@dataclass(frozen=True)
+class PlantOrder:
+    """How many modes the truth plant has, and why (:func:`truth_plant_modes`).
+
+    Attributes
+    ----------
+    modes
+        ``P``, the truth plant's number of assumed modes.
+    below_nyquist
+        Number of beam modes (exact cantilever with the tip mass) below the Nyquist
+        frequency ``π/Ts`` of the sensors' sampling.
+    capped
+        Whether :data:`MAX_PLANT_MODES` made ``P`` smaller than the rule asked for.
+    left_out_rad_s
+        Frequencies of the beam modes below the Nyquist frequency the cap leaves out [rad/s].
+    given
+        Whether ``P`` was given (``--plant-modes``) rather than chosen by the rule.
+    """
+
+    modes: int
+    below_nyquist: int
+    capped: bool
+    left_out_rad_s: tuple[float, ...]
+    given: bool
+
+    def describe(self) -> str:
+        """One line for reports and the audit."""
+        how = "given" if self.given else (f"every mode below the Nyquist frequency ({self.below_nyquist}), at "
+                                          f"least n + {EXTRA_PLANT_MODES}")
+        line = f"truth plant: {self.modes} modes ({how})"
+        if self.capped:
+            line += f"; capped at {MAX_PLANT_MODES}"
+            if self.left_out_rad_s:
+                left = ", ".join(f"{w:.4g}" for w in self.left_out_rad_s)
+                line += f", beam modes below the Nyquist frequency left out: {left} rad/s"
+            else:
+                line += ", fewer than 3 unmodelled modes (none below the Nyquist frequency is left out)"
+        return line
+
+    def to_json(self) -> dict[str, object]:
+        """Plain values."""
+        return {"modes": self.modes, "below_nyquist": self.below_nyquist, "capped": self.capped,
+                "left_out_rad_s": list(self.left_out_rad_s), "given": self.given}
+
+
+def truth_plant_modes(rig: Rig, design_modes: int, sample_time: float, given: int | None = None) -> PlantOrder:
+    """The truth plant's order ``P`` for a design of ``n`` modes sampled at ``Ts`` (DESIGN.md item 8).
+
+    Default: every beam mode below the Nyquist frequency ``π/Ts`` (counted on the exact
+    cantilever with the locked-joint tip mass, :func:`~fsms_design.modes.cantilever_tip_mass_frequencies`),
+    at least ``n + 3``, at most :data:`MAX_PLANT_MODES`.  ``given`` (``--plant-modes``) must be
+    ``>= n``.
+    """
+    from .modes import cantilever_tip_mass_frequencies
+
+    nyquist = math.pi / float(sample_time)
+    count = MAX_PLANT_MODES + 8
+    exact = cantilever_tip_mass_frequencies(rig.beam, rig.tip_mass, count)
+    below = int(np.sum(exact < nyquist))
+    if given is not None:
+        if not design_modes <= int(given) <= MAX_PLANT_MODES:
+            raise InputError(f"plant modes = {given!r}: expected an integer in [{design_modes}, {MAX_PLANT_MODES}] "
+                             f"(at least the design's {design_modes} modes)")
+        return PlantOrder(int(given), below, False, (), True)
+    wanted = max(below, design_modes + EXTRA_PLANT_MODES)
+    p = min(wanted, MAX_PLANT_MODES)
+    left = tuple(float(w) for w in exact[p:below])
+    return PlantOrder(p, below, wanted > MAX_PLANT_MODES, left, False)

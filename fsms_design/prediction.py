@@ -1,0 +1,414 @@
+"""The exact linear prediction of the whole sampled loop: truth plant, motor, servo, sensors, estimator, law.
+
+The realistic loop is a sampled-data system.  Linearised at rest at the joint angle
+``q_r0`` — with the converters' quantisation, the noise, every saturation and the Coulomb
+friction left out (they set a floor and a threshold, not the small-signal dynamics) — it
+is linear and periodic with the controller period ``Ts``, so one period is a linear map
+
+    X[k+1] = M X[k],     X = [ξ, s, q_ref, ω_ref, z, u_prev],
+
+with ``ξ = [x_P, i_a, ζ]`` the truth plant (``P`` assumed modes, Eq. 14 linearised with the
+joint torque as input), the armature current and the sensor chain (conditioning and
+anti-alias filters, :class:`~fsms_design.sensors.SensorSuite`), ``s`` the estimator's state
+(designed on ``n <= P`` modes), the reference generator ``(q_ref, ω_ref)``, the PID
+integrator ``z`` and the acceleration demand of the previous sample.  ``M`` is built
+exactly, in the order the controller acts within a sample (the simulator's order):
+
+1. the converters sample the six channels, ``y = C ξ``;
+2. the estimator updates, ``s⁺ = F s + G_y y + G_u u_prev``, ``x̂ = H s⁺ + J y``;
+3. the law asks ``a = −K x̂``;
+4. for each of the ``m`` servo samples inside ``Ts`` (``m = 1`` unless ``servo.sample_time``
+   divides ``Ts``): the PID voltage from the potentiometer and tachometer readings (the
+   first from step 1, later ones read again through the same filters), held by the DA
+   converter while the continuous plant evolves exactly, ``ξ ← Φ ξ + Γ V`` with
+   ``(Φ, Γ)`` the zero-order-hold discretisation over the servo sample
+   (:func:`~fsms_design.numerics.zoh`); the reference generator and the integrator advance.
+
+The eigenvalues ``z`` of ``M`` are the loop's poles; each is mapped to continuous time,
+``λ = ln z / Ts``.  Beam modes of the plant are recognised by their eigenvectors (the share
+of beam energy in the locked modal coordinates of the *truth plant*), and a beam mode above
+the Nyquist frequency is unwrapped to the branch of ``ln z`` nearest its open-loop
+frequency (the samples alias, the mode does not).  Which beam modes the design knows
+(``k <= n``) and which are unmodelled is reported with each.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import linear_sum_assignment
+
+from .controller import ServoGains
+from .estimator import LinearEstimator
+from .frozen import FrozenMap, readonly
+from .linearize import LinearModel
+from .model import FsmsModel, state_names, state_units
+from .numerics import zoh
+from .sensors import CHANNELS, SensorSuite
+from .status import Status, Verdict
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+
+# --------------------------------------------------------------------------- continuous plant
+def plant_chain_model(plant: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> LinearModel:
+    """The truth plant, its motor and its sensor chain, linearised at rest at ``q_r0``.
+
+    States ``ξ = [q_r, q_f1..q_fP, dq_r, dq_f1..dq_fP, i_a, chain]``, input the motor voltage
+    ``V``, outputs the six channels in engineering units as the AD converter sees them.  The
+    mechanics are Eq. 14 at rest (the velocity terms are quadratic and drop out):
+    ``M(q_r0) ddq = [τ − B_r dq_r, −B_f dq_f − K_ff q_f]`` with ``τ = n_m K_t i_a``; the armature
+    ``L_a di/dt = V − R_a i_a − K_e n_m dq_r``.  Coulomb friction is left out (at rest it is
+    a threshold, not a slope).
+
+    Parameters
+    ----------
+    plant
+        The truth plant's model (``P`` modes).
+    sensors
+        Its sensor suite (built on ``plant``, with the loop's sample times).
+    q_r0
+        Joint angle of the operating point [rad].
+    """
+    n = plant.n
+    rig = plant.rig
+    mot = rig.motor
+    nx = 2 * n + 2
+    mc = plant.coupling * math.cos(q_r0)
+    mass = np.zeros((n + 1, n + 1))
+    mass[0, 0] = plant.M_rr
+    mass[0, 1:] = mass[1:, 0] = mc * plant.tip
+    mass[1:, 1:] = plant.M_ff_locked
+    minv = np.linalg.inv(mass)
+    # ddq = minv @ (force rows): stiffness, damping and the torque column.
+    k_full = np.zeros((n + 1, n + 1))
+    k_full[1:, 1:] = plant.K_ff
+    b_full = np.zeros((n + 1, n + 1))
+    b_full[0, 0] = rig.link.viscous_friction
+    b_full[1:, 1:] = plant.B_f
+    k_t = mot.gear_ratio * mot.torque_constant
+    a_mech = np.zeros((nx + 1, nx + 1))
+    a_mech[: n + 1, n + 1 : nx] = np.eye(n + 1)
+    a_mech[n + 1 : nx, : n + 1] = -minv @ k_full
+    a_mech[n + 1 : nx, n + 1 : nx] = -minv @ b_full
+    a_mech[n + 1 : nx, nx] = minv[:, 0] * k_t
+    a_mech[nx, n + 1] = -mot.back_emf_constant * mot.gear_ratio / mot.inductance
+    a_mech[nx, nx] = -mot.resistance / mot.inductance
+    a_ch, e_x, e_a, c_x, c_ch = sensors.chain_model()
+    acc_row = np.r_[np.zeros(n + 2), plant.tip] @ a_mech[:nx]  # tip acceleration over [x, i_a]
+    n_ch = a_ch.shape[0]
+    size = nx + 1 + n_ch
+    a = np.zeros((size, size))
+    a[: nx + 1, : nx + 1] = a_mech
+    a[nx + 1 :, :nx] = e_x
+    a[nx + 1 :, : nx + 1] += np.outer(e_a, acc_row)
+    a[nx + 1 :, nx + 1 :] = a_ch
+    b = np.zeros((size, 1))
+    b[nx, 0] = 1.0 / mot.inductance
+    c = np.hstack([c_x, np.zeros((len(CHANNELS), 1)), c_ch])
+    chain_names = (*("f_tach", "f_strain_1", "f_strain_2", "f_strain_3", "z_acc_1", "z_acc_2", "z_acc_3"),
+                   *sensors.antialias_names)
+    states = (*state_names(n), "i_a", *chain_names)
+    units = (*state_units(n), "A", *("",) * n_ch)
+    return LinearModel(kind="plant-chain", q_r0=float(q_r0), n=n, A=a, B=b, C=c, D=np.zeros((len(CHANNELS), 1)),
+                       states=states, inputs=("V",), outputs=CHANNELS, state_units=units, input_units=("V",),
+                       output_units=("rad", "rad/s", "1", "1", "1", "m"))
+
+
+# --------------------------------------------------------------------------- one period
+@dataclass(frozen=True)
+class LoopParts:
+    """Everything the one-period map is made of (all built by the caller).
+
+    Attributes
+    ----------
+    plant_chain
+        :func:`plant_chain_model` of the truth plant.
+    estimator
+        The estimator (designed on the design model).
+    servo
+        The PID gains in use.
+    gain
+        The law's ``K`` (``a = −K x̂``), ``(2n+2,)``.
+    sample_time, servo_sample_time
+        ``Ts`` and the servo's sample time ``Ts/m`` [s].
+    """
+
+    plant_chain: LinearModel
+    estimator: LinearEstimator
+    servo: ServoGains
+    gain: Array
+    sample_time: float
+    servo_sample_time: float
+
+    @property
+    def servo_steps(self) -> int:
+        """``m``: servo samples per controller sample."""
+        return max(1, round(self.sample_time / self.servo_sample_time))
+
+
+def loop_labels(parts: LoopParts) -> tuple[str, ...]:
+    """Names of the loop state ``X`` (the order of :func:`one_period_map`)."""
+    return (*parts.plant_chain.states, *parts.estimator.state_labels, "q_ref", "w_ref", "z_int", "u_prev")
+
+
+def one_period_map(parts: LoopParts) -> Array:
+    """The matrix ``M`` of ``X[k+1] = M X[k]`` over one controller period (module docstring).
+
+    Every signal is written as a row over ``X``; the servo's samples are composed in order.
+    """
+    pc, est, sv = parts.plant_chain, parts.estimator, parts.servo
+    n_xi, n_s = pc.A.shape[0], est.n_states
+    size = n_xi + n_s + 4
+    eye = np.eye(size)
+    xi, s = eye[:n_xi], eye[n_xi : n_xi + n_s]
+    q, w, z, u_prev = (eye[n_xi + n_s + j] for j in range(4))
+    y = pc.C @ xi
+    s_new = est.F @ s + est.G_y @ y + np.outer(est.G_u, u_prev)
+    x_hat = est.H @ s_new + est.J @ y
+    a = -np.asarray(parts.gain, float) @ x_hat
+    h = parts.servo_sample_time
+    phi, gam, _ = zoh(pc.A, pc.B, h)
+    for j in range(parts.servo_steps):
+        pot, tach = (y[0], y[1]) if j == 0 else (pc.C[0] @ xi, pc.C[1] @ xi)
+        err = q - pot
+        volts = sv.kp * err + z + sv.kd * (w - tach) + sv.kv * (w + 0.5 * h * a) + sv.ka * a
+        xi = phi @ xi + np.outer(gam[:, 0], volts)
+        z = z + h * sv.ki * err  # the anti-windup term vanishes while V is not saturated
+        q, w = q + h * w + 0.5 * h * h * a, w + h * a
+    return np.vstack([xi, s_new, q, w, z, a])
+
+
+# --------------------------------------------------------------------------- modes
+@dataclass(frozen=True)
+class BeamMode:
+    """One beam mode of the truth plant in the closed loop.
+
+    Attributes
+    ----------
+    index
+        Mode number of the plant (1 = first), by ascending open-loop frequency.
+    designed
+        Whether the design model knows it (``index <= n``).
+    frequency_rad_s, damping_ratio
+        ``|λ|`` and ``−Re λ/|λ|`` of its continuous-time equivalent.
+    open_loop_rad_s
+        Its locked-joint frequency [rad/s] (the branch ``ln z`` is unwrapped to).
+    aliased
+        Whether it lies above the Nyquist frequency ``π/Ts`` of the controller.
+    share
+        Participation of this mode in its eigenvalue [1] (:func:`modal_participation`).
+    """
+
+    index: int
+    designed: bool
+    frequency_rad_s: float
+    damping_ratio: float
+    open_loop_rad_s: float
+    aliased: bool
+    share: float
+    eigenvalue: complex
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain values."""
+        return {"mode": self.index, "designed": self.designed, "frequency_rad_s": self.frequency_rad_s,
+                "damping_ratio": self.damping_ratio, "open_loop_rad_s": self.open_loop_rad_s,
+                "aliased": self.aliased, "participation": self.share,
+                "z": [float(self.eigenvalue.real), float(self.eigenvalue.imag)]}
+
+
+def modal_participation(plant: FsmsModel, m: Array) -> tuple[CArray, Array]:
+    """Eigenvalues of ``M`` and each beam mode's participation in each of them, ``(P, N)``.
+
+    The mechanical block of the loop state is written in the truth plant's locked modal
+    coordinates (``q_f = Φ η``, ``dq_f = Φ η̇``); the participation factor of state ``k`` in
+    eigenvalue ``i`` is ``|v_ki w_ik|`` (right and left eigenvectors, ``W = V⁻¹``), normalised
+    over the states.  It is dimensionless and does not depend on the units of the other
+    states (filters, estimator, servo), so a filter pole cannot pass for a beam mode.  Mode
+    ``j`` participates through ``η_j`` and ``η̇_j``.
+    """
+    n = plant.n
+    phi = plant.locked_modes[1]
+    t = np.eye(m.shape[0])
+    t[1 : n + 1, 1 : n + 1] = phi
+    t[n + 2 : 2 * n + 2, n + 2 : 2 * n + 2] = phi
+    mm = np.linalg.solve(t, m @ t)
+    eigs, v = np.linalg.eig(mm)
+    w = np.linalg.inv(v)
+    part = np.abs(v * w.T)
+    part /= np.maximum(part.sum(axis=0, keepdims=True), np.finfo(float).tiny)
+    beam = part[1 : n + 1] + part[n + 2 : 2 * n + 2]
+    return eigs, beam
+
+
+def _unwrap(z: complex, ts: float, omega_ref: float) -> complex:
+    """``ln z / Ts`` on the branch whose frequency is nearest ``omega_ref`` (upper half plane)."""
+    lz = complex(math.log(abs(z)), abs(math.atan2(z.imag, z.real)))
+    two_pi = 2.0 * math.pi
+    top = int(omega_ref * ts / two_pi) + 2
+    branches = [complex(lz.real, lz.imag + two_pi * k) for k in range(top)]
+    branches += [complex(lz.real, two_pi * k - lz.imag) for k in range(1, top)]
+    return min(branches, key=lambda b: abs(b.imag / ts - omega_ref)) / ts
+
+
+def beam_modes(plant: FsmsModel, design_modes: int, eigs: CArray, part: Array, ts: float) -> list[BeamMode]:
+    """Assign one closed-loop eigenvalue to each beam mode of the plant (module docstring).
+
+    Among the eigenvalues in the closed upper half plane, the assignment of one to each mode
+    that maximises the total participation (:func:`modal_participation`; the Hungarian
+    method, so two modes never claim the same pole).
+    """
+    cand = np.flatnonzero(eigs.imag >= -1e-12 * np.maximum(1.0, np.abs(eigs)))
+    rows, cols = linear_sum_assignment(-part[:, cand])
+    omega = plant.locked_modes[0]
+    modes = []
+    for j, c in zip(rows, cols, strict=True):
+        i = int(cand[c])
+        lam = _unwrap(complex(eigs[i]), ts, float(omega[j]))
+        modes.append(BeamMode(int(j) + 1, int(j) < design_modes, abs(lam), -lam.real / abs(lam), float(omega[j]),
+                              bool(omega[j] > math.pi / ts), float(part[j, i]), complex(eigs[i])))
+    return sorted(modes, key=lambda md: md.index)
+
+
+# --------------------------------------------------------------------------- result
+@dataclass(frozen=True)
+class LoopPrediction:
+    """The linear prediction of a sampled closed loop.
+
+    Attributes
+    ----------
+    modes
+        One :class:`BeamMode` per plant mode, ascending.
+    other_poles
+        The loop's remaining eigenvalues as continuous-time ``λ = ln z / Ts`` (joint, servo,
+        motor, filters, estimator) [1/s].
+    spectral_radius
+        ``max |z|`` over every eigenvalue of ``M``: below 1 for a stable loop.
+    sample_time, plant_modes, design_modes
+        ``Ts`` [s], ``P`` and ``n``.
+    matrix
+        The one-period map ``M`` as a discrete :class:`~fsms_design.linearize.LinearModel`.
+    """
+
+    modes: tuple[BeamMode, ...]
+    other_poles: CArray
+    spectral_radius: float
+    sample_time: float
+    plant_modes: int
+    design_modes: int
+    matrix: LinearModel
+    info: FrozenMap = field(default_factory=FrozenMap)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "other_poles", readonly(self.other_poles, complex))
+
+    @property
+    def stable(self) -> bool:
+        """Whether every eigenvalue of the one-period map lies inside the unit circle."""
+        return self.spectral_radius < 1.0
+
+    @property
+    def least_damped_zeta(self) -> float:
+        """Smallest damping ratio over the plant's beam modes."""
+        return min(m.damping_ratio for m in self.modes)
+
+    @property
+    def design_zeta(self) -> float:
+        """Smallest damping ratio over the beam modes the design knows."""
+        return min(m.damping_ratio for m in self.modes if m.designed)
+
+    def verdict(self, target: float | None = None) -> Verdict:
+        """``ok``, ``target-missed``, ``spillover-unstable`` or ``unstable``, with the numbers."""
+        nums = {"spectral_radius": self.spectral_radius, "least_damped_zeta": self.least_damped_zeta,
+                "design_zeta": self.design_zeta}
+        bad = [m for m in self.modes if m.damping_ratio <= 0.0]
+        if not self.stable or bad:
+            if bad and all(not m.designed for m in bad) and self.design_zeta > 0.0:
+                names = ", ".join(f"mode {m.index} (zeta {m.damping_ratio:.3g})" for m in bad)
+                return Verdict(Status.SPILLOVER_UNSTABLE, f"unmodelled {names} unstable", nums)
+            return Verdict(Status.UNSTABLE, f"loop unstable: spectral radius {self.spectral_radius:.6g}", nums)
+        if target is not None and self.design_zeta < 0.99 * target:
+            return Verdict(Status.TARGET_MISSED, f"design modes reach zeta {self.design_zeta:.3g} < target "
+                                                 f"{target:g}", nums)
+        return Verdict(Status.OK, "", nums)
+
+    def to_json(self, target: float | None = None) -> dict[str, Any]:
+        """The ``loop --json`` object."""
+        def pole(z: complex) -> list[float]:
+            return [float(z.real), float(z.imag)]
+
+        return {"sample_time_s": self.sample_time, "plant_modes": self.plant_modes,
+                "design_modes": self.design_modes, "stable": self.stable,
+                "spectral_radius": self.spectral_radius, "least_damped_zeta": self.least_damped_zeta,
+                "design_zeta": self.design_zeta, "modes": [m.to_json() for m in self.modes],
+                "other_poles": [pole(p) for p in self.other_poles],
+                "verdict": self.verdict(target).to_json(), "info": dict(self.info)}
+
+
+def predict_parts(parts: LoopParts, plant: FsmsModel, design_modes: int) -> LoopPrediction:
+    """Build ``M``, find its eigenvalues and name the beam modes."""
+    m = one_period_map(parts)
+    ts = parts.sample_time
+    eigs, part = modal_participation(plant, m)
+    modes = beam_modes(plant, design_modes, eigs, part, ts)
+    used = {np.argmin(np.abs(eigs - md.eigenvalue)) for md in modes}
+    # The conjugates of the beam modes are not "other" poles either.
+    conj = {int(np.argmin(np.abs(eigs - np.conj(md.eigenvalue)))) for md in modes}
+    rest = [complex(eigs[i]) for i in range(len(eigs)) if i not in used | conj and eigs[i].imag >= 0.0]
+    other = np.array([complex(np.log(z)) / ts if z != 0 else complex(-np.inf, 0.0) for z in rest])
+    labels = loop_labels(parts)
+    mat = LinearModel(kind="loop", q_r0=parts.plant_chain.q_r0, n=plant.n, A=m, B=np.zeros((m.shape[0], 0)),
+                      C=np.zeros((0, m.shape[0])), D=np.zeros((0, 0)), states=labels, inputs=(), outputs=(),
+                      state_units=("",) * len(labels), input_units=(), output_units=(), sample_time=ts)
+    return LoopPrediction(tuple(modes), other, float(np.max(np.abs(eigs))), ts, plant.n, design_modes, mat)
+
+
+def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None, estimator: str = "kalman",
+                 sample_time: float | None = None, q_r0: float = 0.0) -> LoopPrediction:
+    """The exact linear prediction of the realistic loop of a design.
+
+    Parameters
+    ----------
+    model
+        The design model (``n`` modes: what the estimator and the law know).
+    gain
+        The law's ``K`` (``a = −K x̂``, ``(2n+2,)``), e.g. ``DesignResult.K``.
+    plant_modes
+        ``P`` of the truth plant (default :func:`~fsms_design.plant.truth_plant_modes`).
+    estimator
+        One of :data:`~fsms_design.estimator.ESTIMATORS`.
+    sample_time
+        Controller sample time [s] (default ``control.sample_time``).
+    q_r0
+        Joint angle of the operating point [rad].
+
+    Returns
+    -------
+    LoopPrediction
+        Per beam mode of the truth plant its frequency and damping ratio, the other poles,
+        stability and the least-damped ratio.
+    """
+    from .controller import design_servo
+    from .estimator import build_estimator
+    from .plant import truth_plant_modes
+    from .simulate import servo_rate
+
+    rig = model.rig
+    ts = float(rig.control.sample_time if sample_time is None else sample_time)
+    order = truth_plant_modes(rig, model.n, ts, plant_modes)
+    plant = FsmsModel(rig, order.modes)
+    ts_servo, _ = servo_rate(model, ts)
+    est = build_estimator(estimator, model, SensorSuite(model, ts, ts_servo), ts, q_r0)
+    k = np.asarray(gain, float).ravel()
+    parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), q_r0), est,
+                      design_servo(model, ts_servo), k, ts, ts_servo)
+    pred = predict_parts(parts, plant, model.n)
+    info = FrozenMap({"truth_plant": order.to_json(), "estimator": estimator, "servo_sample_time_s": ts_servo,
+                      "q_r0": float(q_r0)})
+    return LoopPrediction(pred.modes, pred.other_poles, pred.spectral_radius, ts, plant.n, model.n, pred.matrix,
+                          info)
