@@ -33,3 +33,7 @@ class InputError(FsmsError, ValueError):
 
 class DesignError(FsmsError, RuntimeError):
     """A design specification is infeasible or the plant cannot be controlled as asked."""
+
+
+class OutputError(FsmsError, OSError):
+    """An output cannot be written: the path, and the reason in one line (no file is left half-written)."""

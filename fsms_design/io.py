@@ -1,7 +1,16 @@
-"""Output helpers: atomic file writes and JSON encoding of numpy values.
+"""Output helpers: the one writer of every output file, and JSON encoding of numpy values.
 
-Files are written to a temporary file in the target folder and renamed into place, so
-a failed or interrupted run never leaves a half-written output.
+Every file the workbench writes goes through :func:`write_atomic` (one file) or
+:class:`OutputSet` (the files of one run, which appear together or not at all):
+
+- the target must be a regular file or a new path: a directory, a device (``/dev/full``),
+  a FIFO or a symbolic link is refused, never replaced;
+- the content is written to a temporary file in the target folder and renamed into place
+  (``os.replace``, atomic on one file system), so a failed or interrupted run never leaves
+  a half-written file; an :class:`OutputSet` writes *all* its files first and only then
+  renames them, restoring the earlier versions if a rename fails;
+- every operating-system error becomes one :class:`~fsms_design.errors.OutputError` line
+  naming the path and the reason (the command line prints it and exits with status 2).
 """
 
 from __future__ import annotations
@@ -10,11 +19,14 @@ import json
 import math
 import os
 import secrets
+import stat
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+
+from .errors import OutputError
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -85,6 +97,55 @@ def _open_temp(path: Path) -> tuple[int, Path]:
     raise FileExistsError(f"no free temporary name beside {path}")  # pragma: no cover - 2^32 names
 
 
+def _reason(exc: OSError) -> str:
+    return exc.strerror or type(exc).__name__
+
+
+def check_target(path: str | Path) -> Path:
+    """Refuse an output path that exists and is not a regular file (``OutputError``, one line)."""
+    path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return path
+    except OSError as exc:
+        raise OutputError(f"output {str(path)!r}: {_reason(exc)}") from None
+    if stat.S_ISLNK(st.st_mode):
+        raise OutputError(f"output {str(path)!r}: is a symbolic link (expected a regular file or a new path)")
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file (a device, FIFO or socket)"
+        raise OutputError(f"output {str(path)!r}: is {kind}; expected a regular file or a new path")
+    return path
+
+
+def _make_folder(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"output folder {str(folder)!r}: {_reason(exc)}") from None
+    if not folder.is_dir():
+        raise OutputError(f"output folder {str(folder)!r}: not a directory")
+
+
+def _write_temp(path: Path, writer: Callable[[IO[bytes]], None]) -> Path:
+    """The content of ``path`` in a new temporary file beside it (removed again on any failure)."""
+    try:
+        fd, tmp = _open_temp(path)
+    except OSError as exc:
+        raise OutputError(f"output {str(path)!r}: {_reason(exc)}") from None
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            writer(fh)
+            fh.flush()
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"output {str(path)!r}: {_reason(exc)}") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return tmp
+
+
 def write_atomic(path: str | Path, writer: Callable[[IO[bytes]], None]) -> Path:
     """Write ``path`` through ``writer(fileobj)`` into a temporary file, then rename it.
 
@@ -93,21 +154,108 @@ def write_atomic(path: str | Path, writer: Callable[[IO[bytes]], None]) -> Path:
     Parameters
     ----------
     path
-        Destination; its folder is created if needed.
+        Destination (a regular file or a new path); its folder is created if needed.
     writer
         Called with a binary file object open for writing.
+
+    Raises
+    ------
+    OutputError
+        The target is not a regular file, or the folder, the write or the rename failed.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = _open_temp(path)
+    path = check_target(path)
+    _make_folder(path.parent)
+    tmp = _write_temp(path, writer)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            writer(fh)
         os.replace(tmp, path)
-    except BaseException:
+    except OSError as exc:
         tmp.unlink(missing_ok=True)
-        raise
+        raise OutputError(f"output {str(path)!r}: {_reason(exc)}") from None
     return path
+
+
+class OutputSet:
+    """The files of one run, written together: all or none appear (module docstring).
+
+    Parameters
+    ----------
+    folder
+        Where the files go (created if needed).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> out = OutputSet(tempfile.mkdtemp())
+    >>> out.add_text("a.txt", "one")
+    >>> out.add_json("b.json", {"x": 1})
+    >>> sorted(out.commit())
+    ['a.txt', 'b.json']
+    """
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self._writers: dict[str, Callable[[IO[bytes]], None]] = {}
+
+    def add(self, name: str, writer: Callable[[IO[bytes]], None]) -> None:
+        """Add the file ``name`` (inside the folder) written by ``writer(fileobj)``."""
+        if Path(name).name != name or name in ("", ".", ".."):
+            raise ValueError(f"output name {name!r}: expected a plain file name")
+        self._writers[name] = writer
+
+    def add_text(self, name: str, text: str) -> None:
+        """Add a UTF-8 text file."""
+        data = text.encode("utf-8")
+        self.add(name, lambda fh: fh.write(data))
+
+    def add_json(self, name: str, obj: Any) -> None:
+        """Add an indented JSON file (non-finite floats refused, as :func:`dumps`)."""
+        self.add_text(name, dumps(obj) + "\n")
+
+    def paths(self) -> dict[str, str]:
+        """Where each file will be (or was) written."""
+        return {name: str(self.folder / name) for name in self._writers}
+
+    def commit(self) -> dict[str, str]:
+        """Write every file to a temporary name, then rename them all into place.
+
+        Returns the paths by name.  On any failure nothing of the set is left: temporary
+        files are removed and files already renamed get their earlier content back.
+        """
+        targets = {name: check_target(self.folder / name) for name in self._writers}
+        _make_folder(self.folder)
+        temps: dict[str, Path] = {}
+        try:
+            for name, writer in self._writers.items():
+                temps[name] = _write_temp(targets[name], writer)
+            self._move_in(targets, temps)
+        finally:
+            for tmp in temps.values():
+                tmp.unlink(missing_ok=True)
+        return {name: str(p) for name, p in targets.items()}
+
+    @staticmethod
+    def _move_in(targets: dict[str, Path], temps: dict[str, Path]) -> None:
+        """Rename the temporary files over their targets, keeping backups until all are in."""
+        backups: dict[str, Path] = {}
+        moved: list[str] = []
+        current = ""
+        try:
+            for current, tmp in temps.items():
+                target = targets[current]
+                if target.exists():
+                    backup = tmp.with_name(tmp.name + ".old")
+                    os.replace(target, backup)
+                    backups[current] = backup
+                os.replace(tmp, target)
+                moved.append(current)
+        except OSError as exc:
+            for done in moved:
+                targets[done].unlink(missing_ok=True)
+            for done, backup in backups.items():
+                os.replace(backup, targets[done])
+            raise OutputError(f"output {str(targets[current])!r}: {_reason(exc)}") from None
+        for backup in backups.values():
+            backup.unlink(missing_ok=True)
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
