@@ -94,7 +94,7 @@ def test_os_errors_become_one_line(tmp_path: Path) -> None:
 
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    with pytest.raises(OutputError, match="Not a directory|File exists") as err:
+    with pytest.raises(OutputError, match=r"Not a directory|File exists") as err:
         write_text_atomic(blocker / "sub" / "a.txt", "x")
     assert "\n" not in str(err.value)
 
