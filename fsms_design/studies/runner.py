@@ -22,7 +22,10 @@ import datetime as _dt
 import multiprocessing
 import os
 import pickle
+import select
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
@@ -71,7 +74,47 @@ def _error_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {msg[0] if msg else ''}".rstrip(": ")
 
 
-def _init_worker() -> None:
+def _end_with_runner(runner_pid: int) -> None:
+    """Make this worker end with the study runner, and keep it out of the terminal's signals.
+
+    Its own process group: a Ctrl-C at the terminal reaches the runner only, which then shuts
+    the pool down in order.  A watchdog thread waits on the runner (a ``pidfd`` where the
+    platform has one, else a poll every 0.5 s): when the runner is gone — killed outright by
+    SIGKILL, which no handler sees — the worker kills its own process group (itself and, say,
+    a compiler it started) at once instead of finishing its case for minutes.  (The
+    forkserver cannot do it: its children hold its liveness pipe open.)
+    """
+    try:
+        os.setpgid(0, 0)
+    except OSError:  # pragma: no cover - not permitted (e.g. a session leader)
+        pass
+
+    def end() -> None:
+        try:
+            os.killpg(0, signal.SIGKILL)
+        finally:  # pragma: no cover - killpg does not return
+            os._exit(1)
+
+    def watch() -> None:
+        try:
+            fd = os.pidfd_open(runner_pid)
+        except (AttributeError, OSError):
+            fd = None
+        if fd is not None:
+            select.select([fd], [], [])
+            end()
+        while True:  # pragma: no cover - platforms without pidfd
+            try:
+                os.kill(runner_pid, 0)
+            except ProcessLookupError:
+                end()
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, name="fsms-runner-watchdog", daemon=True).start()
+
+
+def _init_worker(runner_pid: int) -> None:
+    _end_with_runner(runner_pid)
     try:
         from threadpoolctl import threadpool_limits
 
@@ -124,7 +167,7 @@ class Executors:
             if ctx.get_start_method() == "forkserver":
                 ctx.set_forkserver_preload(["fsms_design.studies.kinds", "fsms_design.report"])
             self._pool = cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx,
-                                                initializer=_init_worker)
+                                                initializer=_init_worker, initargs=(os.getpid(),))
         return self._pool
 
     def discard(self) -> None:
