@@ -3,11 +3,11 @@
 Frequencies and damping ratios are those of the eigenvalues of the linearised model
 (``ω = |λ|``, ``ζ = −Re λ / |λ|``).  Which eigenvalues are the flexible modes is decided
 by one rule, :func:`beam_modes`, for this module and for every closed loop of the package
-(design, robustness, simulation's linear prediction, MPC): the eigenvalues whose
-eigenvectors carry the largest share of beam energy in the locked modal coordinates
-(modal participation), never the ones nearest to a frequency.  Mode shapes come from the undamped
-problem of the same joint condition, normalised to unit peak and signed so that the
-tip deflection is positive.  The exact reference is the cantilever with a tip point
+(design, robustness, the loop prediction, MPC): the eigenvalues in which the beam's locked
+modal coordinates participate most (participation factors of the right and left
+eigenvectors, free of the units of any further state), never the ones nearest to a frequency.
+Mode shapes come from the undamped problem of the same joint condition, normalised to unit
+peak and signed so that the tip deflection is positive.  The exact reference is the cantilever with a tip point
 mass (DESIGN.md item 6): ``m_r + m_m`` with the joint locked, the reduced mass of
 :meth:`FsmsModel.free_joint_tip_mass` with it free.
 """
@@ -125,13 +125,18 @@ class BeamModes:
         ``ζ = −Re λ/|λ|`` [1] and ``ω = |λ|`` [rad/s]; an overdamped mode (two real
         eigenvalues ``λ_1, λ_2``) has ``ω = sqrt(λ_1 λ_2)``, ``ζ = −(λ_1 + λ_2)/(2ω) >= 1``.
     participation
-        Beam-energy share of each mode's eigenvector [1] (:func:`beam_energy_share`; the
-        smaller of the two for an overdamped mode).
+        The beam's participation in each mode's eigenvalue [1] (:func:`beam_participation`;
+        the smaller of the two for an overdamped mode).
     overdamped
         Indices of the overdamped modes.
     other
         Every other eigenvalue (joint, servo, motor current, filters, estimator) [1/s],
         sorted by modulus then imaginary part.
+    indices
+        Per mode, the index of its eigenvalue in the input (``Im > 0``; two for a real pair).
+    locked_mode
+        Per mode, the locked mode (0-based) that participates most in it: which mode of the
+        model (of a truth plant) it is, and whether a design of ``n`` modes knows it (``< n``).
     """
 
     eigenvalues: CArray
@@ -140,6 +145,8 @@ class BeamModes:
     participation: Array
     overdamped: tuple[int, ...]
     other: CArray
+    indices: tuple[tuple[int, ...], ...] = ()
+    locked_mode: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         for k, v in self.__dict__.items():
@@ -147,67 +154,54 @@ class BeamModes:
                 object.__setattr__(self, k, readonly(v, None))
 
 
-def _modal_coordinates(model: FsmsModel, v: CArray) -> tuple[CArray, CArray]:
-    """``η = Φ^T M_ff q_f`` and ``η̇`` of each column of ``v`` (locked modal coordinates)."""
-    n = model.n
-    _, phi = model.locked_modes
-    to_eta = phi.T @ model.M_ff_locked
-    return to_eta @ v[1 : n + 1], to_eta @ v[n + 2 : 2 * n + 2]
+def beam_participation(model: FsmsModel, vectors: ArrayLike) -> Array:
+    """Participation of each locked beam mode in each eigenvalue of a closed loop, ``(n, N)``.
 
-
-def _modal_energy(model: FsmsModel, v: CArray) -> Array:
-    """``ω_k² |η_k|² + |η̇_k|²`` per locked mode (rows) and column of ``v``."""
-    eta, deta = _modal_coordinates(model, v)
-    return np.abs(model.locked_modes[0][:, None] * eta) ** 2 + np.abs(deta) ** 2
-
-
-def beam_energy_share(model: FsmsModel, vectors: ArrayLike, extra_energy: ArrayLike | None = None) -> Array:
-    """Share of each eigenvector's energy that is the beam's, in locked modal coordinates.
-
-    For a state ``[q_r, q_f, dq_r, dq_f, e]`` (``e``: any further states) and the locked
-    modes ``q_f = Φ η`` (``Φ^T M_ff Φ = I``, frequencies ``ω_k``), the beam's energy is
-    ``Σ_k ω_k² |η_k|² + |η̇_k|²`` (twice the modal energy, Eqs. 6/7) and the joint's
-    ``M_rr (ω_1² |q_r|² + |q̇_r|²)``: the joint has no stiffness of its own, so its angle is
-    weighted like a beam displacement at the lowest beam frequency (a slow joint pole then
-    scores as the joint's, also the rigid-body zero ``q̇_r = 0``).  Further states carry no
-    energy unless ``extra_energy`` (a Hermitian positive semi-definite weight on ``e``, in the
-    same units: J per unit² times 2) gives them one, e.g. an estimator's error states.
+    The mechanical block of the state ``[q_r, q_f, dq_r, dq_f, e]`` (``e``: any further
+    states) is written in the locked modal coordinates (``q_f = Φ η``, ``Φ^T M_ff Φ = I``);
+    with the right eigenvectors ``v_i`` and the left ones ``w_i`` (the rows of ``V⁻¹``) the
+    participation factor of state ``j`` in eigenvalue ``i`` is ``|v_ji w_ij|``, normalised
+    over the states, and mode ``k`` participates through ``η_k`` and ``η̇_k``.  It is
+    dimensionless and does not depend on the units of the further states (a scaling of a
+    state cancels between ``v`` and ``w``), so an anti-alias filter, an estimator or a servo
+    state whose eigenvector happens to move the beam does not pass for a beam mode.
 
     Parameters
     ----------
     model
         Its ``n`` modes are the beam coordinates (a truth plant: its ``P`` modes).
     vectors
-        ``(2n + 2 + m, N)`` eigenvectors (columns), ``m >= 0`` further states.
-    extra_energy
-        ``(m, m)`` weight of the further states, or ``None``.
+        ``(2n + 2 + m, N)`` eigenvectors (columns) of the whole state, ``m >= 0``; square.
 
     Returns
     -------
     Array
-        ``(N,)`` shares in [0, 1].
+        ``(n, N)`` participations in [0, 1]; a column sums to at most 1.
     """
     n = model.n
     v = np.asarray(vectors, complex)
-    omega = model.locked_modes[0]
-    beam = np.sum(_modal_energy(model, v), axis=0)
-    total = beam + model.M_rr * (omega[0] ** 2 * np.abs(v[0]) ** 2 + np.abs(v[n + 1]) ** 2)
-    if extra_energy is not None:
-        e = v[2 * n + 2 :]
-        total = total + np.maximum(np.real(np.sum(e.conj() * (np.asarray(extra_energy, complex) @ e), axis=0)), 0.0)
-    return beam / np.maximum(total, np.finfo(float).tiny)
+    _, phi = model.locked_modes
+    to_phi = np.eye(v.shape[0])  # x = T x_modal
+    to_phi[1 : n + 1, 1 : n + 1] = to_phi[n + 2 : 2 * n + 2, n + 2 : 2 * n + 2] = phi
+    try:
+        w = np.linalg.inv(v)
+    except np.linalg.LinAlgError:  # a defective matrix (K = 0: the joint's double integrator)
+        w = np.linalg.pinv(v)
+    part = np.abs(np.linalg.solve(to_phi, v) * (w @ to_phi).T)
+    part /= np.maximum(part.sum(axis=0, keepdims=True), np.finfo(float).tiny)
+    return part[1 : n + 1] + part[n + 2 : 2 * n + 2]
 
 
 def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike, *,
-               sample_time: float | None = None, extra_energy: ArrayLike | None = None) -> BeamModes:
+               sample_time: float | None = None) -> BeamModes:
     """The ``n`` beam modes of a closed loop, picked by modal participation.
 
     The one rule for "which eigenvalues are the flexible modes": the state must start with
     ``[q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]`` of ``model`` and may carry any further states
-    after them (servo, motor current, filters, estimator).  Each eigenvector is scored by its
-    beam-energy share (:func:`beam_energy_share`); the eigenvalues of the ``N − 2n`` lowest
-    scores are the other poles (a conjugate pair counted together, two slots), the ``2n``
-    highest the beam's.  Never by "nearest to a frequency": a mode the loop moved far, or an
+    after them (servo, motor current, filters, estimator).  Each eigenvalue is scored by the
+    beam's participation in it (:func:`beam_participation`, summed over the locked modes);
+    the ``N − 2n`` lowest scores are the other poles (a conjugate pair counted together, two
+    slots), the ``2n`` highest the beam's.  Never by "nearest to a frequency": a mode the loop moved far, or an
     unmodelled mode of a truth plant (``model`` with ``P > n`` modes), is found where it is.
     Of the beam's eigenvalues, each pair (``Im λ > 0``) is one mode and the real ones, in
     ascending order, pair up as overdamped modes.
@@ -223,9 +217,6 @@ def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike
         matrix (``z``), reported as ``s = ln z / T_s`` on the branch of each eigenvector's own
         modal rate (a mode above the Nyquist rate keeps its true frequency, and its place in
         the ascending order).
-    extra_energy
-        Optional weight of the further states (:func:`beam_energy_share`).
-
     Raises
     ------
     InputError
@@ -237,18 +228,20 @@ def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike
     if z.size < 2 * n or v.ndim != 2 or v.shape[1] != z.size or v.shape[0] < 2 * n + 2:
         raise InputError(f"beam_modes: {z.size} eigenvalues with eigenvectors of shape {v.shape}: expected at "
                          f"least {2 * n} eigenvalues and ({2 * n + 2} or more, {z.size}) eigenvectors")
-    share = beam_energy_share(model, v, extra_energy)
+    part = beam_participation(model, v)
+    share = np.sum(part, axis=0)
     real = np.abs(z.imag) <= REAL_TOL * max(1.0, float(np.max(np.abs(z))))
     others = _other_poles(z, real, share, z.size - 2 * n)
-    s = z if sample_time is None else _continuous(model, z, v, real, float(sample_time))
+    s = z if sample_time is None else _continuous(model, z, v, np.argmax(part, axis=0), real, float(sample_time))
     nyquist = real & (z.real < 0) if sample_time is not None else np.zeros(z.size, bool)
     beam = [i for i in range(z.size) if i not in others]
     upper = [i for i in beam if not real[i] and z[i].imag > 0]
     reals = sorted((i for i in beam if real[i]), key=lambda i: s[i].real)
-    return _modes(s, share, upper, reals, nyquist, sorted(others))
+    return _modes(s, part, upper, reals, nyquist, sorted(others))
 
 
-def _continuous(model: FsmsModel, z: CArray, v: CArray, real: NDArray[np.bool_], ts: float) -> CArray:
+def _continuous(model: FsmsModel, z: CArray, v: CArray, dominant: NDArray[np.intp], real: NDArray[np.bool_],
+                ts: float) -> CArray:
     """``ln z / T_s`` on the branch the eigenvector itself says (modes above the Nyquist rate alias).
 
     ``z`` fixes ``s`` only up to multiples of ``2π i / T_s``; a sampled eigenvector still holds
@@ -256,17 +249,18 @@ def _continuous(model: FsmsModel, z: CArray, v: CArray, real: NDArray[np.bool_],
     is ``s`` of a mode the loop hardly moves, so the branch nearest to it is taken.  A real
     ``z > 0`` keeps its real ``s``.
     """
+    n = model.n
+    _, phi = model.locked_modes
+    to_eta = phi.T @ model.M_ff_locked
+    cols = np.arange(z.size)
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.log(z) / ts
-        eta, deta = _modal_coordinates(model, v)
-        k = np.argmax(_modal_energy(model, v), axis=0)
-        cols = np.arange(z.size)
-        rate = deta[k, cols] / eta[k, cols]
+        rate = (to_eta @ v[n + 2 : 2 * n + 2])[dominant, cols] / (to_eta @ v[1 : n + 1])[dominant, cols]
         step = 2.0 * np.pi / ts
         shift = np.round((rate.imag - s.imag) / step)
-    shift = np.where(np.isfinite(shift) & ~(real & (z.real > 0)), shift, 0.0)
-    s = s + 1j * step * shift
-    return np.where(real & (z.real > 0), s.real + 0j, s)
+    positive = real & (z.real > 0)
+    s = s + 1j * step * np.where(np.isfinite(shift) & ~positive, shift, 0.0)
+    return np.where(positive, s.real + 0j, s)
 
 
 def _other_poles(z: CArray, real: NDArray[np.bool_], share: Array, slots: int) -> set[int]:
@@ -285,37 +279,40 @@ def _other_poles(z: CArray, real: NDArray[np.bool_], share: Array, slots: int) -
     return out
 
 
-def _modes(s: CArray, share: Array, upper: list[int], reals: list[int], nyquist: NDArray[np.bool_],
+def _modes(s: CArray, part: Array, upper: list[int], reals: list[int], nyquist: NDArray[np.bool_],
            others: list[int]) -> BeamModes:
     """Frequencies, ratios and participation of the chosen beam eigenvalues, ascending frequency.
 
     Two real ``z < 0`` of a sampled loop (a mode at an odd multiple of the Nyquist rate) make
     one oscillatory mode with their mean decay rate, not an overdamped one.
     """
-    lam, omegas, zetas, part, over = [], [], [], [], []
     pairs = list(zip(reals[0::2], reals[1::2], strict=True))
-    aliased = [(a, b) for a, b in pairs if nyquist[a] or nyquist[b]]
-    for x, p in [(s[i], share[i]) for i in upper] + [
-            (complex(0.5 * (s[a].real + s[b].real), 0.5 * (abs(s[a].imag) + abs(s[b].imag))),
-             min(share[a], share[b])) for a, b in aliased]:
-        x = x if x.imag >= 0 else x.conjugate()
-        lam.append(x)
-        omegas.append(abs(x))
-        zetas.append(-x.real / abs(x))
-        part.append(p)
-    for a, b in (ab for ab in pairs if ab not in aliased):
-        w = np.sqrt(abs(s[a].real * s[b].real))
-        omegas.append(w)
-        zetas.append(-(s[a].real + s[b].real) / (2.0 * w) if w > 0 else np.inf)
-        lam.append(complex(-w * zetas[-1], 0.0))
-        part.append(min(share[a], share[b]))
-        over.append(len(omegas) - 1)
+    aliased = [ab for ab in pairs if nyquist[ab[0]] or nyquist[ab[1]]]
+    units = [(i,) for i in upper] + aliased + [ab for ab in pairs if ab not in aliased]
+    lam, omegas, zetas = [], [], []
+    for u in units:
+        if len(u) == 1 or u in aliased:
+            x = s[u[0]] if len(u) == 1 else complex(0.5 * (s[u[0]].real + s[u[1]].real),
+                                                     0.5 * (abs(s[u[0]].imag) + abs(s[u[1]].imag)))
+            x = x if x.imag >= 0 else x.conjugate()
+            lam.append(x)
+            omegas.append(abs(x))
+            zetas.append(-x.real / abs(x))
+        else:  # overdamped: omega = sqrt(l1 l2), zeta = -(l1 + l2) / (2 omega)
+            a, b = s[u[0]].real, s[u[1]].real
+            omegas.append(np.sqrt(abs(a * b)))
+            zetas.append(-(a + b) / (2.0 * omegas[-1]) if omegas[-1] > 0 else np.inf)
+            lam.append(complex(-omegas[-1] * zetas[-1], 0.0))
     order = np.argsort(omegas)
-    rank = {int(j): k for k, j in enumerate(order)}
+    units = [units[k] for k in order]
+    total = part.sum(axis=0)
     return BeamModes(
         eigenvalues=np.asarray(lam, complex)[order], damping_ratios=np.asarray(zetas, float)[order],
-        frequencies_rad_s=np.asarray(omegas, float)[order], participation=np.asarray(part, float)[order],
-        overdamped=tuple(sorted(rank[k] for k in over)), other=sort_eigs(s[others]),
+        frequencies_rad_s=np.asarray(omegas, float)[order],
+        participation=np.array([min(total[i] for i in u) for u in units]),
+        overdamped=tuple(k for k, u in enumerate(units) if len(u) == 2 and u not in aliased),
+        other=sort_eigs(s[others]), indices=tuple(tuple(int(i) for i in u) for u in units),
+        locked_mode=tuple(int(np.argmax(part[:, list(u)].sum(axis=1))) for u in units),
     )
 
 

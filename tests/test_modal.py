@@ -275,16 +275,21 @@ def test_beam_modes_by_participation_not_frequency() -> None:
     over = [(0, -4.0), (0, -25.0)]  # mode 1 overdamped: two real eigenvalues, beam vectors
     a = _synthetic_loop(model, joint, [*over, (1, -1 + 10j), (2, -2 + 30j)], extra=[(-40 + 12j, 1e-3)])
     eigs, vecs = np.linalg.eig(a)
-    res = beam_modes(model, eigs, vecs, extra_energy=np.eye(2))
+    res = beam_modes(model, eigs, vecs)
     np.testing.assert_allclose(res.frequencies_rad_s, [10.0, np.hypot(1, 10), np.hypot(2, 30)], rtol=1e-10)
     assert res.overdamped == (0,)
     assert res.damping_ratios[0] == pytest.approx(29.0 / 20.0, rel=1e-10)  # -(l1 + l2) / (2 sqrt(l1 l2))
+    assert res.locked_mode == (0, 1, 2) and len(res.indices[0]) == 2
+    np.testing.assert_allclose(sorted(eigs[list(res.indices[0])].real), [-25.0, -4.0], rtol=1e-10)
+    assert eigs[res.indices[2][0]] == pytest.approx(-2 + 30j, rel=1e-10)
     np.testing.assert_allclose(np.sort_complex(res.other), np.sort_complex([-3 - 20j, -3 + 20j, -40 - 12j,
                                                                            -40 + 12j]), rtol=1e-10)
-    # without a weight the further state's vector is all beam (share 1) and outranks a beam mode whose
-    # vector has some joint motion: the weight is what tells an estimator-like state from the beam
-    plain = beam_modes(model, eigs, vecs)
-    assert np.any(np.isclose(plain.eigenvalues, -40 + 12j, rtol=1e-9))
+    # the further state's eigenvector moves nothing but the beam, yet the beam does not participate in it
+    # (its left eigenvector lives on the further states); in any units of those states
+    units = np.diag(np.r_[np.ones(a.shape[0] - 2), 1e6, 1e-3])
+    scaled = beam_modes(model, *np.linalg.eig(units @ a @ np.linalg.inv(units)))
+    np.testing.assert_allclose(scaled.eigenvalues, res.eigenvalues, rtol=1e-9)
+    np.testing.assert_allclose(scaled.participation, res.participation, rtol=1e-6)
 
 
 @pytest.mark.parametrize("ts", [0.01, 0.15])
@@ -340,3 +345,28 @@ def test_result_is_immutable_and_serialisable() -> None:
     np.testing.assert_allclose(js["exact_error_rel"], res.undamped_rad_s / res.exact_rad_s - 1)
     with pytest.raises(InputError):
         modal_analysis(make_model("stiff", 3), "design")  # type: ignore[arg-type]
+
+
+def test_beam_modes_of_a_truth_plant_in_the_sampled_realistic_loop() -> None:
+    """The paper's rig at 32 ms, a one-mode design in the loop prediction's one-period map (truth plant of
+    P = 4 modes, motor, sensor chain, Kalman filter, servo; 45 states): each plant mode is found once, in
+    order, at its own frequency although modes 2..4 lie far above the Nyquist rate (98 rad/s)."""
+    from fsms_design.design import tune
+    from fsms_design.prediction import predict_loop
+
+    model = make_model("paper-table1", 1)
+    pred = predict_loop(model, tune(model, "imsc", 0.05).K)
+    plant = FsmsModel(model.rig, pred.plant_modes)
+    z, v = np.linalg.eig(np.asarray(pred.matrix.A))
+    res = beam_modes(plant, z, v, sample_time=pred.sample_time)
+    omega = plant.locked_modes[0]
+    assert res.locked_mode == tuple(range(plant.n)) and omega[1] > np.pi / pred.sample_time
+    # the loop moves the unmodelled modes by a few per cent; an aliased report would sit below 98 rad/s
+    # (the designed mode 1 it moves far at this sampling: 65 rad/s, zeta 0.14)
+    np.testing.assert_allclose(res.frequencies_rad_s[1:], omega[1:], rtol=0.05)
+    assert res.damping_ratios[-1] == pytest.approx(model.rig.beam.damping_ratios(1)[0], rel=0.05)  # untouched
+    # the prediction's own assignment agrees (mode 3 sits near 21 x Nyquist, where the branch is ambiguous)
+    theirs = {m.index - 1: m for m in pred.modes}
+    for k in (0, 1, 3):
+        assert res.frequencies_rad_s[k] == pytest.approx(theirs[k].frequency_rad_s, rel=1e-8)
+        assert res.damping_ratios[k] == pytest.approx(theirs[k].damping_ratio, rel=1e-8)
