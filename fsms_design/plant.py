@@ -32,7 +32,7 @@ from typing import Literal
 
 import casadi as ca
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .config import Rig
 from .errors import InputError
@@ -124,8 +124,19 @@ def doublet(t: ca.SX, amplitude: float, width: float, start: float) -> tuple[ca.
     return tuple(amplitude * (a - b) for a, b in zip(p1, p2, strict=True))  # type: ignore[return-value]
 
 
-def disturbance_signals(spec: DisturbanceSpec, t: ca.SX) -> dict[str, ca.SX]:
+def disturbance_signals(spec: DisturbanceSpec, t: ca.SX, amplitude: ca.SX | None = None) -> dict[str, ca.SX]:
     """Time signals of a resolved disturbance at time ``t`` (CasADi expressions).
+
+    Parameters
+    ----------
+    spec
+        The resolved disturbance (its kind, width and start).
+    t
+        Time [s].
+    amplitude
+        If given, replaces ``spec.amplitude``: the signals of unit amplitude times
+        ``amplitude``.  The simulator passes a symbolic input here, so that a compiled sample
+        function takes the amplitude as a parameter and a new amplitude needs no new build.
 
     Returns
     -------
@@ -133,6 +144,9 @@ def disturbance_signals(spec: DisturbanceSpec, t: ca.SX) -> dict[str, ca.SX]:
         ``q_d, dq_d, ddq_d`` (joint-reference doublet [rad, rad/s, rad/s^2]) and
         ``f_tip`` [N]; zeros where the kind does not apply.
     """
+    if amplitude is not None:
+        unit = DisturbanceSpec(spec.kind, 1.0, spec.width, spec.start)
+        return {k: amplitude * v for k, v in disturbance_signals(unit, t).items()}
     zero = 0.0 * t
     out = {"q_d": zero, "dq_d": zero, "ddq_d": zero, "f_tip": zero}
     if spec.kind == "doublet":
@@ -419,19 +433,42 @@ class Plant:
         return ca.Function("plant_rhs", [xp, v, f], [self.rhs(xp, v, f)], ["xp", "V", "F"], ["dxp"])
 
 
-def motor_effort(model: FsmsModel, x: Array, u: float) -> tuple[float, float]:
-    """Quasi-static armature voltage [V] and current [A] for state ``x`` and joint acceleration ``u``.
+def motor_effort(model: FsmsModel, x: ArrayLike, u: ArrayLike,
+                 f_tip: ArrayLike = 0.0) -> tuple[float, float] | tuple[Array, Array]:
+    """Quasi-static armature voltage [V] and current [A] for states ``x`` and joint accelerations ``u``.
 
     The joint row of Eq. 14 gives the joint torque ``τ = M_rr u + M_rf(q_r) ddq_f + B_r dq_r
-    + τ_c sign(dq_r)`` with ``ddq_f`` from the flexible rows (``f_accel_dynamics``).
+    + τ_c sign(dq_r)`` with ``ddq_f`` from the flexible rows (``f_accel_dynamics``, with the
+    tip force ``f_tip`` [N]); then ``i = τ/(n_m K_t)`` and ``V = R_a i + K_e n_m dq_r`` (the
+    armature inductance neglected).
+
+    Parameters
+    ----------
+    x
+        One state ``(2n+2,)`` or states ``(N, 2n+2)``.
+    u, f_tip
+        Joint acceleration [rad/s^2] and tip force [N], scalars or one per state.
+
+    Returns
+    -------
+    voltage, current
+        Floats for one state, arrays ``(N,)`` for several.
     """
     n = model.n
-    dx = model.accel_dynamics(x, u)
+    xs = np.asarray(x, float)
+    rows = xs.reshape(-1, 2 * n + 2)
+    k = rows.shape[0]
+    acc = np.broadcast_to(np.asarray(u, float), (k,))
+    force = np.broadcast_to(np.asarray(f_tip, float), (k,))
+    dx = np.asarray(model.f_accel_dynamics.map(k)(rows.T, np.vstack([acc, force])), float).T
     rig = model.rig
-    q_r, dq_r = float(x[0]), float(x[n + 1])
-    tau = (model.M_rr * u + float(model.M_rf(q_r) @ dx[n + 2 :]) + rig.link.viscous_friction * dq_r
-           + rig.link.coulomb_friction * float(np.sign(dq_r)))
+    q_r, dq_r = rows[:, 0], rows[:, n + 1]
+    m_rf = model.M_rf(q_r[:, None])  # (N, n)
+    tau = (model.M_rr * acc + np.einsum("ij,ij->i", m_rf, dx[:, n + 2 :]) + rig.link.viscous_friction * dq_r
+           + rig.link.coulomb_friction * np.sign(dq_r))
     mot = rig.motor
     current = tau / (mot.gear_ratio * mot.torque_constant)
     voltage = mot.resistance * current + mot.back_emf_constant * mot.gear_ratio * dq_r
+    if xs.ndim == 1:
+        return float(voltage[0]), float(current[0])
     return voltage, current

@@ -309,6 +309,19 @@ def test_doublet_shape(kind: str) -> None:
         assert np.all(vals[0] == 0.0)
 
 
+@pytest.mark.parametrize("kind", ["none", "pluck", "doublet", "tip-doublet"])
+def test_a_symbolic_amplitude_scales_the_unit_signals(kind: str) -> None:
+    """``amplitude=`` (the simulator's input) gives the signals of a spec with that amplitude."""
+    t, amp = ca.SX.sym("t"), ca.SX.sym("a")
+    scaled = disturbance_signals(DisturbanceSpec(kind, 99.0, 0.2, 0.1), t, amp)  # 99 is replaced
+    f = ca.Function("s", [t, amp], [ca.vertcat(*scaled.values())])
+    for a in (0.3, -1.7):
+        g = ca.Function("r", [t], [ca.vertcat(*disturbance_signals(DisturbanceSpec(kind, a, 0.2, 0.1), t).values())])
+        for tt in (0.05, 0.13, 0.27, 0.41):
+            # a·(1·p) against a·p: the same product up to one rounding
+            np.testing.assert_allclose(np.asarray(f(tt, a)).ravel(), np.asarray(g(tt)).ravel(), rtol=1e-15, atol=0)
+
+
 def test_disturbance_defaults_and_bad_input() -> None:
     model = make_model("stiff", 1)
     d = model.rig.disturbance
