@@ -237,7 +237,7 @@ def _opt(v: float) -> float | None:
 
 def closed_loop_metrics(result: Any, *, design_damping: float | None = None, band: float = 0.02,
                         floor: float = 0.05) -> dict[str, Any]:
-    """The standard metrics of a :class:`~fsms_design.simulate.SimulationResult`.
+    """The standard metrics of a :class:`~fsms_design.sim.SimulationResult`.
 
     The decay is measured on the true tip deflection from the end of the excitation;
     the settling time is the 2 % band of its peak.  ``design_damping`` (the linear

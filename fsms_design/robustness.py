@@ -326,7 +326,7 @@ def monte_carlo(rig: Rig, n: int, designs: Mapping[str, Array], count: int, rng:
         Operating angle [rad], pluck size [m] (default the rig's) and length of the pluck
         response searched for the peak joint angle [s].
     """
-    from .simulate import servo_rate
+    from .sim import servo_rate
 
     spreads = check_spreads(rig, DEFAULT_SPREADS if spreads is None else spreads)
     keys = tuple(spreads)

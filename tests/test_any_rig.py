@@ -28,7 +28,8 @@ from fsms_design.modes import cantilever_tip_mass_frequencies
 from fsms_design.mpc import MpcDescription
 from fsms_design.plant import drive_voltage
 from fsms_design.sensors import SensorSuite
-from fsms_design.simulate import SimulationSpec, Status, simulate
+from fsms_design.sim import SimulationSpec, simulate
+from fsms_design.status import Status
 
 #: A near direct drive (gear 1.3) with joint friction on a long, slow steel beam: at half
 #: the electrical no-load rate V/(K_e n_m) = 640 rad/s the friction B_r * rate exceeds the

@@ -28,7 +28,7 @@ from fsms_design.numerics import pluck_state
 from fsms_design.plant import Plant
 from fsms_design.robustness import monte_carlo
 from fsms_design.sensors import SensorSuite
-from fsms_design.simulate import build_loop, simulate
+from fsms_design.sim import build_loop, simulate
 
 from .conftest import make_model, make_rig
 

@@ -18,7 +18,7 @@ from fsms_design.controller import law_from_design
 from fsms_design.design import DesignResult, tune
 from fsms_design.frozen import FrozenMap, freeze, readonly
 from fsms_design.plant import DisturbanceSpec
-from fsms_design.simulate import SimulationResult, SimulationSpec, simulate
+from fsms_design.sim import SimulationResult, SimulationSpec, simulate
 
 from .conftest import make_model
 

@@ -22,7 +22,7 @@ from fsms_design.robustness import (
     perturbed_rig,
     servo_loop_matrix,
 )
-from fsms_design.simulate import SimulationSpec, servo_rate, simulate
+from fsms_design.sim import SimulationSpec, servo_rate, simulate
 
 from .conftest import make_rig
 

@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fsms_design import simulate as sim_mod
 from fsms_design.analysis import closed_loop_metrics, joint_drift_rate, linear_first_mode
 from fsms_design.controller import Eq28Law, LinearLaw, PythonLaw, SingularLawError, law_from_design, zero_law
 from fsms_design.design import tune
-from fsms_design.errors import InputError
+from fsms_design.errors import ConfigError, InputError
 from fsms_design.model import FsmsModel
 from fsms_design.plant import DisturbanceSpec
-from fsms_design.simulate import SimulationSpec, Status, simulate
+from fsms_design.sim import EFFORT_CHANNELS, SimulationSpec, cache, codegen, simulate
+from fsms_design.status import Status
 
 from .conftest import make_model, make_rig
 
@@ -274,10 +274,73 @@ def test_spec_validation() -> None:
     bad = [{"duration": 0.0}, {"duration": float("inf")}, {"sample_time": -1e-3}, {"seed": -1}, {"seed": 1.5},
            {"estimator": "magic"}, {"law": LinearLaw(np.zeros(6))}, {"backend": "gpu"}, {"q_r0": float("nan")}]
     for kw in bad:
-        with pytest.raises(InputError):
+        with pytest.raises(ConfigError):
             SimulationSpec(model, **kw)
     with pytest.raises(InputError, match="no CasADi form"):
         simulate(SimulationSpec(model, PythonLaw(zero_law(1)), duration=0.1, backend="compiled"))
+
+
+def test_spec_errors_name_the_key_the_value_and_the_range() -> None:
+    model = make_model("unitau", 1)
+    cases = [({"duration": 0.0}, "duration = 0.0: expected a finite number in (0, 3600] [s]"),
+             ({"duration": 5e-4, "sample_time": 1e-3}, "duration = 0.0005: expected a number in [0.001, 3600] [s]"),
+             ({"sample_time": 2.0}, "sample_time = 2.0: expected a finite number in (0, 1] [s]"),
+             ({"seed": -1}, "seed = -1: expected an integer >= 0"),
+             ({"backend": "gpu"}, "backend = 'gpu': expected one of ['auto', 'compiled', 'casadi', 'python']"),
+             ({"law": LinearLaw(np.zeros(6))}, "law.n_states = 6: expected 4"),
+             ({"initial_state": [0.0, 1e-3, 0.0]}, "initial_state = [0.0, 0.001, 0.0]: expected 4 finite numbers"),
+             ({"initial_state": [0.0, np.nan, 0.0, 0.0]}, "initial_state = [0.0, nan, 0.0, 0.0]: expected 4")]
+    for kw, start in cases:
+        with pytest.raises(ConfigError) as info:
+            SimulationSpec(model, **kw)
+        assert str(info.value).startswith(start) and "\n" not in str(info.value), str(info.value)
+    spec = SimulationSpec(model, seed=np.int64(3), duration=np.float64(0.5))  # numpy scalars are numbers
+    assert spec.seed == 3 and type(spec.seed) is int and spec.n_samples == 501
+
+
+@pytest.mark.parametrize("loop", [{}, {"ideal": True}, {"ideal": True, "ideal_integrator": "cvodes"},
+                                  {"ideal": True, "backend": "python"}])
+def test_an_initial_state_is_the_start_of_every_loop(loop: dict) -> None:
+    """``initial_state`` equal to the pluck's start gives the pluck's run bit for bit (a pluck's
+    signals are zero, so only the start differs from no disturbance); another start, another run."""
+    model = make_model("stiff", 1)
+    law = law_from_design(_imsc(model, 0.05))
+    law = PythonLaw(law) if loop.get("backend") == "python" else law
+    pluck = SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck", 0.01), duration=0.3, seed=2, **loop)
+    given = SimulationSpec(model, law, disturbance=DisturbanceSpec("none"), initial_state=pluck.x0, duration=0.3,
+                           seed=2, **loop)
+    a, b = simulate(pluck), simulate(given)
+    assert a.ok and b.ok and a.channels == b.channels
+    np.testing.assert_array_equal(a.data, b.data)
+    np.testing.assert_array_equal(b.x[0], pluck.x0)
+    assert not given.initial_state.flags.writeable
+    x0 = np.array([0.05, -4e-3, 0.1, 0.0])  # off the joint's rest angle, moving, beam deflected the other way
+    c = simulate(SimulationSpec(model, law, initial_state=x0, duration=0.3, seed=2, **loop))
+    np.testing.assert_array_equal(c.x[0], x0)
+    assert c.column("tip_deflection")[0] == pytest.approx(float(model.tip_deflection(x0)))
+    assert c.x.shape == (c.n_time, 4) and np.array_equal(c.u, c.column("ddq_r_cmd"))
+
+
+def test_ideal_sampled_loop_reports_the_quasi_static_effort() -> None:
+    """The current it reports, as joint torque in the torque-driven model with the same tip force,
+    reproduces the joint acceleration the ideal servo imposed (Eq. 14's joint row inverted)."""
+    model = make_model("heavy", 2)
+    law = law_from_design(_imsc(model, 0.05))
+    r = simulate(SimulationSpec(model, PythonLaw(law), disturbance=DisturbanceSpec("tip-doublet", 0.5, 0.05, 0.02),
+                                duration=0.2, ideal=True))
+    assert r.ok and r.channels[-2:] == EFFORT_CHANNELS and r.units[-2:] == ("V", "A")
+    mot = model.rig.motor
+    acc, f_tip, amps = r.column("ddq_r_ref"), r.column("f_tip"), r.column("quasi_static_current")
+    assert np.abs(f_tip).max() > 0.4  # the doublet is in the window
+    for k in range(0, r.n_time, 20):
+        tau = amps[k] * mot.gear_ratio * mot.torque_constant
+        # Coulomb friction is zero on this rig; the solve is exact up to rounding
+        assert model.dynamics(r.x[k], tau, f_tip[k])[model.n + 1] == pytest.approx(acc[k], rel=1e-9, abs=1e-9)
+    volts = r.column("quasi_static_voltage")
+    np.testing.assert_allclose(volts, mot.resistance * amps + mot.back_emf_constant * mot.gear_ratio * r.column("dq_r"),
+                               rtol=1e-12, atol=1e-12)
+    continuous = simulate(SimulationSpec(model, law, duration=0.2, ideal=True))
+    assert not continuous.has("quasi_static_voltage") and not continuous.has("voltage")
 
 
 def test_result_is_immutable_and_written(tmp_path) -> None:
@@ -306,14 +369,14 @@ def test_fallback_without_a_compiler(monkeypatch: pytest.MonkeyPatch, tmp_path) 
     model = make_model("unitau", 1)
     law = law_from_design(_imsc(model, 0.05))
     ref = simulate(SimulationSpec(model, law, duration=0.3))
-    sim_mod.clear_function_cache()  # build again: nothing in memory
-    monkeypatch.setattr(sim_mod, "_compiler", lambda: None)
+    cache.clear_function_cache()  # build again: nothing in memory
+    monkeypatch.setattr(codegen, "_compiler", lambda: None)
     r = simulate(SimulationSpec(model, law, duration=0.3))
     assert r.backend == "casadi" and "no C compiler" in r.info["compile_note"]
     np.testing.assert_allclose(r.data, ref.data, rtol=1e-9, atol=1e-12)
-    monkeypatch.setattr(sim_mod, "_compiler", lambda: "/bin/false")
+    monkeypatch.setattr(codegen, "_compiler", lambda: "/bin/false")
     monkeypatch.setenv("FSMS_CACHE", str(tmp_path))  # an empty cache: it has to compile
-    sim_mod.clear_function_cache()
+    cache.clear_function_cache()
     r2 = simulate(SimulationSpec(model, law, duration=0.3))
     assert r2.backend == "casadi" and "compiler failed" in r2.info["compile_note"]
 

@@ -17,12 +17,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fsms_design import simulate as sim_mod
 from fsms_design.controller import Eq28Law, LinearLaw, PythonLaw, law_from_design
 from fsms_design.design import tune
 from fsms_design.model import FsmsModel
 from fsms_design.plant import DisturbanceSpec
-from fsms_design.simulate import LruCache, SimulationResult, SimulationSpec, simulate
+from fsms_design.sim import LruCache, SimulationResult, SimulationSpec, cache, codegen, simulate
 
 from .conftest import make_model
 
@@ -37,14 +36,14 @@ def _fresh(_library_folder: Path) -> Iterator[None]:
     """A module-wide library folder; every test starts with an empty in-memory cache."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("FSMS_CACHE", str(_library_folder))
-        sim_mod.clear_function_cache()
+        cache.clear_function_cache()
         yield
-        sim_mod.clear_function_cache()
+        cache.clear_function_cache()
 
 
 def _fresh_run(spec: SimulationSpec) -> SimulationResult:
     """``spec`` simulated with nothing built before (the reference for a cache hit)."""
-    sim_mod.clear_function_cache()
+    cache.clear_function_cache()
     res = simulate(spec)
     assert res.info["function_cache"] == "miss"
     return res
@@ -169,7 +168,7 @@ def test_unknown_law_structures_are_not_cached() -> None:
     model = make_model("stiff", 1)
     k = np.asarray(_linear(model).K)
     spec = {"duration": 0.1, "ideal": True, "backend": "casadi"}
-    assert sim_mod.law_structure_key(Scaled(k)) is None
+    assert cache.law_structure_key(Scaled(k)) is None
     assert [simulate(SimulationSpec(model, Scaled(k), **spec)).info["function_cache"] for _ in range(2)] == ["off"] * 2
     runs = [simulate(SimulationSpec(model, Keyed(s * k), **spec)) for s in (1.0, 0.5)]
     assert [r.info["function_cache"] for r in runs] == ["miss", "hit"]
@@ -188,20 +187,20 @@ def test_lru_cache_is_bounded_and_keeps_the_recently_used() -> None:
     assert c.info() == {"size": 2, "maxsize": 2, "hits": 3, "misses": 1}
     with pytest.raises(ValueError, match="maxsize"):
         LruCache(0)
-    assert sim_mod.function_cache_info()["maxsize"] == sim_mod.FUNCTION_CACHE_SIZE >= 1
-    assert sim_mod._LOADED.maxsize == sim_mod.LIBRARY_CACHE_SIZE >= 1
+    assert cache.function_cache_info()["maxsize"] == cache.FUNCTION_CACHE_SIZE >= 1
+    assert cache.LIBRARIES.maxsize == cache.LIBRARY_CACHE_SIZE >= 1
 
 
 def test_simulate_never_holds_more_than_the_bound(monkeypatch: pytest.MonkeyPatch) -> None:
     """With a bound of 2, three structures leave two; the first is built again, exactly as before."""
-    monkeypatch.setattr(sim_mod, "_FUNCTIONS", LruCache(2))
+    monkeypatch.setattr(cache, "FUNCTIONS", LruCache(2))
     model = make_model("stiff", 1)
     law = _linear(model)
     shapes = (("pluck", 1e-3), ("doublet", 0.01), ("tip-doublet", 0.2))
     specs = [SimulationSpec(model, law, disturbance=DisturbanceSpec(kind, amp), duration=0.1, ideal=True,
                             backend="casadi") for kind, amp in shapes]
     runs = [simulate(s) for s in specs]
-    assert sim_mod.function_cache_info()["size"] == 2
+    assert cache.function_cache_info()["size"] == 2
     again = simulate(specs[0])
     assert again.info["function_cache"] == "miss"
     np.testing.assert_array_equal(again.data, runs[0].data)
@@ -234,8 +233,8 @@ def test_the_compiler_never_writes_the_final_library_name(monkeypatch: pytest.Mo
         seen.append((target, any(tmp_path.glob("fsms_*.so"))))
         return real_run(cmd, *args, **kwargs)
 
-    monkeypatch.setattr(sim_mod.subprocess, "run", spy)
-    runner = sim_mod.compile_function(_tiny_function())
+    monkeypatch.setattr(codegen.subprocess, "run", spy)
+    runner = codegen.compile_function(_tiny_function())
     assert runner.backend == "compiled" and runner.note.startswith("compiled")
     [(target, existed)] = seen
     assert Path(target).parent == tmp_path and Path(target).name.startswith(".fsms_") and not existed
@@ -248,7 +247,7 @@ def test_the_compiler_never_writes_the_final_library_name(monkeypatch: pytest.Mo
 
 def _compile_in_a_worker(folder: str) -> tuple[str, str, list[float]]:
     os.environ["FSMS_CACHE"] = folder
-    runner = sim_mod.compile_function(_tiny_function())
+    runner = codegen.compile_function(_tiny_function())
     out = runner.run(np.array([1.0, 0.0]), 1e-3 * np.arange(50)[:, None], np.array([0.01]))
     return runner.backend, runner.note, out[:, 0].tolist()
 
@@ -271,7 +270,7 @@ def test_a_compilation_fallback_is_not_kept(monkeypatch: pytest.MonkeyPatch) -> 
     spec = SimulationSpec(model, _linear(model), disturbance=DisturbanceSpec("pluck", 1e-3), duration=0.1,
                           ideal=True)
     with monkeypatch.context() as mp:
-        mp.setattr(sim_mod, "_compiler", lambda: None)
+        mp.setattr(codegen, "_compiler", lambda: None)
         vm = simulate(spec)
     assert vm.backend == "casadi" and vm.info["function_cache"] == "miss"
     compiled = simulate(spec)

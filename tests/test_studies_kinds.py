@@ -17,7 +17,8 @@ from fsms_design.design import tune
 from fsms_design.linearize import linearize
 from fsms_design.model import FsmsModel
 from fsms_design.plant import DisturbanceSpec
-from fsms_design.simulate import SimulationSpec, Status, simulate
+from fsms_design.sim import SimulationSpec, simulate
+from fsms_design.status import Status
 from fsms_design.studies import load_study, run_study
 from fsms_design.studies.kinds.eq28_drift import predicted_drift_rate
 from fsms_design.studies.kinds.method_comparison import pad_gain

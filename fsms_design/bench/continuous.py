@@ -5,7 +5,7 @@ design's joint regulation (``law_from_design(tune(model, "imsc", ζ), "eq28",
 joint_regulation=True)``), ideal sensors, after the rig's pluck, for ``duration`` seconds,
 output every ``Ts`` (the rig's sample time: 40 001 samples for 40 s at 1 ms).
 
-- *workbench*: :func:`fsms_design.simulate.simulate` with ``ideal=True`` (the continuous
+- *workbench*: :func:`fsms_design.sim.simulate` with ``ideal=True`` (the continuous
   loop with its default integrator and backend), timed end to end per call;
 - *python-control*: :class:`control.NonlinearIOSystem` (``nlsys``) of the numpy right-hand
   side :class:`~fsms_design.bench.numpy_models.IdealLoopRhs` and
@@ -48,7 +48,7 @@ from ..controller import law_from_design
 from ..design import tune
 from ..model import FsmsModel
 from ..plant import DisturbanceSpec, initial_mechanical_state
-from ..simulate import SimulationResult, SimulationSpec, clear_function_cache, simulate
+from ..sim import SimulationResult, SimulationSpec, clear_function_cache, simulate
 from .common import resolve_rig
 from .numpy_models import IdealLoopRhs
 from .timing import Target, alternate, first_passing, timed

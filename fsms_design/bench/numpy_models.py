@@ -200,7 +200,7 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
                               method: str = "RK45") -> PeerRun:
     """The realistic sampled-data loop as a plain Python loop around ``solve_ivp``.
 
-    Every sample ``t_k = k Ts``, as the workbench's loop (:mod:`fsms_design.simulate`): read
+    Every sample ``t_k = k Ts``, as the workbench's loop (:mod:`fsms_design.sim`): read
     the six channels (clean voltages plus the *same* seeded noise as the workbench, 12-bit
     AD conversion), update the estimator, evaluate the law (numpy), limit the acceleration,
     run the PID with feed-forward and back-calculation anti-windup, DA-convert and saturate
@@ -210,7 +210,7 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
     Parameters
     ----------
     loop
-        The workbench's :class:`~fsms_design.simulate.RealisticLoop` of the spec (its
+        The workbench's :class:`~fsms_design.sim.RealisticLoop` of the spec (its
         sensors, estimator, servo gains, initial carry and noise inputs are reused, so both
         simulate exactly the same rig, noise and controller).
     law

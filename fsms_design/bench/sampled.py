@@ -5,7 +5,7 @@ sensors with their analog filters and seeded noise, 12-bit AD/DA converters, the
 steady-state Kalman filter, the Eq. 28 law with the IMSC gains and joint regulation, the
 rig's sample time (1 ms) and its pluck, ``duration`` seconds (40 s: 40 001 samples).
 
-- *workbench (compiled)*: :func:`fsms_design.simulate.simulate` with ``backend="compiled"``
+- *workbench (compiled)*: :func:`fsms_design.sim.simulate` with ``backend="compiled"``
   (the generated C sample loop; the shared library is cached on disk and the built function
   in memory, so after the first run — reported separately — a run reuses both; the Python
   loop below likewise reuses its built split functions);
@@ -42,7 +42,7 @@ from ..design import tune
 from ..model import FsmsModel
 from ..plant import DisturbanceSpec
 from ..sensors import CHANNELS
-from ..simulate import SimulationResult, SimulationSpec, build_loop, simulate
+from ..sim import SimulationResult, SimulationSpec, build_loop, simulate
 from .common import resolve_rig
 from .numpy_models import PeerRun, per_sample_solve_ivp_loop
 from .timing import Target, alternate, first_passing, timed

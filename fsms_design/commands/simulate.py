@@ -16,7 +16,7 @@ from ..estimator import ESTIMATORS
 from ..io import dumps, write_json_atomic
 from ..model import FsmsModel
 from ..plant import DISTURBANCES, DisturbanceSpec
-from ..simulate import BACKENDS, IDEAL_INTEGRATORS, MAX_DURATION, SimulationResult, SimulationSpec, simulate
+from ..sim import BACKENDS, IDEAL_INTEGRATORS, MAX_DURATION, SimulationResult, SimulationSpec, simulate
 
 CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint", "mpc", "mpc-ltv",
                                 "nmpc")
@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         backend=args.backend,
     )
     if not args.ideal:
-        from ..simulate import build_loop
+        from ..sim import build_loop
 
         build_loop(spec)  # fail on bad estimator/servo choices before anything runs
     result = simulate(spec)

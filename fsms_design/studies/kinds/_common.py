@@ -56,7 +56,7 @@ def design_plain(d: Any) -> dict[str, Any]:
 
 def sim_plain(r: Any, *, design_damping: float | None = None, channels: Iterable[str] = (),
               floor: float = 0.05, max_points: int = MAX_POINTS) -> dict[str, Any]:
-    """A :class:`~fsms_design.simulate.SimulationResult` as plain data: status, metrics, decimated traces.
+    """A :class:`~fsms_design.sim.SimulationResult` as plain data: status, metrics, decimated traces.
 
     ``channels`` are kept (decimated, as ``traces[name]``) where the result has them;
     ``metrics`` are :func:`~fsms_design.analysis.closed_loop_metrics` of the whole record.

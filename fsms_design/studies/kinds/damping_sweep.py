@@ -33,7 +33,7 @@ from ...estimator import ESTIMATORS
 from ...model import FsmsModel
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, time_response_figure
-from ...simulate import SimulationSpec, simulate
+from ...sim import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import (

@@ -37,7 +37,7 @@ from ...model import FsmsModel
 from ...mpc import LinearMpc, MpcDescription
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, time_response_figure
-from ...simulate import SimulationSpec, simulate
+from ...sim import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import DEG, check_choices, check_modes, check_positive, check_ratio, finite, metric, sim_plain, slug

@@ -49,7 +49,7 @@ from ...model import FsmsModel
 from ...modes import cantilever_tip_mass_frequencies
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, decay_envelope, decay_time, pole_map, time_response_figure
-from ...simulate import SimulationSpec, simulate
+from ...sim import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import DEG, metric, sim_plain

@@ -24,7 +24,7 @@ from ...errors import ConfigError, InputError
 from ...model import FsmsModel
 from ...plots import distribution_figure
 from ...robustness import DEFAULT_SPREADS, check_spreads, evaluate, monte_carlo
-from ...simulate import servo_rate
+from ...sim import servo_rate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import DEG, check_choices, check_modes, check_positive, check_ratio, finite, slug

@@ -32,7 +32,7 @@ from ...model import FsmsModel
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, decay_envelope, time_response_figure
 from ...robustness import flexible_damping, servo_loop_matrix
-from ...simulate import SimulationSpec, servo_rate, simulate
+from ...sim import SimulationSpec, servo_rate, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import (

@@ -1,0 +1,128 @@
+"""Running a simulation: choose the loop and the backend, build (or reuse) its function, run, assemble."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..controller import VibrationLaw, is_symbolic
+from ..errors import InputError
+from ..status import Status
+from .cache import cached, law_structure_key
+from .codegen import LoopRunner, compile_function
+from .cvodes import run_cvodes
+from .loops import IdealContinuousLoop, IdealSampledLoop, RealisticLoop, _Loop, law_parameters
+from .result import SimulationResult, assemble
+from .spec import SimulationSpec
+
+Array = NDArray[np.float64]
+
+
+def build_loop(spec: SimulationSpec) -> _Loop:
+    """The loop of a spec: realistic, ideal continuous (RK4, CasADi laws) or ideal sampled."""
+    if not spec.ideal:
+        return RealisticLoop(spec)
+    if spec.continuous and is_symbolic(spec.law) and spec.backend != "python":
+        return IdealContinuousLoop(spec)
+    return IdealSampledLoop(spec)
+
+
+def simulate(spec: SimulationSpec) -> SimulationResult:
+    """Run a closed-loop simulation.
+
+    Parameters
+    ----------
+    spec
+        What to simulate (:class:`~fsms_design.sim.spec.SimulationSpec`).
+
+    Returns
+    -------
+    SimulationResult
+        Labelled samples up to the end or to the first bad sample, with the
+        :class:`~fsms_design.status.Status`.
+
+    Raises
+    ------
+    InputError
+        A ``compiled`` or ``casadi`` backend asked for a law without a CasADi form.
+    """
+    started = time.perf_counter()
+    if _uses_cvodes(spec):
+        data, names, units, status, message, info = run_cvodes(spec)
+        info["run_s"] = time.perf_counter() - started
+        return assemble(spec, data, names, units, status, message, "cvodes", info)
+    loop = build_loop(spec)
+    info = _loop_info(loop)
+    backend = _backend(spec)
+    p = np.r_[law_parameters(spec.law), spec.disturbance.amplitude]
+    status: Status | None = None
+    message = ""
+    if backend == "python":
+        rows, status, message = _run_python(loop, spec.law, p, info)
+    else:
+        rows, backend = _run_function(loop, spec.law, p, backend, info)
+    info["wall_s"] = time.perf_counter() - started
+    return assemble(spec, rows, loop.out_names, loop.out_units, status, message, backend, info,
+                    effort=loop.reports_effort)
+
+
+def _uses_cvodes(spec: SimulationSpec) -> bool:
+    """Whether the spec asks for the continuous ideal loop integrated by CVODES."""
+    return (spec.ideal and spec.continuous and is_symbolic(spec.law) and spec.backend != "python"
+            and spec.ideal_integrator == "cvodes")
+
+
+def _backend(spec: SimulationSpec) -> str:
+    """The backend to use: ``auto`` resolved (compiled for CasADi laws, else python), impossible requests refused."""
+    symbolic = is_symbolic(spec.law)
+    backend = spec.backend
+    if backend == "auto":
+        backend = "compiled" if symbolic else "python"
+    if backend in ("compiled", "casadi") and not symbolic:
+        raise InputError(f"backend = {backend!r}: the law {type(spec.law).__name__} has no CasADi form; use 'python'")
+    return backend
+
+
+def _loop_info(loop: _Loop) -> dict[str, Any]:
+    """The loop's numbers for the result's ``info``: substeps, sample time, integrator, servo, estimator."""
+    info: dict[str, Any] = {"substeps": loop.substeps(), "sample_time_s": loop.ts}
+    if isinstance(loop, IdealContinuousLoop):
+        info["integrator"] = "rk4"
+    if isinstance(loop, RealisticLoop):
+        info["servo"] = {**loop.servo.to_json(), "sample_time_s": loop.ts_servo}
+        info["estimator_spectral_radius"] = loop.estimator.spectral_radius
+    return info
+
+
+def _run_python(loop: _Loop, law: VibrationLaw, p: Array, info: dict[str, Any]) -> tuple[Array, Status | None, str]:
+    """The plain Python sample loop over the (cached) split functions; build and run times go to ``info``."""
+    t0 = time.perf_counter()
+    functions, info["function_cache"] = cached(("split", loop.structure_key()), lambda: loop.split_functions)
+    info["build_s"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    rows, status, message = loop.run_python(law, p, functions)
+    info["run_s"] = time.perf_counter() - t1
+    return rows, status, message
+
+
+def _run_function(loop: _Loop, law: VibrationLaw, p: Array, backend: str, info: dict[str, Any]) -> tuple[Array, str]:
+    """The whole sample function, compiled or in CasADi's VM (cached); the rows and the backend that ran."""
+    t0 = time.perf_counter()
+    law_key = law_structure_key(law)
+    key = None if law_key is None else ("full", loop.structure_key(), law_key, backend)
+
+    def build() -> LoopRunner:
+        f = loop.full(law)
+        return compile_function(f) if backend == "compiled" else LoopRunner(f, "casadi", "requested")
+
+    runner, info["function_cache"] = cached(key, build, lambda r: r.backend == backend)
+    info["compile_note"] = runner.note if info["function_cache"] != "hit" else \
+        f"built earlier in this process ({runner.note or runner.backend})"
+    info["build_s"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    rows = runner.run(loop.carry0(), loop.inputs(), p)
+    info["run_s"] = time.perf_counter() - t1
+    return rows, runner.backend
