@@ -201,11 +201,6 @@ def tip_compliance(model: FsmsModel) -> float:
 
 
 # --------------------------------------------------------------------------- acceleration-driven model
-def accel_substeps(model: FsmsModel, dt: float) -> int:
-    """RK4 substeps per sample of the acceleration-driven model: ``ω_max h ≤ 0.25`` (:func:`substep_count`)."""
-    return substep_count(model, dt, ratio=0.25, max_step=math.inf)
-
-
 def rk4_accel(model: FsmsModel, x: ca.SX, ddq_r: ca.SX, dt: float, substeps: int) -> ca.SX:
     """The state after ``dt`` [s] of the nonlinear model with ``ddq_r`` held (no tip force).
 
@@ -224,5 +219,10 @@ def _step_function(model: FsmsModel, dt: float, substeps: int) -> ca.Function:
 
 
 def accel_step(model: FsmsModel, dt: float, substeps: int | None = None) -> ca.Function:
-    """CasADi ``x⁺ = F(x, ddq_r)``: one held sample of the nonlinear accel-driven model (:func:`rk4_accel`)."""
-    return _step_function(model, float(dt), substeps or accel_substeps(model, dt))
+    """CasADi ``x⁺ = F(x, ddq_r)``: one held sample of the nonlinear accel-driven model (:func:`rk4_accel`).
+
+    ``substeps`` defaults to :func:`substep_count` (``h <= simulation.max_step``,
+    ``h ω_max <= simulation.step_frequency_ratio``), the rule of the simulator's sampled
+    ideal loop, so a loop built on this step follows that loop's trajectory.
+    """
+    return _step_function(model, float(dt), substeps or substep_count(model, dt))

@@ -3,7 +3,7 @@
 - the timing machinery: statistics, alternation order, pair-by-pair ratios, targets;
 - the peers' numpy right-hand sides against the workbench's CasADi expressions;
 - the per-sample solve_ivp loop against the workbench's own sampled loop;
-- the lockstep MPC loop against the workbench's ``ideal_accel_loop``;
+- the lockstep MPC loop against the simulator's sampled ideal loop;
 - the Monte Carlo batches: identical on 1 and 2 processes;
 - the whole ``fsms-design bench`` command at tiny sizes (JSON, page, targets, bad input).
 """
@@ -23,12 +23,12 @@ from fsms_design.bench.timing import Rounds, Target, alternate, first_passing, s
 from fsms_design.controller import Eq28Law, LinearLaw, law_from_design
 from fsms_design.design import tune
 from fsms_design.model import FsmsModel
-from fsms_design.mpc import LinearMpc, MpcDescription, SaturatedLqr, ideal_accel_loop
+from fsms_design.mpc import LinearMpc, MpcDescription, SaturatedLqr
 from fsms_design.numerics import pluck_state
-from fsms_design.plant import Plant
+from fsms_design.plant import DisturbanceSpec, Plant
 from fsms_design.robustness import monte_carlo
 from fsms_design.sensors import SensorSuite
-from fsms_design.sim import build_loop, simulate
+from fsms_design.sim import SimulationSpec, build_loop, simulate
 
 from .conftest import make_model, make_rig
 
@@ -213,15 +213,19 @@ def test_mpc_peers_solve_the_workbench_qp() -> None:
     assert np.max(np.abs(np.asarray(wb.plan.x)[:, 0])) > 0.9 * d.joint_limit
 
 
-def test_lockstep_equals_the_workbench_harness() -> None:
+def test_lockstep_equals_the_workbench_ideal_loop() -> None:
+    """The benchmark's lockstep loop follows the simulator's sampled ideal loop (same substeps;
+    the structured and the generic flexible-row solves differ by rounding only)."""
     d = _tiny_mpc()
     x0 = pluck_state(d.model, 0.02)
     run = mpc_step.lockstep(d.model, {"lqr": SaturatedLqr(d), "mpc": LinearMpc(d)}, x0, 0.1, d.sample_time)
     for name, law in (("lqr", SaturatedLqr(d)), ("mpc", LinearMpc(d))):
-        ref = ideal_accel_loop(d.model, law, x0, 0.1, d.sample_time)
+        ref = simulate(SimulationSpec(d.model, law, disturbance=DisturbanceSpec("none"), ideal=True, initial_state=x0,
+                                      duration=0.1, sample_time=d.sample_time))
+        # the simulator also commands at the last sample (t = 0.1 s), which the lockstep loop does not
         np.testing.assert_allclose(run.x[name], ref.x, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(run.u[name], ref.u, rtol=0, atol=1e-12)
-        assert run.step_ms[name].shape == ref.u.shape
+        np.testing.assert_allclose(run.u[name], ref.u[:-1], rtol=0, atol=1e-12)
+        assert run.step_ms[name].shape == ref.u[:-1].shape
 
 
 # --------------------------------------------------------------------------- benchmark 4 pieces

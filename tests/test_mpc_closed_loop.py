@@ -1,7 +1,9 @@
 """MPC closed loops around the nonlinear acceleration-driven model (ideal sensors and servo).
 
-The loop is :func:`fsms_design.mpc.ideal_accel_loop` (RK4 substeps of ``f_accel_dynamics``);
-the realistic simulator calls the same controllers through the ``VibrationLaw`` protocol.
+The loop is the simulator's sampled ideal loop (:func:`fsms_design.sim.simulate` with
+``ideal=True`` and an explicit initial state: the command held over each sample, RK4 substeps
+of the nonlinear model); the realistic loop calls the same controllers through the
+``VibrationLaw`` protocol.
 Rigs: a weak-amplifier variant of the default rig (so that joint, rate, acceleration and
 voltage limits all bind) and non-preset rigs.
 """
@@ -21,10 +23,10 @@ from fsms_design.mpc import (
     SaturatedLqr,
     VibrationLaw,
     build_controller,
-    ideal_accel_loop,
 )
 from fsms_design.numerics import accel_step, pluck_state
-from fsms_design.plant import motor_effort
+from fsms_design.plant import DisturbanceSpec, motor_effort
+from fsms_design.sim import SimulationResult, SimulationSpec, simulate
 from tests.conftest import make_model, make_rig
 
 
@@ -33,6 +35,13 @@ def weak_desc() -> MpcDescription:
     """Default rig on a 1.5 V amplifier: a_max ≈ 19 rad/s², rate limit 0.75 rad/s, n = 2."""
     m = FsmsModel(make_rig("unitau").with_values(motor={"voltage_limit": 1.5}), 2)
     return MpcDescription(m, joint_limit=0.1, horizon=50, sample_time=0.01)
+
+
+def _ideal_loop(m: FsmsModel, law: VibrationLaw, x0: np.ndarray, duration: float,
+                     sample_time: float) -> SimulationResult:
+    """The sampled ideal loop from ``x0``: samples ``t_k = k Ts <= duration``, one command at each."""
+    return simulate(SimulationSpec(m, law, disturbance=DisturbanceSpec("none"), ideal=True, initial_state=x0,
+                                   duration=duration, sample_time=sample_time))
 
 
 def _beam_energy(m: FsmsModel, x: np.ndarray) -> np.ndarray:
@@ -46,10 +55,10 @@ def test_limits_hold_where_the_lqr_exceeds_them(weak_desc: MpcDescription) -> No
     d = weak_desc
     m = d.model
     x0 = pluck_state(m, 0.045)
-    lqr = ideal_accel_loop(m, SaturatedLqr(d), x0, 5.0, d.sample_time)
+    lqr = _ideal_loop(m, SaturatedLqr(d), x0, 5.0, d.sample_time)
     assert np.abs(lqr.x[:, 0]).max() > 1.2 * d.joint_limit  # the same weights without limits
     ctrl = LinearMpc(d)
-    run = ideal_accel_loop(m, ctrl, x0, 5.0, d.sample_time)
+    run = _ideal_loop(m, ctrl, x0, 5.0, d.sample_time)
     assert run.status == "ok"
     n = m.n
     # Soft limits: violation below 1 % of each limit (the QP's own accuracy is ~1e-4).
@@ -57,13 +66,13 @@ def test_limits_hold_where_the_lqr_exceeds_them(weak_desc: MpcDescription) -> No
     assert np.abs(run.x[:, n + 1]).max() <= 1.01 * d.rate_limit_value
     # The voltage is constrained through the linear model at q_r0; the truth differs by the
     # cos q_r and centripetal terms, O(q_r²) ≈ 1 %.
-    assert np.abs(run.voltage).max() <= 1.01 * m.rig.motor.voltage_limit
+    assert np.abs(run.column("quasi_static_voltage")).max() <= 1.01 * m.rig.motor.voltage_limit
     assert np.abs(run.u).max() <= d.accel_limit_value * (1 + 1e-12)  # hard
     # Still damping: the open loop keeps exp(-2 ζ ω₁ 5 s) ≈ 37 % of the energy, this < 0.01 %.
     assert _beam_energy(m, run.x[-1]) < 1e-4 * _beam_energy(m, x0)
     st = ctrl.stats()
     assert st["fallbacks_total"] == 0 and st["infeasible_steps"] == 0
-    assert st["steps"] == 500 and st["solve_ms_median"] is not None
+    assert st["steps"] == 501 and st["solve_ms_median"] is not None  # one per sample, t = 0..5 s
 
 
 def test_an_unreachable_start_is_reported_not_hidden(weak_desc: MpcDescription) -> None:
@@ -72,10 +81,10 @@ def test_an_unreachable_start_is_reported_not_hidden(weak_desc: MpcDescription) 
     d = weak_desc
     m = d.model
     ctrl = LinearMpc(d)
-    run = ideal_accel_loop(m, ctrl, pluck_state(m, 0.06), 3.0, d.sample_time)
+    run = _ideal_loop(m, ctrl, pluck_state(m, 0.06), 3.0, d.sample_time)
     st = ctrl.stats()
     assert st["infeasible_steps"] >= 1 and st["fallbacks_total"] == 0
-    over = np.count_nonzero(np.abs(run.voltage) > 1.01 * m.rig.motor.voltage_limit)
+    over = np.count_nonzero(np.abs(run.column("quasi_static_voltage")) > 1.01 * m.rig.motor.voltage_limit)
     assert 1 <= over <= st["infeasible_steps"]
     assert np.abs(run.x[:, 0]).max() <= 1.01 * d.joint_limit
 
@@ -86,7 +95,7 @@ def test_recovers_from_outside_the_joint_limits(kind: str) -> None:
     d = MpcDescription(m, joint_limit=0.1, horizon=20, sample_time=0.02)
     x0 = pluck_state(m, 0.02, 0.13) + np.r_[0, 0, 0.3, 0]  # 30 % beyond the stop, moving outwards
     ctrl = build_controller(kind, d)
-    run = ideal_accel_loop(m, ctrl, x0, 3.0, d.sample_time)
+    run = _ideal_loop(m, ctrl, x0, 3.0, d.sample_time)
     assert run.status == "ok" and np.all(np.isfinite(run.u))
     assert run.u[0] < 0.0  # brakes
     back = round(1.5 / d.sample_time)
@@ -105,11 +114,11 @@ def test_ltv_and_nmpc_beat_linear_mpc_at_large_joint_angles() -> None:
     costs = {}
     for kind in ("mpc", "mpc-ltv", "nmpc"):
         ctrl = build_controller(kind, d)
-        run = ideal_accel_loop(m, ctrl, x0, 4.0, d.sample_time)
+        run = _ideal_loop(m, ctrl, x0, 4.0, d.sample_time)
         assert ctrl.stats()["fallbacks_total"] == 0
         assert np.mean(np.abs(run.x[:, 0]) >= math.pi / 4) > 0.5  # measured 0.67..0.83
         assert _beam_energy(m, run.x[-1]) < 1e-2 * _beam_energy(m, x0)
-        costs[kind] = d.closed_loop_cost(run.x[:-1], run.u)
+        costs[kind] = d.closed_loop_cost(run.x[:-1], run.u[:-1])  # the commands of t < 4 s
     # measured: LTV 0.920, NMPC 0.920 of the linear MPC's closed-loop cost
     assert costs["mpc-ltv"] < 0.97 * costs["mpc"]
     assert costs["nmpc"] < 0.97 * costs["mpc"]
@@ -213,7 +222,7 @@ def test_protocol_multirate_hold_and_reset(small_desc: MpcDescription) -> None:
     assert st["steps"] == 0 and st["solve_ms_median"] is None and ctrl.plan is None
 
 
-# --------------------------------------------------------------------------- harness
+# --------------------------------------------------------------------------- ideal loop
 def test_ideal_loop_conserves_energy_without_damping() -> None:
     """Undamped rig, zero command from rest: the joint stays put (a locked joint does no work),
     and the RK4 loop keeps the beam's T + V to 1e-7 over 2 s."""
@@ -229,10 +238,11 @@ def test_ideal_loop_conserves_energy_without_damping() -> None:
             return 0.0
 
     x0 = pluck_state(m, 0.03, 0.4)
-    run = ideal_accel_loop(m, Zero(), x0, 2.0, 0.01)
+    run = _ideal_loop(m, Zero(), x0, 2.0, 0.01)
     assert np.all(run.x[:, 0] == 0.4)
     e = np.array([m.energy(x) for x in run.x])
-    # RK4 at h ω_max ≤ 0.25: amplitude error per step ~(hω)^6/144 ≈ 2e-6·…, over 2 s < 1e-7
+    # RK4 at h = simulation.max_step = 0.5 ms (h ω_max = 0.033, substep_count): amplitude error
+    # per step ~(hω)^6/144 ≈ 1e-11; measured 4e-12 over 2 s, < 1e-7
     assert np.abs(e / e[0] - 1).max() < 1e-7
 
 

@@ -5,8 +5,8 @@ Problem: ``n = 2`` modes (6 states), horizon 50, ``Ts = 10 ms``, joint stops at
 acceleration limit (hard): :class:`fsms_design.mpc.MpcDescription` with its defaults
 otherwise.  Scenario: a pluck of ``pluck`` metres — large enough that the unconstrained LQR
 of the same weights would pass the joint stops, so the limits are active — closed around the
-nonlinear model with a perfect acceleration servo and ideal state feedback
-(``fsms_design.numerics.accel_step``, the step of ``ideal_accel_loop``), for ``duration``
+nonlinear model with a perfect acceleration servo and ideal state feedback (the step of the
+simulator's sampled ideal loop, :func:`fsms_design.sim.ideal_sample_step`), for ``duration``
 seconds.
 
 The three controllers run in lockstep: at every sample each one plans from its own closed
@@ -30,7 +30,8 @@ from numpy.typing import NDArray
 
 from ..model import FsmsModel
 from ..mpc import LinearMpc, MpcDescription, SaturatedLqr
-from ..numerics import accel_step, pluck_state
+from ..numerics import pluck_state
+from ..sim import ideal_sample_step
 from .common import resolve_rig
 from .mpc_peers import CVXPY_OSQP, IPOPT_OPTIONS, CvxpyMpc, DoMpc
 from .timing import Target, summary, tail_summary, timed
@@ -72,9 +73,10 @@ def lockstep(model: FsmsModel, controllers: dict[str, Any], x0: Array, duration:
     """Run each controller's closed loop one sample at a time, all interleaved.
 
     Each loop holds its command over the sample and integrates the nonlinear
-    acceleration-driven model (``accel_step``); a non-finite state stops every loop.
+    acceleration-driven model (:func:`~fsms_design.sim.ideal_sample_step`); a non-finite state
+    stops every loop.
     """
-    step = accel_step(model, sample_time)
+    step = ideal_sample_step(model, sample_time)
     k_max = round(duration / sample_time)
     xs = {k: [np.asarray(x0, float).copy()] for k in controllers}
     us: dict[str, list[float]] = {k: [] for k in controllers}
@@ -91,7 +93,7 @@ def lockstep(model: FsmsModel, controllers: dict[str, Any], x0: Array, duration:
             u = float(c.command(x.copy(), t))
             ms[name].append(1e3 * (time.perf_counter() - t0))
             us[name].append(u)
-            xs[name].append(np.asarray(step(x, u), float).ravel())
+            xs[name].append(step(x, u, t))
         if not all(np.all(np.isfinite(v[-1])) for v in xs.values()):
             break
     n_t = len(next(iter(us.values())))
@@ -134,7 +136,8 @@ def run(cfg: MpcConfig, progress: Callable[[str], None] | None = None) -> tuple[
             "sample_time_s": cfg.sample_time, "joint_limit_rad": cfg.joint_limit,
             "rate_limit_rad_s": d.rate_limit_value, "accel_limit_rad_s2": d.accel_limit_value,
             "soft_constraints": list(d.soft_names), "pluck_m": cfg.pluck, "duration_s": cfg.duration,
-            "steps": int(wb.size), "loop": "nonlinear accel-driven model, ideal state feedback (accel_step)",
+            "steps": int(wb.size),
+            "loop": "nonlinear accel-driven model, ideal state feedback (the simulator's ideal sampled loop)",
             "qp_variables": int((cfg.horizon + 1) * d.nx + cfg.horizon * (1 + len(d.soft_names))),
             "settings": {"cvxpy": {"solver": "OSQP", **CVXPY_OSQP}, "do-mpc": IPOPT_OPTIONS},
         },

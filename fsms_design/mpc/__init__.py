@@ -7,9 +7,10 @@
 - :class:`SaturatedLqr` — the unconstrained LQR of the same weights (fallback and reference).
 
 All controllers implement the :class:`VibrationLaw` protocol (``reset``, ``command(x_hat, t)``,
-``n_states``) and report :meth:`MpcController.stats`.  :func:`ideal_accel_loop` closes one
-around the nonlinear accel-driven model with ideal feedback (for checks; the realistic loop is
-``fsms_design.simulate``); :mod:`.speed` times the steps for the benchmark.
+``n_states``) and report :meth:`MpcController.stats`; the simulator (:mod:`fsms_design.sim`)
+closes them in the realistic loop or, with ``ideal=True``, around the nonlinear accel-driven
+model with ideal feedback (the sampled ideal loop, from an explicit ``initial_state``);
+:mod:`.speed` times the steps for the benchmark.
 """
 
 from __future__ import annotations
@@ -19,14 +20,13 @@ from typing import Any
 from ..controller import VibrationLaw
 from .controller import FALLBACK_KINDS, MpcController, Plan, SaturatedLqr
 from .description import KINDS, MotorLimits, MpcDescription
-from .harness import IdealLoopResult, ideal_accel_loop
 from .linear import LinearMpc
 from .ltv import LtvMpc
 from .nmpc import Nmpc
 
 __all__ = [
-    "FALLBACK_KINDS", "KINDS", "IdealLoopResult", "LinearMpc", "LtvMpc", "MotorLimits", "MpcController",
-    "MpcDescription", "Nmpc", "Plan", "SaturatedLqr", "VibrationLaw", "build_controller", "ideal_accel_loop",
+    "FALLBACK_KINDS", "KINDS", "LinearMpc", "LtvMpc", "MotorLimits", "MpcController", "MpcDescription", "Nmpc",
+    "Plan", "SaturatedLqr", "VibrationLaw", "build_controller",
 ]
 
 

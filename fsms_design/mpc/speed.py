@@ -16,7 +16,9 @@ from ..config import load_rig
 from ..io import dumps
 from ..model import FsmsModel
 from ..numerics import pluck_state
-from . import KINDS, MpcDescription, build_controller, ideal_accel_loop
+from ..plant import DisturbanceSpec
+from ..sim import SimulationSpec, simulate
+from . import KINDS, MpcDescription, build_controller
 
 
 def step_benchmark(config: str | None = None, *, kind: str = "mpc", modes: int = 2, horizon: int = 50,
@@ -24,17 +26,21 @@ def step_benchmark(config: str | None = None, *, kind: str = "mpc", modes: int =
                    duration: float = 10.0, options: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run the ideal closed loop once and return the step statistics and the closed-loop cost.
 
+    The loop is the simulator's sampled ideal loop (perfect servo, ideal state feedback, the
+    command held over each sample) from a pluck; one MPC step per sample ``t_k <= duration``.
+
     The defaults are the benchmark's case: n = 2 (6 states), N = 50, Ts = 10 ms, a 0.1 rad joint
     limit and a 50 mm pluck, which drives the unconstrained LQR of the same weights to 0.15 rad.
     """
     model = FsmsModel(load_rig(config, modes=modes))
     desc = MpcDescription(model, horizon=horizon, sample_time=sample_time, joint_limit=joint_limit)
     ctrl = build_controller(kind, desc, **(options or {}))
-    run = ideal_accel_loop(model, ctrl, pluck_state(model, pluck), duration, sample_time)
+    run = simulate(SimulationSpec(model, ctrl, disturbance=DisturbanceSpec("none"), ideal=True,
+                                  initial_state=pluck_state(model, pluck), duration=duration, sample_time=sample_time))
     out = ctrl.stats()
     out.update(
-        status=run.status,
-        closed_loop_cost=desc.closed_loop_cost(run.x[:-1], run.u),
+        status=run.status.value,
+        closed_loop_cost=desc.closed_loop_cost(run.x, run.u),
         peak_joint_rad=float(abs(run.x[:, 0]).max()),
         n_states=desc.nx, horizon=horizon, sample_time_s=sample_time, joint_limit_rad=joint_limit,
         pluck_m=pluck, config=model.rig.name,
