@@ -237,6 +237,19 @@ class Sensors:
     adc_range: float = setting("V", POSITIVE, "AD converter input range +/-", default=10.0)
     dac_bits: int = setting("bit", BITS, "DA converter resolution", default=12)
     dac_range: float = setting("V", POSITIVE, "DA converter output range +/-", default=10.0)
+    antialias_order: int = setting(
+        "1", Check(low=0, high=4, integer=True),
+        "anti-alias filter of every channel: number of identical real poles (0: none)", default=2,
+    )
+    antialias_corner: float | None = setting(
+        "Hz", POSITIVE, "anti-alias -3 dB frequency (absent: antialias_corner_ratio x the channel's Nyquist)",
+        optional=True,
+    )
+    antialias_corner_ratio: float = setting(
+        "1", Check(low=0.0, high=1.0, low_open=True),
+        "anti-alias -3 dB frequency as a fraction of the Nyquist frequency of the channel's sampling",
+        default=0.4,
+    )
 
 
 @dataclass(frozen=True)
@@ -313,7 +326,7 @@ class Simulation:
 
 @dataclass(frozen=True)
 class Mpc:
-    """Model predictive control defaults (the fields of :class:`fsms_design.mpc.MpcDescription`).
+    """Model predictive control settings: the one definition (``settings`` of :class:`fsms_design.mpc.MpcDescription`).
 
     Absent optional keys are derived by the MPC description: rate and acceleration limits
     from the motor, the effort weight from ``damping_target``, the reference deflection as
@@ -325,7 +338,7 @@ class Mpc:
                             "multiple of the loop's)", default=0.01)
     joint_limit: float = setting("rad", Check(low=0.0, high=math.pi / 2, low_open=True, high_open=True),
                             "joint stops |q_r| <= limit (soft)", default=math.pi / 4)
-    rate_limit: float | None = setting("rad/s", POSITIVE, "joint rate limit (soft; absent: half the no-load rate)",
+    rate_limit: float | None = setting("rad/s", POSITIVE, "joint rate limit (soft; absent: half the usable rate)",
                                   optional=True)
     accel_limit: float | None = setting("rad/s^2", POSITIVE, "joint acceleration limit (hard; absent: from the motor)",
                                    optional=True)
