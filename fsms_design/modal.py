@@ -181,7 +181,7 @@ def beam_participation(model: FsmsModel, vectors: ArrayLike) -> Array:
     n = model.n
     v = np.asarray(vectors, complex)
     _, phi = model.locked_modes
-    to_phi = np.eye(v.shape[0])  # x = T x_modal
+    to_phi = np.eye(v.shape[0])  # x = T x_modal: q_f = Φ η, dq_f = Φ η̇
     to_phi[1 : n + 1, 1 : n + 1] = to_phi[n + 2 : 2 * n + 2, n + 2 : 2 * n + 2] = phi
     try:
         w = np.linalg.inv(v)
@@ -201,10 +201,10 @@ def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike
     after them (servo, motor current, filters, estimator).  Each eigenvalue is scored by the
     beam's participation in it (:func:`beam_participation`, summed over the locked modes);
     the ``N − 2n`` lowest scores are the other poles (a conjugate pair counted together, two
-    slots), the ``2n`` highest the beam's.  Never by "nearest to a frequency": a mode the loop moved far, or an
-    unmodelled mode of a truth plant (``model`` with ``P > n`` modes), is found where it is.
-    Of the beam's eigenvalues, each pair (``Im λ > 0``) is one mode and the real ones, in
-    ascending order, pair up as overdamped modes.
+    slots), the ``2n`` highest the beam's.  Never by "nearest to a frequency": a mode the
+    loop moved far, or an unmodelled mode of a truth plant (``model`` with ``P > n`` modes),
+    is found where it is.  Of the beam's eigenvalues, each pair (``Im λ > 0``) is one mode
+    and the real ones, in ascending order, pair up as overdamped modes.
 
     Parameters
     ----------
@@ -217,6 +217,7 @@ def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike
         matrix (``z``), reported as ``s = ln z / T_s`` on the branch of each eigenvector's own
         modal rate (a mode above the Nyquist rate keeps its true frequency, and its place in
         the ascending order).
+
     Raises
     ------
     InputError

@@ -30,9 +30,9 @@ each design's *nominal* gain row ``K`` is evaluated on it in two linear closed l
     (``x̂ = x``), saturations and Coulomb friction.
 
 The *realised damping* is the least damping ratio of the flexible modes of each closed
-loop (:func:`fsms_design.modal.beam_modes`: the eigenvalues with the largest share of beam
-energy in their eigenvectors); the *peak joint angle* is ``max |q_r − q_r0|`` of the servo loop released
-from a pluck (a static tip deflection, the rig's ``disturbance.pluck_deflection``).
+loop (:func:`fsms_design.modal.beam_modes`: the eigenvalues in which the beam's locked
+modal coordinates participate most); the *peak joint angle* is ``max |q_r − q_r0|`` of the
+servo loop released from a pluck (a static tip deflection, the rig's ``disturbance.pluck_deflection``).
 
 Samples come from a ``numpy.random.Generator`` passed in, so a batch is reproducible on
 its own (a study runs batches as independent cases).
@@ -180,8 +180,8 @@ def flexible_damping(model: FsmsModel, a_cl: Array) -> tuple[Array, Array]:
     """Damping ratios [1] and natural frequencies [rad/s] of the ``n`` flexible modes of a closed loop.
 
     The state must start with ``x = [q_r, q_f, dq_r, dq_f]``; the modes are those of
-    :func:`fsms_design.modal.beam_modes` (largest beam-energy share of the eigenvectors),
-    in ascending frequency; an overdamped one has ``ζ >= 1``.
+    :func:`fsms_design.modal.beam_modes` (largest participation of the locked modal
+    coordinates), in ascending frequency; an overdamped one has ``ζ >= 1``.
     """
     modes = beam_modes(model, *np.linalg.eig(a_cl))
     return modes.damping_ratios, modes.frequencies_rad_s

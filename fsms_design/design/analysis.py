@@ -246,8 +246,8 @@ def split_modes(dm: DesignModel, K: Array) -> ModeSplit:
     """Eigen-analysis of ``A - B K``: which pair is the joint, and each flexible mode's ζ, ω.
 
     The flexible modes are picked by :func:`fsms_design.modal.beam_modes` (the largest
-    beam-energy shares of the eigenvectors in the locked modal coordinates); the other two
-    eigenvalues are the joint pair.  A flexible mode that became overdamped (two real
+    participation of the locked modal coordinates); the other two eigenvalues are the joint
+    pair.  A flexible mode that became overdamped (two real
     eigenvalues ``l1, l2``) is reported with ``omega = sqrt(l1 l2)`` and
     ``zeta = -(l1 + l2) / (2 omega) >= 1``.
     """
