@@ -7,8 +7,14 @@ class FsmsError(Exception):
     """Base class for user-facing errors (bad input, infeasible requests)."""
 
 
-class ConfigError(FsmsError, ValueError):
-    """A configuration value is missing, malformed or out of range.
+class InputError(FsmsError, ValueError):
+    """A request (not a configuration key) cannot be honoured, e.g. an angle where M_rf vanishes."""
+
+
+class ConfigError(InputError):
+    """A configuration value (or any checked setting) is missing, malformed or out of range.
+
+    A kind of :class:`InputError`: the one format ``<key> = <value>: expected <what>``.
 
     Parameters
     ----------
@@ -25,10 +31,6 @@ class ConfigError(FsmsError, ValueError):
         self.value = value
         self.expected = expected
         super().__init__(f"{key} = {value!r}: expected {expected}")
-
-
-class InputError(FsmsError, ValueError):
-    """A request (not a configuration key) cannot be honoured, e.g. an angle where M_rf vanishes."""
 
 
 class DesignError(FsmsError, RuntimeError):

@@ -274,7 +274,7 @@ def test_spec_validation() -> None:
     bad = [{"duration": 0.0}, {"duration": float("inf")}, {"sample_time": -1e-3}, {"seed": -1}, {"seed": 1.5},
            {"estimator": "magic"}, {"law": LinearLaw(np.zeros(6))}, {"backend": "gpu"}, {"q_r0": float("nan")}]
     for kw in bad:
-        with pytest.raises(ConfigError):
+        with pytest.raises(InputError):
             SimulationSpec(model, **kw)
     with pytest.raises(InputError, match="no CasADi form"):
         simulate(SimulationSpec(model, PythonLaw(zero_law(1)), duration=0.1, backend="compiled"))
