@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
 
 from fsms_design.config import MAX_MODES, Rig
 from fsms_design.errors import InputError
-from fsms_design.modal import flexible_pairs, joint_controllability, modal_analysis, shape_sign_fixed
+from fsms_design.linearize import linearize
+from fsms_design.modal import beam_modes, joint_controllability, modal_analysis, shape_sign_fixed
 from fsms_design.model import FsmsModel
 from fsms_design.modes import (
     cantilever_tip_mass_eigenvalues,
@@ -209,13 +211,128 @@ def test_no_coupling_at_right_angle(rig: Rig) -> None:
 
 
 # --------------------------------------------------------------------------- plumbing
-def test_flexible_pairs_split() -> None:
-    eigs = np.array([0.0, -0.5, -1 + 10j, -1 - 10j, -2 + 30j, -2 - 30j])
-    flex, rest = flexible_pairs(eigs, 2)
-    np.testing.assert_array_equal(flex, [-1 + 10j, -2 + 30j])
-    np.testing.assert_array_equal(rest, [-0.5, 0.0])
-    with pytest.raises(InputError, match="oscillatory"):
-        flexible_pairs(np.array([-1.0, -2.0, -1 + 1j, -1 - 1j]), 2)
+def _synthetic_loop(model: FsmsModel, joint: list[complex], modes: list[tuple[int, complex]],
+                    extra: list[tuple[complex, float]] = ()) -> np.ndarray:
+    """A real closed-loop matrix with chosen eigenvalues and eigenvectors ``[q_r, q_f, dq_r, dq_f, e]``.
+
+    ``joint``: eigenvalues of joint-only vectors (``q_r = 1``, ``dq_r = λ``); ``modes``: (locked mode k,
+    λ) with ``q_f = φ_k`` plus a small joint part; ``extra``: (λ, size) of a further state whose vector
+    is ``size`` times mode 1's beam motion and 1 in its own states.  Complex λ bring their conjugates.
+    """
+    n = model.n
+    _, phi = model.locked_modes
+    m = len([lam for lam, _ in extra for _ in range(2 if lam.imag else 1)])
+    size = 2 * n + 2 + m
+    cols, lams = [], []
+
+    def add(v: np.ndarray, lam: complex) -> None:
+        for c, la in ((v, lam), (v.conj(), np.conj(lam)))[: 2 if lam.imag else 1]:
+            cols.append(c)
+            lams.append(la)
+
+    for lam in joint:
+        v = np.zeros(size, complex)
+        v[0], v[n + 1] = 1.0, lam
+        add(v, lam)
+    for k, lam in modes:
+        v = np.zeros(size, complex)
+        v[0], v[1 : n + 1] = 0.05, phi[:, k]
+        v[n + 1], v[n + 2 : 2 * n + 2] = 0.05 * lam, lam * phi[:, k]
+        add(v, lam)
+    j = 2 * n + 2
+    for lam, scale in extra:
+        v = np.zeros(size, complex)
+        v[1 : n + 1], v[n + 2 : 2 * n + 2] = scale * phi[:, 0], scale * lam * phi[:, 0]
+        v[j] = 1.0
+        if lam.imag:
+            v[j + 1] = 1j
+        add(v, lam)
+        j += 2 if lam.imag else 1
+    vecs = np.array(cols).T
+    a = vecs @ np.diag(lams) @ np.linalg.inv(vecs)
+    assert np.max(np.abs(a.imag)) < 1e-9 * np.max(np.abs(a))
+    return a.real
+
+
+def test_beam_modes_split() -> None:
+    """The beam's eigenvalues by participation, the joint's the rest (the old ``flexible_pairs`` case)."""
+    model = make_model("unitau", 2)
+    a = _synthetic_loop(model, [0.0, -0.5], [(0, -1 + 10j), (1, -2 + 30j)])
+    res = beam_modes(model, *np.linalg.eig(a))
+    # eigenvalues of a matrix built from condition-~1e2 eigenvectors: round-off ~1e-13 relative
+    np.testing.assert_allclose(res.eigenvalues, [-1 + 10j, -2 + 30j], rtol=1e-10)
+    np.testing.assert_allclose(np.sort_complex(res.other), [-0.5, 0.0], atol=1e-10)
+    np.testing.assert_allclose(res.damping_ratios, [1 / np.hypot(1, 10), 2 / np.hypot(2, 30)], rtol=1e-10)
+    with pytest.raises(InputError, match="eigenvalues"):
+        beam_modes(model, np.array([-1.0, -2.0, -1 + 1j]), np.eye(6)[:, :3])
+
+
+def test_beam_modes_by_participation_not_frequency() -> None:
+    """An oscillatory joint pair between the beam modes, an overdamped beam mode and a further state whose
+    eigenvector's mechanical part is pure beam: each lands where its eigenvector says."""
+    model = make_model("unitau", 3)
+    joint = [-3 + 20j]  # between the two oscillatory beam modes: "smallest modulus" would take it
+    over = [(0, -4.0), (0, -25.0)]  # mode 1 overdamped: two real eigenvalues, beam vectors
+    a = _synthetic_loop(model, joint, [*over, (1, -1 + 10j), (2, -2 + 30j)], extra=[(-40 + 12j, 1e-3)])
+    eigs, vecs = np.linalg.eig(a)
+    res = beam_modes(model, eigs, vecs)
+    np.testing.assert_allclose(res.frequencies_rad_s, [10.0, np.hypot(1, 10), np.hypot(2, 30)], rtol=1e-10)
+    assert res.overdamped == (0,)
+    assert res.damping_ratios[0] == pytest.approx(29.0 / 20.0, rel=1e-10)  # -(l1 + l2) / (2 sqrt(l1 l2))
+    assert res.locked_mode == (0, 1, 2) and len(res.indices[0]) == 2
+    np.testing.assert_allclose(sorted(eigs[list(res.indices[0])].real), [-25.0, -4.0], rtol=1e-10)
+    assert eigs[res.indices[2][0]] == pytest.approx(-2 + 30j, rel=1e-10)
+    np.testing.assert_allclose(np.sort_complex(res.other), np.sort_complex([-3 - 20j, -3 + 20j, -40 - 12j,
+                                                                           -40 + 12j]), rtol=1e-10)
+    # the further state's eigenvector moves nothing but the beam, yet the beam does not participate in it
+    # (its left eigenvector lives on the further states); in any units of those states
+    units = np.diag(np.r_[np.ones(a.shape[0] - 2), 1e6, 1e-3])
+    scaled = beam_modes(model, *np.linalg.eig(units @ a @ np.linalg.inv(units)))
+    np.testing.assert_allclose(scaled.eigenvalues, res.eigenvalues, rtol=1e-9)
+    np.testing.assert_allclose(scaled.participation, res.participation, rtol=1e-6)
+
+
+@pytest.mark.parametrize("ts", [0.01, 0.15])
+def test_beam_modes_of_a_sampled_loop(ts: float) -> None:
+    """``ln z / T_s`` of the transition matrix gives the continuous loop's modes back, also a mode above
+    the Nyquist rate (30 rad/s against pi/0.15 = 21 rad/s), on the branch of its eigenvector's rate."""
+    model = make_model("stiff", 2)
+    a = _synthetic_loop(model, [-2 + 1j], [(0, -1 + 10j), (1, -2 + 30j)])
+    cont = beam_modes(model, *np.linalg.eig(a))
+    z, v = np.linalg.eig(sla.expm(a * ts))
+    samp = beam_modes(model, z, v, sample_time=ts)
+    # expm and log to ~1e-14; relative 1e-9 covers the eigenvector conditioning
+    np.testing.assert_allclose(samp.eigenvalues, cont.eigenvalues, rtol=1e-9)
+    np.testing.assert_allclose(samp.other, cont.other, rtol=1e-9)
+
+
+def test_beam_mode_at_the_nyquist_rate() -> None:
+    """A mode at exactly pi/T_s samples to two real z < 0: one oscillatory mode at the Nyquist rate."""
+    model = make_model("stiff", 2)
+    ts = 0.1
+    a = _synthetic_loop(model, [-2 + 1j], [(0, -1 + 1j * np.pi / ts), (1, -2 + 60j)])
+    z, v = np.linalg.eig(sla.expm(a * ts))
+    assert np.sum(np.abs(z.imag) < 1e-9) == 2 and np.all(z[np.abs(z.imag) < 1e-9].real < 0)
+    res = beam_modes(model, z, v, sample_time=ts)
+    # a double eigenvalue of expm: its two real eigenvectors span the mode's plane to round-off
+    np.testing.assert_allclose(res.eigenvalues[0], -1 + 1j * np.pi / ts, rtol=1e-7)
+    assert res.overdamped == ()
+
+
+def test_sampled_open_loop_above_nyquist() -> None:
+    """The servo-held design model sampled at the paper's 32 ms: modes 2 and 3 of the paper's rig lie far
+    above the Nyquist rate (98 rad/s), yet each is reported at its locked frequency and configured ratio."""
+    model = make_model("paper-table1", 3)
+    lin = linearize(model, 0.0, "design")
+    ts = 0.032
+    omega = model.locked_modes[0]
+    assert omega[1] > np.pi / ts
+    z, v = np.linalg.eig(sla.expm(np.asarray(lin.A) * ts))
+    res = beam_modes(model, z, v, sample_time=ts)
+    zeta = model.rig.beam.damping_ratios(3)
+    # |lambda| of the locked damped mode is omega_k; expm and log leave ~1e-12 relative (measured)
+    np.testing.assert_allclose(res.frequencies_rad_s, omega, rtol=1e-9)
+    np.testing.assert_allclose(res.damping_ratios, zeta, rtol=1e-9)
 
 
 def test_result_is_immutable_and_serialisable() -> None:
@@ -228,3 +345,28 @@ def test_result_is_immutable_and_serialisable() -> None:
     np.testing.assert_allclose(js["exact_error_rel"], res.undamped_rad_s / res.exact_rad_s - 1)
     with pytest.raises(InputError):
         modal_analysis(make_model("stiff", 3), "design")  # type: ignore[arg-type]
+
+
+def test_beam_modes_of_a_truth_plant_in_the_sampled_realistic_loop() -> None:
+    """The paper's rig at 32 ms, a one-mode design in the loop prediction's one-period map (truth plant of
+    P = 4 modes, motor, sensor chain, Kalman filter, servo; 45 states): each plant mode is found once, in
+    order, at its own frequency although modes 2..4 lie far above the Nyquist rate (98 rad/s)."""
+    from fsms_design.design import tune
+    from fsms_design.prediction import predict_loop
+
+    model = make_model("paper-table1", 1)
+    pred = predict_loop(model, tune(model, "imsc", 0.05).K)
+    plant = FsmsModel(model.rig, pred.plant_modes)
+    z, v = np.linalg.eig(np.asarray(pred.matrix.A))
+    res = beam_modes(plant, z, v, sample_time=pred.sample_time)
+    omega = plant.locked_modes[0]
+    assert res.locked_mode == tuple(range(plant.n)) and omega[1] > np.pi / pred.sample_time
+    # the loop moves the unmodelled modes by a few per cent; an aliased report would sit below 98 rad/s
+    # (the designed mode 1 it moves far at this sampling: 65 rad/s, zeta 0.14)
+    np.testing.assert_allclose(res.frequencies_rad_s[1:], omega[1:], rtol=0.05)
+    assert res.damping_ratios[-1] == pytest.approx(model.rig.beam.damping_ratios(1)[0], rel=0.05)  # untouched
+    # the prediction's own assignment agrees (mode 3 sits near 21 x Nyquist, where the branch is ambiguous)
+    theirs = {m.index - 1: m for m in pred.modes}
+    for k in (0, 1, 3):
+        assert res.frequencies_rad_s[k] == pytest.approx(theirs[k].frequency_rad_s, rel=1e-8)
+        assert res.damping_ratios[k] == pytest.approx(theirs[k].damping_ratio, rel=1e-8)
