@@ -185,13 +185,17 @@ def _accel_jacobians(model: FsmsModel, q_r0: float) -> tuple[Array, Array, Array
 
 
 def kalman_model(model: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> LinearModel:
-    """Continuous augmented model ``[x; z]`` of the design model and the analog sensor chain.
+    """Continuous augmented model ``[x; ζ]`` of the design model and the whole sensor chain.
+
+    ``ζ`` are the chain's states (:meth:`~fsms_design.sensors.SensorSuite.chain_model`): the
+    conditioning (:data:`~fsms_design.sensors.ANALOG_STATES`) and, for a sampled suite, the
+    anti-alias filters, so the filter knows the lag the converters see.
 
     Returns
     -------
     LinearModel
         ``kind = "sensed"``; states ``x`` (:func:`~fsms_design.model.state_names`) and the
-        analog states ``z`` (:data:`~fsms_design.sensors.ANALOG_STATES`); inputs the known
+        chain's states; inputs the known
         joint acceleration ``ddq_r``, the tip force ``F_tip`` and ``a_chain``, an acceleration
         seen by the accelerometer chain alone; outputs the channels
         (:data:`~fsms_design.sensors.CHANNELS`) in engineering units, ``D = 0``.  The process
@@ -200,22 +204,28 @@ def kalman_model(model: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> L
     """
     n = model.n
     a, b, b_f = _accel_jacobians(model, q_r0)
-    a_z, e_x, e_a = sensors.linear_model()
+    a_z, e_x, e_a, c_x, c_z = sensors.chain_model()
     tip = model.tip
     acc_x = tip @ a[n + 2 :]  # tip acceleration a_tip = acc_x x + acc_u u + acc_f F
     acc_u = float(tip @ b[n + 2 :])
     acc_f = float(tip @ b_f[n + 2 :])
-    nx, nz = 2 * n + 2, sensors.n_analog
+    nx, nz = 2 * n + 2, sensors.n_chain
     big_a = np.block([[a, np.zeros((nx, nz))], [e_x + np.outer(e_a, acc_x), a_z]])
     big_b = np.column_stack([np.r_[b, e_a * acc_u], np.r_[b_f, e_a * acc_f], np.r_[np.zeros(nx), e_a]])
-    c_x, c_z = sensors.output_matrices()
     c = np.hstack([c_x, c_z])
+    names, units = chain_labels(sensors)
     return LinearModel(
         kind="sensed", q_r0=float(q_r0), n=n, A=big_a, B=big_b, C=c, D=np.zeros((c.shape[0], 3)),
-        states=(*state_names(n), *ANALOG_STATES), inputs=("ddq_r", "F_tip", "a_chain"), outputs=CHANNELS,
-        state_units=(*state_units(n), *ANALOG_UNITS), input_units=("rad/s^2", "N", "m/s^2"),
+        states=(*state_names(n), *names), inputs=("ddq_r", "F_tip", "a_chain"), outputs=CHANNELS,
+        state_units=(*state_units(n), *units), input_units=("rad/s^2", "N", "m/s^2"),
         output_units=CHANNEL_UNITS,
     )
+
+
+def chain_labels(sensors: SensorSuite) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Names and units of the sensor chain's states (conditioning, then anti-alias filters)."""
+    aa_units = tuple(u for u in CHANNEL_UNITS for _ in range(sensors.antialias_order))
+    return (*ANALOG_STATES, *sensors.antialias_names), (*ANALOG_UNITS, *aa_units)
 
 
 def process_variances(model: FsmsModel) -> Array:
@@ -269,9 +279,9 @@ def kalman_estimator(model: FsmsModel, sensors: SensorSuite, sample_time: float,
     if not rho < 1.0:
         raise DesignError(f"Kalman filter: unstable estimator (spectral radius {rho:.6g} >= 1)")
     nx = 2 * n + 2
-    h = np.hstack([np.eye(nx), np.zeros((nx, sensors.n_analog))])
+    h = np.hstack([np.eye(nx), np.zeros((nx, sensors.n_chain))])
     g0 = _kalman_initial(model, sensors)
-    labels = tuple(f"{s}_hat" for s in state_names(n)) + tuple(f"{s}_hat" for s in ANALOG_STATES)
+    labels = tuple(f"{s}_hat" for s in (*state_names(n), *chain_labels(sensors)[0]))
     info = {"gain": gain, "covariance": p, "spectral_radius": rho, "process_noise": q,
             "measurement_noise": r}
     return LinearEstimator("kalman", n, sample_time, f, gain, i_lc @ gamma_u, h,
@@ -282,7 +292,7 @@ def _kalman_initial(model: FsmsModel, sensors: SensorSuite) -> Array:
     """``G_0``: start at the first reading, modes by minimum-norm least squares, rates from the tach."""
     n = model.n
     nx = 2 * n + 2
-    g0 = np.zeros((nx + sensors.n_analog, 6))
+    g0 = np.zeros((nx + sensors.n_chain, 6))
     sel = _select(n)
     g0[sel["q_r"], 0] = 1.0
     g0[sel["q_f"], 2:5] = np.linalg.pinv(sensors.strain_matrix)
@@ -290,6 +300,10 @@ def _kalman_initial(model: FsmsModel, sensors: SensorSuite) -> Array:
     g0[nx + 0, 1] = 1.0  # tach filter settled at the reading
     g0[nx + 1 : nx + 4, 2:5] = np.eye(3)  # strain filters settled at the readings
     g0[nx + 6, 5] = 1.0  # accelerometer chain output
+    k = sensors.antialias_order
+    first = nx + sensors.n_analog
+    for ch in range(len(CHANNELS)):  # every anti-alias stage settled at its channel's reading
+        g0[first + ch * k : first + (ch + 1) * k, ch] = 1.0
     return g0
 
 

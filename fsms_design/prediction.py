@@ -25,10 +25,11 @@ exactly, in the order the controller acts within a sample (the simulator's order
    (:func:`~fsms_design.numerics.zoh`); the reference generator and the integrator advance.
 
 The eigenvalues ``z`` of ``M`` are the loop's poles; each is mapped to continuous time,
-``λ = ln z / Ts``.  Beam modes of the plant are recognised by their eigenvectors (the share
-of beam energy in the locked modal coordinates of the *truth plant*), and a beam mode above
-the Nyquist frequency is unwrapped to the branch of ``ln z`` nearest its open-loop
-frequency (the samples alias, the mode does not).  Which beam modes the design knows
+``λ = ln z / Ts``.  Beam modes of the plant are recognised by the one rule of
+the workbench (:func:`~fsms_design.modal.beam_modes`: modal participation in the locked
+coordinates of the *truth plant*), and a beam mode above the Nyquist frequency is
+reported on the branch of ``ln z`` its eigenvector's own rate says (the samples alias, the
+mode does not).  Which beam modes the design knows
 (``k <= n``) and which are unmodelled is reported with each.
 """
 
@@ -40,12 +41,12 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment
 
 from .controller import ServoGains
 from .estimator import LinearEstimator
 from .frozen import FrozenMap, readonly
 from .linearize import LinearModel
+from .modal import beam_modes
 from .model import FsmsModel, state_names, state_units
 from .numerics import zoh
 from .sensors import CHANNELS, SensorSuite
@@ -201,8 +202,10 @@ class BeamMode:
         Its locked-joint frequency [rad/s] (the branch ``ln z`` is unwrapped to).
     aliased
         Whether it lies above the Nyquist frequency ``π/Ts`` of the controller.
+    eigenvalue
+        Its eigenvalue ``z`` of the one-period map (upper half plane).
     share
-        Participation of this mode in its eigenvalue [1] (:func:`modal_participation`).
+        The beam's participation in its eigenvalue [1] (:func:`~fsms_design.modal.beam_participation`).
     """
 
     index: int
@@ -220,59 +223,6 @@ class BeamMode:
                 "damping_ratio": self.damping_ratio, "open_loop_rad_s": self.open_loop_rad_s,
                 "aliased": self.aliased, "participation": self.share,
                 "z": [float(self.eigenvalue.real), float(self.eigenvalue.imag)]}
-
-
-def modal_participation(plant: FsmsModel, m: Array) -> tuple[CArray, Array]:
-    """Eigenvalues of ``M`` and each beam mode's participation in each of them, ``(P, N)``.
-
-    The mechanical block of the loop state is written in the truth plant's locked modal
-    coordinates (``q_f = Φ η``, ``dq_f = Φ η̇``); the participation factor of state ``k`` in
-    eigenvalue ``i`` is ``|v_ki w_ik|`` (right and left eigenvectors, ``W = V⁻¹``), normalised
-    over the states.  It is dimensionless and does not depend on the units of the other
-    states (filters, estimator, servo), so a filter pole cannot pass for a beam mode.  Mode
-    ``j`` participates through ``η_j`` and ``η̇_j``.
-    """
-    n = plant.n
-    phi = plant.locked_modes[1]
-    t = np.eye(m.shape[0])
-    t[1 : n + 1, 1 : n + 1] = phi
-    t[n + 2 : 2 * n + 2, n + 2 : 2 * n + 2] = phi
-    mm = np.linalg.solve(t, m @ t)
-    eigs, v = np.linalg.eig(mm)
-    w = np.linalg.inv(v)
-    part = np.abs(v * w.T)
-    part /= np.maximum(part.sum(axis=0, keepdims=True), np.finfo(float).tiny)
-    beam = part[1 : n + 1] + part[n + 2 : 2 * n + 2]
-    return eigs, beam
-
-
-def _unwrap(z: complex, ts: float, omega_ref: float) -> complex:
-    """``ln z / Ts`` on the branch whose frequency is nearest ``omega_ref`` (upper half plane)."""
-    lz = complex(math.log(abs(z)), abs(math.atan2(z.imag, z.real)))
-    two_pi = 2.0 * math.pi
-    top = int(omega_ref * ts / two_pi) + 2
-    branches = [complex(lz.real, lz.imag + two_pi * k) for k in range(top)]
-    branches += [complex(lz.real, two_pi * k - lz.imag) for k in range(1, top)]
-    return min(branches, key=lambda b: abs(b.imag / ts - omega_ref)) / ts
-
-
-def beam_modes(plant: FsmsModel, design_modes: int, eigs: CArray, part: Array, ts: float) -> list[BeamMode]:
-    """Assign one closed-loop eigenvalue to each beam mode of the plant (module docstring).
-
-    Among the eigenvalues in the closed upper half plane, the assignment of one to each mode
-    that maximises the total participation (:func:`modal_participation`; the Hungarian
-    method, so two modes never claim the same pole).
-    """
-    cand = np.flatnonzero(eigs.imag >= -1e-12 * np.maximum(1.0, np.abs(eigs)))
-    rows, cols = linear_sum_assignment(-part[:, cand])
-    omega = plant.locked_modes[0]
-    modes = []
-    for j, c in zip(rows, cols, strict=True):
-        i = int(cand[c])
-        lam = _unwrap(complex(eigs[i]), ts, float(omega[j]))
-        modes.append(BeamMode(int(j) + 1, int(j) < design_modes, abs(lam), -lam.real / abs(lam), float(omega[j]),
-                              bool(omega[j] > math.pi / ts), float(part[j, i]), complex(eigs[i])))
-    return sorted(modes, key=lambda md: md.index)
 
 
 # --------------------------------------------------------------------------- result
@@ -351,21 +301,26 @@ class LoopPrediction:
 
 
 def predict_parts(parts: LoopParts, plant: FsmsModel, design_modes: int) -> LoopPrediction:
-    """Build ``M``, find its eigenvalues and name the beam modes."""
+    """Build ``M``, find its eigenvalues and name the beam modes (:func:`~fsms_design.modal.beam_modes`)."""
     m = one_period_map(parts)
     ts = parts.sample_time
-    eigs, part = modal_participation(plant, m)
-    modes = beam_modes(plant, design_modes, eigs, part, ts)
-    used = {np.argmin(np.abs(eigs - md.eigenvalue)) for md in modes}
-    # The conjugates of the beam modes are not "other" poles either.
-    conj = {int(np.argmin(np.abs(eigs - np.conj(md.eigenvalue)))) for md in modes}
-    rest = [complex(eigs[i]) for i in range(len(eigs)) if i not in used | conj and eigs[i].imag >= 0.0]
-    other = np.array([complex(np.log(z)) / ts if z != 0 else complex(-np.inf, 0.0) for z in rest])
+    eigs, vecs = np.linalg.eig(m)
+    found = beam_modes(plant, eigs, vecs, sample_time=ts)
+    omega = plant.locked_modes[0]
+    modes = []
+    for k in range(plant.n):
+        j = found.locked_mode[k]
+        lam = complex(found.eigenvalues[k])
+        modes.append(BeamMode(j + 1, j < design_modes, float(found.frequencies_rad_s[k]),
+                              float(found.damping_ratios[k]), float(omega[j]), bool(omega[j] > math.pi / ts),
+                              float(found.participation[k]), complex(np.exp(lam * ts))))
+    other = found.other[found.other.imag >= 0]
     labels = loop_labels(parts)
     mat = LinearModel(kind="loop", q_r0=parts.plant_chain.q_r0, n=plant.n, A=m, B=np.zeros((m.shape[0], 0)),
                       C=np.zeros((0, m.shape[0])), D=np.zeros((0, 0)), states=labels, inputs=(), outputs=(),
                       state_units=("",) * len(labels), input_units=(), output_units=(), sample_time=ts)
-    return LoopPrediction(tuple(modes), other, float(np.max(np.abs(eigs))), ts, plant.n, design_modes, mat)
+    return LoopPrediction(tuple(sorted(modes, key=lambda md: md.index)), other, float(np.max(np.abs(eigs))), ts,
+                          plant.n, design_modes, mat)
 
 
 def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None, estimator: str = "kalman",

@@ -327,11 +327,14 @@ class SensorSuite:
         z[1:4] = self.strain_matrix @ x_mech[1 : n + 1]
         return z
 
-    def voltages(self, x_mech: ca.SX, z: ca.SX) -> ca.SX:
-        """Clean channel voltages before noise and conversion [V]."""
+    def voltages(self, x_mech: ca.SX, zw: ca.SX) -> ca.SX:
+        """Clean channel voltages the converter sees, before noise and conversion [V].
+
+        ``zw``: the chain's states (conditioning, then anti-alias filters if any).
+        """
         g = self.gains
-        return ca.vertcat(g[0] * x_mech[0], g[1] * z[0], g[2] * z[1], g[3] * z[2], g[4] * z[3],
-                          g[5] * z[6])
+        y = self.chain_outputs(x_mech, zw)
+        return ca.vertcat(*[g[c] * y[c] for c in range(len(CHANNELS))])
 
     def linear_model(self) -> tuple[Array, Array, Array]:
         """The analog chain as a linear system driven by the mechanical state and tip acceleration.
@@ -366,8 +369,8 @@ class SensorSuite:
         c_z[5, 6] = 1.0
         return c_x, c_z
 
-    def sample(self, x_mech: ca.SX, z: ca.SX, noise: ca.SX) -> dict[str, ca.SX]:
+    def sample(self, x_mech: ca.SX, zw: ca.SX, noise: ca.SX) -> dict[str, ca.SX]:
         """Sample the channels: add noise [V], convert; readings [V], engineering units, clip flags."""
-        v = self.voltages(x_mech, z) + noise
+        v = self.voltages(x_mech, zw) + noise
         reading, clipped = self.adc.convert(v)
         return {"volts": reading, "y": reading / ca.DM(self.gains), "clipped": clipped}

@@ -279,7 +279,8 @@ def test_realistic_loop_realises_the_design_with_these_motors(values: dict[str, 
     """
     model = FsmsModel(rig_of(values), 2)
     design = tune(model, method, 0.05)
-    r = simulate(SimulationSpec(model, law_from_design(design), duration=duration))
+    # The motor and servo against the design on the design's own beam (P = n): spillover is not the subject.
+    r = simulate(SimulationSpec(model, law_from_design(design), duration=duration, plant_modes=model.n))
     m = closed_loop_metrics(r, design_damping=linear_first_mode(model, design.K)[0])  # the first mode's
     assert r.status is Status.OK and r.saturation["voltage"] == 0
     # The realistic loop realises the linear design to a few % (measured -2.4 % and -0.1 %): the
@@ -312,7 +313,7 @@ def test_servo_feeds_the_coulomb_friction_forward() -> None:
                                  rel=1e-14)
     assert design_servo(FsmsModel(load_rig(), 1), 1e-3).kc == 0.0  # unitau has no Coulomb friction
     design = tune(model, "imsc", 0.05)
-    r = simulate(SimulationSpec(model, law_from_design(design), duration=25.0))
+    r = simulate(SimulationSpec(model, law_from_design(design), duration=25.0, plant_modes=model.n))
     met = closed_loop_metrics(r, design_damping=0.05)
     assert r.status is Status.OK
     # measured +0.9 % (was -42 %); the friction makes the decay slightly non-exponential: 10 % allowed
@@ -448,6 +449,6 @@ def test_kalman_filter_with_quiet_sensors() -> None:
     # a backward-stable DARE solve: residual of a few eps times the size of the terms
     assert np.abs(res).max() < 1e-9 * max(np.abs(p).max(), np.abs(q).max())
     design = tune(model, "imsc", 0.05)
-    r = simulate(SimulationSpec(model, law_from_design(design), duration=5.0))
+    r = simulate(SimulationSpec(model, law_from_design(design), duration=5.0, plant_modes=model.n))
     m = closed_loop_metrics(r, design_damping=0.05)
     assert r.status is Status.OK and abs(m["damping_difference_rel"]) < 0.05  # near-ideal sensors: 5 %

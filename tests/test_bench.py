@@ -128,6 +128,24 @@ def test_plant_rhs_matches_the_workbench_plant_and_sensors(rig_name: str, rng: n
         np.testing.assert_allclose(rhs(0.0, xi, volt, force), ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
 
 
+def test_plant_rhs_with_the_antialias_filters(rng: np.random.Generator) -> None:
+    """The peer's right-hand side follows the whole sensor chain of a sampled suite (anti-alias stages too)."""
+    model = FsmsModel(make_rig("unitau").with_values(sensors={"antialias_order": 3}), 2)
+    plant, sensors = Plant(model), SensorSuite(model, 1e-3, 5e-4)
+    n = model.n
+    xp, v, f = ca.SX.sym("xp", plant.n_states), ca.SX.sym("v"), ca.SX.sym("f")
+    z = ca.SX.sym("z", sensors.n_chain)
+    nl, a_tip = plant.nonlinear(xp, v, f)
+    dz = ca.DM(sensors.chain_lam) * z + sensors.chain_nonlinear(xp[n + 1], xp[1 : n + 1], a_tip, xp[: 2 * n + 2], z)
+    ref_f = ca.Function("ref", [xp, z, v, f], [ca.vertcat(ca.DM(plant.lam) * xp + nl, dz)])
+    rhs = PlantRhs(model, sensors)
+    for x in _random_states(n, rng):
+        xi = np.r_[x, rng.uniform(-2.0, 2.0), rng.uniform(-1e-3, 1e-3, sensors.n_chain)]
+        volt, force = rng.uniform(-10.0, 10.0), rng.uniform(-1.0, 1.0)
+        ref = np.asarray(ref_f(xi[: plant.n_states], xi[plant.n_states :], volt, force)).ravel()
+        np.testing.assert_allclose(rhs(0.0, xi, volt, force), ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
+
+
 def test_per_sample_solve_ivp_loop_matches_the_workbench_loop() -> None:
     """Same rig, noise, converters, estimator, law and servo: the trajectories coincide.
 
@@ -221,7 +239,7 @@ def test_lockstep_equals_the_workbench_ideal_loop() -> None:
     run = mpc_step.lockstep(d.model, {"lqr": SaturatedLqr(d), "mpc": LinearMpc(d)}, x0, 0.1, d.settings.sample_time)
     for name, law in (("lqr", SaturatedLqr(d)), ("mpc", LinearMpc(d))):
         ref = simulate(SimulationSpec(d.model, law, disturbance=DisturbanceSpec("none"), ideal=True, initial_state=x0,
-                                      duration=0.1, sample_time=d.settings.sample_time))
+                                      duration=0.1, sample_time=d.settings.sample_time, plant_modes=d.model.n))
         # the simulator also commands at the last sample (t = 0.1 s), which the lockstep loop does not
         np.testing.assert_allclose(run.x[name], ref.x, rtol=0, atol=1e-12)
         np.testing.assert_allclose(run.u[name], ref.u[:-1], rtol=0, atol=1e-12)

@@ -39,9 +39,12 @@ def weak_desc() -> MpcDescription:
 
 def _ideal_loop(m: FsmsModel, law: VibrationLaw, x0: np.ndarray, duration: float,
                 sample_time: float) -> SimulationResult:
-    """The sampled ideal loop from ``x0``: samples ``t_k = k Ts <= duration``, one command at each."""
+    """The sampled ideal loop from ``x0``: samples ``t_k = k Ts <= duration``, one command at each.
+
+    On the MPC's own model (``P = n``): these tests check the controllers, not spillover.
+    """
     return simulate(SimulationSpec(m, law, disturbance=DisturbanceSpec("none"), ideal=True, initial_state=x0,
-                                   duration=duration, sample_time=sample_time))
+                                   duration=duration, sample_time=sample_time, plant_modes=m.n))
 
 
 def _beam_energy(m: FsmsModel, x: np.ndarray) -> np.ndarray:

@@ -7,14 +7,13 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-import scipy.linalg as sla
 
 from fsms_design.config import load_rig
 from fsms_design.errors import InputError
 from fsms_design.model import FsmsModel, equilibrium
 from fsms_design.modes import cantilever_tip_mass_frequencies
 from fsms_design.plant import MAX_PLANT_MODES, Plant, truth_plant_modes
-from fsms_design.prediction import modal_participation, plant_chain_model
+from fsms_design.prediction import plant_chain_model
 from fsms_design.sensors import SensorSuite
 
 from .conftest import make_model, make_rig
@@ -92,30 +91,3 @@ def test_truth_plant_order_rule() -> None:
     assert truth_plant_modes(rig, 2, 1e-3, given=2).modes == 2
     with pytest.raises(InputError, match=r"plant modes = 1: expected an integer in \[2, 12\]"):
         truth_plant_modes(rig, 2, 1e-3, given=1)
-
-
-def test_participation_separates_beam_modes_from_other_poles(rng: np.random.Generator) -> None:
-    """A block-diagonal loop: each beam mode's participation is 1 in its own pole and 0 in the others.
-
-    The mechanics are the locked beam (joint held) with an unrelated first-order state appended;
-    the participation factors of a decoupled system are exactly 0/1 whatever the states' units.
-    """
-    plant = make_model("heavy", 3)
-    omega = plant.locked_modes[0]
-    ts = 1e-3
-    nx = 2 * 3 + 2
-    a = np.zeros((nx + 1, nx + 1))
-    minv = np.linalg.inv(plant.M_ff_locked)
-    a[1:4, 5:8] = np.eye(3)
-    a[5:8, 1:4] = -minv @ plant.K_ff
-    a[5:8, 5:8] = -minv @ plant.B_f
-    a[0, 0] = a[4, 4] = -3.0  # joint states: decoupled stable poles
-    a[nx, nx] = -1e4 * rng.uniform(1, 2)  # a fast filter, in other units
-    m = sla.expm(a * ts)
-    eigs, part = modal_participation(plant, m)
-    for j in range(3):
-        i = int(np.argmax(part[j]))
-        # Decoupled: the whole participation of the pole is in η_j and η̇_j (1 to round-off).
-        assert part[j, i] == pytest.approx(1.0, abs=1e-9)
-        assert abs(np.log(eigs[i]) / ts) == pytest.approx(omega[j], rel=1e-9)  # |λ| = ω_n of the mode
-    assert np.all(part[:, np.argmin(np.abs(eigs - np.exp(a[nx, nx] * ts)))] < 1e-9)

@@ -44,7 +44,9 @@ def test_ideal_damping_matches_linear_design(name: str, n: int, method: str, zet
     law = law_from_design(res)
     zeta_lin, omega = linear_first_mode(model, law.linear_gain())
     duration = min(30.0, 5.0 / (zeta_lin * omega))  # the decay window ends at 5 % anyway
-    r = simulate(SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck", 1e-3), duration=duration, ideal=True))
+    # The simulator against the linear design on the same model (P = n); truth plants: tests/test_truth_plant.py.
+    r = simulate(SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck", 1e-3), duration=duration, ideal=True,
+                                plant_modes=n))
     assert r.status is Status.OK and r.backend == "compiled" and r.info["integrator"] == "rk4"
     m = closed_loop_metrics(r, design_damping=zeta_lin)
     assert m["damping_fit"] == pytest.approx(zeta_lin, rel=0.05)
@@ -59,7 +61,7 @@ def test_continuous_ideal_loop_matches_an_independent_integration(integrator: st
     model = make_model("heavy", 2)
     law = law_from_design(_imsc(model, 0.05))
     spec = SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck", 0.01), duration=2.0, ideal=True,
-                          ideal_integrator=integrator)
+                          ideal_integrator=integrator, plant_modes=model.n)  # the reference integrates the model
     r = simulate(spec)
     assert r.backend == ("cvodes" if integrator == "cvodes" else "compiled")
     n = model.n
@@ -306,6 +308,7 @@ def test_an_initial_state_is_the_start_of_every_loop(loop: dict) -> None:
     model = make_model("stiff", 1)
     law = law_from_design(_imsc(model, 0.05))
     law = PythonLaw(law) if loop.get("backend") == "python" else law
+    loop = {**loop, "plant_modes": 1}  # a design-sized state on the design-sized plant
     pluck = SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck", 0.01), duration=0.3, seed=2, **loop)
     given = SimulationSpec(model, law, disturbance=DisturbanceSpec("none"), initial_state=pluck.x0, duration=0.3,
                            seed=2, **loop)
@@ -327,7 +330,7 @@ def test_ideal_sampled_loop_reports_the_quasi_static_effort() -> None:
     model = make_model("heavy", 2)
     law = law_from_design(_imsc(model, 0.05))
     r = simulate(SimulationSpec(model, PythonLaw(law), disturbance=DisturbanceSpec("tip-doublet", 0.5, 0.05, 0.02),
-                                duration=0.2, ideal=True))
+                                duration=0.2, ideal=True, plant_modes=model.n))
     assert r.ok and r.channels[-2:] == EFFORT_CHANNELS and r.units[-2:] == ("V", "A")
     mot = model.rig.motor
     acc, f_tip, amps = r.column("ddq_r_ref"), r.column("f_tip"), r.column("quasi_static_current")

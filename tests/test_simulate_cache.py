@@ -95,8 +95,9 @@ def test_substeps_depend_on_the_gain_and_are_part_of_the_key() -> None:
     """A gain fast enough to need more RK4 substeps builds its own function."""
     model = make_model("stiff", 1)
     slow, fast = _linear(model), _linear(model, 60.0)
+    # On the design-sized plant the closed loop's eigenvalue, not an unmodelled mode, sets the substep.
     runs = [simulate(SimulationSpec(model, lw, disturbance=DisturbanceSpec("pluck", 1e-4), duration=0.1,
-                                    ideal=True, backend="casadi")) for lw in (slow, fast)]
+                                    ideal=True, backend="casadi", plant_modes=1)) for lw in (slow, fast)]
     assert runs[1].info["substeps"] > runs[0].info["substeps"]
     assert [r.info["function_cache"] for r in runs] == ["miss", "miss"]
 

@@ -52,7 +52,8 @@ def test_literal_eq28_momentum_balance_holds_exactly() -> None:
     d = tune(model, "imsc", 0.05)
     assert np.max(np.abs(d.G_P)) <= 1e-9 * np.max(np.abs(d.G_D))
     res = simulate(SimulationSpec(model, law_from_design(d, "eq28", model=model), ideal=True,
-                                  disturbance=DisturbanceSpec("pluck", 0.01), duration=1.0))
+                                  disturbance=DisturbanceSpec("pluck", 0.01), duration=1.0,
+                                  plant_modes=model.n))  # the balance of the law's own model
     q_f = np.column_stack([res.column("q_f1"), res.column("q_f2")])
     lhs = np.cos(res.column("q_r")) * res.column("dq_r")
     tip = model.tip

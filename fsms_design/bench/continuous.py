@@ -118,7 +118,9 @@ def build_problem(cfg: ContinuousConfig) -> ContinuousProblem:
     model = FsmsModel(resolve_rig(cfg.config), cfg.n)
     design = tune(model, "imsc", cfg.zeta)
     law = law_from_design(design, "eq28", model=model, joint_regulation=True)
-    spec = SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck"), duration=cfg.duration, ideal=True)
+    # The peers integrate the same n-mode model, so the workbench runs it as its plant too (P = n).
+    spec = SimulationSpec(model, law, disturbance=DisturbanceSpec("pluck"), duration=cfg.duration, ideal=True,
+                          plant_modes=model.n)
     x0 = initial_mechanical_state(model, spec.disturbance, spec.q_r0)
     t = np.arange(spec.n_samples) * spec.sample_time
     return ContinuousProblem(model, law, spec, IdealLoopRhs(model, law), x0, t)

@@ -144,6 +144,7 @@ class PlantRhs:
             "r_a": mot.resistance, "l_a": mot.inductance, "k_emf": mot.back_emf_constant * mot.gear_ratio,
             "lam_z": np.asarray(self.sensors.lam, float), "strain": np.asarray(self.sensors.strain_matrix, float),
             "w_t": r["tach"], "w_s": r["strain"], "w_c": r["highpass"],
+            "aa_k": self.sensors.antialias_order, "aa_p": np.asarray(self.sensors.antialias_pole, float),
         }
 
     def __call__(self, t: float, xi: Array, voltage: float, f_tip: float = 0.0) -> Array:
@@ -173,7 +174,23 @@ class PlantRhs:
         out[2 * n + 7] = lz[4] * z[4] + a_tip
         out[2 * n + 8] = lz[5] * z[5] + a_tip - d["w_c"] * z[4]
         out[2 * n + 9] = lz[6] * z[6] + z[5]
+        k = d["aa_k"]
+        if k:  # anti-alias filters: k identical real poles per channel, fed by the conditioned signal
+            w = z[7:].reshape(6, k)
+            raw = np.array([q_r, z[0], z[1], z[2], z[3], z[6]])
+            p = d["aa_p"][:, None]
+            inp = np.column_stack([raw, w[:, :-1]])
+            out[2 * n + 10 :] = (p * (inp - w)).ravel()
         return out
+
+
+def channel_signals(sensors: Any, xi: Array, n: int) -> Array:
+    """The six signals the AD converter sees [engineering units]: anti-alias outputs, or the conditioned chain."""
+    z = xi[2 * n + 3 :]
+    k = sensors.antialias_order
+    if k:
+        return z[7:].reshape(6, k)[:, -1].copy()
+    return np.array([xi[0], z[0], z[1], z[2], z[3], z[6]])
 
 
 # --------------------------------------------------------------------------- per-sample solve_ivp loop
@@ -225,7 +242,7 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
     """
     spec = loop.spec
     _check_disturbance(spec.disturbance.kind)
-    model = spec.model
+    model = spec.plant_model
     rig = model.rig
     if loop.m_servo != 1:
         raise InputError("servo.sample_time: the per-sample peer runs the servo at the loop's sample time only")
@@ -244,7 +261,7 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
     rhs = PlantRhs(model, sens)
     inputs = loop.inputs()
     c0 = loop.carry0()
-    xi = np.array(c0[: n_p + sens.n_analog], float)
+    xi = np.array(c0[: n_p + sens.n_chain], float)
     q_ref, w_ref, z_int, u_prev = float(c0[-5]), 0.0, 0.0, 0.0
     s: Array | None = None
     law.reset()
@@ -254,8 +271,7 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
     for k in range(inputs.shape[0]):
         t = float(inputs[k, 0])
         out[k] = xi[: 2 * n + 2]
-        z = xi[n_p:]
-        volts = g * np.array([xi[0], z[0], z[1], z[2], z[3], z[6]]) + inputs[k, 1:7]
+        volts = g * channel_signals(sens, xi, n) + inputs[k, 1:7]
         reading, _ = adc.convert_numpy(volts)
         readings[k] = reading
         y = reading / g

@@ -122,9 +122,15 @@ def _law(model: FsmsModel, zeta: float) -> Any:
 
 
 def make_spec(model: FsmsModel, law: Any, duration: float, backend: str = "auto") -> SimulationSpec:
-    """The realistic-loop spec of the benchmark (pluck, Kalman filter, seed 0)."""
+    """The realistic-loop spec of the benchmark (pluck, Kalman filter, seed 0).
+
+    Like for like with the per-sample peer, which models the design's ``n`` modes (with the
+    whole sensor chain, anti-alias filters included): the plant is the design model
+    (``P = n``).  The default truth plant is timed on its own.
+    """
     return SimulationSpec(model, law, estimator="kalman", disturbance=DisturbanceSpec("pluck"), duration=duration,
-                          ideal=False, seed=0, backend=backend)
+                          ideal=False, seed=0, backend=backend, plant_modes=model.n)
+
 
 
 def fine_model(model: FsmsModel, substeps: int) -> FsmsModel:

@@ -36,7 +36,8 @@ def step_benchmark(config: str | None = None, *, kind: str = "mpc", modes: int =
     desc = MpcDescription.from_rig(model, horizon=horizon, sample_time=sample_time, joint_limit=joint_limit)
     ctrl = build_controller(kind, desc, **(options or {}))
     run = simulate(SimulationSpec(model, ctrl, disturbance=DisturbanceSpec("none"), ideal=True,
-                                  initial_state=pluck_state(model, pluck), duration=duration, sample_time=sample_time))
+                                  initial_state=pluck_state(model, pluck), duration=duration, sample_time=sample_time,
+                                  plant_modes=model.n))  # the controller timed on its own model
     out = ctrl.stats()
     out.update(
         status=run.status.value,

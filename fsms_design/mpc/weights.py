@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from ..config import Mpc
 from ..errors import ConfigError, DesignError
+from ..modal import beam_modes
 
 if TYPE_CHECKING:
     from .description import MpcDescription
@@ -78,23 +79,25 @@ def lqr_gain(a: Array, b: Array, p: Array, r: float) -> Array:
 
 
 def _first_mode_damping(desc: MpcDescription, r: float) -> float:
-    """Damping ratio of the closed-loop pole nearest the open-loop first mode (LQR with effort ``r``).
+    """Damping ratio of the first beam mode of the LQR with effort ``r`` (the sampled closed loop).
 
     Computed in limit-scaled coordinates (the gain, hence the poles, do not depend on the
-    scaling).  NaN where the Riccati equation cannot be solved (extreme ``r``).
+    scaling) and identified by the workbench's one rule (:func:`~fsms_design.modal.beam_modes`,
+    the eigenvectors mapped back to the physical state).  NaN where the Riccati equation cannot
+    be solved (extreme ``r``).
     """
+    from .scaling import modal_scaling  # scaling imports this module
+
     a, b, q, rs = desc.problem_for(desc.limit_scales, r)
     try:
         p = dare(a, b, q, rs)
     except DesignError:
         return math.nan
     k = lqr_gain(a, b, p, rs)
-    lam = np.log(np.linalg.eigvals(a - b @ k).astype(complex)) / desc.settings.sample_time
-    omega, _ = desc.model.locked_modes
-    zeta0 = desc.model.rig.beam.damping_ratios(desc.n)[0]
-    ref = complex(-zeta0 * omega[0], omega[0] * math.sqrt(1.0 - zeta0**2))
-    pole = lam[np.argmin(np.abs(lam - ref))]
-    return float(-pole.real / abs(pole))
+    z, v = np.linalg.eig(a - b @ k)
+    _, unscale = modal_scaling(desc.model, desc.energy_scale, *desc.limit_scales[:2])  # x = S^-1 s
+    modes = beam_modes(desc.model, z, unscale @ v, sample_time=desc.settings.sample_time)
+    return float(modes.damping_ratios[0])
 
 
 def effort_scan(desc: MpcDescription) -> tuple[Array, Array]:

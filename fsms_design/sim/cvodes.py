@@ -57,7 +57,7 @@ class CvodesFunctions:
 
 def cvodes_functions(spec: SimulationSpec, n_law: int) -> CvodesFunctions:
     """Build the CVODES right-hand side and the output function of a spec (law gains as parameters)."""
-    model = spec.model
+    model = spec.plant_model
     n = model.n
     plant = Plant(model)
     x = ca.SX.sym("x", 2 * n + 2)
@@ -65,7 +65,8 @@ def cvodes_functions(spec: SimulationSpec, n_law: int) -> CvodesFunctions:
     p = ca.SX.sym("p", n_law + 2)  # law parameters, amplitude, time offset
     tt = t + p[-1]
     sig = disturbance_signals(spec.disturbance, tt, p[-2])
-    cmd, sing = spec.law.symbolic(x, tt, p[:-2])  # type: ignore[union-attr]
+    sensed = x if n == spec.model.n else ca.mtimes(ca.DM(spec.ideal_sensing), x)
+    cmd, sing = spec.law.symbolic(sensed, tt, p[:-2])  # type: ignore[union-attr]
     acc = cmd + sig["ddq_d"]
     ode = ca.vertcat(x[n + 1 :], acc, plant.accel_mechanics(x, acc, sig["f_tip"]))
     outputs = ca.Function("ideal_out", [x, t, p], [ca.vertcat(cmd, acc, sig["f_tip"], sing)])
@@ -75,12 +76,12 @@ def cvodes_functions(spec: SimulationSpec, n_law: int) -> CvodesFunctions:
 def run_cvodes(spec: SimulationSpec) -> tuple[Array, tuple[str, ...], tuple[str, ...], Status | None, str,
                                               dict[str, Any]]:
     """The ideal loop in continuous time with CVODES: output rows, their names and units, how it ended, info."""
-    model = spec.model
+    model = spec.plant_model
     n = model.n
     p_law = law_parameters(spec.law)
     law_key = law_structure_key(spec.law)
     d = spec.disturbance
-    key = None if law_key is None else ("cvodes", model.rig, n, law_key, d.kind, d.width, d.start,
+    key = None if law_key is None else ("cvodes", model.rig, spec.model.n, n, law_key, d.kind, d.width, d.start,
                                         spec.sample_time, p_law.size)
     fns, cache_state = cached(key, lambda: cvodes_functions(spec, p_law.size))
     par = np.r_[p_law, spec.disturbance.amplitude, 0.0]
@@ -114,7 +115,7 @@ def _integrate(spec: SimulationSpec, fns: CvodesFunctions, par: Array) -> tuple[
         xs = np.asarray(res["xf"], float).T
         rows.extend(list(xs))
         k += m
-        if not np.all(np.isfinite(xs)) or first_bad_state(spec.model, xs) is not None:
+        if not np.all(np.isfinite(xs)) or first_bad_state(spec.plant_model, xs) is not None:
             break
         flags = np.asarray(fns.outputs.map(m)(xs.T, ts * np.arange(k - m, k), par), float)
         if np.any(flags[3] > 0.5):

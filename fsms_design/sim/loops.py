@@ -13,8 +13,16 @@ Realistic loop (:class:`RealisticLoop`), every sample ``t_k = k Ts``:
    analog sensor filters) is integrated over the sample with ``S`` substeps of
    exponential RK4 (exact on the stiff electrical pole and the filter poles).
 
-Ideal loops: ideal sensors (``x̂ = x``) and a perfect acceleration servo (the joint
-acceleration is imposed, the beam follows the flexible rows of Eq. 14).
+The plant is the *truth plant* (:attr:`~fsms_design.sim.spec.SimulationSpec.plant_model`,
+``P >= n`` modes, DESIGN.md item 8): the sensors read its physical quantities (the joint
+angle and rate, the gauges' curvature of its deflection, its tip acceleration) through their
+conditioning and anti-alias filters; the estimator and the law know the design model's ``n``
+modes only.
+
+Ideal loops: ideal sensors and a perfect acceleration servo (the joint acceleration is
+imposed, the beam follows the flexible rows of Eq. 14).  The law gets
+``x̂ = Π x`` (:attr:`~fsms_design.sim.spec.SimulationSpec.ideal_sensing`: ``x`` itself when
+``P = n``, else the mass projection of the plant's deflection on the design's modes).
 :class:`IdealSampledLoop` holds the law's demand over each sample (any law);
 :class:`IdealContinuousLoop` evaluates a law with a CasADi form at every RK4 stage.
 
@@ -96,8 +104,10 @@ class _Loop(ABC):
         self.spec = spec
         self.model = spec.model
         self.n = spec.model.n
+        self.plant_model = spec.plant_model
+        self.p = self.plant_model.n
         self.ts = float(spec.sample_time)
-        self.plant = Plant(spec.model)
+        self.plant = Plant(self.plant_model)
         self.dist = spec.disturbance
         self.n_par = law_parameters(spec.law).size + 1  # law parameters + disturbance amplitude
 
@@ -122,12 +132,13 @@ class _Loop(ABC):
     def structure_key(self) -> tuple[Hashable, ...]:
         """Everything :meth:`full` (besides the law) and :attr:`split_functions` depend on.
 
-        The rig and ``n`` (plant, sensors, servo, limits), ``Ts``, the substeps, the
+        The rig, ``n`` and ``P`` (plant, sensors, servo, limits), ``Ts``, the substeps, the
         disturbance's shape (its amplitude is an input), ``q_r0`` and the parameter count.
         """
         d = self.dist
-        return (type(self).__qualname__, self.model.rig, self.n, self.ts, self.substeps(), d.kind, d.width, d.start,
-                float(self.spec.q_r0), self.n_par)
+        key = (type(self).__qualname__, self.model.rig, self.n, self.ts, self.substeps(), d.kind, d.width, d.start,
+               float(self.spec.q_r0), self.n_par)
+        return key if self.p == self.n else (*key, "plant", self.p)
 
     # assembled -------------------------------------------------------------------
     def _syms(self) -> tuple[ca.SX, ca.SX, ca.SX]:
@@ -196,16 +207,19 @@ class RealisticLoop(_Loop):
 
     def __init__(self, spec: SimulationSpec) -> None:
         super().__init__(spec)
-        self.sensors = SensorSuite(spec.model)
-        self.estimator: LinearEstimator = build_estimator(spec.estimator, spec.model, self.sensors, self.ts,
-                                                          spec.q_r0)
         self.ts_servo, self.m_servo = servo_rate(spec.model, self.ts)
+        #: The sensors on the truth plant, with the loop's rates (the anti-alias corners).
+        self.sensors = SensorSuite(self.plant_model, self.ts, self.ts_servo)
+        self.estimator: LinearEstimator = build_estimator(spec.estimator, spec.model,
+                                                          SensorSuite(spec.model, self.ts, self.ts_servo), self.ts,
+                                                          spec.q_r0)
         self.servo = design_servo(spec.model, self.ts_servo)
-        n = self.n
+        n, p = self.n, self.p
         self.n_p = self.plant.n_states
-        self.n_xi = self.n_p + self.sensors.n_analog
-        self.lam = np.r_[self.plant.lam, self.sensors.lam]
-        self.S = substep_count(spec.model, self.ts_servo)
+        self.n_xi = self.n_p + self.sensors.n_chain
+        self.lam = np.r_[self.plant.lam, self.sensors.chain_lam]
+        # The anti-alias stages feed each other through N: their poles are rates RK4 must resolve.
+        self.S = substep_count(self.plant_model, self.ts_servo, tuple(self.sensors.antialias_pole))
         self.h = self.ts_servo / self.S
         self.etd = ExponentialRK4(tuple(self.lam), self.h)
         self.carry = _Signal(("xi", "s", "q_ref", "w_ref", "z_int", "u_prev", "first"),
@@ -216,10 +230,10 @@ class RealisticLoop(_Loop):
         sn, su = state_names(n), state_units(n)
         self.flag_names = ("singular", "voltage", "dac", "acceleration", "current",
                            *(f"adc_{ch}" for ch in CHANNELS))
-        self.out_names = (*sn, "current", "voltage", *(f"adc_{ch}" for ch in CHANNELS),
+        self.out_names = (*state_names(p), "current", "voltage", *(f"adc_{ch}" for ch in CHANNELS),
                           *(f"{s}_hat" for s in sn), "ddq_r_cmd", "ddq_r_ref", "q_r_ref", "dq_r_ref", "f_tip",
                           *(f"flag_{f}" for f in self.flag_names))
-        self.out_units = (*su, "A", "V", *("V",) * 6, *su, "rad/s^2", "rad/s^2", "rad", "rad/s", "N",
+        self.out_units = (*state_units(p), "A", "V", *("V",) * 6, *su, "rad/s^2", "rad/s^2", "rad", "rad/s", "N",
                           *("1",) * len(self.flag_names))
 
     def substeps(self) -> int:
@@ -231,7 +245,7 @@ class RealisticLoop(_Loop):
 
     def carry0(self) -> Array:
         x0 = self.spec.x0
-        xi = np.r_[x0, 0.0, self.sensors.analog_initial(x0)]
+        xi = np.r_[x0, 0.0, self.sensors.chain_initial(x0)]
         return np.r_[xi, np.zeros(self.estimator.n_states), self.spec.q_r0, 0.0, 0.0, 0.0, 1.0]
 
     def inputs(self) -> Array:
@@ -244,17 +258,16 @@ class RealisticLoop(_Loop):
 
     def pre(self, c: dict[str, Any], inp: Any) -> dict[str, Any]:
         xi = c["xi"]
-        n = self.n
-        meas = self.sensors.sample(xi[: 2 * n + 2], xi[self.n_p :], inp[1 : 1 + len(CHANNELS)])
+        meas = self.sensors.sample(xi[: 2 * self.p + 2], xi[self.n_p :], inp[1 : 1 + len(CHANNELS)])
         s_new, x_hat = self.estimator.symbolic(c["s"], meas["y"], c["u_prev"], c["first"])
         return {"x_hat": x_hat, "s_new": s_new, "y": meas["y"], "volts": meas["volts"],
                 "clipped": meas["clipped"]}
 
     def _integrate(self, xi: Any, t0: Any, voltage: Any, amp: Any) -> tuple[Any, Any]:
-        n = self.n
+        p = self.p
 
         def analog(yp: Any, a_tip: Any, z: Any) -> Any:
-            return self.sensors.analog_nonlinear(yp[n + 1], yp[1 : n + 1], a_tip, z)
+            return self.sensors.chain_nonlinear(yp[p + 1], yp[1 : p + 1], a_tip, yp[: 2 * p + 2], z)
 
         def f_tip(t: Any) -> Any:
             return disturbance_signals(self.dist, t, amp)["f_tip"]
@@ -262,15 +275,14 @@ class RealisticLoop(_Loop):
         return self.plant.integrate(self.etd, xi, t0, voltage, f_tip, self.S, analog)
 
     def _servo_reading(self, xi: Any, noise: Any) -> tuple[Any, Any]:
-        """Potentiometer and tachometer read again inside the sample (multi-rate servo)."""
+        """Potentiometer and tachometer read again inside the sample (multi-rate servo), through their filters."""
+        v = self.sensors.voltages(xi[: 2 * self.p + 2], xi[self.n_p :])[:2] + noise
         g = self.sensors.gains
-        v = ca.vertcat(g[0] * xi[0], g[1] * xi[self.n_p]) + noise
         reading, clipped = self.sensors.adc.convert(v)
         return reading / ca.DM(g[:2]), clipped
 
     def post(self, c: dict[str, Any], inp: Any, pre: dict[str, Any], a: Any, sing: Any,
              amp: Any) -> tuple[Any, Any]:
-        n = self.n
         t = inp[0]
         lim = self.model.rig.servo.acceleration_limit
         a_lim = ca.fmin(ca.fmax(a, -lim), lim)
@@ -302,7 +314,7 @@ class RealisticLoop(_Loop):
         clipped = pre["clipped"] + ca.vertcat(clip_servo, ca.DM.zeros(len(CHANNELS) - 2))
         flags = ca.vertcat(sing, n_sat, n_dac, ca.fabs(a) > lim, n_lim, clipped)
         x0 = c["xi"]
-        out = ca.vertcat(x0[: 2 * n + 2], x0[2 * n + 2], first["voltage"], pre["volts"], pre["x_hat"], a,
+        out = ca.vertcat(x0[: 2 * self.p + 2], x0[2 * self.p + 2], first["voltage"], pre["volts"], pre["x_hat"], a,
                          first["a_ref"], first["q"], first["w"], first["f_tip"], flags)
         return c_next, out
 
@@ -336,17 +348,22 @@ class IdealSampledLoop(_Loop):
 
     def __init__(self, spec: SimulationSpec) -> None:
         super().__init__(spec)
-        n = self.n
-        self.S = substep_count(spec.model, self.ts)
+        n, p = self.n, self.p
+        self.S = substep_count(self.plant_model, self.ts)
         self.h = self.ts / self.S
-        self.rk4 = ExponentialRK4(tuple(np.zeros(2 * n + 2)), self.h)
-        self.carry = _Signal(("x",), (2 * n + 2,))
+        self.rk4 = ExponentialRK4(tuple(np.zeros(2 * p + 2)), self.h)
+        self.carry = _Signal(("x",), (2 * p + 2,))
         self.aux = _Signal(("x_hat",), (2 * n + 2,))
         self.n_in = 1
         self.flag_names = ("singular",)
-        sn, su = state_names(n), state_units(n)
-        self.out_names = (*sn, "ddq_r_cmd", "ddq_r_ref", "f_tip", "flag_singular")
-        self.out_units = (*su, "rad/s^2", "rad/s^2", "N", "1")
+        self.out_names = (*state_names(p), "ddq_r_cmd", "ddq_r_ref", "f_tip", "flag_singular")
+        self.out_units = (*state_units(p), "rad/s^2", "rad/s^2", "N", "1")
+
+    def sensed(self, x: Any) -> Any:
+        """The design state an ideal sensor gives: ``Π x`` (``x`` itself when ``P = n``)."""
+        if self.p == self.n:
+            return x
+        return ca.mtimes(ca.DM(self.spec.ideal_sensing), x)
 
     def substeps(self) -> int:
         return self.S
@@ -358,17 +375,17 @@ class IdealSampledLoop(_Loop):
         return (np.arange(self.spec.n_samples) * self.ts)[:, None]
 
     def pre(self, c: dict[str, Any], inp: Any) -> dict[str, Any]:
-        return {"x_hat": c["x"]}
+        return {"x_hat": self.sensed(c["x"])}
 
     def post(self, c: dict[str, Any], inp: Any, pre: dict[str, Any], a: Any, sing: Any,
              amp: Any) -> tuple[Any, Any]:
-        n = self.n
+        p = self.p
         t = inp[0]
 
         def rhs(x: Any, tt: Any) -> Any:
             sig = disturbance_signals(self.dist, tt, amp)
             acc = a + sig["ddq_d"]
-            return ca.vertcat(x[n + 1 :], acc, self.plant.accel_mechanics(x, acc, sig["f_tip"]))
+            return ca.vertcat(x[p + 1 :], acc, self.plant.accel_mechanics(x, acc, sig["f_tip"]))
 
         x = c["x"]
         for j in range(self.S):
@@ -386,7 +403,8 @@ def ideal_sample_step(model: FsmsModel, sample_time: float) -> Callable[[Array, 
     benchmark's lockstep loop — follows :func:`~fsms_design.sim.simulate` to the last bit.
     """
     loop = IdealSampledLoop(SimulationSpec(model, None, disturbance=DisturbanceSpec("none"), ideal=True,
-                                           continuous=False, duration=sample_time, sample_time=sample_time))
+                                           continuous=False, duration=sample_time, sample_time=sample_time,
+                                           plant_modes=model.n))
     f_post = loop.split_functions[1]
     p = np.zeros(loop.n_par)
 
@@ -410,27 +428,27 @@ class IdealContinuousLoop(IdealSampledLoop):
 
     def __init__(self, spec: SimulationSpec) -> None:
         super().__init__(spec)
-        n = self.n
         rates: list[float] = []
         gain = getattr(spec.law, "linear_gain", None)
         if callable(gain):
             from ..linearize import linearize
 
-            lm = linearize(spec.model, spec.q_r0, "design")
-            k = np.asarray(gain(spec.q_r0), float).reshape(1, -1)
+            lm = linearize(self.plant_model, spec.q_r0, "design")
+            k = np.asarray(gain(spec.q_r0), float).reshape(1, -1) @ spec.ideal_sensing
             rates = [float(np.max(np.abs(np.linalg.eigvals(lm.A - lm.B @ k))))]
-        self.S = substep_count(spec.model, self.ts, rates, spec.model.rig.simulation.ideal_step_frequency_ratio)
+        sim = self.model.rig.simulation
+        self.S = substep_count(self.plant_model, self.ts, rates, sim.ideal_step_frequency_ratio)
         self.h = self.ts / self.S
-        self.rk4 = ExponentialRK4(tuple(np.zeros(2 * n + 2)), self.h)
+        self.rk4 = ExponentialRK4(tuple(np.zeros(2 * self.p + 2)), self.h)
 
     def full(self, law: VibrationLaw) -> ca.Function:
         """``F(c, in, p) -> (c', out)``: RK4 substeps of the continuous closed loop."""
-        n = self.n
+        n = self.p
         c, inp, p = self._syms()
         t, p_law, amp = inp[0], p[:-1], p[-1]
 
         def rhs(x: Any, tt: Any) -> Any:
-            cmd, _ = law.symbolic(x, tt, p_law)  # type: ignore[attr-defined]
+            cmd, _ = law.symbolic(self.sensed(x), tt, p_law)  # type: ignore[attr-defined]
             sig = disturbance_signals(self.dist, tt, amp)
             acc = cmd + sig["ddq_d"]
             return ca.vertcat(x[n + 1 :], acc, self.plant.accel_mechanics(x, acc, sig["f_tip"]))
@@ -438,7 +456,7 @@ class IdealContinuousLoop(IdealSampledLoop):
         x = c
         for j in range(self.S):
             x = self.rk4.step(rhs, x, t + j * self.h)
-        cmd0, sing0 = law.symbolic(c, t, p_law)  # type: ignore[attr-defined]
+        cmd0, sing0 = law.symbolic(self.sensed(c), t, p_law)  # type: ignore[attr-defined]
         sig0 = disturbance_signals(self.dist, t, amp)
         out = ca.vertcat(c, cmd0, cmd0 + sig0["ddq_d"], sig0["f_tip"], sing0)
         return ca.Function(FUNCTION_NAME, [c, inp, p], [x, out], ["c", "in", "p"], ["c_next", "out"])

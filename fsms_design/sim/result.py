@@ -96,7 +96,7 @@ class SimulationResult:
 
     @property
     def x(self) -> Array:
-        """Mechanical states ``(n_time, 2n+2)``, ``[q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]`` (read-only view).
+        """The truth plant's mechanical states ``(n_time, 2P+2)``, ``[q_r, q_f1..q_fP, dq_r, dq_f1..dq_fP]``.
 
         The state columns follow ``t`` and precede ``tip_deflection`` in every loop's layout.
         """
@@ -201,7 +201,7 @@ def assemble(spec: SimulationSpec, rows: Array, names: tuple[str, ...], units: t
         acceleration actually imposed, ``ddq_r_ref`` (:func:`~fsms_design.plant.motor_effort`).
     """
     ts = spec.sample_time
-    k_bad, scan_status, scan_msg = scan(spec.model, rows, names, ts)
+    k_bad, scan_status, scan_msg = scan(spec.plant_model, rows, names, ts)
     if k_bad is not None:
         rows = rows[:k_bad]
         status, message = scan_status, scan_msg
@@ -212,20 +212,21 @@ def assemble(spec: SimulationSpec, rows: Array, names: tuple[str, ...], units: t
     saturation = {names[j][5:]: int(np.sum(rows[:, j])) for j in flag_cols if names[j] != "flag_singular"}
     data, ch, un = _labelled(spec, rows, names, units, flag_cols)
     if effort:
-        data, ch, un = _with_effort(spec.model, data, ch, un)
+        data, ch, un = _with_effort(spec.plant_model, data, ch, un)
     law = spec.law
     return SimulationResult(
         status=status, message=message, data=data, channels=ch, units=un, saturation=saturation,
         backend=backend, sample_time=ts, ideal=spec.ideal, law=str(getattr(law, "name", type(law).__name__)),
         estimator=None if spec.ideal else spec.estimator, disturbance=spec.disturbance, seed=int(spec.seed),
-        info={"requested_samples": spec.n_samples, "n_modes": spec.model.n, **info},
+        info={"requested_samples": spec.n_samples, "n_modes": spec.model.n, "plant_modes": spec.plant_model.n,
+              "plant_order": spec.plant_order.to_json(), **info},
     )
 
 
 def _labelled(spec: SimulationSpec, rows: Array, names: tuple[str, ...], units: tuple[str, ...],
               flag_cols: list[int]) -> tuple[Array, tuple[str, ...], tuple[str, ...]]:
     """``t``, the state, ``tip_deflection`` and the other outputs without the flags, with names and units."""
-    model = spec.model
+    model = spec.plant_model
     n = model.n
     keep = [j for j in range(len(names)) if j not in flag_cols]
     t = np.arange(rows.shape[0]) * spec.sample_time

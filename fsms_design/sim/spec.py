@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -14,7 +15,7 @@ from ..errors import ConfigError
 from ..estimator import ESTIMATORS
 from ..frozen import readonly
 from ..model import FsmsModel
-from ..plant import DisturbanceSpec, initial_mechanical_state
+from ..plant import DisturbanceSpec, PlantOrder, initial_mechanical_state, truth_plant_modes
 
 Array = NDArray[np.float64]
 BACKENDS: tuple[str, ...] = ("auto", "compiled", "casadi", "python")
@@ -57,8 +58,16 @@ class SimulationSpec:
         ``python`` (the plain sample loop; the ideal loop is then sampled with a zero-order hold).
     initial_state
         The mechanical state at ``t = 0``, ``x = [q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]``
-        (``2n + 2`` finite numbers); it replaces the disturbance's (rest at ``q_r0``, deflected
-        if a pluck).  ``None``: the disturbance's.
+        (``2n + 2`` finite numbers, or ``2P + 2`` for the truth plant); it replaces the
+        disturbance's (rest at ``q_r0``, deflected if a pluck).  A design-sized state is put
+        into the plant's first ``n`` modes (the assumed-mode functions are nested, so the
+        deflection is the same).  ``None``: the disturbance's.
+    plant_modes
+        ``P >= n``: the truth plant's number of assumed modes (DESIGN.md item 8).  The model
+        ``model`` (``n`` modes) is what the estimator and the law know; the plant the loop
+        integrates and the sensors read has ``P``.  ``None``: the default rule
+        (:func:`~fsms_design.plant.truth_plant_modes`: every beam mode below the Nyquist
+        frequency, at least ``n + 3``, at most 12).
     """
 
     model: FsmsModel
@@ -76,6 +85,8 @@ class SimulationSpec:
     q_r0: float = setting("rad", Check(), "joint angle of the reference and the start", default=0.0)
     backend: str = "auto"
     initial_state: ArrayLike | None = None
+    plant_modes: int | None = None
+    plant_order: PlantOrder = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.law is None:
@@ -84,6 +95,8 @@ class SimulationSpec:
         if self.sample_time is None:
             object.__setattr__(self, "sample_time", self.model.rig.control.sample_time)
         for f in fields(self):  # numpy scalars are numbers too (check_fields wants Python ones)
+            if not f.init:
+                continue
             v = getattr(self, f.name)
             if "check" in f.metadata and isinstance(v, np.generic):
                 object.__setattr__(self, f.name, v.item())
@@ -91,6 +104,8 @@ class SimulationSpec:
         if self.duration < self.sample_time:
             raise ConfigError("duration", self.duration,
                               f"a number in [{self.sample_time:g}, {MAX_DURATION:g}] [s] (at least one sample time)")
+        order = truth_plant_modes(self.model.rig, self.model.n, self.sample_time, self.plant_modes)
+        object.__setattr__(self, "plant_order", order)
         object.__setattr__(self, "initial_state", self._checked_initial_state())
         object.__setattr__(self, "disturbance", self.disturbance.resolved(self.model))
 
@@ -110,29 +125,73 @@ class SimulationSpec:
                 raise ConfigError(key, value, f"one of {list(choices)}")
 
     def _checked_initial_state(self) -> Array | None:
-        """``initial_state`` as a read-only array of ``2n + 2`` finite numbers (or ``None``)."""
+        """``initial_state`` as a read-only plant state (``2P + 2`` finite numbers), or ``None``."""
         x = self.initial_state
         if x is None:
             return None
-        n = self.model.n
+        n, p = self.model.n, self.plant_order.modes
         try:
             arr = np.array(x, dtype=float)
         except (TypeError, ValueError):
             arr = np.full(0, math.nan)
-        if arr.shape != (2 * n + 2,) or not np.all(np.isfinite(arr)):
+        if arr.shape not in ((2 * n + 2,), (2 * p + 2,)) or not np.all(np.isfinite(arr)):
             shown = arr.tolist() if arr.size else x  # a list prints on one line, an array may not
+            plant = "" if n == p else f" (or {2 * p + 2} for the {p}-mode truth plant)"
             raise ConfigError("initial_state", shown, f"{2 * n + 2} finite numbers [q_r, q_f1..q_f{n}, dq_r, "
-                                                      f"dq_f1..dq_f{n}] [rad, m, rad/s, m/s]")
-        return readonly(arr)
+                                                      f"dq_f1..dq_f{n}] [rad, m, rad/s, m/s]{plant}")
+        return readonly(embed_state(arr, p))
 
     @property
     def n_samples(self) -> int:
         """Number of samples ``floor(duration / Ts) + 1``."""
         return math.floor(self.duration / self.sample_time + 1e-9) + 1
 
+    @cached_property
+    def plant_model(self) -> FsmsModel:
+        """The truth plant: the rig with ``P`` modes (the design model itself when ``P = n``)."""
+        p = self.plant_order.modes
+        return self.model if p == self.model.n else FsmsModel(self.model.rig, p)
+
     @property
     def x0(self) -> Array:
-        """The mechanical state at ``t = 0``: :attr:`initial_state`, else the disturbance's (a new array)."""
+        """The plant's mechanical state at ``t = 0``: :attr:`initial_state`, else the disturbance's (a new array)."""
         if self.initial_state is not None:
             return np.array(self.initial_state, dtype=float)
-        return initial_mechanical_state(self.model, self.disturbance, self.q_r0)
+        return initial_mechanical_state(self.plant_model, self.disturbance, self.q_r0)
+
+    @cached_property
+    def ideal_sensing(self) -> Array:
+        """``Π``: the design state an ideal sensor gives, ``x̂ = Π x`` (``(2n+2, 2P+2)``).
+
+        The identity when ``P = n``.  Otherwise the joint is read exactly and the beam's
+        deflection field is projected on the design's ``n`` assumed modes in the kinetic-energy
+        (mass) inner product, ``q̂_f = M_nn⁻¹ M_nP q_f`` (and the same for the rates) with
+        ``M = M_ff`` of the plant (beam and tip mass): the best ``n``-mode description of
+        the true deflection a perfect distributed sensor could give; the unmodelled modes
+        leak into it where they are not mass-orthogonal to the design's.
+        """
+        n, p = self.model.n, self.plant_order.modes
+        if p == n:
+            return readonly(np.eye(2 * n + 2))
+        m = self.plant_model.M_ff_locked
+        proj = np.linalg.solve(m[:n, :n], m[:n, :])
+        out = np.zeros((2 * n + 2, 2 * p + 2))
+        out[0, 0] = out[n + 1, p + 1] = 1.0
+        out[1 : n + 1, 1 : p + 1] = proj
+        out[n + 2 :, p + 2 :] = proj
+        return readonly(out)
+
+
+def embed_state(x: Array, p: int) -> Array:
+    """A mechanical state of ``n`` modes as one of ``p >= n`` modes (the unmodelled coordinates at 0).
+
+    The assumed-mode functions of Eq. 2 do not depend on how many are taken, so the first
+    ``n`` coordinates of a ``p``-mode model describe the same deflection.
+    """
+    n = (x.size - 2) // 2
+    if n == p:
+        return x
+    out = np.zeros(2 * p + 2)
+    out[: n + 1] = x[: n + 1]
+    out[p + 1 : p + 2 + n] = x[n + 1 :]
+    return out
