@@ -76,13 +76,28 @@ def _fmt(x: float) -> str:
     return f"{x:g}"
 
 
+@dataclass(frozen=True)
+class Choice:
+    """A check for a key whose value is one of a few names (a string setting)."""
+
+    options: tuple[str, ...]
+
+    def describe(self) -> str:
+        """Say in words what is valid, e.g. ``one of 'a', 'b'``."""
+        return "one of " + ", ".join(repr(o) for o in self.options)
+
+    def ok(self, v: str) -> bool:
+        """Whether ``v`` is one of the options."""
+        return v in self.options
+
+
 POSITIVE = Check(low=0.0, low_open=True)
 NONNEGATIVE = Check(low=0.0)
 RATIO = Check(low=0.0, high=1.0, high_open=True)
 MODE_COUNT = Check(low=1, high=MAX_MODES, integer=True)
 
 
-def setting(unit: str, check: Check, doc: str, *, default: Any = None, optional: bool = False) -> Any:
+def setting(unit: str, check: Check | Choice, doc: str, *, default: Any = None, optional: bool = False) -> Any:
     """A dataclass field with its unit, range check and description (the metadata every check reads).
 
     Used by the rig sections here and by any other frozen description whose numbers a user
@@ -357,6 +372,8 @@ class Mpc:
                                         "(absent: 1 % of the beam length)", optional=True)
     slack_l1: float = setting("1", POSITIVE, "L1 exact-penalty weight on slacks, per unit of max(1, V)", default=10.0)
     slack_l2: float = setting("1", NONNEGATIVE, "quadratic weight on slacks", default=100.0)
+    solver: str = setting("", Choice(("auto", "dense", "osqp")), "QP solver of the linear and LTV MPC: 'dense' "
+                          "(condensed, DAQP), 'osqp' (sparse) or 'auto' (dense while N <= 200)", default="auto")
 
 
 SECTIONS: dict[str, type] = {
@@ -454,14 +471,20 @@ class Rig:
 
 
 # --------------------------------------------------------------------------- loading
-def check_value(key: str, raw: Any, check: Check, unit: str) -> float | int:
-    """Type- and range-check one scalar against a :class:`Check`; the one check every entry point uses.
+def check_value(key: str, raw: Any, check: Check | Choice, unit: str) -> float | int | str:
+    """Type- and range-check one scalar against a :class:`Check` (or a name against a :class:`Choice`).
+
+    The one check every entry point uses.
 
     Raises
     ------
     ConfigError
         Naming ``key``, the value and what was expected (with the unit).
     """
+    if isinstance(check, Choice):
+        if not isinstance(raw, str) or not check.ok(raw):
+            raise ConfigError(key, raw, check.describe())
+        return raw
     if isinstance(raw, bool) or not isinstance(raw, int | float):
         raise ConfigError(key, raw, f"{check.describe()} [{unit}]")
     if check.integer:
@@ -493,7 +516,7 @@ def build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
                 continue
             raise ConfigError(key, None, f"a value (required, {f.metadata['doc']})")
         raw = data[name]
-        check: Check = f.metadata["check"]
+        check: Check | Choice = f.metadata["check"]
         unit = f.metadata["unit"]
         if name == "damping_ratio":
             items = raw if isinstance(raw, list) else [raw]

@@ -196,7 +196,8 @@ def test_mpc_peers_solve_the_workbench_qp() -> None:
 
     d = _tiny_mpc()
     x0 = pluck_state(d.model, 0.05)
-    wb = LinearMpc(d, osqp_settings={"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 200000})
+    wb = LinearMpc(d, osqp_settings={"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 200000},
+                   time_budget=math.inf)
     u_wb = wb.command(x0, 0.0)
     assert wb.stats()["fallbacks_total"] == 0
     plan_wb = np.asarray(wb.plan.u) / d.input_scale

@@ -179,12 +179,16 @@ def test_residual_check_rejects_a_solved_status(small_desc: MpcDescription) -> N
     assert "primal residual" in ctrl.last_failure
 
 
-@pytest.mark.parametrize("kind", ["mpc-ltv", "nmpc"])
+@pytest.mark.parametrize("kind", ["mpc-ltv-osqp", "mpc-ltv-dense", "nmpc"])
 def test_other_controllers_fall_back_too(small_desc: MpcDescription, kind: str) -> None:
     opts = {"options": {"ipopt.max_iter": 1}} if kind == "nmpc" else {}
-    ctrl = build_controller(kind, small_desc, **opts)
+    if kind == "mpc-ltv-dense":
+        opts = {"daqp_settings": {"iter_limit": 1}}
+    solver = {"mpc-ltv-osqp": "osqp", "mpc-ltv-dense": "dense"}.get(kind)
+    d = small_desc.with_values(solver=solver) if solver else small_desc
+    ctrl = build_controller(kind.removesuffix("-osqp").removesuffix("-dense"), d, **opts)
     x = pluck_state(small_desc.model, 0.03)
-    if kind == "mpc-ltv":
+    if kind == "mpc-ltv-osqp":
         ctrl.solver.update_settings(max_iter=1, eps_abs=1e-15, eps_rel=1e-15)
     us = [ctrl.command(x, k * small_desc.settings.sample_time) for k in range(3)]
     us.append(ctrl.command(np.full(small_desc.nx, np.nan), 0.03))
@@ -253,7 +257,7 @@ def test_linear_gain_is_the_unconstrained_move(small_desc: MpcDescription) -> No
     """Inside the limits the MPC's first move equals −K x with K its LQR gain (DARE terminal cost)."""
     d = small_desc
     x = pluck_state(d.model, 0.002)  # small: no limit active
-    ctrl = LinearMpc(d, osqp_settings={"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True})
+    ctrl = LinearMpc(d, osqp_settings={"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True}, time_budget=math.inf)
     k = ctrl.linear_gain()
     assert ctrl.command(x, 0.0) == pytest.approx(-k @ (x - d.x_eq), rel=1e-6)
     assert SaturatedLqr(d).command(x, 0.0) == pytest.approx(-k @ (x - d.x_eq), rel=1e-12)

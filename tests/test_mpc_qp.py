@@ -9,6 +9,8 @@ Only the terminal weight (the DARE, checked in ``test_mpc_description``) is mapp
 
 from __future__ import annotations
 
+import math
+
 import cvxpy as cp
 import numpy as np
 import pytest
@@ -85,7 +87,7 @@ def test_osqp_matches_the_cvxpy_oracle(weak: MpcDescription, where: str) -> None
     x0 = STATES[where](weak.model)
     prob, u = _oracle(weak, x0)
     assert prob.status == cp.OPTIMAL
-    tight = LinearMpc(weak, osqp_settings=TIGHT)
+    tight = LinearMpc(weak, osqp_settings=TIGHT, time_budget=math.inf)
     u_tight = tight.command(x0, 0.0)
     obj = _objective(tight.qp_snapshot())
     # Both solvers at 1e-8 (Clarabel) / 1e-10 (OSQP, polished): the optimal value agrees to
@@ -105,7 +107,7 @@ def test_osqp_matches_the_cvxpy_oracle(weak: MpcDescription, where: str) -> None
 @pytest.mark.parametrize("where", list(STATES))
 def test_kkt_residuals_of_the_osqp_solution(weak: MpcDescription, where: str) -> None:
     """Primal feasibility, stationarity and complementarity recomputed from OSQP's (z, y)."""
-    c = LinearMpc(weak, osqp_settings=TIGHT)
+    c = LinearMpc(weak, osqp_settings=TIGHT, time_budget=math.inf)
     c.command(STATES[where](weak.model), 0.0)
     snap = c.qp_snapshot()
     p, q, a, lo, up, z, y = (snap[k] for k in ("P", "q", "A", "l", "u", "z", "y"))
@@ -159,7 +161,7 @@ def test_exact_penalty_reproduces_the_hard_solution() -> None:
     rho = d.slack_weight(d.to_scaled(x0))
     assert lam > 1e-3 * rho  # the joint limit is active ...
     assert lam < rho  # ... and the exact-penalty condition holds
-    c = LinearMpc(d, osqp_settings=TIGHT)
+    c = LinearMpc(d, osqp_settings=TIGHT, time_budget=math.inf)
     u0 = c.command(x0, 0.0)
     assert c.plan.slack_max < 1e-8
     assert _objective(c.qp_snapshot()) == pytest.approx(prob.value, rel=1e-7)

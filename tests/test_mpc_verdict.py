@@ -40,7 +40,7 @@ def test_a_clean_run_is_ok_with_its_worst_step_and_period(desc: MpcDescription, 
     st = ctrl.stats()
     assert st["fallbacks_total"] == 0 and st["infeasible_steps"] == 0  # the case is clean
     verdict = st["verdict"]
-    assert verdict["status"] == "ok" and verdict["reason"] == "all 12 MPC steps solved within tolerance"
+    assert verdict["status"] == "ok" and verdict["reason"].startswith("all 12 MPC steps solved within tolerance")
     assert st["period_ms"] == pytest.approx(10.0)
     assert verdict["numbers"]["solve_ms_max"] == st["solve_ms_max"] == float(ctrl.solve_times_ms.max())
     json.dumps(st)  # plain values only
@@ -54,7 +54,8 @@ def test_fallbacks_are_a_warning_with_the_counts(desc: MpcDescription) -> None:
     v = ctrl.verdict()
     assert v.status is Status.WARNING
     assert dict(v.numbers) | {"solve_ms_max": None} == {
-        "steps": 8, "solved": 3, "fallbacks": 5, "infeasible_steps": 0, "solve_ms_max": None, "period_ms": 10.0}
+        "steps": 8, "solved": 3, "fallbacks": 5, "infeasible_steps": 0, "solve_ms_max": None, "period_ms": 10.0,
+        "steps_over_period": 0, "time_limit_steps": 0}
     assert v.reason == "5 of 8 MPC steps fell back (shifted_plan 5; rejected: solver_status 5)"
 
 

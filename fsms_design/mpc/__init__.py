@@ -1,8 +1,12 @@
 """Model predictive control over the joint acceleration with joint, rate and acceleration limits.
 
 - :class:`MpcDescription` — the frozen problem (model, horizon, ``Ts``, limits, weights, scaling).
-- :class:`LinearMpc` — OSQP on the design model, one workspace, warm-started (``"mpc"``).
-- :class:`LtvMpc` — the same QP re-linearised along the predicted joint trajectory (``"mpc-ltv"``).
+- :class:`DenseMpc` — the design-model QP condensed into the N inputs, DAQP (dual active set),
+  one workspace, warm-started (``"mpc"`` with ``[mpc] solver = "dense"``, or ``"auto"`` and N ≤ 200).
+- :class:`LinearMpc` — the same QP in sparse form, one OSQP workspace, warm-started (``"mpc"``
+  with ``solver = "osqp"``, or ``"auto"`` and longer horizons).
+- :class:`DenseLtvMpc`, :class:`LtvMpc` — the same QPs re-linearised along the predicted joint
+  trajectory (``"mpc-ltv"``, the solver picked the same way).
 - :class:`Nmpc` — CasADi multiple shooting on the nonlinear model, IPOPT or SQP (``"nmpc"``).
 - :class:`SaturatedLqr` — the unconstrained LQR of the same weights (fallback and reference).
 
@@ -18,26 +22,34 @@ from typing import Any
 
 from ..controller import VibrationLaw
 from .controller import FALLBACK_KINDS, MpcController, Plan, SaturatedLqr
+from .dense import DenseMpc, dense_selected
 from .description import KINDS, MotorLimits, MpcDescription
 from .harness import IdealLoopResult, ideal_accel_loop
 from .linear import LinearMpc
-from .ltv import LtvMpc
+from .ltv import DenseLtvMpc, LtvMpc
 from .nmpc import Nmpc
 
 __all__ = [
-    "FALLBACK_KINDS", "KINDS", "IdealLoopResult", "LinearMpc", "LtvMpc", "MotorLimits", "MpcController",
-    "MpcDescription", "Nmpc", "Plan", "SaturatedLqr", "VibrationLaw", "build_controller", "ideal_accel_loop",
+    "FALLBACK_KINDS", "KINDS", "DenseLtvMpc", "DenseMpc", "IdealLoopResult", "LinearMpc", "LtvMpc", "MotorLimits",
+    "MpcController", "MpcDescription", "Nmpc", "Plan", "SaturatedLqr", "VibrationLaw", "build_controller",
+    "dense_selected", "ideal_accel_loop",
 ]
 
 
 def build_controller(kind: str, description: MpcDescription, **options: Any) -> MpcController:
     """Build the controller ``kind`` (``"mpc"``, ``"mpc-ltv"`` or ``"nmpc"``) from a description.
 
-    ``options`` go to the controller's constructor (e.g. ``osqp_settings``, ``iterations``, ``solver``).
+    The linear and LTV MPC use the condensed QP (DAQP) or the sparse one (OSQP) as the
+    description's ``[mpc] solver`` says (:func:`dense_selected`).  ``options`` go to the
+    controller's constructor (e.g. ``daqp_settings``/``osqp_settings``, ``iterations``, ``solver``).
     """
     from ..errors import InputError
 
-    classes = {"mpc": LinearMpc, "mpc-ltv": LtvMpc, "nmpc": Nmpc}
-    if kind not in classes:
+    if kind not in KINDS:
         raise InputError(f"controller = {kind!r}: expected one of {list(KINDS)}")
-    return classes[kind](description, **options)
+    if kind == "nmpc":
+        return Nmpc(description, **options)
+    dense = dense_selected(description)
+    if kind == "mpc":
+        return (DenseMpc if dense else LinearMpc)(description, **options)
+    return (DenseLtvMpc if dense else LtvMpc)(description, **options)

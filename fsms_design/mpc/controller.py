@@ -13,6 +13,12 @@ finite command within the acceleration limit at every call:
    accepted plan scheduled for this sample), else from the *saturated LQR* of the same
    weights (:meth:`MpcDescription.lqr_command`), else (no usable state) *zero*.
 
+Worst case: every step after the first has a time budget (default: the MPC sample time); the
+solver gets what is left of it as its time limit and an iteration cap, and a solve it stops is
+rejected (``time_limit``), so a step falls back to the shifted plan instead of blocking past
+its sample.  :meth:`MpcController.stats` states each step's iterations and whether it met its
+tolerance, and the slowest step against the period.
+
 Every fallback is counted by kind and every rejected solve by reason, and the run gets a
 :class:`~fsms_design.status.Verdict` (:meth:`MpcController.verdict`): ``ok`` when every step
 was solved within tolerance, ``warning`` with the counts when steps fell back or could not
@@ -43,7 +49,7 @@ from .description import MpcDescription
 Array = NDArray[np.float64]
 
 FALLBACK_KINDS: tuple[str, ...] = ("shifted_plan", "lqr", "zero")
-FAILURE_REASONS: tuple[str, ...] = ("invalid_state", "solver_status", "residual", "exception")
+FAILURE_REASONS: tuple[str, ...] = ("invalid_state", "solver_status", "residual", "time_limit", "exception")
 
 
 @dataclass(frozen=True)
@@ -76,12 +82,16 @@ class Plan:
 
 
 class SolveRejectedError(Exception):
-    """Raised by ``_solve`` when a solution is not acceptable; ``reason`` is one of FAILURE_REASONS."""
+    """Raised by ``_solve`` when a solution is not acceptable; ``reason`` is one of FAILURE_REASONS.
 
-    def __init__(self, reason: str, detail: str = "") -> None:
+    ``iterations`` is what the solver spent before it stopped (0 if it did not run).
+    """
+
+    def __init__(self, reason: str, detail: str = "", iterations: int = 0) -> None:
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
         self.detail = detail
+        self.iterations = int(iterations)
 
 
 class MpcController(ABC):
@@ -93,6 +103,13 @@ class MpcController(ABC):
         The problem.
     slack_tol
         A plan whose largest slack exceeds this (scaled units) counts as an infeasible step.
+    time_budget
+        Wall time a step may take [s] (default: the MPC sample time).  The solver gets what is
+        left of it (:meth:`remaining_time`) as its time limit; a solve it stops is rejected
+        (``time_limit``) and the step falls back to the shifted previous plan.  ``math.inf``
+        removes the limit (for tight-tolerance checks).  The first step after :meth:`reset` is
+        not limited: it is the cold start (no warm start, no previous plan to fall back to),
+        which a real loop makes before it starts.
 
     Notes
     -----
@@ -101,11 +118,20 @@ class MpcController(ABC):
     """
 
     kind = "mpc"
+    #: The QP solver of the controller (``"dense"``, ``"osqp"``; ``"ipopt"``/``"sqp"`` for the NMPC).
+    solver_name = ""
 
-    def __init__(self, description: MpcDescription, *, slack_tol: float = 1e-3) -> None:
+    def __init__(self, description: MpcDescription, *, slack_tol: float = 1e-3,
+                 time_budget: float | None = None) -> None:
         self.description = description
         self.n_states = description.nx
         self.slack_tol = float(slack_tol)
+        budget = description.settings.sample_time if time_budget is None else float(time_budget)
+        if not budget > 0.0:
+            raise ValueError(f"time_budget = {time_budget!r}: expected a positive time [s]")
+        self.time_budget = budget
+        self._deadline = math.inf
+        self._a_max = description.accel_limit_value
         self.reset()
 
     # ------------------------------------------------------------------ protocol
@@ -118,6 +144,8 @@ class MpcController(ABC):
         self._times_ms: list[float] = []
         self._cpu_ms: list[float] = []
         self._iterations: list[int] = []
+        self._step_iterations: list[int] = []
+        self._step_converged: list[bool] = []
         self._fallbacks: Counter[str] = Counter()
         self._failures: Counter[str] = Counter()
         self._infeasible = 0
@@ -145,11 +173,18 @@ class MpcController(ABC):
         ``infeasible_steps`` counts accepted plans whose slacks exceed ``slack_tol`` (the state
         limits could not all be met from that state); ``rejected`` counts refused solves by reason.
         ``period_ms`` is the MPC sample time (a step slower than it would miss its sample) and
-        ``verdict`` the run's :meth:`verdict` as JSON.
+        ``verdict`` the run's :meth:`verdict` as JSON.  The worst case: ``slowest_step_ms``
+        against ``period_ms`` (``slowest_step_period_fraction``), ``steps_over_period`` and
+        ``time_budget_ms``.  Per step (every call that planned, in order):
+        ``iterations_per_step`` (solver iterations, also of rejected solves) and
+        ``tolerance_met_per_step`` (the solve was accepted: the solver converged and the own
+        checks passed), with ``tolerance_met_steps`` their count.
         """
         times = np.asarray(self._times_ms)
         cpu = np.asarray(self._cpu_ms)
         its = np.asarray(self._iterations)
+        period = 1e3 * self.description.settings.sample_time
+        slowest = float(times.max()) if times.size else None
 
         def pct(a: Array, p: float) -> float | None:
             return float(np.percentile(a, p)) if a.size else None
@@ -169,9 +204,21 @@ class MpcController(ABC):
             "fallbacks": {k: self._fallbacks.get(k, 0) for k in FALLBACK_KINDS},
             "fallbacks_total": int(sum(self._fallbacks.values())),
             "rejected": {k: self._failures.get(k, 0) for k in FAILURE_REASONS},
-            "period_ms": 1e3 * self.description.settings.sample_time,
+            "period_ms": period,
+            "time_budget_ms": 1e3 * self.time_budget,
+            "slowest_step_ms": slowest,
+            "slowest_step_period_fraction": None if slowest is None else slowest / period,
+            "steps_over_period": int(np.sum(times > period)),
+            "solver": self.solver_name,
+            "iterations_per_step": list(self._step_iterations),
+            "tolerance_met_per_step": list(self._step_converged),
+            "tolerance_met_steps": int(sum(self._step_converged)),
             "verdict": self.verdict().to_json(),
         }
+
+    def remaining_time(self) -> float:
+        """What is left of the current step's time budget [s] (the solver's time limit)."""
+        return self._deadline - time.perf_counter()
 
     def verdict(self) -> Verdict:
         """How the run went: ``ok``, ``warning`` (fallbacks or infeasible steps) or ``failed`` (none solved).
@@ -180,9 +227,11 @@ class MpcController(ABC):
         """
         steps, solved, infeasible = self._steps, len(self._iterations), self._infeasible
         fallbacks = int(sum(self._fallbacks.values()))
+        period = 1e3 * self.description.settings.sample_time
         numbers = {"steps": steps, "solved": solved, "fallbacks": fallbacks, "infeasible_steps": infeasible,
-                   "solve_ms_max": max(self._times_ms, default=None),
-                   "period_ms": 1e3 * self.description.settings.sample_time}
+                   "solve_ms_max": max(self._times_ms, default=None), "period_ms": period,
+                   "steps_over_period": sum(ms > period for ms in self._times_ms),
+                   "time_limit_steps": self._failures.get("time_limit", 0)}
         if steps == 0:
             return Verdict(Status.WARNING, "no MPC step has run", numbers)
         fell_back = (f"{fallbacks} of {steps} MPC steps fell back ({_counts(self._fallbacks)}; "
@@ -196,7 +245,9 @@ class MpcController(ABC):
                          f"(slack > {self.slack_tol:g})")
         if parts:
             return Verdict(Status.WARNING, "; ".join(parts), numbers)
-        return Verdict(Status.OK, f"all {steps} MPC steps solved within tolerance", numbers)
+        slowest = max(self._times_ms, default=math.nan)
+        return Verdict(Status.OK, f"all {steps} MPC steps solved within tolerance (slowest {slowest:.3g} ms "
+                       f"of the {period:g} ms period)", numbers)
 
     def linear_gain(self, q_r0: float = 0.0) -> Array:
         """The law's linearisation where no limit is active: the unconstrained LQR ``K`` (physical units).
@@ -226,35 +277,43 @@ class MpcController(ABC):
 
     def _step(self, x_hat: Array, t: float) -> float:
         self._steps += 1
-        a_max = self.description.accel_limit_value
-        if x_hat.shape != (self.n_states,) or not np.all(np.isfinite(x_hat)):
+        if x_hat.shape != (self.n_states,) or not np.isfinite(x_hat).all():
             self._failures["invalid_state"] += 1
             self.last_failure = "invalid_state: non-finite or mis-shaped state estimate"
+            self._record_step(0, False)
             return self._fallback(None, t)
         start, start_cpu = time.perf_counter(), time.thread_time()
+        first = not self._times_ms  # the first solve after reset(): a cold start, not limited (module docstring)
+        self._deadline = math.inf if first else start + self.time_budget
 
-        def record() -> None:
+        def record(iterations: int, met: bool) -> None:
             self._times_ms.append(1e3 * (time.perf_counter() - start))
             self._cpu_ms.append(1e3 * (time.thread_time() - start_cpu))
+            self._record_step(iterations, met)
 
         try:
             plan = self._solve(x_hat, t, self._plan)
         except SolveRejectedError as exc:
-            record()
+            record(exc.iterations, False)
             self._failures[exc.reason] += 1
             self.last_failure = str(exc)
             return self._fallback(x_hat, t)
         except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            record()
+            record(0, False)
             self._failures["exception"] += 1
             self.last_failure = f"exception: {exc}"
             return self._fallback(x_hat, t)
-        record()
+        record(plan.iterations, True)
         self._iterations.append(plan.iterations)
         if plan.slack_max > self.slack_tol:
             self._infeasible += 1
         self._plan = plan
-        return float(np.clip(plan.u[0], -a_max, a_max))
+        a_max = self._a_max
+        return min(max(float(plan.u[0]), -a_max), a_max)
+
+    def _record_step(self, iterations: int, met: bool) -> None:
+        self._step_iterations.append(int(iterations))
+        self._step_converged.append(bool(met))
 
     def _fallback(self, x_hat: Array | None, t: float) -> float:
         a_max = self.description.accel_limit_value

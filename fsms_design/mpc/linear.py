@@ -28,6 +28,9 @@ the LTV one (:mod:`.ltv`) also the dynamics entries (``update(Ax=…)``, same pa
 A solution is accepted only if OSQP says *solved* (or *solved inaccurate*) **and** the
 primal residual ``‖max(l − Az, Az − u, 0)‖∞`` and the dual residual ``‖Pz + q + Aᵀy‖∞``,
 recomputed here from the returned ``z`` and ``y``, are below the check tolerances.
+Worst case: OSQP's ``max_iter`` and, as its ``time_limit``, what is left of the step's time
+budget; a solve stopped by the time limit is rejected (``time_limit``) and the step falls back
+to the shifted previous plan.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ DEFAULT_OSQP: dict[str, Any] = {
 }
 
 ACCEPTED_STATUS = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+TIME_LIMIT_STATUS = int(osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED)
 
 
 @dataclass(frozen=True)
@@ -321,13 +325,16 @@ class LinearMpc(MpcController):
         form of OSQP's own criterion; the default is 100× its ``eps_rel``).
     shift_warm_start
         Warm-start from the previous solution shifted by one sample (else OSQP's own: unshifted).
+    time_budget, slack_tol
+        See :class:`~.controller.MpcController`.
     """
 
     kind = "mpc"
+    solver_name = "osqp"
 
     def __init__(self, description: MpcDescription, *, osqp_settings: dict[str, Any] | None = None,
                  primal_check: float = 1e-3, dual_check: float = 1e-2, shift_warm_start: bool = True,
-                 slack_tol: float = 1e-3) -> None:
+                 slack_tol: float = 1e-3, time_budget: float | None = None) -> None:
         self.settings = {**DEFAULT_OSQP, **(osqp_settings or {})}
         self.primal_check = float(primal_check)
         self.dual_check = float(dual_check)
@@ -335,7 +342,7 @@ class LinearMpc(MpcController):
         self.qp = self._build_qp(description)
         p_up = self.qp.P
         self._P_full = (p_up + p_up.T - sp.diags(p_up.diagonal())).tocsr()  # P is stored upper-triangular
-        super().__init__(description, slack_tol=slack_tol)
+        super().__init__(description, slack_tol=slack_tol, time_budget=time_budget)
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
         lm = description.scaled_model
@@ -391,21 +398,26 @@ class LinearMpc(MpcController):
         elif shift and self.shift_warm_start:
             zs, ys = self._shifted_guess(s0)
             self.solver.warm_start(x=zs, y=ys)
+        left = self.remaining_time()
+        if left <= 0.0:
+            raise SolveRejectedError("time_limit", "no time left for the solve in this step")
+        self.solver.update_settings(time_limit=min(left, 1e10))  # OSQP's default 1e10 s: no limit
         res = self.solver.solve(raise_error=False)
         z, y = np.asarray(res.x, float), np.asarray(res.y, float)
+        its = int(res.info.iter)
         if res.info.status_val not in ACCEPTED_STATUS:
             self._z = None
-            raise SolveRejectedError("solver_status",
-                                     f"OSQP status {res.info.status!r} after {res.info.iter} iterations")
-        self._check(z, y, s0)
+            reason = "time_limit" if res.info.status_val == TIME_LIMIT_STATUS else "solver_status"
+            raise SolveRejectedError(reason, f"OSQP status {res.info.status!r} after {its} iterations", its)
+        self._check(z, y, s0, its)
         self._z, self._y = z, y
         return self._plan_from(z, t, int(res.info.iter))
 
-    def _check(self, z: Array, y: Array, s0: Array) -> None:
+    def _check(self, z: Array, y: Array, s0: Array, its: int = 0) -> None:
         """Own acceptance checks: finite iterate, primal and dual residuals (module docstring)."""
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(y))):
             self._z = None
-            raise SolveRejectedError("residual", "non-finite iterate")
+            raise SolveRejectedError("residual", "non-finite iterate", its)
         scale = max(1.0, float(np.max(np.abs(s0))))
         az = self._A @ z
         prim = float(np.max(np.maximum(np.maximum(self._l - az, az - self._u), 0.0)))
@@ -415,7 +427,7 @@ class LinearMpc(MpcController):
         dual_scale = 1.0 + max(float(np.max(np.abs(pz))), float(np.max(np.abs(aty))), self._rho)
         if prim > self.primal_check * scale or dual > self.dual_check * dual_scale:
             self._z = None
-            raise SolveRejectedError("residual", f"primal residual {prim:.3g}, dual residual {dual:.3g}")
+            raise SolveRejectedError("residual", f"primal residual {prim:.3g}, dual residual {dual:.3g}", its)
 
     def _plan_from(self, z: Array, t: float, iterations: int) -> Plan:
         d = self.description

@@ -18,26 +18,109 @@ are re-linearised the same way: their coefficients into ``A`` (all state columns
 the pattern) and their offsets into the bounds.
 With ``iterations > 1`` it re-linearises about the new plan and solves again within the step
 (a sequential-QP iteration); the first step, without a previous plan, always makes two passes.
+
+:class:`DenseLtvMpc` solves the same QP condensed (:mod:`.condensed`, :mod:`.dense`): each
+pass condenses the stage models (``Φ_k``, ``Γ_k``, ``H``: a few small products per stage)
+and hands DAQP the new ``H`` and rows; its working set is kept, so the solve still starts
+from the previous step's active constraints.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from ..numerics import zoh
+from .condensed import Condensed, condense
 from .controller import Plan, SolveRejectedError, shift_plan_guess
+from .dense import DenseMpc
 from .description import MpcDescription
 from .linear import LinearMpc, SparseQp, _pattern
 
 Array = NDArray[np.float64]
 
 
-class LtvMpc(LinearMpc):
-    """LTV MPC (see module docstring).
+#: Padé-13 coefficients and the norm bound θ₁₃ of the scaling and squaring (Higham 2005).
+_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0, 129060195264000.0,
+           10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+_THETA13 = 5.371920351148152
+
+
+def expm_batch(m: Array) -> Array:
+    """``expm`` of a stack of small matrices ``(K, n, n)`` at once: Padé 13 with scaling and squaring.
+
+    The algorithm of :func:`scipy.linalg.expm` (Al-Mohy & Higham 2009: the scaling from
+    ``‖A^k‖^{1/k}``, not ``‖A‖``, so a stiff, badly scaled model is not over-scaled), with one
+    scaling for the whole stack (the largest), vectorised over it: scipy's per-matrix calls
+    cost ~30 µs each, which for N = 50 stages is most of an LTV step.
+    """
+    a2 = m @ m
+    a4 = a2 @ a2
+    a6 = a4 @ a2
+
+    def d(p: Array, k: int) -> float:  # ‖p‖₁^{1/k}, the largest over the stack
+        return float(np.max(np.abs(p).sum(axis=-2))) ** (1.0 / k)
+
+    d8 = d(a4 @ a4, 8)
+    eta = min(max(d(a6, 6), d8), max(d8, d(a4 @ a6, 10)))
+    sq = max(0, math.ceil(math.log2(eta / _THETA13))) if eta > _THETA13 else 0
+    a, a2, a4, a6 = m / 2.0**sq, a2 / 4.0**sq, a4 / 16.0**sq, a6 / 64.0**sq
+    b = _PADE13
+    eye = np.eye(m.shape[-1])
+    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * eye)
+    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * eye
+    r = np.linalg.solve(v - u, v + u)
+    for _ in range(sq):
+        r = r @ r
+    return r
+
+
+def zoh_batch(a: Array, b: Array, ts: float, c: Array) -> tuple[Array, Array, Array]:
+    """:func:`~fsms_design.numerics.zoh` of stacks (K, nx, nx), (K, nx, nu), (K, nx), by :func:`expm_batch`."""
+    k, nx, nu = b.shape
+    m = np.zeros((k, nx + nu + 1, nx + nu + 1))
+    m[:, :nx, :nx] = a
+    m[:, :nx, nx : nx + nu] = b
+    m[:, :nx, -1] = c
+    e = expm_batch(m * ts)
+    return e[:, :nx, :nx], e[:, :nx, nx : nx + nu], e[:, :nx, -1]
+
+
+class _InPlace:
+    """A CasADi function of ``(x, u)``, mapped over the N stages and evaluated into numpy buffers.
+
+    No DM conversions.  CasADi is column-major: a mapped (densified) ``(r, c)`` output is
+    ``(r, N·c)``, i.e. the buffer ``(N, c, r)`` read as ``[k, j, i] = out_k[i, j]``;
+    :meth:`__call__` returns each as ``(N, r, c)`` (views of the buffers).
+    """
+
+    def __init__(self, fn: ca.Function, n_h: int) -> None:
+        nx = fn.size1_in(0)
+        x, u = ca.SX.sym("x", nx), ca.SX.sym("u")
+        dense = ca.Function(fn.name() + "_dense", [x, u], [ca.densify(o) for o in fn(x, u)])  # buffers hold nonzeros
+        fn = dense.map(n_h)
+        self._fn = fn  # the buffer refers to it
+        self._buf, self._eval = fn.buffer()
+        self.x = np.zeros((n_h, nx))
+        self.u = np.zeros(n_h)
+        self._buf.set_arg(0, memoryview(self.x))
+        self._buf.set_arg(1, memoryview(self.u))
+        self.out = [np.zeros((n_h, fn.size2_out(i) // n_h, fn.size1_out(i))) for i in range(fn.n_out())]
+        for i, o in enumerate(self.out):
+            self._buf.set_res(i, memoryview(o))
+
+    def __call__(self, xbar: Array, ubar: Array) -> list[Array]:
+        self.x[:] = xbar
+        self.u[:] = ubar
+        self._eval()
+        return [o.transpose(0, 2, 1) for o in self.out]
+
+
+class Relinearisation:
+    """The LTV part shared by both QP forms: stage models and soft rows along the predicted trajectory.
 
     Parameters
     ----------
@@ -45,13 +128,11 @@ class LtvMpc(LinearMpc):
         The problem.
     iterations
         Linearise–solve passes per step (1: one QP per step).
-    **kwargs
-        Passed to :class:`~fsms_design.mpc.linear.LinearMpc`.
     """
 
-    kind = "mpc-ltv"
+    description: MpcDescription
 
-    def __init__(self, description: MpcDescription, *, iterations: int = 1, **kwargs: Any) -> None:
+    def _relinearisation(self, description: MpcDescription, iterations: int) -> None:
         if int(iterations) < 1:
             raise ValueError(f"iterations = {iterations!r}: expected an integer >= 1")
         self.iterations = int(iterations)
@@ -60,9 +141,9 @@ class LtvMpc(LinearMpc):
         u = ca.SX.sym("u")
         f = d.model.f_accel_dynamics(x, ca.vertcat(u, 0.0))
         jac = ca.Function("ltv_jac", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u), f])
-        self._jac = jac.map(d.settings.horizon)
-        self._soft_jac = d.soft_jacobian.map(d.settings.horizon)
-        super().__init__(description, **kwargs)
+        self._jac = _InPlace(jac, d.settings.horizon)
+        self._soft_jac = _InPlace(d.soft_jacobian, d.settings.horizon)
+        self._mixed_idx = np.nonzero(d.soft_mixed)[0]
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
         d = description
@@ -83,13 +164,9 @@ class LtvMpc(LinearMpc):
         ``c_k = S (A_d x_eq + c_d − x_eq)`` (``x = x_eq + S⁻¹ s``).
         """
         d = self.description
-        a_c, b_c, f0 = self._jac(xbar.T, ubar[None, :])
-        n_h, nx = d.settings.horizon, d.nx
-        a_c = np.asarray(a_c).reshape(nx, n_h, nx).transpose(1, 0, 2)  # [A_0 | A_1 | …] → (N, nx, nx)
-        b_c = np.asarray(b_c).reshape(nx, n_h).T[:, :, None]
-        f0 = np.asarray(f0).T
-        aff = f0 - np.einsum("kij,kj->ki", a_c, xbar) - b_c[:, :, 0] * ubar[:, None]
-        ad, bd, cd = zoh(a_c, b_c, d.settings.sample_time, aff)
+        a_c, b_c, f0 = self._jac(xbar, ubar)  # (N, nx, nx), (N, nx, 1), (N, nx, 1)
+        aff = f0[:, :, 0] - (a_c @ xbar[:, :, None])[:, :, 0] - b_c[:, :, 0] * ubar[:, None]
+        ad, bd, cd = zoh_batch(a_c, b_c, d.settings.sample_time, aff)
         s, s_inv = d.scaling, d.unscaling
         a_s = s @ ad @ s_inv
         b_s = (s @ bd)[:, :, 0] * d.input_scale
@@ -102,12 +179,9 @@ class LtvMpc(LinearMpc):
         Returns shapes ``(N, nm, nx)``, ``(N, nm)``, ``(N, nm)`` for the ``nm`` mixed constraints.
         """
         d = self.description
-        n_h, nx = d.settings.horizon, d.nx
-        y, jx, ju = (np.asarray(a, float) for a in self._soft_jac(xbar.T, ubar[None, :]))
-        ns = y.shape[0]
-        jx = jx.reshape(ns, n_h, nx).transpose(1, 0, 2)
-        y, ju = y.T, ju.T
-        sel = self.qp.mixed_idx
+        y, jx, ju = self._soft_jac(xbar, ubar)  # (N, ns, 1), (N, ns, nx), (N, ns, 1)
+        y, ju = y[:, :, 0], ju[:, :, 0]
+        sel = self._mixed_idx
         c = jx[:, sel] @ d.unscaling
         dd = ju[:, sel] * d.input_scale
         y0 = y[:, sel] - np.einsum("kji,ki->kj", jx[:, sel], xbar - d.x_eq) - ju[:, sel] * ubar[:, None]
@@ -123,6 +197,29 @@ class LtvMpc(LinearMpc):
         x = x.copy()
         x[0] = x_hat
         return x[:-1], u
+
+    def _passes(self, previous: Plan | None) -> int:
+        return self.iterations if previous is not None else max(self.iterations, 2)
+
+
+class LtvMpc(Relinearisation, LinearMpc):
+    """LTV MPC on the sparse QP with one OSQP workspace (see module docstring).
+
+    Parameters
+    ----------
+    description
+        The problem.
+    iterations
+        Linearise–solve passes per step (1: one QP per step).
+    **kwargs
+        Passed to :class:`~fsms_design.mpc.linear.LinearMpc`.
+    """
+
+    kind = "mpc-ltv"
+
+    def __init__(self, description: MpcDescription, *, iterations: int = 1, **kwargs: Any) -> None:
+        self._relinearisation(description, iterations)
+        super().__init__(description, **kwargs)
 
     def _load(self, xbar: Array, ubar: Array) -> None:
         qp = self.qp
@@ -146,11 +243,61 @@ class LtvMpc(LinearMpc):
 
     def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
         xbar, ubar = self._trajectory(x_hat, t, previous)
-        passes = self.iterations if previous is not None else max(self.iterations, 2)
         plan = None
-        for i in range(passes):
+        for i in range(self._passes(previous)):
             self._load(xbar, ubar)
             plan = self._solve_qp(x_hat, t, shift=(i == 0))
+            xbar, ubar = plan.x[:-1].copy(), plan.u.copy()
+        assert plan is not None
+        return plan
+
+
+class DenseLtvMpc(Relinearisation, DenseMpc):
+    """LTV MPC on the condensed QP with one DAQP workspace (see module docstring).
+
+    Parameters
+    ----------
+    description
+        The problem.
+    iterations
+        Linearise–solve passes per step (1: one QP per step).
+    **kwargs
+        Passed to :class:`~fsms_design.mpc.dense.DenseMpc`.
+    """
+
+    kind = "mpc-ltv"
+
+    def __init__(self, description: MpcDescription, *, iterations: int = 1, **kwargs: Any) -> None:
+        self._relinearisation(description, iterations)
+        d = description
+        c, dd, lb, ub = d.soft_rows
+        self._soft_lti = (np.asarray(c), np.asarray(dd), np.asarray(lb), np.asarray(ub))
+        super().__init__(description, **kwargs)
+
+    def stage_condensed(self, xbar: Array, ubar: Array) -> Condensed:
+        """The condensed QP of the stage models and soft rows linearised along ``(x̄_k, ū_k)``."""
+        d = self.description
+        n_h = d.settings.horizon
+        a_s, b_s, c_s = self.stage_models(xbar, ubar)
+        c, dd, lb, ub = self._soft_lti
+        cs = np.repeat(c[None], n_h, axis=0)
+        ds = np.repeat(dd[None], n_h, axis=0)
+        y0 = np.zeros((n_h, lb.size))
+        if self._mixed_idx.size:
+            c_m, d_m, y0_m = self.stage_soft(xbar, ubar)
+            cs[:, self._mixed_idx] = c_m
+            ds[:, self._mixed_idx] = d_m
+            y0[:, self._mixed_idx] = y0_m
+        q, r = d.stage_weights
+        return condense(a_s, b_s, c_s, (q, r, np.asarray(d.terminal_weight)), (cs, ds, y0, lb, ub),
+                        np.asarray(d.soft_mixed, bool))
+
+    def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
+        xbar, ubar = self._trajectory(x_hat, t, previous)
+        plan = None
+        for _ in range(self._passes(previous)):
+            self._load(self.stage_condensed(xbar, ubar))
+            plan = self._solve_dense(x_hat, t)
             xbar, ubar = plan.x[:-1].copy(), plan.u.copy()
         assert plan is not None
         return plan
