@@ -12,8 +12,8 @@ from importlib import metadata
 from pathlib import Path
 
 #: Packages whose versions every study and benchmark report records.
-PACKAGES = ("fsms-design", "numpy", "scipy", "casadi", "control", "matplotlib", "cvxpy", "clarabel", "osqp",
-            "do-mpc", "jinja2", "weasyprint", "pypdf", "tqdm", "dask", "distributed")
+PACKAGES = ("fsms-design", "numpy", "scipy", "casadi", "control", "matplotlib", "cvxpy", "clarabel", "osqp", "daqp",
+            "piqp", "do-mpc", "jinja2", "weasyprint", "pypdf", "tqdm", "dask", "distributed")
 _ROOT = Path(__file__).resolve().parents[1]
 
 

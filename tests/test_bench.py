@@ -214,6 +214,25 @@ def test_mpc_peers_solve_the_workbench_qp() -> None:
     assert np.max(np.abs(np.asarray(wb.plan.x)[:, 0])) > 0.9 * d.settings.joint_limit
 
 
+def test_dense_peers_reach_the_workbench_optimum() -> None:
+    """DAQP cold, PIQP dense and OSQP sparse solve exactly the workbench's QP: their optima agree
+    with the dense workbench's to the benchmark's 1e-6 relative (measured ≤ 1e-8), also from
+    beyond the joint stop, and the workbench's with the cvxpy/Clarabel oracle of test_mpc_qp."""
+    from fsms_design.bench.mpc_peers import DaqpColdMpc, OsqpSparseMpc, PiqpDenseMpc
+    from tests.test_mpc_qp import _oracle
+
+    d = MpcDescription.from_rig(FsmsModel(make_rig("heavy").with_values(motor={"voltage_limit": 3.0}), 2),
+                                joint_limit=0.1, horizon=20, sample_time=0.01)
+    states = np.array([pluck_state(d.model, 0.03, 0.12), pluck_state(d.model, 0.03, 0.08) + np.r_[0, 0, 0, 0.3, 0, 0],
+                       pluck_state(d.model, -0.02, -0.05)])
+    peers = {"daqp": DaqpColdMpc(d), "piqp": PiqpDenseMpc(d), "osqp": OsqpSparseMpc(d)}
+    out = mpc_step.optimum_agreement(d, states, peers)
+    assert max(out["max_relative_difference"].values()) <= mpc_step.OPTIMUM_RTOL
+    assert all(p.failures == 0 for p in peers.values())
+    prob, _ = _oracle(d, states[0])
+    assert out["objective"][0] == pytest.approx(prob.value, rel=1e-6)
+
+
 def test_lockstep_equals_the_workbench_harness() -> None:
     d = _tiny_mpc()
     x0 = pluck_state(d.model, 0.02)
@@ -284,7 +303,7 @@ def test_bench_command_end_to_end(monkeypatch: pytest.MonkeyPatch, tmp_path, cap
     assert out["format"] == "fsms-design-bench" and out["quick"] is True
     assert [b["name"] for b in out["benchmarks"]] == ["continuous", "sampled", "mpc", "design"]
     assert all("error" not in b for b in out["benchmarks"]), [b.get("error") for b in out["benchmarks"]]
-    assert out["targets_total"] == len(out["targets"]) == 9
+    assert out["targets_total"] == len(out["targets"]) == 14
     for t in out["targets"]:
         assert {"name", "target", "measured", "met"} <= set(t)
         assert isinstance(t["met"], bool)
@@ -311,7 +330,7 @@ def test_failing_benchmark_is_reported_not_raised(monkeypatch: pytest.MonkeyPatc
     monkeypatch.setitem(bench._RUNNERS, "mpc", broken)
     rep = bench.run_benchmarks(True, ("mpc",))
     assert "fsms-design[bench]" in rep["benchmarks"][0]["error"]
-    assert len(rep["targets"]) == 4 and not any(t["met"] for t in rep["targets"])
+    assert len(rep["targets"]) == 9 and not any(t["met"] for t in rep["targets"])
     assert all(t["measured"] is None for t in rep["targets"])
 
 

@@ -6,7 +6,8 @@ returning its JSON section and its :class:`~fsms_design.bench.timing.Target` lis
 1. :mod:`.continuous` — the continuous-time closed loop vs python-control and scipy;
 2. :mod:`.sampled` — the realistic sampled-data loop: compiled fast path vs plain Python loop
    vs a per-sample ``solve_ivp`` loop, and its real-time factor;
-3. :mod:`.mpc_step` — MPC time per step: OSQP controller vs do-mpc (IPOPT) and cvxpy;
+3. :mod:`.mpc_step` — MPC time per step: the dense (DAQP) controller vs DAQP cold-started,
+   PIQP, OSQP, cvxpy and do-mpc (IPOPT) on the same QP, plus a larger case and the LTV MPC;
 4. :mod:`.design_rate` — a damping-target sweep and the robustness Monte Carlo on 1 and 2 processes.
 
 Every section states the problem size, the accuracy check, the repetitions, median and
@@ -77,10 +78,15 @@ _EXPECTED: dict[str, tuple[tuple[str, float, str, str], ...]] = {
     "sampled": (("sampled: real-time factor of the compiled fast path (n = 3, 1 ms, Kalman)", 160.0, "at_least",
                  "x real time"),
                 ("sampled: speed-up vs per-sample solve_ivp loop", 50.0, "at_least", "x")),
-    "mpc": (("mpc: median time per step (n = 2, N = 50)", 0.5, "at_most", "ms"),
-            ("mpc: p99 time per step", 2.0, "at_most", "ms"),
+    "mpc": (("mpc: median time per step (n = 2, N = 50)", 0.05, "at_most", "ms"),
+            ("mpc: median vs the cold-started DAQP peer (ratio of medians)", 1.0, "at_least", "x"),
+            ("mpc: p99 time per step", 0.3, "at_most", "ms"),
+            ("mpc: max time per step after the first solve", 2.0, "at_most", "ms"),
             ("mpc: speed-up vs do-mpc (IPOPT) on the same problem", 15.0, "at_least", "x"),
-            ("mpc: closed-loop cost difference vs do-mpc", 0.5, "at_most", "%")),
+            ("mpc: closed-loop cost difference vs do-mpc", 0.1, "at_most", "%"),
+            ("mpc: optima of the DAQP, PIQP and OSQP peers vs the workbench's", 1e-6, "at_most", "relative"),
+            ("mpc: median time per step (n = 3, N = 100)", 0.3, "at_most", "ms"),
+            ("mpc-ltv: p99 time per step (n = 2, N = 50)", 2.0, "at_most", "ms")),
     "design": (("design: 1000-sample Monte Carlo on 2 processes", 60.0, "at_most", "s"),),
 }
 

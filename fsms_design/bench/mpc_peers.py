@@ -1,7 +1,18 @@
-"""The workbench's MPC problem written for cvxpy and for do-mpc (IPOPT): the peers of benchmark 3.
+"""The workbench's MPC problem for the solvers a user would pick: the peers of benchmark 3.
 
-Both peers state exactly the QP of :class:`fsms_design.mpc.LinearMpc`, from the public
-data of the :class:`~fsms_design.mpc.MpcDescription` (scaled coordinates ``s``, ``v``):
+- :class:`DaqpColdMpc`: the condensed QP (:mod:`fsms_design.mpc.condensed`) with a new DAQP
+  workspace every step (a cold start: factorisation and active set from scratch);
+- :class:`PiqpDenseMpc`: the condensed QP with the slacks as variables, PIQP's dense
+  interior-point solver (one workspace, data updated each step);
+- :class:`OsqpSparseMpc`: the sparse QP (:class:`fsms_design.mpc.linear.SparseQp`) in one OSQP
+  workspace with OSQP's own warm start, at tolerances tight enough for a 1e-6 optimum;
+- :class:`CvxpyMpc` and :class:`DoMpc` (IPOPT), which state the QP themselves (below).
+
+The first three take the workbench's own QP data, so they solve exactly its problem; the
+benchmark and the tests check that every optimum agrees with the workbench's (and the
+tests, with an independent cvxpy/Clarabel oracle).  The last two state exactly the QP of
+:class:`fsms_design.mpc.LinearMpc` from the public data of the
+:class:`~fsms_design.mpc.MpcDescription` (scaled coordinates ``s``, ``v``):
 
     min  Σ_{k<N} (s_kᵀ Q s_k + R v_k²) + s_Nᵀ P s_N + ρ₂ Σ e² + ρ₁(ŝ) Σ e
     s.t. s_0 = ŝ,  s_{k+1} = A_d s_k + B_d v_k,  |v_k| ≤ v_max,  e ≥ 0,
@@ -27,10 +38,15 @@ from abc import ABC, abstractmethod
 from typing import Any
 
 import casadi as ca
+import daqp
 import numpy as np
+import osqp
 from numpy.typing import NDArray
 
 from ..mpc import MpcDescription
+from ..mpc.condensed import lti_condensed
+from ..mpc.dense import SOFT
+from ..mpc.linear import lti_sparse_qp
 
 Array = NDArray[np.float64]
 
@@ -40,6 +56,9 @@ CVXPY_OSQP = {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 4000, "polishing": F
 #: and Jacobians), which only makes IPOPT faster.
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0, "ipopt.hessian_constant": "yes",
                  "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes"}
+#: OSQP settings of the sparse peer: tight enough (with polishing) for the optimum to 1e-6.
+OSQP_PEER = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 100000, "polishing": True, "warm_starting": True,
+             "verbose": False}
 
 
 def qp_data(d: MpcDescription) -> dict[str, Any]:
@@ -83,6 +102,132 @@ class _PeerController(ABC):
     @abstractmethod
     def _solve(self, s0: Array, rho1: float) -> float | None:
         """First planned move ``v_0`` (scaled) from ``s0`` with L1 slack weight ``rho1``; ``None`` if it failed."""
+
+
+class _CondensedPeer(_PeerController):
+    """Shared part of the dense peers: the workbench's condensed QP and its per-step linear term and bounds."""
+
+    def __init__(self, description: MpcDescription) -> None:
+        super().__init__(description)
+        cq = lti_condensed(description)
+        self.n_h = cq.horizon
+        self.hessian, self.g = np.array(cq.hessian), np.array(cq.g)
+        self.f_state, self.e, self.lb, self.ub = cq.f_state, cq.e, cq.lb, cq.ub
+        self.v_max = float(description.input_bound)
+        self.rho2 = float(description.settings.slack_l2)
+
+    def rows(self, s0: Array) -> tuple[Array, Array, Array]:
+        """``f`` and the soft rows' bounds ``(lb, ub) − E ŝ`` at ``ŝ``."""
+        y = self.e @ s0
+        return self.f_state @ s0, self.lb - y, self.ub - y
+
+
+class DaqpColdMpc(_CondensedPeer):
+    """The condensed QP solved by a new DAQP workspace every step (cold start), soft rows as in the workbench."""
+
+    kind = "daqp-cold"
+
+    def __init__(self, description: MpcDescription) -> None:
+        super().__init__(description)
+        n_h, m = self.n_h, self.lb.size
+        self.sense = np.concatenate([np.zeros(n_h, np.intc), np.full(m, SOFT, np.intc)])
+        self.rho_q = np.concatenate([np.zeros(n_h), np.full(m, 0.5 / self.rho2)])
+        self.w = np.zeros(n_h + m)
+
+    def _solve(self, s0: Array, rho1: float) -> float | None:
+        f, lo, up = self.rows(s0)
+        box = np.full(self.n_h, self.v_max)
+        self.w[self.n_h :] = rho1
+        model = daqp.Model()
+        model.setup(self.hessian, f, self.g, np.concatenate([box, up]), np.concatenate([-box, lo]), self.sense)
+        model.soft_weights(rho_l=self.rho_q, rho_u=self.rho_q, w_l=self.w, w_u=self.w)
+        v, _fval, flag, _info = model.solve()
+        if flag not in (1, 2):
+            return None
+        self.last_plan = np.array(v)
+        return float(v[0])
+
+
+class PiqpDenseMpc(_CondensedPeer):
+    """The condensed QP with the slacks as variables, ``z = (v, e)``, by PIQP's dense solver.
+
+    ``min ½ vᵀHv + fᵀv + ρ₂ eᵀe + ρ₁ Σ e`` with ``G v − e ≤ ub − Eŝ``, ``G v + e ≥ lb − Eŝ``,
+    ``|v| ≤ v_max``, ``e ≥ 0`` (one slack per soft row, as in the sparse QP).
+    """
+
+    kind = "piqp-dense"
+
+    def __init__(self, description: MpcDescription) -> None:
+        import piqp
+
+        super().__init__(description)
+        n_h, m = self.n_h, self.lb.size
+        eye = np.eye(m)
+        self.p = np.asfortranarray(np.block([[self.hessian, np.zeros((n_h, m))],
+                                             [np.zeros((m, n_h)), 2.0 * self.rho2 * eye]]))
+        self.gm = np.asfortranarray(np.block([[self.g, -eye], [self.g, eye]]))
+        self.x_l = np.concatenate([np.full(n_h, -self.v_max), np.zeros(m)])
+        self.x_u = np.concatenate([np.full(n_h, self.v_max), np.full(m, np.inf)])
+        self.solver = piqp.DenseSolver()
+        self.solver.settings.verbose = False
+        self._piqp = piqp
+        self._set_up = False
+
+    def reset(self) -> None:
+        """Forget counts; the workspace is set up again at the next step."""
+        super().reset()
+        self._set_up = False
+
+    def _solve(self, s0: Array, rho1: float) -> float | None:
+        f, lo, up = self.rows(s0)
+        m = self.lb.size
+        c = np.concatenate([f, np.full(m, rho1)])
+        h_l = np.concatenate([np.full(m, -np.inf), lo])
+        h_u = np.concatenate([up, np.full(m, np.inf)])
+        if self._set_up:
+            self.solver.update(c=c, h_l=h_l, h_u=h_u)
+        else:
+            self.solver.setup(self.p, c, None, None, self.gm, h_l, h_u, self.x_l, self.x_u)
+            self._set_up = True
+        if self.solver.solve() != self._piqp.PIQP_SOLVED:
+            return None
+        v = np.array(self.solver.result.x[: self.n_h])
+        self.last_plan = v
+        return float(v[0])
+
+
+class OsqpSparseMpc(_PeerController):
+    """The workbench's sparse QP in one OSQP workspace, OSQP's own warm start, tolerances :data:`OSQP_PEER`."""
+
+    kind = "osqp-sparse"
+
+    def __init__(self, description: MpcDescription) -> None:
+        super().__init__(description)
+        self.qp = lti_sparse_qp(description)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget counts and warm starts (a new workspace)."""
+        super().reset()
+        if not hasattr(self, "qp"):
+            return
+        qp = self.qp
+        self.l, self.u, self.q = qp.l.copy(), qp.u.copy(), qp.q.copy()
+        self.solver = osqp.OSQP()
+        self.solver.setup(qp.P, self.q, qp.A, self.l, self.u, **OSQP_PEER)
+
+    def _solve(self, s0: Array, rho1: float) -> float | None:
+        lay = self.qp.layout
+        self.l[: lay.nx] = s0
+        self.u[: lay.nx] = s0
+        self.q[lay.off_e :] = rho1
+        self.solver.update(q=self.q, l=self.l, u=self.u)
+        res = self.solver.solve(raise_error=False)
+        if res.info.status_val != int(osqp.SolverStatus.OSQP_SOLVED):
+            return None
+        v = np.array(res.x[lay.off_u : lay.off_e])
+        self.last_plan = v
+        return float(v[0])
 
 
 class CvxpyMpc(_PeerController):

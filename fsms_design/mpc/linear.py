@@ -285,6 +285,12 @@ class SparseQp:
         return self.layout.row_soft + 2 * (j * self.layout.horizon + m)
 
 
+def lti_sparse_qp(description: MpcDescription) -> SparseQp:
+    """The sparse QP of a description's LTI model (the structural pattern of its ``A_d``, ``B_d``)."""
+    lm = description.scaled_model
+    return SparseQp(description, _pattern(lm.A), _pattern(lm.B[:, 0]))
+
+
 def _csc(rows: Array, cols: Array, vals: Array, shape: tuple[int, int]) -> sp.csc_matrix:
     """CSC matrix built without summing or dropping entries (explicit zeros stay structural)."""
     order = np.lexsort((rows, cols))
@@ -345,8 +351,7 @@ class LinearMpc(MpcController):
         super().__init__(description, slack_tol=slack_tol, time_budget=time_budget)
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
-        lm = description.scaled_model
-        return SparseQp(description, _pattern(lm.A), _pattern(lm.B[:, 0]))
+        return lti_sparse_qp(description)
 
     def _reset_solver(self) -> None:
         self.solver = osqp.OSQP()

@@ -16,7 +16,7 @@ from ..config import load_rig
 from ..io import dumps
 from ..model import FsmsModel
 from ..numerics import pluck_state
-from . import KINDS, MpcDescription, build_controller, ideal_accel_loop
+from . import KINDS, DenseMpc, LinearMpc, MpcDescription, build_controller, ideal_accel_loop
 
 
 def step_benchmark(config: str | None = None, *, kind: str = "mpc", modes: int = 2, horizon: int = 50,
@@ -39,10 +39,12 @@ def step_benchmark(config: str | None = None, *, kind: str = "mpc", modes: int =
         n_states=desc.nx, horizon=horizon, sample_time_s=sample_time, joint_limit_rad=joint_limit,
         pluck_m=pluck, config=model.rig.name,
     )
-    if kind != "nmpc":
-        lay = ctrl.qp.layout  # type: ignore[attr-defined]
-        out.update(qp_variables=lay.n_var, qp_constraints=lay.n_con, qp_nnz_A=int(ctrl.qp.A.nnz),  # type: ignore[attr-defined]
-                   qp_nnz_P=int(ctrl.qp.P.nnz))  # type: ignore[attr-defined]
+    if isinstance(ctrl, LinearMpc):
+        lay = ctrl.qp.layout
+        out.update(qp_form="sparse", qp_variables=lay.n_var, qp_constraints=lay.n_con, qp_nnz_A=int(ctrl.qp.A.nnz),
+                   qp_nnz_P=int(ctrl.qp.P.nnz))
+    elif isinstance(ctrl, DenseMpc):
+        out.update(qp_form="dense", qp_variables=horizon, qp_constraints=horizon + int(ctrl.cq.lb.size))
     return out
 
 

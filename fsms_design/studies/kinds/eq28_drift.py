@@ -34,7 +34,7 @@ from ...config import Rig
 from ...controller import law_from_design
 from ...design import tune
 from ...model import FsmsModel
-from ...mpc import LinearMpc, MpcDescription
+from ...mpc import MpcDescription, build_controller
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, time_response_figure
 from ...simulate import SimulationSpec, simulate
@@ -73,7 +73,7 @@ def drift_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str,
                                        horizon=int(params["mpc_horizon"]),
                                        sample_time=float(params["mpc_sample_time_s"]),
                                        damping_target=float(params["zeta"]))
-        law: Any = LinearMpc(desc)
+        law: Any = build_controller("mpc", desc)
     else:
         law = law_from_design(design, "eq28", model=model, joint_regulation=law_name == "eq28+regulation")
     dist = DisturbanceSpec("pluck", float(params["pluck_m"]))

@@ -6,7 +6,8 @@ hard acceleration limit, soft amplifier limits) keeps the joint within its limit
 construction.  For each pluck size the study runs, in the realistic loop (motor, PID servo,
 sensors, Kalman filter, the rig's ``Ts``; the MPC re-plans every ``mpc_sample_time_s``):
 
-- ``mpc``: :class:`~fsms_design.mpc.LinearMpc` of the rig's ``[mpc]`` description with the
+- ``mpc``: the linear MPC (:func:`~fsms_design.mpc.build_controller`, the solver the description's
+  ``[mpc] solver`` picks) of the rig's ``[mpc]`` description with the
   study's joint limit and horizon;
 - ``lqr``: :class:`~fsms_design.mpc.SaturatedLqr`, the unconstrained LQR of the *same* weights
   saturated at the acceleration limit (what the MPC does when no limit is active);
@@ -30,7 +31,7 @@ from ...controller import law_from_design
 from ...design import tune
 from ...estimator import ESTIMATORS
 from ...model import FsmsModel
-from ...mpc import LinearMpc, MpcDescription, SaturatedLqr
+from ...mpc import MpcDescription, SaturatedLqr, build_controller
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, time_response_figure
 from ...simulate import SimulationSpec, simulate
@@ -66,7 +67,7 @@ def limits_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
     desc = description(model, params)
     name = params["law"]
     if name == "mpc":
-        law: Any = LinearMpc(desc)
+        law: Any = build_controller("mpc", desc)
     elif name == "lqr":
         law = SaturatedLqr(desc)
     else:
