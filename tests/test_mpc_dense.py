@@ -17,15 +17,7 @@ from fsms_design.cli import main
 from fsms_design.config import load_rig
 from fsms_design.errors import ConfigError
 from fsms_design.model import FsmsModel
-from fsms_design.mpc import (
-    DenseLtvMpc,
-    DenseMpc,
-    LinearMpc,
-    LtvMpc,
-    MpcDescription,
-    build_controller,
-    dense_selected,
-)
+from fsms_design.mpc import DenseLtvMpc, DenseMpc, LinearMpc, LtvMpc, MpcDescription, build_controller, dense_selected
 from fsms_design.mpc.condensed import lti_condensed
 from fsms_design.numerics import accel_step, pluck_state
 from tests.conftest import make_model, make_rig

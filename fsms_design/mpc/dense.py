@@ -115,19 +115,18 @@ class DenseMpc(MpcController):
         """Keep the condensed data and the maps of one step (every ŝ-map premultiplied by ``S``).
 
         One product ``M δx`` (``δx = x̂ − x_eq``) then gives the linear term, the soft rows'
-        free part, ``P ŝ`` (for ``ρ₁``) and the free state prediction; the stationarity check
-        is one product ``[H | I | Gᵀ] [v; λ]``.
+        free part, ``ŝ`` and ``P ŝ`` (for ``ρ₁``) and the free state prediction; the
+        stationarity check is one product ``[H | I | Gᵀ] [v; λ]``.
         """
         d = self.description
         n_h, ns_n, nx = self._n_h, cq.lb.size, d.nx
         s, s_inv = np.asarray(d.scaling), np.asarray(d.unscaling)
         self.cq = cq
         p_s = np.asarray(d.terminal_weight) @ s
-        self._state_map = np.vstack([cq.f_state @ s, cq.e @ s, p_s, (s_inv @ cq.phi @ s).reshape(-1, nx)])
-        off = np.concatenate([cq.f_offset, cq.y_offset, np.zeros(nx), (cq.offset @ s_inv.T).reshape(-1)])
+        self._state_map = np.vstack([cq.f_state @ s, cq.e @ s, s, p_s, (s_inv @ cq.phi @ s).reshape(-1, nx)])
+        off = np.concatenate([cq.f_offset, cq.y_offset, np.zeros(2 * nx), (cq.offset @ s_inv.T).reshape(-1)])
         self._state_off = off if np.any(off) else None
-        self._cuts = (n_h, n_h + ns_n, n_h + ns_n + nx)
-        self._scale = s
+        self._cuts = (n_h, n_h + ns_n, n_h + ns_n + nx, n_h + ns_n + 2 * nx)
         self._input_map = (s_inv @ cq.gamma).reshape(-1, n_h)  # physical states per input
         self._hess = np.array(cq.hessian)  # writable copies: DAQP takes buffers it may write
         self._g = np.array(cq.g)
@@ -157,13 +156,13 @@ class DenseMpc(MpcController):
 
     def _solve_dense(self, x_hat: Array, t: float) -> Plan:
         """Update ``f`` and the bounds from ``x̂``, solve from the last working set, check (module docstring)."""
-        c_f, c_y, c_p = self._cuts
+        c_f, c_y, c_s, c_p = self._cuts
         dx = x_hat - self._x_eq
         lin = self._state_map @ dx
         if self._state_off is not None:
             lin += self._state_off
         f, y_free = lin[:c_f], lin[c_f:c_y]
-        energy = float(lin[c_y:c_p] @ (self._scale @ dx))  # V(ŝ) = ŝᵀ P ŝ
+        energy = float(lin[c_y:c_s] @ lin[c_s:c_p])  # V(ŝ) = ŝᵀ P ŝ
         rho = self._l1 * energy if energy > 1.0 else self._l1  # ρ₁(ŝ) of soft.slack_weight
         np.subtract(self._ub, y_free, out=self._bu[c_f:])
         np.subtract(self._lb, y_free, out=self._bl[c_f:])

@@ -128,6 +128,8 @@ class Relinearisation:
         The problem.
     iterations
         Linearise–solve passes per step (1: one QP per step).
+    **kwargs
+        Passed to the QP controller (:class:`LtvMpc`: OSQP's, :class:`DenseLtvMpc`: DAQP's).
     """
 
     description: MpcDescription
@@ -198,28 +200,33 @@ class Relinearisation:
         x[0] = x_hat
         return x[:-1], u
 
-    def _passes(self, previous: Plan | None) -> int:
-        return self.iterations if previous is not None else max(self.iterations, 2)
+    def __init__(self, description: MpcDescription, *, iterations: int = 1, **kwargs: Any) -> None:
+        self._relinearisation(description, iterations)
+        super().__init__(description, **kwargs)  # type: ignore[call-arg] - the QP controller's
+
+    def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
+        """Linearise along the shifted previous plan, solve; again along the new plan for ``iterations > 1``."""
+        xbar, ubar = self._trajectory(x_hat, t, previous)
+        passes = self.iterations if previous is not None else max(self.iterations, 2)
+        plan = None
+        for i in range(passes):
+            plan = self._pass(xbar, ubar, x_hat, t, first=i == 0)
+            xbar, ubar = plan.x[:-1].copy(), plan.u.copy()
+        assert plan is not None
+        return plan
+
+    def _pass(self, xbar: Array, ubar: Array, x_hat: Array, t: float, *, first: bool) -> Plan:
+        """One linearise–solve pass (the QP form's own)."""
+        raise NotImplementedError
 
 
 class LtvMpc(Relinearisation, LinearMpc):
-    """LTV MPC on the sparse QP with one OSQP workspace (see module docstring).
+    """LTV MPC on the sparse QP with one OSQP workspace (module docstring; parameters: :class:`Relinearisation`).
 
-    Parameters
-    ----------
-    description
-        The problem.
-    iterations
-        Linearise–solve passes per step (1: one QP per step).
-    **kwargs
-        Passed to :class:`~fsms_design.mpc.linear.LinearMpc`.
+    ``**kwargs`` go to :class:`~fsms_design.mpc.linear.LinearMpc`.
     """
 
     kind = "mpc-ltv"
-
-    def __init__(self, description: MpcDescription, *, iterations: int = 1, **kwargs: Any) -> None:
-        self._relinearisation(description, iterations)
-        super().__init__(description, **kwargs)
 
     def _load(self, xbar: Array, ubar: Array) -> None:
         qp = self.qp
@@ -241,47 +248,27 @@ class LtvMpc(Relinearisation, LinearMpc):
                 self._l[up + 1] = -1.0 - y0[:, i]
         self.solver.update(Ax=self._A.data)
 
-    def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
-        xbar, ubar = self._trajectory(x_hat, t, previous)
-        plan = None
-        for i in range(self._passes(previous)):
-            self._load(xbar, ubar)
-            plan = self._solve_qp(x_hat, t, shift=(i == 0))
-            xbar, ubar = plan.x[:-1].copy(), plan.u.copy()
-        assert plan is not None
-        return plan
+    def _pass(self, xbar: Array, ubar: Array, x_hat: Array, t: float, *, first: bool) -> Plan:
+        self._load(xbar, ubar)
+        return self._solve_qp(x_hat, t, shift=first)
 
 
 class DenseLtvMpc(Relinearisation, DenseMpc):
-    """LTV MPC on the condensed QP with one DAQP workspace (see module docstring).
+    """LTV MPC on the condensed QP with one DAQP workspace (module docstring; parameters: :class:`Relinearisation`).
 
-    Parameters
-    ----------
-    description
-        The problem.
-    iterations
-        Linearise–solve passes per step (1: one QP per step).
-    **kwargs
-        Passed to :class:`~fsms_design.mpc.dense.DenseMpc`.
+    ``**kwargs`` go to :class:`~fsms_design.mpc.dense.DenseMpc`.
     """
 
     kind = "mpc-ltv"
-
-    def __init__(self, description: MpcDescription, *, iterations: int = 1, **kwargs: Any) -> None:
-        self._relinearisation(description, iterations)
-        d = description
-        c, dd, lb, ub = d.soft_rows
-        self._soft_lti = (np.asarray(c), np.asarray(dd), np.asarray(lb), np.asarray(ub))
-        super().__init__(description, **kwargs)
 
     def stage_condensed(self, xbar: Array, ubar: Array) -> Condensed:
         """The condensed QP of the stage models and soft rows linearised along ``(x̄_k, ū_k)``."""
         d = self.description
         n_h = d.settings.horizon
         a_s, b_s, c_s = self.stage_models(xbar, ubar)
-        c, dd, lb, ub = self._soft_lti
-        cs = np.repeat(c[None], n_h, axis=0)
-        ds = np.repeat(dd[None], n_h, axis=0)
+        c, dd, lb, ub = d.soft_rows
+        cs = np.repeat(np.asarray(c)[None], n_h, axis=0)
+        ds = np.repeat(np.asarray(dd)[None], n_h, axis=0)
         y0 = np.zeros((n_h, lb.size))
         if self._mixed_idx.size:
             c_m, d_m, y0_m = self.stage_soft(xbar, ubar)
@@ -292,12 +279,6 @@ class DenseLtvMpc(Relinearisation, DenseMpc):
         return condense(a_s, b_s, c_s, (q, r, np.asarray(d.terminal_weight)), (cs, ds, y0, lb, ub),
                         np.asarray(d.soft_mixed, bool))
 
-    def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
-        xbar, ubar = self._trajectory(x_hat, t, previous)
-        plan = None
-        for _ in range(self._passes(previous)):
-            self._load(self.stage_condensed(xbar, ubar))
-            plan = self._solve_dense(x_hat, t)
-            xbar, ubar = plan.x[:-1].copy(), plan.u.copy()
-        assert plan is not None
-        return plan
+    def _pass(self, xbar: Array, ubar: Array, x_hat: Array, t: float, *, first: bool) -> Plan:
+        self._load(self.stage_condensed(xbar, ubar))
+        return self._solve_dense(x_hat, t)

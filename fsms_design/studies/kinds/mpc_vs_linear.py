@@ -1,7 +1,7 @@
 """Study kind ``mpc-vs-linear``: MPC against linear laws under joint limits, for growing plucks.
 
 Linear laws ignore the joint's stops: their joint excursion grows in proportion to the
-disturbance.  The linear MPC of :mod:`fsms_design.mpc` (OSQP, soft joint and rate limits,
+disturbance.  The linear MPC of :mod:`fsms_design.mpc` (dense QP by DAQP, soft joint and rate limits,
 hard acceleration limit, soft amplifier limits) keeps the joint within its limit by
 construction.  For each pluck size the study runs, in the realistic loop (motor, PID servo,
 sensors, Kalman filter, the rig's ``Ts``; the MPC re-plans every ``mpc_sample_time_s``):
