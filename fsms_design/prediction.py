@@ -396,7 +396,7 @@ def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None,
     from .controller import design_servo
     from .estimator import build_estimator
     from .plant import truth_plant_modes
-    from .simulate import servo_rate
+    from .sim import servo_rate
 
     rig = model.rig
     ts = float(rig.control.sample_time if sample_time is None else sample_time)
