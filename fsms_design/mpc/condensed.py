@@ -27,7 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..frozen import readonly
 from .description import MpcDescription
 
 Array = NDArray[np.float64]
@@ -36,6 +35,8 @@ Array = NDArray[np.float64]
 @dataclass(frozen=True)
 class Condensed:
     """The condensed QP of one horizon (module docstring), scaled coordinates.
+
+    The arrays are read-only views of what :func:`condense` built (no copies).
 
     Attributes
     ----------
@@ -65,8 +66,11 @@ class Condensed:
     ub: Array
 
     def __post_init__(self) -> None:
+        # read-only views, not copies: the LTV controller condenses at every step
         for name in ("phi", "gamma", "offset", "hessian", "f_state", "f_offset", "g", "e", "y_offset", "lb", "ub"):
-            object.__setattr__(self, name, readonly(getattr(self, name)))
+            view = np.asarray(getattr(self, name), dtype=float).view()
+            view.setflags(write=False)
+            object.__setattr__(self, name, view)
 
     @property
     def horizon(self) -> int:
