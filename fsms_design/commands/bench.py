@@ -1,4 +1,4 @@
-"""``fsms-design bench``: benchmarks against python-control, scipy, do-mpc and cvxpy (the ``bench`` extra)."""
+"""``fsms-design bench``: benchmarks against python-control, scipy, DAQP, PIQP, OSQP, do-mpc and cvxpy (``bench``)."""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ DEFAULT_OUT = Path("reports") / "bench"
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "bench", help="benchmarks against the tools users would otherwise use",
-        description="Time the workbench side by side with python-control, scipy, do-mpc and cvxpy on the same "
-                    "problems (continuous loop, sampled realistic loop, MPC per step, design throughput) and "
-                    "write results.json and index.html.")
+        description="Time the workbench side by side with python-control, scipy, DAQP, PIQP, OSQP, do-mpc and cvxpy "
+                    "on the same problems (continuous loop, sampled realistic loop, MPC per step, design "
+                    "throughput) and write results.json and index.html.")
     add_common(p)
     p.add_argument("--quick", action="store_true", help="reduced sizes and repetitions (about a minute)")
     p.add_argument("--only", default=None, metavar="NAMES",
