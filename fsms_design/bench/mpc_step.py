@@ -13,10 +13,11 @@ Runners, all on exactly the workbench's QP: the workbench's dense controller
 (``build_controller("mpc")``, which ``solver = "auto"`` makes :class:`~fsms_design.mpc.DenseMpc`),
 its sparse OSQP path (:class:`~fsms_design.mpc.LinearMpc`), and the peers of
 :mod:`.mpc_peers`: the condensed QP by DAQP cold-started every step, by PIQP (dense), the
-sparse QP by OSQP, cvxpy (OSQP) and do-mpc (IPOPT).  They run in lockstep: at every sample
-each one plans from its own closed loop's state, in the same order, so the per-step times
-alternate (A B C … A B C …) and the ratios are taken step by step.  A step's time is the wall
-time of ``command(x, t)`` (state scaling, data update, solve and — for the workbench — its own
+sparse QP by OSQP, cvxpy (OSQP) and do-mpc (IPOPT).  They run in lockstep: each one plans
+from its own closed loop's state at every sample, the controllers alternating in blocks of
+:data:`BLOCK` samples (A's block, B's block, … then the next round; :func:`lockstep` says why
+not sample by sample), and the ratios are taken step by step.  A step's time is the wall time
+of ``command(x, t)`` (state scaling, data update, solve and — for the workbench — its own
 checks).  Two more lockstep runs: the dense workbench against the cold DAQP peer at
 ``n = 3``, ``N = 100``, and the LTV controllers (dense and sparse) on the benchmark problem.
 
@@ -83,13 +84,22 @@ class LockstepRun:
     step_ms: dict[str, Array]
 
 
-def lockstep(model: FsmsModel, controllers: dict[str, Any], x0: Array, duration: float, sample_time: float,
-             progress: Callable[[str], None] | None = None) -> LockstepRun:
-    """Run each controller's closed loop one sample at a time, all interleaved.
+#: Samples each controller runs in a row before the next one takes over (:func:`lockstep`).
+BLOCK = 50
 
-    Each loop holds its command over the sample and integrates the nonlinear
+
+def lockstep(model: FsmsModel, controllers: dict[str, Any], x0: Array, duration: float, sample_time: float,
+             progress: Callable[[str], None] | None = None, block: int = BLOCK) -> LockstepRun:
+    """Run each controller's closed loop sample by sample, the controllers alternating in blocks.
+
+    Round ``r`` runs samples ``r·block … (r+1)·block − 1`` of every loop in turn (A's block,
+    B's block, …), so a drift of the machine over a round hits every controller alike while a
+    controller's consecutive steps do not run between another's: interleaved sample by sample,
+    a 0.05 ms step after a 12 ms IPOPT solve measures the refill of caches the peer evicted
+    (measured: the same dense steps take 0.054 ms alone, 0.21 ms interleaved with do-mpc), not
+    the controller.  Each loop holds its command over the sample and integrates the nonlinear
     acceleration-driven model (:func:`~fsms_design.sim.ideal_sample_step`); a non-finite state
-    stops every loop.
+    stops every loop at that sample.
     """
     step = ideal_sample_step(model, sample_time)
     k_max = round(duration / sample_time)
@@ -98,22 +108,26 @@ def lockstep(model: FsmsModel, controllers: dict[str, Any], x0: Array, duration:
     ms: dict[str, list[float]] = {k: [] for k in controllers}
     for c in controllers.values():
         c.reset()
-    for i in range(k_max):
-        if progress is not None and i % 100 == 0:
-            progress(f"step {i}/{k_max}")
-        t = i * sample_time
+    stop = k_max
+    for b0 in range(0, k_max, max(1, int(block))):
+        if progress is not None:
+            progress(f"step {b0}/{k_max}")
         for name, c in controllers.items():
-            x = xs[name][-1]
-            t0 = time.perf_counter()
-            u = float(c.command(x.copy(), t))
-            ms[name].append(1e3 * (time.perf_counter() - t0))
-            us[name].append(u)
-            xs[name].append(step(x, u, t))
-        if not all(np.all(np.isfinite(v[-1])) for v in xs.values()):
+            for i in range(b0, min(b0 + block, stop)):
+                x = xs[name][-1]
+                t = i * sample_time
+                t0 = time.perf_counter()
+                u = float(c.command(x.copy(), t))
+                ms[name].append(1e3 * (time.perf_counter() - t0))
+                us[name].append(u)
+                xs[name].append(step(x, u, t))
+                if not np.all(np.isfinite(xs[name][-1])):
+                    stop = i + 1
+                    break
+        if stop < k_max:
             break
-    n_t = len(next(iter(us.values())))
-    return LockstepRun(sample_time * np.arange(n_t + 1), {k: np.array(v) for k, v in xs.items()},
-                       {k: np.array(v) for k, v in us.items()}, {k: np.array(v) for k, v in ms.items()})
+    return LockstepRun(sample_time * np.arange(stop + 1), {k: np.array(v[: stop + 1]) for k, v in xs.items()},
+                       {k: np.array(v[:stop]) for k, v in us.items()}, {k: np.array(v[:stop]) for k, v in ms.items()})
 
 
 WORKBENCH = "workbench-dense"

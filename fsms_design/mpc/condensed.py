@@ -91,12 +91,10 @@ class Condensed:
         return np.maximum(0.0, np.maximum(y - self.ub, self.lb - y))
 
 
-def predictions(a: Array, b: Array, c: Array) -> tuple[Array, Array, Array]:
-    """``Φ_k``, ``Γ_k``, ``o_k`` (module docstring) from per-stage ``A_k``, ``B_k``, ``c_k``.
+def prediction_stack(a: Array, b: Array, c: Array) -> Array:
+    """The stacked prediction ``[Φ_k | Γ_k | o_k]`` (N+1, nx, nx + N + 1) from per-stage ``A_k``, ``B_k``, ``c_k``.
 
-    Shapes ``(N, nx, nx)``, ``(N, nx)``, ``(N, nx)``; one product per stage on the stacked
-    ``[Φ_k | Γ_k | o_k]``.
-
+    Shapes ``(N, nx, nx)``, ``(N, nx)``, ``(N, nx)``; one product per stage.
     """
     n_h, nx = b.shape
     stack = np.zeros((n_h + 1, nx, nx + n_h + 1))
@@ -106,6 +104,13 @@ def predictions(a: Array, b: Array, c: Array) -> tuple[Array, Array, Array]:
         np.matmul(a[k], stack[k], out=nxt)
         nxt[:, nx + k] = b[k]
         nxt[:, -1] += c[k]
+    return stack
+
+
+def predictions(a: Array, b: Array, c: Array) -> tuple[Array, Array, Array]:
+    """``Φ_k``, ``Γ_k``, ``o_k`` (module docstring): views of :func:`prediction_stack`."""
+    nx = b.shape[1]
+    stack = prediction_stack(a, b, c)
     return stack[:, :, :nx], stack[:, :, nx:-1], stack[:, :, -1]
 
 
@@ -127,34 +132,35 @@ def condense(a: Array, b: Array, c: Array, weights: tuple[Array, float, Array],
         Which constraints are input-dependent (stage ``k = m``; else ``k = m + 1``), (ns,) bool.
     """
     q, r, p = weights
-    phi, gamma, off = predictions(a, b, c)
     n_h, nx = b.shape
+    stack = prediction_stack(a, b, c)
+    phi, gamma, off = stack[:, :, :nx], stack[:, :, nx:-1], stack[:, :, -1]
     w = np.empty((n_h + 1, nx, nx))
     w[:n_h] = q
     w[n_h] = p
-    wg = w @ gamma  # (N+1, nx, N)
-    g_flat = gamma.reshape(-1, n_h)
-    hess = 2.0 * (g_flat.T @ wg.reshape(-1, n_h) + r * np.eye(n_h))
+    wg = (w @ gamma).reshape(-1, n_h)  # (N+1)·nx × N
+    hess = 2.0 * (gamma.reshape(-1, n_h).T @ wg + r * np.eye(n_h))
     hess = 0.5 * (hess + hess.T)
-    f_state = 2.0 * wg.reshape(-1, n_h).T @ phi.reshape(-1, nx)
-    f_offset = 2.0 * wg.reshape(-1, n_h).T @ off.reshape(-1)
+    f_both = 2.0 * wg.T @ np.concatenate([phi, off[:, :, None]], axis=2).reshape(-1, nx + 1)
     c_soft, d_soft, y0, lb, ub = soft
     ns = lb.size
     mix = np.asarray(mixed, bool)
-    g = np.empty((ns, n_h, n_h))
-    e = np.empty((ns, n_h, nx))
-    y_off = np.empty((ns, n_h))
+    rows = np.empty((ns, n_h, nx + n_h + 1))  # [E | G | y_off] of each constraint's N rows
     for j in range(ns):  # row (j, m) is on s_m (input-dependent) or s_{m+1} (state-only)
-        sl = slice(0, n_h) if mix[j] else slice(1, n_h + 1)
-        rows = c_soft[:, j, None, :]  # (N, 1, nx)
-        g[j] = (rows @ gamma[sl])[:, 0]
-        e[j] = (rows @ phi[sl])[:, 0]
-        y_off[j] = (rows @ off[sl][:, :, None])[:, 0, 0] + y0[:, j]
+        part = stack[0:n_h] if mix[j] else stack[1 : n_h + 1]
+        cj = c_soft[:, j]
+        if np.all(cj == cj[0]):  # the same row at every stage (every state-only limit): one product
+            rows[j] = np.tensordot(cj[0], part, axes=(0, 1))
+        else:
+            rows[j] = (cj[:, None, :] @ part)[:, 0]
+        rows[j, :, -1] += y0[:, j]
         if mix[j]:
-            g[j] += np.diag(d_soft[:, j])
+            rows[j, :, nx : nx + n_h] += np.diag(d_soft[:, j])
+    rows = rows.reshape(ns * n_h, -1)
+    f_state, f_offset = f_both[:, :nx], f_both[:, nx]
+    g, e, y_off = rows[:, nx : nx + n_h], rows[:, :nx], rows[:, -1]
     return Condensed(phi=phi, gamma=gamma, offset=off, hessian=hess, f_state=f_state, f_offset=f_offset,
-                     g=g.reshape(ns * n_h, n_h), e=e.reshape(ns * n_h, nx), y_offset=y_off.reshape(-1),
-                     lb=np.repeat(lb, n_h), ub=np.repeat(ub, n_h))
+                     g=g, e=e, y_offset=y_off, lb=np.repeat(lb, n_h), ub=np.repeat(ub, n_h))
 
 
 def lti_condensed(d: MpcDescription) -> Condensed:

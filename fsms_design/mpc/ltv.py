@@ -172,7 +172,7 @@ class Relinearisation:
         s, s_inv = d.scaling, d.unscaling
         a_s = s @ ad @ s_inv
         b_s = (s @ bd)[:, :, 0] * d.input_scale
-        c_s = (np.einsum("kij,j->ki", ad, d.x_eq) + cd - d.x_eq) @ s.T
+        c_s = (ad @ d.x_eq + cd - d.x_eq) @ s.T
         return a_s, b_s, c_s
 
     def stage_soft(self, xbar: Array, ubar: Array) -> tuple[Array, Array, Array]:
