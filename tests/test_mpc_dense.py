@@ -162,20 +162,33 @@ def test_a_step_out_of_time_returns_the_shifted_plan(weak: MpcDescription, cls: 
     assert v.status.value == "warning" and "time_limit 3" in v.reason and v.numbers["time_limit_steps"] == 3
 
 
+def _fake_clock(monkeypatch: pytest.MonkeyPatch, c: object, left: list[float]) -> None:
+    """``remaining_time`` gives ``left`` in turn, then 0 (the CPU budget used up)."""
+    it = iter(left)
+    monkeypatch.setattr(c, "remaining_time", lambda: next(it, 0.0))
+
+
 def test_the_solver_stops_at_its_time_limit(monkeypatch: pytest.MonkeyPatch) -> None:
-    """DAQP and OSQP themselves stop at the time left (checked every 32 DAQP iterations): a cold
+    """DAQP and OSQP themselves stop at the time left (DAQP looks every 32 iterations): a cold
     solve that needs 63 iterations, given 1 ns, is stopped and falls back."""
     m = FsmsModel(make_rig("heavy").with_values(motor={"voltage_limit": 3.0}), 2)
     d = MpcDescription.from_rig(m, joint_limit=0.1, horizon=100, sample_time=0.01)
     x = pluck_state(m, 0.05, -0.15) + np.r_[0, 0, 0, 2.0, 0, 0]
     for cls, said in ((DenseMpc, "DAQP exit flag -7 after 32 iterations"), (LinearMpc, "run time limit reached")):
         c = cls(d)
-        monkeypatch.setattr(c, "remaining_time", lambda: 1e-9)
+        _fake_clock(monkeypatch, c, [1e-9])
         u = c.command(x, 0.0)
         st = c.stats()
         assert st["rejected"]["time_limit"] == 1 and st["fallbacks"]["lqr"] == 1, c.last_failure
         assert u == d.lqr_command(x) and said in c.last_failure
         assert st["tolerance_met_per_step"] == [False]
+    # Stopped by the wall clock with CPU time left (a preemption), DAQP goes on from its working
+    # set: the 31 iterations left run within the next 32, and the plan is the unlimited one's.
+    c = DenseMpc(d)
+    _fake_clock(monkeypatch, c, [1e-9, 1e-9])
+    u = c.command(x, 0.0)
+    assert c.stats()["iterations_per_step"] == [63] and c.stats()["tolerance_met_steps"] == 1
+    assert u == pytest.approx(DenseMpc(d).command(x, 0.0), rel=1e-9)
 
 
 def test_stats_report_the_slowest_step_against_the_period(weak: MpcDescription) -> None:

@@ -16,7 +16,11 @@ finite command within the acceleration limit at every call:
 Worst case: every step after the first has a time budget (default: the MPC sample time); the
 solver gets what is left of it as its time limit and an iteration cap, and a solve it stops is
 rejected (``time_limit``), so a step falls back to the shifted plan instead of blocking past
-its sample.  :meth:`MpcController.stats` states each step's iterations and whether it met its
+its sample.  The budget is counted in the thread's CPU time: what the step takes on a core of
+its own, as on the controller's target.  Time the operating system gives to other processes
+(a loaded, shared machine) does not count, so a simulated closed loop does not depend on the
+machine's load; a solver that its wall-clock limit stopped while the step still had CPU time
+left is resumed from where it stopped.  :meth:`MpcController.stats` states each step's iterations and whether it met its
 tolerance, and the slowest step against the period.
 
 Every fallback is counted by kind and every rejected solve by reason, and the run gets a
@@ -104,9 +108,9 @@ class MpcController(ABC):
     slack_tol
         A plan whose largest slack exceeds this (scaled units) counts as an infeasible step.
     time_budget
-        Wall time a step may take [s] (default: the MPC sample time).  The solver gets what is
-        left of it (:meth:`remaining_time`) as its time limit; a solve it stops is rejected
-        (``time_limit``) and the step falls back to the shifted previous plan.  ``math.inf``
+        CPU time a step may take [s] (default: the MPC sample time; module docstring).  The
+        solver gets what is left of it (:meth:`remaining_time`) as its time limit; a solve it
+        stops is rejected (``time_limit``) and the step falls back to the shifted previous plan.  ``math.inf``
         removes the limit (for tight-tolerance checks).  The first step after :meth:`reset` is
         not limited: it is the cold start (no warm start, no previous plan to fall back to),
         which a real loop makes before it starts.
@@ -130,7 +134,7 @@ class MpcController(ABC):
         if not budget > 0.0:
             raise ValueError(f"time_budget = {time_budget!r}: expected a positive time [s]")
         self.time_budget = budget
-        self._deadline = math.inf
+        self._deadline = math.inf  # thread CPU time at which the current step's budget runs out
         self._a_max = description.accel_limit_value
         self.reset()
 
@@ -217,8 +221,8 @@ class MpcController(ABC):
         }
 
     def remaining_time(self) -> float:
-        """What is left of the current step's time budget [s] (the solver's time limit)."""
-        return self._deadline - time.perf_counter()
+        """What is left of the current step's CPU-time budget [s] (the solver's time limit)."""
+        return self._deadline - time.thread_time()
 
     def verdict(self) -> Verdict:
         """How the run went: ``ok``, ``warning`` (fallbacks or infeasible steps) or ``failed`` (none solved).
@@ -284,7 +288,7 @@ class MpcController(ABC):
             return self._fallback(None, t)
         start, start_cpu = time.perf_counter(), time.thread_time()
         first = not self._times_ms  # the first solve after reset(): a cold start, not limited (module docstring)
-        self._deadline = math.inf if first else start + self.time_budget
+        self._deadline = math.inf if first else start_cpu + self.time_budget
 
         def record(iterations: int, met: bool) -> None:
             self._times_ms.append(1e3 * (time.perf_counter() - start))

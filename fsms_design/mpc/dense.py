@@ -23,9 +23,11 @@ stationarity ``‖H v + f + Gᵀλ_G + λ_v‖∞``, the input bound, and the sl
 the slack each multiplier implies, ``(|λ| − ρ₁)⁺ / (2ρ₂)``, equals the violation of its row
 (so a violated row has ``|λ| = ρ₁ + 2ρ₂ e`` and a row within its limits ``|λ| ≤ ρ₁``).
 
-Worst case: each solve gets DAQP's iteration cap and, as its time limit, what is left of
-the step's time budget (:class:`~.controller.MpcController`); a solve stopped by either is
-rejected and the step falls back to the shifted previous plan.
+Worst case: each solve gets DAQP's iteration cap and, as its (wall-clock) time limit, what is
+left of the step's CPU-time budget (:class:`~.controller.MpcController`); a solve stopped by
+either is rejected and the step falls back to the shifted previous plan (a solve the wall
+clock stopped while CPU time was left, i.e. the process was preempted, goes on from its
+working set).
 """
 
 from __future__ import annotations
@@ -173,6 +175,10 @@ class DenseMpc(MpcController):
         self._model.settings = {"time_limit": left if math.isfinite(left) else 0.0}  # 0: no limit
         v, _fval, flag, info = self._model.solve()
         its = info["iterations"]
+        while flag == TIME_LIMIT_FLAG and (left := self.remaining_time()) > 0.0:  # preempted: resume
+            self._model.settings = {"time_limit": left}
+            v, _fval, flag, info = self._model.solve()
+            its += info["iterations"]
         if flag not in ACCEPTED_FLAGS:
             self._model = None
             reason = "time_limit" if flag == TIME_LIMIT_FLAG else "solver_status"

@@ -28,9 +28,10 @@ the LTV one (:mod:`.ltv`) also the dynamics entries (``update(Ax=…)``, same pa
 A solution is accepted only if OSQP says *solved* (or *solved inaccurate*) **and** the
 primal residual ``‖max(l − Az, Az − u, 0)‖∞`` and the dual residual ``‖Pz + q + Aᵀy‖∞``,
 recomputed here from the returned ``z`` and ``y``, are below the check tolerances.
-Worst case: OSQP's ``max_iter`` and, as its ``time_limit``, what is left of the step's time
-budget; a solve stopped by the time limit is rejected (``time_limit``) and the step falls back
-to the shifted previous plan.
+Worst case: OSQP's ``max_iter`` and, as its ``time_limit``, what is left of the step's
+CPU-time budget; a solve stopped by the time limit is rejected (``time_limit``) and the step
+falls back to the shifted previous plan (one the wall clock stopped while CPU time was left
+goes on from its last iterate).
 """
 
 from __future__ import annotations
@@ -408,8 +409,12 @@ class LinearMpc(MpcController):
             raise SolveRejectedError("time_limit", "no time left for the solve in this step")
         self.solver.update_settings(time_limit=min(left, 1e10))  # OSQP's default 1e10 s: no limit
         res = self.solver.solve(raise_error=False)
-        z, y = np.asarray(res.x, float), np.asarray(res.y, float)
         its = int(res.info.iter)
+        while res.info.status_val == TIME_LIMIT_STATUS and (left := self.remaining_time()) > 0.0:  # preempted
+            self.solver.update_settings(time_limit=min(left, 1e10))
+            res = self.solver.solve(raise_error=False)  # goes on from its last iterate (warm start)
+            its += int(res.info.iter)
+        z, y = np.asarray(res.x, float), np.asarray(res.y, float)
         if res.info.status_val not in ACCEPTED_STATUS:
             self._z = None
             reason = "time_limit" if res.info.status_val == TIME_LIMIT_STATUS else "solver_status"
