@@ -1,10 +1,13 @@
 """Modal analysis: natural frequencies, damping ratios, mode shapes and joint controllability.
 
 Frequencies and damping ratios are those of the eigenvalues of the linearised model
-(``ω = |λ|``, ``ζ = −Re λ / |λ|``): the flexible modes are the complex pairs, the
-joint's rigid-body poles (free joint) are real.  Mode shapes come from the undamped
-problem of the same joint condition, normalised to unit peak and signed so that the
-tip deflection is positive.  The exact reference is the cantilever with a tip point
+(``ω = |λ|``, ``ζ = −Re λ / |λ|``).  Which eigenvalues are the flexible modes is decided
+by one rule, :func:`beam_modes`, for this module and for every closed loop of the package
+(design, robustness, the loop prediction, MPC): the eigenvalues in which the beam's locked
+modal coordinates participate most (participation factors of the right and left
+eigenvectors, free of the units of any further state), never the ones nearest to a frequency.
+Mode shapes come from the undamped problem of the same joint condition, normalised to unit
+peak and signed so that the tip deflection is positive.  The exact reference is the cantilever with a tip point
 mass (DESIGN.md item 6): ``m_r + m_m`` with the joint locked, the reduced mass of
 :meth:`FsmsModel.free_joint_tip_mass` with it free.
 """
@@ -16,7 +19,7 @@ from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg as sla
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
 from .frozen import readonly
@@ -25,6 +28,7 @@ from .model import FsmsModel
 from .modes import cantilever_tip_mass_frequencies
 
 Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
 
 
 @dataclass(frozen=True)
@@ -36,7 +40,7 @@ class ModalResult:
     frequencies_rad_s, damping_ratios
         ``|λ|`` [rad/s] and ``−Re λ/|λ|`` [1] of each flexible eigenvalue pair; a mode the free
         joint's friction damps beyond critical has ``sqrt(λ_1 λ_2)`` and a ratio ``>= 1``
-        (:func:`overdamped_split`).
+        (:func:`beam_modes`).
     undamped_rad_s
         Natural frequencies of the undamped problem [rad/s].
     exact_rad_s
@@ -97,69 +101,220 @@ class ModalResult:
         return out
 
 
-def flexible_pairs(eigs: Array, count: int) -> tuple[Array, Array]:
-    """Split eigenvalues into ``count`` flexible pairs (upper half-plane) and the rest.
+#: ``|Im λ|`` below this times ``max(1, max|λ|)`` counts as a real eigenvalue (eigensolver round-off).
+REAL_TOL = 1e-9
 
-    The flexible ones are the ``count`` complex eigenvalues with ``Im > 0`` of largest
-    imaginary part relative to the round-off of the problem; real eigenvalues (and the
-    lower-half conjugates) are returned as the rest.
-    """
+
+def sort_eigs(eigs: ArrayLike) -> CArray:
+    """Eigenvalues sorted by modulus, then imaginary part (the order results store)."""
     eigs = np.asarray(eigs, complex)
-    scale = max(1.0, float(np.max(np.abs(eigs))))
-    upper = eigs[eigs.imag > 1e-9 * scale]
-    if len(upper) < count:
-        raise InputError(
-            f"modal analysis found {len(upper)} oscillatory modes, expected {count} "
-            "(an overdamped flexible mode?)"
-        )
-    upper = upper[np.argsort(np.abs(upper))][:count]
-    rest = eigs[np.abs(eigs.imag) <= 1e-9 * scale]
-    return upper, np.sort_complex(rest)
+    return eigs[np.lexsort((eigs.imag, np.round(np.abs(eigs), 12)))]
 
 
-def overdamped_split(model: FsmsModel, eigs: Array, vecs: Array) -> tuple[Array, Array, Array]:
-    """Flexible modes of a free-joint linearisation where some became overdamped.
+@dataclass(frozen=True)
+class BeamModes:
+    """The beam modes of a closed loop and the other poles, as :func:`beam_modes` identifies them.
 
-    With the joint free, the joint friction ``B_r`` couples each beam mode to the link's
-    inertia; a light joint inertia against a heavy link (``J_r << m_r L_r^2/4``) and a large
-    ``B_r`` can damp a mode beyond critical, leaving two real eigenvalues instead of a pair.
-    The two joint eigenvalues are those whose eigenvectors carry the smallest share of beam
-    energy (locked modal coordinates, ``|ω_k η_k|^2 + |η'_k|^2`` against the joint's
-    ``M_rr (ω_1^2 |q_r|^2 + |q'_r|^2)``); of the rest, each pair ``Im λ > 0`` is a mode and the
-    real ones, in ascending order, pair up as overdamped modes with ``ω = sqrt(λ_1 λ_2)``,
-    ``ζ = −(λ_1 + λ_2)/(2ω) >= 1``.
+    Attributes
+    ----------
+    eigenvalues
+        One per beam mode, ascending frequency [1/s]: the eigenvalue with ``Im λ > 0``, or
+        ``−ζ ω`` (real) for a mode that became overdamped.  Continuous time (``ln z / T_s``
+        of a sampled loop's ``z``).
+    damping_ratios, frequencies_rad_s
+        ``ζ = −Re λ/|λ|`` [1] and ``ω = |λ|`` [rad/s]; an overdamped mode (two real
+        eigenvalues ``λ_1, λ_2``) has ``ω = sqrt(λ_1 λ_2)``, ``ζ = −(λ_1 + λ_2)/(2ω) >= 1``.
+    participation
+        The beam's participation in each mode's eigenvalue [1] (:func:`beam_participation`;
+        the smaller of the two for an overdamped mode).
+    overdamped
+        Indices of the overdamped modes.
+    other
+        Every other eigenvalue (joint, servo, motor current, filters, estimator) [1/s],
+        sorted by modulus then imaginary part.
+    indices
+        Per mode, the index of its eigenvalue in the input (``Im > 0``; two for a real pair).
+    locked_mode
+        Per mode, the locked mode (0-based) that participates most in it: which mode of the
+        model (of a truth plant) it is, and whether a design of ``n`` modes knows it (``< n``).
+    """
+
+    eigenvalues: CArray
+    damping_ratios: Array
+    frequencies_rad_s: Array
+    participation: Array
+    overdamped: tuple[int, ...]
+    other: CArray
+    indices: tuple[tuple[int, ...], ...] = ()
+    locked_mode: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        for k, v in self.__dict__.items():
+            if isinstance(v, np.ndarray):
+                object.__setattr__(self, k, readonly(v, None))
+
+
+def beam_participation(model: FsmsModel, vectors: ArrayLike) -> Array:
+    """Participation of each locked beam mode in each eigenvalue of a closed loop, ``(n, N)``.
+
+    The mechanical block of the state ``[q_r, q_f, dq_r, dq_f, e]`` (``e``: any further
+    states) is written in the locked modal coordinates (``q_f = Φ η``, ``Φ^T M_ff Φ = I``);
+    with the right eigenvectors ``v_i`` and the left ones ``w_i`` (the rows of ``V⁻¹``) the
+    participation factor of state ``j`` in eigenvalue ``i`` is ``|v_ji w_ij|``, normalised
+    over the states, and mode ``k`` participates through ``η_k`` and ``η̇_k``.  It is
+    dimensionless and does not depend on the units of the further states (a scaling of a
+    state cancels between ``v`` and ``w``), so an anti-alias filter, an estimator or a servo
+    state whose eigenvector happens to move the beam does not pass for a beam mode.
+
+    Parameters
+    ----------
+    model
+        Its ``n`` modes are the beam coordinates (a truth plant: its ``P`` modes).
+    vectors
+        ``(2n + 2 + m, N)`` eigenvectors (columns) of the whole state, ``m >= 0``; square.
 
     Returns
     -------
-    omega, zeta, rest
-        Per flexible mode in ascending ``ω`` [rad/s], [1]; the two joint eigenvalues.
+    Array
+        ``(n, N)`` participations in [0, 1]; a column sums to at most 1.
     """
     n = model.n
-    omega1, phi = model.locked_modes
+    v = np.asarray(vectors, complex)
+    _, phi = model.locked_modes
+    to_phi = np.eye(v.shape[0])  # x = T x_modal: q_f = Φ η, dq_f = Φ η̇
+    to_phi[1 : n + 1, 1 : n + 1] = to_phi[n + 2 : 2 * n + 2, n + 2 : 2 * n + 2] = phi
+    try:
+        w = np.linalg.inv(v)
+    except np.linalg.LinAlgError:  # a defective matrix (K = 0: the joint's double integrator)
+        w = np.linalg.pinv(v)
+    part = np.abs(np.linalg.solve(to_phi, v) * (w @ to_phi).T)
+    part /= np.maximum(part.sum(axis=0, keepdims=True), np.finfo(float).tiny)
+    return part[1 : n + 1] + part[n + 2 : 2 * n + 2]
+
+
+def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike, *,
+               sample_time: float | None = None) -> BeamModes:
+    """The ``n`` beam modes of a closed loop, picked by modal participation.
+
+    The one rule for "which eigenvalues are the flexible modes": the state must start with
+    ``[q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]`` of ``model`` and may carry any further states
+    after them (servo, motor current, filters, estimator).  Each eigenvalue is scored by the
+    beam's participation in it (:func:`beam_participation`, summed over the locked modes);
+    the ``N − 2n`` lowest scores are the other poles (a conjugate pair counted together, two
+    slots), the ``2n`` highest the beam's.  Never by "nearest to a frequency": a mode the
+    loop moved far, or an unmodelled mode of a truth plant (``model`` with ``P > n`` modes),
+    is found where it is.  Of the beam's eigenvalues, each pair (``Im λ > 0``) is one mode
+    and the real ones, in ascending order, pair up as overdamped modes.
+
+    Parameters
+    ----------
+    model
+        Gives the beam's locked modal coordinates and the mode count.
+    eigenvalues, eigenvectors
+        ``np.linalg.eig`` of the closed-loop matrix: ``(N,)`` and ``(2n + 2 + m, N)``.
+    sample_time
+        ``None``: continuous-time eigenvalues.  Else those of a sampled loop's transition
+        matrix (``z``), reported as ``s = ln z / T_s`` on the branch of each eigenvector's own
+        modal rate (a mode above the Nyquist rate keeps its true frequency, and its place in
+        the ascending order).
+
+    Raises
+    ------
+    InputError
+        Fewer than ``2n`` eigenvalues or eigenvectors of the wrong shape.
+    """
+    n = model.n
+    z = np.asarray(eigenvalues, complex).ravel()
+    v = np.asarray(eigenvectors, complex)
+    if z.size < 2 * n or v.ndim != 2 or v.shape[1] != z.size or v.shape[0] < 2 * n + 2:
+        raise InputError(f"beam_modes: {z.size} eigenvalues with eigenvectors of shape {v.shape}: expected at "
+                         f"least {2 * n} eigenvalues and ({2 * n + 2} or more, {z.size}) eigenvectors")
+    part = beam_participation(model, v)
+    share = np.sum(part, axis=0)
+    real = np.abs(z.imag) <= REAL_TOL * max(1.0, float(np.max(np.abs(z))))
+    others = _other_poles(z, real, share, z.size - 2 * n)
+    s = z if sample_time is None else _continuous(model, z, v, np.argmax(part, axis=0), real, float(sample_time))
+    nyquist = real & (z.real < 0) if sample_time is not None else np.zeros(z.size, bool)
+    beam = [i for i in range(z.size) if i not in others]
+    upper = [i for i in beam if not real[i] and z[i].imag > 0]
+    reals = sorted((i for i in beam if real[i]), key=lambda i: s[i].real)
+    return _modes(s, part, upper, reals, nyquist, sorted(others))
+
+
+def _continuous(model: FsmsModel, z: CArray, v: CArray, dominant: NDArray[np.intp], real: NDArray[np.bool_],
+                ts: float) -> CArray:
+    """``ln z / T_s`` on the branch the eigenvector itself says (modes above the Nyquist rate alias).
+
+    ``z`` fixes ``s`` only up to multiples of ``2π i / T_s``; a sampled eigenvector still holds
+    the displacement and the rate of its dominant locked mode ``k``, whose ratio ``η̇_k / η_k``
+    is ``s`` of a mode the loop hardly moves, so the branch nearest to it is taken.  A real
+    ``z > 0`` keeps its real ``s``.
+    """
+    n = model.n
+    _, phi = model.locked_modes
     to_eta = phi.T @ model.M_ff_locked
-    eta, deta = to_eta @ vecs[1 : n + 1], to_eta @ vecs[n + 2 : 2 * n + 2]
-    beam = np.sum(np.abs(omega1[:, None] * eta) ** 2 + np.abs(deta) ** 2, axis=0)
-    joint = model.M_rr * (omega1[0] ** 2 * np.abs(vecs[0]) ** 2 + np.abs(vecs[n + 1]) ** 2)
-    share = beam / np.maximum(beam + joint, np.finfo(float).tiny)
-    scale = max(1.0, float(np.max(np.abs(eigs))))
-    real = np.abs(eigs.imag) <= 1e-9 * scale
-    # the joint pair: real eigenvalues (rigid-body zero and friction pole) of least beam share
-    candidates = np.flatnonzero(real)
-    joint_idx = candidates[np.argsort(share[candidates])][:2]
-    keep = np.ones(eigs.size, bool)
-    keep[joint_idx] = False
-    upper = eigs[keep & ~real & (eigs.imag > 0)]
-    reals = np.sort(eigs[keep & real].real)
-    if len(upper) + reals.size // 2 != n or reals.size % 2:
-        raise InputError(f"modal analysis found {len(upper)} oscillatory and {reals.size} real flexible "
-                         f"eigenvalues, which do not make {n} modes")
-    w = list(np.abs(upper))
-    z = list(-upper.real / np.abs(upper))
-    for a, b in zip(reals[0::2], reals[1::2], strict=True):
-        w.append(float(np.sqrt(a * b)))
-        z.append(float(-(a + b) / (2.0 * w[-1])))
-    order = np.argsort(w)
-    return np.asarray(w)[order], np.asarray(z)[order], np.sort_complex(eigs[joint_idx])
+    cols = np.arange(z.size)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.log(z) / ts
+        rate = (to_eta @ v[n + 2 : 2 * n + 2])[dominant, cols] / (to_eta @ v[1 : n + 1])[dominant, cols]
+        step = 2.0 * np.pi / ts
+        shift = np.round((rate.imag - s.imag) / step)
+    positive = real & (z.real > 0)
+    s = s + 1j * step * np.where(np.isfinite(shift) & ~positive, shift, 0.0)
+    return np.where(positive, s.real + 0j, s)
+
+
+def _other_poles(z: CArray, real: NDArray[np.bool_], share: Array, slots: int) -> set[int]:
+    """Indices of the ``slots`` eigenvalues of least beam share, a conjugate pair filling two slots."""
+    out: set[int] = set()
+    for i in np.argsort(share, kind="stable"):
+        if len(out) >= slots:
+            break
+        if i in out:
+            continue
+        if real[i]:
+            out.add(int(i))
+        elif slots - len(out) >= 2:
+            rest = [j for j in range(z.size) if j != i and j not in out and not real[j]]
+            out |= {int(i), min(rest, key=lambda j: abs(z[j] - z[i].conjugate()))}
+    return out
+
+
+def _modes(s: CArray, part: Array, upper: list[int], reals: list[int], nyquist: NDArray[np.bool_],
+           others: list[int]) -> BeamModes:
+    """Frequencies, ratios and participation of the chosen beam eigenvalues, ascending frequency.
+
+    Two real ``z < 0`` of a sampled loop (a mode at an odd multiple of the Nyquist rate) make
+    one oscillatory mode with their mean decay rate, not an overdamped one.
+    """
+    pairs = list(zip(reals[0::2], reals[1::2], strict=True))
+    aliased = [ab for ab in pairs if nyquist[ab[0]] or nyquist[ab[1]]]
+    units = [(i,) for i in upper] + aliased + [ab for ab in pairs if ab not in aliased]
+    lam, omegas, zetas = [], [], []
+    for u in units:
+        if len(u) == 1 or u in aliased:
+            x = s[u[0]] if len(u) == 1 else complex(0.5 * (s[u[0]].real + s[u[1]].real),
+                                                     0.5 * (abs(s[u[0]].imag) + abs(s[u[1]].imag)))
+            x = x if x.imag >= 0 else x.conjugate()
+            lam.append(x)
+            omegas.append(abs(x))
+            zetas.append(-x.real / abs(x))
+        else:  # overdamped: omega = sqrt(l1 l2), zeta = -(l1 + l2) / (2 omega)
+            a, b = s[u[0]].real, s[u[1]].real
+            omegas.append(np.sqrt(abs(a * b)))
+            zetas.append(-(a + b) / (2.0 * omegas[-1]) if omegas[-1] > 0 else np.inf)
+            lam.append(complex(-omegas[-1] * zetas[-1], 0.0))
+    order = np.argsort(omegas)
+    units = [units[k] for k in order]
+    total = part.sum(axis=0)
+    return BeamModes(
+        eigenvalues=np.asarray(lam, complex)[order], damping_ratios=np.asarray(zetas, float)[order],
+        frequencies_rad_s=np.asarray(omegas, float)[order],
+        participation=np.array([min(total[i] for i in u) for u in units]),
+        overdamped=tuple(k for k, u in enumerate(units) if len(u) == 2 and u not in aliased),
+        other=sort_eigs(s[others]), indices=tuple(tuple(int(i) for i in u) for u in units),
+        locked_mode=tuple(int(np.argmax(part[:, list(u)].sum(axis=1))) for u in units),
+    )
 
 
 def shape_sign_fixed(shapes: Array) -> Array:
@@ -200,14 +355,10 @@ def modal_analysis(
     n = model.n
     lin = linearize(model, q_r0, joint)
     eigs, vecs = np.linalg.eig(np.asarray(lin.A))
-    try:
-        flex, rest = flexible_pairs(eigs, n)
-        omega = np.abs(flex)
-        zeta = -flex.real / omega
-    except InputError:
-        if joint == "locked":  # the locked beam has the configured ratios < 1: always oscillatory
-            raise
-        omega, zeta, rest = overdamped_split(model, eigs, vecs)
+    if joint == "locked":  # states [q_f, dq_f]: the full state's eigenvectors with the joint at rest
+        vecs = np.insert(vecs, [0, n], 0.0, axis=0)
+    modes = beam_modes(model, eigs, vecs)
+    omega, zeta, rest = modes.frequencies_rad_s, modes.damping_ratios, np.sort_complex(modes.other)
 
     if joint == "locked":
         w2, vecs = sla.eigh(model.K_ff, model.M_ff_locked)

@@ -31,7 +31,8 @@ from numpy.typing import NDArray
 
 from ..errors import DesignError, InputError
 from ..frozen import readonly
-from ..linearize import linearize
+from ..linearize import LinearModel, linearize
+from ..modal import beam_modes, sort_eigs
 from ..model import FsmsModel
 from ..numerics import pluck_state
 from .options import DesignOptions
@@ -52,8 +53,10 @@ class DesignModel:
 
     Attributes
     ----------
-    A, B
-        Design-model matrices of :func:`fsms_design.linearize.linearize` (``"design"``).
+    linear
+        The design model it was built from, :func:`fsms_design.linearize.linearize`
+        (``"design"``) at ``q_r0``: labelled states, input and outputs; :attr:`A`, :attr:`B`
+        are its matrices.
     omega, zeta0, phi
         Locked-joint frequencies [rad/s], open-loop damping ratios [1] and mass-normalised
         modes (columns) [1/sqrt(kg)].
@@ -70,8 +73,7 @@ class DesignModel:
     model: FsmsModel
     q_r0: float
     n: int
-    A: Array
-    B: Array
+    linear: LinearModel
     omega: Array
     zeta0: Array
     phi: Array
@@ -83,6 +85,16 @@ class DesignModel:
     joint_damping: float
     omega_ref: float
     M_fr: Array
+
+    @property
+    def A(self) -> Array:  # noqa: N802 - the state-space symbol
+        """State matrix of the design model [1/s, 1/s^2]."""
+        return self.linear.A
+
+    @property
+    def B(self) -> Array:  # noqa: N802
+        """Input column of the joint acceleration ``(2n + 2, 1)``."""
+        return self.linear.B
 
     @property
     def size(self) -> int:
@@ -168,7 +180,7 @@ def prepare(model: FsmsModel, q_r0: float, options: DesignOptions) -> DesignMode
     """
     q_r0 = check_angle(q_r0, options.min_cos_angle)
     lin = linearize(model, q_r0, "design")
-    A, B = np.array(lin.A), np.array(lin.B)
+    A, B = lin.A, lin.B
     omega, phi = model.locked_modes
     zeta0 = np.asarray(model.rig.beam.damping_ratios(model.n), float)
     wj = options.joint_bandwidth if options.joint_bandwidth is not None else options.joint_bandwidth_ratio * omega[0]
@@ -180,7 +192,7 @@ def prepare(model: FsmsModel, q_r0: float, options: DesignOptions) -> DesignMode
     T = scaling(model, omega, phi, wj)
     Tinv = np.linalg.inv(T)
     dm = DesignModel(
-        model=model, q_r0=q_r0, n=model.n, A=readonly(A, None), B=readonly(B, None), omega=readonly(omega, None),
+        model=model, q_r0=q_r0, n=model.n, linear=lin, omega=readonly(omega, None),
         zeta0=readonly(zeta0, None), phi=readonly(phi, None), T=readonly(T, None), Tinv=readonly(Tinv, None),
         At=readonly(Tinv @ A @ T, None), Bt=readonly(Tinv @ B, None), joint_bandwidth=float(wj),
         joint_damping=float(options.joint_damping), omega_ref=float(omega[0]),
@@ -230,60 +242,21 @@ class ModeSplit:
     overdamped: tuple[int, ...]  # indices of flexible modes that became a real pair
 
 
-def sort_eigs(eigs: CArray) -> CArray:
-    """Eigenvalues sorted by modulus, then imaginary part (the order stored in results)."""
-    eigs = np.asarray(eigs, complex)
-    return eigs[np.lexsort((eigs.imag, np.round(np.abs(eigs), 12)))]
-
-
 def split_modes(dm: DesignModel, K: Array) -> ModeSplit:
     """Eigen-analysis of ``A - B K``: which pair is the joint, and each flexible mode's ζ, ω.
 
-    The joint pair is the one whose eigenvectors carry the largest share of joint kinetic
-    energy ``M_rr |dq_r|^2`` against the beam's ``|deta|^2`` (read off the energy coordinates).
-    A flexible mode that became overdamped (two real eigenvalues ``l1, l2``) is reported with
-    ``omega = sqrt(l1 l2)`` and ``zeta = -(l1 + l2) / (2 omega) >= 1``.
+    The flexible modes are picked by :func:`fsms_design.modal.beam_modes` (the largest
+    participation of the locked modal coordinates); the other two eigenvalues are the joint
+    pair.  A flexible mode that became overdamped (two real
+    eigenvalues ``l1, l2``) is reported with ``omega = sqrt(l1 l2)`` and
+    ``zeta = -(l1 + l2) / (2 omega) >= 1``.
     """
-    n = dm.n
-    acl = dm.A - dm.B @ K[None, :]
-    eigs, vecs = np.linalg.eig(acl)
-    v = dm.Tinv @ vecs
-    kin_j = np.abs(v[n + 1]) ** 2
-    kin_f = np.sum(np.abs(v[n + 2 :]) ** 2, axis=0)
-    share = kin_j / np.maximum(kin_j + kin_f, np.finfo(float).tiny)
-    scale = max(1.0, float(np.max(np.abs(eigs))))
-    is_real = np.abs(eigs.imag) <= 1e-9 * scale
-    order = list(np.argsort(-share))
-    first = order[0]
-    if is_real[first]:
-        second = next(i for i in order[1:] if is_real[i])
-    else:
-        others = [i for i in range(len(eigs)) if i != first]
-        second = min(others, key=lambda i: abs(eigs[i] - eigs[first].conjugate()))
-    joint_idx = {first, second}
-    rest = np.array([eigs[i] for i in range(len(eigs)) if i not in joint_idx])
-    rest_real = np.abs(rest.imag) <= 1e-9 * scale
-    flex = list(rest[(~rest_real) & (rest.imag > 0)])
-    reals = np.sort(rest[rest_real].real)
-    omegas, zetas, over = [], [], []
-    for lam in flex:
-        omegas.append(abs(lam))
-        zetas.append(-lam.real / abs(lam))
-    for a, b in zip(reals[0::2], reals[1::2], strict=True):
-        w = np.sqrt(abs(a * b))
-        omegas.append(w)
-        zetas.append(-(a + b) / (2.0 * w) if w > 0 else np.inf)
-        flex.append(complex(-w * zetas[-1], 0.0))
-        over.append(len(omegas) - 1)
-    order_w = np.argsort(omegas)
-    inv = {int(j): i for i, j in enumerate(order_w)}
+    eigs, vecs = np.linalg.eig(dm.A - dm.B @ K[None, :])
+    modes = beam_modes(dm.model, eigs, vecs)
     return ModeSplit(
-        eigenvalues=readonly(sort_eigs(eigs), None),
-        joint=readonly(sort_eigs(eigs[list(joint_idx)]), None),
-        flexible=readonly(np.asarray(flex, complex)[order_w], None),
-        damping_ratios=readonly(np.asarray(zetas, float)[order_w], None),
-        frequencies_rad_s=readonly(np.asarray(omegas, float)[order_w], None),
-        overdamped=tuple(sorted(inv[k] for k in over)),
+        eigenvalues=readonly(sort_eigs(eigs), None), joint=modes.other, flexible=modes.eigenvalues,
+        damping_ratios=modes.damping_ratios, frequencies_rad_s=modes.frequencies_rad_s,
+        overdamped=modes.overdamped,
     )
 
 
