@@ -157,7 +157,7 @@ def test_a_step_out_of_time_returns_the_shifted_plan(weak: MpcDescription, cls: 
     assert st["rejected"]["time_limit"] == 3 and st["fallbacks"]["shifted_plan"] == 3
     assert st["tolerance_met_per_step"] == [True, False, False, False] and st["tolerance_met_steps"] == 1
     assert st["iterations_per_step"][0] >= 1 and st["iterations_per_step"][1:] == [0, 0, 0]
-    assert st["time_budget_ms"] == pytest.approx(1e-6) and st["slowest_step_ms"] <= 1e3
+    assert st["time_budget_ms"] == pytest.approx(1e-6) and st["slowest_step_ms"] == max(c.solve_times_ms)
     v = c.verdict()
     assert v.status.value == "warning" and "time_limit 3" in v.reason and v.numbers["time_limit_steps"] == 3
 
