@@ -28,6 +28,10 @@ the LTV one (:mod:`.ltv`) also the dynamics entries (``update(Ax=…)``, same pa
 A solution is accepted only if OSQP says *solved* (or *solved inaccurate*) **and** the
 primal residual ``‖max(l − Az, Az − u, 0)‖∞`` and the dual residual ``‖Pz + q + Aᵀy‖∞``,
 recomputed here from the returned ``z`` and ``y``, are below the check tolerances.
+Worst case: OSQP's ``max_iter`` and, as its ``time_limit``, what is left of the step's
+CPU-time budget; a solve stopped by the time limit is rejected (``time_limit``) and the step
+falls back to the shifted previous plan (one the wall clock stopped while CPU time was left
+goes on from its last iterate).
 """
 
 from __future__ import annotations
@@ -59,6 +63,7 @@ DEFAULT_OSQP: dict[str, Any] = {
 }
 
 ACCEPTED_STATUS = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+TIME_LIMIT_STATUS = int(osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED)
 
 
 @dataclass(frozen=True)
@@ -281,6 +286,12 @@ class SparseQp:
         return self.layout.row_soft + 2 * (j * self.layout.horizon + m)
 
 
+def lti_sparse_qp(description: MpcDescription) -> SparseQp:
+    """The sparse QP of a description's LTI model (the structural pattern of its ``A_d``, ``B_d``)."""
+    lm = description.scaled_model
+    return SparseQp(description, _pattern(lm.A), _pattern(lm.B[:, 0]))
+
+
 def _csc(rows: Array, cols: Array, vals: Array, shape: tuple[int, int]) -> sp.csc_matrix:
     """CSC matrix built without summing or dropping entries (explicit zeros stay structural)."""
     order = np.lexsort((rows, cols))
@@ -321,13 +332,16 @@ class LinearMpc(MpcController):
         form of OSQP's own criterion; the default is 100× its ``eps_rel``).
     shift_warm_start
         Warm-start from the previous solution shifted by one sample (else OSQP's own: unshifted).
+    time_budget, slack_tol
+        See :class:`~.controller.MpcController`.
     """
 
     kind = "mpc"
+    solver_name = "osqp"
 
     def __init__(self, description: MpcDescription, *, osqp_settings: dict[str, Any] | None = None,
                  primal_check: float = 1e-3, dual_check: float = 1e-2, shift_warm_start: bool = True,
-                 slack_tol: float = 1e-3) -> None:
+                 slack_tol: float = 1e-3, time_budget: float | None = None) -> None:
         self.settings = {**DEFAULT_OSQP, **(osqp_settings or {})}
         self.primal_check = float(primal_check)
         self.dual_check = float(dual_check)
@@ -335,11 +349,10 @@ class LinearMpc(MpcController):
         self.qp = self._build_qp(description)
         p_up = self.qp.P
         self._P_full = (p_up + p_up.T - sp.diags(p_up.diagonal())).tocsr()  # P is stored upper-triangular
-        super().__init__(description, slack_tol=slack_tol)
+        super().__init__(description, slack_tol=slack_tol, time_budget=time_budget)
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
-        lm = description.scaled_model
-        return SparseQp(description, _pattern(lm.A), _pattern(lm.B[:, 0]))
+        return lti_sparse_qp(description)
 
     def _reset_solver(self) -> None:
         self.solver = osqp.OSQP()
@@ -391,21 +404,30 @@ class LinearMpc(MpcController):
         elif shift and self.shift_warm_start:
             zs, ys = self._shifted_guess(s0)
             self.solver.warm_start(x=zs, y=ys)
+        left = self.remaining_time()
+        if left <= 0.0:
+            raise SolveRejectedError("time_limit", "no time left for the solve in this step")
+        self.solver.update_settings(time_limit=min(left, 1e10))  # OSQP's default 1e10 s: no limit
         res = self.solver.solve(raise_error=False)
+        its = int(res.info.iter)
+        while res.info.status_val == TIME_LIMIT_STATUS and (left := self.remaining_time()) > 0.0:  # preempted
+            self.solver.update_settings(time_limit=min(left, 1e10))
+            res = self.solver.solve(raise_error=False)  # goes on from its last iterate (warm start)
+            its += int(res.info.iter)
         z, y = np.asarray(res.x, float), np.asarray(res.y, float)
         if res.info.status_val not in ACCEPTED_STATUS:
             self._z = None
-            raise SolveRejectedError("solver_status",
-                                     f"OSQP status {res.info.status!r} after {res.info.iter} iterations")
-        self._check(z, y, s0)
+            reason = "time_limit" if res.info.status_val == TIME_LIMIT_STATUS else "solver_status"
+            raise SolveRejectedError(reason, f"OSQP status {res.info.status!r} after {its} iterations", its)
+        self._check(z, y, s0, its)
         self._z, self._y = z, y
         return self._plan_from(z, t, int(res.info.iter))
 
-    def _check(self, z: Array, y: Array, s0: Array) -> None:
+    def _check(self, z: Array, y: Array, s0: Array, its: int = 0) -> None:
         """Own acceptance checks: finite iterate, primal and dual residuals (module docstring)."""
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(y))):
             self._z = None
-            raise SolveRejectedError("residual", "non-finite iterate")
+            raise SolveRejectedError("residual", "non-finite iterate", its)
         scale = max(1.0, float(np.max(np.abs(s0))))
         az = self._A @ z
         prim = float(np.max(np.maximum(np.maximum(self._l - az, az - self._u), 0.0)))
@@ -415,7 +437,7 @@ class LinearMpc(MpcController):
         dual_scale = 1.0 + max(float(np.max(np.abs(pz))), float(np.max(np.abs(aty))), self._rho)
         if prim > self.primal_check * scale or dual > self.dual_check * dual_scale:
             self._z = None
-            raise SolveRejectedError("residual", f"primal residual {prim:.3g}, dual residual {dual:.3g}")
+            raise SolveRejectedError("residual", f"primal residual {prim:.3g}, dual residual {dual:.3g}", its)
 
     def _plan_from(self, z: Array, t: float, iterations: int) -> Plan:
         d = self.description
