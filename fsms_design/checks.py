@@ -134,17 +134,20 @@ class Choice:
     options: tuple[Any, ...]
 
     def describe(self) -> str:
-        """``true or false`` for booleans, else ``one of [...]``."""
+        """``true or false`` for booleans, else e.g. ``one of 'a', 'b'``."""
         if set(self.options) == {True, False} and all(isinstance(o, bool) for o in self.options):
             return "true or false"
-        return f"one of {list(self.options)}"
+        return "one of " + ", ".join(repr(o) for o in self.options)
+
+    def ok(self, v: Any) -> bool:
+        """Whether ``v`` is one of the options."""
+        return any(type(v) is type(o) and v == o for o in self.options)
 
     def convert(self, raw: Any) -> Any:
         """The matching option."""
-        for option in self.options:
-            if type(raw) is type(option) and raw == option:
-                return option
-        raise BadValueError(self.describe())
+        if not self.ok(raw):
+            raise BadValueError(self.describe())
+        return raw
 
 
 @dataclass(frozen=True)

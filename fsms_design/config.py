@@ -34,6 +34,7 @@ from .checks import (
     RATIO,
     SAMPLE_TIME,
     Check,
+    Choice,
     Items,
     check_value,
     read_toml,
@@ -208,6 +209,19 @@ class Sensors:
     adc_range: float = setting("V", Check(1.0e-3, 1.0e3), "AD converter input range +/-", default=10.0)
     dac_bits: int = setting("bit", BITS, "DA converter resolution", default=12)
     dac_range: float = setting("V", Check(1.0e-3, 1.0e3), "DA converter output range +/-", default=10.0)
+    antialias_order: int = setting(
+        "1", Check(low=0, high=4, integer=True),
+        "anti-alias filter of every channel: number of identical real poles (0: none)", default=2,
+    )
+    antialias_corner: float | None = setting(
+        "Hz", BANDWIDTH, "anti-alias -3 dB frequency (absent: antialias_corner_ratio x the channel's Nyquist)",
+        optional=True,
+    )
+    antialias_corner_ratio: float = setting(
+        "1", Check(low=0.0, high=1.0, low_open=True),
+        "anti-alias -3 dB frequency as a fraction of the Nyquist frequency of the channel's sampling",
+        default=0.4,
+    )
 
 
 @dataclass(frozen=True)
@@ -288,7 +302,7 @@ class Simulation:
 
 @dataclass(frozen=True)
 class Mpc:
-    """Model predictive control defaults (the fields of :class:`fsms_design.mpc.MpcDescription`).
+    """Model predictive control settings: the one definition (``settings`` of :class:`fsms_design.mpc.MpcDescription`).
 
     Absent optional keys are derived by the MPC description: rate and acceleration limits
     from the motor, the effort weight from ``damping_target``, the reference deflection as
@@ -300,7 +314,7 @@ class Mpc:
                             "multiple of the loop's)", default=0.01)
     joint_limit: float = setting("rad", JOINT_LIMIT,
                             "joint stops |q_r| <= limit (soft)", default=math.pi / 4)
-    rate_limit: float | None = setting("rad/s", POSITIVE, "joint rate limit (soft; absent: half the no-load rate)",
+    rate_limit: float | None = setting("rad/s", POSITIVE, "joint rate limit (soft; absent: half the usable rate)",
                                   optional=True)
     accel_limit: float | None = setting("rad/s^2", POSITIVE, "joint acceleration limit (hard; absent: from the motor)",
                                    optional=True)
@@ -319,6 +333,8 @@ class Mpc:
                                         "(absent: 1 % of the beam length)", optional=True)
     slack_l1: float = setting("1", POSITIVE, "L1 exact-penalty weight on slacks, per unit of max(1, V)", default=10.0)
     slack_l2: float = setting("1", NONNEGATIVE, "quadratic weight on slacks", default=100.0)
+    solver: str = setting("", Choice(("auto", "dense", "osqp")), "QP solver of the linear and LTV MPC: 'dense' "
+                          "(condensed, DAQP), 'osqp' (sparse) or 'auto' (dense while N <= 200)", default="auto")
 
 
 SECTIONS: dict[str, type] = {

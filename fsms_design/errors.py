@@ -38,28 +38,8 @@ class FsmsError(Exception):
     """Base class for user-facing errors (bad input, infeasible requests)."""
 
 
-class ConfigError(FsmsError, ValueError):
-    """A configuration value is missing, malformed or out of range.
-
-    Parameters
-    ----------
-    key
-        Dotted key, e.g. ``beam.length``.
-    value
-        The offending value (as read).
-    expected
-        What would have been valid, in words.
-    """
-
-    def __init__(self, key: str, value: object, expected: str) -> None:
-        self.key = key
-        self.value = value
-        self.expected = expected
-        super().__init__(keyed_message(key, value, expected))
-
-
 class InputError(FsmsError, ValueError):
-    """A request (not a configuration key) cannot be honoured, e.g. an angle where M_rf vanishes.
+    """A request cannot be honoured: a bad argument or flag, or e.g. an angle where M_rf vanishes.
 
     ``InputError(message)``, or ``InputError(key, value, expected)`` for a bad argument or
     flag, formatted like :class:`ConfigError` (``key``, ``value`` and ``expected`` are then set).
@@ -75,5 +55,28 @@ class InputError(FsmsError, ValueError):
         super().__init__(keyed_message(message, value, str(expected)))
 
 
+class ConfigError(InputError):
+    """A configuration value (or any checked setting) is missing, malformed or out of range.
+
+    A kind of :class:`InputError`: the one format ``<key> = <value>: expected <what>``.
+
+    Parameters
+    ----------
+    key
+        Dotted key, e.g. ``beam.length``.
+    value
+        The offending value (as read).
+    expected
+        What would have been valid, in words.
+    """
+
+    def __init__(self, key: str, value: object, expected: str) -> None:
+        super().__init__(key, value, expected)
+
+
 class DesignError(FsmsError, RuntimeError):
     """A design specification is infeasible or the plant cannot be controlled as asked."""
+
+
+class OutputError(FsmsError, OSError):
+    """An output cannot be written: the path, and the reason in one line (no file is left half-written)."""

@@ -32,7 +32,7 @@ from typing import Literal
 
 import casadi as ca
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .config import Rig
 from .errors import InputError
@@ -124,8 +124,19 @@ def doublet(t: ca.SX, amplitude: float, width: float, start: float) -> tuple[ca.
     return tuple(amplitude * (a - b) for a, b in zip(p1, p2, strict=True))  # type: ignore[return-value]
 
 
-def disturbance_signals(spec: DisturbanceSpec, t: ca.SX) -> dict[str, ca.SX]:
+def disturbance_signals(spec: DisturbanceSpec, t: ca.SX, amplitude: ca.SX | None = None) -> dict[str, ca.SX]:
     """Time signals of a resolved disturbance at time ``t`` (CasADi expressions).
+
+    Parameters
+    ----------
+    spec
+        The resolved disturbance (its kind, width and start).
+    t
+        Time [s].
+    amplitude
+        If given, replaces ``spec.amplitude``: the signals of unit amplitude times
+        ``amplitude``.  The simulator passes a symbolic input here, so that a compiled sample
+        function takes the amplitude as a parameter and a new amplitude needs no new build.
 
     Returns
     -------
@@ -133,6 +144,9 @@ def disturbance_signals(spec: DisturbanceSpec, t: ca.SX) -> dict[str, ca.SX]:
         ``q_d, dq_d, ddq_d`` (joint-reference doublet [rad, rad/s, rad/s^2]) and
         ``f_tip`` [N]; zeros where the kind does not apply.
     """
+    if amplitude is not None:
+        unit = DisturbanceSpec(spec.kind, 1.0, spec.width, spec.start)
+        return {k: amplitude * v for k, v in disturbance_signals(unit, t).items()}
     zero = 0.0 * t
     out = {"q_d": zero, "dq_d": zero, "ddq_d": zero, "f_tip": zero}
     if spec.kind == "doublet":
@@ -419,19 +433,119 @@ class Plant:
         return ca.Function("plant_rhs", [xp, v, f], [self.rhs(xp, v, f)], ["xp", "V", "F"], ["dxp"])
 
 
-def motor_effort(model: FsmsModel, x: Array, u: float) -> tuple[float, float]:
-    """Quasi-static armature voltage [V] and current [A] for state ``x`` and joint acceleration ``u``.
+def motor_effort(model: FsmsModel, x: ArrayLike, u: ArrayLike,
+                 f_tip: ArrayLike = 0.0) -> tuple[float, float] | tuple[Array, Array]:
+    """Quasi-static armature voltage [V] and current [A] for states ``x`` and joint accelerations ``u``.
 
     The joint row of Eq. 14 gives the joint torque ``τ = M_rr u + M_rf(q_r) ddq_f + B_r dq_r
-    + τ_c sign(dq_r)`` with ``ddq_f`` from the flexible rows (``f_accel_dynamics``).
+    + τ_c sign(dq_r)`` with ``ddq_f`` from the flexible rows (``f_accel_dynamics``, with the
+    tip force ``f_tip`` [N]); then ``i = τ/(n_m K_t)`` and ``V = R_a i + K_e n_m dq_r`` (the
+    armature inductance neglected).
+
+    Parameters
+    ----------
+    x
+        One state ``(2n+2,)`` or states ``(N, 2n+2)``.
+    u, f_tip
+        Joint acceleration [rad/s^2] and tip force [N], scalars or one per state.
+
+    Returns
+    -------
+    voltage, current
+        Floats for one state, arrays ``(N,)`` for several.
     """
     n = model.n
-    dx = model.accel_dynamics(x, u)
+    xs = np.asarray(x, float)
+    rows = xs.reshape(-1, 2 * n + 2)
+    k = rows.shape[0]
+    acc = np.broadcast_to(np.asarray(u, float), (k,))
+    force = np.broadcast_to(np.asarray(f_tip, float), (k,))
+    dx = np.asarray(model.f_accel_dynamics.map(k)(rows.T, np.vstack([acc, force])), float).T
     rig = model.rig
-    q_r, dq_r = float(x[0]), float(x[n + 1])
-    tau = (model.M_rr * u + float(model.M_rf(q_r) @ dx[n + 2 :]) + rig.link.viscous_friction * dq_r
-           + rig.link.coulomb_friction * float(np.sign(dq_r)))
+    q_r, dq_r = rows[:, 0], rows[:, n + 1]
+    m_rf = model.M_rf(q_r[:, None])  # (N, n)
+    tau = (model.M_rr * acc + np.einsum("ij,ij->i", m_rf, dx[:, n + 2 :]) + rig.link.viscous_friction * dq_r
+           + rig.link.coulomb_friction * np.sign(dq_r))
     mot = rig.motor
     current = tau / (mot.gear_ratio * mot.torque_constant)
     voltage = mot.resistance * current + mot.back_emf_constant * mot.gear_ratio * dq_r
+    if xs.ndim == 1:
+        return float(voltage[0]), float(current[0])
     return voltage, current
+
+
+# --------------------------------------------------------------------------- truth plant order
+#: Most assumed modes of a truth plant (the model's range, :data:`~fsms_design.config.MAX_MODES`).
+MAX_PLANT_MODES = 12
+#: Fewest unmodelled modes a default truth plant carries beyond the design's ``n``.
+EXTRA_PLANT_MODES = 3
+
+
+@dataclass(frozen=True)
+class PlantOrder:
+    """How many modes the truth plant has, and why (:func:`truth_plant_modes`).
+
+    Attributes
+    ----------
+    modes
+        ``P``, the truth plant's number of assumed modes.
+    below_nyquist
+        Number of beam modes (exact cantilever with the tip mass) below the Nyquist
+        frequency ``π/Ts`` of the sensors' sampling.
+    capped
+        Whether :data:`MAX_PLANT_MODES` made ``P`` smaller than the rule asked for.
+    left_out_rad_s
+        Frequencies of the beam modes below the Nyquist frequency the cap leaves out [rad/s].
+    given
+        Whether ``P`` was given (``--plant-modes``) rather than chosen by the rule.
+    """
+
+    modes: int
+    below_nyquist: int
+    capped: bool
+    left_out_rad_s: tuple[float, ...]
+    given: bool
+
+    def describe(self) -> str:
+        """One line for reports and the audit."""
+        how = "given" if self.given else (f"every mode below the Nyquist frequency ({self.below_nyquist}), at "
+                                          f"least n + {EXTRA_PLANT_MODES}")
+        line = f"truth plant: {self.modes} modes ({how})"
+        if self.capped:
+            line += f"; capped at {MAX_PLANT_MODES}"
+            if self.left_out_rad_s:
+                left = ", ".join(f"{w:.4g}" for w in self.left_out_rad_s)
+                line += f", beam modes below the Nyquist frequency left out: {left} rad/s"
+            else:
+                line += ", fewer than 3 unmodelled modes (none below the Nyquist frequency is left out)"
+        return line
+
+    def to_json(self) -> dict[str, object]:
+        """Plain values."""
+        return {"modes": self.modes, "below_nyquist": self.below_nyquist, "capped": self.capped,
+                "left_out_rad_s": list(self.left_out_rad_s), "given": self.given}
+
+
+def truth_plant_modes(rig: Rig, design_modes: int, sample_time: float, given: int | None = None) -> PlantOrder:
+    """The truth plant's order ``P`` for a design of ``n`` modes sampled at ``Ts`` (DESIGN.md item 8).
+
+    Default: every beam mode below the Nyquist frequency ``π/Ts`` (counted on the exact
+    cantilever with the locked-joint tip mass, :func:`~fsms_design.modes.cantilever_tip_mass_frequencies`),
+    at least ``n + 3``, at most :data:`MAX_PLANT_MODES`.  ``given`` (``--plant-modes``) must be
+    ``>= n``.
+    """
+    from .modes import cantilever_tip_mass_frequencies
+
+    nyquist = math.pi / float(sample_time)
+    count = MAX_PLANT_MODES + 8
+    exact = cantilever_tip_mass_frequencies(rig.beam, rig.tip_mass, count)
+    below = int(np.sum(exact < nyquist))
+    if given is not None:
+        if not design_modes <= int(given) <= MAX_PLANT_MODES:
+            raise InputError(f"plant modes = {given!r}: expected an integer in [{design_modes}, {MAX_PLANT_MODES}] "
+                             f"(at least the design's {design_modes} modes)")
+        return PlantOrder(int(given), below, False, (), True)
+    wanted = max(below, design_modes + EXTRA_PLANT_MODES)
+    p = min(wanted, MAX_PLANT_MODES)
+    left = tuple(float(w) for w in exact[p:below])
+    return PlantOrder(p, below, wanted > MAX_PLANT_MODES, left, False)

@@ -28,7 +28,8 @@ from fsms_design.modes import cantilever_tip_mass_frequencies
 from fsms_design.mpc import MpcDescription
 from fsms_design.plant import drive_voltage
 from fsms_design.sensors import SensorSuite
-from fsms_design.simulate import SimulationSpec, Status, simulate
+from fsms_design.sim import SimulationSpec, simulate
+from fsms_design.status import Status
 
 #: A near direct drive (gear 1.3) with joint friction on a long, slow steel beam: at half
 #: the electrical no-load rate V/(K_e n_m) = 640 rad/s the friction B_r * rate exceeds the
@@ -87,7 +88,7 @@ def test_default_rate_limit_leaves_torque_on_a_direct_drive_with_friction() -> N
     d = mpc_of(model)
     mot, link = rig.motor, rig.link
     k_drive = mot.gear_ratio * mot.torque_constant
-    keep = 1.0 - d.torque_margin
+    keep = 1.0 - d.settings.torque_margin
 
     v_max = drive_voltage(rig)  # 24 V: the amplifier's reach, below the 26.6 V supply
 
@@ -112,7 +113,7 @@ def test_mpc_weights_on_a_strong_motor_and_a_slow_beam(values: dict[str, dict]) 
     model = FsmsModel(rig_of(values), 2)
     d = mpc_of(model)
     assert d.effort_weight_value > 1e9  # the old scan stopped at 1e10 and missed the second rig
-    a, b = d.scaled_model
+    a, b = d.scaled_model.A, d.scaled_model.B
     q, r = d.stage_weights
     p = d.terminal_weight
     g = b.T @ p @ a
@@ -123,10 +124,10 @@ def test_mpc_weights_on_a_strong_motor_and_a_slow_beam(values: dict[str, dict]) 
     # The LQR of these weights damps the first mode at the target; the bisection runs 50
     # halvings of a decade of r, so the damping is on target to far better than 1e-6.
     k = d.lqr_gain
-    lam = np.log(np.linalg.eigvals(a - b @ k).astype(complex)) / d.sample_time
+    lam = np.log(np.linalg.eigvals(a - b @ k).astype(complex)) / d.settings.sample_time
     omega1, zeta1 = model.locked_modes[0][0], model.rig.beam.damping_ratios(2)[0]
     pole = lam[np.argmin(np.abs(lam - complex(-zeta1 * omega1, omega1)))]
-    assert -pole.real / abs(pole) == pytest.approx(d.damping_target, abs=1e-6)
+    assert -pole.real / abs(pole) == pytest.approx(d.settings.damping_target, abs=1e-6)
 
 
 def test_mpc_motor_limits_use_the_voltage_the_amplifier_reaches() -> None:
@@ -137,8 +138,8 @@ def test_mpc_motor_limits_use_the_voltage_the_amplifier_reaches() -> None:
     """
     base = load_rig()
     assert base.motor.amplifier_gain * base.sensors.dac_range == 24.0 == base.motor.voltage_limit
-    d48 = MpcDescription(FsmsModel(base.with_values(motor={"voltage_limit": 48.0}), 1))
-    d24 = MpcDescription(FsmsModel(base, 1))
+    d48 = MpcDescription.from_rig(FsmsModel(base.with_values(motor={"voltage_limit": 48.0}), 1))
+    d24 = MpcDescription.from_rig(FsmsModel(base, 1))
     # the same motor seen through the same 24 V: identical limits (to round-off)
     assert d48.rate_limit_value == pytest.approx(d24.rate_limit_value, rel=1e-12)
     assert d48.accel_limit_value == pytest.approx(d24.accel_limit_value, rel=1e-12)
@@ -278,7 +279,8 @@ def test_realistic_loop_realises_the_design_with_these_motors(values: dict[str, 
     """
     model = FsmsModel(rig_of(values), 2)
     design = tune(model, method, 0.05)
-    r = simulate(SimulationSpec(model, law_from_design(design), duration=duration))
+    # The motor and servo against the design on the design's own beam (P = n): spillover is not the subject.
+    r = simulate(SimulationSpec(model, law_from_design(design), duration=duration, plant_modes=model.n))
     m = closed_loop_metrics(r, design_damping=linear_first_mode(model, design.K)[0])  # the first mode's
     assert r.status is Status.OK and r.saturation["voltage"] == 0
     # The realistic loop realises the linear design to a few % (measured -2.4 % and -0.1 %): the
@@ -311,7 +313,7 @@ def test_servo_feeds_the_coulomb_friction_forward() -> None:
                                  rel=1e-14)
     assert design_servo(FsmsModel(load_rig(), 1), 1e-3).kc == 0.0  # unitau has no Coulomb friction
     design = tune(model, "imsc", 0.05)
-    r = simulate(SimulationSpec(model, law_from_design(design), duration=25.0))
+    r = simulate(SimulationSpec(model, law_from_design(design), duration=25.0, plant_modes=model.n))
     met = closed_loop_metrics(r, design_damping=0.05)
     assert r.status is Status.OK
     # measured +0.9 % (was -42 %); the friction makes the decay slightly non-exponential: 10 % allowed
@@ -433,20 +435,20 @@ def test_kalman_filter_with_quiet_sensors() -> None:
     est = kalman_estimator(model, sensors, ts)
     assert est.spectral_radius < 1.0
     km = kalman_model(model, sensors)
-    aug = np.zeros((km["A"].shape[0] + 4, km["A"].shape[0] + 4))
-    nx = km["A"].shape[0]
-    aug[:nx, :nx] = km["A"]
-    aug[:nx, nx:] = np.column_stack([km["B"], km["G"]])
+    aug = np.zeros((km.A.shape[0] + 4, km.A.shape[0] + 4))
+    nx = km.A.shape[0]
+    aug[:nx, :nx] = km.A
+    aug[:nx, nx:] = np.column_stack([km.input_column("ddq_r"), km.B])
     e = sla.expm(aug * ts)
     phi, gam_w = e[:nx, :nx], e[:nx, nx + 1:]
     q = gam_w @ np.diag(process_variances(model)) @ gam_w.T
-    c_w = km["C"] / np.sqrt(sensors.measurement_variance)[:, None]
+    c_w = km.C / np.sqrt(sensors.measurement_variance)[:, None]
     p = est.info["covariance"]
     pc = phi @ p @ c_w.T
     res = phi @ p @ phi.T - pc @ np.linalg.solve(np.eye(c_w.shape[0]) + c_w @ p @ c_w.T, pc.T) + q - p
     # a backward-stable DARE solve: residual of a few eps times the size of the terms
     assert np.abs(res).max() < 1e-9 * max(np.abs(p).max(), np.abs(q).max())
     design = tune(model, "imsc", 0.05)
-    r = simulate(SimulationSpec(model, law_from_design(design), duration=5.0))
+    r = simulate(SimulationSpec(model, law_from_design(design), duration=5.0, plant_modes=model.n))
     m = closed_loop_metrics(r, design_damping=0.05)
     assert r.status is Status.OK and abs(m["damping_difference_rel"]) < 0.05  # near-ideal sensors: 5 %

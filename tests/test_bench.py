@@ -3,7 +3,7 @@
 - the timing machinery: statistics, alternation order, pair-by-pair ratios, targets;
 - the peers' numpy right-hand sides against the workbench's CasADi expressions;
 - the per-sample solve_ivp loop against the workbench's own sampled loop;
-- the lockstep MPC loop against the workbench's ``ideal_accel_loop``;
+- the lockstep MPC loop against the simulator's sampled ideal loop;
 - the Monte Carlo batches: identical on 1 and 2 processes;
 - the whole ``fsms-design bench`` command at tiny sizes (JSON, page, targets, bad input).
 """
@@ -23,12 +23,12 @@ from fsms_design.bench.timing import Rounds, Target, alternate, first_passing, s
 from fsms_design.controller import Eq28Law, LinearLaw, law_from_design
 from fsms_design.design import tune
 from fsms_design.model import FsmsModel
-from fsms_design.mpc import LinearMpc, MpcDescription, SaturatedLqr, ideal_accel_loop
+from fsms_design.mpc import LinearMpc, MpcDescription, SaturatedLqr
 from fsms_design.numerics import pluck_state
-from fsms_design.plant import Plant
+from fsms_design.plant import DisturbanceSpec, Plant
 from fsms_design.robustness import monte_carlo
 from fsms_design.sensors import SensorSuite
-from fsms_design.simulate import build_loop, simulate
+from fsms_design.sim import SimulationSpec, build_loop, simulate
 
 from .conftest import make_model, make_rig
 
@@ -128,6 +128,24 @@ def test_plant_rhs_matches_the_workbench_plant_and_sensors(rig_name: str, rng: n
         np.testing.assert_allclose(rhs(0.0, xi, volt, force), ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
 
 
+def test_plant_rhs_with_the_antialias_filters(rng: np.random.Generator) -> None:
+    """The peer's right-hand side follows the whole sensor chain of a sampled suite (anti-alias stages too)."""
+    model = FsmsModel(make_rig("unitau").with_values(sensors={"antialias_order": 3}), 2)
+    plant, sensors = Plant(model), SensorSuite(model, 1e-3, 5e-4)
+    n = model.n
+    xp, v, f = ca.SX.sym("xp", plant.n_states), ca.SX.sym("v"), ca.SX.sym("f")
+    z = ca.SX.sym("z", sensors.n_chain)
+    nl, a_tip = plant.nonlinear(xp, v, f)
+    dz = ca.DM(sensors.chain_lam) * z + sensors.chain_nonlinear(xp[n + 1], xp[1 : n + 1], a_tip, xp[: 2 * n + 2], z)
+    ref_f = ca.Function("ref", [xp, z, v, f], [ca.vertcat(ca.DM(plant.lam) * xp + nl, dz)])
+    rhs = PlantRhs(model, sensors)
+    for x in _random_states(n, rng):
+        xi = np.r_[x, rng.uniform(-2.0, 2.0), rng.uniform(-1e-3, 1e-3, sensors.n_chain)]
+        volt, force = rng.uniform(-10.0, 10.0), rng.uniform(-1.0, 1.0)
+        ref = np.asarray(ref_f(xi[: plant.n_states], xi[plant.n_states :], volt, force)).ravel()
+        np.testing.assert_allclose(rhs(0.0, xi, volt, force), ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
+
+
 def test_per_sample_solve_ivp_loop_matches_the_workbench_loop() -> None:
     """Same rig, noise, converters, estimator, law and servo: the trajectories coincide.
 
@@ -181,7 +199,7 @@ def test_continuous_benchmark_accuracy_at_tiny_size() -> None:
 
 # --------------------------------------------------------------------------- benchmark 3 pieces
 def _tiny_mpc() -> MpcDescription:
-    return MpcDescription(make_model("stiff", 1), horizon=10, sample_time=0.01, joint_limit=0.05)
+    return MpcDescription.from_rig(make_model("stiff", 1), horizon=10, sample_time=0.01, joint_limit=0.05)
 
 
 def test_mpc_peers_solve_the_workbench_qp() -> None:
@@ -196,7 +214,8 @@ def test_mpc_peers_solve_the_workbench_qp() -> None:
 
     d = _tiny_mpc()
     x0 = pluck_state(d.model, 0.05)
-    wb = LinearMpc(d, osqp_settings={"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 200000})
+    wb = LinearMpc(d, osqp_settings={"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 200000},
+                   time_budget=math.inf)
     u_wb = wb.command(x0, 0.0)
     assert wb.stats()["fallbacks_total"] == 0
     plan_wb = np.asarray(wb.plan.u) / d.input_scale
@@ -210,18 +229,41 @@ def test_mpc_peers_solve_the_workbench_qp() -> None:
     assert u_cv == pytest.approx(u_wb, abs=tol * d.input_scale)
     assert u_dm == pytest.approx(u_wb, abs=tol * d.input_scale)
     # the joint stop is active in the plan (else the limits would not be tested)
-    assert np.max(np.abs(np.asarray(wb.plan.x)[:, 0])) > 0.9 * d.joint_limit
+    assert np.max(np.abs(np.asarray(wb.plan.x)[:, 0])) > 0.9 * d.settings.joint_limit
 
 
-def test_lockstep_equals_the_workbench_harness() -> None:
+def test_dense_peers_reach_the_workbench_optimum() -> None:
+    """DAQP cold, PIQP dense and OSQP sparse solve exactly the workbench's QP: their optima agree
+    with the dense workbench's to the benchmark's 1e-6 relative (measured ≤ 1e-8), also from
+    beyond the joint stop, and the workbench's with the cvxpy/Clarabel oracle of test_mpc_qp."""
+    from fsms_design.bench.mpc_peers import DaqpColdMpc, OsqpSparseMpc, PiqpDenseMpc
+    from tests.test_mpc_qp import _oracle
+
+    d = MpcDescription.from_rig(FsmsModel(make_rig("heavy").with_values(motor={"voltage_limit": 3.0}), 2),
+                                joint_limit=0.1, horizon=20, sample_time=0.01)
+    states = np.array([pluck_state(d.model, 0.03, 0.12), pluck_state(d.model, 0.03, 0.08) + np.r_[0, 0, 0, 0.3, 0, 0],
+                       pluck_state(d.model, -0.02, -0.05)])
+    peers = {"daqp": DaqpColdMpc(d), "piqp": PiqpDenseMpc(d), "osqp": OsqpSparseMpc(d)}
+    out = mpc_step.optimum_agreement(d, states, peers)
+    assert max(out["max_relative_difference"].values()) <= mpc_step.OPTIMUM_RTOL
+    assert all(p.failures == 0 for p in peers.values())
+    prob, _ = _oracle(d, states[0])
+    assert out["objective"][0] == pytest.approx(prob.value, rel=1e-6)
+
+
+def test_lockstep_equals_the_workbench_ideal_loop() -> None:
+    """The benchmark's lockstep loop follows the simulator's sampled ideal loop (same substeps;
+    the structured and the generic flexible-row solves differ by rounding only)."""
     d = _tiny_mpc()
     x0 = pluck_state(d.model, 0.02)
-    run = mpc_step.lockstep(d.model, {"lqr": SaturatedLqr(d), "mpc": LinearMpc(d)}, x0, 0.1, d.sample_time)
+    run = mpc_step.lockstep(d.model, {"lqr": SaturatedLqr(d), "mpc": LinearMpc(d)}, x0, 0.1, d.settings.sample_time)
     for name, law in (("lqr", SaturatedLqr(d)), ("mpc", LinearMpc(d))):
-        ref = ideal_accel_loop(d.model, law, x0, 0.1, d.sample_time)
+        ref = simulate(SimulationSpec(d.model, law, disturbance=DisturbanceSpec("none"), ideal=True, initial_state=x0,
+                                      duration=0.1, sample_time=d.settings.sample_time, plant_modes=d.model.n))
+        # the simulator also commands at the last sample (t = 0.1 s), which the lockstep loop does not
         np.testing.assert_allclose(run.x[name], ref.x, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(run.u[name], ref.u, rtol=0, atol=1e-12)
-        assert run.step_ms[name].shape == ref.u.shape
+        np.testing.assert_allclose(run.u[name], ref.u[:-1], rtol=0, atol=1e-12)
+        assert run.step_ms[name].shape == ref.u[:-1].shape
 
 
 # --------------------------------------------------------------------------- benchmark 4 pieces
@@ -283,7 +325,7 @@ def test_bench_command_end_to_end(monkeypatch: pytest.MonkeyPatch, tmp_path, cap
     assert out["format"] == "fsms-design-bench" and out["quick"] is True
     assert [b["name"] for b in out["benchmarks"]] == ["continuous", "sampled", "mpc", "design"]
     assert all("error" not in b for b in out["benchmarks"]), [b.get("error") for b in out["benchmarks"]]
-    assert out["targets_total"] == len(out["targets"]) == 9
+    assert out["targets_total"] == len(out["targets"]) == 14
     for t in out["targets"]:
         assert {"name", "target", "measured", "met"} <= set(t)
         assert isinstance(t["met"], bool)
@@ -310,7 +352,7 @@ def test_failing_benchmark_is_reported_not_raised(monkeypatch: pytest.MonkeyPatc
     monkeypatch.setitem(bench._RUNNERS, "mpc", broken)
     rep = bench.run_benchmarks(True, ("mpc",))
     assert "fsms-design[bench]" in rep["benchmarks"][0]["error"]
-    assert len(rep["targets"]) == 4 and not any(t["met"] for t in rep["targets"])
+    assert len(rep["targets"]) == 9 and not any(t["met"] for t in rep["targets"])
     assert all(t["measured"] is None for t in rep["targets"])
 
 

@@ -81,7 +81,7 @@ def test_checks_convert_and_name_the_part_that_fails() -> None:
         check_value("k", (2, 1), Pair(Check()), error=InputError)
     with pytest.raises(ConfigError, match=r"^k = 1: expected true or false$"):
         check_value("k", 1, Choice((True, False)))  # 1 is not True
-    with pytest.raises(ConfigError, match=r"one of \['a', 'b'\]"):
+    with pytest.raises(ConfigError, match=r"each one of 'a', 'b'"):
         check_value("k", ["a", "a"], Items(Choice(("a", "b")), distinct=True))
     with pytest.raises(ConfigError):
         check_value("k", 10**400, Check())  # beyond the float range: refused, not OverflowError
@@ -95,7 +95,7 @@ def test_design_options_use_the_field_metadata() -> None:
     assert opts.mass_range == (0.4, 0.5) and opts.target_frequencies == (10.0, 20.0) and opts.grid_points == 5
     for kwargs, message in [
         ({"grid_points": 1}, "options.grid_points = 1: expected an integer in [2, 201] [1]"),
-        ({"lqr_modes": "some"}, "options.lqr_modes = 'some': expected one of ['least', 'all']"),
+        ({"lqr_modes": "some"}, "options.lqr_modes = 'some': expected one of 'least', 'all'"),
         ({"joint_compensation": 1}, "options.joint_compensation = 1: expected true or false"),
         ({"target_frequencies": (5.0, -1.0)}, "options.target_frequencies[1] = -1.0: expected a finite number > 0"),
         ({"angle_range": (0.5, 0.2)}, "options.angle_range = (0.5, 0.2): expected a pair (low, high) with low <= high"),

@@ -31,7 +31,7 @@ from ..io import dumps, write_json_atomic
 from ..model import FsmsModel
 from ..numerics import substep_count
 from ..plant import DISTURBANCES, DisturbanceSpec
-from ..simulate import BACKENDS, IDEAL_INTEGRATORS, SimulationResult, SimulationSpec, simulate
+from ..sim import BACKENDS, IDEAL_INTEGRATORS, SimulationResult, SimulationSpec, simulate
 
 CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint", "mpc", "mpc-ltv",
                                 "nmpc")
@@ -215,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
         backend=args.backend,
     )
     if not args.ideal:
-        from ..simulate import build_loop
+        from ..sim import build_loop
 
         build_loop(spec)  # fail on bad estimator/servo choices before anything runs
     result = simulate(spec)
@@ -261,9 +261,10 @@ def summarize(result: SimulationResult, args: argparse.Namespace, config: str, n
     }
     if args.controller in MPC_CONTROLLERS and law is not None:
         st = law.stats()  # type: ignore[attr-defined]
-        out["joint_limit_rad"] = law.description.joint_limit  # type: ignore[attr-defined]
-        out["mpc"] = {k: st[k] for k in ("solve_ms_median", "solve_ms_p99", "solve_ms_max", "infeasible_steps",
-                                          "fallbacks", "fallbacks_total", "rejected", "steps")}
+        out["joint_limit_rad"] = law.description.settings.joint_limit  # type: ignore[attr-defined]
+        out["mpc"] = {k: st[k] for k in ("solve_ms_median", "solve_ms_p99", "solve_ms_max", "period_ms",
+                                          "infeasible_steps", "fallbacks", "fallbacks_total", "rejected", "steps",
+                                          "verdict")}
         out["mpc"]["description"] = law.description.describe()  # type: ignore[attr-defined]
     return out
 
@@ -290,5 +291,9 @@ def print_summary(s: dict[str, Any]) -> None:
               f"{_g(s['peak_current_a'])} A")
         sat = {k: v for k, v in s["saturation"].items() if v}
         print("saturation: " + (", ".join(f"{k} {v}" for k, v in sat.items()) if sat else "none"))
+    if s.get("mpc"):
+        mpc, verdict = s["mpc"], s["mpc"]["verdict"]
+        print(f"mpc: {verdict['status']} - {verdict['reason']}; slowest step {_g(mpc['solve_ms_max'])} ms "
+              f"(period {_g(mpc['period_ms'])} ms)")
     if s["series"]:
         print(f"series written to {s['series']['csv']} and {s['series']['npz']}")

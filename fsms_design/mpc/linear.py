@@ -1,7 +1,7 @@
 """Linear MPC on the design model, solved by one OSQP workspace built once.
 
 Sparse formulation (states are variables), scaled coordinates of
-:mod:`fsms_design.mpc.description`.  Decision vector
+:mod:`fsms_design.mpc.scaling`.  Decision vector
 
     z = [s_0 … s_N, v_0 … v_{N−1}, e_{1,1} … e_{ns,N}]
 
@@ -28,6 +28,10 @@ the LTV one (:mod:`.ltv`) also the dynamics entries (``update(Ax=…)``, same pa
 A solution is accepted only if OSQP says *solved* (or *solved inaccurate*) **and** the
 primal residual ``‖max(l − Az, Az − u, 0)‖∞`` and the dual residual ``‖Pz + q + Aᵀy‖∞``,
 recomputed here from the returned ``z`` and ``y``, are below the check tolerances.
+Worst case: OSQP's ``max_iter`` and, as its ``time_limit``, what is left of the step's
+CPU-time budget; a solve stopped by the time limit is rejected (``time_limit``) and the step
+falls back to the shifted previous plan (one the wall clock stopped while CPU time was left
+goes on from its last iterate).
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from ..linearize import LinearModel
 from .controller import MpcController, Plan, SolveRejectedError
 from .description import MpcDescription
 
@@ -58,6 +63,7 @@ DEFAULT_OSQP: dict[str, Any] = {
 }
 
 ACCEPTED_STATUS = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+TIME_LIMIT_STATUS = int(osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED)
 
 
 @dataclass(frozen=True)
@@ -129,6 +135,34 @@ def _pattern(a: Array, extra: Array | None = None) -> Array:
     return mask
 
 
+class _Entries:
+    """Coordinate entries of the constraint matrix, each tagged −1 (static) or with the index of its dynamic value."""
+
+    def __init__(self) -> None:
+        self.rows: list[int] = []
+        self.cols: list[int] = []
+        self.vals: list[float] = []
+        self.tags: list[int] = []
+
+    def add(self, row: int, col: int, value: float, tag: int = -1) -> None:
+        """One entry of ``A`` (an explicit zero stays structural)."""
+        self.rows.append(row)
+        self.cols.append(col)
+        self.vals.append(value)
+        self.tags.append(tag)
+
+    def matrix(self, shape: tuple[int, int]) -> sp.csc_matrix:
+        """The CSC matrix of the entries."""
+        return _csc(np.array(self.rows), np.array(self.cols), np.array(self.vals), shape)
+
+    def tag_positions(self) -> Array:
+        """CSC data index of every tagged entry, ordered by tag."""
+        order = np.lexsort((np.array(self.rows), np.array(self.cols)))
+        tag_sorted = np.array(self.tags)[order]
+        dyn = tag_sorted >= 0
+        return np.nonzero(dyn)[0][np.argsort(tag_sorted[dyn])]
+
+
 class SparseQp:
     """The QP data with a fixed sparsity pattern and the indices needed to update it.
 
@@ -153,85 +187,84 @@ class SparseQp:
                  mixed_full: bool = False) -> None:
         d = description
         c, dd, lb, ub = d.soft_rows
-        mixed = d.soft_mixed
-        lay = Layout(d.nx, d.horizon, c.shape[0])
-        self.layout = lay
-        self.mixed = mixed
+        self.layout = lay = Layout(d.nx, d.settings.horizon, c.shape[0])
+        self.mixed = d.soft_mixed
+        self.mixed_idx = np.nonzero(self.mixed)[0]
         self.a_mask = np.asarray(a_mask, bool)
         self.b_mask = np.asarray(b_mask, bool)
-        ad, bd = d.scaled_model
-        rows: list[int] = []
-        cols: list[int] = []
-        vals: list[float] = []
-        tags: list[int] = []  # -1 static, else index into the dynamic-value vector
+        self.ai, self.aj = np.nonzero(self.a_mask)
+        self.bi = np.nonzero(self.b_mask)[0]
+        self.per_stage = self.ai.size + self.bi.size
+        self.l = np.zeros(lay.n_con)
+        self.u = np.zeros(lay.n_con)
+        entries = _Entries()
+        self._add_dynamics(entries, d.scaled_model)
+        self._add_soft(entries, (c, dd, lb, ub), mixed_full)
+        self._add_bounds(entries, d.input_bound)
+        self.A = entries.matrix((lay.n_con, lay.n_var))
+        pos = entries.tag_positions()
+        n_dyn = lay.horizon * self.per_stage
+        self.dyn_pos = pos[:n_dyn]
+        self.mixed_pos = pos[n_dyn:]
+        self.P, self.q = _cost(d, lay)
 
-        def add(r: int, cc: int, v: float, tag: int = -1) -> None:
-            rows.append(r)
-            cols.append(cc)
-            vals.append(v)
-            tags.append(tag)
+    def _add_dynamics(self, entries: _Entries, model: LinearModel) -> None:
+        """Rows ``s_0 = ŝ`` and ``s_{k+1} − A_d s_k − B_d v_k = c_k``; the ``A_d``, ``B_d`` entries are dynamic.
 
-        nx, n_h = lay.nx, lay.horizon
-        ai, aj = np.nonzero(self.a_mask)
-        bi = np.nonzero(self.b_mask)[0]
-        per_stage = ai.size + bi.size
+        Their tags run stage by stage: the masked ``A_d`` entries, then the masked ``B_d`` ones.
+        """
+        lay = self.layout
+        nx, ai, aj, bi = lay.nx, self.ai, self.aj, self.bi
+        ad, bd = model.A, model.B
         for i in range(nx):
-            add(i, lay.ix(0) + i, 1.0)
-        for k in range(n_h):
+            entries.add(i, lay.ix(0) + i, 1.0)
+        for k in range(lay.horizon):
             r0 = lay.row_dyn + k * nx
             for i in range(nx):
-                add(r0 + i, lay.ix(k + 1) + i, 1.0)
+                entries.add(r0 + i, lay.ix(k + 1) + i, 1.0)
             for m, (i, j) in enumerate(zip(ai, aj, strict=True)):
-                add(r0 + i, lay.ix(k) + j, -ad[i, j], k * per_stage + m)
+                entries.add(r0 + i, lay.ix(k) + j, -ad[i, j], k * self.per_stage + m)
             for m, i in enumerate(bi):
-                add(r0 + i, lay.off_u + k, -bd[i, 0], k * per_stage + ai.size + m)
-        n_dyn = n_h * per_stage
-        l_vec = np.zeros(lay.n_con)
-        u_vec = np.zeros(lay.n_con)
-        mixed_idx = np.nonzero(mixed)[0]
-        self.mixed_idx = mixed_idx
+                entries.add(r0 + i, lay.off_u + k, -bd[i, 0], k * self.per_stage + ai.size + m)
+
+    def _add_soft(self, entries: _Entries, rows: tuple[Array, Array, Array, Array], mixed_full: bool) -> None:
+        """Rows ``C_j s_k + D_j v_k − e_jm ≤ ub_j`` and ``C_j s_k + D_j v_k + e_jm ≥ lb_j`` (Notes for ``k``).
+
+        With ``mixed_full`` the rows of the input-dependent constraints keep every state column
+        and their entries are dynamic, tagged after the dynamics ones in the order of
+        :meth:`mixed_values`.
+        """
+        c, dd, lb, ub = rows
+        lay, mixed = self.layout, self.mixed
+        n_dyn = lay.horizon * self.per_stage
         for j in range(lay.ns):
             if not mixed[j] and dd[j] != 0.0:
                 raise ValueError(f"soft constraint {j} depends on the input but is not marked mixed")
-            full = mixed[j] and mixed_full
-            nz = np.arange(nx) if full else np.nonzero(c[j])[0]
-            for m in range(n_h):
+            full = bool(mixed[j] and mixed_full)
+            nz = np.arange(lay.nx) if full else np.nonzero(c[j])[0]
+            jm = int(np.searchsorted(self.mixed_idx, j))
+            for m in range(lay.horizon):
                 k = m if mixed[j] else m + 1
-                r_up = lay.row_soft + 2 * (j * n_h + m)
-                for r, sign in ((r_up, -1.0), (r_up + 1, 1.0)):
+                r_up = self.soft_row_index(j, m)
+                for side, sign in ((0, -1.0), (1, 1.0)):
+                    base = n_dyn + ((jm * lay.horizon + m) * 2 + side) * (lay.nx + 1) if full else -1
                     for col in nz:
-                        tag = -1
-                        if full:
-                            jm = int(np.searchsorted(mixed_idx, j))
-                            tag = n_dyn + (((jm * n_h + m) * 2 + (r - r_up)) * (nx + 1) + col)
-                        add(r, lay.ix(k) + col, c[j, col], tag)
+                        entries.add(r_up + side, lay.ix(k) + col, c[j, col], base + col if full else -1)
                     if mixed[j] and (full or dd[j] != 0.0):
-                        tag = -1
-                        if full:
-                            jm = int(np.searchsorted(mixed_idx, j))
-                            tag = n_dyn + (((jm * n_h + m) * 2 + (r - r_up)) * (nx + 1) + nx)
-                        add(r, lay.off_u + k, dd[j], tag)
-                    add(r, lay.ie(j, m), sign)
-                l_vec[r_up], u_vec[r_up] = -np.inf, ub[j]
-                l_vec[r_up + 1], u_vec[r_up + 1] = lb[j], np.inf
-        for m in range(lay.ns * n_h):
-            add(lay.row_pos + m, lay.off_e + m, 1.0)
-            l_vec[lay.row_pos + m], u_vec[lay.row_pos + m] = 0.0, np.inf
-        for k in range(n_h):
-            add(lay.row_input + k, lay.off_u + k, 1.0)
-            l_vec[lay.row_input + k], u_vec[lay.row_input + k] = -d.input_bound, d.input_bound
-        self.A = _csc(np.array(rows), np.array(cols), np.array(vals), (lay.n_con, lay.n_var))
-        order = np.lexsort((np.array(rows), np.array(cols)))
-        tag_sorted = np.array(tags)[order]
-        dyn = tag_sorted >= 0
-        pos = np.nonzero(dyn)[0][np.argsort(tag_sorted[dyn])]  # CSC data index of each tag, by tag
-        self.dyn_pos = pos[:n_dyn]
-        self.mixed_pos = pos[n_dyn:]
-        self.l = l_vec
-        self.u = u_vec
-        self.P, self.q = _cost(d, lay)
-        self.per_stage = per_stage
-        self.ai, self.aj, self.bi = ai, aj, bi
+                        entries.add(r_up + side, lay.off_u + k, dd[j], base + lay.nx if full else -1)
+                    entries.add(r_up + side, lay.ie(j, m), sign)
+                self.l[r_up], self.u[r_up] = -np.inf, ub[j]
+                self.l[r_up + 1], self.u[r_up + 1] = lb[j], np.inf
+
+    def _add_bounds(self, entries: _Entries, v_max: float) -> None:
+        """Rows ``e ≥ 0`` and the hard input limit ``|v_k| ≤ v_max``."""
+        lay = self.layout
+        for m in range(lay.ns * lay.horizon):
+            entries.add(lay.row_pos + m, lay.off_e + m, 1.0)
+            self.l[lay.row_pos + m], self.u[lay.row_pos + m] = 0.0, np.inf
+        for k in range(lay.horizon):
+            entries.add(lay.row_input + k, lay.off_u + k, 1.0)
+            self.l[lay.row_input + k], self.u[lay.row_input + k] = -v_max, v_max
 
     def dyn_values(self, ad: Array, bd: Array) -> Array:
         """Values for the dynamic entries from per-stage ``A_d`` (N, nx, nx) and ``B_d`` (N, nx)."""
@@ -253,6 +286,12 @@ class SparseQp:
         return self.layout.row_soft + 2 * (j * self.layout.horizon + m)
 
 
+def lti_sparse_qp(description: MpcDescription) -> SparseQp:
+    """The sparse QP of a description's LTI model (the structural pattern of its ``A_d``, ``B_d``)."""
+    lm = description.scaled_model
+    return SparseQp(description, _pattern(lm.A), _pattern(lm.B[:, 0]))
+
+
 def _csc(rows: Array, cols: Array, vals: Array, shape: tuple[int, int]) -> sp.csc_matrix:
     """CSC matrix built without summing or dropping entries (explicit zeros stay structural)."""
     order = np.lexsort((rows, cols))
@@ -269,10 +308,10 @@ def _cost(d: MpcDescription, lay: Layout) -> tuple[sp.csc_matrix, Array]:
     blocks = [sp.csc_matrix(2.0 * q_w)] * lay.horizon + [sp.csc_matrix(2.0 * np.triu(p_n))]
     n_e = lay.ns * lay.horizon
     blocks.append(sp.identity(lay.horizon, format="csc") * (2.0 * r_w))
-    blocks.append(sp.identity(n_e, format="csc") * (2.0 * d.slack_l2))
+    blocks.append(sp.identity(n_e, format="csc") * (2.0 * d.settings.slack_l2))
     p = sp.block_diag(blocks, format="csc")
     q = np.zeros(lay.n_var)
-    q[lay.off_e :] = d.slack_l1
+    q[lay.off_e :] = d.settings.slack_l1
     return p, q
 
 
@@ -293,13 +332,16 @@ class LinearMpc(MpcController):
         form of OSQP's own criterion; the default is 100× its ``eps_rel``).
     shift_warm_start
         Warm-start from the previous solution shifted by one sample (else OSQP's own: unshifted).
+    time_budget, slack_tol
+        See :class:`~.controller.MpcController`.
     """
 
     kind = "mpc"
+    solver_name = "osqp"
 
     def __init__(self, description: MpcDescription, *, osqp_settings: dict[str, Any] | None = None,
                  primal_check: float = 1e-3, dual_check: float = 1e-2, shift_warm_start: bool = True,
-                 slack_tol: float = 1e-3) -> None:
+                 slack_tol: float = 1e-3, time_budget: float | None = None) -> None:
         self.settings = {**DEFAULT_OSQP, **(osqp_settings or {})}
         self.primal_check = float(primal_check)
         self.dual_check = float(dual_check)
@@ -307,11 +349,10 @@ class LinearMpc(MpcController):
         self.qp = self._build_qp(description)
         p_up = self.qp.P
         self._P_full = (p_up + p_up.T - sp.diags(p_up.diagonal())).tocsr()  # P is stored upper-triangular
-        super().__init__(description, slack_tol=slack_tol)
+        super().__init__(description, slack_tol=slack_tol, time_budget=time_budget)
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
-        ad, bd = description.scaled_model
-        return SparseQp(description, _pattern(ad), _pattern(bd[:, 0]))
+        return lti_sparse_qp(description)
 
     def _reset_solver(self) -> None:
         self.solver = osqp.OSQP()
@@ -363,21 +404,30 @@ class LinearMpc(MpcController):
         elif shift and self.shift_warm_start:
             zs, ys = self._shifted_guess(s0)
             self.solver.warm_start(x=zs, y=ys)
+        left = self.remaining_time()
+        if left <= 0.0:
+            raise SolveRejectedError("time_limit", "no time left for the solve in this step")
+        self.solver.update_settings(time_limit=min(left, 1e10))  # OSQP's default 1e10 s: no limit
         res = self.solver.solve(raise_error=False)
+        its = int(res.info.iter)
+        while res.info.status_val == TIME_LIMIT_STATUS and (left := self.remaining_time()) > 0.0:  # preempted
+            self.solver.update_settings(time_limit=min(left, 1e10))
+            res = self.solver.solve(raise_error=False)  # goes on from its last iterate (warm start)
+            its += int(res.info.iter)
         z, y = np.asarray(res.x, float), np.asarray(res.y, float)
         if res.info.status_val not in ACCEPTED_STATUS:
             self._z = None
-            raise SolveRejectedError("solver_status",
-                                     f"OSQP status {res.info.status!r} after {res.info.iter} iterations")
-        self._check(z, y, s0)
+            reason = "time_limit" if res.info.status_val == TIME_LIMIT_STATUS else "solver_status"
+            raise SolveRejectedError(reason, f"OSQP status {res.info.status!r} after {its} iterations", its)
+        self._check(z, y, s0, its)
         self._z, self._y = z, y
         return self._plan_from(z, t, int(res.info.iter))
 
-    def _check(self, z: Array, y: Array, s0: Array) -> None:
+    def _check(self, z: Array, y: Array, s0: Array, its: int = 0) -> None:
         """Own acceptance checks: finite iterate, primal and dual residuals (module docstring)."""
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(y))):
             self._z = None
-            raise SolveRejectedError("residual", "non-finite iterate")
+            raise SolveRejectedError("residual", "non-finite iterate", its)
         scale = max(1.0, float(np.max(np.abs(s0))))
         az = self._A @ z
         prim = float(np.max(np.maximum(np.maximum(self._l - az, az - self._u), 0.0)))
@@ -387,7 +437,7 @@ class LinearMpc(MpcController):
         dual_scale = 1.0 + max(float(np.max(np.abs(pz))), float(np.max(np.abs(aty))), self._rho)
         if prim > self.primal_check * scale or dual > self.dual_check * dual_scale:
             self._z = None
-            raise SolveRejectedError("residual", f"primal residual {prim:.3g}, dual residual {dual:.3g}")
+            raise SolveRejectedError("residual", f"primal residual {prim:.3g}, dual residual {dual:.3g}", its)
 
     def _plan_from(self, z: Array, t: float, iterations: int) -> Plan:
         d = self.description
@@ -402,7 +452,7 @@ class LinearMpc(MpcController):
         """Primal guess from the saturated LQR rolled out from ``s0``; duals of inactive limits."""
         d = self.description
         lay = self.qp.layout
-        a, b = d.scaled_model
+        a, b = d.scaled_model.A, d.scaled_model.B
         z = np.zeros(lay.n_var)
         s = s0.copy()
         for k in range(lay.horizon):
@@ -424,7 +474,7 @@ class LinearMpc(MpcController):
         lay = self.qp.layout
         z = np.where(zmap >= 0, self._z[np.maximum(zmap, 0)], 0.0)
         # tail: the terminal state propagated with the saturated LQR move
-        a, b = d.scaled_model
+        a, b = d.scaled_model.A, d.scaled_model.B
         s_n = self._z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx]
         v_n = d.lqr_v(s_n)
         z[lay.ix(lay.horizon) : lay.ix(lay.horizon) + lay.nx] = a @ s_n + b[:, 0] * v_n

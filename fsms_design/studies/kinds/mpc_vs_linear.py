@@ -1,12 +1,13 @@
 """Study kind ``mpc-vs-linear``: MPC against linear laws under joint limits, for growing plucks.
 
 Linear laws ignore the joint's stops: their joint excursion grows in proportion to the
-disturbance.  The linear MPC of :mod:`fsms_design.mpc` (OSQP, soft joint and rate limits,
+disturbance.  The linear MPC of :mod:`fsms_design.mpc` (dense QP by DAQP, soft joint and rate limits,
 hard acceleration limit, soft amplifier limits) keeps the joint within its limit by
 construction.  For each pluck size the study runs, in the realistic loop (motor, PID servo,
 sensors, Kalman filter, the rig's ``Ts``; the MPC re-plans every ``mpc_sample_time_s``):
 
-- ``mpc``: :class:`~fsms_design.mpc.LinearMpc` of the rig's ``[mpc]`` description with the
+- ``mpc``: the linear MPC (:func:`~fsms_design.mpc.build_controller`, the solver the description's
+  ``[mpc] solver`` picks) of the rig's ``[mpc]`` description with the
   study's joint limit and horizon;
 - ``lqr``: :class:`~fsms_design.mpc.SaturatedLqr`, the unconstrained LQR of the *same* weights
   saturated at the acceleration limit (what the MPC does when no limit is active);
@@ -31,10 +32,10 @@ from ...controller import law_from_design
 from ...design import tune
 from ...estimator import ESTIMATORS
 from ...model import FsmsModel
-from ...mpc import LinearMpc, MpcDescription, SaturatedLqr
+from ...mpc import MpcDescription, SaturatedLqr, build_controller
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, time_response_figure
-from ...simulate import SimulationSpec, simulate
+from ...sim import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import (
@@ -65,11 +66,11 @@ def limits_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
     desc = description(model, params)
     name = params["law"]
     if name == "mpc":
-        law: Any = LinearMpc(desc)
+        law: Any = build_controller("mpc", desc)
     elif name == "lqr":
         law = SaturatedLqr(desc)
     else:
-        law = law_from_design(tune(model, "place", desc.damping_target))
+        law = law_from_design(tune(model, "place", desc.settings.damping_target))
     spec = SimulationSpec(model, law, estimator=params["estimator"],
                           disturbance=DisturbanceSpec("pluck", float(params["pluck_m"])),
                           duration=float(params["duration_s"]), seed=int(rng.integers(2**31)))
@@ -77,7 +78,7 @@ def limits_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
     channels = ("q_r", "tip_deflection", "voltage") if params["traces"] else ()
     out = sim_plain(res, channels=channels, floor=0.02)
     out["mpc"] = law.stats() if name == "mpc" else None
-    out["joint_limit_rad"] = desc.joint_limit
+    out["joint_limit_rad"] = desc.settings.joint_limit
     out["voltage_limit_v"] = rig.motor.voltage_limit
     out["accel_limit"] = desc.accel_limit_value
     return out
