@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     only = parse_only(args.only)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
-        raise InputError(f"--out = {args.out!r}: expected a directory")
+        raise InputError("--out", args.out, "a directory")
     load_rig(args.config)  # bad --config: one line and exit 2 before any benchmark runs
     try:
         from threadpoolctl import threadpool_limits

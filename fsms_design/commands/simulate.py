@@ -97,7 +97,7 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.gains is not None and args.controller == "none":
         raise InputError("--gains needs --controller imsc|place|lqr|lmi (K) or eq28|eq28-joint (G_P, G_D)")
     if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InputError(f"--out = {args.out!r}: expected a directory")
+        raise InputError("--out", args.out, "a directory")
 
 
 def check_work(model: FsmsModel, args: argparse.Namespace) -> None:
@@ -121,8 +121,7 @@ def _design(model: FsmsModel, args: argparse.Namespace) -> Any:
 
         res = load_gains(args.gains)
         if res.n != model.n:
-            raise InputError(f"--gains = {args.gains!r}: designed for {res.n} mode(s), expected {model.n} "
-                             "(use --modes)")
+            raise InputError("--gains", args.gains, f"gains for {model.n} mode(s), not {res.n} (use --modes {res.n})")
         return res
     from ..design import tune
 

@@ -150,7 +150,7 @@ def _check(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     if not out.is_dir():
-        raise InputError(f"--out = {str(out)!r}: no reports folder to check")
+        raise InputError("--out", str(out), "a reports folder to check")
     problems = check_reports(out, expect=args.names)
     n = len(list(out.glob("*/data.json")))
     if args.json:
