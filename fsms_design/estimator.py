@@ -34,14 +34,13 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import DesignError, InputError
 from .frozen import readonly
 from .linearize import LinearModel
 from .model import FsmsModel, equilibrium, state_names, state_units
-from .numerics import zoh
+from .numerics import solve_dare, zoh
 from .sensors import ANALOG_STATES, ANALOG_UNITS, CHANNEL_UNITS, CHANNELS, SensorSuite
 
 Array = NDArray[np.float64]
@@ -266,7 +265,7 @@ def kalman_estimator(model: FsmsModel, sensors: SensorSuite, sample_time: float,
     # fine converters give 1e-21 against 1e-13; unwhitened, the "stable" filter had rho = 980).
     sigma = np.sqrt(sensors.measurement_variance)
     try:
-        p = sla.solve_discrete_are(phi.T, (c / sigma[:, None]).T, q, np.eye(c.shape[0]))
+        p = solve_dare(phi.T, (c / sigma[:, None]).T, q)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise DesignError(f"Kalman filter: the Riccati equation has no stabilising solution ({exc})") from None
     if not np.all(np.isfinite(p)):

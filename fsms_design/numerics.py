@@ -226,3 +226,56 @@ def accel_step(model: FsmsModel, dt: float, substeps: int | None = None) -> ca.F
     ideal loop, so a loop built on this step follows that loop's trajectory.
     """
     return _step_function(model, float(dt), substeps or substep_count(model, dt))
+
+
+# --------------------------------------------------------------------------- Riccati
+def solve_dare(a: ArrayLike, b: ArrayLike, q: ArrayLike, r: ArrayLike | None = None, *,
+               max_doublings: int = 80) -> Array:
+    """Stabilising solution of ``X = Aᵀ X A − Aᵀ X B (R + Bᵀ X B)⁻¹ Bᵀ X A + Q`` (symmetrised).
+
+    The input is whitened first (``B R^{-1/2}``, unit weight: the same ``X``, which depends on
+    ``B R⁻¹ Bᵀ`` only), then SciPy's Schur method solves it.  Where the Schur reordering fails
+    (a closed loop with eigenvalues within ~1e-7 of the unit circle: a nearly unobservable
+    slow state of a filter whose measurements are nearly noise-free) the structured doubling
+    algorithm (Chu, Fan, Lin & Wang 2004) is used instead: it doubles the horizon of the
+    Riccati recursion each iteration, so a closed-loop eigenvalue ``|λ| = 1 − ε`` needs only
+    ``log2(1/ε)`` iterations, and it needs no eigenvalue reordering.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        Neither method converges to a finite, symmetric solution.
+    """
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    q = 0.5 * (np.asarray(q, float) + np.asarray(q, float).T)
+    rr = np.eye(b.shape[1]) if r is None else np.atleast_2d(np.asarray(r, float))
+    bw = b @ np.linalg.inv(sla.sqrtm(rr).real)
+    try:
+        x = sla.solve_discrete_are(a, bw, q, np.eye(b.shape[1]))
+        if np.all(np.isfinite(x)):
+            return 0.5 * (x + x.T)
+    except (ValueError, np.linalg.LinAlgError):
+        pass
+    return _dare_doubling(a, bw, q, max_doublings)
+
+
+def _dare_doubling(a: Array, b: Array, q: Array, max_doublings: int) -> Array:
+    """Structured doubling for the DARE with unit input weight (see :func:`solve_dare`)."""
+    eye = np.eye(a.shape[0])
+    ak, gk, hk = a.copy(), b @ b.T, q.copy()
+    for _ in range(max_doublings):
+        w = np.linalg.solve(eye + gk @ hk, eye)  # (I + G H)^-1
+        a_next = ak @ w @ ak
+        g_next = gk + ak @ w @ gk @ ak.T
+        h_next = hk + ak.T @ hk @ w @ ak
+        g_next, h_next = 0.5 * (g_next + g_next.T), 0.5 * (h_next + h_next.T)
+        done = np.linalg.norm(h_next - hk) <= 1e-14 * max(1.0, np.linalg.norm(h_next))
+        ak, gk, hk = a_next, g_next, h_next
+        if done:
+            break
+    else:
+        raise np.linalg.LinAlgError(f"structured doubling did not converge in {max_doublings} doublings")
+    if not np.all(np.isfinite(hk)):
+        raise np.linalg.LinAlgError("structured doubling diverged")
+    return hk

@@ -36,13 +36,15 @@ mode does not).  Which beam modes the design knows
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from .controller import ServoGains
+from .errors import InputError
 from .estimator import LinearEstimator
 from .frozen import FrozenMap, readonly
 from .linearize import LinearModel
@@ -303,9 +305,14 @@ class LoopPrediction:
 def predict_parts(parts: LoopParts, plant: FsmsModel, design_modes: int) -> LoopPrediction:
     """Build ``M``, find its eigenvalues and name the beam modes (:func:`~fsms_design.modal.beam_modes`)."""
     m = one_period_map(parts)
-    ts = parts.sample_time
     eigs, vecs = np.linalg.eig(m)
-    found = beam_modes(plant, eigs, vecs, sample_time=ts)
+    found = beam_modes(plant, eigs, vecs, sample_time=parts.sample_time)
+    return _prediction(found, plant, design_modes, eigs, m, parts.sample_time, loop_labels(parts), {})
+
+
+def _prediction(found: Any, plant: FsmsModel, design_modes: int, eigs: CArray, m: Array, ts: float,
+                labels: tuple[str, ...], info: dict[str, Any]) -> LoopPrediction:
+    """The :class:`LoopPrediction` of a one-period map ``m`` whose beam modes ``found`` identified."""
     omega = plant.locked_modes[0]
     modes = []
     for k in range(plant.n):
@@ -314,18 +321,83 @@ def predict_parts(parts: LoopParts, plant: FsmsModel, design_modes: int) -> Loop
         modes.append(BeamMode(j + 1, j < design_modes, float(found.frequencies_rad_s[k]),
                               float(found.damping_ratios[k]), float(omega[j]), bool(omega[j] > math.pi / ts),
                               float(found.participation[k]), complex(np.exp(lam * ts))))
-    other = found.other[found.other.imag >= 0]
-    labels = loop_labels(parts)
-    mat = LinearModel(kind="loop", q_r0=parts.plant_chain.q_r0, n=plant.n, A=m, B=np.zeros((m.shape[0], 0)),
+    mat = LinearModel(kind="loop", q_r0=0.0, n=plant.n, A=m, B=np.zeros((m.shape[0], 0)),
                       C=np.zeros((0, m.shape[0])), D=np.zeros((0, 0)), states=labels, inputs=(), outputs=(),
                       state_units=("",) * len(labels), input_units=(), output_units=(), sample_time=ts)
+    other = found.other[found.other.imag >= 0]
     return LoopPrediction(tuple(sorted(modes, key=lambda md: md.index)), other, float(np.max(np.abs(eigs))), ts,
-                          plant.n, design_modes, mat)
+                          plant.n, design_modes, mat, FrozenMap(info))
+
+
+def law_gain(law: Any, q_r0: float = 0.0) -> Array:
+    """The law's linearisation ``K`` at rest at ``q_r0`` (``a = −K x̂``).
+
+    Linear laws give their ``K``; Eq. 28 its exact linearisation; an MPC controller the
+    unconstrained LQR of its weights (exact while no limit is active).
+
+    Raises
+    ------
+    InputError
+        A law without a linearisation (``linear_gain``).
+    """
+    gain = getattr(law, "linear_gain", None)
+    if not callable(gain):
+        raise InputError(f"law {getattr(law, 'name', type(law).__name__)!r}: expected a law with a linearisation "
+                         "(linear_gain) for the loop prediction")
+    return np.asarray(gain(q_r0), float).ravel()
+
+
+def predict(spec: Any) -> LoopPrediction:
+    """The exact linear prediction of the loop a :class:`~fsms_design.sim.SimulationSpec` describes.
+
+    The realistic loop (:func:`one_period_map`, the truth plant of ``spec.plant_modes``) or, for
+    ``spec.ideal``, the ideal loop: the joint acceleration imposed, ``x̂ = Π x``
+    (:attr:`~fsms_design.sim.SimulationSpec.ideal_sensing`), continuous in time when the law
+    is evaluated continuously (``spec.continuous`` and a CasADi law), else the demand held over
+    each sample.  Quantisation, noise, saturations and Coulomb friction are left out.
+    """
+    k = law_gain(spec.law, spec.q_r0)
+    info = {"truth_plant": spec.plant_order.to_json(), "q_r0": float(spec.q_r0), "loop": "ideal" if spec.ideal
+            else "realistic"}
+    if spec.ideal:
+        return _predict_ideal(spec, k, info)
+    from .controller import design_servo
+    from .estimator import build_estimator
+    from .sim import servo_rate
+
+    model, plant, ts = spec.model, spec.plant_model, float(spec.sample_time)
+    ts_servo, _ = servo_rate(model, ts)
+    est = build_estimator(spec.estimator, model, SensorSuite(model, ts, ts_servo), ts, spec.q_r0)
+    parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), spec.q_r0), est,
+                      design_servo(model, ts_servo), k, ts, ts_servo)
+    pred = predict_parts(parts, plant, model.n)
+    info.update(estimator=spec.estimator, servo_sample_time_s=ts_servo)
+    return replace(pred, info=FrozenMap(info))
+
+
+def _predict_ideal(spec: Any, k: Array, info: dict[str, Any]) -> LoopPrediction:
+    """The ideal loop: ``A − B K Π`` of the plant's design linearisation (continuous or held over ``Ts``)."""
+    from .controller import is_symbolic
+    from .linearize import linearize
+
+    plant, ts = spec.plant_model, float(spec.sample_time)
+    lin = linearize(plant, spec.q_r0, "design")
+    kp = k @ spec.ideal_sensing
+    continuous = bool(spec.continuous and is_symbolic(spec.law) and spec.backend != "python")
+    if continuous:
+        m = sla.expm((lin.A - lin.B @ kp[None, :]) * ts)  # the same eigenvectors, z = e^{λ Ts}
+    else:
+        phi, gam, _ = zoh(lin.A, lin.B, ts)
+        m = phi - gam @ kp[None, :]
+    eigs, vecs = np.linalg.eig(m)
+    found = beam_modes(plant, eigs, vecs, sample_time=ts)
+    info["loop"] = "ideal, continuous" if continuous else "ideal, demand held over Ts"
+    return _prediction(found, plant, spec.model.n, eigs, m, ts, tuple(lin.states), info)
 
 
 def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None, estimator: str = "kalman",
-                 sample_time: float | None = None, q_r0: float = 0.0) -> LoopPrediction:
-    """The exact linear prediction of the realistic loop of a design.
+                 sample_time: float | None = None, q_r0: float = 0.0, ideal: bool = False) -> LoopPrediction:
+    """The exact linear prediction of the loop of a gain row ``K`` (see :func:`predict`).
 
     Parameters
     ----------
@@ -341,6 +413,8 @@ def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None,
         Controller sample time [s] (default ``control.sample_time``).
     q_r0
         Joint angle of the operating point [rad].
+    ideal
+        The ideal loop (perfect servo, ideal sensing) instead of the realistic one.
 
     Returns
     -------
@@ -348,22 +422,12 @@ def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None,
         Per beam mode of the truth plant its frequency and damping ratio, the other poles,
         stability and the least-damped ratio.
     """
-    from .controller import design_servo
-    from .estimator import build_estimator
-    from .plant import truth_plant_modes
-    from .sim import servo_rate
+    from .controller import LinearLaw
+    from .sim import SimulationSpec
 
-    rig = model.rig
-    ts = float(rig.control.sample_time if sample_time is None else sample_time)
-    order = truth_plant_modes(rig, model.n, ts, plant_modes)
-    plant = FsmsModel(rig, order.modes)
-    ts_servo, _ = servo_rate(model, ts)
-    est = build_estimator(estimator, model, SensorSuite(model, ts, ts_servo), ts, q_r0)
-    k = np.asarray(gain, float).ravel()
-    parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), q_r0), est,
-                      design_servo(model, ts_servo), k, ts, ts_servo)
-    pred = predict_parts(parts, plant, model.n)
-    info = FrozenMap({"truth_plant": order.to_json(), "estimator": estimator, "servo_sample_time_s": ts_servo,
-                      "q_r0": float(q_r0)})
-    return LoopPrediction(pred.modes, pred.other_poles, pred.spectral_radius, ts, plant.n, model.n, pred.matrix,
-                          info)
+    x_ref = np.zeros(2 * model.n + 2)
+    x_ref[0] = q_r0
+    spec = SimulationSpec(model, LinearLaw(np.asarray(gain, float).ravel(), x_ref), estimator=estimator,
+                          sample_time=sample_time, q_r0=q_r0, plant_modes=plant_modes, ideal=ideal,
+                          duration=sample_time or model.rig.control.sample_time)
+    return predict(spec)
