@@ -24,6 +24,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fsms_design.commands.study",
     "fsms_design.commands.tune",
     "fsms_design.commands.simulate",
+    "fsms_design.commands.loop",
     "fsms_design.commands.bench",
 )
 
@@ -81,6 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fsms-design: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # stdout closed early (e.g. `| head`): nothing more to say
+        sys.stdout = None  # type: ignore[assignment]  # no flush of the dead pipe at exit
+        return 0
 
 
 def run() -> NoReturn:

@@ -526,13 +526,14 @@ class PlantOrder:
                 "left_out_rad_s": list(self.left_out_rad_s), "given": self.given}
 
 
-def truth_plant_modes(rig: Rig, design_modes: int, sample_time: float, given: int | None = None) -> PlantOrder:
+def truth_plant_modes(rig: Rig, design_modes: int, sample_time: float, given: int | None = None,
+                      key: str = "plant_modes") -> PlantOrder:
     """The truth plant's order ``P`` for a design of ``n`` modes sampled at ``Ts`` (DESIGN.md item 8).
 
     Default: every beam mode below the Nyquist frequency ``π/Ts`` (counted on the exact
     cantilever with the locked-joint tip mass, :func:`~fsms_design.modes.cantilever_tip_mass_frequencies`),
     at least ``n + 3``, at most :data:`MAX_PLANT_MODES`.  ``given`` (``--plant-modes``) must be
-    ``>= n``.
+    ``>= n``; ``key`` names it in the error.
     """
     from .modes import cantilever_tip_mass_frequencies
 
@@ -541,9 +542,10 @@ def truth_plant_modes(rig: Rig, design_modes: int, sample_time: float, given: in
     exact = cantilever_tip_mass_frequencies(rig.beam, rig.tip_mass, count)
     below = int(np.sum(exact < nyquist))
     if given is not None:
-        if not design_modes <= int(given) <= MAX_PLANT_MODES:
-            raise InputError(f"plant modes = {given!r}: expected an integer in [{design_modes}, {MAX_PLANT_MODES}] "
-                             f"(at least the design's {design_modes} modes)")
+        ok = isinstance(given, int | np.integer) and not isinstance(given, bool)
+        if not (ok and design_modes <= int(given) <= MAX_PLANT_MODES):
+            raise InputError(f"{key} = {given!r}: expected an integer in [{design_modes}, {MAX_PLANT_MODES}] "
+                             f"(the design's {design_modes} mode{'s' if design_modes > 1 else ''} at least)")
         return PlantOrder(int(given), below, False, (), True)
     wanted = max(below, design_modes + EXTRA_PLANT_MODES)
     p = min(wanted, MAX_PLANT_MODES)

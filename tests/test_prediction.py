@@ -89,5 +89,42 @@ def test_truth_plant_order_rule() -> None:
             np.testing.assert_allclose(order.left_out_rad_s, exact[MAX_PLANT_MODES:below])
             assert "capped at 12" in order.describe()
     assert truth_plant_modes(rig, 2, 1e-3, given=2).modes == 2
-    with pytest.raises(InputError, match=r"plant modes = 1: expected an integer in \[2, 12\]"):
+    with pytest.raises(InputError, match=r"plant_modes = 1: expected an integer in \[2, 12\]"):
         truth_plant_modes(rig, 2, 1e-3, given=1)
+
+
+# --------------------------------------------------------------------------- the command
+def test_loop_command_reports_every_plant_mode(capsys: pytest.CaptureFixture[str]) -> None:
+    """``loop --json``: one entry per truth-plant mode (design / unmodelled), the poles' stability and a verdict
+    that follows from the numbers (target missed where the design modes fall short of the target)."""
+    import json
+
+    from fsms_design.cli import main
+
+    assert main(["loop", "--modes", "2", "--method", "lqr", "--zeta", "0.05", "--sample-time", "0.01",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["plant_modes"] == 5 and [m["mode"] for m in out["modes"]] == [1, 2, 3, 4, 5]
+    assert [m["designed"] for m in out["modes"]] == [True, True, False, False, False]
+    assert out["stable"] and out["spectral_radius"] < 1.0
+    assert out["design_zeta"] == min(m["damping_ratio"] for m in out["modes"][:2])
+    assert out["least_damped_zeta"] == min(m["damping_ratio"] for m in out["modes"])
+    expected = "target-missed" if out["design_zeta"] < 0.99 * 0.05 else "ok"
+    assert out["verdict"]["status"] == expected
+    assert out["info"]["truth_plant"]["modes"] == 5 and not out["info"]["truth_plant"]["given"]
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["--method", "imsc", "--plant-modes", "0"], "--plant-modes = 0: expected an integer in [1, 12]"),
+    (["--modes", "3", "--method", "lqr", "--plant-modes", "2"], "--plant-modes = 2: expected an integer in [3, 12]"),
+    (["--method", "imsc", "--gains", "x.json"], "not allowed with argument"),
+])
+def test_loop_command_bad_input(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """One line on stderr naming the flag, exit 2, nothing on stdout."""
+    from fsms_design.cli import main
+
+    with pytest.raises(SystemExit) as ex:
+        code = main(["loop", *argv])
+        raise SystemExit(code)
+    err = capsys.readouterr()
+    assert ex.value.code == 2 and needle in err.err and len(err.err.strip().splitlines()) == 1 and err.out == ""
