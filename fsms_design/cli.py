@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
+from .checks import AnyCheck, check_value
 from .config import Rig, check_modes, load_rig
 from .errors import FsmsError, InputError, one_line
 
@@ -54,6 +55,13 @@ def rig_from_args(args: argparse.Namespace) -> Rig:
     """The rig of ``--config`` with ``--modes`` applied (checked, naming the option in errors)."""
     modes = None if args.modes is None else check_modes(args.modes, "--modes", error=InputError)
     return load_rig(args.config, modes=modes)
+
+
+def check_flag(args: argparse.Namespace, dest: str, check: AnyCheck, unit: str = "") -> None:
+    """Check ``args.<dest>`` (unless ``None``) with the check of the quantity it sets, naming ``--<dest>``."""
+    value = getattr(args, dest)
+    if value is not None:
+        setattr(args, dest, check_value("--" + dest.replace("_", "-"), value, check, unit, InputError))
 
 
 def build_parser() -> ArgumentParser:

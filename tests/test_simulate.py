@@ -286,7 +286,7 @@ def test_spec_errors_name_the_key_the_value_and_the_range() -> None:
     model = make_model("unitau", 1)
     cases = [({"duration": 0.0}, "duration = 0.0: expected a finite number in (0, 3600] [s]"),
              ({"duration": 5e-4, "sample_time": 1e-3}, "duration = 0.0005: expected a number in [0.001, 3600] [s]"),
-             ({"sample_time": 2.0}, "sample_time = 2.0: expected a finite number in (0, 1] [s]"),
+             ({"sample_time": 2.0}, "sample_time = 2.0: expected a finite number in [1e-05, 1] [s]"),
              ({"seed": -1}, "seed = -1: expected an integer >= 0"),
              ({"backend": "gpu"}, "backend = 'gpu': expected one of ['auto', 'compiled', 'casadi', 'python']"),
              ({"law": LinearLaw(np.zeros(6))}, "law.n_states = 6: expected 4"),

@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from ..cli import add_common, add_modes, rig_from_args
+from ..checks import SAMPLE_TIME, check_zeta
+from ..cli import add_common, add_modes, check_flag, rig_from_args
 from ..controller import law_from_design
 from ..estimator import ESTIMATORS
 from ..io import dumps
 from ..model import FsmsModel
 from ..plant import truth_plant_modes
 from ..prediction import LoopPrediction, predict
+from .tune import design_from_flags
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,29 +40,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _design(model: FsmsModel, args: argparse.Namespace) -> Any:
-    if args.gains is not None:
-        from ..design import load_gains
-        from ..errors import InputError
-
-        res = load_gains(args.gains)
-        if res.n != model.n:
-            raise InputError(f"--gains = {args.gains!r}: designed for {res.n} mode(s), expected {model.n} "
-                             "(use --modes)")
-        return res
-    from ..design import tune
-
-    return tune(model, args.method, args.zeta)
-
-
 def run(args: argparse.Namespace) -> int:
     from ..sim import SimulationSpec
 
+    args.zeta = check_zeta(args.zeta, "--zeta")
+    check_flag(args, "sample_time", SAMPLE_TIME, "s")
     model = FsmsModel(rig_from_args(args))
     if args.plant_modes is not None:  # checked first, naming the flag
         truth_plant_modes(model.rig, model.n, args.sample_time or model.rig.control.sample_time, args.plant_modes,
                           key="--plant-modes")
-    design = _design(model, args)
+    design = design_from_flags(model, args.gains, args.method, args.zeta)
     spec = SimulationSpec(model, law_from_design(design, q_r0=design.q_r0), estimator=args.estimator,
                           sample_time=args.sample_time, plant_modes=args.plant_modes, ideal=args.ideal,
                           q_r0=design.q_r0, duration=args.sample_time or model.rig.control.sample_time)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..checks import check_angle
 from ..cli import add_common, add_modes, rig_from_args
 from ..io import dumps
 from ..modal import modal_analysis
@@ -22,8 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    angle = check_angle(args.angle, key="--angle")
     rig = rig_from_args(args)
-    res = modal_analysis(FsmsModel(rig), args.joint, args.angle)
+    res = modal_analysis(FsmsModel(rig), args.joint, angle)
     if args.json:
         out = res.to_json()
         out["config"] = rig.name

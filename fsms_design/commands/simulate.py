@@ -22,7 +22,7 @@ from ..checks import (
     check_value,
     check_zeta,
 )
-from ..cli import add_common, add_modes, rig_from_args
+from ..cli import add_common, add_modes, check_flag, rig_from_args
 from ..config import JOINT_LIMIT, Disturbance, Mpc
 from ..controller import VibrationLaw, law_from_design, zero_law
 from ..errors import ConfigError, FsmsError, InputError
@@ -32,6 +32,7 @@ from ..model import FsmsModel
 from ..numerics import substep_count
 from ..plant import DISTURBANCES, DisturbanceSpec
 from ..sim import BACKENDS, IDEAL_INTEGRATORS, SimulationResult, SimulationSpec, simulate
+from .tune import design_from_flags
 
 CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint", "mpc", "mpc-ltv",
                                 "nmpc")
@@ -76,14 +77,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _check_args(args: argparse.Namespace) -> None:
     """Check the flags with the checks of the quantities they set (ranges stated once, in config)."""
     args.zeta = check_zeta(args.zeta, "--zeta")
-    args.duration = check_value("--duration", args.duration, DURATION, "s", InputError)
-    if args.sample_time is not None:
-        args.sample_time = check_value("--sample-time", args.sample_time, SAMPLE_TIME, "s", InputError)
+    check_flag(args, "duration", DURATION, "s")
+    check_flag(args, "sample_time", SAMPLE_TIME, "s")
     if args.amplitude is not None:
         amplitude = AMPLITUDE_KEYS.get(args.disturbance)
         args.amplitude = (check_value("--amplitude", args.amplitude, FINITE, error=InputError) if amplitude is None
                           else check_setting(Disturbance, amplitude, args.amplitude, "--amplitude"))
-    check_value("--seed", args.seed, SEED, error=InputError)
+    check_flag(args, "seed", SEED)
     if args.joint_limit is not None:
         args.joint_limit = check_setting(Mpc, "joint_limit", args.joint_limit, "--joint-limit")
     if args.horizon is not None:
@@ -116,17 +116,8 @@ def check_work(model: FsmsModel, args: argparse.Namespace) -> None:
 
 
 def _design(model: FsmsModel, args: argparse.Namespace) -> Any:
-    if args.gains is not None:
-        from ..design import load_gains
-
-        res = load_gains(args.gains)
-        if res.n != model.n:
-            raise InputError("--gains", args.gains, f"gains for {model.n} mode(s), not {res.n} (use --modes {res.n})")
-        return res
-    from ..design import tune
-
     method = "imsc" if args.controller.startswith("eq28") else args.controller
-    return tune(model, method, args.zeta)
+    return design_from_flags(model, args.gains, method, args.zeta)
 
 
 def _mpc_law(model: FsmsModel, args: argparse.Namespace) -> VibrationLaw:

@@ -6,8 +6,10 @@ import argparse
 
 import numpy as np
 
+from ..checks import check_angle, check_zeta
 from ..cli import add_common, add_modes, rig_from_args
-from ..design import METHODS, DesignResult, tune
+from ..design import METHODS, DesignOptions, DesignResult, tune
+from ..errors import InputError
 from ..io import dumps, write_json_atomic
 from ..model import FsmsModel, state_names
 
@@ -25,9 +27,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def design_from_flags(model: FsmsModel, gains: str | None, method: str, zeta: float) -> DesignResult:
+    """The gains of ``--gains FILE`` (for the model's mode count), else a ``method`` design for ``zeta``."""
+    if gains is None:
+        return tune(model, method, zeta)
+    from ..design import load_gains
+
+    res = load_gains(gains)
+    if res.n != model.n:
+        raise InputError("--gains", gains, f"gains for {model.n} mode(s), not {res.n} (use --modes {res.n})")
+    return res
+
+
 def run(args: argparse.Namespace) -> int:
+    zeta = check_zeta(args.zeta, "--zeta")
+    angle = check_angle(args.angle, DesignOptions().min_cos_angle, "--angle")
     rig = rig_from_args(args)
-    res = tune(FsmsModel(rig), args.method, args.zeta, args.angle)
+    res = tune(FsmsModel(rig), args.method, zeta, angle)
     obj = res.to_json()
     if args.out:
         write_json_atomic(args.out, obj)
