@@ -14,6 +14,7 @@ from ..analysis import closed_loop_metrics, linear_first_mode
 from ..checks import (
     DURATION,
     FINITE,
+    MAX_SAMPLES,
     MAX_STEPS,
     SAMPLE_TIME,
     SEED,
@@ -58,9 +59,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--disturbance", choices=DISTURBANCES, default="pluck", help="excitation (default pluck)")
     p.add_argument("--amplitude", type=float, default=None,
                    help="disturbance size: m of tip deflection (pluck), rad (doublet), N (tip-doublet)")
-    p.add_argument("--duration", type=float, default=20.0, metavar="T", help="simulated time [s] (default 20)")
+    p.add_argument("--duration", type=float, default=20.0, metavar="T",
+                   help=f"simulated time [s] (default 20; at most {DURATION.high:g} s and {MAX_SAMPLES:g} samples)")
     p.add_argument("--sample-time", type=float, default=None, metavar="TS",
-                   help="controller sample time [s] (default the rig's control.sample_time)")
+                   help=f"controller sample time [s], in [{SAMPLE_TIME.low:g}, {SAMPLE_TIME.high:g}] (default the "
+                        "rig's control.sample_time)")
     p.add_argument("--ideal", action="store_true",
                    help="ideal sensors and a perfect acceleration servo (continuous-time closed loop)")
     p.add_argument("--ideal-integrator", choices=IDEAL_INTEGRATORS, default="rk4",
