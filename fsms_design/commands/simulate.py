@@ -8,19 +8,39 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..analysis import closed_loop_metrics, linear_first_mode
-from ..cli import add_common, add_modes, rig_from_args
+from ..checks import (
+    DURATION,
+    FINITE,
+    MAX_SAMPLES,
+    MAX_STEPS,
+    SAMPLE_TIME,
+    SEED,
+    check_sample_count,
+    check_setting,
+    check_value,
+    check_zeta,
+)
+from ..cli import add_common, add_modes, check_flag, rig_from_args
+from ..config import JOINT_LIMIT, Disturbance, Mpc
 from ..controller import VibrationLaw, law_from_design, zero_law
-from ..errors import InputError
+from ..errors import ConfigError, FsmsError, InputError
 from ..estimator import ESTIMATORS
 from ..io import dumps, write_json_atomic
 from ..model import FsmsModel
+from ..numerics import substep_count
 from ..plant import DISTURBANCES, DisturbanceSpec
-from ..sim import BACKENDS, IDEAL_INTEGRATORS, MAX_DURATION, SimulationResult, SimulationSpec, simulate
+from ..sim import BACKENDS, IDEAL_INTEGRATORS, SimulationResult, SimulationSpec, simulate
+from .tune import design_from_flags
 
 CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint", "mpc", "mpc-ltv",
                                 "nmpc")
 MPC_CONTROLLERS: tuple[str, ...] = ("mpc", "mpc-ltv", "nmpc")
+#: The ``[disturbance]`` key whose range ``--amplitude`` has, per disturbance.
+AMPLITUDE_KEYS: dict[str, str] = {"pluck": "pluck_deflection", "doublet": "doublet_amplitude",
+                                  "tip-doublet": "tip_force"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,9 +59,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--disturbance", choices=DISTURBANCES, default="pluck", help="excitation (default pluck)")
     p.add_argument("--amplitude", type=float, default=None,
                    help="disturbance size: m of tip deflection (pluck), rad (doublet), N (tip-doublet)")
-    p.add_argument("--duration", type=float, default=20.0, metavar="T", help="simulated time [s] (default 20)")
+    p.add_argument("--duration", type=float, default=20.0, metavar="T",
+                   help=f"simulated time [s] (default 20; at most {DURATION.high:g} s and {MAX_SAMPLES:g} samples)")
     p.add_argument("--sample-time", type=float, default=None, metavar="TS",
-                   help="controller sample time [s] (default the rig's control.sample_time)")
+                   help=f"controller sample time [s], in [{SAMPLE_TIME.low:g}, {SAMPLE_TIME.high:g}] (default the "
+                        "rig's control.sample_time)")
     p.add_argument("--ideal", action="store_true",
                    help="ideal sensors and a perfect acceleration servo (continuous-time closed loop)")
     p.add_argument("--ideal-integrator", choices=IDEAL_INTEGRATORS, default="rk4",
@@ -55,24 +77,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _finite(name: str, v: float | None, low: float, high: float, *, low_open: bool = False) -> None:
-    if v is None:
-        return
-    ok = math.isfinite(v) and (v > low if low_open else v >= low) and v <= high
-    if not ok:
-        lb = "(" if low_open else "["
-        raise InputError(f"{name} = {v!r}: expected a finite number in {lb}{low:g}, {high:g}]")
-
-
 def _check_args(args: argparse.Namespace) -> None:
-    if not (math.isfinite(args.zeta) and 0 < args.zeta < 1):
-        raise InputError(f"--zeta = {args.zeta!r}: expected a number in (0, 1)")
-    _finite("--duration", args.duration, 0.0, MAX_DURATION, low_open=True)
-    _finite("--sample-time", args.sample_time, 0.0, 1.0, low_open=True)
-    if args.amplitude is not None and not math.isfinite(args.amplitude):
-        raise InputError(f"--amplitude = {args.amplitude!r}: expected a finite number")
-    if args.seed < 0:
-        raise InputError(f"--seed = {args.seed!r}: expected an integer >= 0")
+    """Check the flags with the checks of the quantities they set (ranges stated once, in config)."""
+    args.zeta = check_zeta(args.zeta, "--zeta")
+    check_flag(args, "duration", DURATION, "s")
+    check_flag(args, "sample_time", SAMPLE_TIME, "s")
+    if args.amplitude is not None:
+        amplitude = AMPLITUDE_KEYS.get(args.disturbance)
+        args.amplitude = (check_value("--amplitude", args.amplitude, FINITE, error=InputError) if amplitude is None
+                          else check_setting(Disturbance, amplitude, args.amplitude, "--amplitude"))
+    check_flag(args, "seed", SEED)
+    if args.joint_limit is not None:
+        args.joint_limit = check_setting(Mpc, "joint_limit", args.joint_limit, "--joint-limit")
+    if args.horizon is not None:
+        args.horizon = check_setting(Mpc, "horizon", args.horizon, "--horizon")
     if args.joint_limit is not None and args.controller not in MPC_CONTROLLERS:
         raise InputError("--joint-limit needs --controller mpc|mpc-ltv|nmpc")
     if args.horizon is not None and args.controller not in MPC_CONTROLLERS:
@@ -82,22 +100,27 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.gains is not None and args.controller == "none":
         raise InputError("--gains needs --controller imsc|place|lqr|lmi (K) or eq28|eq28-joint (G_P, G_D)")
     if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InputError(f"--out = {args.out!r}: expected a directory")
+        raise InputError("--out", args.out, "a directory")
+
+
+def check_work(model: FsmsModel, args: argparse.Namespace) -> None:
+    """Refuse a run beyond :data:`~fsms_design.checks.MAX_SAMPLES` samples or :data:`~fsms_design.checks.MAX_STEPS`
+    integration substeps before anything runs (the error names ``--duration`` and the longest that fits)."""
+    ts = args.sample_time or model.rig.control.sample_time
+    samples = check_sample_count(args.duration, ts, "--duration", InputError)
+    per_sample = substep_count(model, ts)
+    if samples * per_sample > MAX_STEPS:
+        w_max = float(max(model.locked_modes[0]))
+        longest = (MAX_STEPS // per_sample - 1) * ts
+        fits = f"<= {longest:.4g} s" if longest >= ts else "no duration (fewer --modes or a softer beam)"
+        raise InputError("--duration", args.duration,
+                         f"at most {MAX_STEPS:g} plant integration substeps: the highest modal frequency "
+                         f"{w_max:.4g} rad/s needs {per_sample} substeps per {ts:g} s sample, so {fits}")
 
 
 def _design(model: FsmsModel, args: argparse.Namespace) -> Any:
-    if args.gains is not None:
-        from ..design import load_gains
-
-        res = load_gains(args.gains)
-        if res.n != model.n:
-            raise InputError(f"--gains = {args.gains!r}: designed for {res.n} mode(s), expected {model.n} "
-                             "(use --modes)")
-        return res
-    from ..design import tune
-
     method = "imsc" if args.controller.startswith("eq28") else args.controller
-    return tune(model, method, args.zeta)
+    return design_from_flags(model, args.gains, method, args.zeta)
 
 
 def _mpc_law(model: FsmsModel, args: argparse.Namespace) -> VibrationLaw:
@@ -105,7 +128,7 @@ def _mpc_law(model: FsmsModel, args: argparse.Namespace) -> VibrationLaw:
 
     Its sample time is ``mpc.sample_time`` rounded up to a multiple of the loop's.
     """
-    from ..mpc import MpcDescription, build_controller
+    from ..mpc import build_controller
 
     ts_loop = args.sample_time or model.rig.control.sample_time
     ts_mpc = model.rig.mpc.sample_time
@@ -114,7 +137,48 @@ def _mpc_law(model: FsmsModel, args: argparse.Namespace) -> VibrationLaw:
         kw["joint_limit"] = args.joint_limit
     if args.horizon is not None:
         kw["horizon"] = args.horizon
-    return build_controller(args.controller, MpcDescription.from_rig(model, **kw))
+    try:
+        desc = _mpc_description(model, kw)
+    except ConfigError as exc:
+        if args.joint_limit is None or exc.key != "mpc.damping_target":
+            raise
+        raise _joint_limit_error(model, kw, exc) from None
+    return build_controller(args.controller, desc)
+
+
+def _mpc_description(model: FsmsModel, kw: dict[str, Any]) -> Any:
+    """``MpcDescription.from_rig``; its effort scan takes the log of closed-loop eigenvalues, of which
+    narrow joint stops make some exactly zero (a deadbeat pole, skipped by the scan): no warning lines."""
+    from ..mpc import MpcDescription
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return MpcDescription.from_rig(model, **kw)
+
+
+def _joint_limit_error(model: FsmsModel, kw: dict[str, Any], exc: ConfigError) -> FsmsError:
+    """Blame ``--joint-limit`` when it is what keeps the effort-weight LQR below ``mpc.damping_target``.
+
+    The MPC weights the joint by ``((q_r - q_r0) / joint_limit)^2``, so narrow stops hold the
+    joint still and the LQR that sets the effort weight cannot damp the beam enough.  The
+    narrowest limit that works is found by bisection (in log scale, to 2 %).
+    """
+    def works(limit: float) -> bool:
+        try:
+            _mpc_description(model, {**kw, "joint_limit": limit})
+        except ConfigError:
+            return False
+        return True
+
+    bad, good = kw["joint_limit"], model.rig.mpc.joint_limit
+    if good <= bad or not works(good):
+        return exc  # even the rig's own stops do not reach the target: the target is the problem
+    while good / bad > 1.02:
+        mid = math.sqrt(bad * good)
+        bad, good = (bad, mid) if works(mid) else (mid, good)
+    return InputError("--joint-limit", kw["joint_limit"],
+                      f"a finite number in [{good:.3g}, {JOINT_LIMIT.high:g}) [rad] on this rig: narrower stops weight "
+                      "the joint so much that the LQR setting the MPC effort weight cannot reach mpc.damping_target = "
+                      f"{exc.value:g}")
 
 
 def build_law(model: FsmsModel, args: argparse.Namespace) -> tuple[VibrationLaw, Any]:
@@ -135,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
     _check_args(args)
     rig = rig_from_args(args)
     model = FsmsModel(rig)
+    check_work(model, args)
     law, res = build_law(model, args)
     spec = SimulationSpec(
         model, law, estimator=args.estimator,

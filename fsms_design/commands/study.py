@@ -16,9 +16,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..checks import Check, check_value
 from ..cli import add_common
 from ..config import load_rig
-from ..errors import InputError
+from ..errors import InputError, one_line
 from ..io import dumps
 
 #: Exit status when a case or a study failed (reports written all the same).
@@ -62,8 +63,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.check:
         return _check(args)
-    if args.jobs is not None and args.jobs < 1:
-        raise InputError(f"--jobs = {args.jobs}: expected an integer >= 1")
+    if args.jobs is not None:
+        check_value("--jobs", args.jobs, Check(low=1, integer=True), error=InputError)
     if args.all:
         paths = study_files()
     elif args.names:
@@ -128,7 +129,7 @@ def _collect(args: argparse.Namespace, results: dict[str, Any], name: str, get: 
     except Exception as exc:  # one broken report must not stop the others
         r = {"study": name, "status": "failed", "ok": False, "error": f"report failed: {type(exc).__name__}: {exc}",
              "failed_cases": []}
-        print(f"fsms-design study: error: {name}: {r['error']}", file=sys.stderr)
+        print(one_line(f"fsms-design study: error: {name}: {r['error']}"), file=sys.stderr)
         results[name] = r
         return
     results[name] = r
@@ -136,7 +137,7 @@ def _collect(args: argparse.Namespace, results: dict[str, Any], name: str, get: 
     _say(args, f"{name}: {state}: {r['summary']} [{r['cases']} cases, {r['cached']} cached, "
                f"{len(r['failed_cases'])} failed; {r['wall_s']:.1f} s] -> {r['report']}")
     for c in r["failed_cases"]:
-        print(f"fsms-design study: {name}: case {c['key']} failed: {c['error']}", file=sys.stderr)
+        print(one_line(f"fsms-design study: {name}: case {c['key']} failed: {c['error']}"), file=sys.stderr)
 
 
 def _say(args: argparse.Namespace, text: str) -> None:
@@ -149,7 +150,7 @@ def _check(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     if not out.is_dir():
-        raise InputError(f"--out = {str(out)!r}: no reports folder to check")
+        raise InputError("--out", str(out), "a reports folder to check")
     problems = check_reports(out, expect=args.names)
     n = len(list(out.glob("*/data.json")))
     if args.json:

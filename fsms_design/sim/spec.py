@@ -9,7 +9,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..config import Check, check_fields, setting
+from ..checks import DURATION, FINITE, MAX_DURATION, SAMPLE_TIME, SEED, check_fields, check_sample_count, setting
 from ..controller import VibrationLaw, zero_law
 from ..errors import ConfigError
 from ..estimator import ESTIMATORS
@@ -20,8 +20,6 @@ from ..plant import DisturbanceSpec, PlantOrder, initial_mechanical_state, truth
 Array = NDArray[np.float64]
 BACKENDS: tuple[str, ...] = ("auto", "compiled", "casadi", "python")
 IDEAL_INTEGRATORS: tuple[str, ...] = ("rk4", "cvodes")
-#: Longest simulated time [s].
-MAX_DURATION = 3600.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,15 +72,15 @@ class SimulationSpec:
     law: VibrationLaw | None = None
     estimator: str = "kalman"
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
-    duration: float = setting("s", Check(low=0.0, high=MAX_DURATION, low_open=True),
+    duration: float = setting("s", DURATION,
                               "simulated time (at least one sample time)", default=10.0)
-    sample_time: float | None = setting("s", Check(low=0.0, high=1.0, low_open=True),
+    sample_time: float | None = setting("s", SAMPLE_TIME,
                                         "controller sample time Ts (default control.sample_time)", optional=True)
     ideal: bool = False
     continuous: bool = True
     ideal_integrator: str = "rk4"
-    seed: int = setting("1", Check(low=0, integer=True), "seed of the sensor noise", default=0)
-    q_r0: float = setting("rad", Check(), "joint angle of the reference and the start", default=0.0)
+    seed: int = setting("1", SEED, "seed of the sensor noise", default=0)
+    q_r0: float = setting("rad", FINITE, "joint angle of the reference and the start", default=0.0)
     backend: str = "auto"
     initial_state: ArrayLike | None = None
     plant_modes: int | None = None
@@ -104,6 +102,7 @@ class SimulationSpec:
         if self.duration < self.sample_time:
             raise ConfigError("duration", self.duration,
                               f"a number in [{self.sample_time:g}, {MAX_DURATION:g}] [s] (at least one sample time)")
+        check_sample_count(self.duration, self.sample_time)  # the work cap (checks.MAX_SAMPLES)
         order = truth_plant_modes(self.model.rig, self.model.n, self.sample_time, self.plant_modes)
         object.__setattr__(self, "plant_order", order)
         object.__setattr__(self, "initial_state", self._checked_initial_state())
