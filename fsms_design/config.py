@@ -209,19 +209,27 @@ class Sensors:
     adc_range: float = setting("V", Check(1.0e-3, 1.0e3), "AD converter input range +/-", default=10.0)
     dac_bits: int = setting("bit", BITS, "DA converter resolution", default=12)
     dac_range: float = setting("V", Check(1.0e-3, 1.0e3), "DA converter output range +/-", default=10.0)
-    antialias_order: int = setting(
-        "1", Check(low=0, high=4, integer=True),
-        "anti-alias filter of every channel: number of identical real poles (0: none)", default=2,
+    antialias_order: tuple[int, ...] = setting(
+        "1", Items(Check(low=0, high=4, integer=True), high=6, scalar=True),
+        "anti-alias filter: identical real poles, one number for every channel or one per channel "
+        "(pot, tach, strain_1..3, accel; 0: none)", default=(1, 1, 2, 2, 2, 2),
     )
-    antialias_corner: float | None = setting(
-        "Hz", BANDWIDTH, "anti-alias -3 dB frequency (absent: antialias_corner_ratio x the channel's Nyquist)",
+    antialias_corner: tuple[float, ...] | None = setting(
+        "Hz", Items(BANDWIDTH, high=6, scalar=True),
+        "anti-alias -3 dB frequency, one or one per channel (absent: antialias_corner_ratio x the channel's Nyquist)",
         optional=True,
     )
-    antialias_corner_ratio: float = setting(
-        "1", Check(low=0.0, high=1.0, low_open=True),
-        "anti-alias -3 dB frequency as a fraction of the Nyquist frequency of the channel's sampling",
-        default=0.4,
+    antialias_corner_ratio: tuple[float, ...] = setting(
+        "1", Items(Check(low=0.0, high=1.0, low_open=True), high=6, scalar=True),
+        "anti-alias -3 dB frequency as a fraction of the Nyquist frequency of the channel's sampling, one or one "
+        "per channel", default=(0.4,),
     )
+
+    def __post_init__(self) -> None:
+        for key in ("antialias_order", "antialias_corner", "antialias_corner_ratio"):
+            v = getattr(self, key)
+            if v is not None and len(v) not in (1, 6):
+                raise ConfigError(f"sensors.{key}", list(v), "one value, or six (pot, tach, strain_1..3, accel)")
 
 
 @dataclass(frozen=True)

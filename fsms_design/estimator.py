@@ -223,7 +223,7 @@ def kalman_model(model: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> L
 
 def chain_labels(sensors: SensorSuite) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """Names and units of the sensor chain's states (conditioning, then anti-alias filters)."""
-    aa_units = tuple(u for u in CHANNEL_UNITS for _ in range(sensors.antialias_order))
+    aa_units = tuple(CHANNEL_UNITS[c] for c in sensors.antialias_channel)
     return (*ANALOG_STATES, *sensors.antialias_names), (*ANALOG_UNITS, *aa_units)
 
 
@@ -299,10 +299,9 @@ def _kalman_initial(model: FsmsModel, sensors: SensorSuite) -> Array:
     g0[nx + 0, 1] = 1.0  # tach filter settled at the reading
     g0[nx + 1 : nx + 4, 2:5] = np.eye(3)  # strain filters settled at the readings
     g0[nx + 6, 5] = 1.0  # accelerometer chain output
-    k = sensors.antialias_order
     first = nx + sensors.n_analog
-    for ch in range(len(CHANNELS)):  # every anti-alias stage settled at its channel's reading
-        g0[first + ch * k : first + (ch + 1) * k, ch] = 1.0
+    for j, ch in enumerate(sensors.antialias_channel):  # every anti-alias stage settled at its channel's reading
+        g0[first + j, ch] = 1.0
     return g0
 
 

@@ -18,9 +18,10 @@ Channels, in this order everywhere (:data:`CHANNELS`):
     a third-order high-pass with no DC response.
 
 An **anti-alias filter** follows each channel's conditioning, before the AD converter
-(``[sensors] antialias_order`` identical real poles, 0 for none): its -3 dB frequency is
-``antialias_corner`` or ``antialias_corner_ratio`` times the Nyquist frequency of the rate
-the channel is sampled at — the servo rate for the potentiometer and the tachometer (the
+(``[sensors] antialias_order`` identical real poles per channel, one number for all or
+one per channel, 0 for none): its -3 dB frequency is ``antialias_corner`` or
+``antialias_corner_ratio`` times the Nyquist frequency of the rate the channel is sampled
+at — the servo rate for the potentiometer and the tachometer (the
 servo reads them), the controller rate for the gauges and the accelerometer.  A suite built
 without a sample time (a continuous sensor chain) has none.  Real poles, not Butterworth:
 the cascade does not overshoot, has the least phase lag for its attenuation, and each pole
@@ -205,33 +206,41 @@ class SensorSuite:
 
     # ----------------------------------------------------------------- anti-alias filters
     @cached_property
-    def antialias_order(self) -> int:
-        """Poles per channel of the anti-alias filter (0 without a sample time)."""
-        return 0 if self.sample_time is None else int(self.model.rig.sensors.antialias_order)
+    def antialias_orders(self) -> tuple[int, ...]:
+        """Poles of each channel's anti-alias filter (:data:`CHANNELS` order; all 0 without a sample time)."""
+        if self.sample_time is None:
+            return (0,) * len(CHANNELS)
+        k = self.model.rig.sensors.antialias_order
+        return tuple(int(v) for v in (k * len(CHANNELS) if len(k) == 1 else k))
 
     @cached_property
     def antialias_corners(self) -> Array:
-        """-3 dB frequency of each channel's anti-alias filter [Hz] (empty without filters)."""
-        if self.antialias_order == 0:
-            return np.zeros(0)
+        """-3 dB frequency of each channel's anti-alias filter [Hz] (0 where a channel has none)."""
+        if not any(self.antialias_orders):
+            return np.zeros(len(CHANNELS))
         s = self.model.rig.sensors
         ts = float(self.sample_time)  # type: ignore[arg-type]
         ts_servo = ts if self.servo_sample_time is None else float(self.servo_sample_time)
         rates = np.array([ts_servo, ts_servo, ts, ts, ts, ts])
-        return np.full(6, s.antialias_corner) if s.antialias_corner else s.antialias_corner_ratio * 0.5 / rates
+        ratio = np.broadcast_to(np.asarray(s.antialias_corner_ratio, float), (len(CHANNELS),))
+        fixed = None if s.antialias_corner is None else np.broadcast_to(np.asarray(s.antialias_corner, float),
+                                                                         (len(CHANNELS),))
+        corners = ratio * 0.5 / rates if fixed is None else np.array(fixed, float)
+        return np.where(np.array(self.antialias_orders) > 0, corners, 0.0)
 
     @cached_property
     def antialias_pole(self) -> Array:
         """Pole rate of each channel's stages [rad/s]: ``2π f_c / sqrt(2^{1/k} − 1)`` (cascade −3 dB at ``f_c``)."""
-        k = self.antialias_order
-        if k == 0:
-            return np.zeros(0)
-        return 2.0 * math.pi * self.antialias_corners / math.sqrt(2.0 ** (1.0 / k) - 1.0)
+        k = np.array(self.antialias_orders, float)
+        out = np.zeros(len(CHANNELS))
+        on = k > 0
+        out[on] = 2.0 * math.pi * self.antialias_corners[on] / np.sqrt(2.0 ** (1.0 / k[on]) - 1.0)
+        return out
 
     @property
     def n_antialias(self) -> int:
-        """Number of anti-alias filter states (``6 k``, channel by channel)."""
-        return len(CHANNELS) * self.antialias_order
+        """Number of anti-alias filter states (the channels' orders summed, channel by channel)."""
+        return sum(self.antialias_orders)
 
     @property
     def n_chain(self) -> int:
@@ -239,14 +248,25 @@ class SensorSuite:
         return self.n_analog + self.n_antialias
 
     @cached_property
+    def antialias_starts(self) -> tuple[int, ...]:
+        """Index of each channel's first anti-alias state within the anti-alias block."""
+        return tuple(int(v) for v in np.r_[0, np.cumsum(self.antialias_orders)[:-1]])
+
+    @cached_property
+    def antialias_channel(self) -> tuple[int, ...]:
+        """The channel (index into :data:`CHANNELS`) of every anti-alias state."""
+        return tuple(c for c, k in enumerate(self.antialias_orders) for _ in range(k))
+
+    @cached_property
     def antialias_names(self) -> tuple[str, ...]:
         """``aa_<channel>_<stage>`` for every anti-alias state."""
-        return tuple(f"aa_{ch}_{j + 1}" for ch in CHANNELS for j in range(self.antialias_order))
+        return tuple(f"aa_{ch}_{j + 1}" for ch, k in zip(CHANNELS, self.antialias_orders, strict=True)
+                     for j in range(k))
 
     @cached_property
     def chain_lam(self) -> Array:
         """Diagonal linear part of every chain state [1/s] (conditioning, then anti-alias poles)."""
-        return np.r_[self.lam, -np.repeat(self.antialias_pole, self.antialias_order)]
+        return np.r_[self.lam, -np.repeat(self.antialias_pole, self.antialias_orders)]
 
     def raw_outputs(self, x_mech: ca.SX, z: ca.SX) -> ca.SX:
         """The six conditioned channel signals before the anti-alias filters [engineering units]."""
@@ -254,37 +274,38 @@ class SensorSuite:
 
     def antialias_nonlinear(self, raw: ca.SX, w: ca.SX) -> ca.SX:
         """Non-diagonal part of the anti-alias states: stage 1 driven by the raw channel, stage j by stage j − 1."""
-        k = self.antialias_order
         out = []
-        for c in range(len(CHANNELS)):
+        for c, (k, i0) in enumerate(zip(self.antialias_orders, self.antialias_starts, strict=True)):
             p = float(self.antialias_pole[c])
-            out.append(p * raw[c])
-            out.extend(p * w[c * k + j - 1] for j in range(1, k))
+            if k:
+                out.append(p * raw[c])
+                out.extend(p * w[i0 + j - 1] for j in range(1, k))
         return ca.vertcat(*out)
 
     def chain_nonlinear(self, dq_r: ca.SX, q_f: ca.SX, a_tip: ca.SX, x_mech: ca.SX, zw: ca.SX) -> ca.SX:
         """Non-diagonal part of every chain state (conditioning, then anti-alias)."""
         z, w = zw[: self.n_analog], zw[self.n_analog :]
         n_z = self.analog_nonlinear(dq_r, q_f, a_tip, z)
-        if self.antialias_order == 0:
+        if self.n_antialias == 0:
             return n_z
         return ca.vertcat(n_z, self.antialias_nonlinear(self.raw_outputs(x_mech, z), w))
 
     def chain_outputs(self, x_mech: ca.SX, zw: ca.SX) -> ca.SX:
         """The six channel signals the converter sees [engineering units]: the filters' last stages."""
         z, w = zw[: self.n_analog], zw[self.n_analog :]
-        if self.antialias_order == 0:
-            return self.raw_outputs(x_mech, z)
-        k = self.antialias_order
-        return ca.vertcat(*[w[c * k + k - 1] for c in range(len(CHANNELS))])
+        raw = self.raw_outputs(x_mech, z)
+        if self.n_antialias == 0:
+            return raw
+        return ca.vertcat(*[w[i0 + k - 1] if k else raw[c] for c, (k, i0) in
+                            enumerate(zip(self.antialias_orders, self.antialias_starts, strict=True))])
 
     def chain_initial(self, x_mech: Array) -> Array:
         """Chain states at rest in a static state: conditioning settled, every filter stage at its input."""
         z = self.analog_initial(x_mech)
         raw = np.array([x_mech[0], z[0], z[1], z[2], z[3], z[6]])
-        return np.r_[z, np.repeat(raw, self.antialias_order)]
+        return np.r_[z, np.repeat(raw, self.antialias_orders)]
 
-    def chain_model(self) -> tuple[Array, Array, Array, Array]:
+    def chain_model(self) -> tuple[Array, Array, Array, Array, Array]:
         """The whole chain as a linear system: ``dζ/dt = A ζ + E_x x + e_a a_tip``, ``y = C_x x + C ζ``.
 
         Returns
@@ -296,27 +317,28 @@ class SensorSuite:
         n = self.model.n
         a_z, e_x, e_a = self.linear_model()
         c_x, c_z = self.output_matrices()
-        k = self.antialias_order
-        if k == 0:
+        if self.n_antialias == 0:
             return a_z, e_x, e_a, c_x, c_z
         nz, nw = self.n_analog, self.n_antialias
         a = np.zeros((nz + nw, nz + nw))
         a[:nz, :nz] = a_z
         ex = np.zeros((nz + nw, 2 * n + 2))
         ex[:nz] = e_x
-        for c in range(len(CHANNELS)):
-            p = self.antialias_pole[c]
-            i0 = nz + c * k
+        cx = c_x.copy()
+        cw = np.hstack([c_z, np.zeros((len(CHANNELS), nw))])
+        for c, (k, i0) in enumerate(zip(self.antialias_orders, self.antialias_starts, strict=True)):
+            if not k:
+                continue
+            p, i0 = self.antialias_pole[c], nz + i0
             for j in range(k):
                 a[i0 + j, i0 + j] = -p
                 if j:
                     a[i0 + j, i0 + j - 1] = p
             a[i0, :nz] += p * c_z[c]  # the first stage is driven by the raw channel
             ex[i0] += p * c_x[c]
-        cx = np.zeros_like(c_x)
-        cw = np.zeros((len(CHANNELS), nz + nw))
-        for c in range(len(CHANNELS)):
-            cw[c, nz + c * k + k - 1] = 1.0
+            cx[c] = 0.0
+            cw[c] = 0.0
+            cw[c, i0 + k - 1] = 1.0
         return a, ex, np.r_[e_a, np.zeros(nw)], cx, cw
 
     def analog_initial(self, x_mech: Array) -> Array:

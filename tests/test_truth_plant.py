@@ -128,18 +128,20 @@ def test_prediction_is_the_simulators_one_period_map(name: str, n: int, p: int, 
 
 # --------------------------------------------------------------------------- the nonlinear loop agrees
 def _fitted(r, ts: float) -> tuple[float, float]:
-    est = decay_damping(r.t, r.column("tip_deflection"), t_start=0.0)
+    # down to 1 % of the first peak (0.2 mm): a loop damped to zeta ~ 0.3 leaves only three half-cycles
+    # above 5 %; the quantisation floor of the loop is ~0.1 mm
+    est = decay_damping(r.t, r.column("tip_deflection"), t_start=0.0, floor=0.01)
     return est.zeta, est.omega_d
 
 
-CASES = [  # (rig, n, method, estimator, Ts): every method, estimator and sample time, three rigs
+CASES = [  # (rig, n, method, estimator, Ts): every method, estimator and sample time on three rigs
     ("unitau", 1, "imsc", "kalman", 1e-3),
     ("unitau", 1, "lqr", "static", 1e-2),
     ("unitau", 2, "place", "kalman", 1e-2),
-    ("unitau", 1, "imsc", "static", 0.032),
+    ("unitau-4ms-servo", 1, "imsc", "static", 0.032),
     ("unitau", 3, "lqr", "kalman", 1e-3),
     ("heavy", 1, "place", "static", 1e-3),
-    ("heavy", 2, "lqr", "kalman", 1e-2),
+    ("heavy", 2, "lqr", "least-squares", 1e-2),
     ("heavy", 1, "imsc", "kalman", 0.032),
     ("stiff", 1, "imsc", "static", 1e-3),
     ("stiff", 3, "place", "kalman", 1e-3),
@@ -152,7 +154,10 @@ def test_nonlinear_decay_agrees_with_the_prediction(name: str, n: int, method: s
                                                     ts: float) -> None:
     """20 mm pluck, default truth plant: the damping fitted to the simulated tip deflection is within 5 %
     of the predicted damping of the beam mode it decays at (the one nearest the fitted frequency)."""
-    model = make_model(name, n)
+    if name == "unitau-4ms-servo":  # the paper's 32 ms loop with a servo sampled 8x faster (its 40 s decay)
+        model = FsmsModel(make_rig("unitau").with_values(servo={"sample_time": 0.004}), n)
+    else:
+        model = make_model(name, n)
     design = tune(model, method, 0.05)
     law = law_from_design(design)
     pred = predict_loop(model, design.K, estimator=estimator, sample_time=ts)
@@ -170,10 +175,10 @@ def test_nonlinear_decay_agrees_with_the_prediction(name: str, n: int, method: s
 
 def test_an_unstable_prediction_grows_in_the_simulation() -> None:
     """Three-mode pole placement read by the least-squares gauges at 1 ms: the prediction finds the third
-    beam mode unstable (the gauges' view of it through the anti-alias filters and the estimator); in the
-    nonlinear simulation that mode's coordinate grows at the predicted rate: a log-linear fit of its
-    half-cycle peaks over the 0.2 s before the growing demand first hits the acceleration limit (earlier
-    the pluck's decaying modes still show in the coordinate, later the limit caps the growth), 5 %."""
+    beam mode unstable (the gauges' view of it through the anti-alias filters and the estimator).  Started in
+    that mode's shape, the nonlinear simulation grows at the predicted rate: a log-linear fit of the mode's
+    half-cycle peaks until the growing demand first reaches the acceleration limit (which then caps the
+    growth), 5 % (measured 0.6 %; the sensor noise adds a random part of ~1e-2 of the start)."""
     from fsms_design.analysis import half_cycle_peaks
 
     model = make_model("unitau", 3)
@@ -184,17 +189,18 @@ def test_an_unstable_prediction_grows_in_the_simulation() -> None:
     bad = min(pred.modes, key=lambda m: m.damping_ratio)
     sigma = -bad.damping_ratio * bad.frequency_rad_s  # predicted growth rate [1/s]
     assert sigma > 5.0
-    r = simulate(SimulationSpec(model, law_from_design(design), estimator="least-squares", sample_time=ts,
-                                duration=1.0, disturbance=DisturbanceSpec("pluck", 1e-3)))
-    p = r.info["plant_modes"]
+    p = pred.plant_modes
     plant = FsmsModel(model.rig, p)
-    to_eta = plant.locked_modes[1].T @ plant.M_ff_locked  # locked modal coordinates η = Φ^T M q_f
-    eta = r.x[:, 1 : p + 1] @ to_eta[bad.index - 1]
+    shapes = plant.locked_modes[1]
+    x0 = np.zeros(2 * p + 2)
+    x0[1 : p + 1] = 1e-5 * shapes[:, bad.index - 1]  # eta = 1e-5 sqrt(kg) m in the growing mode
+    r = simulate(SimulationSpec(model, law_from_design(design), estimator="least-squares", sample_time=ts,
+                                duration=1.0, disturbance=DisturbanceSpec("none"), initial_state=x0))
+    eta = r.x[:, 1 : p + 1] @ (shapes.T @ plant.M_ff_locked)[bad.index - 1]  # eta = Phi^T M q_f
     tp, yp = half_cycle_peaks(r.t, eta)
     limited = np.flatnonzero(np.abs(r.u) > model.rig.servo.acceleration_limit)
     assert limited.size, "the growing mode never reached the acceleration limit"
-    t_lim = r.t[limited[0]]
-    keep = (tp > t_lim - 0.2) & (tp < t_lim)
-    assert keep.sum() > 20
+    keep = (tp > 0.02) & (tp < r.t[limited[0]])
+    assert keep.sum() > 20 and np.abs(yp[keep]).max() > 5 * np.abs(yp[keep]).min()  # a real growth
     slope = np.polyfit(tp[keep], np.log(np.abs(yp[keep])), 1)[0]
     assert slope == pytest.approx(sigma, rel=0.05), (slope, sigma)

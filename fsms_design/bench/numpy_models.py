@@ -144,7 +144,8 @@ class PlantRhs:
             "r_a": mot.resistance, "l_a": mot.inductance, "k_emf": mot.back_emf_constant * mot.gear_ratio,
             "lam_z": np.asarray(self.sensors.lam, float), "strain": np.asarray(self.sensors.strain_matrix, float),
             "w_t": r["tach"], "w_s": r["strain"], "w_c": r["highpass"],
-            "aa_k": self.sensors.antialias_order, "aa_p": np.asarray(self.sensors.antialias_pole, float),
+            "aa_k": self.sensors.antialias_orders, "aa_start": self.sensors.antialias_starts,
+            "aa_p": np.asarray(self.sensors.antialias_pole, float),
         }
 
     def __call__(self, t: float, xi: Array, voltage: float, f_tip: float = 0.0) -> Array:
@@ -174,23 +175,24 @@ class PlantRhs:
         out[2 * n + 7] = lz[4] * z[4] + a_tip
         out[2 * n + 8] = lz[5] * z[5] + a_tip - d["w_c"] * z[4]
         out[2 * n + 9] = lz[6] * z[6] + z[5]
-        k = d["aa_k"]
-        if k:  # anti-alias filters: k identical real poles per channel, fed by the conditioned signal
-            w = z[7:].reshape(6, k)
+        w = z[7:]
+        if w.size:  # anti-alias filters: k_c identical real poles per channel, fed by the conditioned signal
             raw = np.array([q_r, z[0], z[1], z[2], z[3], z[6]])
-            p = d["aa_p"][:, None]
-            inp = np.column_stack([raw, w[:, :-1]])
-            out[2 * n + 10 :] = (p * (inp - w)).ravel()
+            dw = out[2 * n + 10 :]
+            for c, (k, i0) in enumerate(zip(d["aa_k"], d["aa_start"], strict=True)):
+                if k:
+                    stage_in = np.r_[raw[c], w[i0 : i0 + k - 1]]
+                    dw[i0 : i0 + k] = d["aa_p"][c] * (stage_in - w[i0 : i0 + k])
         return out
 
 
 def channel_signals(sensors: Any, xi: Array, n: int) -> Array:
     """The six signals the AD converter sees [engineering units]: anti-alias outputs, or the conditioned chain."""
     z = xi[2 * n + 3 :]
-    k = sensors.antialias_order
-    if k:
-        return z[7:].reshape(6, k)[:, -1].copy()
-    return np.array([xi[0], z[0], z[1], z[2], z[3], z[6]])
+    raw = np.array([xi[0], z[0], z[1], z[2], z[3], z[6]])
+    w = z[7:]
+    return np.array([w[i0 + k - 1] if k else raw[c] for c, (k, i0) in
+                     enumerate(zip(sensors.antialias_orders, sensors.antialias_starts, strict=True))])
 
 
 # --------------------------------------------------------------------------- per-sample solve_ivp loop
