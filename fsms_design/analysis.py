@@ -14,21 +14,55 @@ The damping ratio of the dominant (first) mode is estimated from a free decay tw
 
 Both use the window from the end of the excitation to the peak where the amplitude
 falls below ``floor`` times the first peak, so later noise or limit cycles do not bias them.
+
+**A measured damping is a number only when the decay was measured well** (the measurement
+status of :class:`DecayEstimate`, from :mod:`fsms_design.status`):
+
+- ``no-decay``: fewer than :data:`MIN_PEAKS` half-cycle peaks above the floor, or the first
+  peak less than :data:`MIN_SIGNAL_TO_NOISE` times the *noise floor* — the RMS of the signal
+  after the decay window when at least one period of it is left, else the RMS residual of the
+  fit (a record of noise alone is fitted about as badly as it is large);
+- ``fit-poor``: a decay above the noise floor that the damped sinusoid does not describe: a
+  fit that failed, an RMS residual above :data:`MAX_FIT_RESIDUAL` of the first amplitude, the
+  fit and the decrement disagreeing by more than :data:`MAX_ESTIMATE_SPREAD` of their
+  damping ratio (and more than 0.002 in absolute), or a growing oscillation (``σ <= 0``) of
+  a passive loop (no vibration law: energy can only leave the beam);
+- ``ok`` otherwise.  ``zeta`` is then the fit's ratio; in every other case it is NaN (``None`` in
+  JSON) and the reason and the numbers are in the estimate's :attr:`DecayEstimate.verdict`.
+
+:func:`closed_loop_metrics` adds the run's saturation (``saturated``: an actuator limit held
+on more than :data:`SATURATION_SHARE` of the samples) to the measurement verdict.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
+from .status import Status, Verdict, worst
+
 Array = NDArray[np.float64]
 #: Fewest half-cycle peaks for a decay estimate.
 MIN_PEAKS = 4
+#: Least ratio of the first peak to the noise floor for a decay to be measured (20 dB): the
+#: peaks of noise alone reach 3-4 times its RMS, and a decay from 10 times the floor spans
+#: at least ln 10 = 2.3 e-folds above it.
+MIN_SIGNAL_TO_NOISE = 10.0
+#: Largest RMS residual of the damped-sinusoid fit relative to its first amplitude.  A clean
+#: decay of the realistic loop (sensor noise, the truth plant's higher modes) fits within
+#: 0.05 on the presets; noise fitted as a decay leaves 0.3 and more.
+MAX_FIT_RESIDUAL = 0.15
+#: Largest relative disagreement between the fit's and the decrement's damping ratio.
+MAX_ESTIMATE_SPREAD = 0.5
+#: Largest share of the samples (substeps for the current limit) at an actuator limit before
+#: the run is ``saturated``: the loop is then not the linear loop the design or the prediction
+#: describe.
+SATURATION_SHARE = 0.05
 
 
 @dataclass(frozen=True)
@@ -50,6 +84,12 @@ class DecayEstimate:
         ``(t_start, t_end)`` of the data used [s].
     fit_rms
         RMS residual of the fit relative to its first amplitude.
+    message
+        How the estimate went, in words.
+    first_peak, noise_floor
+        The first peak used and the noise floor it is compared with (module docstring).
+    verdict
+        The measurement status (``ok``, ``no-decay``, ``fit-poor``) with its reason and numbers.
     """
 
     zeta_log_decrement: float
@@ -61,21 +101,33 @@ class DecayEstimate:
     window: tuple[float, float]
     fit_rms: float
     message: str
+    first_peak: float = math.nan
+    noise_floor: float = math.nan
+    verdict: Verdict = field(default_factory=lambda: Verdict(Status.NO_DECAY, "not measured"))
+
+    @property
+    def measured(self) -> bool:
+        """Whether the decay was measured well (the verdict is ``ok``)."""
+        return self.verdict.ok
 
     @property
     def zeta(self) -> float:
-        """The best estimate: the fit where it succeeded, else the decrement."""
-        return self.zeta_fit if math.isfinite(self.zeta_fit) else self.zeta_log_decrement
+        """The measured damping ratio (the fit's) when the decay was measured well, else NaN."""
+        return self.zeta_fit if self.measured else math.nan
 
     def to_json(self) -> dict[str, Any]:
-        """Plain values (NaN as ``None``)."""
+        """Plain values (NaN as ``None``); the damping ratios only where measured well."""
         def f(v: float) -> float | None:
             return float(v) if math.isfinite(v) else None
 
-        return {"zeta_log_decrement": f(self.zeta_log_decrement), "zeta_fit": f(self.zeta_fit),
+        good = self.measured
+        return {"status": self.verdict.status.value, "reason": self.verdict.reason,
+                "zeta": f(self.zeta), "zeta_log_decrement": f(self.zeta_log_decrement) if good else None,
+                "zeta_fit": f(self.zeta_fit) if good else None,
                 "sigma_1_s": f(self.sigma), "omega_d_rad_s": f(self.omega_d),
                 "log_decrement": f(self.log_decrement), "n_peaks": self.n_peaks,
                 "window_s": [f(self.window[0]), f(self.window[1])], "fit_rms_rel": f(self.fit_rms),
+                "first_peak": f(self.first_peak), "noise_floor": f(self.noise_floor),
                 "message": self.message}
 
 
@@ -153,12 +205,13 @@ def decay_time(t: ArrayLike, y: ArrayLike, fraction: float = 0.02, *, noise: flo
 
 def _nan_estimate(window: tuple[float, float], n_peaks: int, message: str) -> DecayEstimate:
     nan = float("nan")
-    return DecayEstimate(nan, nan, nan, nan, nan, n_peaks, window, nan, message)
+    return DecayEstimate(nan, nan, nan, nan, nan, n_peaks, window, nan, message,
+                         verdict=Verdict(Status.NO_DECAY, f"no decay to measure: {message}", {"n_peaks": n_peaks}))
 
 
 def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: float = 0.05,
-                  noise: float = 0.0) -> DecayEstimate:
-    """Damping ratio of the dominant mode of a free decay (see the module docstring).
+                  noise: float = 0.0, passive: bool = False) -> DecayEstimate:
+    """Damping ratio of the dominant mode of a free decay, with its measurement status (module docstring).
 
     Parameters
     ----------
@@ -170,6 +223,8 @@ def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: fl
         Stop at the first peak below ``floor`` times the first peak.
     noise
         Absolute amplitude below which peaks are ignored (e.g. a few noise rms).
+    passive
+        The system cannot gain energy (no vibration law): a growing fit is then ``fit-poor``.
     """
     t = np.asarray(t, float)
     y = np.asarray(y, float)
@@ -195,16 +250,49 @@ def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: fl
     win = (t >= tp[0] - half) & (t <= tp[-1] + half)
     fit = _fit_damped_sinusoid(t[win], y[win], tp[0], yp[0], sigma_ld, omega_ld)
     w = (float(t[win][0]), float(t[win][-1]))
-    if fit is None:
-        return DecayEstimate(zeta_ld, float("nan"), sigma_ld, omega_ld, delta, int(tp.size), w, float("nan"),
-                             "damped-sinusoid fit did not converge; log decrement only")
-    sigma, omega, rms = fit
-    return DecayEstimate(zeta_ld, sigma / math.hypot(sigma, omega), sigma, omega, delta, int(tp.size), w, rms, "ok")
+    nan = float("nan")
+    sigma, omega, rms, amp = fit if fit is not None else (sigma_ld, omega_ld, nan, nan)
+    zeta_fit = sigma / math.hypot(sigma, omega) if fit is not None else nan
+    tail = y[t > w[1]]
+    period = 2.0 * math.pi / omega_ld
+    after = tail.size > 1 and t[-1] - w[1] >= period
+    noise_floor = float(np.sqrt(np.mean(tail**2))) if after else rms * abs(amp)
+    est = DecayEstimate(zeta_ld, zeta_fit, sigma, omega, delta, int(tp.size), w, rms,
+                        "ok" if fit is not None else "damped-sinusoid fit did not converge",
+                        first_peak=float(abs(yp[0])), noise_floor=noise_floor)
+    object.__setattr__(est, "verdict", _decay_verdict(est, passive, "after the decay" if after else "fit residual"))
+    return est
+
+
+def _decay_verdict(est: DecayEstimate, passive: bool, floor_from: str) -> Verdict:
+    """The measurement status of a decay estimate (the criteria of the module docstring)."""
+    numbers = {"first_peak": est.first_peak, "noise_floor": est.noise_floor, "fit_rms_rel": est.fit_rms,
+               "n_peaks": est.n_peaks, "zeta_fit_raw": est.zeta_fit, "zeta_log_decrement_raw": est.zeta_log_decrement,
+               "sigma_1_s": est.sigma}
+    numbers = {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in numbers.items()}
+    snr = est.first_peak / est.noise_floor if est.noise_floor > 0 else math.inf
+    if not snr >= MIN_SIGNAL_TO_NOISE:
+        return Verdict(Status.NO_DECAY, f"no decay above the noise floor: first peak {est.first_peak:.3g} is "
+                                        f"{snr:.3g} times the noise floor {est.noise_floor:.3g} ({floor_from}; "
+                                        f"at least {MIN_SIGNAL_TO_NOISE:g} needed)", numbers)
+    if not math.isfinite(est.zeta_fit):
+        return Verdict(Status.FIT_POOR, "the damped-sinusoid fit did not converge", numbers)
+    if est.fit_rms > MAX_FIT_RESIDUAL:
+        return Verdict(Status.FIT_POOR, f"the damped sinusoid does not describe the decay: RMS residual "
+                                        f"{est.fit_rms:.3g} of the amplitude (at most {MAX_FIT_RESIDUAL:g})", numbers)
+    spread = abs(est.zeta_fit - est.zeta_log_decrement)
+    if spread > max(MAX_ESTIMATE_SPREAD * abs(est.zeta_fit), 0.002):
+        return Verdict(Status.FIT_POOR, f"the fit (zeta {est.zeta_fit:.3g}) and the peak decrement (zeta "
+                                        f"{est.zeta_log_decrement:.3g}) disagree", numbers)
+    if passive and est.sigma <= 0.0:
+        return Verdict(Status.FIT_POOR, f"a growing oscillation (sigma {est.sigma:.3g} 1/s) fitted to a passive "
+                                        "loop, which cannot gain energy", numbers)
+    return Verdict(Status.OK, "", numbers)
 
 
 def _fit_damped_sinusoid(t: Array, y: Array, t0: float, a0: float, sigma0: float,
-                         omega0: float) -> tuple[float, float, float] | None:
-    """Least-squares ``A e^{−σ(t−t0)} cos(ω(t−t0) + φ) + c``; ``(σ, ω, rms/|A|)`` or ``None``."""
+                         omega0: float) -> tuple[float, float, float, float] | None:
+    """Least-squares ``A e^{−σ(t−t0)} cos(ω(t−t0) + φ) + c``; ``(σ, ω, rms/|A|, A)`` or ``None``."""
     step = max(1, t.size // 20000)  # ≥ 20 points per period remain for any sampled decay
     tt, yy = t[::step] - t0, y[::step]
     scale = abs(a0)
@@ -221,7 +309,7 @@ def _fit_damped_sinusoid(t: Array, y: Array, t0: float, a0: float, sigma0: float
     if not sol.success or not np.all(np.isfinite(sol.x)) or sol.x[2] <= 0:
         return None
     rms = float(np.sqrt(np.mean(sol.fun**2)) / max(abs(sol.x[0]), 1e-300))
-    return float(sol.x[1]), float(sol.x[2]), rms
+    return float(sol.x[1]), float(sol.x[2]), rms, float(sol.x[0]) * scale
 
 
 def settling_time(t: ArrayLike, y: ArrayLike, band: float = 0.02, final: float = 0.0) -> float:
@@ -274,35 +362,66 @@ def _opt(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
+def saturation_verdict(result: Any, share: float = SATURATION_SHARE) -> Verdict:
+    """``saturated`` when an actuator limit held on more than ``share`` of the run, else ``ok``.
+
+    The counts of :attr:`~fsms_design.sim.SimulationResult.saturation` are per servo sample
+    (amplifier voltage, DAC, converters; ``m`` servo samples per controller sample), per
+    controller sample (the law's acceleration demand) and per substep (the current limit).
+    The reason names each limit beyond the share with its fraction.
+    """
+    n = max(int(result.n_time), 1)
+    info = result.info
+    servo = info.get("servo") or {}
+    ts_servo = servo.get("sample_time_s") or result.sample_time
+    m = max(1, round(result.sample_time / ts_servo))
+    per_sample = {"acceleration": 1, "current": max(1, int(info.get("substeps", 1)))}
+    shares = {k: min(1.0, v / (n * per_sample.get(k, m))) for k, v in result.saturation.items() if v}
+    over = {k: v for k, v in shares.items() if v > share}
+    numbers = {f"{k}_share": v for k, v in shares.items()}
+    if not over:
+        return Verdict(Status.OK, "", numbers)
+    limits = ", ".join(f"{k} {100 * v:.3g} %" for k, v in sorted(over.items(), key=lambda kv: -kv[1]))
+    return Verdict(Status.SATURATED, f"at a limit on more than {100 * share:g} % of the run ({limits} of the "
+                                     "samples): not the linear loop", numbers)
+
+
 def closed_loop_metrics(result: Any, *, design_damping: float | None = None, band: float = 0.02,
-                        floor: float = 0.05) -> dict[str, Any]:
-    """The standard metrics of a :class:`~fsms_design.sim.SimulationResult`.
+                        floor: float = 0.05, passive: bool | None = None) -> dict[str, Any]:
+    """The standard metrics of a :class:`~fsms_design.sim.SimulationResult`, with the measurement verdict.
 
     The decay is measured on the true tip deflection from the end of the excitation;
     the settling time is the 2 % band of its peak.  ``design_damping`` (the linear
     design's first-mode ratio) is reported beside the estimate with the relative difference.
+    ``passive`` (default: the run had no vibration law) makes a growing fit ``fit-poor``.
 
     Returns
     -------
     dict
-        ``estimated_damping_ratio`` (fit, else decrement), ``damping_log_decrement``,
-        ``damping_fit``, ``settling_time_s``, ``peak_tip_deflection_m``, ``peak_joint_rad``
-        (from the start angle), ``peak_joint_rate_rad_s``, ``final_joint_rate_rad_s`` (mean
-        over the last second), ``peak_voltage_v``, ``rms_voltage_v``, ``peak_current_a``,
-        ``linear_damping_ratio``, ``damping_difference_rel`` and ``decay`` (details); values
-        that do not apply (e.g. voltage of the ideal loop) are ``None``.
+        ``estimated_damping_ratio``, ``damping_log_decrement`` and ``damping_fit`` (``None``
+        unless the decay was measured well, see the module docstring), ``settling_time_s``,
+        ``peak_tip_deflection_m``, ``peak_joint_rad`` (from the start angle),
+        ``peak_joint_rate_rad_s``, ``final_joint_rate_rad_s`` (mean over the last second),
+        ``peak_voltage_v``, ``rms_voltage_v``, ``peak_current_a``, ``linear_damping_ratio``,
+        ``damping_difference_rel``, ``decay`` (details, with the decay's own status) and
+        ``measurement`` (the verdict ``{"status", "reason", "numbers"}``: the decay's status,
+        or ``saturated`` by :func:`saturation_verdict`, the worse of the two); values that do
+        not apply (e.g. voltage of the ideal loop) are ``None``.
     """
     t = result.t
     w = result.column("tip_deflection")
     t_start = result.disturbance.end_time
-    dec = decay_damping(t, w, t_start=t_start, floor=floor)
+    if passive is None:
+        passive = result.law == "none"
+    dec = decay_damping(t, w, t_start=t_start, floor=floor, passive=passive)
     q = result.column("q_r")
     dq = result.column("dq_r")
     last = t >= (t[-1] - 1.0) if t.size else np.zeros(0, bool)
+    good = dec.measured
     out: dict[str, Any] = {
         "estimated_damping_ratio": _opt(dec.zeta),
-        "damping_log_decrement": _opt(dec.zeta_log_decrement),
-        "damping_fit": _opt(dec.zeta_fit),
+        "damping_log_decrement": _opt(dec.zeta_log_decrement) if good else None,
+        "damping_fit": _opt(dec.zeta_fit) if good else None,
         "settling_time_s": _opt(settling_time(t[t >= t_start], w[t >= t_start], band)) if t.size else None,
         "peak_tip_deflection_m": _opt(peak_abs(w)),
         "peak_joint_rad": _opt(peak_abs(q - q[0])) if q.size else None,
@@ -315,6 +434,7 @@ def closed_loop_metrics(result: Any, *, design_damping: float | None = None, ban
         "linear_damping_ratio": design_damping,
         "damping_difference_rel": None,
         "decay": dec.to_json(),
+        "measurement": worst([dec.verdict, saturation_verdict(result)]).to_json(),
     }
     if design_damping and math.isfinite(dec.zeta):
         out["damping_difference_rel"] = dec.zeta / design_damping - 1.0

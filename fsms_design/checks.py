@@ -240,6 +240,11 @@ MAX_SAMPLES = 4_000_000
 #: :func:`fsms_design.numerics.substep_count`): the hour with 12 modes of paper-table1 needs 3.7e8;
 #: at the ~3 us per compiled substep measured with 12 modes the cap is about an hour of work.
 MAX_STEPS = 1_000_000_000
+#: Most plant integration substeps within one sample: with more, one sample alone is seconds of
+#: work (about 3 s at 3 us per substep), and a run reports progress and answers Ctrl-C only
+#: between samples.  A 1 s sample of the default rig needs 2 700; the cap is reached only by a
+#: very stiff beam sampled slowly (a 0.3 m, 10 mm thick beam with 12 modes needs 6e5 per second).
+MAX_SUBSTEPS = 1_000_000
 #: A seed of a random generator.
 SEED = Check(low=0, integer=True)
 
@@ -350,14 +355,56 @@ def check_sample_count(duration: float, sample_time: float, key: str = "duration
     return samples
 
 
-# --------------------------------------------------------------------------- TOML files
+def check_step_count(duration: float, sample_time: float, substeps: int, why: str, *,
+                     duration_key: str = "duration", sample_time_key: str = "sample_time",
+                     error: type[ConfigError | InputError] = ConfigError) -> int:
+    """The plant substeps of a run: at most :data:`MAX_SUBSTEPS` per sample, :data:`MAX_STEPS` in all.
+
+    ``substeps`` is the loop's count per sample and ``why`` says what sets it (e.g. ``the
+    highest modal frequency 2.1e+04 rad/s``).  Too many per sample blames the sample time,
+    too many in all the duration, with the longest that fits.
+    """
+    samples = math.floor(duration / sample_time + 1e-9) + 1
+    if substeps > MAX_SUBSTEPS:
+        raise error(sample_time_key, sample_time, f"at most {MAX_SUBSTEPS} plant integration substeps per sample: "
+                                                  f"{why} needs {substeps} per {sample_time:g} s sample "
+                                                  "(a shorter sample time, fewer modes or a softer beam)")
+    if samples * substeps > MAX_STEPS:
+        longest = (MAX_STEPS // substeps - 1) * sample_time
+        fits = f"<= {longest:.4g} s" if longest >= sample_time else "no duration (fewer modes or a softer beam)"
+        raise error(duration_key, duration, f"at most {MAX_STEPS:g} plant integration substeps: {why} needs "
+                                            f"{substeps} substeps per {sample_time:g} s sample, so {fits}")
+    return samples * substeps
+
+
+# --------------------------------------------------------------------------- TOML and JSON files
 #: Brackets, strings and comments of TOML: only the brackets outside strings and comments nest.
+#: The same scan serves JSON, whose strings are TOML's basic strings (and which has no
+#: comments or literal strings: a ``#`` or ``'`` outside a string is invalid JSON anyway).
 _TOML_TOKENS = re.compile(r'"""(?:[^\\]|\\.)*?"""|\'\'\'.*?\'\'\'|"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'|#[^\n]*|[\[\]{}]',
                           re.DOTALL)
+#: Deepest nesting of arrays and objects in a JSON file (a gains file needs 3): Python's JSON
+#: parser recurses too and ends in a RecursionError a few hundred levels down.
+MAX_JSON_DEPTH = MAX_TOML_DEPTH
+
+
+def check_nesting(text: str, source: str, key: str, language: str = "TOML",
+                  error: type[ConfigError | InputError] = ConfigError) -> None:
+    """Refuse ``text`` whose arrays and tables/objects nest deeper than the cap, before any parser sees it.
+
+    The one scan for TOML (:data:`MAX_TOML_DEPTH`) and JSON (:data:`MAX_JSON_DEPTH`) files:
+    ``<key> = '<source>': expected <language> with arrays and ... nested at most N deep (line L
+    nests deeper)``.
+    """
+    cap = MAX_TOML_DEPTH if language == "TOML" else MAX_JSON_DEPTH
+    line = _deeper_than(text, cap)
+    if line is not None:
+        what = "arrays and inline tables" if language == "TOML" else "arrays and objects"
+        raise error(key, source, f"{language} with {what} nested at most {cap} deep (line {line} nests deeper)")
 
 
 def _deeper_than(text: str, cap: int) -> int | None:
-    """The line where ``[ ]``/``{ }`` of TOML ``text`` first nest deeper than ``cap``, else ``None``."""
+    """The line where ``[ ]``/``{ }`` of TOML or JSON ``text`` first nest deeper than ``cap``, else ``None``."""
     depth = 0
     for m in _TOML_TOKENS.finditer(text):
         tok = m.group()
@@ -379,10 +426,7 @@ def read_toml(text: str, source: str, key: str = "config") -> dict[str, Any]:
         ``<key> = '<source>'``: nested too deeply (Python's parser would overflow its stack),
         or not valid TOML.
     """
-    line = _deeper_than(text, MAX_TOML_DEPTH)
-    if line is not None:
-        raise ConfigError(key, source, f"TOML with arrays and inline tables nested at most {MAX_TOML_DEPTH} deep "
-                                       f"(line {line} nests deeper)")
+    check_nesting(text, source, key, "TOML")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -373,27 +373,32 @@ class Plant:
         (y, limited)
             The state after the steps and the number of substeps at the current limit.
         """
+        limited = 0.0
+        t = t0
+        for sub in self.graded_steps(scheme, substeps):
+            y, flag = self.substep(sub, y, t, voltage, f_tip, extra)
+            limited = limited + flag
+            t = t + sub.h
+        return y, limited
+
+    def substep(self, sub: ExponentialRK4, y: ca.SX, t: ca.SX, voltage: ca.SX, f_tip: Callable[[ca.SX], ca.SX],
+                extra: Callable[[ca.SX, ca.SX, ca.SX], ca.SX] | None = None) -> tuple[ca.SX, ca.SX]:
+        """One step of :meth:`integrate` (arguments as there): the state after it and the current-limit flag."""
         n_p = self.n_states
         k = 2 * self.n + 2
 
-        def nonlinear(yy: ca.SX, t: ca.SX) -> ca.SX:
-            n_plant, a_tip = self.deviation_nonlinear(yy[:n_p], voltage, f_tip(t))
+        def nonlinear(yy: ca.SX, tt: ca.SX) -> ca.SX:
+            n_plant, a_tip = self.deviation_nonlinear(yy[:n_p], voltage, f_tip(tt))
             if extra is None:
                 return n_plant
             return ca.vertcat(n_plant, extra(yy[:n_p], a_tip, yy[n_p:]))
 
-        limited = 0.0
-        t = t0
-        for sub in self.graded_steps(scheme, substeps):
-            i_ss = self.steady_current(y[self.n + 1], voltage)
-            y = ca.vertcat(y[:k], y[k] - i_ss, y[n_p:])
-            y = sub.step(nonlinear, y, t)
-            y = ca.vertcat(y[:k], y[k] + self.steady_current(y[self.n + 1], voltage), y[n_p:])
-            xp, flag = self.limit_current(y[:n_p])
-            y = ca.vertcat(xp, y[n_p:])
-            limited = limited + flag
-            t = t + sub.h
-        return y, limited
+        i_ss = self.steady_current(y[self.n + 1], voltage)
+        y = ca.vertcat(y[:k], y[k] - i_ss, y[n_p:])
+        y = sub.step(nonlinear, y, t)
+        y = ca.vertcat(y[:k], y[k] + self.steady_current(y[self.n + 1], voltage), y[n_p:])
+        xp, flag = self.limit_current(y[:n_p])
+        return ca.vertcat(xp, y[n_p:]), flag
 
     def graded_steps(self, scheme: ExponentialRK4, substeps: int) -> list[ExponentialRK4]:
         """The steps of one held-voltage interval: ``substeps`` of ``h``, the first one graded if stiff.

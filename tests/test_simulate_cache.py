@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -224,23 +223,24 @@ def _tiny_reference(n: int) -> np.ndarray:
 
 
 def test_the_compiler_never_writes_the_final_library_name(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    """gcc writes a temporary file in the cache folder; ``<name>.so`` appears only complete (rename)."""
+    """gcc writes into a private build folder in the cache; ``<name>.so`` appears only complete (rename)."""
     monkeypatch.setenv("FSMS_CACHE", str(tmp_path))
     seen: list[tuple[str, bool]] = []
-    real_run = subprocess.run
+    real_run = codegen._run_compiler
 
-    def spy(cmd: list[str], *args: object, **kwargs: object) -> subprocess.CompletedProcess[str]:
+    def spy(cmd: list[str], timeout: float) -> tuple[int, str]:
         target = cmd[cmd.index("-o") + 1]
         seen.append((target, any(tmp_path.glob("fsms_*.so"))))
-        return real_run(cmd, *args, **kwargs)
+        return real_run(cmd, timeout)
 
-    monkeypatch.setattr(codegen.subprocess, "run", spy)
+    monkeypatch.setattr(codegen, "_run_compiler", spy)
     runner = codegen.compile_function(_tiny_function())
     assert runner.backend == "compiled" and runner.note.startswith("compiled")
     [(target, existed)] = seen
-    assert Path(target).parent == tmp_path and Path(target).name.startswith(".fsms_") and not existed
-    libs = sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".so")
-    assert len(libs) == 1 and not libs[0].startswith(".")  # the temporary file was renamed, none left over
+    assert Path(target).parent.parent == tmp_path and Path(target).parent.name.startswith(".build-") and not existed
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # the build folder is gone
+    libs = sorted(p.name for p in tmp_path.iterdir())
+    assert len(libs) == 1 and libs[0].endswith(".so")  # only the library: no C file, no temporary
     n = 50
     out = runner.run(np.array([1.0, 0.0]), 1e-3 * np.arange(n)[:, None], np.array([0.01]))
     np.testing.assert_allclose(out[:, 0], _tiny_reference(n), rtol=1e-14, atol=1e-15)  # same arithmetic in C

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
-from ..io import finite_jsonable, write_json_atomic, write_text_atomic
+from ..io import OutputSet, finite_jsonable
 from ..provenance import git_commit, package_versions
 from . import continuous, design_rate, mpc_step, sampled
 from .timing import Target
@@ -162,14 +162,15 @@ def run_benchmarks(quick: bool = False, only: Sequence[str] = BENCHMARKS, config
 
 
 def write_report(report: dict[str, Any], out_dir: str | Path) -> dict[str, str]:
-    """Write ``results.json`` and ``index.html`` into ``out_dir`` atomically; returns their paths."""
+    """Write ``results.json`` and ``index.html`` into ``out_dir`` together (both or neither); their paths."""
     from .page import render
 
-    out = Path(out_dir)
     clean = finite_jsonable(report)
-    js = write_json_atomic(out / "results.json", clean)
-    html = write_text_atomic(out / "index.html", render(clean))
-    return {"json": str(js), "html": str(html)}
+    files = OutputSet(out_dir)
+    files.add_json("results.json", clean)
+    files.add_text("index.html", render(clean))
+    paths = files.commit()
+    return {"json": paths["results.json"], "html": paths["index.html"]}
 
 
 __all__ = ["BENCHMARKS", "Sizes", "Target", "parse_only", "run_benchmarks", "sizes", "write_report"]

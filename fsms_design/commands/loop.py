@@ -69,14 +69,19 @@ def print_prediction(pred: LoopPrediction, obj: dict[str, Any]) -> None:
     print(f"loop prediction for {obj['config']}: {obj['method']} design of {pred.design_modes} mode(s) for zeta "
           f"{obj['zeta_target']:g}, truth plant of {pred.plant_modes} modes, Ts = {pred.sample_time:g} s "
           f"({obj['info'].get('loop', '')})")
+    print_mode_table(pred)
+    slow = sorted(pred.other_poles, key=lambda z: z.real, reverse=True)[:4]
+    print("slowest other poles [1/s]: " + ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" for z in slow))
+    print(f"stable: {'yes' if pred.stable else 'NO'} (spectral radius {pred.spectral_radius:.8f}); least damped "
+          f"beam mode zeta {pred.least_damped_zeta:.5f}; design modes {pred.design_zeta:.5f}")
+    print(f"verdict: {v['status']}" + (f" - {v['reason']}" if v["reason"] else ""))
+
+
+def print_mode_table(pred: LoopPrediction) -> None:
+    """One line per plant mode: design or unmodelled, frequency, damping ratio, open-loop frequency."""
     print(f"{'mode':>4} {'':>11} {'omega [rad/s]':>14} {'zeta':>9} {'open loop [rad/s]':>18}")
     for m in pred.modes:
         kind = "design" if m.designed else "unmodelled"
         alias = " (above Nyquist)" if m.aliased else ""
         print(f"{m.index:4d} {kind:>11} {m.frequency_rad_s:14.5g} {m.damping_ratio:9.5f} "
               f"{m.open_loop_rad_s:18.5g}{alias}")
-    slow = sorted(pred.other_poles, key=lambda z: z.real, reverse=True)[:4]
-    print("slowest other poles [1/s]: " + ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" for z in slow))
-    print(f"stable: {'yes' if pred.stable else 'NO'} (spectral radius {pred.spectral_radius:.8f}); least damped "
-          f"beam mode zeta {pred.least_damped_zeta:.5f}; design modes {pred.design_zeta:.5f}")
-    print(f"verdict: {v['status']}" + (f" - {v['reason']}" if v["reason"] else ""))

@@ -1,9 +1,22 @@
-"""``fsms-design simulate``: the nonlinear closed loop with motor, servo, sensors and estimator."""
+"""``fsms-design simulate``: the nonlinear closed loop with motor, servo, sensors and estimator.
+
+Besides the run's own status and metrics, ``--json`` reports the truth plant's order
+(``plant_modes``, ``plant_order``), the exact linear prediction of the loop (``predicted``:
+per plant mode ``ζ`` and ``ω``, least damped, stable; ``prediction_note`` says how the law
+was linearised, or why there is no prediction), what was measured (``realised``: the decay
+fit with its measurement status) and one ``verdict`` out of ok, target-missed,
+spillover-unstable, unstable, saturated, no-decay, fit-poor, diverged, singular_M_rf and
+failed: the most severe of the run's end status, the measurement and the prediction (the
+rule is :mod:`fsms_design.sim.verdict`'s).  The files of ``--out`` (CSV, NPZ, summary) are
+written together or not at all; the work is bounded before anything runs
+(:func:`fsms_design.sim.run.check_work`).
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -15,7 +28,6 @@ from ..checks import (
     DURATION,
     FINITE,
     MAX_SAMPLES,
-    MAX_STEPS,
     SAMPLE_TIME,
     SEED,
     check_sample_count,
@@ -26,13 +38,16 @@ from ..checks import (
 from ..cli import add_common, add_modes, check_flag, rig_from_args
 from ..config import JOINT_LIMIT, Disturbance, Mpc
 from ..controller import VibrationLaw, law_from_design, zero_law
-from ..errors import ConfigError, FsmsError, InputError
+from ..errors import ConfigError, FsmsError, InputError, one_line
 from ..estimator import ESTIMATORS
-from ..io import dumps, write_json_atomic
+from ..io import OutputSet, check_target, dumps, finite_jsonable
 from ..model import FsmsModel
-from ..numerics import substep_count
 from ..plant import DISTURBANCES, DisturbanceSpec
-from ..sim import BACKENDS, IDEAL_INTEGRATORS, SimulationResult, SimulationSpec, simulate
+from ..progress import progress_enabled
+from ..sim import BACKENDS, IDEAL_INTEGRATORS, SimulationResult, SimulationSpec, build_loop, simulate
+from ..sim.run import check_work
+from ..sim.verdict import loop_prediction, prediction_json, run_verdict
+from ..status import Verdict
 from .tune import design_from_flags
 
 CONTROLLERS: tuple[str, ...] = ("none", "imsc", "place", "lqr", "lmi", "eq28", "eq28-joint", "mpc", "mpc-ltv",
@@ -41,6 +56,8 @@ MPC_CONTROLLERS: tuple[str, ...] = ("mpc", "mpc-ltv", "nmpc")
 #: The ``[disturbance]`` key whose range ``--amplitude`` has, per disturbance.
 AMPLITUDE_KEYS: dict[str, str] = {"pluck": "pluck_deflection", "doublet": "doublet_amplitude",
                                   "tip-doublet": "tip_force"}
+#: The files of ``--out``, written together (:class:`~fsms_design.io.OutputSet`).
+OUTPUT_NAMES: tuple[str, ...] = ("simulation.csv", "simulation.npz", "summary.json")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -99,23 +116,21 @@ def _check_args(args: argparse.Namespace) -> None:
         raise InputError("--gains does not apply to --controller mpc|mpc-ltv|nmpc")
     if args.gains is not None and args.controller == "none":
         raise InputError("--gains needs --controller imsc|place|lqr|lmi (K) or eq28|eq28-joint (G_P, G_D)")
-    if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InputError("--out", args.out, "a directory")
+    if args.out is not None:
+        if Path(args.out).exists() and not Path(args.out).is_dir():
+            raise InputError("--out", args.out, "a directory")
+        for name in OUTPUT_NAMES:  # a directory or a device in the way: refused before the run
+            check_target(Path(args.out) / name)
 
 
-def check_work(model: FsmsModel, args: argparse.Namespace) -> None:
-    """Refuse a run beyond :data:`~fsms_design.checks.MAX_SAMPLES` samples or :data:`~fsms_design.checks.MAX_STEPS`
-    integration substeps before anything runs (the error names ``--duration`` and the longest that fits)."""
+def check_samples(model: FsmsModel, args: argparse.Namespace) -> None:
+    """Refuse a run beyond :data:`~fsms_design.checks.MAX_SAMPLES` samples before the law is built.
+
+    The substeps (per sample and in all) are checked on the loop itself once the spec is
+    built (:func:`~fsms_design.sim.run.check_work`), naming ``--sample-time`` or ``--duration``.
+    """
     ts = args.sample_time or model.rig.control.sample_time
-    samples = check_sample_count(args.duration, ts, "--duration", InputError)
-    per_sample = substep_count(model, ts)
-    if samples * per_sample > MAX_STEPS:
-        w_max = float(max(model.locked_modes[0]))
-        longest = (MAX_STEPS // per_sample - 1) * ts
-        fits = f"<= {longest:.4g} s" if longest >= ts else "no duration (fewer --modes or a softer beam)"
-        raise InputError("--duration", args.duration,
-                         f"at most {MAX_STEPS:g} plant integration substeps: the highest modal frequency "
-                         f"{w_max:.4g} rad/s needs {per_sample} substeps per {ts:g} s sample, so {fits}")
+    check_sample_count(args.duration, ts, "--duration", InputError)
 
 
 def _design(model: FsmsModel, args: argparse.Namespace) -> Any:
@@ -199,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     _check_args(args)
     rig = rig_from_args(args)
     model = FsmsModel(rig)
-    check_work(model, args)
+    check_samples(model, args)
     law, res = build_law(model, args)
     spec = SimulationSpec(
         model, law, estimator=args.estimator,
@@ -207,29 +222,73 @@ def run(args: argparse.Namespace) -> int:
         sample_time=args.sample_time, ideal=args.ideal, ideal_integrator=args.ideal_integrator, seed=args.seed,
         backend=args.backend,
     )
-    if not args.ideal:
-        from ..sim import build_loop
-
-        build_loop(spec)  # fail on bad estimator/servo choices before anything runs
-    result = simulate(spec)
+    # bad estimator/servo choices and too much work fail here, before anything runs
+    check_work(spec, build_loop(spec), duration_key="--duration", sample_time_key="--sample-time", error=InputError)
+    result = simulate(spec, progress=progress_enabled())
+    _note_fallback(result, args)
     zeta_lin, _ = linear_first_mode(model, law.linear_gain() if hasattr(law, "linear_gain") else [0.0])
-    summary = summarize(result, args, rig.name, model.n, zeta_lin, res, law=law)
+    summary = summarize(result, args, rig.name, model.n, zeta_lin, res, law=law, spec=spec)
     if args.out:
-        summary["series"] = result.write(args.out)
-        summary["series"]["summary"] = str(Path(args.out) / "summary.json")
-        write_json_atomic(Path(args.out) / "summary.json", summary)
+        files = OutputSet(args.out)
+        summary["series"] = {**result.add_to(files), "summary": str(Path(args.out) / "summary.json")}
+        files.add_json("summary.json", finite_jsonable(summary))
+        files.commit()
     if args.json:
-        print(dumps(summary))
+        print(dumps(finite_jsonable(summary)))
     else:
         print_summary(summary)
     return 0
 
 
+def _note_fallback(result: SimulationResult, args: argparse.Namespace) -> None:
+    """One stderr line when the compiled backend was asked for (or chosen) but the run went to the VM."""
+    if result.backend == "casadi" and args.backend in ("auto", "compiled"):
+        note = str(result.info.get("compile_note", "")) or "compilation unavailable"
+        print(one_line(f"fsms-design simulate: note: {note}"), file=sys.stderr)
+
+
+def _target(model: FsmsModel, args: argparse.Namespace, design: Any) -> float | None:
+    """The damping target the verdict checks: the design's, the MPC's ``damping_target``, none without a law."""
+    if design is not None:
+        return float(design.zeta_target)
+    if args.controller in MPC_CONTROLLERS and model.rig.mpc.effort_weight is None:
+        return float(model.rig.mpc.damping_target)
+    return None
+
+
+def _verdicts(result: SimulationResult, metrics: dict[str, Any], spec: SimulationSpec | None,
+              target: float | None) -> dict[str, Any]:
+    """``plant_modes``, ``plant_order``, ``predicted``, ``prediction_note``, ``realised`` and ``verdict``."""
+    prediction, note = loop_prediction(spec) if spec is not None else (None, "no prediction: no spec")
+    dec = metrics["decay"]
+    meas = metrics["measurement"]
+    measurement = Verdict(meas["status"], meas["reason"], meas["numbers"])
+    zeta = dec["zeta"]
+    verdict = run_verdict(result.status, result.message, measurement, zeta, prediction, target,
+                          passive=result.law == "none")
+    order = result.info.get("plant_order", {})
+    omega = math.hypot(dec["sigma_1_s"], dec["omega_d_rad_s"]) if zeta is not None else None
+    return {
+        "plant_modes": result.info.get("plant_modes"),
+        "plant_order": dict(order),
+        "plant_order_line": spec.plant_order.describe() if spec is not None else "",
+        "target_zeta": target,
+        "predicted": prediction_json(prediction, target, passive=result.law == "none"),
+        "prediction_note": note,
+        "realised": {"zeta": zeta, "frequency_rad_s": omega, "sigma_1_s": dec["sigma_1_s"] if zeta is not None
+                     else None, "status": dec["status"], "reason": dec["reason"], "measurement": meas},
+        "verdict": verdict.to_json(),
+    }
+
+
 def summarize(result: SimulationResult, args: argparse.Namespace, config: str, n: int, zeta_lin: float,
-              design: Any, *, law: VibrationLaw | None = None) -> dict[str, Any]:
+              design: Any, *, law: VibrationLaw | None = None, spec: SimulationSpec | None = None) -> dict[str, Any]:
     """The ``simulate --json`` object."""
-    metrics = closed_loop_metrics(result, design_damping=zeta_lin if math.isfinite(zeta_lin) else None)
+    metrics = closed_loop_metrics(result, design_damping=zeta_lin if math.isfinite(zeta_lin) else None,
+                                  passive=args.controller == "none")
     d = result.disturbance
+    model = spec.model if spec is not None else None
+    target = _target(model, args, design) if model is not None else None
     out: dict[str, Any] = {
         "status": result.status.value,
         "message": result.message,
@@ -251,6 +310,7 @@ def summarize(result: SimulationResult, args: argparse.Namespace, config: str, n
         "run": {k: dict(v) if isinstance(v, Mapping) else v for k, v in result.info.items()
                 if isinstance(v, int | float | str | Mapping)},
         "series": None,
+        **_verdicts(result, metrics, spec, target),
     }
     if args.controller in MPC_CONTROLLERS and law is not None:
         st = law.stats()  # type: ignore[attr-defined]
@@ -272,6 +332,8 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"simulate {s['config']}: {s['modes']} mode(s), controller {s['controller']} ({s['law']}), {loop}, "
           f"{s['disturbance']['kind']} {s['disturbance']['amplitude']:g}")
     print(f"status: {s['status']} - {s['message']}  [{s['backend']}]")
+    if s.get("plant_order_line"):
+        print(s["plant_order_line"])
     print(f"damping: estimated {_g(s['estimated_damping_ratio'])} (log decrement "
           f"{_g(s['damping_log_decrement'])}, fit {_g(s['damping_fit'])}), linear design "
           f"{_g(s['linear_damping_ratio'])}, difference {_g(s['damping_difference_rel'], '+.2%')}")
@@ -288,5 +350,28 @@ def print_summary(s: dict[str, Any]) -> None:
         mpc, verdict = s["mpc"], s["mpc"]["verdict"]
         print(f"mpc: {verdict['status']} - {verdict['reason']}; slowest step {_g(mpc['solve_ms_max'])} ms "
               f"(period {_g(mpc['period_ms'])} ms)")
+    _print_prediction(s)
     if s["series"]:
         print(f"series written to {s['series']['csv']} and {s['series']['npz']}")
+    v = s.get("verdict")
+    if v:
+        print(f"verdict: {v['status']}" + (f" - {v['reason']}" if v["reason"] else ""))
+
+
+def _print_prediction(s: dict[str, Any]) -> None:
+    """The measurement's status and the prediction beside the realised damping."""
+    real = s.get("realised")
+    meas = s.get("measurement")
+    if meas and meas["status"] != "ok":
+        print(f"measurement: {meas['status']} - {meas['reason']}")
+    pred = s.get("predicted")
+    if pred is None:
+        if s.get("prediction_note"):
+            print(s["prediction_note"])
+        return
+    modes = ", ".join(f"{m['mode']}{'' if m['designed'] else '*'} {m['damping_ratio']:.4g}" for m in pred["modes"])
+    stability = "stable" if pred["stable"] else (
+        "UNSTABLE" if pred["verdict"]["status"] in ("unstable", "spillover-unstable") else
+        "marginal (|z| = 1: the reference integrators of a zero demand)")
+    print(f"predicted zeta per plant mode (* unmodelled): {modes}; least damped {pred['least_damped_zeta']:.4g}, "
+          f"{stability}; realised {_g(real['zeta'] if real else None)}")

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 
 from ..checks import check_angle, check_zeta
 from ..cli import add_common, add_modes, rig_from_args
 from ..design import METHODS, DesignOptions, DesignResult, tune
-from ..errors import InputError
+from ..errors import InputError, one_line
 from ..io import dumps, write_json_atomic
 from ..model import FsmsModel, state_names
+from ..prediction import LoopPrediction, predict_loop
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,15 +45,48 @@ def run(args: argparse.Namespace) -> int:
     zeta = check_zeta(args.zeta, "--zeta")
     angle = check_angle(args.angle, DesignOptions().min_cos_angle, "--angle")
     rig = rig_from_args(args)
-    res = tune(FsmsModel(rig), args.method, zeta, angle)
+    model = FsmsModel(rig)
+    res = tune(model, args.method, zeta, angle)
     obj = res.to_json()
+    pred, obj["loop_prediction"] = rig_prediction(model, res)
     if args.out:
         write_json_atomic(args.out, obj)
     if args.json:
         print(dumps(obj))
     else:
         print_table(res, rig.name, args.out)
+        print_rig_prediction(pred, obj["loop_prediction"])
     return 0
+
+
+def rig_prediction(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction | None, dict[str, Any]]:
+    """The design's gains on the rig: the loop prediction on the default truth plant, sensors and estimator.
+
+    :func:`~fsms_design.prediction.predict_loop` with the rig's sample time and the Kalman
+    filter, so a designer sees at design time whether the gains survive the rig.  The JSON is
+    ``loop --json``'s (per plant mode ``ζ``, ``ω``; stable; the verdict for the design's target),
+    or ``{"available": false, "reason": ...}`` where the prediction cannot be built.
+    """
+    try:
+        pred = predict_loop(model, res.K, q_r0=res.q_r0)
+    except (InputError, ValueError, ArithmeticError) as exc:  # a rig whose loop cannot be set up
+        return None, {"available": False, "reason": one_line(f"{type(exc).__name__}: {exc}")}
+    return pred, {"available": True, **pred.to_json(res.zeta_target)}
+
+
+def print_rig_prediction(pred: LoopPrediction | None, obj: dict[str, Any]) -> None:
+    """The printed loop prediction: one line per plant mode and the verdict."""
+    from .loop import print_mode_table  # loop imports this module
+
+    if pred is None:
+        print(f"on the rig: no loop prediction ({obj['reason']})")
+        return
+    v = obj["verdict"]
+    print(f"on the rig (truth plant of {pred.plant_modes} modes, sensors, {obj['info'].get('estimator', 'kalman')} "
+          f"estimator, Ts = {pred.sample_time:g} s):")
+    print_mode_table(pred)
+    print(f"on the rig: {'stable' if pred.stable else 'UNSTABLE'}, least damped beam mode zeta "
+          f"{pred.least_damped_zeta:.5f}; verdict {v['status']}" + (f" - {v['reason']}" if v["reason"] else ""))
 
 
 def _fmt_margin(x: float, unit: str = "") -> str:

@@ -21,6 +21,7 @@ Placement and the LMIs also divide time by ``omega_1`` so their eigenvalues are 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -243,10 +244,20 @@ def loop_margins(dm: DesignModel, K: Array) -> tuple[float, float]:
 
     python-control :func:`control.stability_margins` on ``ss(A, B, K, 0)`` (the loop broken
     at ``u``), evaluated in the energy coordinates (a similarity transform: the same transfer
-    function, better conditioned).  ``inf`` when the phase (gain) never crosses over.
+    function, better conditioned).  ``inf`` when the phase (gain) never crosses over.  Where
+    its polynomial method overflows (a loop of high order, e.g. 12 modes: the polynomial
+    coefficients leave the float range), the margins are read from the frequency response on
+    a dense grid instead (20 000 points, log-spaced from 1e-3 rad/s to 100 times the fastest
+    open-loop eigenvalue; crossings interpolated by python-control).
     """
     loop = ct.ss(dm.At, dm.Bt, K[None, :] @ dm.T, np.zeros((1, 1)))
-    gm, pm, *_ = ct.stability_margins(loop)
+    try:
+        with np.errstate(all="ignore"):
+            gm, pm, *_ = ct.stability_margins(loop)
+    except (np.linalg.LinAlgError, ValueError):
+        w_max = float(np.max(np.abs(np.linalg.eigvals(dm.A))))
+        grid = np.logspace(-3.0, math.log10(100.0 * max(w_max, 1e-2)), 20_000)
+        gm, pm, *_ = ct.stability_margins(ct.frd(loop, grid))
     return float(gm), float(pm)
 
 

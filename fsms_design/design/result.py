@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..checks import check_nesting
 from ..errors import InputError
 from ..frozen import freeze, readonly
 from ..io import finite_jsonable
@@ -257,13 +258,15 @@ def load_gains(path: str | Path) -> DesignResult:
     Raises
     ------
     InputError
-        Unreadable file, invalid JSON, or a file that is not a valid gains object (one line).
+        Unreadable file, invalid JSON (or nested deeper than
+        :data:`~fsms_design.checks.MAX_JSON_DEPTH`), or not a valid gains object (one line).
     """
     p = Path(path)
     try:
         text = p.read_text("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"gains = {str(path)!r}: expected a readable gains file ({exc.__class__.__name__})") from None
+    check_nesting(text, str(path), "gains", "JSON", InputError)  # before the recursive parser
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import logging
 import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import IO
 
 from ..errors import FsmsError
 from ..io import write_atomic
@@ -19,6 +21,19 @@ from ..io import write_atomic
 
 def write_pdf(html: str, path: str | Path, *, base_url: str | Path | None = None) -> int:
     """Render ``html`` to ``path`` (atomically); return the number of pages.
+
+    Raises
+    ------
+    FsmsError
+        If WeasyPrint (or the Pango library it needs) is not available.
+    """
+    writer, pages = render_pdf(html, base_url=base_url)
+    write_atomic(path, writer)
+    return pages
+
+
+def render_pdf(html: str, *, base_url: str | Path | None = None) -> tuple[Callable[[IO[bytes]], None], int]:
+    """Lay out ``html`` as PDF pages: a writer of the PDF (for :class:`~fsms_design.io.OutputSet`) and the page count.
 
     Raises
     ------
@@ -34,5 +49,4 @@ def write_pdf(html: str, path: str | Path, *, base_url: str | Path | None = None
     logging.getLogger("weasyprint").setLevel(logging.ERROR)
     logging.getLogger("fontTools").setLevel(logging.ERROR)
     doc = weasyprint.HTML(string=html, base_url=str(base_url) if base_url else None).render()
-    write_atomic(path, lambda fh: doc.write_pdf(fh))
-    return len(doc.pages)
+    return (lambda fh: doc.write_pdf(fh)), len(doc.pages)

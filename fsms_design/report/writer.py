@@ -31,7 +31,7 @@ from jinja2 import Environment, select_autoescape
 
 from .. import __version__
 from ..audit import audit
-from ..io import dumps, finite_jsonable, write_atomic, write_text_atomic
+from ..io import OutputSet, dumps, finite_jsonable, write_text_atomic
 from ..provenance import git_commit, package_versions
 from ..studies.cache import package_digest
 from ..studies.core import FigureOut, Table
@@ -159,21 +159,18 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
 
     study = run.study
     out = Path(out_dir) / study.name
-    out.mkdir(parents=True, exist_ok=True)
+    files = OutputSet(out)  # the report's files appear together, or an earlier report stays whole
     res = run.result
-    files: list[str] = []
     figures = []
     for f in (res.figures if res else ()):
         if f.family not in study.figures:
             continue
-        figures.append(_write_figure(f, out, files))
+        figures.append(_add_figure(f, files))
         plt.close(f.figure)
     tables = [t for t in (res.tables if res else ()) if t.name in study.tables]
     for t in tables:
-        write_text_atomic(out / f"{t.name}.csv", table_csv(t))
-        files.append(f"{t.name}.csv")
-    write_text_atomic(out / "cases.csv", cases_csv(run))
-    files.append("cases.csv")
+        files.add_text(f"{t.name}.csv", table_csv(t))
+    files.add_text("cases.csv", cases_csv(run))
     failed = list(run.outcomes.failed)
     prov = provenance(run, command)
     rigs = _rig_sections(run)
@@ -188,20 +185,19 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
     }
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
     html = env.from_string(STUDY).render(**ctx)
-    page = write_text_atomic(out / "index.html", html)
-    files.append("index.html")
+    files.add_text("index.html", html)
     pages = None
     if pdf:
-        from .pdf import write_pdf
+        from .pdf import render_pdf
 
-        pages = write_pdf(html, out / "report.pdf", base_url=out)
-        files.append("report.pdf")
+        writer, pages = render_pdf(html, base_url=out)
+        files.add("report.pdf", writer)
     data = {
         "study": study.name, "title": study.title, "kind": study.kind, "quick": study.quick,
         "status": run.status, "error": run.error, "summary": res.summary if res else "",
         "findings": list(res.findings) if res else [], "description": study.description,
         "seed": study.seed, "study_key": run.study_key, "provenance": prov, "sections": sections,
-        "pdf_pages": pages, "files": sorted([*files, "data.json"]),
+        "pdf_pages": pages, "files": sorted([*files.paths(), "data.json"]),
         "figures": [{k: f[k] for k in ("family", "name", "caption")} for f in figures],
         "tables": {t.name: {"title": t.title, "columns": list(t.columns), "units": list(t.units),
                             "headers": list(t.headers), "rows": [list(r) for r in t.rows]} for t in tables},
@@ -210,28 +206,36 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
         "rigs": {r["label"]: {k: r[k] for k in ("source", "parameters", "assumptions", "audit")} for r in rigs},
         "data": finite_jsonable(dict(res.data) if res else {}),
     }
-    _remove_stale(out, set(data["files"]))
-    write_text_atomic(out / "data.json", dumps(data) + "\n")
-    return page
+    files.add_text("data.json", dumps(data) + "\n")
+    earlier = _earlier_files(out)
+    files.commit()
+    _remove_stale(out, earlier, set(data["files"]))
+    return out / "index.html"
 
 
-def _write_figure(f: FigureOut, out: Path, files: list[str]) -> dict[str, Any]:
+def _add_figure(f: FigureOut, files: OutputSet) -> dict[str, Any]:
     svg = figure_svg(f.figure)
-    write_text_atomic(out / f"{f.name}.svg", svg)
-    write_atomic(out / f"{f.name}.png", lambda fh: f.figure.savefig(fh, format="png", dpi=120))
-    files += [f"{f.name}.svg", f"{f.name}.png"]
+    png = io.BytesIO()
+    f.figure.savefig(png, format="png", dpi=120)  # drawn now: the figure is closed before the set is written
+    data = png.getvalue()
+    files.add_text(f"{f.name}.svg", svg)
+    files.add(f"{f.name}.png", lambda fh: fh.write(data))
     return {"family": f.family, "name": f.name, "caption": f.caption, "svg": inline_svg(svg, f"f-{f.name}")}
 
 
-def _remove_stale(out: Path, keep: set[str]) -> None:
-    """Remove files an earlier report of this study wrote that this one does not."""
+def _earlier_files(out: Path) -> list[str]:
+    """The files an earlier report in ``out`` listed (none if there is no readable one)."""
     try:
-        old = json.loads((out / "data.json").read_text("utf-8")).get("files", [])
-    except (OSError, ValueError):
-        return
-    for name in old:
-        if name not in keep and "/" not in name and (out / name).is_file():
-            (out / name).unlink()
+        return list(json.loads((out / "data.json").read_text("utf-8")).get("files", []))
+    except (OSError, ValueError, AttributeError):
+        return []
+
+
+def _remove_stale(out: Path, earlier: list[str], keep: set[str]) -> None:
+    """Remove files an earlier report of this study wrote that this one does not."""
+    for name in earlier:
+        if isinstance(name, str) and name not in keep and "/" not in name and (out / name).is_file():
+            (out / name).unlink(missing_ok=True)
 
 
 def report_is_current(out_dir: str | Path, name: str, key: str) -> bool:

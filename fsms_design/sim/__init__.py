@@ -18,8 +18,16 @@ The package, one stage per module:
   (:func:`compile_function`, :class:`LoopRunner`; CasADi's VM without a compiler);
 - :mod:`.cache` — the in-memory caches of built functions and loaded libraries;
 - :mod:`.cvodes` — the continuous ideal loop integrated by CVODES;
+- :mod:`.fold` — the substeps of a sample as a loop in the generated code (bounded code size);
 - :mod:`.result` — :class:`SimulationResult`, its CSV/NPZ output, the divergence scan;
-- :mod:`.run` — :func:`simulate` and :func:`build_loop`.
+- :mod:`.run` — :func:`simulate`, :func:`build_loop` and :func:`check_work` (the work caps);
+- :mod:`.verdict` — the run's verdict from its end, its measurement and the loop prediction.
+
+Every run is bounded before it starts: at most :data:`~fsms_design.checks.MAX_SAMPLES`
+samples (checked when the spec is built), :data:`~fsms_design.checks.MAX_SUBSTEPS` plant
+substeps per sample and :data:`~fsms_design.checks.MAX_STEPS` in all (:func:`check_work`);
+a sample function whose C source would exceed :data:`~fsms_design.sim.codegen.MAX_SOURCE_BYTES`
+runs in CasADi's VM instead of being compiled.
 """
 
 from __future__ import annotations
@@ -36,12 +44,13 @@ from .codegen import LoopRunner, cache_dir, compile_function
 from .cvodes import CVODES_CHUNK, CVODES_OPTIONS
 from .loops import IdealContinuousLoop, IdealSampledLoop, RealisticLoop, ideal_sample_step, servo_rate
 from .result import EFFORT_CHANNELS, SimulationResult
-from .run import build_loop, simulate
+from .run import build_loop, check_work, simulate
 from .spec import BACKENDS, IDEAL_INTEGRATORS, MAX_DURATION, SimulationSpec
 
 __all__ = [
     "BACKENDS", "CVODES_CHUNK", "CVODES_OPTIONS", "EFFORT_CHANNELS", "FUNCTION_CACHE_SIZE", "IDEAL_INTEGRATORS",
     "LIBRARY_CACHE_SIZE", "MAX_DURATION", "IdealContinuousLoop", "IdealSampledLoop", "LoopRunner", "LruCache",
-    "RealisticLoop", "SimulationResult", "SimulationSpec", "build_loop", "cache_dir", "clear_function_cache",
+    "RealisticLoop", "SimulationResult", "SimulationSpec", "build_loop", "cache_dir", "check_work",
+    "clear_function_cache",
     "compile_function", "function_cache_info", "ideal_sample_step", "law_structure_key", "servo_rate", "simulate",
 ]

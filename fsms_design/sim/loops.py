@@ -58,6 +58,7 @@ from ..plant import DisturbanceSpec, Plant, disturbance_signals
 from ..sensors import CHANNELS, SensorSuite
 from ..status import Status
 from .codegen import FUNCTION_NAME
+from .fold import UNROLL_MAX, Repeated
 from .spec import SimulationSpec
 
 Array = NDArray[np.float64]
@@ -167,11 +168,12 @@ class _Loop(ABC):
         f_post = ca.Function("fsms_post", [c, inp, aux_sym, a, p], [c_next, out])
         return f_pre, f_post
 
-    def run_python(self, law: VibrationLaw, p: Array, functions: tuple[ca.Function, ca.Function] | None = None
-                   ) -> tuple[Array, Status | None, str]:
+    def run_python(self, law: VibrationLaw, p: Array, functions: tuple[ca.Function, ca.Function] | None = None,
+                   progress: Callable[[int], object] | None = None) -> tuple[Array, Status | None, str]:
         """The plain Python sample loop (the reference implementation).
 
-        ``functions`` are :attr:`split_functions` built earlier for the same structure.
+        ``functions`` are :attr:`split_functions` built earlier for the same structure;
+        ``progress(samples)`` is told every 100 samples.
         """
         f_pre, f_post = self.split_functions if functions is None else functions
         inputs = self.inputs()
@@ -195,11 +197,19 @@ class _Loop(ABC):
             c_next, out = f_post(c, inp, aux, a, p)
             c = np.asarray(c_next, float).ravel()
             rows.append(np.asarray(out, float).ravel())
+            if progress is not None and (k + 1) % 100 == 0:
+                progress(100)
         return np.array(rows).reshape(-1, len(self.out_names)), None, ""
 
     @abstractmethod
     def substeps(self) -> int:
         """Plant integration substeps per sample."""
+
+    def substep_reason(self) -> str:
+        """What sets :meth:`substeps`, in words (for the work-cap error)."""
+        w_max = float(np.max(self.plant_model.locked_modes[0]))
+        return (f"the {self.p}-mode plant (highest modal frequency {w_max:.4g} rad/s, substep "
+                f"{self.ts / self.substeps():.3g} s)")
 
 
 class RealisticLoop(_Loop):
@@ -263,16 +273,39 @@ class RealisticLoop(_Loop):
         return {"x_hat": x_hat, "s_new": s_new, "y": meas["y"], "volts": meas["volts"],
                 "clipped": meas["clipped"]}
 
-    def _integrate(self, xi: Any, t0: Any, voltage: Any, amp: Any) -> tuple[Any, Any]:
+    def _analog(self, yp: Any, a_tip: Any, z: Any) -> Any:
         p = self.p
+        return self.sensors.chain_nonlinear(yp[p + 1], yp[1 : p + 1], a_tip, yp[: 2 * p + 2], z)
 
-        def analog(yp: Any, a_tip: Any, z: Any) -> Any:
-            return self.sensors.chain_nonlinear(yp[p + 1], yp[1 : p + 1], a_tip, yp[: 2 * p + 2], z)
+    def _held_interval(self) -> Callable[[Any, Any, Any, Any], tuple[Any, Any]]:
+        """``hold(xi, t0, voltage, amp) -> (xi', limited)``: the plant over one servo sample, voltage held.
 
-        def f_tip(t: Any) -> Any:
-            return disturbance_signals(self.dist, t, amp)["f_tip"]
+        The ``S`` substeps of :meth:`~fsms_design.plant.Plant.integrate`; with more than
+        :data:`~fsms_design.sim.fold.UNROLL_MAX` the graded first step is written out and the
+        ``S - 1`` uniform ones are one loop (:class:`~fsms_design.sim.fold.Repeated`, built once
+        for all servo samples of the sample).
+        """
+        def f_tip_of(amp: Any) -> Callable[[Any], Any]:
+            return lambda t: disturbance_signals(self.dist, t, amp)["f_tip"]
 
-        return self.plant.integrate(self.etd, xi, t0, voltage, f_tip, self.S, analog)
+        if self.S - 1 <= UNROLL_MAX:
+            return lambda xi, t0, v, amp: self.plant.integrate(self.etd, xi, t0, v, f_tip_of(amp), self.S,
+                                                               self._analog)
+        h = self.etd.h
+
+        def uniform(y: Any, j: Any, consts: Any) -> tuple[Any, Any]:
+            v, amp = consts
+            xi, flag = self.plant.substep(self.etd, y[:-1], y[-1], v, f_tip_of(amp), self._analog)
+            return ca.vertcat(xi, y[-1] + h), flag
+
+        tail = Repeated(uniform, self.n_xi + 1, (1, 1), self.S - 1, "fsms_hold")
+
+        def hold(xi: Any, t0: Any, v: Any, amp: Any) -> tuple[Any, Any]:
+            y, limited = self.plant.integrate(self.etd, xi, t0, v, f_tip_of(amp), 1, self._analog)
+            y_t, more = tail(ca.vertcat(y, t0 + h), (v, amp))
+            return y_t[:-1], limited + more
+
+        return hold
 
     def _servo_reading(self, xi: Any, noise: Any) -> tuple[Any, Any]:
         """Potentiometer and tachometer read again inside the sample (multi-rate servo), through their filters."""
@@ -291,6 +324,7 @@ class RealisticLoop(_Loop):
         xi, q_ref, w_ref, z_int = c["xi"], c["q_ref"], c["w_ref"], c["z_int"]
         y_servo, clip_servo = pre["y"][:2], 0.0 * pre["clipped"][:2]
         n_sat = n_dac = n_lim = 0.0
+        hold = self._held_interval()
         for j in range(self.m_servo):
             tj = t + j * ts
             if j > 0:
@@ -306,7 +340,7 @@ class RealisticLoop(_Loop):
             if j == 0:
                 first = {"voltage": voltage, "a_ref": a_ref, "q": q_ref + sig["q_d"], "w": w_ref + sig["dq_d"],
                          "f_tip": sig["f_tip"]}
-            xi, limited = self._integrate(xi, tj, voltage, amp)
+            xi, limited = hold(xi, tj, voltage, amp)
             q_ref, w_ref = reference_step(q_ref, w_ref, a_lim, ts)
             z_int = sv.integrator
             n_sat, n_dac, n_lim = n_sat + sv.saturated, n_dac + dac_flag, n_lim + limited
@@ -382,14 +416,17 @@ class IdealSampledLoop(_Loop):
         p = self.p
         t = inp[0]
 
-        def rhs(x: Any, tt: Any) -> Any:
-            sig = disturbance_signals(self.dist, tt, amp)
-            acc = a + sig["ddq_d"]
-            return ca.vertcat(x[p + 1 :], acc, self.plant.accel_mechanics(x, acc, sig["f_tip"]))
+        def step(x: Any, j: Any, consts: Any) -> tuple[Any, Any]:
+            a_, amp_, t_ = consts
 
-        x = c["x"]
-        for j in range(self.S):
-            x = self.rk4.step(rhs, x, t + j * self.h)
+            def rhs(xx: Any, tt: Any) -> Any:
+                sig = disturbance_signals(self.dist, tt, amp_)
+                acc = a_ + sig["ddq_d"]
+                return ca.vertcat(xx[p + 1 :], acc, self.plant.accel_mechanics(xx, acc, sig["f_tip"]))
+
+            return self.rk4.step(rhs, x, t_ + j * self.h), 0.0
+
+        x, _ = Repeated(step, 2 * p + 2, (1, 1, 1), self.S, "fsms_held")(c["x"], (a, amp, t))
         sig = disturbance_signals(self.dist, t, amp)
         out = ca.vertcat(c["x"], a, a + sig["ddq_d"], sig["f_tip"], sing)
         return x, out
@@ -447,15 +484,18 @@ class IdealContinuousLoop(IdealSampledLoop):
         c, inp, p = self._syms()
         t, p_law, amp = inp[0], p[:-1], p[-1]
 
-        def rhs(x: Any, tt: Any) -> Any:
-            cmd, _ = law.symbolic(self.sensed(x), tt, p_law)  # type: ignore[attr-defined]
-            sig = disturbance_signals(self.dist, tt, amp)
-            acc = cmd + sig["ddq_d"]
-            return ca.vertcat(x[n + 1 :], acc, self.plant.accel_mechanics(x, acc, sig["f_tip"]))
+        def step(x: Any, j: Any, consts: Any) -> tuple[Any, Any]:
+            k_law, amp_, t_ = consts
 
-        x = c
-        for j in range(self.S):
-            x = self.rk4.step(rhs, x, t + j * self.h)
+            def rhs(xx: Any, tt: Any) -> Any:
+                cmd, _ = law.symbolic(self.sensed(xx), tt, k_law)  # type: ignore[attr-defined]
+                sig = disturbance_signals(self.dist, tt, amp_)
+                acc = cmd + sig["ddq_d"]
+                return ca.vertcat(xx[n + 1 :], acc, self.plant.accel_mechanics(xx, acc, sig["f_tip"]))
+
+            return self.rk4.step(rhs, x, t_ + j * self.h), 0.0
+
+        x, _ = Repeated(step, 2 * n + 2, (self.n_par - 1, 1, 1), self.S, "fsms_continuous")(c, (p_law, amp, t))
         cmd0, sing0 = law.symbolic(self.sensed(c), t, p_law)  # type: ignore[attr-defined]
         sig0 = disturbance_signals(self.dist, t, amp)
         out = ca.vertcat(c, cmd0, cmd0 + sig0["ddq_d"], sig0["f_tip"], sing0)

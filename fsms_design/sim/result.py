@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..frozen import FrozenMap
-from ..io import write_atomic, write_text_atomic
+from ..io import OutputSet
 from ..model import FsmsModel
 from ..plant import DisturbanceSpec, motor_effort
 from ..status import Status
@@ -130,17 +130,23 @@ class SimulationResult:
         np.savetxt(buf, self.data, delimiter=",", header=",".join(self.column_names), comments="", fmt="%.17g")
         return buf.getvalue()
 
-    def write(self, out_dir: str | Path, stem: str = "simulation") -> dict[str, str]:
-        """Write ``<stem>.csv`` and ``<stem>.npz`` atomically; returns their paths."""
-        out = Path(out_dir)
-        csv = write_text_atomic(out / f"{stem}.csv", self.to_csv())
-
+    def add_to(self, files: OutputSet, stem: str = "simulation") -> dict[str, str]:
+        """Add ``<stem>.csv`` and ``<stem>.npz`` to an output set (written when it commits); their paths."""
         def npz(fh: Any) -> None:
             np.savez(fh, data=self.data, columns=np.array(self.column_names), channels=np.array(self.channels),
                      units=np.array(self.units), status=np.array(self.status.value))
 
-        nz = write_atomic(out / f"{stem}.npz", npz)
-        return {"csv": str(csv), "npz": str(nz)}
+        files.add_text(f"{stem}.csv", self.to_csv())
+        files.add(f"{stem}.npz", npz)
+        paths = files.paths()
+        return {"csv": paths[f"{stem}.csv"], "npz": paths[f"{stem}.npz"]}
+
+    def write(self, out_dir: str | Path, stem: str = "simulation") -> dict[str, str]:
+        """Write ``<stem>.csv`` and ``<stem>.npz`` together (both or neither, :class:`~fsms_design.io.OutputSet`)."""
+        files = OutputSet(out_dir)
+        paths = self.add_to(files, stem)
+        files.commit()
+        return paths
 
 
 

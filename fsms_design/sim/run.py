@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..checks import check_step_count
 from ..controller import VibrationLaw, is_symbolic
-from ..errors import InputError
+from ..errors import ConfigError, InputError
+from ..progress import progress_bar
 from ..status import Status
 from .cache import cached, law_structure_key
 from .codegen import LoopRunner, compile_function
@@ -19,6 +22,9 @@ from .result import SimulationResult, assemble
 from .spec import SimulationSpec
 
 Array = NDArray[np.float64]
+#: Plant substeps per call of a compiled or VM run (about 0.3 s of compiled work at 3 us each):
+#: the progress bar moves and a Ctrl-C is answered between calls.
+CHUNK_SUBSTEPS = 100_000
 
 
 def build_loop(spec: SimulationSpec) -> _Loop:
@@ -30,13 +36,32 @@ def build_loop(spec: SimulationSpec) -> _Loop:
     return IdealSampledLoop(spec)
 
 
-def simulate(spec: SimulationSpec) -> SimulationResult:
+def check_work(spec: SimulationSpec, loop: _Loop | None = None, *, duration_key: str = "duration",
+               sample_time_key: str = "sample_time", error: type[ConfigError | InputError] = ConfigError) -> int:
+    """Refuse a run beyond the work caps before anything runs; the plant substeps it will take.
+
+    The samples are capped when the spec is built (:data:`~fsms_design.checks.MAX_SAMPLES`);
+    here the loop's substeps per sample (:data:`~fsms_design.checks.MAX_SUBSTEPS`) and in all
+    (:data:`~fsms_design.checks.MAX_STEPS`).  The generated code is bounded separately
+    (:data:`~fsms_design.sim.codegen.MAX_SOURCE_BYTES`: a larger function runs in the VM).
+    The error names ``duration_key`` or ``sample_time_key`` (flags on the command line).
+    """
+    if _uses_cvodes(spec):
+        return 0  # adaptive steps, bounded by CVODES' own step limit per sample
+    loop = build_loop(spec) if loop is None else loop
+    return check_step_count(float(spec.duration), float(spec.sample_time), loop.substeps(), loop.substep_reason(),
+                            duration_key=duration_key, sample_time_key=sample_time_key, error=error)
+
+
+def simulate(spec: SimulationSpec, *, progress: bool = False) -> SimulationResult:
     """Run a closed-loop simulation.
 
     Parameters
     ----------
     spec
         What to simulate (:class:`~fsms_design.sim.spec.SimulationSpec`).
+    progress
+        Show a progress bar of the samples on stderr (the command line sets it on a terminal).
 
     Returns
     -------
@@ -48,6 +73,8 @@ def simulate(spec: SimulationSpec) -> SimulationResult:
     ------
     InputError
         A ``compiled`` or ``casadi`` backend asked for a law without a CasADi form.
+    ConfigError
+        The run needs more plant substeps than the caps allow (:func:`check_work`).
     """
     started = time.perf_counter()
     if _uses_cvodes(spec):
@@ -55,18 +82,25 @@ def simulate(spec: SimulationSpec) -> SimulationResult:
         info["run_s"] = time.perf_counter() - started
         return assemble(spec, data, names, units, status, message, "cvodes", info)
     loop = build_loop(spec)
+    check_work(spec, loop)
     info = _loop_info(loop)
     backend = _backend(spec)
     p = np.r_[law_parameters(spec.law), spec.disturbance.amplitude]
     status: Status | None = None
     message = ""
-    if backend == "python":
-        rows, status, message = _run_python(loop, spec.law, p, info)
-    else:
-        rows, backend = _run_function(loop, spec.law, p, backend, info)
+    with progress_bar(spec.n_samples, "simulate", "sample", enabled=progress) as bar:
+        if backend == "python":
+            rows, status, message = _run_python(loop, spec.law, p, info, bar.update)
+        else:
+            rows, backend = _run_function(loop, spec.law, p, backend, info, bar.update)
     info["wall_s"] = time.perf_counter() - started
     return assemble(spec, rows, loop.out_names, loop.out_units, status, message, backend, info,
                     effort=loop.reports_effort)
+
+
+def _chunk(loop: _Loop) -> int:
+    """Samples per call of a compiled or VM run: about :data:`CHUNK_SUBSTEPS` substeps (progress, Ctrl-C)."""
+    return max(1, CHUNK_SUBSTEPS // max(1, loop.substeps()))
 
 
 def _uses_cvodes(spec: SimulationSpec) -> bool:
@@ -97,18 +131,20 @@ def _loop_info(loop: _Loop) -> dict[str, Any]:
     return info
 
 
-def _run_python(loop: _Loop, law: VibrationLaw, p: Array, info: dict[str, Any]) -> tuple[Array, Status | None, str]:
+def _run_python(loop: _Loop, law: VibrationLaw, p: Array, info: dict[str, Any],
+                progress: Callable[[int], object] | None = None) -> tuple[Array, Status | None, str]:
     """The plain Python sample loop over the (cached) split functions; build and run times go to ``info``."""
     t0 = time.perf_counter()
     functions, info["function_cache"] = cached(("split", loop.structure_key()), lambda: loop.split_functions)
     info["build_s"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    rows, status, message = loop.run_python(law, p, functions)
+    rows, status, message = loop.run_python(law, p, functions, progress)
     info["run_s"] = time.perf_counter() - t1
     return rows, status, message
 
 
-def _run_function(loop: _Loop, law: VibrationLaw, p: Array, backend: str, info: dict[str, Any]) -> tuple[Array, str]:
+def _run_function(loop: _Loop, law: VibrationLaw, p: Array, backend: str, info: dict[str, Any],
+                  progress: Callable[[int], object] | None = None) -> tuple[Array, str]:
     """The whole sample function, compiled or in CasADi's VM (cached); the rows and the backend that ran."""
     t0 = time.perf_counter()
     law_key = law_structure_key(law)
@@ -123,6 +159,6 @@ def _run_function(loop: _Loop, law: VibrationLaw, p: Array, backend: str, info: 
         f"built earlier in this process ({runner.note or runner.backend})"
     info["build_s"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    rows = runner.run(loop.carry0(), loop.inputs(), p)
+    rows = runner.run(loop.carry0(), loop.inputs(), p, _chunk(loop), progress)
     info["run_s"] = time.perf_counter() - t1
     return rows, runner.backend

@@ -24,17 +24,16 @@ import os
 import pickle
 import select
 import signal
-import sys
 import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ..progress import progress_bar, progress_enabled
 from .cache import CaseCache, case_key, case_seed, digest, package_digest
 from .core import Case, CaseOutcome, Outcomes, Plan, StudyResult, kind_of
 from .spec import Study
@@ -191,25 +190,6 @@ class Executors:
         self.close()
 
 
-# --------------------------------------------------------------------------- progress
-def progress_enabled() -> bool:
-    """Progress bars only on an interactive terminal, never in CI (``CI`` set and not false)."""
-    ci = os.environ.get("CI", "").strip().lower()
-    return sys.stderr.isatty() and ci in ("", "0", "false", "no")
-
-
-@contextmanager
-def _progress(total: int, desc: str, enabled: bool) -> Iterator[Any]:
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, desc=desc, unit="case", file=sys.stderr, disable=not enabled,
-               leave=True, dynamic_ncols=True)
-    try:
-        yield bar
-    finally:
-        bar.close()
-
-
 # --------------------------------------------------------------------------- running
 @dataclass(frozen=True)
 class StudyRun:
@@ -271,7 +251,7 @@ def run_cases(tasks: Sequence[Task], executors: Executors, cache: CaseCache, *, 
     enabled = progress_enabled() if show_progress is None else show_progress
     keys = {t.case.key: case_key(t.case, t.seed) for t in tasks}
     done: dict[str, CaseOutcome] = {}
-    with _progress(len(tasks), label, enabled) as bar:
+    with progress_bar(len(tasks), label, "case", enabled, leave=True) as bar:
         todo = []
         for t in tasks:
             hit = None if force else cache.get(keys[t.case.key])
