@@ -19,9 +19,10 @@ falls below ``floor`` times the first peak, so later noise or limit cycles do no
 status of :class:`DecayEstimate`, from :mod:`fsms_design.status`):
 
 - ``no-decay``: fewer than :data:`MIN_PEAKS` half-cycle peaks above the floor, or the first
-  peak less than :data:`MIN_SIGNAL_TO_NOISE` times the *noise floor* — the RMS of the signal
-  after the decay window when at least one period of it is left, else the RMS residual of the
-  fit (a record of noise alone is fitted about as badly as it is large);
+  peak less than :data:`MIN_SIGNAL_TO_NOISE` times the *noise floor*, the RMS of the signal
+  after the decay window (measured when at least one period of record is left after it; a
+  decay that lasts the whole record has no floor to compare with, and the fit's residual
+  below decides);
 - ``fit-poor``: a decay above the noise floor that the damped sinusoid does not describe: a
   fit that failed, an RMS residual above :data:`MAX_FIT_RESIDUAL` of the first amplitude, the
   fit and the decrement disagreeing by more than :data:`MAX_ESTIMATE_SPREAD` of their
@@ -55,7 +56,8 @@ MIN_PEAKS = 4
 MIN_SIGNAL_TO_NOISE = 10.0
 #: Largest RMS residual of the damped-sinusoid fit relative to its first amplitude.  A clean
 #: decay of the realistic loop (sensor noise, the truth plant's higher modes) fits within
-#: 0.05 on the presets; noise fitted as a decay leaves 0.3 and more.
+#: 0.02 on the presets (every law, estimator, disturbance; ζ 0.01-0.2); noise fitted as a
+#: decay leaves 2 and more, two beating modes of equal size 0.5.
 MAX_FIT_RESIDUAL = 0.15
 #: Largest relative disagreement between the fit's and the decrement's damping ratio.
 MAX_ESTIMATE_SPREAD = 0.5
@@ -256,25 +258,30 @@ def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: fl
     tail = y[t > w[1]]
     period = 2.0 * math.pi / omega_ld
     after = tail.size > 1 and t[-1] - w[1] >= period
-    noise_floor = float(np.sqrt(np.mean(tail**2))) if after else rms * abs(amp)
+    noise_floor = float(np.sqrt(np.mean(tail**2))) if after else nan
     est = DecayEstimate(zeta_ld, zeta_fit, sigma, omega, delta, int(tp.size), w, rms,
                         "ok" if fit is not None else "damped-sinusoid fit did not converge",
                         first_peak=float(abs(yp[0])), noise_floor=noise_floor)
-    object.__setattr__(est, "verdict", _decay_verdict(est, passive, "after the decay" if after else "fit residual"))
+    object.__setattr__(est, "verdict", _decay_verdict(est, passive))
     return est
 
 
-def _decay_verdict(est: DecayEstimate, passive: bool, floor_from: str) -> Verdict:
-    """The measurement status of a decay estimate (the criteria of the module docstring)."""
+def _decay_verdict(est: DecayEstimate, passive: bool) -> Verdict:
+    """The measurement status of a decay estimate (the criteria of the module docstring).
+
+    The noise floor is measured only where the record goes on for a period after the decay
+    window; where the decay lasts the whole record there is no floor to compare with, and the
+    fit's residual alone says whether the signal was a decay.
+    """
     numbers = {"first_peak": est.first_peak, "noise_floor": est.noise_floor, "fit_rms_rel": est.fit_rms,
                "n_peaks": est.n_peaks, "zeta_fit_raw": est.zeta_fit, "zeta_log_decrement_raw": est.zeta_log_decrement,
                "sigma_1_s": est.sigma}
     numbers = {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in numbers.items()}
     snr = est.first_peak / est.noise_floor if est.noise_floor > 0 else math.inf
-    if not snr >= MIN_SIGNAL_TO_NOISE:
+    if math.isfinite(est.noise_floor) and not snr >= MIN_SIGNAL_TO_NOISE:
         return Verdict(Status.NO_DECAY, f"no decay above the noise floor: first peak {est.first_peak:.3g} is "
-                                        f"{snr:.3g} times the noise floor {est.noise_floor:.3g} ({floor_from}; "
-                                        f"at least {MIN_SIGNAL_TO_NOISE:g} needed)", numbers)
+                                        f"{snr:.3g} times the noise floor {est.noise_floor:.3g} measured after it "
+                                        f"(at least {MIN_SIGNAL_TO_NOISE:g} needed)", numbers)
     if not math.isfinite(est.zeta_fit):
         return Verdict(Status.FIT_POOR, "the damped-sinusoid fit did not converge", numbers)
     if est.fit_rms > MAX_FIT_RESIDUAL:

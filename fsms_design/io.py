@@ -131,8 +131,9 @@ def _write_temp(path: Path, writer: Callable[[IO[bytes]], None]) -> Path:
     """The content of ``path`` in a new temporary file beside it (removed again on any failure)."""
     try:
         fd, tmp = _open_temp(path)
-    except OSError as exc:
-        raise OutputError(f"output {str(path)!r}: {_reason(exc)}") from None
+    except OSError as exc:  # the folder refuses new files (read-only, full, a pseudo file system)
+        raise OutputError(f"output {str(path)!r}: cannot create a file in {str(path.parent)!r} "
+                          f"({_reason(exc)})") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             writer(fh)
