@@ -323,3 +323,85 @@ def test_fuzz_design_and_simulation_end_in_a_result_or_one_line(tmp_path: Path, 
     for loop in ([], ["--ideal"]):
         _ends_cleanly(capsys, path, "simulate", "--controller", "lqr", "--duration", "0.05", "--backend", "python",
                       *loop)
+
+
+# --------------------------------------------------------------------------- fuzz: flags and files
+#: Flag values: valid ones, both ends of their ranges, and what argparse lets through but no check should.
+ZETAS = ("0.05", "0.2", "1e-9", "0.999", "0", "1", "-0.1", "nan", "inf")
+SAMPLE_TIMES = ("1e-3", "1e-4", "0.01", "0.2", "1", "1e-5", "1e-9", "0", "-1", "2", "nan")
+DURATIONS = ("0.002", "0.01", "0.05", "0.2", "0", "-1", "1e9", "inf")
+AMPLITUDES = ("0", "1e-9", "0.02", "1e3", "-0.01", "nan")
+
+
+@st.composite
+def command_lines(draw: st.DrawFn, command: str) -> list[str]:
+    """``command`` with its flags, drawn from valid, boundary and invalid values (small durations)."""
+    argv = [command]
+    if command == "modal":
+        argv += ["--joint", draw(st.sampled_from(["locked", "free"])), "--angle",
+                 draw(st.sampled_from(["0", "0.5", "1.5707963", "1e300"]))]
+    if command in ("tune", "loop"):
+        argv += ["--method", draw(st.sampled_from(["imsc", "place", "lqr"])), "--zeta", draw(st.sampled_from(ZETAS))]
+    if command == "tune":
+        argv += ["--angle", draw(st.sampled_from(["0", "0.3", "1.5707963", "-3.2", "nan"]))]
+    if command == "loop":
+        argv += ["--sample-time", draw(st.sampled_from(SAMPLE_TIMES)),
+                 "--estimator", draw(st.sampled_from(["kalman", "static"]))]
+        argv += draw(st.sampled_from([[], ["--ideal"], ["--plant-modes", draw(st.sampled_from(["0", "3", "13"]))]]))
+    if command == "simulate":
+        ts = draw(st.sampled_from(SAMPLE_TIMES))
+        duration = "0.002" if ts in ("1e-5", "1e-4") else draw(st.sampled_from(DURATIONS))
+        argv += ["--controller", draw(st.sampled_from(["none", "lqr", "imsc", "eq28-joint"])),
+                 "--sample-time", ts, "--duration", duration, "--backend", draw(st.sampled_from(["python", "casadi"])),
+                 "--estimator", draw(st.sampled_from(["kalman", "static"])),
+                 "--disturbance", draw(st.sampled_from(["pluck", "doublet", "tip-doublet", "none"])),
+                 "--seed", draw(st.sampled_from(["0", "7", "-1"]))]
+        argv += draw(st.sampled_from([[], ["--ideal"], ["--amplitude", draw(st.sampled_from(AMPLITUDES))]]))
+    return argv
+
+
+def _finite_json(text: str) -> dict:
+    """The one JSON object on stdout, with every number finite (NaN and Infinity are not JSON)."""
+    def refuse(name: str) -> float:
+        raise AssertionError(f"non-finite {name} in the JSON output")
+
+    doc = json.loads(text, parse_constant=refuse)
+    assert isinstance(doc, dict)
+    return doc
+
+
+#: Examples per command: the simulation gets the most (all five take about 15 s, the budget is a minute).
+FUZZ_EXAMPLES = {"check-params": 40, "modal": 40, "tune": 60, "loop": 60, "simulate": 150}
+
+
+@pytest.mark.parametrize("command", list(FUZZ_EXAMPLES))
+def test_fuzz_flags_and_files_end_in_a_result_or_one_line(tmp_path_factory: pytest.TempPathFactory,
+                                                          capsys: pytest.CaptureFixture[str], command: str) -> None:
+    """Any command, any flags, any rig: exit 0 with finite JSON, or exit 2 with one line and no file left.
+
+    Up to four modes and 0.2 s of simulated time so the examples stay within about a minute
+    (the VM and the Python loop: a compiled library per drawn rig would be most of it).
+    """
+    @settings(max_examples=FUZZ_EXAMPLES[command])
+    @given(text=extreme_rigs(4), argv=command_lines(command), use_rig=st.booleans())
+    def check(text: str, argv: list[str], use_rig: bool) -> None:
+        _fuzz_one(tmp_path_factory, capsys, text, argv, use_rig)
+
+    check()
+
+
+def _fuzz_one(tmp_path_factory: pytest.TempPathFactory, capsys: pytest.CaptureFixture[str], text: str,
+              argv: list[str], use_rig: bool) -> None:
+    folder = tmp_path_factory.mktemp("fuzz")
+    config = ["--config", str(_rig_file(folder, text))] if use_rig else []
+    out = folder / "run"
+    extra = ["--out", str(out)] if argv[0] == "simulate" else []
+    status, stdout, err = _run(capsys, *argv, *config, *extra, "--json")
+    if status == 0:
+        assert err == "", err
+        _finite_json(stdout)
+        if extra:
+            assert sorted(p.name for p in out.iterdir()) == ["simulation.csv", "simulation.npz", "summary.json"]
+    else:
+        _one_line_error(status, stdout, err)
+        assert not out.exists() or not any(out.iterdir())  # nothing half-written
