@@ -253,7 +253,7 @@ def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: fl
     fit = _fit_damped_sinusoid(t[win], y[win], tp[0], yp[0], sigma_ld, omega_ld)
     w = (float(t[win][0]), float(t[win][-1]))
     nan = float("nan")
-    sigma, omega, rms, amp = fit if fit is not None else (sigma_ld, omega_ld, nan, nan)
+    sigma, omega, rms = fit if fit is not None else (sigma_ld, omega_ld, nan)
     zeta_fit = sigma / math.hypot(sigma, omega) if fit is not None else nan
     tail = y[t > w[1]]
     period = 2.0 * math.pi / omega_ld
@@ -298,8 +298,8 @@ def _decay_verdict(est: DecayEstimate, passive: bool) -> Verdict:
 
 
 def _fit_damped_sinusoid(t: Array, y: Array, t0: float, a0: float, sigma0: float,
-                         omega0: float) -> tuple[float, float, float, float] | None:
-    """Least-squares ``A e^{−σ(t−t0)} cos(ω(t−t0) + φ) + c``; ``(σ, ω, rms/|A|, A)`` or ``None``."""
+                         omega0: float) -> tuple[float, float, float] | None:
+    """Least-squares ``A e^{−σ(t−t0)} cos(ω(t−t0) + φ) + c``; ``(σ, ω, rms/|A|)`` or ``None``."""
     step = max(1, t.size // 20000)  # ≥ 20 points per period remain for any sampled decay
     tt, yy = t[::step] - t0, y[::step]
     scale = abs(a0)
@@ -316,7 +316,7 @@ def _fit_damped_sinusoid(t: Array, y: Array, t0: float, a0: float, sigma0: float
     if not sol.success or not np.all(np.isfinite(sol.x)) or sol.x[2] <= 0:
         return None
     rms = float(np.sqrt(np.mean(sol.fun**2)) / max(abs(sol.x[0]), 1e-300))
-    return float(sol.x[1]), float(sol.x[2]), rms, float(sol.x[0]) * scale
+    return float(sol.x[1]), float(sol.x[2]), rms
 
 
 def settling_time(t: ArrayLike, y: ArrayLike, band: float = 0.02, final: float = 0.0) -> float:

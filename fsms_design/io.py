@@ -127,6 +127,23 @@ def _make_folder(folder: Path) -> None:
         raise OutputError(f"output folder {str(folder)!r}: not a directory")
 
 
+def writable_folder(folder: str | Path) -> Path:
+    """Create ``folder`` if needed and check that a file can be created in it (``OutputError`` otherwise).
+
+    For a command that writes into a folder after a long computation (a study's reports):
+    a folder that cannot hold a file is refused in one line before the work starts.
+    """
+    folder = Path(folder)
+    _make_folder(folder)
+    try:
+        fd, tmp = _open_temp(folder / "probe")
+    except OSError as exc:
+        raise OutputError(f"output folder {str(folder)!r}: cannot create a file in it ({_reason(exc)})") from None
+    os.close(fd)
+    tmp.unlink(missing_ok=True)
+    return folder
+
+
 def _write_temp(path: Path, writer: Callable[[IO[bytes]], None]) -> Path:
     """The content of ``path`` in a new temporary file beside it (removed again on any failure)."""
     try:

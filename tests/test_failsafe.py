@@ -24,7 +24,6 @@ import pytest
 
 from fsms_design import checks, io
 from fsms_design.analysis import MIN_SIGNAL_TO_NOISE, decay_damping
-from fsms_design.cli import main
 from fsms_design.config import load_rig
 from fsms_design.controller import law_from_design
 from fsms_design.design import tune
@@ -32,6 +31,8 @@ from fsms_design.errors import ConfigError
 from fsms_design.model import FsmsModel
 from fsms_design.sim import SimulationSpec, build_loop, cache, codegen, simulate
 from fsms_design.status import Status
+
+from .test_guards import _one_line_error, _run
 
 #: The verdicts ``simulate --json`` may give (its module docstring and the README).
 VERDICTS = {"ok", "target-missed", "spillover-unstable", "unstable", "saturated", "no-decay", "fit-poor", "diverged",
@@ -48,24 +49,6 @@ def _shared_cache(factory: pytest.TempPathFactory, _folder: list[Path] = []) -> 
     if not _folder:
         _folder.append(factory.mktemp("fsms-cache"))
     return _folder[0]
-
-
-def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    try:
-        status = main(list(argv))
-    except SystemExit as exc:  # argparse
-        status = int(exc.code or 0)
-    captured = capsys.readouterr()
-    return status, captured.out, captured.err
-
-
-def _one_line_error(status: int, out: str, err: str, *needles: str) -> str:
-    assert status == 2, err
-    assert out == "" and "Traceback" not in err
-    assert len(err.splitlines()) == 1 and err.endswith("\n"), err
-    for needle in needles:
-        assert needle in err, (needle, err)
-    return err
 
 
 def _rig(tmp_path: Path, text: str, name: str = "rig.toml") -> Path:
@@ -114,12 +97,12 @@ def test_simulate_out_refuses_a_folder_in_the_way_before_running(tmp_path: Path,
                     "summary.json", "is a directory")
 
 
-def _fail_npz_writes(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Every ``.npz`` written from now on fails as on a full disk (the CSV, written first, fits)."""
+def _disk_full_for(monkeypatch: pytest.MonkeyPatch, name_ends: str) -> None:
+    """Every file whose name ends so fails from now on as on a full disk (the others fit)."""
     real = io._write_temp
 
     def full(path: Path, writer: object) -> Path:
-        if path.suffix == ".npz":
+        if path.name.endswith(name_ends):
             raise io.OutputError(f"output {str(path)!r}: {os.strerror(errno.ENOSPC)}")
         return real(path, writer)  # type: ignore[arg-type]
 
@@ -135,7 +118,7 @@ def test_a_second_run_that_fails_for_space_leaves_the_first_run_whole(tmp_path: 
     assert status == 0, err
     first = {p.name: p.read_bytes() for p in out.iterdir()}
     assert sorted(first) == ["simulation.csv", "simulation.npz", "summary.json"]
-    _fail_npz_writes(monkeypatch)
+    _disk_full_for(monkeypatch, ".npz")  # the CSV, written first, fits
     _one_line_error(*_run(capsys, "simulate", "--duration", "0.3", "--seed", "4", "--out", str(out)),
                     "simulation.npz", "No space left on device")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == first  # nothing new, nothing half-replaced, no temp
@@ -151,14 +134,7 @@ def test_the_report_and_the_bench_write_their_files_as_one_set(tmp_path: Path,
               "targets_met": 0, "targets_total": 0}
     paths = write_report(report, tmp_path)
     before = {n: Path(p).read_bytes() for n, p in paths.items()}
-    real = io._write_temp
-
-    def full(path: Path, writer: object) -> Path:
-        if path.name == "index.html":
-            raise io.OutputError(f"output {str(path)!r}: {os.strerror(errno.ENOSPC)}")
-        return real(path, writer)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(io, "_write_temp", full)
+    _disk_full_for(monkeypatch, "index.html")
     with pytest.raises(io.OutputError):
         write_report({**report, "wall_s": 1.0}, tmp_path)
     assert {n: Path(p).read_bytes() for n, p in paths.items()} == before
@@ -174,6 +150,36 @@ def test_deeply_nested_gains_are_refused_before_parsing(tmp_path: Path, capsys: 
     # brackets inside a string do not nest: the file is read, and refused for what it is
     text = _rig(tmp_path, json.dumps({"format": "[" * 1000}), "text.json")
     _one_line_error(*_run(capsys, "simulate", "--controller", "lqr", "--gains", str(text)), "format")
+
+
+def test_a_gains_file_that_is_not_one_is_refused_without_reading_it_all(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """A variant: ``--gains /dev/zero`` was read until memory ran out."""
+    _one_line_error(*_run(capsys, "simulate", "--controller", "lqr", "--gains", "/dev/zero"), "/dev/zero",
+                    "a regular file")
+    big = tmp_path / "big.json"
+    with big.open("wb") as fh:
+        fh.truncate(20_000_000)  # sparse: 20 MB of zeros
+    _one_line_error(*_run(capsys, "loop", "--gains", str(big)), "at most 10 MB")
+
+
+def test_a_study_refuses_a_reports_folder_it_cannot_write_before_running(tmp_path: Path,
+                                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """A variant: the study ran, then gave one line per report and one for the index."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("keep")
+    _one_line_error(*_run(capsys, "study", "modal-convergence", "--quick", "--no-cache", "--out",
+                          str(blocker / "reports")), "a-file/reports", "Not a directory")
+
+
+def test_a_long_run_shows_its_progress_on_a_terminal(capsys: pytest.CaptureFixture[str]) -> None:
+    """The bar goes to stderr and counts every sample; without a terminal (here) the command line shows none."""
+    model = FsmsModel(load_rig())
+    r = simulate(SimulationSpec(model, None, duration=0.5), progress=True)
+    err = capsys.readouterr().err
+    assert r.n_time == 501 and "simulate" in err and "501/501" in err
+    status, _, err = _run(capsys, "simulate", "--duration", "0.05")
+    assert status == 0 and err == ""
 
 
 # --------------------------------------------------------------------------- 2: unbounded work

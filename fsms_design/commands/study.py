@@ -20,7 +20,7 @@ from ..checks import Check, check_value
 from ..cli import add_common
 from ..config import load_rig
 from ..errors import InputError, one_line
-from ..io import dumps
+from ..io import dumps, writable_folder
 
 #: Exit status when a case or a study failed (reports written all the same).
 EXIT_FAILED = 1
@@ -88,7 +88,7 @@ def _run_all(args: argparse.Namespace, studies: list, plans: list) -> int:
     from ..report import ReportJob, finish_study, report_is_current, write_index
     from ..studies import CaseCache, Executors, compute_study, kind_of, planned_key
 
-    out = Path(args.out)
+    out = writable_folder(args.out)  # refused in one line before any study runs
     cache = CaseCache(None if args.no_cache else args.cache)
     jobs = args.jobs or os.cpu_count() or 1
     command = shlex.join(["fsms-design", *sys.argv[1:]]) if sys.argv else ""

@@ -252,6 +252,10 @@ def _array(d: Mapping[str, Any], key: str, shape: tuple[int, ...], prefix: str =
     return arr
 
 
+#: Largest gains file read [bytes]: a ``tune --out`` file of 12 modes is about 20 kB.
+MAX_GAINS_BYTES = 10_000_000
+
+
 def load_gains(path: str | Path) -> DesignResult:
     """Read a ``tune --out`` file.
 
@@ -262,10 +266,17 @@ def load_gains(path: str | Path) -> DesignResult:
         :data:`~fsms_design.checks.MAX_JSON_DEPTH`), or not a valid gains object (one line).
     """
     p = Path(path)
+    if p.exists() and not p.is_file():  # a device or a FIFO would be read for ever (/dev/zero)
+        raise InputError("gains", str(path), "a regular file written by `tune --out`")
     try:
-        text = p.read_text("utf-8")
+        with p.open("rb") as fh:
+            raw = fh.read(MAX_GAINS_BYTES + 1)
+        text = raw.decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"gains = {str(path)!r}: expected a readable gains file ({exc.__class__.__name__})") from None
+    if len(raw) > MAX_GAINS_BYTES:
+        raise InputError("gains", str(path), f"a gains file of at most {MAX_GAINS_BYTES // 1_000_000} MB "
+                                             "(one written by `tune --out` is a few kB)")
     check_nesting(text, str(path), "gains", "JSON", InputError)  # before the recursive parser
     try:
         data = json.loads(text)
