@@ -133,6 +133,21 @@ def _output_rows(model: FsmsModel, q_r0: float) -> tuple[list[str], list[str], A
     return names, units, np.array(rows)
 
 
+def _state_matrices(model: FsmsModel, q_r0: float, joint: str) -> tuple[Array, Array, tuple[str, ...],
+                                                                         tuple[str, ...], Array]:
+    """``A``, ``B`` of a joint condition, its input names and units, and the states it keeps."""
+    n = model.n
+    x0 = equilibrium(n, q_r0)
+    if joint == "free":
+        a, b = _jacobians(model.f_dynamics, x0, np.zeros(2))
+        return a, b, ("tau_r", "F_tip"), ("N m", "N"), np.arange(2 * n + 2)
+    a, b = _jacobians(model.f_accel_dynamics, x0, np.zeros(2))
+    if joint == "design":
+        return a, b[:, :1], ("ddq_r",), ("rad/s^2",), np.arange(2 * n + 2)
+    keep = np.r_[1 : n + 1, n + 2 : 2 * n + 2]
+    return a[np.ix_(keep, keep)], b[keep, 1:], ("F_tip",), ("N",), keep
+
+
 def linearize(model: FsmsModel, q_r0: float = 0.0, joint: Joint = "design") -> LinearModel:
     """Linearise the model at rest at joint angle ``q_r0``.
 
@@ -156,24 +171,8 @@ def linearize(model: FsmsModel, q_r0: float = 0.0, joint: Joint = "design") -> L
         raise InputError(f"joint = {joint!r}: expected one of {list(JOINTS)}")
     q_r0 = check_angle(q_r0)
     n = model.n
-    x0 = equilibrium(n, q_r0)
+    a, b, inputs, in_units, keep = _state_matrices(model, q_r0, joint)
     names, units, c_full = _output_rows(model, q_r0)
-    if joint == "free":
-        a, b = _jacobians(model.f_dynamics, x0, np.zeros(2))
-        inputs, in_units = ("tau_r", "F_tip"), ("N m", "N")
-        keep = np.arange(2 * n + 2)
-    else:
-        a, b = _jacobians(model.f_accel_dynamics, x0, np.zeros(2))
-        if joint == "design":
-            b = b[:, :1]
-            inputs, in_units = ("ddq_r",), ("rad/s^2",)
-            keep = np.arange(2 * n + 2)
-        else:
-            b = b[:, 1:]
-            inputs, in_units = ("F_tip",), ("N",)
-            keep = np.r_[1 : n + 1, n + 2 : 2 * n + 2]
-    a = a[np.ix_(keep, keep)]
-    b = b[keep]
     c = c_full[:, keep]
     if joint == "locked":
         drop = {"q_r", "dq_r", "y_ee"}

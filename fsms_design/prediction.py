@@ -59,6 +59,34 @@ CArray = NDArray[np.complex128]
 
 
 # --------------------------------------------------------------------------- continuous plant
+def _mechanics_and_motor(plant: FsmsModel, q_r0: float) -> Array:
+    """``d[x, i_a]/dt`` at rest at ``q_r0``: Eq. 14 with ``τ = n_m K_t i_a``, and the armature (no input)."""
+    n = plant.n
+    rig = plant.rig
+    mot = rig.motor
+    nx = 2 * n + 2
+    mc = plant.coupling * math.cos(q_r0)
+    mass = np.zeros((n + 1, n + 1))
+    mass[0, 0] = plant.M_rr
+    mass[0, 1:] = mass[1:, 0] = mc * plant.tip
+    mass[1:, 1:] = plant.M_ff_locked
+    minv = np.linalg.inv(mass)
+    # ddq = minv @ (force rows): stiffness, damping and the torque column.
+    k_full = np.zeros((n + 1, n + 1))
+    k_full[1:, 1:] = plant.K_ff
+    b_full = np.zeros((n + 1, n + 1))
+    b_full[0, 0] = rig.link.viscous_friction
+    b_full[1:, 1:] = plant.B_f
+    a = np.zeros((nx + 1, nx + 1))
+    a[: n + 1, n + 1 : nx] = np.eye(n + 1)
+    a[n + 1 : nx, : n + 1] = -minv @ k_full
+    a[n + 1 : nx, n + 1 : nx] = -minv @ b_full
+    a[n + 1 : nx, nx] = minv[:, 0] * mot.gear_ratio * mot.torque_constant
+    a[nx, n + 1] = -mot.back_emf_constant * mot.gear_ratio / mot.inductance
+    a[nx, nx] = -mot.resistance / mot.inductance
+    return a
+
+
 def plant_chain_model(plant: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0) -> LinearModel:
     """The truth plant, its motor and its sensor chain, linearised at rest at ``q_r0``.
 
@@ -79,29 +107,9 @@ def plant_chain_model(plant: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0)
         Joint angle of the operating point [rad].
     """
     n = plant.n
-    rig = plant.rig
-    mot = rig.motor
+    mot = plant.rig.motor
     nx = 2 * n + 2
-    mc = plant.coupling * math.cos(q_r0)
-    mass = np.zeros((n + 1, n + 1))
-    mass[0, 0] = plant.M_rr
-    mass[0, 1:] = mass[1:, 0] = mc * plant.tip
-    mass[1:, 1:] = plant.M_ff_locked
-    minv = np.linalg.inv(mass)
-    # ddq = minv @ (force rows): stiffness, damping and the torque column.
-    k_full = np.zeros((n + 1, n + 1))
-    k_full[1:, 1:] = plant.K_ff
-    b_full = np.zeros((n + 1, n + 1))
-    b_full[0, 0] = rig.link.viscous_friction
-    b_full[1:, 1:] = plant.B_f
-    k_t = mot.gear_ratio * mot.torque_constant
-    a_mech = np.zeros((nx + 1, nx + 1))
-    a_mech[: n + 1, n + 1 : nx] = np.eye(n + 1)
-    a_mech[n + 1 : nx, : n + 1] = -minv @ k_full
-    a_mech[n + 1 : nx, n + 1 : nx] = -minv @ b_full
-    a_mech[n + 1 : nx, nx] = minv[:, 0] * k_t
-    a_mech[nx, n + 1] = -mot.back_emf_constant * mot.gear_ratio / mot.inductance
-    a_mech[nx, nx] = -mot.resistance / mot.inductance
+    a_mech = _mechanics_and_motor(plant, q_r0)
     a_ch, e_x, e_a, c_x, c_ch = sensors.chain_model()
     acc_row = np.r_[np.zeros(n + 2), plant.tip] @ a_mech[:nx]  # tip acceleration over [x, i_a]
     n_ch = a_ch.shape[0]

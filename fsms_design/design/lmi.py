@@ -280,12 +280,19 @@ def design(dm: DesignModel, zeta: float, options: DesignOptions) -> tuple[Array,
             )
         prob = _problem(rig, n, dm.joint_bandwidth, tuple(vertices), disc)
     g_p, g_d = dm.gains_from_k(K)
-    info: dict[str, Any] = {
+    region_info = {"zeta_min": zeta, "zeta_imposed": zeta_d, "decay_rate": alpha, "max_radius": radius,
+                   "disc_lmi": disc}
+    return K, g_p, g_d, _info(options, status, elapsed, region_info, uset, vertices, check, history, prob)
+
+
+def _info(options: DesignOptions, status: str, elapsed: float, region_info: dict[str, Any], uset: Any,
+          vertices: list[Any], check: Any, history: list[dict[str, Any]], prob: Any) -> dict[str, Any]:
+    """The design's ``info``: solver, region, uncertain set, vertices, the grid check and the iterations."""
+    return {
         "solver": options.lmi_solver,
         "status": status,
         "solve_time_s": elapsed,
-        "region": {"zeta_min": zeta, "zeta_imposed": zeta_d, "decay_rate": alpha, "max_radius": radius,
-                   "disc_lmi": disc},
+        "region": region_info,
         "uncertain_set": {"link_mass_kg": list(uset.mass), "angle_rad": list(uset.angle),
                           "cos_angle": list(uset.cos)},
         "vertices": [list(v) for v in vertices],
@@ -297,4 +304,3 @@ def design(dm: DesignModel, zeta: float, options: DesignOptions) -> tuple[Array,
         "warnings": ([f"solver status {status}: accepted because the grid check passed"]
                      if status != cp.OPTIMAL else []),
     }
-    return K, g_p, g_d, info
