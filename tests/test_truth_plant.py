@@ -204,3 +204,25 @@ def test_an_unstable_prediction_grows_in_the_simulation() -> None:
     assert keep.sum() > 20 and np.abs(yp[keep]).max() > 5 * np.abs(yp[keep]).min()  # a real growth
     slope = np.polyfit(tp[keep], np.log(np.abs(yp[keep])), 1)[0]
     assert slope == pytest.approx(sigma, rel=0.05), (slope, sigma)
+
+
+@pytest.mark.parametrize(("name", "n", "estimator", "ts"), [("unitau", 2, "kalman", 1e-3), ("heavy", 1, "static", 1e-2),
+                                                            ("stiff", 3, "least-squares", 2e-3)])
+def test_prediction_equals_the_loop_built_in_python_control(name: str, n: int, estimator: str, ts: float) -> None:
+    """The same sampled loop assembled independently from python-control blocks (``sample_system`` of the plant
+    chain, the estimator, the law, the servo with its reference generator, ``interconnect``) has the
+    prediction's poles: cluster means agree to 1e-7 relative (two different compositions of the same
+    matrices, whose entries span ~1e-6..1e5; measured 4e-10..1.5e-8, the largest at a triple pole of the
+    Kalman loop, where the eigenvalues themselves move by eps^(1/3))."""
+    from fsms_design.bench.truth_plant import eigen_agreement, python_control_poles
+    from fsms_design.prediction import predict_parts
+
+    model = make_model(name, n)
+    law = law_from_design(tune(model, "imsc", 0.05))
+    spec = SimulationSpec(model, law, estimator=estimator, sample_time=ts, duration=ts)
+    loop = RealisticLoop(spec)
+    plant = spec.plant_model
+    parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, loop.ts_servo)), loop.estimator, loop.servo,
+                      law.linear_gain(), ts, loop.ts_servo)
+    pred = predict_parts(parts, plant, n)
+    assert eigen_agreement(pred, python_control_poles(parts)) < 1e-7

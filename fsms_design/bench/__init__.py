@@ -1,6 +1,6 @@
 """Benchmarks against the tools users would otherwise use (``fsms-design bench``, ``make bench``).
 
-Four benchmarks, each a module with a frozen size description and ``run(config, progress)``
+Five benchmarks, each a module with a frozen size description and ``run(config, progress)``
 returning its JSON section and its :class:`~fsms_design.bench.timing.Target` list:
 
 1. :mod:`.continuous` — the continuous-time closed loop vs python-control and scipy;
@@ -8,7 +8,10 @@ returning its JSON section and its :class:`~fsms_design.bench.timing.Target` lis
    vs a per-sample ``solve_ivp`` loop, and its real-time factor;
 3. :mod:`.mpc_step` — MPC time per step: the dense (DAQP) controller vs DAQP cold-started,
    PIQP, OSQP, cvxpy and do-mpc (IPOPT) on the same QP, plus a larger case and the LTV MPC;
-4. :mod:`.design_rate` — a damping-target sweep and the robustness Monte Carlo on 1 and 2 processes.
+4. :mod:`.design_rate` — a damping-target sweep and the robustness Monte Carlo on 1 and 2 processes;
+5. :mod:`.truth_plant` — the realistic loop on the default truth plant (real-time factor, against
+   the per-sample ``solve_ivp`` loop) and the exact loop prediction (against linearising the
+   simulator numerically).
 
 Every section states the problem size, the accuracy check, the repetitions, median and
 spread of the times, and pair-by-pair ratios of alternated runs (:mod:`.timing`).
@@ -34,11 +37,11 @@ from typing import Any
 from ..errors import InputError
 from ..io import finite_jsonable, write_json_atomic, write_text_atomic
 from ..provenance import git_commit, package_versions
-from . import continuous, design_rate, mpc_step, sampled
+from . import continuous, design_rate, mpc_step, sampled, truth_plant
 from .timing import Target
 
 #: Benchmark names in run order.
-BENCHMARKS: tuple[str, ...] = ("continuous", "sampled", "mpc", "design")
+BENCHMARKS: tuple[str, ...] = ("continuous", "sampled", "mpc", "design", "truth")
 #: Report format marker.
 FORMAT = "fsms-design-bench"
 FORMAT_VERSION = 1
@@ -46,12 +49,13 @@ FORMAT_VERSION = 1
 
 @dataclass(frozen=True)
 class Sizes:
-    """The four benchmarks' configurations."""
+    """The benchmarks' configurations."""
 
     continuous: continuous.ContinuousConfig
     sampled: sampled.SampledConfig
     mpc: mpc_step.MpcConfig
     design: design_rate.DesignConfig
+    truth: truth_plant.TruthConfig
 
 
 def sizes(quick: bool = False, config: str | None = None) -> Sizes:
@@ -62,13 +66,16 @@ def sizes(quick: bool = False, config: str | None = None) -> Sizes:
             sampled.SampledConfig(config=config, duration=2.0, search_duration=0.5, rounds=2, search_rounds=1),
             mpc_step.MpcConfig(config=config, duration=1.0),
             design_rate.DesignConfig(config=config, targets=10, mc_quick=True),
+            truth_plant.TruthConfig(config=config, duration=4.0, peer_duration=0.5, rounds=2, predictions=10),
         )
     return Sizes(continuous.ContinuousConfig(config=config), sampled.SampledConfig(config=config),
-                 mpc_step.MpcConfig(config=config), design_rate.DesignConfig(config=config))
+                 mpc_step.MpcConfig(config=config), design_rate.DesignConfig(config=config),
+                 truth_plant.TruthConfig(config=config))
 
 
 _RUNNERS: dict[str, Callable[..., tuple[dict[str, Any], list[Target]]]] = {
     "continuous": continuous.run, "sampled": sampled.run, "mpc": mpc_step.run, "design": design_rate.run,
+    "truth": truth_plant.run,
 }
 
 #: Targets of each benchmark by name (listed as not met when the benchmark fails).
@@ -88,6 +95,9 @@ _EXPECTED: dict[str, tuple[tuple[str, float, str, str], ...]] = {
             ("mpc: median time per step (n = 3, N = 100)", 0.3, "at_most", "ms"),
             ("mpc-ltv: p99 time per step (n = 2, N = 50)", 2.0, "at_most", "ms")),
     "design": (("design: 1000-sample Monte Carlo on 2 processes", 60.0, "at_most", "s"),),
+    "truth": (("truth: real-time factor, n = 3 on the default truth plant (1 ms, Kalman)", 300.0, "at_least",
+               "x real time"),
+              ("truth: one loop prediction (one-period map, eigenvalues, beam modes)", 5.0, "at_most", "ms")),
 }
 
 
