@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import casadi as ca
@@ -319,3 +320,16 @@ def build_estimator(kind: str, model: FsmsModel, sensors: SensorSuite, sample_ti
     if kind not in BUILDERS:
         raise InputError(f"estimator = {kind!r}: expected one of {list(ESTIMATORS)}")
     return BUILDERS[kind](model, sensors, sample_time, q_r0)
+
+
+@lru_cache(maxsize=32)
+def loop_estimator(kind: str, model: FsmsModel, sample_time: float, servo_sample_time: float,
+                   q_r0: float = 0.0) -> LinearEstimator:
+    """The estimator of a sampled loop: :func:`build_estimator` on the design model's sampled sensor suite.
+
+    Cached (the estimators are immutable): the realistic loop and the loop prediction of the
+    same design, rate and angle share one Riccati solve (a few ms for a Kalman filter with the
+    anti-alias states) instead of one per run.
+    """
+    sensors = SensorSuite(model, float(sample_time), float(servo_sample_time))
+    return build_estimator(kind, model, sensors, float(sample_time), float(q_r0))

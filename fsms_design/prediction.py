@@ -370,12 +370,12 @@ def predict(spec: Any) -> LoopPrediction:
     if spec.ideal:
         return _predict_ideal(spec, k, info)
     from .controller import design_servo
-    from .estimator import build_estimator
+    from .estimator import loop_estimator
     from .sim import servo_rate
 
     model, plant, ts = spec.model, spec.plant_model, float(spec.sample_time)
     ts_servo, _ = servo_rate(model, ts)
-    est = build_estimator(spec.estimator, model, SensorSuite(model, ts, ts_servo), ts, spec.q_r0)
+    est = loop_estimator(spec.estimator, model, ts, ts_servo, float(spec.q_r0))
     parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), spec.q_r0), est,
                       design_servo(model, ts_servo), k, ts, ts_servo)
     pred = predict_parts(parts, plant, model.n)

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 
 from ..controller import SingularLawError, VibrationLaw, design_servo, reference_step, servo_step
 from ..errors import InputError
-from ..estimator import LinearEstimator, build_estimator
+from ..estimator import LinearEstimator, loop_estimator
 from ..model import FsmsModel, state_names, state_units
 from ..numerics import ExponentialRK4, substep_count
 from ..plant import DisturbanceSpec, Plant, disturbance_signals
@@ -210,9 +210,8 @@ class RealisticLoop(_Loop):
         self.ts_servo, self.m_servo = servo_rate(spec.model, self.ts)
         #: The sensors on the truth plant, with the loop's rates (the anti-alias corners).
         self.sensors = SensorSuite(self.plant_model, self.ts, self.ts_servo)
-        self.estimator: LinearEstimator = build_estimator(spec.estimator, spec.model,
-                                                          SensorSuite(spec.model, self.ts, self.ts_servo), self.ts,
-                                                          spec.q_r0)
+        self.estimator: LinearEstimator = loop_estimator(spec.estimator, spec.model, self.ts, self.ts_servo,
+                                                         float(spec.q_r0))
         self.servo = design_servo(spec.model, self.ts_servo)
         n, p = self.n, self.p
         self.n_p = self.plant.n_states
