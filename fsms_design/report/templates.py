@@ -42,7 +42,9 @@ status <span class="{{ 'ok' if status == 'ok' else 'fail' }}">{{ status }}</span
 <span id="summary-text">{{ summary }}</span></p>{% endif %}
 {% if failed %}<p class="fail">{{ failed|length }} of {{ cases|length }} case(s) failed and are missing from the
  results below: see <a href="#cases">Cases</a>.</p>{% endif %}
-{% if findings %}<ul>{% for f in findings %}<li>{{ f }}</li>{% endfor %}</ul>{% endif %}
+{% if findings %}<ul>{% for f in findings %}<li>
+{%- if f.status %}<span class="status status-{{ f.status }}">{{ f.status }}</span> {% endif %}{{ f.text }}
+{%- if f.reason %} <em>({{ f.reason }})</em>{% endif %}</li>{% endfor %}</ul>{% endif %}
 {% if description %}<p>{{ description }}</p>{% endif %}
 
 {% if figures %}<h2 id="figures">Figures</h2>

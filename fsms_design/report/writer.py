@@ -199,7 +199,8 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
     data = {
         "study": study.name, "title": study.title, "kind": study.kind, "quick": study.quick,
         "status": run.status, "error": run.error, "summary": res.summary if res else "",
-        "findings": list(res.findings) if res else [], "description": study.description,
+        "findings": [{"text": f.text, "status": None if f.status is None else f.status.value, "reason": f.reason}
+                     for f in res.findings] if res else [], "description": study.description,
         "seed": study.seed, "study_key": run.study_key, "provenance": prov, "sections": sections,
         "pdf_pages": pages, "files": sorted([*files, "data.json"]),
         "figures": [{k: f[k] for k in ("family", "name", "caption")} for f in figures],

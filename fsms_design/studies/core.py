@@ -24,6 +24,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..frozen import FrozenMap
+from ..status import Status, Verdict, worst
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -194,6 +195,52 @@ class FigureOut:
 
 
 @dataclass(frozen=True)
+class Finding:
+    """A key result in plain words, with its status when it is a claim.
+
+    Attributes
+    ----------
+    text
+        The result, with its numbers (computed, never typed in).
+    status
+        How the claim stands (:class:`~fsms_design.status.Status`); ``None`` for a plain
+        observation that claims nothing (e.g. "the first mode is at 15.3 rad/s").
+    reason
+        One line saying why, when the status is not ``ok``.
+    """
+
+    text: str
+    status: Status | None = None
+    reason: str = ""
+
+    def __post_init__(self) -> None:
+        if self.status is not None:
+            object.__setattr__(self, "status", Status(self.status))
+
+
+@dataclass(frozen=True)
+class Executive:
+    """The executive block at the top of a report, written from the data.
+
+    Attributes
+    ----------
+    question
+        What the study asks, in one sentence.
+    answer
+        The answer with its numbers.
+    confidence
+        How far the answer can be trusted and why (what was checked, the tolerances, sizes).
+    caveats
+        What the answer does not cover or where it could mislead.
+    """
+
+    question: str
+    answer: str
+    confidence: str
+    caveats: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class StudyResult:
     """What a kind's ``assemble`` returns: the content of the report.
 
@@ -202,18 +249,31 @@ class StudyResult:
     summary
         One line with the main result (shown in ``reports/index.html``).
     findings
-        Key results in plain words, with numbers.
+        Key results in plain words, with numbers: :class:`Finding` (a plain string is a
+        finding without a status).
     tables, figures
         Report tables and figures.
     data
         Further JSON-able data written to ``data.json`` (arrays allowed).
+    executive
+        The question / answer / confidence / caveats block (``None``: not written yet).
     """
 
     summary: str
-    findings: tuple[str, ...] = ()
+    findings: tuple[Finding | str, ...] = ()
     tables: tuple[Table, ...] = ()
     figures: tuple[FigureOut, ...] = ()
     data: Mapping[str, Any] = field(default_factory=dict)
+    executive: Executive | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "findings", tuple(f if isinstance(f, Finding) else Finding(str(f))
+                                                   for f in self.findings))
+
+    @property
+    def verdict(self) -> Verdict:
+        """The study's status: the worst of its findings' (``ok`` when no finding claims anything)."""
+        return worst(Verdict(f.status, f.reason or f.text) for f in self.findings if f.status is not None)
 
 
 @dataclass(frozen=True)
