@@ -13,7 +13,7 @@ import numpy as np
 
 from .config import Rig
 from .modes import cantilever_tip_mass_frequencies
-from .plant import drive_voltage
+from .plant import drive_voltage, truth_plant_modes
 
 GRAVITY = 9.80665  # [m/s^2], standard gravity, only for the plain-words sag figure
 #: Relative mismatch above which a derived quantity is flagged (well above rounding in
@@ -150,7 +150,15 @@ def _check_frequencies_and_sampling(rig: Rig, n: int) -> list[Finding]:
         out.append(Finding("note", "model.modes",
                            f"{n} mode(s) cover every beam mode below the Nyquist frequency {nyquist:.4g} rad/s",
                            vals))
+    out.append(_truth_plant_finding(rig, n, ts))
     return out
+
+
+def _truth_plant_finding(rig: Rig, n: int, ts: float) -> Finding:
+    """The default truth plant of the closed-loop checks (DESIGN.md item 8), a warning when its cap binds."""
+    order = truth_plant_modes(rig, n, ts)
+    return Finding("warning" if order.capped else "note", "plant_modes",
+                   f"closed loops are checked on a {order.describe()}; the design knows {n}", order.to_json())
 
 
 def _check_static(rig: Rig) -> list[Finding]:
