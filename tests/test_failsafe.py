@@ -172,12 +172,41 @@ def test_a_study_refuses_a_reports_folder_it_cannot_write_before_running(tmp_pat
                           str(blocker / "reports")), "a-file/reports", "Not a directory")
 
 
-def test_a_long_run_shows_its_progress_on_a_terminal(capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("backend", ["compiled", "python"])
+def test_a_long_run_shows_its_progress_on_a_terminal(capsys: pytest.CaptureFixture[str],
+                                                     monkeypatch: pytest.MonkeyPatch, backend: str) -> None:
     """The bar goes to stderr and counts every sample; without a terminal (here) the command line shows none."""
+    from fsms_design.sim import run as sim_run
+
     model = FsmsModel(load_rig())
-    r = simulate(SimulationSpec(model, None, duration=0.5), progress=True)
+    spec = SimulationSpec(model, None, duration=0.5, backend=backend)
+    simulate(spec, progress=True)
     err = capsys.readouterr().err
-    assert r.n_time == 501 and "simulate" in err and "501/501" in err
+    assert "simulate:" in err and "/501" in err
+    counted: list[int] = []
+    real = sim_run.progress_bar
+
+    def counting(total: int, desc: str, unit: str, enabled: bool, leave: bool = False) -> object:
+        bar = real(total, desc, unit, enabled, leave)
+        counted.append(total)
+
+        class Counting:
+            def __enter__(self) -> object:
+                inner = bar.__enter__()
+                self.update = lambda k: (counted.append(k), inner.update(k))
+                return self
+
+            def __exit__(self, *exc: object) -> None:
+                bar.__exit__(*exc)
+
+        return Counting()
+
+    monkeypatch.setattr(sim_run, "progress_bar", counting)
+    monkeypatch.setattr(sim_run, "CHUNK_SUBSTEPS", 500)  # 100 samples of 5 substeps per chunk
+    r = simulate(spec, progress=True)
+    total, *steps = counted
+    assert total == r.n_time == sum(steps) == 501 and len(steps) == 6  # 5 full chunks (100 samples) and 1
+    capsys.readouterr()
     status, _, err = _run(capsys, "simulate", "--duration", "0.05")
     assert status == 0 and err == ""
 

@@ -11,7 +11,7 @@ from ..checks import check_angle, check_zeta
 from ..cli import add_common, add_modes, rig_from_args
 from ..design import METHODS, DesignOptions, DesignResult, tune
 from ..errors import InputError, one_line
-from ..io import dumps, write_json_atomic
+from ..io import dumps, finite_jsonable, write_json_atomic
 from ..model import FsmsModel, state_names
 from ..prediction import LoopPrediction, predict_loop
 
@@ -71,7 +71,7 @@ def rig_prediction(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction 
         pred = predict_loop(model, res.K, q_r0=res.q_r0)
     except (InputError, ValueError, ArithmeticError) as exc:  # a rig whose loop cannot be set up
         return None, {"available": False, "reason": one_line(f"{type(exc).__name__}: {exc}")}
-    return pred, {"available": True, **pred.to_json(res.zeta_target)}
+    return pred, {"available": True, **finite_jsonable(pred.to_json(res.zeta_target))}  # ln 0 of a deadbeat pole
 
 
 def print_rig_prediction(pred: LoopPrediction | None, obj: dict[str, Any]) -> None:

@@ -199,6 +199,8 @@ class _Loop(ABC):
             rows.append(np.asarray(out, float).ravel())
             if progress is not None and (k + 1) % 100 == 0:
                 progress(100)
+        if progress is not None and inputs.shape[0] % 100:
+            progress(inputs.shape[0] % 100)
         return np.array(rows).reshape(-1, len(self.out_names)), None, ""
 
     @abstractmethod
