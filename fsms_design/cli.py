@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import signal
 import sys
-import threading
 from collections.abc import Sequence
 from typing import NoReturn
 
@@ -80,27 +78,10 @@ def build_parser() -> ArgumentParser:
     return parser
 
 
-def _end_cleanly_on_sigterm() -> None:
-    """SIGTERM (``kill``, ``timeout``) ends the run as an exception does, so cleanups run.
-
-    Temporary files are removed and a compiler the run started is stopped (its process group
-    killed) on the way out; the exit status is 143 (128 + SIGTERM).  Only in the main thread
-    (a command run from a worker thread keeps the default).
-    """
-    if threading.current_thread() is not threading.main_thread():
-        return
-
-    def stop(signum: int, frame: object) -> None:
-        raise SystemExit(128 + signum)
-
-    signal.signal(signal.SIGTERM, stop)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    _end_cleanly_on_sigterm()
     try:
         return int(args.func(args) or 0)
     except FsmsError as exc:

@@ -10,7 +10,9 @@ Every file the workbench writes goes through :func:`write_atomic` (one file) or
   a half-written file; an :class:`OutputSet` writes *all* its files first and only then
   renames them, restoring the earlier versions if a rename fails;
 - every operating-system error becomes one :class:`~fsms_design.errors.OutputError` line
-  naming the path and the reason (the command line prints it and exits with status 2).
+  naming the path and the reason (the command line prints it and exits with status 2);
+- a SIGTERM while the files are written and renamed ends the run through the same cleanups
+  (:func:`cleanup_on_sigterm`): no temporary file is left, an earlier set stays whole.
 """
 
 from __future__ import annotations
@@ -19,8 +21,11 @@ import json
 import math
 import os
 import secrets
+import signal
 import stat
-from collections.abc import Callable, Mapping
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
@@ -95,6 +100,34 @@ def _open_temp(path: Path) -> tuple[int, Path]:
         except FileExistsError:
             continue
     raise FileExistsError(f"no free temporary name beside {path}")  # pragma: no cover - 2^32 names
+
+
+@contextmanager
+def cleanup_on_sigterm() -> Iterator[None]:
+    """Within the block, SIGTERM raises ``SystemExit(143)`` so the block's cleanups run; outside it, the default.
+
+    For the short stretches that leave something behind when cut off: an output file being
+    written and renamed (its temporary file), a compilation (the compiler's process group, its
+    build folder).  Elsewhere SIGTERM keeps ending the process at once — a handler only runs
+    between Python bytecodes, so it would wait out a long solver call.  Only in the main thread
+    (signal handlers can only be set there); nested blocks keep the outer handler.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    try:
+        previous = signal.signal(signal.SIGTERM, stop)
+    except ValueError:  # pragma: no cover - not the main interpreter
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _reason(exc: OSError) -> str:
@@ -183,12 +216,15 @@ def write_atomic(path: str | Path, writer: Callable[[IO[bytes]], None]) -> Path:
     """
     path = check_target(path)
     _make_folder(path.parent)
-    tmp = _write_temp(path, writer)
-    try:
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"output {str(path)!r}: {_reason(exc)}") from None
+    with cleanup_on_sigterm():
+        tmp = _write_temp(path, writer)
+        try:
+            os.replace(tmp, path)
+        except BaseException as exc:
+            tmp.unlink(missing_ok=True)
+            if isinstance(exc, OSError):
+                raise OutputError(f"output {str(path)!r}: {_reason(exc)}") from None
+            raise
     return path
 
 
@@ -242,13 +278,14 @@ class OutputSet:
         targets = {name: check_target(self.folder / name) for name in self._writers}
         _make_folder(self.folder)
         temps: dict[str, Path] = {}
-        try:
-            for name, writer in self._writers.items():
-                temps[name] = _write_temp(targets[name], writer)
-            self._move_in(targets, temps)
-        finally:
-            for tmp in temps.values():
-                tmp.unlink(missing_ok=True)
+        with cleanup_on_sigterm():
+            try:
+                for name, writer in self._writers.items():
+                    temps[name] = _write_temp(targets[name], writer)
+                self._move_in(targets, temps)
+            finally:
+                for tmp in temps.values():
+                    tmp.unlink(missing_ok=True)
         return {name: str(p) for name, p in targets.items()}
 
     @staticmethod

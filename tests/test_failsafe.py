@@ -141,6 +141,22 @@ def test_the_report_and_the_bench_write_their_files_as_one_set(tmp_path: Path,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["index.html", "results.json"]
 
 
+def test_a_sigterm_while_writing_leaves_no_temporary_and_the_earlier_file(tmp_path: Path) -> None:
+    """SIGTERM inside a write ends it through the cleanups (exit 143); outside, the default handler is back."""
+    target = tmp_path / "gains.json"
+    target.write_text("earlier")
+
+    def killed(fh: object) -> None:
+        fh.write(b"half")  # type: ignore[attr-defined]
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(SystemExit) as info:
+        io.write_atomic(target, killed)
+    assert info.value.code == 143 and signal.getsignal(signal.SIGTERM) is before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gains.json"] and target.read_text() == "earlier"
+
+
 def test_deeply_nested_gains_are_refused_before_parsing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Once: a RecursionError in ``design.result.load_gains``."""
     deep = _rig(tmp_path, "[" * 100_000 + "]" * 100_000, "deep.json")

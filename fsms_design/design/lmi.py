@@ -44,6 +44,12 @@ from .options import DesignOptions
 
 #: Strictness of the LMIs in the scaled units.
 LMI_EPS = 1e-7
+#: Longest SDP solve [s]: the solve is one call into the solver, which no signal interrupts, so
+#: it is bounded by the solver's own limit (measured with Clarabel: 5 s for 6 modes, over 5 min
+#: for 12; 8 modes fail after 20 s).
+LMI_TIME_LIMIT_S = 30.0
+#: Each solver's name for its time limit.
+SOLVER_TIME_LIMIT = {"CLARABEL": "time_limit", "SCS": "time_limit_secs"}
 
 
 @lru_cache(maxsize=256)
@@ -139,6 +145,7 @@ class _Problem:
             if disc:
                 cons.append(cp.bmat([[-self.radius * X, M], [M.T, -self.radius * X]]) << -LMI_EPS * eye2)
         self.X, self.Y = X, Y
+        self.n_modes = n
         self.problem = cp.Problem(cp.Minimize(t[0, 0]), cons)
 
     def solve(self, zeta: float, alpha: float, radius: float, solver: str) -> tuple[Array, str, float]:
@@ -153,11 +160,14 @@ class _Problem:
                 warnings.simplefilter("ignore", UserWarning)  # "solution may be inaccurate": status says it
                 # warm_start=False: cvxpy would otherwise reuse the previous Clarabel workspace, making
                 # the result depend on what was solved before (same inputs must give the same gains).
-                self.problem.solve(solver=solver, warm_start=False)
+                self.problem.solve(solver=solver, warm_start=False, **{SOLVER_TIME_LIMIT[solver]: LMI_TIME_LIMIT_S})
         except cp.error.SolverError as exc:
             raise DesignError(f"lmi: the SDP solver {solver} failed ({exc})") from None
         elapsed = time.perf_counter() - t0
         status = self.problem.status
+        if status == cp.USER_LIMIT:
+            raise DesignError(f"lmi: the SDP solver {solver} stopped at its time limit of {LMI_TIME_LIMIT_S:g} s "
+                              f"({self.n_modes} modes: fewer modes, or another method)")
         if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED, cp.UNBOUNDED_INACCURATE):
             return np.zeros(0), status, elapsed
         if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.X.value is None:

@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from ..io import cleanup_on_sigterm
 from .cache import LIBRARIES
 
 Array = NDArray[np.float64]
@@ -281,7 +282,7 @@ def _run_compiler(cmd: list[str], timeout: float) -> tuple[int, str]:
     """Run ``cmd`` in a new session under ``timeout`` seconds; its return code and stderr.
 
     The whole process group is killed on a timeout and on any interruption of this call
-    (``KeyboardInterrupt``, ``SystemExit`` from a SIGTERM handler), so no compiler outlives
+    (``KeyboardInterrupt``, ``SystemExit`` from :func:`~fsms_design.io.cleanup_on_sigterm`), so no compiler outlives
     the run.  A timeout returns code ``-9`` and says so in the text.
     """
     proc = subprocess.Popen(["/bin/sh", "-c", _GROUP_LEADER, "sh", *cmd], stdin=subprocess.DEVNULL,
@@ -330,7 +331,12 @@ def _compile_library(cc: str, src: str, so: Path) -> str:
     folder = so.parent
     folder.mkdir(parents=True, exist_ok=True)
     _remove_stale_builds(folder)
-    build = Path(tempfile.mkdtemp(prefix=f"{_BUILD_PREFIX}{os.getpid()}-", dir=folder))
+    with cleanup_on_sigterm():  # a SIGTERM now stops the compiler and removes the build folder
+        return _build(cc, src, so, Path(tempfile.mkdtemp(prefix=f"{_BUILD_PREFIX}{os.getpid()}-", dir=folder)))
+
+
+def _build(cc: str, src: str, so: Path, build: Path) -> str:
+    """Compile in ``build`` and rename the library to ``so``; ``build`` is removed whatever happens."""
     try:
         c_file, lib = build / f"{so.stem}.c", build / so.name
         c_file.write_text(src)

@@ -3,7 +3,7 @@
 A sample of a loop integrates the plant over ``S`` substeps.  Written out in one SX graph,
 the graph, the generated C and the compiler's time grow with ``S`` (a 0.2 s sample of the
 default rig, 541 substeps, was 16 MB of C that gcc did not finish in minutes).
-:func:`repeat` writes the substeps out while there are at most :data:`UNROLL_MAX` of them
+:class:`Repeated` writes the substeps out while there are at most :data:`UNROLL_MAX` of them
 (the arithmetic of the default loops stays exactly what it was) and otherwise builds one
 substep as its own function, repeated by a CasADi ``mapaccum`` (a C ``for`` loop in the
 generated code) and called from the sample's SX graph as one node (``never_inline``).  The
@@ -19,7 +19,7 @@ from typing import Any
 
 import casadi as ca
 
-#: Most substeps written out one by one; more become a loop (:func:`repeat`).
+#: Most substeps written out one by one; more become a loop (:class:`Repeated`).
 UNROLL_MAX = 8
 
 #: ``step(y, j, consts) -> (y', flag)``: one substep from ``y`` with index ``j`` (an int when
@@ -49,9 +49,8 @@ class Repeated:
     def __init__(self, step: Step, size: int, const_sizes: Sequence[int], count: int, name: str,
                  start: int = 0) -> None:
         self.step, self.count, self.start = step, int(count), int(start)
-        self.unrolled = self.count <= UNROLL_MAX
         self._loop: ca.Function | None = None
-        if not self.unrolled:
+        if self.count > UNROLL_MAX:
             self._loop = _loop_function(step, size, tuple(const_sizes), self.count, name, self.start)
 
     def __call__(self, y: Any, consts: Sequence[Any]) -> tuple[Any, Any]:
@@ -79,9 +78,3 @@ def _loop_function(step: Step, size: int, const_sizes: tuple[int, ...], count: i
     cs = [ca.MX.sym(f"c{i}", n) for i, n in enumerate(const_sizes)]
     ys, flags = acc(ca.vertcat(y0, float(start)), *[ca.repmat(c, 1, count) for c in cs])
     return ca.Function(name, [y0, *cs], [ys[:size, -1], ca.sum2(flags)], {"never_inline": True})
-
-
-def repeat(step: Step, y: Any, consts: Sequence[Any], count: int, name: str) -> tuple[Any, Any]:
-    """``count`` substeps of ``step`` from ``y`` (one use; see :class:`Repeated` to call it often)."""
-    sizes = [int(ca.SX(c).numel()) for c in consts]
-    return Repeated(step, int(ca.SX(y).numel()), sizes, count, name)(y, consts)
