@@ -493,3 +493,13 @@ def test_tune_of_twelve_modes_ends_in_a_result(capsys: pytest.CaptureFixture[str
     assert status == 0, err
     doc = json.loads(out)
     assert doc["phase_margin_deg"] is None or math.isfinite(doc["phase_margin_deg"])
+
+
+def test_an_lmi_design_is_bounded_by_the_solver_time_limit(monkeypatch: pytest.MonkeyPatch,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """A variant: ``tune --method lmi --modes 12`` spent over 5 min in one solver call, deaf to signals."""
+    from fsms_design.design import lmi
+
+    monkeypatch.setattr(lmi, "LMI_TIME_LIMIT_S", 1e-4)  # stops after its first iteration
+    _one_line_error(*_run(capsys, "tune", "--method", "lmi", "--zeta", "0.05"), "time limit of 0.0001 s",
+                    "1 mode(s)")

@@ -167,7 +167,7 @@ class _Problem:
         status = self.problem.status
         if status == cp.USER_LIMIT:
             raise DesignError(f"lmi: the SDP solver {solver} stopped at its time limit of {LMI_TIME_LIMIT_S:g} s "
-                              f"({self.n_modes} modes: fewer modes, or another method)")
+                              f"({self.n_modes} mode(s): fewer modes, or another method)")
         if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED, cp.UNBOUNDED_INACCURATE):
             return np.zeros(0), status, elapsed
         if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.X.value is None:
