@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import signal
 import subprocess
 import tempfile
 from collections.abc import Callable
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +56,12 @@ def _compiler() -> str | None:
     return shutil.which(cc) or shutil.which("cc")
 
 
-_CFLAGS = ("-O2", "-fPIC", "-shared")
+#: ``-O3 -march=native``: the sample loop is straight-line floating-point code, which the wider
+#: registers of this CPU vectorise (measured: the 40 s realistic loop on a 6-mode truth plant ran
+#: in 0.11 s against 0.16 s at ``-O2``).  The library is then tied to this CPU's instruction set,
+#: so :func:`_cpu_signature` is part of its cache name: a cache shared by other machines (an NFS
+#: home) builds their own instead of loading one that would fault.
+_CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
 #: Largest C source compiled [bytes]; a larger function runs in CasADi's VM.  ``gcc -O2`` takes
 #: superlinear time on the long straight-line function CasADi writes: measured on a loaded
 #: two-core machine, 0.36 MB took 5.5 s, 1.3 MB 23 s, 3.0 MB 155 s.  The simulator's loops stay
@@ -192,6 +199,18 @@ def source_size_estimate(f: ca.Function) -> int:
     return SOURCE_HEADER_BYTES + BYTES_PER_INSTRUCTION * sum(seen.values())
 
 
+@lru_cache(maxsize=1)
+def _cpu_signature() -> str:
+    """The CPU the ``-march=native`` code is built for: model name and instruction-set flags (Linux),
+    else what :mod:`platform` knows."""
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        return f"{platform.machine()} {platform.processor()}"
+    keep = [ln for ln in text.splitlines() if ln.split(":")[0].strip() in ("model name", "flags", "Features")]
+    return "\n".join(sorted(set(keep)))
+
+
 def compile_function(f: ca.Function) -> LoopRunner:
     """Compile a sample function and its loop to a cached shared library and load it.
 
@@ -218,7 +237,8 @@ def compile_function(f: ca.Function) -> LoopRunner:
                                        f"(at most {MAX_SOURCE_BYTES / 1e6:g} MB compile in reasonable time); "
                                        "running in the CasADi VM")
     src = _generated_source(f)
-    digest = hashlib.sha256((src + _DRIVER + " ".join(_CFLAGS) + ca.__version__).encode()).hexdigest()[:20]
+    digest = hashlib.sha256((src + _DRIVER + " ".join(_CFLAGS) + ca.__version__ + _cpu_signature()).encode()
+                            ).hexdigest()[:20]
     name = f"fsms_{digest}"
     loaded = LIBRARIES.get(name)
     if loaded is not None:
