@@ -57,11 +57,12 @@ def _compiler() -> str | None:
 
 
 #: ``-O3 -march=native``: the sample loop is straight-line floating-point code, which the wider
-#: registers of this CPU vectorise (measured: the 40 s realistic loop on a 6-mode truth plant ran
-#: in 0.11 s against 0.16 s at ``-O2``).  The library is then tied to this CPU's instruction set,
+#: registers of this CPU vectorise; ``-ffp-contract=off`` keeps every product rounded as in the
+#: CasADi VM and the Python path (fused multiply-adds would differ from them by ~1e-10 after a
+#: few hundred samples).  The library is then tied to this CPU's instruction set,
 #: so :func:`_cpu_signature` is part of its cache name: a cache shared by other machines (an NFS
 #: home) builds their own instead of loading one that would fault.
-_CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
+_CFLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fPIC", "-shared")
 #: Largest C source compiled [bytes]; a larger function runs in CasADi's VM.  ``gcc -O2`` takes
 #: superlinear time on the long straight-line function CasADi writes: measured on a loaded
 #: two-core machine, 0.36 MB took 5.5 s, 1.3 MB 23 s, 3.0 MB 155 s.  The simulator's loops stay
