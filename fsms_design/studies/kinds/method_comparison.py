@@ -1,21 +1,28 @@
-"""Study kind ``method-comparison``: IMSC, pole placement, LQR and LMI for n = 1..max_modes, with spillover.
+"""Study kind ``method-comparison``: IMSC, pole placement, LQR and LMI for n = 1..max_modes, on the truth plant.
 
 Every method of :func:`fsms_design.design.tune` designs for the same damping target on the
-design model with ``n`` assumed modes; the report shows the *realised* closed-loop poles
-(recomputed from ``K``, DESIGN.md item 5), margins and the joint motion per millimetre of pluck.
+design model with ``n`` assumed modes; the report shows the *realised* closed-loop poles on
+that model (recomputed from ``K``, DESIGN.md item 5), margins and the joint motion per
+millimetre of pluck.
 
-Spillover: a design with ``n`` modes sees only ``q_f1..q_fn``.  Its gain row is evaluated on
-the design model with ``N = eval_modes > n`` assumed modes (the assumed-mode bases are nested,
-so the first ``n`` coordinates mean the same in both) by padding ``K`` with zeros for the
-extra coordinates, ``K_N = [K_qr, K_qf, 0, K_dqr, K_dqf, 0]``; the eigenvalues of
-``A_N − B_N K_N`` show how the unmodelled modes fare (their damping, and whether the loop
-stays stable).  The controller then reads the first ``n`` coefficients of the larger
-expansion; the assumed-mode functions of Eq. 2 are not orthogonal, so these are not the
-coefficients of the best ``n``-term fit, and the modelled modes move too (mode 1 of an
-``n = 3`` placement lands at ζ ≈ 0.043 instead of 0.05 on the default rig).  Two kinds of
-spillover appear: IMSC's Eq. 28 realises only the part of its
-modal law along ``M_fr`` (so even its modelled modes 2..n keep about their open-loop
-damping), and every design moves the modes it does not model.
+Spillover is computed through the physical loop, not by padding ``K`` with zeros: each gain
+row runs in the exact linear prediction of the whole sampled loop
+(:func:`fsms_design.prediction.predict_loop`) on the default truth plant
+(:func:`fsms_design.plant.truth_plant_modes`: ``P >= n + 3`` modes) with the rig's sensors
+(potentiometer, tachometer, three gauges, accelerometer, anti-alias filters), each
+estimator of :data:`~fsms_design.estimator.ESTIMATORS` (``static`` is the paper's
+one-gauge, one-mode estimator, so only for ``n = 1``), the PID servo and the converters'
+hold.  Each beam mode of the plant gets its damping ratio, modelled (``k <= n``) or not, and
+the loop its verdict (``ok``, ``target-missed``, ``spillover-unstable``, ``unstable``).  The
+reference for "spillover" is the same loop with ``K = 0`` (the servo holds the joint): an
+unmodelled mode the law leaves less damped than that has lost damping to the law.
+
+Time responses: for each design the least-damped plant mode over its estimators is
+simulated in the realistic nonlinear loop (:func:`fsms_design.sim.simulate`, noise and
+quantisation included), started from rest in that mode's locked shape at a small amplitude
+(a peak gauge reading of a fraction of the converter's range).  The mode's envelope
+``sqrt(η² + (η̇/ω)²)`` (``η = φ_kᵀ M q_f``) decays or grows as ``e^{σ t}``; its log-linear
+fit is the realised rate, set beside the predicted ``σ = −ζ ω``.
 """
 
 from __future__ import annotations
@@ -25,57 +32,165 @@ from typing import Any
 
 import numpy as np
 
-from ...checks import MODE_COUNT, ZETA, Check, check_value
-from ...config import MAX_MODES, Rig
+from ...checks import MODE_COUNT, POSITIVE, ZETA, Check
+from ...config import Rig
+from ...controller import law_from_design
 from ...design import METHODS, DesignOptions, tune
-from ...design.analysis import prepare, split_modes
+from ...design.analysis import prepare
+from ...estimator import ESTIMATORS
 from ...model import FsmsModel
-from ...plots import line_figure, pole_map
+from ...plant import DisturbanceSpec
+from ...plots import Panel, Trace, pole_map, time_response_figure
+from ...prediction import LoopPrediction, predict_loop
+from ...sensors import SensorSuite
+from ...sim import SimulationSpec, simulate
+from ...status import Status
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import check_params, design_plain, distinct, finite, slug
+from ._common import check_params, decimate, design_plain, distinct, finite, panel_lines_figure, slug
+
+#: The fit of a response starts after the estimator's start-up transient and ends when the mode's
+#: envelope has fallen to this fraction of its start (below it the sensor noise and the quantisation
+#: floor take over) or grown by ``GROWTH_END`` (the limits then cap the growth).
+START_S, DECAY_END, GROWTH_END = 0.02, 0.3, 30.0
+#: Realised rate within this relative distance of the predicted one: the response agrees.
+RATE_TOLERANCE = 0.05
 
 
-def pad_gain(K: np.ndarray, n: int, big: int) -> np.ndarray:
-    """A gain row of ``n`` modes as a row of ``big >= n`` modes: zeros on the extra modal coordinates."""
-    K = np.asarray(K, float).ravel()
-    z = np.zeros(big - n)
-    return np.r_[K[0], K[1 : n + 1], z, K[n + 1], K[n + 2 :], z]
+def estimators_for(n: int, estimators: tuple[str, ...]) -> tuple[str, ...]:
+    """The estimators that apply to ``n`` modes (``static`` is the one-mode, one-gauge estimator)."""
+    return tuple(e for e in estimators if e != "static" or n == 1)
+
+
+def prediction_plain(pred: LoopPrediction, reference: LoopPrediction, target: float) -> dict[str, Any]:
+    """Per plant mode ζ and ω of a loop prediction, its servo-held (``K = 0``) reference ζ, the verdict."""
+    v = pred.verdict(target)
+    return {"plant_modes": pred.plant_modes, "mode": np.array([m.index for m in pred.modes]),
+            "designed": np.array([m.designed for m in pred.modes]),
+            "omega": np.array([m.frequency_rad_s for m in pred.modes]),
+            "zeta": np.array([m.damping_ratio for m in pred.modes]),
+            "zeta_held": np.array([m.damping_ratio for m in reference.modes]),
+            "aliased": np.array([m.aliased for m in pred.modes]), "spectral_radius": pred.spectral_radius,
+            "stable": pred.stable, "status": v.status.value, "reason": v.reason,
+            "sample_time_s": pred.sample_time}
+
+
+def spillover_kind(designed: bool, zeta: float, zeta_held: float) -> str:
+    """``unstable`` / ``damping lost`` / ``no`` for an unmodelled mode (``""`` for a modelled one)."""
+    if designed:
+        return ""
+    if zeta <= 0.0:
+        return "unstable"
+    return "damping lost" if zeta < zeta_held else "no"
+
+
+def modal_rate(t: np.ndarray, env: np.ndarray, end: int) -> tuple[float | None, int]:
+    """Log-linear slope [1/s] of ``env`` from :data:`START_S` to the first of ``end``, decay to
+    :data:`DECAY_END` or growth to :data:`GROWTH_END` of its start, and the samples fitted."""
+    e0 = env[0]
+    stop = np.flatnonzero((env < DECAY_END * e0) | (env > GROWTH_END * e0))
+    last = min(end, int(stop[0]) if stop.size else env.size)
+    keep = np.flatnonzero(t[:last] > START_S)
+    if keep.size < 20:
+        return None, int(keep.size)
+    return float(np.polyfit(t[keep], np.log(env[keep]), 1)[0]), int(keep.size)
+
+
+def mode_response(model: FsmsModel, design: Any, estimator: str, pred: Mapping[str, Any], mode: int, *,
+                  duration: float, gauge_fraction: float, seed: int, max_points: int = 1500) -> dict[str, Any]:
+    """The realistic nonlinear loop started in plant mode ``mode``'s locked shape; its realised rate.
+
+    The start is at rest with the largest gauge reading ``gauge_fraction`` of the converter's
+    range (a tenth of that for a mode predicted to grow, which must grow through a decade before
+    the limits cap it); a decaying run that met any limit is repeated at half the amplitude (at
+    most three times), so the fit sees the small-signal loop the prediction describes.
+    """
+    rig = model.rig
+    p = int(pred["plant_modes"])
+    plant = FsmsModel(rig, p)
+    j = list(pred["mode"]).index(mode)
+    omega, zeta = float(pred["omega"][j]), float(pred["zeta"][j])
+    sigma = -zeta * omega
+    shape = plant.locked_modes[1][:, mode - 1]
+    suite = SensorSuite(plant)
+    volts = float(np.max(np.abs(suite.gains[2] * suite.strain_matrix @ shape)))
+    amp = gauge_fraction * rig.sensors.adc_range / volts * (0.1 if sigma >= 0 else 1.0)
+    proj = (plant.locked_modes[1].T @ plant.M_ff_locked)[mode - 1]  # η = φ_kᵀ M q_f
+    law = law_from_design(design)
+    for _attempt in range(4):
+        x0 = np.zeros(2 * p + 2)
+        x0[1 : p + 1] = amp * shape
+        r = simulate(SimulationSpec(model, law, estimator=estimator, duration=duration, plant_modes=p,
+                                    disturbance=DisturbanceSpec("none"), initial_state=x0, seed=seed))
+        eta = r.x[:, 1 : p + 1] @ proj
+        env = np.hypot(eta, (r.x[:, p + 2 : 2 * p + 2] @ proj) / omega)
+        at_limit = np.abs(r.u) >= rig.servo.acceleration_limit
+        if r.has("voltage"):
+            at_limit |= np.abs(r.column("voltage")) >= 0.999 * rig.motor.voltage_limit
+        hit = np.flatnonzero(at_limit)
+        limited = sum(r.saturation.values()) > 0
+        if sigma >= 0 or not limited or _attempt == 3:
+            break
+        amp *= 0.5
+    end = int(hit[0]) if hit.size else env.size
+    rate, fitted = modal_rate(r.t, env, end) if env.size and env[0] > 0 else (None, 0)
+    if rate is None:
+        status, reason = Status.FIT_POOR, f"only {fitted} samples in the fit window"
+    elif abs(rate / sigma - 1.0) <= RATE_TOLERANCE:
+        status, reason = Status.OK, ""
+    else:
+        status, reason = Status.WARNING, f"realised rate {rate:.4g} 1/s vs predicted {sigma:.4g} 1/s"
+    if r.status is not Status.OK:
+        status, reason = r.status, r.message
+    sl = decimate(r.t, max_points)
+    return {"estimator": estimator, "mode": mode, "designed": bool(pred["designed"][j]), "omega": omega,
+            "zeta_predicted": zeta, "sigma_predicted": sigma, "sigma_realised": rate,
+            "zeta_realised": None if rate is None else -rate / omega, "samples_fitted": fitted,
+            "start_tip_m": float(abs(plant.tip @ x0[1 : p + 1])), "limited": bool(hit.size),
+            "sim_status": r.status.value, "status": status.value, "reason": reason,
+            "plant_modes": int(r.info["plant_modes"]), "t": np.array(r.t[sl]), "eta": np.array(eta[sl] / eta[0])}
 
 
 def method_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-    """One design (method, n) and its gains evaluated on the ``eval_modes`` model (spillover)."""
+    """One design (method, n): its loop on the truth plant per estimator, and the worst mode's response."""
     rig: Rig = params["rig"]
-    n, big = int(params["n"]), int(params["eval_modes"])
-    design = tune(FsmsModel(rig, n), params["method"], float(params["zeta"]))
-    dm = prepare(FsmsModel(rig, big), 0.0, DesignOptions())
-    k_big = pad_gain(design.K, n, big)
-    split = split_modes(dm, k_big)
-    eig = np.linalg.eigvals(dm.A - dm.B @ k_big[None, :])
-    return {"design": design_plain(design), "eval_modes": big, "omega_open": np.array(dm.omega),
-            "zeta_open": np.array(dm.zeta0), "eval_eigenvalues": eig, "eval_zeta": np.array(split.damping_ratios),
-            "eval_omega": np.array(split.frequencies_rad_s), "eval_max_real": float(np.max(eig.real)),
-            "eval_overdamped": list(split.overdamped)}
+    n = int(params["n"])
+    target = float(params["zeta"])
+    model = FsmsModel(rig, n)
+    design = tune(model, params["method"], target)
+    held = predict_loop(model, np.zeros(2 * n + 2), estimator="kalman")  # K = 0: the estimator is not in the loop
+    loops = {e: prediction_plain(predict_loop(model, design.K, estimator=e), held, target)
+             for e in params["estimators"]}
+    worst_e, worst_j = min(((e, int(np.argmin(v["zeta"]))) for e, v in loops.items()),
+                           key=lambda ej: loops[ej[0]]["zeta"][ej[1]])
+    response = mode_response(model, design, worst_e, loops[worst_e], int(loops[worst_e]["mode"][worst_j]),
+                             duration=float(params["response_s"]), gauge_fraction=float(params["gauge_fraction"]),
+                             seed=int(rng.integers(2**31)))
+    dm = prepare(model, 0.0, DesignOptions())
+    return {"design": design_plain(design), "loops": loops, "response": response,
+            "omega_open": np.array(dm.omega), "zeta_open": np.array(dm.zeta0)}
 
 
 def _check(study: Study) -> dict[str, Any]:
-    p = check_params(study.params, {"max_modes": MODE_COUNT, "target_zeta": ZETA, "methods": distinct(METHODS)})
-    more = Check(low=p["max_modes"], high=MAX_MODES, low_open=True, integer=True)  # more modes than designed
-    p["eval_modes"] = check_value("study.eval_modes", p["eval_modes"], more)
-    return p
+    return check_params(study.params, {"max_modes": MODE_COUNT, "target_zeta": ZETA, "methods": distinct(METHODS),
+                                       "estimators": distinct(ESTIMATORS), "response_s": POSITIVE,
+                                       "gauge_fraction": Check(low=0.0, high=0.5, low_open=True)})
 
 
 @study_kind(
     "method-comparison",
-    params={"max_modes": 3, "target_zeta": 0.05, "methods": list(METHODS), "eval_modes": 6},
-    figures=("pole_map", "spillover"),
-    tables=("designs", "modes", "spillover"),
+    params={"max_modes": 3, "target_zeta": 0.05, "methods": list(METHODS), "estimators": list(ESTIMATORS),
+            "response_s": 1.5, "gauge_fraction": 0.4},
+    figures=("pole_map", "spillover", "responses"),
+    tables=("designs", "modes", "loops", "spillover", "responses"),
 )
 def method_comparison(study: Study) -> Plan:
-    """IMSC / place / LQR / LMI for n = 1..max_modes at one damping target, realised poles and spillover."""
+    """IMSC / place / LQR / LMI for n = 1..max_modes: realised poles, and each loop on the truth plant."""
     p = _check(study)
     cases = [Case(f"{label}/n={n}/{m}", method_case,
-                  {"rig": rig, "n": n, "method": m, "zeta": p["target_zeta"], "eval_modes": p["eval_modes"]})
+                  {"rig": rig, "n": n, "method": m, "zeta": p["target_zeta"],
+                   "estimators": list(estimators_for(n, p["estimators"])), "response_s": p["response_s"],
+                   "gauge_fraction": p["gauge_fraction"]})
              for label, rig in study.rigs for n in range(1, p["max_modes"] + 1) for m in p["methods"]]
     return Plan(tuple(cases), _assemble)
 
@@ -84,17 +199,42 @@ def _open_poles(omega: np.ndarray, zeta: np.ndarray) -> np.ndarray:
     return omega * (-zeta + 1j * np.sqrt(1 - zeta**2))
 
 
+def _rows(label: str, n: int, m: str, v: Mapping[str, Any]) -> tuple[list, list, tuple]:
+    loop_rows, spill_rows = [], []
+    for e, lp in v["loops"].items():
+        unmod = ~lp["designed"]
+        kinds = [spillover_kind(bool(d), float(z), float(h))
+                 for d, z, h in zip(lp["designed"], lp["zeta"], lp["zeta_held"], strict=True)]
+        loop_rows.append((label, n, m, e, lp["plant_modes"], 1e3 * lp["sample_time_s"], float(np.min(lp["zeta"])),
+                          float(np.min(lp["zeta"][~unmod])), finite(np.min(lp["zeta"][unmod])) if unmod.any()
+                          else None, sum(k in ("unstable", "damping lost") for k in kinds), lp["spectral_radius"],
+                          lp["status"], lp["reason"]))
+        for j in range(lp["mode"].size):
+            z, h = float(lp["zeta"][j]), float(lp["zeta_held"][j])
+            spill_rows.append((label, n, m, e, lp["plant_modes"], int(lp["mode"][j]),
+                               "yes" if lp["designed"][j] else "no", "yes" if lp["aliased"][j] else "no",
+                               float(lp["omega"][j]), h, z, z - h, kinds[j]))
+    r = v["response"]
+    resp_row = (label, n, m, r["estimator"], r["plant_modes"], r["mode"], "yes" if r["designed"] else "no",
+                r["omega"], r["zeta_predicted"], r["zeta_realised"], r["sigma_predicted"], r["sigma_realised"],
+                None if r["sigma_realised"] is None else r["sigma_realised"] / r["sigma_predicted"] - 1.0,
+                1e3 * r["start_tip_m"], r["samples_fitted"], r["status"], r["reason"])
+    return loop_rows, spill_rows, resp_row
+
+
 def _assemble(study: Study, out: Outcomes) -> StudyResult:
     p = _check(study)
-    design_rows, mode_rows, spill_rows, figures, findings = [], [], [], [], []
+    target = p["target_zeta"]
+    design_rows, mode_rows, loop_rows, spill_rows, resp_rows, figures, findings = [], [], [], [], [], [], []
     data: dict[str, Any] = {}
     for label, _rig in study.rigs:
+        responses = []
         for n in range(1, p["max_modes"] + 1):
             vals = {m: out.value(f"{label}/n={n}/{m}") for m in p["methods"]}
             vals = {m: v for m, v in vals.items() if v is not None}
             for m, v in vals.items():
                 d = v["design"]
-                design_rows.append((label, n, m, p["target_zeta"], d["achieved_min_damping"],
+                design_rows.append((label, n, m, target, d["achieved_min_damping"],
                                     float(d["frequencies_rad_s"][0]), float(np.linalg.norm(d["K"])),
                                     finite(d["gain_margin"]), finite(d["phase_margin_deg"]),
                                     finite(d["peak_accel_per_mm"]), finite(d["peak_angle_per_mm"]),
@@ -102,44 +242,31 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 for k in range(n):
                     mode_rows.append((label, n, m, k + 1, float(d["frequencies_rad_s"][k]),
                                       float(d["damping_ratios"][k]), float(v["zeta_open"][k])))
-                for k in range(v["eval_modes"]):
-                    z_cl = float(v["eval_zeta"][k])
-                    spill_rows.append((label, n, m, v["eval_modes"], k + 1, "yes" if k < n else "no",
-                                       float(v["omega_open"][k]), float(v["zeta_open"][k]),
-                                       float(v["eval_omega"][k]), z_cl, z_cl - float(v["zeta_open"][k])))
-                data[f"{label}/n={n}/{m}"] = {"K": d["K"], "damping_ratios": d["damping_ratios"],
-                                              "frequencies_rad_s": d["frequencies_rad_s"],
-                                              "eval_zeta": v["eval_zeta"], "eval_omega": v["eval_omega"],
-                                              "eval_max_real": v["eval_max_real"]}
+                lr, sr, rr = _rows(label, n, m, v)
+                loop_rows += lr
+                spill_rows += sr
+                resp_rows.append(rr)
+                responses.append((n, m, v["response"]))
+                data[f"{label}/n={n}/{m}"] = {
+                    "K": d["K"], "damping_ratios": d["damping_ratios"], "frequencies_rad_s": d["frequencies_rad_s"],
+                    "loops": {e: {"zeta": lp["zeta"], "omega": lp["omega"], "designed": lp["designed"],
+                                  "status": lp["status"], "plant_modes": lp["plant_modes"]}
+                              for e, lp in v["loops"].items()},
+                    "response": {k: v["response"][k] for k in ("estimator", "mode", "sigma_predicted",
+                                                               "sigma_realised", "zeta_predicted", "zeta_realised",
+                                                               "status")}}
             if not vals:
                 continue
             findings += _findings(label, n, p, vals)
-            if study.wants_figure("pole_map"):
-                first = next(iter(vals.values()))
-                poles = {"open loop (joint locked)": _open_poles(first["omega_open"][:n], first["zeta_open"][:n])}
-                poles.update({m: v["design"]["eigenvalues"] for m, v in vals.items()})
-                figures.append(FigureOut(
-                    "pole_map", f"pole_map_{slug(label)}_n{n}",
-                    f"{label}, n = {n}: realised closed-loop poles of each method on the design model "
-                    f"(target ζ = {p['target_zeta']:g}; recomputed from K), with the open-loop beam poles. Dashed "
-                    "rays: constant damping ratio.",
-                    pole_map(poles, upper_half=True, title=f"{label}, n = {n}: closed-loop poles, target "
-                             f"ζ = {p['target_zeta']:g}")))
-            if study.wants_figure("spillover"):
-                first = next(iter(vals.values()))
-                big = first["eval_modes"]
-                ks = np.arange(1, big + 1)
-                curves = {"open loop": (ks, first["zeta_open"])}
-                curves.update({m: (ks, v["eval_zeta"]) for m, v in vals.items()})
-                curves[f"target ζ = {p['target_zeta']:g}"] = (ks, np.full(big, p["target_zeta"]))
-                curves["ζ = 0 (below: unstable)"] = (ks, np.zeros(big))
-                figures.append(FigureOut(
-                    "spillover", f"spillover_{slug(label)}_n{n}",
-                    f"{label}: gains designed with n = {n} modes evaluated on the {big}-mode model (zeros on the "
-                    f"extra coordinates). Damping ratio of each beam mode; modes 1..{n} are modelled, "
-                    f"{n + 1}..{big} are not; below ζ = 0 a mode is unstable.",
-                    line_figure(curves, xlabel="beam mode number k [1]", ylabel="damping ratio ζ_k [1]",
-                                title=f"{label}: spillover of n = {n} designs on {big} modes")))
+            figures += _pole_and_spill_figures(study, p, label, n, vals)
+        figures += _response_figures(study, label, responses)
+    return StudyResult(summary=_summary(study, p, out), findings=tuple(findings),
+                       tables=_tables(study, p, design_rows, mode_rows, loop_rows, spill_rows, resp_rows),
+                       figures=tuple(figures), data=data)
+
+
+def _tables(study: Study, p: Mapping[str, Any], design_rows: list, mode_rows: list, loop_rows: list,
+            spill_rows: list, resp_rows: list) -> tuple[Table, ...]:
     tables = []
     if study.wants_table("designs"):
         tables.append(Table(
@@ -150,28 +277,116 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             ("", "1", "", "1", "1", "rad/s", "mixed", "1", "deg", "rad/s^2/mm", "rad/mm", "s", ""),
             tuple(design_rows), note="|K| mixes units (rad/s^2 per state unit); it compares sizes only."))
     if study.wants_table("modes"):
-        tables.append(Table("modes", "Realised damping ratio and natural frequency of every modelled mode",
+        tables.append(Table("modes", "Realised damping ratio and natural frequency of every modelled mode on the "
+                            "design model (ideal acceleration servo, full state)",
                             ("rig", "n", "method", "mode", "ω", "ζ", "open-loop ζ"),
                             ("", "1", "", "1", "rad/s", "1", "1"), tuple(mode_rows)))
+    if study.wants_table("loops"):
+        tables.append(Table(
+            "loops", "Each design in the exact linear prediction of the sampled loop on the default truth plant "
+            "(P plant modes, the rig's sensors, servo and sample time) per estimator: least damping ratio over the "
+            "plant's beam modes, over the modelled and the unmodelled ones, how many unmodelled modes lose damping "
+            "to the law (or go unstable), spectral radius of the one-period map, verdict",
+            ("rig", "n", "method", "estimator", "plant modes", "Ts", "least ζ", "least modelled ζ",
+             "least unmodelled ζ", "spillover modes", "spectral radius", "verdict", "reason"),
+            ("", "1", "", "", "1", "ms", "1", "1", "1", "1", "1", "", ""), tuple(loop_rows),
+            note="The static estimator is the paper's one-gauge estimator of one mode: it runs for n = 1 only."))
     if study.wants_table("spillover"):
         tables.append(Table(
-            "spillover", f"Gains of n modes on the {p['eval_modes']}-mode model: every beam mode's open- and "
-            "closed-loop frequency and damping ratio",
-            ("rig", "n", "method", "N", "mode", "modelled", "open-loop ω", "open-loop ζ", "closed-loop ω",
-             "closed-loop ζ", "Δζ"), ("", "1", "", "1", "1", "", "rad/s", "1", "rad/s", "1", "1"),
-            tuple(spill_rows)))
-    return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
-                       figures=tuple(figures), data=data)
+            "spillover", "Every beam mode of the truth plant in each loop: frequency, damping ratio with the servo "
+            "holding the joint (K = 0) and with the law, the change, and the spillover on unmodelled modes "
+            "(damping lost to the law, or unstable)",
+            ("rig", "n", "method", "estimator", "plant modes", "mode", "modelled", "above Nyquist", "ω",
+             "ζ servo-held", "ζ closed loop", "Δζ", "spillover"),
+            ("", "1", "", "", "1", "1", "", "", "rad/s", "1", "1", "1", ""), tuple(spill_rows)))
+    if study.wants_table("responses"):
+        tables.append(Table(
+            "responses", "The least-damped plant mode of each design (over its estimators) in the realistic "
+            "nonlinear loop, started in that mode's shape: predicted and realised damping ratio and rate σ of its "
+            f"envelope (log-linear fit from {START_S:g} s until it falls to {DECAY_END:g} or grows {GROWTH_END:g}x, "
+            f"or a limit is met); status ok within {100 * RATE_TOLERANCE:g} %",
+            ("rig", "n", "method", "estimator", "plant modes", "mode", "modelled", "ω", "ζ predicted", "ζ realised",
+             "σ predicted", "σ realised", "σ relative error", "start tip deflection", "samples fitted", "status",
+             "reason"),
+            ("", "1", "", "", "1", "1", "", "rad/s", "1", "1", "1/s", "1/s", "1", "mm", "1", "", ""),
+            tuple(resp_rows),
+            note="σ > 0 grows. The sensor noise and the converters' steps are in the simulation, not in the "
+                 "prediction: a slowly decaying mode's fit ends before they dominate."))
+    return tuple(tables)
+
+
+def _pole_and_spill_figures(study: Study, p: Mapping[str, Any], label: str, n: int,
+                            vals: Mapping[str, Any]) -> list[FigureOut]:
+    figures = []
+    target = p["target_zeta"]
+    first = next(iter(vals.values()))
+    if study.wants_figure("pole_map"):
+        poles = {"open loop (joint locked)": _open_poles(first["omega_open"][:n], first["zeta_open"][:n])}
+        poles.update({m: v["design"]["eigenvalues"] for m, v in vals.items()})
+        figures.append(FigureOut(
+            "pole_map", f"pole_map_{slug(label)}_n{n}",
+            f"{label}, n = {n}: realised closed-loop poles of each method on the design model "
+            f"(target ζ = {target:g}; recomputed from K), with the open-loop beam poles. Dashed "
+            "rays: constant damping ratio.",
+            pole_map(poles, upper_half=True, title=f"{label}, n = {n}: closed-loop poles, target "
+                     f"ζ = {target:g}")))
+    if study.wants_figure("spillover"):
+        ests = list(first["loops"])
+        panels = []
+        for e in ests:
+            lp0 = first["loops"][e]
+            ks = lp0["mode"].astype(float)
+            curves = {"servo-held (K = 0)": (ks, lp0["zeta_held"])}
+            curves.update({m: (ks, v["loops"][e]["zeta"]) for m, v in vals.items() if e in v["loops"]})
+            curves[f"target ζ = {target:g}"] = (ks, np.full(ks.size, target))
+            curves["ζ = 0 (below: unstable)"] = (ks, np.zeros(ks.size))
+            panels.append((f"{e} estimator", curves))
+        big = int(first["loops"][ests[0]]["plant_modes"])
+        figures.append(FigureOut(
+            "spillover", f"spillover_{slug(label)}_n{n}",
+            f"{label}: gains designed with n = {n} modes in the sampled loop on the {big}-mode truth plant, one panel "
+            f"per estimator. Damping ratio of each beam mode of the plant; modes 1..{n} are modelled, "
+            f"{n + 1}..{big} are not; below ζ = 0 a mode is unstable.",
+            panel_lines_figure(panels, xlabel="beam mode number k [1]", ylabel="damping ratio ζ_k [1]",
+                               title=f"{label}: n = {n} designs on the {big}-mode truth plant")))
+    return figures
+
+
+def _response_figures(study: Study, label: str, responses: list[tuple[int, str, dict]]) -> list[FigureOut]:
+    """One panel per spillover response (an unmodelled mode, or any mode predicted unstable), at most
+    four, the least damped first; the worst response when there is none."""
+    if not study.wants_figure("responses") or not responses:
+        return []
+    spill = [x for x in responses if not x[2]["designed"] or x[2]["zeta_predicted"] <= 0.0]
+    shown = sorted(spill or responses, key=lambda x: x[2]["zeta_predicted"])[: 4 if spill else 1]
+    panels = []
+    for n, m, r in shown:
+        t = np.asarray(r["t"])
+        env = np.exp(r["sigma_predicted"] * t)
+        realised = "" if r["zeta_realised"] is None else f", realised ζ = {r['zeta_realised']:.3g}"
+        panels.append(Panel(f"n = {n}, {m} ({r['estimator']}): plant mode {r['mode']} "
+                            f"({'modelled' if r['designed'] else 'unmodelled'}), predicted ζ = "
+                            f"{r['zeta_predicted']:.3g}{realised}", "1",
+                            [Trace("η_k / η_k(0), realistic loop", t, np.asarray(r["eta"]),
+                                   envelope=env, envelope_label="predicted e^{σ t}")]))
+    what = "spillover cases" if spill else "the least-damped case (no spillover found)"
+    return [FigureOut(
+        "responses", f"responses_{slug(label)}",
+        f"{label}: time responses of {what} in the realistic nonlinear loop on the truth plant: the modal "
+        "coordinate of the mode, started at rest in its shape, against the predicted envelope.",
+        time_response_figure(panels, title=f"{label}: spillover in the realistic loop"))]
 
 
 def _findings(label: str, n: int, p: Mapping[str, Any], vals: Mapping[str, Any]) -> list[str]:
     parts = []
     for m, v in vals.items():
         d = v["design"]
-        unmod = v["eval_zeta"][n:]
-        parts.append(f"{m}: least ζ {d['achieved_min_damping']:.3g}"
-                     + (f", unmodelled modes ζ ≥ {np.min(unmod):.3g}" if unmod.size else "")
-                     + ("" if v["eval_max_real"] < 0 else " (UNSTABLE on the larger model)"))
+        loops = []
+        for e, lp in v["loops"].items():
+            unmod = lp["zeta"][~lp["designed"]]
+            loops.append(f"{e} {lp['status']}" + (f" (unmodelled ζ ≥ {np.min(unmod):.3g})" if unmod.size else ""))
+        parts.append(f"{m}: least ζ {d['achieved_min_damping']:.3g} on the design model; on the truth plant "
+                     + ", ".join(loops))
     return [f"{label}, n = {n}, target ζ = {p['target_zeta']:g}: " + "; ".join(parts) + "."]
 
 
@@ -182,6 +397,8 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     for m in p["methods"]:
         v = out.value(f"{label}/n={n}/{m}")
         if v is not None:
-            stable = "stable" if v["eval_max_real"] < 0 else "unstable"
-            parts.append(f"{m} {v['design']['achieved_min_damping']:.3g} ({stable} on {v['eval_modes']} modes)")
+            worst = min(v["loops"].values(), key=lambda lp: float(np.min(lp["zeta"])))
+            parts.append(f"{m} {v['design']['achieved_min_damping']:.3g} (truth plant of {worst['plant_modes']} "
+                         f"modes: least ζ {float(np.min(worst['zeta'])):.3g}, {worst['status']})")
     return f"{label}, n = {n}, target ζ = {p['target_zeta']:g}: least realised ζ " + ", ".join(parts)
+
