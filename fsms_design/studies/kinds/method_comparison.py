@@ -20,9 +20,12 @@ unmodelled mode the law leaves less damped than that has lost damping to the law
 Time responses: for each design the least-damped plant mode over its estimators is
 simulated in the realistic nonlinear loop (:func:`fsms_design.sim.simulate`, noise and
 quantisation included), started from rest in that mode's locked shape at a small amplitude
-(a peak gauge reading of a fraction of the converter's range).  The mode's envelope
-``sqrt(η² + (η̇/ω)²)`` (``η = φ_kᵀ M q_f``) decays or grows as ``e^{σ t}``; its log-linear
-fit is the realised rate, set beside the predicted ``σ = −ζ ω``.
+(a peak gauge reading of a fraction of the converter's range, small enough that the joint
+motion the law answers with stays in the linear range).  The same run from rest, with the same
+noise sequence, is subtracted, so what is fitted is the loop's response to the initial state.
+The modal coordinate ``η = φ_kᵀ M q_f`` of that response is demodulated at the mode's predicted
+frequency; its envelope decays or grows as ``e^{σ t}``, and the log-linear fit is the realised
+rate, set beside the predicted ``σ = −ζ ω``.
 """
 
 from __future__ import annotations
@@ -53,8 +56,16 @@ from ._common import check_params, decimate, design_plain, distinct, finite, pan
 #: envelope has fallen to this fraction of its start (below it the sensor noise and the quantisation
 #: floor take over) or grown by ``GROWTH_END`` (the limits then cap the growth).
 START_S, DECAY_END, GROWTH_END = 0.02, 0.3, 30.0
-#: Realised rate within this relative distance of the predicted one: the response agrees.
-RATE_TOLERANCE = 0.05
+#: Periods of the mode the demodulating average spans: it rejects the other modes (the nearest on
+#: the default rig is a third of the mode's frequency away, attenuated below 1/20).
+DEMOD_PERIODS = 8
+#: Realised rate within this relative distance of the predicted one, or within ``SE_BOUND``
+#: standard errors of the mean over the noise seeds, the response agrees.  With the noise and the
+#: converters' rounding in the loop, one run of a mode damped at ζ ≈ 0.003 on ``unitau`` misses
+#: its rate by 7 % rms over noise seeds (measured, 10 seeds on each of four designs, up to 19 %):
+#: the rounding is not cancelled by subtracting the same-noise run from rest, and drives the
+#: lightly damped mode.  The mean over the seeds and its standard error say how far off it is.
+RATE_TOLERANCE, SE_BOUND = 0.05, 3.0
 
 
 def estimators_for(n: int, estimators: tuple[str, ...]) -> tuple[str, ...]:
@@ -84,9 +95,29 @@ def spillover_kind(designed: bool, zeta: float, zeta_held: float) -> str:
     return "damping lost" if zeta < zeta_held else "no"
 
 
+def demodulated_envelope(t: np.ndarray, eta: np.ndarray, omega: float,
+                         periods: int = DEMOD_PERIODS) -> tuple[np.ndarray, np.ndarray]:
+    """Envelope of the component of ``eta`` at ``omega``: ``2 |mean(η e^{−iωt})|`` over ``periods`` periods.
+
+    A complex demodulation (a moving average of ``η e^{−iωt}``): a lightly damped mode
+    ``A e^{σt} cos(ωt + φ)`` gives ``A e^{σt}`` (to ``O(σ T)`` of the window ``T``), components at
+    other frequencies ``ω'`` fall as ``1 / (|ω − ω'| T / 2)``.  Returns the window centres and the
+    envelope.
+    """
+    dt = float(t[1] - t[0])
+    width = max(1, round(periods * 2.0 * np.pi / omega / dt))
+    if width >= t.size:
+        return t[:0], eta[:0]
+    box = np.full(width, 1.0 / width)
+    env = 2.0 * np.abs(np.convolve(eta * np.exp(-1j * omega * t), box, mode="valid"))
+    return np.convolve(t, box, mode="valid"), env
+
+
 def modal_rate(t: np.ndarray, env: np.ndarray, end: int) -> tuple[float | None, int]:
     """Log-linear slope [1/s] of ``env`` from :data:`START_S` to the first of ``end``, decay to
     :data:`DECAY_END` or growth to :data:`GROWTH_END` of its start, and the samples fitted."""
+    if env.size == 0 or env[0] <= 0.0:
+        return None, 0
     e0 = env[0]
     stop = np.flatnonzero((env < DECAY_END * e0) | (env > GROWTH_END * e0))
     last = min(end, int(stop[0]) if stop.size else env.size)
@@ -96,59 +127,98 @@ def modal_rate(t: np.ndarray, env: np.ndarray, end: int) -> tuple[float | None, 
     return float(np.polyfit(t[keep], np.log(env[keep]), 1)[0]), int(keep.size)
 
 
-def mode_response(model: FsmsModel, design: Any, estimator: str, pred: Mapping[str, Any], mode: int, *,
-                  duration: float, gauge_fraction: float, seed: int, max_points: int = 1500) -> dict[str, Any]:
-    """The realistic nonlinear loop started in plant mode ``mode``'s locked shape; its realised rate.
+def start_amplitude(plant: FsmsModel, mode: int, gauge_fraction: float, growing: bool) -> float:
+    """Coefficient of the locked shape of ``mode`` whose largest gauge reading is ``gauge_fraction`` of
+    the AD converter's range (a tenth of that for a mode predicted to grow, which must grow through
+    a decade before the limits cap it)."""
+    suite = SensorSuite(plant)
+    shape = plant.locked_modes[1][:, mode - 1]
+    volts = float(np.max(np.abs(suite.gains[2] * suite.strain_matrix @ shape)))
+    return gauge_fraction * plant.rig.sensors.adc_range / volts * (0.1 if growing else 1.0)
 
-    The start is at rest with the largest gauge reading ``gauge_fraction`` of the converter's
-    range (a tenth of that for a mode predicted to grow, which must grow through a decade before
-    the limits cap it); a decaying run that met any limit is repeated at half the amplitude (at
-    most three times), so the fit sees the small-signal loop the prediction describes.
+
+def _limit_index(r: Any, rig: Rig) -> int | None:
+    """First sample at a limit (acceleration demand or amplifier voltage), ``None`` if none."""
+    at_limit = np.abs(r.u) >= rig.servo.acceleration_limit
+    if r.has("voltage"):
+        at_limit |= np.abs(r.column("voltage")) >= 0.999 * rig.motor.voltage_limit
+    hit = np.flatnonzero(at_limit)
+    return int(hit[0]) if hit.size else None
+
+
+def _initial_response(model: FsmsModel, law: Any, estimator: str, plant: FsmsModel, x0: np.ndarray,
+                      duration: float, seed: int) -> tuple[Any, np.ndarray]:
+    """The realistic run from ``x0`` and its state minus that of the same run (same noise) from rest.
+
+    The difference is the loop's response to the initial state alone: exact for the linear loop, so
+    the fit does not see the noise-driven motion of a lightly damped mode (the converters' rounding
+    is the remaining nonlinearity)."""
+    runs = [simulate(SimulationSpec(model, law, estimator=estimator, duration=duration, plant_modes=plant.n,
+                                    disturbance=DisturbanceSpec("none"), initial_state=x, seed=seed))
+            for x in (x0, np.zeros_like(x0))]
+    return runs[0], runs[0].x - runs[1].x
+
+
+def _fit_run(model: FsmsModel, law: Any, estimator: str, plant: FsmsModel, x0: np.ndarray, mode: int,
+             omega: float, duration: float, seed: int) -> tuple[float | None, int, Any, np.ndarray, int | None]:
+    """One seed: the realised rate, samples fitted, the run, ``η`` of the response and the first limit."""
+    r, dx = _initial_response(model, law, estimator, plant, x0, duration, seed)
+    p = plant.n
+    proj = (plant.locked_modes[1].T @ plant.M_ff_locked)[mode - 1]
+    eta = dx[:, 1 : p + 1] @ proj
+    tc, env = demodulated_envelope(r.t, eta, omega)
+    hit = _limit_index(r, model.rig)
+    rate, fitted = modal_rate(tc, env, env.size if hit is None else int(np.searchsorted(tc, r.t[hit])))
+    return rate, fitted, r, eta, hit
+
+
+def mode_response(model: FsmsModel, design: Any, estimator: str, pred: Mapping[str, Any], mode: int, *,
+                  duration: float, gauge_fraction: float, seeds: tuple[int, ...],
+                  max_points: int = 1500) -> dict[str, Any]:
+    """The realistic nonlinear loop started at rest in plant mode ``mode``'s locked shape; its realised rate.
+
+    For each noise seed the modal coordinate ``η = φ_kᵀ M q_f`` of the response to the initial
+    state (:func:`_initial_response`) is demodulated at the predicted frequency
+    (:func:`demodulated_envelope`); the log-linear slope of its envelope (:func:`modal_rate`,
+    up to the first sample at a limit) is that run's rate.  Their mean and standard error are
+    set beside the predicted ``σ = −ζ ω``; the first seed's ``η`` is kept for the figure.
     """
-    rig = model.rig
     p = int(pred["plant_modes"])
-    plant = FsmsModel(rig, p)
+    plant = FsmsModel(model.rig, p)
     j = list(pred["mode"]).index(mode)
     omega, zeta = float(pred["omega"][j]), float(pred["zeta"][j])
     sigma = -zeta * omega
-    shape = plant.locked_modes[1][:, mode - 1]
-    suite = SensorSuite(plant)
-    volts = float(np.max(np.abs(suite.gains[2] * suite.strain_matrix @ shape)))
-    amp = gauge_fraction * rig.sensors.adc_range / volts * (0.1 if sigma >= 0 else 1.0)
-    proj = (plant.locked_modes[1].T @ plant.M_ff_locked)[mode - 1]  # η = φ_kᵀ M q_f
+    x0 = np.zeros(2 * p + 2)
+    x0[1 : p + 1] = start_amplitude(plant, mode, gauge_fraction, sigma >= 0) * plant.locked_modes[1][:, mode - 1]
     law = law_from_design(design)
-    for _attempt in range(4):
-        x0 = np.zeros(2 * p + 2)
-        x0[1 : p + 1] = amp * shape
-        r = simulate(SimulationSpec(model, law, estimator=estimator, duration=duration, plant_modes=p,
-                                    disturbance=DisturbanceSpec("none"), initial_state=x0, seed=seed))
-        eta = r.x[:, 1 : p + 1] @ proj
-        env = np.hypot(eta, (r.x[:, p + 2 : 2 * p + 2] @ proj) / omega)
-        at_limit = np.abs(r.u) >= rig.servo.acceleration_limit
-        if r.has("voltage"):
-            at_limit |= np.abs(r.column("voltage")) >= 0.999 * rig.motor.voltage_limit
-        hit = np.flatnonzero(at_limit)
-        limited = sum(r.saturation.values()) > 0
-        if sigma >= 0 or not limited or _attempt == 3:
-            break
-        amp *= 0.5
-    end = int(hit[0]) if hit.size else env.size
-    rate, fitted = modal_rate(r.t, env, end) if env.size and env[0] > 0 else (None, 0)
-    if rate is None:
-        status, reason = Status.FIT_POOR, f"only {fitted} samples in the fit window"
-    elif abs(rate / sigma - 1.0) <= RATE_TOLERANCE:
-        status, reason = Status.OK, ""
-    else:
-        status, reason = Status.WARNING, f"realised rate {rate:.4g} 1/s vs predicted {sigma:.4g} 1/s"
-    if r.status is not Status.OK:
-        status, reason = r.status, r.message
+    fits = [_fit_run(model, law, estimator, plant, x0, mode, omega, duration, s) for s in seeds]
+    rates = np.array([f[0] for f in fits if f[0] is not None])
+    rate = float(np.mean(rates)) if rates.size == len(fits) else None
+    se = float(np.std(rates, ddof=1) / np.sqrt(rates.size)) if rate is not None and rates.size > 1 else None
+    bad = next((f[2] for f in fits if f[2].status is not Status.OK), fits[0][2])
+    status, reason = _rate_status(rate, se, sigma, min(f[1] for f in fits), bad)
+    r, eta = fits[0][2], fits[0][3]
     sl = decimate(r.t, max_points)
     return {"estimator": estimator, "mode": mode, "designed": bool(pred["designed"][j]), "omega": omega,
-            "zeta_predicted": zeta, "sigma_predicted": sigma, "sigma_realised": rate,
-            "zeta_realised": None if rate is None else -rate / omega, "samples_fitted": fitted,
-            "start_tip_m": float(abs(plant.tip @ x0[1 : p + 1])), "limited": bool(hit.size),
-            "sim_status": r.status.value, "status": status.value, "reason": reason,
-            "plant_modes": int(r.info["plant_modes"]), "t": np.array(r.t[sl]), "eta": np.array(eta[sl] / eta[0])}
+            "zeta_predicted": zeta, "sigma_predicted": sigma, "sigma_realised": rate, "sigma_se": se,
+            "seeds": len(seeds), "zeta_realised": None if rate is None else -rate / omega,
+            "samples_fitted": min(f[1] for f in fits), "start_tip_m": float(abs(plant.tip @ x0[1 : p + 1])),
+            "limited": any(f[4] is not None for f in fits), "sim_status": bad.status.value,
+            "status": status.value, "reason": reason, "plant_modes": int(r.info["plant_modes"]),
+            "t": np.array(r.t[sl]), "eta": np.array(eta[sl] / eta[0])}
+
+
+def _rate_status(rate: float | None, se: float | None, sigma: float, fitted: int, r: Any) -> tuple[Status, str]:
+    """``ok`` within :data:`RATE_TOLERANCE` or :data:`SE_BOUND` standard errors, ``warning`` outside,
+    ``fit-poor`` without a fit; a run that did not end ``ok`` gives its own status."""
+    if r.status is not Status.OK:
+        return r.status, r.message
+    if rate is None:
+        return Status.FIT_POOR, f"only {fitted} samples in the fit window"
+    if abs(rate - sigma) <= max(RATE_TOLERANCE * abs(sigma), SE_BOUND * (se or 0.0)):
+        return Status.OK, ""
+    spread = "" if se is None else f" ± {se:.2g} (standard error)"
+    return Status.WARNING, f"realised rate {rate:.4g}{spread} 1/s vs predicted {sigma:.4g} 1/s"
 
 
 def method_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
@@ -165,7 +235,7 @@ def method_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
                            key=lambda ej: loops[ej[0]]["zeta"][ej[1]])
     response = mode_response(model, design, worst_e, loops[worst_e], int(loops[worst_e]["mode"][worst_j]),
                              duration=float(params["response_s"]), gauge_fraction=float(params["gauge_fraction"]),
-                             seed=int(rng.integers(2**31)))
+                             seeds=tuple(int(x) for x in rng.integers(2**31, size=int(params["response_seeds"]))))
     dm = prepare(model, 0.0, DesignOptions())
     return {"design": design_plain(design), "loops": loops, "response": response,
             "omega_open": np.array(dm.omega), "zeta_open": np.array(dm.zeta0)}
@@ -174,13 +244,14 @@ def method_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
 def _check(study: Study) -> dict[str, Any]:
     return check_params(study.params, {"max_modes": MODE_COUNT, "target_zeta": ZETA, "methods": distinct(METHODS),
                                        "estimators": distinct(ESTIMATORS), "response_s": POSITIVE,
+                                       "response_seeds": Check(low=1, high=100, integer=True),
                                        "gauge_fraction": Check(low=0.0, high=0.5, low_open=True)})
 
 
 @study_kind(
     "method-comparison",
     params={"max_modes": 3, "target_zeta": 0.05, "methods": list(METHODS), "estimators": list(ESTIMATORS),
-            "response_s": 1.5, "gauge_fraction": 0.4},
+            "response_s": 1.5, "gauge_fraction": 0.1, "response_seeds": 4},
     figures=("pole_map", "spillover", "responses"),
     tables=("designs", "modes", "loops", "spillover", "responses"),
 )
@@ -190,7 +261,7 @@ def method_comparison(study: Study) -> Plan:
     cases = [Case(f"{label}/n={n}/{m}", method_case,
                   {"rig": rig, "n": n, "method": m, "zeta": p["target_zeta"],
                    "estimators": list(estimators_for(n, p["estimators"])), "response_s": p["response_s"],
-                   "gauge_fraction": p["gauge_fraction"]})
+                   "gauge_fraction": p["gauge_fraction"], "response_seeds": p["response_seeds"]})
              for label, rig in study.rigs for n in range(1, p["max_modes"] + 1) for m in p["methods"]]
     return Plan(tuple(cases), _assemble)
 
@@ -215,54 +286,62 @@ def _rows(label: str, n: int, m: str, v: Mapping[str, Any]) -> tuple[list, list,
                                "yes" if lp["designed"][j] else "no", "yes" if lp["aliased"][j] else "no",
                                float(lp["omega"][j]), h, z, z - h, kinds[j]))
     r = v["response"]
+    rel = None if r["sigma_realised"] is None else r["sigma_realised"] / r["sigma_predicted"] - 1.0
     resp_row = (label, n, m, r["estimator"], r["plant_modes"], r["mode"], "yes" if r["designed"] else "no",
                 r["omega"], r["zeta_predicted"], r["zeta_realised"], r["sigma_predicted"], r["sigma_realised"],
-                None if r["sigma_realised"] is None else r["sigma_realised"] / r["sigma_predicted"] - 1.0,
-                1e3 * r["start_tip_m"], r["samples_fitted"], r["status"], r["reason"])
+                r["sigma_se"], rel,
+                r["seeds"], 1e3 * r["start_tip_m"], r["samples_fitted"], r["status"], r["reason"])
     return loop_rows, spill_rows, resp_row
+
+
+def _design_rows(label: str, n: int, m: str, v: Mapping[str, Any], target: float) -> tuple[tuple, list]:
+    """The ``designs`` row and the ``modes`` rows of one design."""
+    d = v["design"]
+    design_row = (label, n, m, target, d["achieved_min_damping"], float(d["frequencies_rad_s"][0]),
+                  float(np.linalg.norm(d["K"])), finite(d["gain_margin"]), finite(d["phase_margin_deg"]),
+                  finite(d["peak_accel_per_mm"]), finite(d["peak_angle_per_mm"]), d["design_time_s"],
+                  "; ".join(d["warnings"]))
+    mode_rows = [(label, n, m, k + 1, float(d["frequencies_rad_s"][k]), float(d["damping_ratios"][k]),
+                  float(v["zeta_open"][k])) for k in range(n)]
+    return design_row, mode_rows
+
+
+def _case_data(v: Mapping[str, Any]) -> dict[str, Any]:
+    """The numbers of one design kept in the study's data file."""
+    d = v["design"]
+    return {"K": d["K"], "damping_ratios": d["damping_ratios"], "frequencies_rad_s": d["frequencies_rad_s"],
+            "loops": {e: {"zeta": lp["zeta"], "zeta_held": lp["zeta_held"], "omega": lp["omega"],
+                          "designed": lp["designed"], "status": lp["status"], "plant_modes": lp["plant_modes"]}
+                      for e, lp in v["loops"].items()},
+            "response": {k: v["response"][k] for k in ("estimator", "mode", "sigma_predicted", "sigma_realised",
+                                                       "sigma_se", "zeta_predicted", "zeta_realised", "status")}}
 
 
 def _assemble(study: Study, out: Outcomes) -> StudyResult:
     p = _check(study)
-    target = p["target_zeta"]
-    design_rows, mode_rows, loop_rows, spill_rows, resp_rows, figures, findings = [], [], [], [], [], [], []
-    data: dict[str, Any] = {}
+    rows: dict[str, list] = {k: [] for k in ("designs", "modes", "loops", "spillover", "responses")}
+    figures, findings, data = [], [], {}
     for label, _rig in study.rigs:
         responses = []
         for n in range(1, p["max_modes"] + 1):
             vals = {m: out.value(f"{label}/n={n}/{m}") for m in p["methods"]}
             vals = {m: v for m, v in vals.items() if v is not None}
             for m, v in vals.items():
-                d = v["design"]
-                design_rows.append((label, n, m, target, d["achieved_min_damping"],
-                                    float(d["frequencies_rad_s"][0]), float(np.linalg.norm(d["K"])),
-                                    finite(d["gain_margin"]), finite(d["phase_margin_deg"]),
-                                    finite(d["peak_accel_per_mm"]), finite(d["peak_angle_per_mm"]),
-                                    d["design_time_s"], "; ".join(d["warnings"])))
-                for k in range(n):
-                    mode_rows.append((label, n, m, k + 1, float(d["frequencies_rad_s"][k]),
-                                      float(d["damping_ratios"][k]), float(v["zeta_open"][k])))
-                lr, sr, rr = _rows(label, n, m, v)
-                loop_rows += lr
-                spill_rows += sr
-                resp_rows.append(rr)
+                design_row, mode_rows = _design_rows(label, n, m, v, p["target_zeta"])
+                loop_rows, spill_rows, resp_row = _rows(label, n, m, v)
+                rows["designs"].append(design_row)
+                rows["modes"] += mode_rows
+                rows["loops"] += loop_rows
+                rows["spillover"] += spill_rows
+                rows["responses"].append(resp_row)
                 responses.append((n, m, v["response"]))
-                data[f"{label}/n={n}/{m}"] = {
-                    "K": d["K"], "damping_ratios": d["damping_ratios"], "frequencies_rad_s": d["frequencies_rad_s"],
-                    "loops": {e: {"zeta": lp["zeta"], "omega": lp["omega"], "designed": lp["designed"],
-                                  "status": lp["status"], "plant_modes": lp["plant_modes"]}
-                              for e, lp in v["loops"].items()},
-                    "response": {k: v["response"][k] for k in ("estimator", "mode", "sigma_predicted",
-                                                               "sigma_realised", "zeta_predicted", "zeta_realised",
-                                                               "status")}}
-            if not vals:
-                continue
-            findings += _findings(label, n, p, vals)
-            figures += _pole_and_spill_figures(study, p, label, n, vals)
+                data[f"{label}/n={n}/{m}"] = _case_data(v)
+            if vals:
+                findings += _findings(label, n, p, vals)
+                figures += _pole_and_spill_figures(study, p, label, n, vals)
         figures += _response_figures(study, label, responses)
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings),
-                       tables=_tables(study, p, design_rows, mode_rows, loop_rows, spill_rows, resp_rows),
-                       figures=tuple(figures), data=data)
+                       tables=_tables(study, p, *(rows[k] for k in rows)), figures=tuple(figures), data=data)
 
 
 def _tables(study: Study, p: Mapping[str, Any], design_rows: list, mode_rows: list, loop_rows: list,
@@ -303,15 +382,17 @@ def _tables(study: Study, p: Mapping[str, Any], design_rows: list, mode_rows: li
         tables.append(Table(
             "responses", "The least-damped plant mode of each design (over its estimators) in the realistic "
             "nonlinear loop, started in that mode's shape: predicted and realised damping ratio and rate σ of its "
-            f"envelope (log-linear fit from {START_S:g} s until it falls to {DECAY_END:g} or grows {GROWTH_END:g}x, "
-            f"or a limit is met); status ok within {100 * RATE_TOLERANCE:g} %",
+            f"demodulated envelope (log-linear fit from {START_S:g} s until it falls to {DECAY_END:g} or grows "
+            f"{GROWTH_END:g}x, or a limit is met), mean over the noise seeds with its standard error; status ok "
+            f"within {100 * RATE_TOLERANCE:g} % or {SE_BOUND:g} standard errors",
             ("rig", "n", "method", "estimator", "plant modes", "mode", "modelled", "ω", "ζ predicted", "ζ realised",
-             "σ predicted", "σ realised", "σ relative error", "start tip deflection", "samples fitted", "status",
-             "reason"),
-            ("", "1", "", "", "1", "1", "", "rad/s", "1", "1", "1/s", "1/s", "1", "mm", "1", "", ""),
+             "σ predicted", "σ realised", "σ standard error", "σ relative error", "seeds", "start tip deflection",
+             "samples fitted", "status", "reason"),
+            ("", "1", "", "", "1", "1", "", "rad/s", "1", "1", "1/s", "1/s", "1/s", "1", "1", "mm", "1", "", ""),
             tuple(resp_rows),
             note="σ > 0 grows. The sensor noise and the converters' steps are in the simulation, not in the "
-                 "prediction: a slowly decaying mode's fit ends before they dominate."))
+                 "prediction; the same-noise run from rest is subtracted, and the rounding that remains drives a "
+                 "lightly damped mode, so one run scatters (the standard error says by how much)."))
     return tuple(tables)
 
 
