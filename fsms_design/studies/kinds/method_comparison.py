@@ -54,8 +54,8 @@ from ._common import check_params, decimate, design_plain, distinct, finite, pan
 
 #: The fit of a response starts after the estimator's start-up transient and ends when the mode's
 #: envelope has fallen to this fraction of its start (below it the sensor noise and the quantisation
-#: floor take over) or grown by ``GROWTH_END`` (the limits then cap the growth).
-START_S, DECAY_END, GROWTH_END = 0.02, 0.3, 30.0
+#: floor take over) or grown ``GROWTH_END`` times (further on, the joint's motion leaves the linear range).
+START_S, DECAY_END, GROWTH_END = 0.02, 0.3, 10.0
 #: Periods of the mode the demodulating average spans: it rejects the other modes (the nearest on
 #: the default rig is a third of the mode's frequency away, attenuated below 1/20).
 DEMOD_PERIODS = 8
@@ -129,12 +129,13 @@ def modal_rate(t: np.ndarray, env: np.ndarray, end: int) -> tuple[float | None, 
 
 def start_amplitude(plant: FsmsModel, mode: int, gauge_fraction: float, growing: bool) -> float:
     """Coefficient of the locked shape of ``mode`` whose largest gauge reading is ``gauge_fraction`` of
-    the AD converter's range (a tenth of that for a mode predicted to grow, which must grow through
-    a decade before the limits cap it)."""
+    the AD converter's range (a third of that for a mode predicted to grow: it is fitted until it has
+    grown :data:`GROWTH_END` times, still well inside the converter's range and the joint's linear
+    range; a smaller start would begin in the converters' rounding)."""
     suite = SensorSuite(plant)
     shape = plant.locked_modes[1][:, mode - 1]
     volts = float(np.max(np.abs(suite.gains[2] * suite.strain_matrix @ shape)))
-    return gauge_fraction * plant.rig.sensors.adc_range / volts * (0.1 if growing else 1.0)
+    return gauge_fraction * plant.rig.sensors.adc_range / volts * (0.3 if growing else 1.0)
 
 
 def _limit_index(r: Any, rig: Rig) -> int | None:
