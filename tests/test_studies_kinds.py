@@ -14,14 +14,12 @@ import pytest
 
 from fsms_design.controller import law_from_design
 from fsms_design.design import tune
-from fsms_design.linearize import linearize
 from fsms_design.model import FsmsModel
 from fsms_design.plant import DisturbanceSpec
 from fsms_design.sim import SimulationSpec, simulate
 from fsms_design.status import Status
 from fsms_design.studies import load_study, run_study
 from fsms_design.studies.kinds.eq28_drift import predicted_drift_rate
-from fsms_design.studies.kinds.method_comparison import pad_gain
 from fsms_design.studies.kinds.robustness import sensitivity
 
 from .conftest import make_rig
@@ -84,35 +82,41 @@ def test_eq28_drift_study_singular_vs_home(tmp_path: Path) -> None:
 
 
 # --------------------------------------------------------------------------- method-comparison
-def test_pad_gain_and_the_spillover_eigenvalues(tmp_path: Path) -> None:
-    """Padding keeps the modelled entries in place; the study's spillover ζ equal the eigenvalues of the larger
-    closed loop computed here independently; place/LQR realise the target on every modelled mode while IMSC's
-    modelled mode 2 stays near its open-loop damping (Eq. 28 realises only the part along M_fr)."""
-    k = np.arange(1.0, 7.0)  # n = 2: [q_r, q_f1, q_f2, dq_r, dq_f1, dq_f2]
-    np.testing.assert_array_equal(pad_gain(k, 2, 4), [1, 2, 3, 0, 0, 4, 5, 6, 0, 0])
-    np.testing.assert_array_equal(pad_gain(k, 2, 2), k)
-    run = _run(tmp_path, "method-comparison", f'rigs = ["heavy"]\nmax_modes = 2\neval_modes = 4\n{_inline("heavy")}')
-    rig = load_study(tmp_path / "method-comparison.toml").rig("heavy")
-    modes = _table(run, "modes")
-    for r in modes:
-        if r["method"] in ("place", "lqr"):
-            # placement is exact; the LQR weight search stops at 1e-4 relative of the least-damped mode, and
-            # its other modes may be more damped
-            assert r["ζ"] >= 0.05 * (1 - 1e-4)
-    imsc2 = next(r for r in modes if r["method"] == "imsc" and r["n"] == 2 and r["mode"] == 2)
-    assert imsc2["ζ"] < 0.5 * 0.05 and imsc2["ζ"] == pytest.approx(imsc2["open-loop ζ"], rel=0.5)
-    big = FsmsModel(rig, 4)
-    lin = linearize(big, 0.0, "design")
+def test_method_comparison_spillover_in_the_sampled_loop_on_the_truth_plant(tmp_path: Path) -> None:
+    """unitau, target ζ = 0.05, IMSC and placement for n = 1..3 through the rig's sensors (issue 11).
+
+    The paper's one-gauge estimator keeps IMSC's unmodelled mode 2 stable (the issue measured ζ₂ ≈ +0.006
+    with an ideal servo; here the PID servo's joint motion damps it further) while the estimator costs
+    mode 1 some of its target; every plant has ``P >= n + 3`` modes; the servo-held loop (K = 0) is the same
+    for every design.  Each design's least-damped mode, simulated in the realistic loop, decays or grows at
+    the predicted rate: the prediction leaves out only the noise and the converters' rounding, whose
+    scatter over noise seeds is 7 % rms for one run (module constants), so the mean of three seeds is held to
+    10 % (2.5 standard errors).  n = 3 placement with the least-squares estimator drives plant mode 3
+    unstable: the loop says so, and the nonlinear response grows at the predicted rate (0.2 % over six seeds)."""
+    run = _run(tmp_path, "method-comparison", 'rigs = ["unitau"]\nmax_modes = 3\nmethods = ["imsc", "place"]\n'
+               'estimators = ["static", "least-squares"]\nresponse_s = 1.5\nresponse_seeds = 3')
+    loops = _table(run, "loops")
+    assert {(r["n"], r["estimator"]) for r in loops} == {(1, "static"), (1, "least-squares"), (2, "least-squares"),
+                                                          (3, "least-squares")}  # static: one mode only
+    for r in loops:
+        assert r["plant modes"] >= r["n"] + 3
     spill = _table(run, "spillover")
-    assert len(spill) == 2 * 4 * 4  # n = 1, 2 x four methods x four modes
-    for m in ("imsc", "lqr"):
-        k_small = run.result.data[f"heavy/n=1/{m}"]["K"]
-        eig = np.linalg.eigvals(lin.A - lin.B @ pad_gain(k_small, 1, 4)[None, :])
-        upper = eig[eig.imag > 1e-6]
-        for r in (r for r in spill if r["method"] == m and r["n"] == 1 and r["mode"] >= 2):
-            lam = upper[np.argmin(np.abs(np.abs(upper) - r["closed-loop ω"]))]
-            # same eigenvalue problem, two codes: round-off of a 10x10 eig
-            assert r["closed-loop ζ"] == pytest.approx(-lam.real / abs(lam), rel=1e-8, abs=1e-12)
+    held = {(r["n"], r["mode"]): r["ζ servo-held"] for r in spill}
+    for r in spill:
+        assert r["ζ servo-held"] == pytest.approx(held[(r["n"], r["mode"])], rel=1e-9)  # K = 0: the law's out
+    static = {r["mode"]: r for r in spill if r["n"] == 1 and r["method"] == "imsc" and r["estimator"] == "static"}
+    assert static[2]["modelled"] == "no" and static[2]["ζ closed loop"] > 0.0
+    assert static[2]["spillover"] in ("no", "damping lost")
+    # the law damps mode 1 well beyond the servo-held loop, short of the target (sampling, estimator lag)
+    assert 5 * static[1]["ζ servo-held"] < static[1]["ζ closed loop"] < 0.05
+    by = {(r["n"], r["method"]): r for r in _table(run, "responses")}
+    for r in by.values():
+        assert r["σ realised"] == pytest.approx(r["σ predicted"], rel=0.10)
+        assert r["seeds"] == 3 and r["σ standard error"] < 0.05 * abs(r["σ predicted"])
+    grow = by[(3, "place")]
+    assert grow["ζ predicted"] < 0.0 and grow["σ realised"] > 0.0
+    assert next(r for r in loops if r["n"] == 3 and r["method"] == "place")["verdict"] == Status.UNSTABLE.value
+    assert {f.family for f in run.result.figures} == {"pole_map", "spillover", "responses"}
 
 
 # --------------------------------------------------------------------------- damping-sweep

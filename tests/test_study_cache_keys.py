@@ -16,7 +16,8 @@ from fsms_design.studies import case_seed, load_study, plan_study, study_files
 
 PACKAGE = Path(cache_mod.__file__).resolve().parents[1]
 #: The kinds whose cases run the realistic (simulated) loop, or share a module with such cases.
-REALISTIC = ("damping-sweep", "sampling-servo", "paper-reproduction", "eq28-drift", "mpc-vs-linear")
+REALISTIC = ("damping-sweep", "sampling-servo", "paper-reproduction", "eq28-drift", "mpc-vs-linear",
+             "method-comparison")
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +66,8 @@ def test_editing_the_plant_reruns_every_realistic_loop_case(monkeypatch, tmp_pat
     kinds = {name.split("/")[0] for name in changed}
     realistic = {name for name, _, _ in cases if name.split("/")[0] in REALISTIC}
     assert realistic and realistic <= changed
-    # the modal and design-only kinds never import the plant: their cases stay cached
-    assert not kinds & {"modal-convergence", "method-comparison"}
+    # the modal kind never imports the plant: its cases stay cached
+    assert "modal-convergence" not in kinds
 
 
 def test_editing_a_kind_reruns_that_kind_only(monkeypatch, tmp_path, cases) -> None:
