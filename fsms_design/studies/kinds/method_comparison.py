@@ -446,16 +446,17 @@ def _response_figures(study: Study, label: str, responses: list[tuple[int, str, 
         t = np.asarray(r["t"])
         env = np.exp(r["sigma_predicted"] * t)
         realised = "" if r["zeta_realised"] is None else f", realised ζ = {r['zeta_realised']:.3g}"
-        panels.append(Panel(f"n = {n}, {m} ({r['estimator']}): plant mode {r['mode']} "
-                            f"({'modelled' if r['designed'] else 'unmodelled'}), predicted ζ = "
-                            f"{r['zeta_predicted']:.3g}{realised}", "1",
-                            [Trace("η_k / η_k(0), realistic loop", t, np.asarray(r["eta"]),
-                                   envelope=env, envelope_label="predicted e^{σ t}")]))
+        k = r["mode"]
+        panels.append(Panel(f"η_{k} / η_{k}(0)", "1", [
+            Trace(f"n = {n}, {m} ({r['estimator']}): plant mode {k} "
+                  f"({'modelled' if r['designed'] else 'unmodelled'}){realised}", t, np.asarray(r["eta"]),
+                  envelope=env, envelope_label=f"predicted e^(σt), ζ = {r['zeta_predicted']:.3g}")]))
     what = "spillover cases" if spill else "the least-damped case (no spillover found)"
     return [FigureOut(
         "responses", f"responses_{slug(label)}",
         f"{label}: time responses of {what} in the realistic nonlinear loop on the truth plant: the modal "
-        "coordinate of the mode, started at rest in its shape, against the predicted envelope.",
+        "coordinate of the mode, started at rest in its shape (the same-noise run from rest subtracted), against "
+        "the predicted envelope.",
         time_response_figure(panels, title=f"{label}: spillover in the realistic loop"))]
 
 
