@@ -29,6 +29,15 @@ each design's *nominal* gain row ``K`` is evaluated on it in two linear closed l
     enters only through its bandwidth cap), quantisation, sensor noise, the estimator
     (``x̂ = x``), saturations and Coulomb friction.
 
+``sampled loop``
+    The exact linear prediction of the whole sampled loop (:mod:`fsms_design.prediction`) on
+    the sampled rig's *truth plant* (the nominal design's default order ``P``, every beam mode
+    the sensors resolve): motor, amplifier, PID servo at its rate, the sensor chains with
+    their anti-alias filters, the converters' hold and the estimator — the estimator and the
+    servo designed on the *nominal* rig, the plant and the sensors those of the sample.  Its
+    least damping ratio is over every beam mode of the plant, modelled or not; quantisation,
+    noise, saturations and Coulomb friction are left out.
+
 The *realised damping* is the least damping ratio of the flexible modes of each closed
 loop (:func:`fsms_design.modal.beam_modes`: the eigenvalues in which the beam's locked
 modal coordinates participate most); the *peak joint angle* is ``max |q_r − q_r0|`` of the
@@ -76,7 +85,7 @@ DEFAULT_SPREADS: Mapping[str, float] = {
 #: Keys that follow another key's factor (``motor.back_emf_constant = K_t`` in SI units).
 COUPLED: Mapping[str, str] = {"motor.back_emf_constant": "motor.torque_constant"}
 #: Names of the two closed loops of the module docstring.
-LOOPS: tuple[str, ...] = ("ideal servo", "servo loop")
+LOOPS: tuple[str, ...] = ("ideal servo", "servo loop", "sampled loop")
 
 
 # --------------------------------------------------------------------------- sampling
@@ -248,6 +257,62 @@ def evaluate(model: FsmsModel, K: Array, servo: ServoGains, *, q_r0: float = 0.0
     }
 
 
+@dataclass(frozen=True)
+class LoopPredictor:
+    """The sampled-loop prediction of nominal designs on sampled rigs (module docstring, ``sampled loop``).
+
+    The estimator, the servo, ``Ts`` and ``P`` are fixed by the nominal design model once;
+    :meth:`__call__` builds the sampled rig's truth plant and sensor chain and the one-period
+    map (a few tens of states).
+
+    Attributes
+    ----------
+    model
+        The nominal design model (``n`` modes).
+    estimator
+        One of :data:`~fsms_design.estimator.ESTIMATORS`.
+    """
+
+    model: FsmsModel
+    estimator: str = "kalman"
+
+    @property
+    def rates(self) -> tuple[float, float]:
+        """``Ts`` and the servo's sample time [s]."""
+        from .sim import servo_rate
+
+        ts = float(self.model.rig.control.sample_time)
+        return ts, servo_rate(self.model, ts)[0]
+
+    @property
+    def plant_modes(self) -> int:
+        """``P``: the nominal rig's default truth-plant order (:func:`~fsms_design.plant.truth_plant_modes`)."""
+        from .plant import truth_plant_modes
+
+        return truth_plant_modes(self.model.rig, self.model.n, self.rates[0]).modes
+
+    def __call__(self, rig: Rig, K: Array, q_r0: float = 0.0) -> Any:
+        """The :class:`~fsms_design.prediction.LoopPrediction` of gain row ``K`` on the truth plant of ``rig``."""
+        from .estimator import loop_estimator
+        from .prediction import LoopParts, plant_chain_model, predict_parts
+        from .sensors import SensorSuite
+
+        ts, ts_servo = self.rates
+        plant = FsmsModel(rig, self.plant_modes)
+        est = loop_estimator(self.estimator, self.model, ts, ts_servo, q_r0)  # cached: one design per batch
+        parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), q_r0), est,
+                          design_servo(self.model, ts_servo), np.asarray(K, float).ravel(), ts, ts_servo)
+        return predict_parts(parts, plant, self.model.n)
+
+
+def loop_metrics(pred: Any) -> dict[str, float]:
+    """``zeta_loop`` (least ζ over the plant's beam modes), ``zeta_loop_modelled``, ``stable_loop``,
+    ``loop_mode`` (the least-damped plant mode) of a loop prediction."""
+    j = int(np.argmin([m.damping_ratio for m in pred.modes]))
+    return {"zeta_loop": float(pred.least_damped_zeta), "zeta_loop_modelled": float(pred.design_zeta),
+            "stable_loop": float(pred.stable), "loop_mode": float(pred.modes[j].index)}
+
+
 # --------------------------------------------------------------------------- the Monte Carlo
 @dataclass(frozen=True)
 class MonteCarloResult:
@@ -284,7 +349,7 @@ class MonteCarloResult:
 
 def monte_carlo(rig: Rig, n: int, designs: Mapping[str, Array], count: int, rng: np.random.Generator, *,
                 spreads: Mapping[str, float] | None = None, q_r0: float = 0.0, pluck: float | None = None,
-                duration: float = 10.0) -> MonteCarloResult:
+                duration: float = 10.0, estimator: str | None = "kalman") -> MonteCarloResult:
     """Evaluate nominal gain rows on ``count`` rigs drawn around ``rig`` (module docstring).
 
     Parameters
@@ -304,6 +369,9 @@ def monte_carlo(rig: Rig, n: int, designs: Mapping[str, Array], count: int, rng:
     q_r0, pluck, duration
         Operating angle [rad], pluck size [m] (default the rig's) and length of the pluck
         response searched for the peak joint angle [s].
+    estimator
+        The estimator of the ``sampled loop`` (:class:`LoopPredictor`); ``None`` leaves that
+        loop out.
     """
     from .sim import servo_rate
 
@@ -314,10 +382,15 @@ def monte_carlo(rig: Rig, n: int, designs: Mapping[str, Array], count: int, rng:
     gains = {lab: np.asarray(k, float).ravel() for lab, k in designs.items()}
     factors = sample_factors(spreads, count, rng)
     metrics: dict[str, dict[str, list[float]]] = {lab: {} for lab in gains}
+    predictor = None if estimator is None else LoopPredictor(nominal, estimator)
     for row in factors:
-        model = FsmsModel(perturbed_rig(rig, keys, row), n)
+        sampled = perturbed_rig(rig, keys, row)
+        model = FsmsModel(sampled, n)
         for lab, k in gains.items():
-            for key, val in evaluate(model, k, servo, q_r0=q_r0, pluck=pluck, duration=duration).items():
+            vals = evaluate(model, k, servo, q_r0=q_r0, pluck=pluck, duration=duration)
+            if predictor is not None:
+                vals.update(loop_metrics(predictor(sampled, k, q_r0)))
+            for key, val in vals.items():
                 metrics[lab].setdefault(key, []).append(val)
     return MonteCarloResult(keys, factors, tuple(gains), {d: {k: np.asarray(v) for k, v in m.items()}
                                                           for d, m in metrics.items()})

@@ -139,6 +139,8 @@ class _Loop(ABC):
         d = self.dist
         key = (type(self).__qualname__, self.model.rig, self.n, self.ts, self.substeps(), d.kind, d.width, d.start,
                float(self.spec.q_r0), self.n_par)
+        if self.plant_model.rig != self.model.rig:
+            key = (*key, "plant rig", self.plant_model.rig)
         return key if self.p == self.n else (*key, "plant", self.p)
 
     # assembled -------------------------------------------------------------------
@@ -320,7 +322,7 @@ class RealisticLoop(_Loop):
         t = inp[0]
         lim = self.model.rig.servo.acceleration_limit
         a_lim = ca.fmin(ca.fmax(a, -lim), lim)
-        k_amp = self.model.rig.motor.amplifier_gain
+        k_amp = self.plant_model.rig.motor.amplifier_gain
         ts = self.ts_servo
         xi, q_ref, w_ref, z_int = c["xi"], c["q_ref"], c["w_ref"], c["z_int"]
         y_servo, clip_servo = pre["y"][:2], 0.0 * pre["clipped"][:2]

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..checks import DURATION, FINITE, MAX_DURATION, SAMPLE_TIME, SEED, check_fields, check_sample_count, setting
+from ..config import Rig
 from ..controller import VibrationLaw, zero_law
 from ..errors import ConfigError
 from ..estimator import ESTIMATORS
@@ -66,6 +67,11 @@ class SimulationSpec:
         integrates and the sensors read has ``P``.  ``None``: the default rule
         (:func:`~fsms_design.plant.truth_plant_modes`: every beam mode below the Nyquist
         frequency, at least ``n + 3``, at most 12).
+    plant_rig
+        The rig of the truth plant (mechanics, motor, sensors) when it is not the design's
+        ``model.rig``: a rig drawn around the nominal one in a robustness study.  The
+        estimator, the servo, the law and ``P`` stay those of ``model``.  ``None``: the
+        design's rig.
     """
 
     model: FsmsModel
@@ -84,6 +90,7 @@ class SimulationSpec:
     backend: str = "auto"
     initial_state: ArrayLike | None = None
     plant_modes: int | None = None
+    plant_rig: Rig | None = None
     plant_order: PlantOrder = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -147,9 +154,11 @@ class SimulationSpec:
 
     @cached_property
     def plant_model(self) -> FsmsModel:
-        """The truth plant: the rig with ``P`` modes (the design model itself when ``P = n``)."""
+        """The truth plant: :attr:`plant_rig` (default the design's rig) with ``P`` modes (the design
+        model itself when that is the same)."""
         p = self.plant_order.modes
-        return self.model if p == self.model.n else FsmsModel(self.model.rig, p)
+        rig = self.model.rig if self.plant_rig is None else self.plant_rig
+        return self.model if p == self.model.n and rig == self.model.rig else FsmsModel(rig, p)
 
     @property
     def x0(self) -> Array:
