@@ -30,6 +30,7 @@ rate, set beside the predicted ``σ = −ζ ω``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -147,6 +148,14 @@ def _limit_index(r: Any, rig: Rig) -> int | None:
     return int(hit[0]) if hit.size else None
 
 
+def response_duration(omega: float, sigma: float, cap: float) -> float:
+    """Length [s] of a run that covers the fit: :data:`START_S`, the demodulating window and 1.5 times
+    the time to decay to :data:`DECAY_END` (or grow :data:`GROWTH_END` times) at rate ``sigma``; at
+    most ``cap``."""
+    span = math.log(GROWTH_END if sigma > 0 else 1.0 / DECAY_END) / max(abs(sigma), 1e-12)
+    return min(cap, START_S + DEMOD_PERIODS * 2.0 * math.pi / omega + 1.5 * span)
+
+
 def _initial_response(model: FsmsModel, law: Any, estimator: str, plant: FsmsModel, x0: np.ndarray,
                       duration: float, seed: int) -> tuple[Any, np.ndarray]:
     """The realistic run from ``x0`` and its state minus that of the same run (same noise) from rest.
@@ -155,7 +164,8 @@ def _initial_response(model: FsmsModel, law: Any, estimator: str, plant: FsmsMod
     the fit does not see the noise-driven motion of a lightly damped mode (the converters' rounding
     is the remaining nonlinearity)."""
     runs = [simulate(SimulationSpec(model, law, estimator=estimator, duration=duration, plant_modes=plant.n,
-                                    disturbance=DisturbanceSpec("none"), initial_state=x, seed=seed))
+                                    disturbance=DisturbanceSpec("none"), initial_state=x, seed=seed,
+                                    plant_rig=None if plant.rig == model.rig else plant.rig))
             for x in (x0, np.zeros_like(x0))]
     return runs[0], runs[0].x - runs[1].x
 
@@ -173,8 +183,8 @@ def _fit_run(model: FsmsModel, law: Any, estimator: str, plant: FsmsModel, x0: n
     return rate, fitted, r, eta, hit
 
 
-def mode_response(model: FsmsModel, design: Any, estimator: str, pred: Mapping[str, Any], mode: int, *,
-                  duration: float, gauge_fraction: float, seeds: tuple[int, ...],
+def mode_response(model: FsmsModel, law: Any, estimator: str, pred: Mapping[str, Any], mode: int, *,
+                  duration: float, gauge_fraction: float, seeds: tuple[int, ...], plant_rig: Rig | None = None,
                   max_points: int = 1500) -> dict[str, Any]:
     """The realistic nonlinear loop started at rest in plant mode ``mode``'s locked shape; its realised rate.
 
@@ -182,16 +192,19 @@ def mode_response(model: FsmsModel, design: Any, estimator: str, pred: Mapping[s
     state (:func:`_initial_response`) is demodulated at the predicted frequency
     (:func:`demodulated_envelope`); the log-linear slope of its envelope (:func:`modal_rate`,
     up to the first sample at a limit) is that run's rate.  Their mean and standard error are
-    set beside the predicted ``σ = −ζ ω``; the first seed's ``η`` is kept for the figure.
+    set beside the predicted ``σ = −ζ ω``; the first seed's ``η`` is kept for the figure.  ``pred``
+    holds the loop prediction's ``plant_modes`` and per-mode ``mode``, ``omega``, ``zeta`` and
+    ``designed``; ``plant_rig`` is the truth plant's rig (default the design's); the run lasts
+    :func:`response_duration` with ``duration`` as the cap.
     """
     p = int(pred["plant_modes"])
-    plant = FsmsModel(model.rig, p)
+    plant = FsmsModel(model.rig if plant_rig is None else plant_rig, p)
     j = list(pred["mode"]).index(mode)
     omega, zeta = float(pred["omega"][j]), float(pred["zeta"][j])
     sigma = -zeta * omega
     x0 = np.zeros(2 * p + 2)
     x0[1 : p + 1] = start_amplitude(plant, mode, gauge_fraction, sigma >= 0) * plant.locked_modes[1][:, mode - 1]
-    law = law_from_design(design)
+    duration = response_duration(omega, sigma, duration)
     fits = [_fit_run(model, law, estimator, plant, x0, mode, omega, duration, s) for s in seeds]
     rates = np.array([f[0] for f in fits if f[0] is not None])
     rate = float(np.mean(rates)) if rates.size == len(fits) else None
@@ -234,9 +247,10 @@ def method_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
              for e in params["estimators"]}
     worst_e, worst_j = min(((e, int(np.argmin(v["zeta"]))) for e, v in loops.items()),
                            key=lambda ej: loops[ej[0]]["zeta"][ej[1]])
-    response = mode_response(model, design, worst_e, loops[worst_e], int(loops[worst_e]["mode"][worst_j]),
-                             duration=float(params["response_s"]), gauge_fraction=float(params["gauge_fraction"]),
-                             seeds=tuple(int(x) for x in rng.integers(2**31, size=int(params["response_seeds"]))))
+    seeds = tuple(int(x) for x in rng.integers(2**31, size=int(params["response_seeds"])))
+    response = mode_response(model, law_from_design(design), worst_e, loops[worst_e],
+                             int(loops[worst_e]["mode"][worst_j]), duration=float(params["response_s"]),
+                             gauge_fraction=float(params["gauge_fraction"]), seeds=seeds)
     dm = prepare(model, 0.0, DesignOptions())
     return {"design": design_plain(design), "loops": loops, "response": response,
             "omega_open": np.array(dm.omega), "zeta_open": np.array(dm.zeta0)}
