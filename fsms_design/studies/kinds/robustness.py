@@ -3,11 +3,16 @@
 Each design method is tuned once on the nominal rig; its gains are then evaluated on
 ``samples`` rigs whose values are drawn uniformly within the relative ``spreads`` of the
 nominal ones (:func:`fsms_design.robustness.monte_carlo`): the realised damping ratio in
-the ideal-servo design model and in the continuous servo-loop model (DC motor and PID
-servo designed on the nominal rig, so motor errors matter), and the peak joint angle after
-the rig's pluck.  The samples run in batches of ``batch`` as independent cases, each with
-its own seeded generator, so the Monte Carlo is reproducible batch by batch and moves to a
-cluster (``--scheduler``) unchanged.
+the ideal-servo design model, in the continuous servo-loop model (DC motor and PID servo
+designed on the nominal rig, so motor errors matter) and in the exact linear prediction of
+the whole sampled loop on the sample's truth plant (``P`` beam modes, the rig's sensors and
+the ``estimator`` designed on the nominal rig), and the peak joint angle after the rig's
+pluck.  In each batch ``checks`` samples drawn at random are simulated in the realistic
+nonlinear loop on their truth plant, started in the least-damped plant mode the prediction
+names (:func:`~fsms_design.studies.kinds.method_comparison.mode_response`), so the realised
+rate checks the prediction.  The samples run in batches of ``batch`` as independent cases,
+each with its own seeded generator, so the Monte Carlo is reproducible batch by batch and
+moves to a cluster (``--scheduler``) unchanged.
 """
 
 from __future__ import annotations
@@ -17,20 +22,31 @@ from typing import Any
 
 import numpy as np
 
-from ...checks import MODE_COUNT, POSITIVE, ZETA, Check
+from ...checks import MODE_COUNT, POSITIVE, ZETA, Check, Choice
 from ...config import Rig
-from ...controller import design_servo
+from ...controller import LinearLaw, design_servo
 from ...design import METHODS, tune
 from ...errors import ConfigError, InputError
+from ...estimator import ESTIMATORS
 from ...model import FsmsModel
 from ...plots import distribution_figure
-from ...robustness import DEFAULT_SPREADS, check_spreads, evaluate, monte_carlo
+from ...robustness import (
+    DEFAULT_SPREADS,
+    LoopPredictor,
+    check_spreads,
+    evaluate,
+    loop_metrics,
+    monte_carlo,
+    perturbed_rig,
+)
 from ...sim import servo_rate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import DEG, check_params, distinct, finite, slug
+from .method_comparison import mode_response
 
-LOOP_KEYS = {"ideal servo": "zeta_ideal", "servo loop": "zeta_servo"}
+LOOP_KEYS = {"ideal servo": "zeta_ideal", "servo loop": "zeta_servo", "sampled loop": "zeta_loop"}
+STABLE_KEYS = {"zeta_ideal": "stable_ideal", "zeta_servo": "stable_servo", "zeta_loop": "stable_loop"}
 
 
 def _designs(rig: Rig, n: int, methods: tuple[str, ...], zeta: float) -> dict[str, np.ndarray]:
@@ -39,13 +55,43 @@ def _designs(rig: Rig, n: int, methods: tuple[str, ...], zeta: float) -> dict[st
 
 
 def batch_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-    """One batch of the Monte Carlo: the nominal designs' gains on ``count`` sampled rigs."""
+    """One batch of the Monte Carlo: the nominal designs' gains on ``count`` sampled rigs, and the
+    realistic-loop checks of ``checks`` of them."""
     rig: Rig = params["rig"]
     n = int(params["n"])
     designs = _designs(rig, n, tuple(params["methods"]), float(params["zeta"]))
     res = monte_carlo(rig, n, designs, int(params["count"]), rng, spreads=params["spreads"],
-                      pluck=float(params["pluck_m"]), duration=float(params["duration_s"]))
-    return res.to_plain()
+                      pluck=float(params["pluck_m"]), duration=float(params["duration_s"]),
+                      estimator=params["estimator"])
+    out = res.to_plain()
+    picks = rng.choice(int(params["count"]), size=min(int(params["checks"]), int(params["count"])), replace=False)
+    out["checks"] = [_check_sample(params, res, designs, int(i), rng) for i in np.sort(picks)]
+    return out
+
+
+def _check_sample(params: Mapping[str, Any], res: Any, designs: Mapping[str, np.ndarray], i: int,
+                  rng: np.random.Generator) -> dict[str, Any]:
+    """Sample ``i`` of a batch in the realistic nonlinear loop, per design: its least-damped plant mode's
+    realised rate beside the loop prediction's."""
+    rig: Rig = params["rig"]
+    model = FsmsModel(rig, int(params["n"]))
+    sampled = perturbed_rig(rig, res.keys, res.factors[i])
+    predictor = LoopPredictor(model, params["estimator"])
+    x_ref = np.zeros(2 * model.n + 2)
+    per_design = {}
+    for d, k in designs.items():
+        pred = predictor(sampled, k)
+        plain = {"plant_modes": pred.plant_modes, "mode": np.array([m.index for m in pred.modes]),
+                 "omega": np.array([m.frequency_rad_s for m in pred.modes]),
+                 "zeta": np.array([m.damping_ratio for m in pred.modes]),
+                 "designed": np.array([m.designed for m in pred.modes])}
+        mode = int(plain["mode"][int(np.argmin(plain["zeta"]))])
+        seeds = tuple(int(x) for x in rng.integers(2**31, size=int(params["check_seeds"])))
+        r = mode_response(model, LinearLaw(k, x_ref), params["estimator"], plain, mode,
+                          duration=float(params["check_s"]), gauge_fraction=float(params["gauge_fraction"]),
+                          seeds=seeds, plant_rig=sampled)
+        per_design[d] = {key: v for key, v in r.items() if key not in ("t", "eta")}
+    return {"index": i, "factors": np.array(res.factors[i]), "designs": per_design}
 
 
 def nominal_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
@@ -54,9 +100,12 @@ def nominal_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[st
     n = int(params["n"])
     model = FsmsModel(rig, n)
     servo = design_servo(model, servo_rate(model, rig.control.sample_time)[0])
+    predictor = LoopPredictor(model, params["estimator"])
     out = {}
     for m, k in _designs(rig, n, tuple(params["methods"]), float(params["zeta"])).items():
         out[m] = evaluate(model, k, servo, pluck=float(params["pluck_m"]), duration=float(params["duration_s"]))
+        out[m].update(loop_metrics(predictor(rig, k)))
+    out["plant_modes"] = predictor.plant_modes
     return out
 
 
@@ -64,7 +113,9 @@ def _check(study: Study) -> dict[str, Any]:
     p = check_params(study.params, {
         "modes": MODE_COUNT, "target_zeta": ZETA, "methods": distinct(METHODS), "pluck_mm": POSITIVE,
         "duration_s": POSITIVE, "samples": Check(low=1, integer=True),
-        "batch": Check(low=1, high=10_000, integer=True)})
+        "batch": Check(low=1, high=10_000, integer=True), "estimator": Choice(tuple(ESTIMATORS)),
+        "checks": Check(low=0, high=10_000, integer=True), "check_s": POSITIVE,
+        "check_seeds": Check(low=1, high=100, integer=True), "gauge_fraction": Check(low=0.0, high=0.5, low_open=True)})
     for _label, rig in study.rigs:
         try:
             p["spreads"] = check_spreads(rig, p["spreads"])
@@ -77,15 +128,18 @@ def _check(study: Study) -> dict[str, Any]:
 @study_kind(
     "robustness",
     params={"modes": 2, "target_zeta": 0.05, "methods": list(METHODS), "samples": 1000, "batch": 25,
-            "spreads": dict(DEFAULT_SPREADS), "pluck_mm": 20.0, "duration_s": 10.0},
+            "spreads": dict(DEFAULT_SPREADS), "pluck_mm": 20.0, "duration_s": 10.0, "estimator": "kalman",
+            "checks": 1, "check_s": 4.0, "check_seeds": 2, "gauge_fraction": 0.1},
     figures=("zeta_distribution", "joint_distribution"),
-    tables=("distribution", "joint", "sensitivity", "spreads"),
+    tables=("distribution", "joint", "sensitivity", "checks", "spreads"),
 )
 def robustness(study: Study) -> Plan:
     """Monte Carlo over payload, stiffness, damping and motor: distributions of realised ζ and peak joint angle."""
     p = _check(study)
     common = {"n": p["modes"], "zeta": p["target_zeta"], "methods": list(p["methods"]), "spreads": p["spreads"],
-              "pluck_m": 1e-3 * p["pluck_mm"], "duration_s": p["duration_s"]}
+              "pluck_m": 1e-3 * p["pluck_mm"], "duration_s": p["duration_s"], "estimator": p["estimator"],
+              "checks": p["checks"], "check_s": p["check_s"], "check_seeds": p["check_seeds"],
+              "gauge_fraction": p["gauge_fraction"]}
     cases = []
     for label, rig in study.rigs:
         cases.append(Case(f"{label}/nominal", nominal_case, {"rig": rig, **common}))
@@ -103,7 +157,7 @@ def _gather(label: str, p: Mapping[str, Any], out: Outcomes) -> dict[str, Any] |
     metrics = {d: {k: np.concatenate([v["metrics"][d][k] for v in parts]) for k in parts[0]["metrics"][d]}
                for d in parts[0]["designs"]}
     return {"keys": parts[0]["keys"], "factors": np.vstack([v["factors"] for v in parts]), "metrics": metrics,
-            "batches": len(parts)}
+            "batches": len(parts), "checks": [(b, c) for b, v in enumerate(parts) for c in v.get("checks", [])]}
 
 
 def _pct(v: np.ndarray, q: float) -> float | None:
@@ -121,62 +175,106 @@ def sensitivity(factors: np.ndarray, y: np.ndarray) -> np.ndarray:
     return coef[1:]
 
 
+def _design_rows(label: str, d: str, m: Mapping[str, np.ndarray], nd: Mapping[str, Any], p: Mapping[str, Any],
+                 mc: Mapping[str, Any], orders: Mapping[str, int]) -> tuple[list, tuple, list]:
+    """The ``distribution`` rows (one per loop), the ``joint`` row and the ``sensitivity`` rows of design ``d``."""
+    z_t = p["target_zeta"]
+    n_s = mc["factors"].shape[0]
+    dist_rows = []
+    for loop, key in LOOP_KEYS.items():
+        if key not in m:
+            continue
+        z = m[key]
+        dist_rows.append((label, d, loop, orders[key], n_s, finite(nd.get(key)), _pct(z, 5), _pct(z, 50),
+                          _pct(z, 95), finite(np.nanmin(z)) if np.isfinite(z).any() else None,
+                          float(np.mean(z >= z_t * (1 - 1e-9))), float(np.mean(m[STABLE_KEYS[key]]))))
+    q = DEG * m["peak_joint_rad"]
+    nq = nd.get("peak_joint_rad")
+    joint_row = (label, d, n_s, None if nq is None else finite(DEG * nq), _pct(q, 50), _pct(q, 95),
+                 finite(np.nanmax(q[np.isfinite(q)])) if np.isfinite(q).any() else None)
+    slopes = sensitivity(mc["factors"], m["zeta_servo"])
+    sens_rows = [(label, d, key, p["spreads"][key], finite(b), finite(b * p["spreads"][key]))
+                 for key, b in zip(mc["keys"], slopes, strict=True)]
+    return dist_rows, joint_row, sens_rows
+
+
+def _check_rows(label: str, mc: Mapping[str, Any], p: Mapping[str, Any]) -> list[tuple]:
+    """One ``checks`` row per realistic-loop check and design."""
+    rows = []
+    for b, c in mc["checks"]:
+        for d, r in c["designs"].items():
+            rel = None if r["sigma_realised"] is None else r["sigma_realised"] / r["sigma_predicted"] - 1.0
+            rows.append((label, d, b * p["batch"] + c["index"], r["plant_modes"], r["mode"],
+                         "yes" if r["designed"] else "no", r["omega"], r["zeta_predicted"], r["zeta_realised"],
+                         r["sigma_predicted"], r["sigma_realised"], r["sigma_se"], rel, r["status"], r["reason"]))
+    return rows
+
+
 def _assemble(study: Study, out: Outcomes) -> StudyResult:
     p = _check(study)
-    z_t = p["target_zeta"]
-    dist_rows, joint_rows, sens_rows, figures, findings = [], [], [], [], []
-    data: dict[str, Any] = {}
+    rows: dict[str, list] = {k: [] for k in ("distribution", "joint", "sensitivity", "checks")}
+    figures, findings, data = [], [], {}
     for label, _rig in study.rigs:
         mc = _gather(label, p, out)
         nom = out.value(f"{label}/nominal") or {}
         if mc is None:
             continue
-        n_s = mc["factors"].shape[0]
+        orders = {"zeta_ideal": p["modes"], "zeta_servo": p["modes"], "zeta_loop": nom.get("plant_modes")}
         for d, m in mc["metrics"].items():
-            nd = nom.get(d, {})
-            for loop, key in LOOP_KEYS.items():
-                z = m[key]
-                stable = m["stable_ideal" if key == "zeta_ideal" else "stable_servo"]
-                dist_rows.append((label, d, loop, n_s, finite(nd.get(key)), _pct(z, 5), _pct(z, 50), _pct(z, 95),
-                                  finite(np.nanmin(z)) if np.isfinite(z).any() else None,
-                                  float(np.mean(z >= z_t * (1 - 1e-9))), float(np.mean(stable))))
-            q = DEG * m["peak_joint_rad"]
-            nq = nd.get("peak_joint_rad")
-            joint_rows.append((label, d, n_s, None if nq is None else finite(DEG * nq), _pct(q, 50), _pct(q, 95),
-                               finite(np.nanmax(q[np.isfinite(q)])) if np.isfinite(q).any() else None))
-            slopes = sensitivity(mc["factors"], m["zeta_servo"])
-            for key, b in zip(mc["keys"], slopes, strict=True):
-                sens_rows.append((label, d, key, p["spreads"][key], finite(b), finite(b * p["spreads"][key])))
+            dist_rows, joint_row, sens_rows = _design_rows(label, d, m, nom.get(d, {}), p, mc, orders)
+            rows["distribution"] += dist_rows
+            rows["joint"].append(joint_row)
+            rows["sensitivity"] += sens_rows
             data[f"{label}/{d}"] = {"zeta_servo_p5": _pct(m["zeta_servo"], 5),
-                                    "zeta_ideal_p5": _pct(m["zeta_ideal"], 5), "peak_joint_deg_p95": _pct(q, 95),
-                                    "samples": n_s}
+                                    "zeta_ideal_p5": _pct(m["zeta_ideal"], 5),
+                                    "zeta_loop_p5": _pct(m["zeta_loop"], 5) if "zeta_loop" in m else None,
+                                    "peak_joint_deg_p95": _pct(DEG * m["peak_joint_rad"], 95),
+                                    "samples": mc["factors"].shape[0], "plant_modes": nom.get("plant_modes")}
+        rows["checks"] += _check_rows(label, mc, p)
         findings += _findings(label, p, mc, nom)
         figures += _figures(study, p, label, mc)
+    return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=_tables(study, p, rows),
+                       figures=tuple(figures), data=data)
+
+
+def _tables(study: Study, p: Mapping[str, Any], rows: Mapping[str, list]) -> tuple[Table, ...]:
+    z_t = p["target_zeta"]
     tables = []
     if study.wants_table("distribution"):
         tables.append(Table(
-            "distribution", f"Realised least flexible damping ratio over the sampled rigs (target ζ = {z_t:g}): "
-            "nominal value, percentiles, minimum, the fraction that keeps the target and the stable fraction",
-            ("rig", "design", "loop", "samples", "nominal ζ", "P5", "P50", "P95", "min", "fraction ≥ target",
-             "fraction stable"), ("", "", "", "1", "1", "1", "1", "1", "1", "1", "1"), tuple(dist_rows)))
+            "distribution", f"Realised least flexible damping ratio over the sampled rigs (target ζ = {z_t:g}) in "
+            "each loop, with the plant order it evaluates (the sampled loop: every beam mode of the truth plant, "
+            f"{p['estimator']} estimator): nominal value, percentiles, minimum, the fraction that keeps the target "
+            "and the stable fraction",
+            ("rig", "design", "loop", "plant modes", "samples", "nominal ζ", "P5", "P50", "P95", "min",
+             "fraction ≥ target", "fraction stable"), ("", "", "", "1", "1", "1", "1", "1", "1", "1", "1", "1"),
+            tuple(rows["distribution"])))
     if study.wants_table("joint"):
         tables.append(Table(
             "joint", f"Peak joint angle after a {p['pluck_mm']:g} mm pluck, servo loop",
             ("rig", "design", "samples", "nominal", "P50", "P95", "max"), ("", "", "1", "deg", "deg", "deg", "deg"),
-            tuple(joint_rows)))
+            tuple(rows["joint"])))
     if study.wants_table("sensitivity"):
         tables.append(Table(
             "sensitivity", "Which parameter moves the realised damping (servo loop): least-squares slope of ζ against "
             "the relative change of each parameter, and the change over its half-range",
             ("rig", "design", "parameter", "spread ±", "dζ per 100 %", "Δζ over the spread"),
-            ("", "", "", "1", "1", "1"), tuple(sens_rows)))
+            ("", "", "", "1", "1", "1"), tuple(rows["sensitivity"])))
+    if study.wants_table("checks"):
+        tables.append(Table(
+            "checks", f"{p['checks']} sample(s) per batch, drawn at random, in the realistic nonlinear loop on their "
+            "truth plant: the least-damped plant mode of the sampled-loop prediction, started in its shape; "
+            f"predicted and realised rate σ (mean over {p['check_seeds']} noise seed(s), standard error)",
+            ("rig", "design", "sample", "plant modes", "mode", "modelled", "ω", "ζ predicted", "ζ realised",
+             "σ predicted", "σ realised", "σ standard error", "σ relative error", "status", "reason"),
+            ("", "", "1", "1", "1", "", "rad/s", "1", "1", "1/s", "1/s", "1/s", "1", "", ""),
+            tuple(rows["checks"]),
+            note="Status ok within 5 % of the predicted rate or 3 standard errors (method-comparison study)."))
     if study.wants_table("spreads"):
         tables.append(Table("spreads", "Sampled parameters: uniform within ± the relative half-width of the nominal "
                             "value (the back-emf constant follows the torque constant)",
                             ("parameter", "half-width"), ("", "1"), tuple((k, v) for k, v in p["spreads"].items())))
-    summary = _summary(study, p, out)
-    return StudyResult(summary=summary, findings=tuple(findings), tables=tuple(tables), figures=tuple(figures),
-                       data=data)
+    return tuple(tables)
 
 
 def _figures(study: Study, p: Mapping[str, Any], label: str, mc: Mapping[str, Any]) -> list[FigureOut]:
@@ -203,17 +301,27 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, mc: Mapping[str, An
     return figs
 
 
+def _fmt(v: float | None) -> str:
+    return "–" if v is None else f"{v:.3g}"
+
+
 def _findings(label: str, p: Mapping[str, Any], mc: Mapping[str, Any], nom: Mapping[str, Any]) -> list[str]:
     out = []
     for d, m in mc["metrics"].items():
         slopes = sensitivity(mc["factors"], m["zeta_servo"])
         spread = np.array([p["spreads"][k] for k in mc["keys"]])
         j = int(np.nanargmax(np.abs(slopes * spread))) if np.isfinite(slopes).any() else 0
-        out.append(f"{label}, {d}: servo-loop ζ P5/P50/P95 = {_pct(m['zeta_servo'], 5) or float('nan'):.3g}/"
-                   f"{_pct(m['zeta_servo'], 50) or float('nan'):.3g}/{_pct(m['zeta_servo'], 95) or float('nan'):.3g} "
-                   f"(nominal {nom.get(d, {}).get('zeta_servo', float('nan')):.3g}); most sensitive to "
-                   f"{mc['keys'][j]} (Δζ {slopes[j] * spread[j]:+.3g} over ±{spread[j]:g}); peak joint angle P95 "
-                   f"{_pct(DEG * m['peak_joint_rad'], 95) or float('nan'):.3g} deg.")
+        zs = m["zeta_servo"]
+        loop = ""
+        if "zeta_loop" in m:
+            zl = m["zeta_loop"]
+            loop = (f"; sampled loop on the {nom.get('plant_modes')}-mode truth plant: least ζ P5/P50 = "
+                    f"{_fmt(_pct(zl, 5))}/{_fmt(_pct(zl, 50))} (nominal {_fmt(finite(nom.get(d, {}).get('zeta_loop')))}"
+                    f"), {100 * np.mean(m['stable_loop']):.0f} % stable")
+        out.append(f"{label}, {d}: servo-loop ζ P5/P50/P95 = {_fmt(_pct(zs, 5))}/{_fmt(_pct(zs, 50))}/"
+                   f"{_fmt(_pct(zs, 95))} (nominal {_fmt(finite(nom.get(d, {}).get('zeta_servo')))}); most sensitive "
+                   f"to {mc['keys'][j]} (Δζ {slopes[j] * spread[j]:+.3g} over ±{spread[j]:g}){loop}; peak joint "
+                   f"angle P95 {_fmt(_pct(DEG * m['peak_joint_rad'], 95))} deg.")
     return out
 
 
@@ -223,6 +331,11 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     if mc is None:
         return "no batch completed"
     n_s = mc["factors"].shape[0]
-    parts = [f"{d} {_pct(m['zeta_servo'], 5) or float('nan'):.3g} "
-             f"({100 * np.mean(m['zeta_servo'] >= p['target_zeta']):.0f} % ≥ target)" for d, m in mc["metrics"].items()]
-    return f"{label}, {n_s} samples, target ζ = {p['target_zeta']:g}: P5 of the servo-loop ζ " + ", ".join(parts)
+    order = (out.value(f"{label}/nominal") or {}).get("plant_modes")
+    parts = [f"{d} {_fmt(_pct(m['zeta_servo'], 5))} ({100 * np.mean(m['zeta_servo'] >= p['target_zeta']):.0f} % ≥ "
+             f"target; sampled loop on the {order}-mode truth plant {_fmt(_pct(m['zeta_loop'], 5))}, "
+             f"{100 * np.mean(m['stable_loop']):.0f} % stable)" for d, m in mc["metrics"].items()]
+    checks = [r["status"] for _, c in mc["checks"] for r in c["designs"].values()]
+    agree = f"; realistic-loop checks: {checks.count('ok')} of {len(checks)} at the predicted rate" if checks else ""
+    return (f"{label}, {n_s} samples, target ζ = {p['target_zeta']:g}: P5 of the servo-loop ζ " + ", ".join(parts)
+            + agree)
