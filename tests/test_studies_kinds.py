@@ -177,7 +177,8 @@ def test_sampling_servo_against_the_servo_loop_model(tmp_path: Path) -> None:
 def test_robustness_study_batches_and_sensitivity(tmp_path: Path) -> None:
     """Batches add up to the requested samples; the table percentiles are those of the data; with only the
     payload spread, the sensitivity of ζ to the payload is the only non-zero slope (others have no spread)
-    and it matches the finite difference of the nominal design."""
+    and it matches the finite difference of the nominal design.  The sampled loop runs on the truth plant
+    (``P >= n + 3``) and its realistic-loop checks decay at the predicted rate."""
     body = ('rigs = ["stiff"]\nmodes = 1\nmethods = ["place"]\nsamples = 7\nbatch = 3\n'
             f'[study.spreads]\n"link.mass" = 0.2\n{_inline("stiff")}')
     run = _run(tmp_path, "robustness", body)
@@ -200,6 +201,24 @@ def test_robustness_study_batches_and_sensitivity(tmp_path: Path) -> None:
     assert sens[0]["dζ per 100 %"] == pytest.approx(slope, rel=0.1)
     f = np.linspace(0.8, 1.2, 9)[:, None]
     assert sensitivity(f, 0.3 + 2.0 * (f[:, 0] - 1))[0] == pytest.approx(2.0, rel=1e-12)
+    # the sampled loop on the truth plant: the nominal value is the library's loop prediction of the same gains
+    from fsms_design.prediction import predict_loop
+
+    pred = predict_loop(FsmsModel(rig, 1), k)
+    loop = dist["sampled loop"]
+    assert loop["plant modes"] == pred.plant_modes >= 1 + 3 and dist["servo loop"]["plant modes"] == 1
+    # two assemblies of one eigenvalue problem (LoopPredictor and SimulationSpec -> predict): round-off
+    assert loop["nominal ζ"] == pytest.approx(pred.least_damped_zeta, rel=1e-9)
+    assert dist["sampled loop, modelled modes"]["nominal ζ"] == pytest.approx(pred.design_zeta, rel=1e-9)
+    assert loop["min"] <= loop["P5"] <= loop["P50"] <= dist["sampled loop, modelled modes"]["P50"]
+    checks = _table(run, "checks")
+    assert len(checks) == 3  # one random sample per batch, one design
+    for r in checks:
+        assert r["plant modes"] == pred.plant_modes
+        # the realistic loop on the sampled truth plant decays at the predicted rate of its least-damped mode:
+        # within 10 % or 3 standard errors of the two-seed mean (the noise scatter, method-comparison)
+        assert abs(r["σ realised"] - r["σ predicted"]) <= max(0.10 * abs(r["σ predicted"]),
+                                                               3.0 * r["σ standard error"])
 
 
 # --------------------------------------------------------------------------- paper reproduction

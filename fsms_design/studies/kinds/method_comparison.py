@@ -57,6 +57,8 @@ from ._common import check_params, decimate, design_plain, distinct, finite, pan
 #: envelope has fallen to this fraction of its start (below it the sensor noise and the quantisation
 #: floor take over) or grown ``GROWTH_END`` times (further on, the joint's motion leaves the linear range).
 START_S, DECAY_END, GROWTH_END = 0.02, 0.3, 10.0
+#: Fewest samples a fit takes, and how far a fast decay is followed to get them.
+MIN_FIT, DEEP_DECAY_END = 20, 0.03
 #: Periods of the mode the demodulating average spans: it rejects the other modes (the nearest on
 #: the default rig is a third of the mode's frequency away, attenuated below 1/20).
 DEMOD_PERIODS = 8
@@ -116,16 +118,20 @@ def demodulated_envelope(t: np.ndarray, eta: np.ndarray, omega: float,
 
 def modal_rate(t: np.ndarray, env: np.ndarray, end: int) -> tuple[float | None, int]:
     """Log-linear slope [1/s] of ``env`` from :data:`START_S` to the first of ``end``, decay to
-    :data:`DECAY_END` or growth to :data:`GROWTH_END` of its start, and the samples fitted."""
+    :data:`DECAY_END` or growth to :data:`GROWTH_END` of its start, and the samples fitted.
+
+    A fast-decaying mode that gives fewer than :data:`MIN_FIT` samples so is fitted on to
+    :data:`DEEP_DECAY_END` (a few samples per e-fold at the controller's rate)."""
     if env.size == 0 or env[0] <= 0.0:
         return None, 0
-    e0 = env[0]
-    stop = np.flatnonzero((env < DECAY_END * e0) | (env > GROWTH_END * e0))
-    last = min(end, int(stop[0]) if stop.size else env.size)
-    keep = np.flatnonzero(t[:last] > START_S)
-    if keep.size < 20:
-        return None, int(keep.size)
-    return float(np.polyfit(t[keep], np.log(env[keep]), 1)[0]), int(keep.size)
+    keep = np.zeros(0, int)
+    for decay_end in (DECAY_END, DEEP_DECAY_END):
+        stop = np.flatnonzero((env < decay_end * env[0]) | (env > GROWTH_END * env[0]))
+        last = min(end, int(stop[0]) if stop.size else env.size)
+        keep = np.flatnonzero(t[:last] > START_S)
+        if keep.size >= MIN_FIT:
+            return float(np.polyfit(t[keep], np.log(env[keep]), 1)[0]), int(keep.size)
+    return None, int(keep.size)
 
 
 def start_amplitude(plant: FsmsModel, mode: int, gauge_fraction: float, growing: bool) -> float:
@@ -150,9 +156,9 @@ def _limit_index(r: Any, rig: Rig) -> int | None:
 
 def response_duration(omega: float, sigma: float, cap: float) -> float:
     """Length [s] of a run that covers the fit: :data:`START_S`, the demodulating window and 1.5 times
-    the time to decay to :data:`DECAY_END` (or grow :data:`GROWTH_END` times) at rate ``sigma``; at
+    the time to decay to :data:`DEEP_DECAY_END` (or grow :data:`GROWTH_END` times) at rate ``sigma``; at
     most ``cap``."""
-    span = math.log(GROWTH_END if sigma > 0 else 1.0 / DECAY_END) / max(abs(sigma), 1e-12)
+    span = math.log(GROWTH_END if sigma > 0 else 1.0 / DEEP_DECAY_END) / max(abs(sigma), 1e-12)
     return min(cap, START_S + DEMOD_PERIODS * 2.0 * math.pi / omega + 1.5 * span)
 
 

@@ -45,8 +45,10 @@ from ..spec import Study
 from ._common import DEG, check_params, distinct, finite, slug
 from .method_comparison import mode_response
 
-LOOP_KEYS = {"ideal servo": "zeta_ideal", "servo loop": "zeta_servo", "sampled loop": "zeta_loop"}
-STABLE_KEYS = {"zeta_ideal": "stable_ideal", "zeta_servo": "stable_servo", "zeta_loop": "stable_loop"}
+LOOP_KEYS = {"ideal servo": "zeta_ideal", "servo loop": "zeta_servo", "sampled loop": "zeta_loop",
+             "sampled loop, modelled modes": "zeta_loop_modelled"}
+STABLE_KEYS = {"zeta_ideal": "stable_ideal", "zeta_servo": "stable_servo", "zeta_loop": "stable_loop",
+               "zeta_loop_modelled": "stable_loop"}
 
 
 def _designs(rig: Rig, n: int, methods: tuple[str, ...], zeta: float) -> dict[str, np.ndarray]:
@@ -219,7 +221,8 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
         nom = out.value(f"{label}/nominal") or {}
         if mc is None:
             continue
-        orders = {"zeta_ideal": p["modes"], "zeta_servo": p["modes"], "zeta_loop": nom.get("plant_modes")}
+        orders = {"zeta_ideal": p["modes"], "zeta_servo": p["modes"], "zeta_loop": nom.get("plant_modes"),
+                  "zeta_loop_modelled": nom.get("plant_modes")}
         for d, m in mc["metrics"].items():
             dist_rows, joint_row, sens_rows = _design_rows(label, d, m, nom.get(d, {}), p, mc, orders)
             rows["distribution"] += dist_rows
@@ -244,7 +247,8 @@ def _tables(study: Study, p: Mapping[str, Any], rows: Mapping[str, list]) -> tup
         tables.append(Table(
             "distribution", f"Realised least flexible damping ratio over the sampled rigs (target ζ = {z_t:g}) in "
             "each loop, with the plant order it evaluates (the sampled loop: every beam mode of the truth plant, "
-            f"{p['estimator']} estimator): nominal value, percentiles, minimum, the fraction that keeps the target "
+            f"{p['estimator']} estimator; its modelled modes alone in the next row): nominal value, percentiles, "
+            "minimum, the fraction that keeps the target "
             "and the stable fraction",
             ("rig", "design", "loop", "plant modes", "samples", "nominal ζ", "P5", "P50", "P95", "min",
              "fraction ≥ target", "fraction stable"), ("", "", "", "1", "1", "1", "1", "1", "1", "1", "1", "1"),
