@@ -153,15 +153,17 @@ def test_mpc_keeps_the_joint_limit_where_the_lqr_does_not(tmp_path: Path) -> Non
 
 # --------------------------------------------------------------------------- sampling-servo
 def test_sampling_servo_against_the_servo_loop_model(tmp_path: Path) -> None:
-    """At 1 ms the realised damping matches the continuous servo-loop model (sampling delay ω₁Ts/2 ≈ 0.4°,
-    noise and the fit: 3 %), open and closed loop, for each servo bandwidth; a soft servo damps the open
-    loop more; the bandwidth in use is min(requested, 0.3/Ts)."""
+    """At 1 ms the realised damping matches the exact linear prediction of the sampled loop on the truth plant
+    (noise, the quantisers and the fit: 3 %), open and closed loop, for each servo bandwidth, and the continuous
+    servo-loop model of the design model less closely (it leaves out the unmodelled modes, filters and the
+    estimator: 8 %); a soft servo damps the open loop more; the bandwidth in use is min(requested, 0.3/Ts)."""
     run = _run(tmp_path, "sampling-servo", 'sample_times_s = [0.001, 0.005]\nestimators = ["kalman"]\n'
                'servo_bandwidths = [30.0, 100.0]\nduration_s = 10.0')
     rows = _table(run, "runs")
     servo = [r for r in rows if r["experiment"] == "servo"]
     for r in servo:
-        assert r["ζ realised"] == pytest.approx(r["ζ servo-loop model"], rel=0.03)
+        assert r["ζ realised"] == pytest.approx(r["ζ loop prediction"], rel=0.03)
+        assert r["ζ realised"] == pytest.approx(r["ζ servo-loop model"], rel=0.08)
     opens = {r["servo bandwidth requested"]: r["ζ realised"] for r in servo if r["law"] == "open"}
     assert opens[30.0] > 2 * opens[100.0]
     for r in rows:
@@ -208,7 +210,13 @@ def test_paper_reproduction_closed_loop(tmp_path: Path) -> None:
                'closed_loop_duration_s = 30.0')
     obs = {r["quantity"]: r["unitau"] for r in _table(run, "observations")}
     assert obs["ζ identified from the open-loop doublet response"] == pytest.approx(0.0064, rel=0.15)
-    assert obs["ζ identified from the closed-loop response"] == pytest.approx(0.02, rel=0.05)
+    # the realised damping is the exact sampled-loop prediction's (noise, quantisers, the nonlinear plant and
+    # the fit: 3 %); that prediction is 0.02 less what the servo's lag, the estimator and the unmodelled modes
+    # of the truth plant take (measured −5 %, 10 % allowed)
+    zeta_cl, zeta_pred = obs["ζ identified from the closed-loop response"], obs[
+        "ζ of the closed loop, exact sampled-loop prediction"]
+    assert zeta_cl == pytest.approx(zeta_pred, rel=0.03)
+    assert zeta_pred == pytest.approx(0.02, rel=0.10) and zeta_pred < 0.02
     assert obs["closed-loop / open-loop decay time, realistic loop"] < 0.5
     assert obs["time of 1000 controller samples"] == pytest.approx(1.0)
     assert {f.name for f in run.result.figures if f.family == "closed_loop"} == {"closed_loop_unitau"}

@@ -83,7 +83,11 @@ def drift_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str,
     res = simulate(spec)
     out = sim_plain(res, design_damping=float(design.damping_ratios[0]), channels=CHANNELS)
     t = res.t
-    q_f = np.column_stack([res.column(f"q_f{k + 1}") for k in range(n)])
+    # the law acts on the design's view of the truth plant's deflection (the mass projection Π of
+    # SimulationSpec.ideal_sensing), so the momentum balance takes the projected coordinates
+    p_modes = spec.plant_order.modes
+    proj = spec.ideal_sensing[1 : n + 1, 1 : p_modes + 1]
+    q_f = np.column_stack([res.column(f"q_f{k + 1}") for k in range(p_modes)]) @ proj.T
     integral = np.trapezoid(q_f, t, axis=0) if t.size > 1 else np.zeros(n)
     out["predicted_drift_rate_rad_s"] = predicted_drift_rate(model, design.G_P, design.G_D, q_f[0], integral)
     q = res.column("q_r")

@@ -51,6 +51,7 @@ from ...model import FsmsModel
 from ...modes import cantilever_tip_mass_frequencies
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, decay_envelope, pole_map, time_response_figure
+from ...prediction import predict
 from ...sim import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
@@ -135,8 +136,9 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
     design = tune(model, "imsc", float(params["zeta"]))
     law = (law_from_design(design, "eq28", model=model, joint_regulation=True) if params["closed"] else None)
     dist = DisturbanceSpec("doublet", float(params["doublet_rad"]), float(params["doublet_width_s"]))
-    res = simulate(SimulationSpec(model, law, estimator=params["estimator"], disturbance=dist,
-                                  duration=float(params["duration_s"]), seed=int(rng.integers(2**31))))
+    spec = SimulationSpec(model, law, estimator=params["estimator"], disturbance=dist,
+                          duration=float(params["duration_s"]), seed=int(rng.integers(2**31)))
+    res = simulate(spec)
     out = sim_plain(res, design_damping=float(design.damping_ratios[0]) if params["closed"] else None,
                     channels=LOOP_CHANNELS)
     t, w = res.t, res.column("tip_deflection")
@@ -148,6 +150,8 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
     # response, so the 2 % time of the envelope is fragile; ln(50)/σ of the decay identified above 5 % is not.
     out["decay_s"] = float(np.log(1.0 / DECAY_FRACTION) / sigma) if sigma and sigma > 0 else out["decay_envelope_s"]
     out["excitation_end_s"] = res.disturbance.end_time
+    # the exact linear prediction of the same loop (truth plant, sensors, filters, estimator, hold)
+    out["predicted_zeta1"] = float(predict(spec).modes[0].damping_ratio)
     out["omega1_rad_s"] = float(model.locked_modes[0][0])
     out["sample_time_s"] = res.sample_time
     return out
@@ -289,6 +293,8 @@ def _observations_table(p: dict[str, Any], labels: list[str], obs: dict[str, Any
                 "decay_law_s", "Eq. 28 with the IMSC gains and joint regulation; ln(50)/σ", loops),
             row("ζ identified from the closed-loop response", "1", f"{tz:g} (the law's damping)", "zeta_law",
                 "the realised damping of the law", loops),
+            row("ζ of the closed loop, exact sampled-loop prediction", "1", "–", "zeta_law_predicted",
+                "truth plant, sensors, filters, estimator and hold, linearised", loops),
             row("closed-loop / open-loop decay time, realistic loop", "1",
                 f"≈ {p['paper_decay_ratio']:g} ('half the time', Fig. 6)", "decay_ratio", "measured", loops),
             row(f"peak joint angle, {tz:g} law", "deg", "not stated", "peak_joint_deg", "doublet included", loops),
@@ -384,6 +390,7 @@ def _loop_summary(open_v: dict[str, Any] | None, law_v: dict[str, Any] | None, r
     return {"thousand_samples_s": 1000.0 * rig.control.sample_time, "decay_open_s": d_open,
             "zeta_open": metric(open_v, "estimated_damping_ratio"), "decay_law_s": d_law,
             "zeta_law": metric(law_v, "estimated_damping_ratio"),
+            "zeta_law_predicted": None if law_v is None else law_v.get("predicted_zeta1"),
             "decay_ratio": d_law / d_open if d_open and d_law is not None else None,
             "peak_joint_deg": None if q is None else DEG * q, "peak_voltage_v": metric(law_v, "peak_voltage_v"),
             "status_open": None if open_v is None else open_v["status"],

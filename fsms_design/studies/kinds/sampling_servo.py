@@ -11,8 +11,10 @@ experiments on the same pluck, each in the realistic loop:
 - **servo bandwidth**: every bandwidth of ``servo_bandwidths`` at ``servo_sample_time_s``,
   open and closed loop, with the Kalman filter;
 
-each with the realised first-mode damping identified from the tip decay, beside the
-prediction of the continuous servo-loop model (:func:`fsms_design.robustness.servo_loop_matrix`:
+each with the realised first-mode damping identified from the tip decay, beside the exact
+linear prediction of the sampled loop on the truth plant (:func:`fsms_design.prediction.predict`:
+the same spec, its converters, filters, estimator and hold) and the prediction of the
+continuous servo-loop model (:func:`fsms_design.robustness.servo_loop_matrix`:
 motor and PID in continuous time, ideal estimate), the estimation error of ``q_f1`` and the
 motor voltage.
 """
@@ -32,6 +34,7 @@ from ...estimator import ESTIMATORS
 from ...model import FsmsModel
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, decay_envelope, time_response_figure
+from ...prediction import predict
 from ...robustness import flexible_damping, servo_loop_matrix
 from ...sim import SimulationSpec, servo_rate, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
@@ -61,10 +64,12 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
     k = np.array(design.K) if closed else np.zeros_like(design.K)
     servo = design_servo(model, servo_rate(model, ts)[0])
     z_lin, _ = flexible_damping(model, servo_loop_matrix(model, k, servo))
-    res = simulate(SimulationSpec(model, law_from_design(design) if closed else None, estimator=params["estimator"],
-                                  disturbance=DisturbanceSpec("pluck", float(params["pluck_m"])),
-                                  duration=float(params["duration_s"]), sample_time=ts,
-                                  seed=int(rng.integers(2**31))))
+    spec = SimulationSpec(model, law_from_design(design) if closed else None, estimator=params["estimator"],
+                          disturbance=DisturbanceSpec("pluck", float(params["pluck_m"])),
+                          duration=float(params["duration_s"]), sample_time=ts, seed=int(rng.integers(2**31)))
+    # the exact linear prediction of this very loop (truth plant, converters, filters, estimator, hold)
+    pred = predict(spec)
+    res = simulate(spec)
     channels = ("tip_deflection", "q_r") if params["traces"] else ()
     out = sim_plain(res, design_damping=float(design.damping_ratios[0]) if closed else None, channels=channels)
     if res.n_time > 1 and res.has("q_f1_hat"):
@@ -73,7 +78,8 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
         out["estimate_error_rel"] = float(np.sqrt(np.mean(err**2))) / ref if ref > 0 else float("nan")
     else:
         out["estimate_error_rel"] = float("nan")
-    out.update({"linear_zeta1": float(z_lin[0]), "design_zeta1": float(design.damping_ratios[0]),
+    out.update({"linear_zeta1": float(z_lin[0]), "predicted_zeta1": float(pred.modes[0].damping_ratio),
+                "design_zeta1": float(design.damping_ratios[0]),
                 "servo_bandwidth_rad_s": servo.bandwidth, "omega1_rad_s": float(model.locked_modes[0][0]),
                 "samples_per_period": 2 * np.pi / (float(model.locked_modes[0][0]) * ts)})
     return out
@@ -122,7 +128,7 @@ def sampling_servo(study: Study) -> Plan:
 
 def _row(label: str, experiment: str, ts: float, bw: float | None, est: str, law: str, v: Mapping[str, Any]) -> tuple:
     return (label, experiment, 1e3 * ts, bw, v["servo_bandwidth_rad_s"], v["samples_per_period"], est, law,
-            v["status"], metric(v, "estimated_damping_ratio"), v["linear_zeta1"],
+            v["status"], metric(v, "estimated_damping_ratio"), v["predicted_zeta1"], v["linear_zeta1"],
             v["design_zeta1"] if law == "closed" else None, metric(v, "settling_time_s"),
             finite(v["estimate_error_rel"]) if law == "closed" else None,
             DEG * (metric(v, "peak_joint_rad") or np.nan), metric(v, "peak_voltage_v"), metric(v, "rms_voltage_v"))
@@ -144,6 +150,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 rows.append(_row(label, "sampling", ts, None, p["servo_estimator"] if est == "open" else est,
                                  "open" if est == "open" else "closed", v))
                 data[f"{tag}/{est}"] = {"metrics": v["metrics"], "linear_zeta1": v["linear_zeta1"],
+                                        "predicted_zeta1": v["predicted_zeta1"],
                                         "estimate_error_rel": v["estimate_error_rel"], "status": v["status"]}
         serv: dict[tuple[float, str], Any] = {}
         for bw in p["servo_bandwidths"]:
@@ -154,6 +161,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 serv[(bw, law)] = v
                 rows.append(_row(label, "servo", p["servo_sample_time_s"], bw, p["servo_estimator"], law, v))
                 data[f"{label}/servo={bw:g}/{law}"] = {"metrics": v["metrics"], "linear_zeta1": v["linear_zeta1"],
+                                                       "predicted_zeta1": v["predicted_zeta1"],
                                                        "status": v["status"]}
         figures += _figures(study, p, label, samp, serv)
         findings += _findings(label, p, samp, serv)
@@ -162,12 +170,15 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
         tables.append(Table(
             "runs", "Every run after the pluck (realistic loop): controller sample time, servo bandwidth requested and "
             "in use (capped at max_bandwidth_sampling/Ts), samples per first-mode period, estimator, realised "
-            "first-mode damping (identified from the tip decay) beside the continuous servo-loop model and the "
+            "first-mode damping (identified from the tip decay) beside the exact linear prediction of the sampled "
+            "loop on the truth plant, the continuous servo-loop model (design model, ideal estimate) and the "
             "design, settling, RMS error of the q_f1 estimate relative to the RMS of q_f1, joint angle and voltage",
             ("rig", "experiment", "Ts", "servo bandwidth requested", "servo bandwidth in use", "samples per period",
-             "estimator", "law", "status", "ζ realised", "ζ servo-loop model", "ζ design", "settling",
+             "estimator", "law", "status", "ζ realised", "ζ loop prediction", "ζ servo-loop model", "ζ design",
+             "settling",
              "estimate error", "peak |q_r|", "peak voltage", "RMS voltage"),
-            ("", "", "ms", "rad/s", "rad/s", "1", "", "", "", "1", "1", "1", "s", "1", "deg", "V", "V"), tuple(rows)))
+            ("", "", "ms", "rad/s", "rad/s", "1", "", "", "", "1", "1", "1", "1", "s", "1", "deg", "V", "V"),
+            tuple(rows)))
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
                        figures=tuple(figures), data=data)
 
