@@ -257,7 +257,20 @@ def run(cfg: ContinuousConfig, progress: Callable[[str], None] | None = None) ->
     ratios = {f"{k}/workbench": rounds.ratio_stats(k, "workbench") for k in runners if k != "workbench"}
     ratios.update({f"{k}/workbench-cold": rounds.ratio_stats(k, "workbench-cold") for k in runners
                    if not k.startswith("workbench")})
-    section = {
+    section = _section(cfg, p, first, rounds, accuracy, ratios, ref_s)
+    targets = [
+        _ratio_target("continuous: speed-up vs python-control at equal accuracy", 50.0, ratios, "python-control",
+                      accuracy),
+        _ratio_target("continuous: speed-up vs scipy LSODA at equal accuracy", 10.0, ratios, "scipy-LSODA",
+                      accuracy),
+    ]
+    return section, targets
+
+
+def _section(cfg: ContinuousConfig, p: ContinuousProblem, first: Any, rounds: Any, accuracy: dict[str, Any],
+             ratios: dict[str, Any], ref_s: float) -> dict[str, Any]:
+    """The benchmark's JSON section."""
+    return {
         "name": "continuous",
         "title": "Continuous-time closed loop (ideal sensors): workbench vs python-control and scipy",
         "problem": {
@@ -281,13 +294,6 @@ def run(cfg: ContinuousConfig, progress: Callable[[str], None] | None = None) ->
         "times_s": {k: rounds.stats(k) for k in rounds.order},
         "ratios": ratios,
     }
-    targets = [
-        _ratio_target("continuous: speed-up vs python-control at equal accuracy", 50.0, ratios, "python-control",
-                      accuracy),
-        _ratio_target("continuous: speed-up vs scipy LSODA at equal accuracy", 10.0, ratios, "scipy-LSODA",
-                      accuracy),
-    ]
-    return section, targets
 
 
 def _ratio_target(name: str, threshold: float, ratios: dict[str, Any], peer: str,

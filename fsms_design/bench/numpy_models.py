@@ -215,23 +215,41 @@ class PeerRun:
     voltage: Array
 
 
+def _check_peer_loop(loop: Any) -> None:
+    """Refuse the loops the plain peer does not model (one line each)."""
+    _check_disturbance(loop.spec.disturbance.kind)
+    if loop.m_servo != 1:
+        raise InputError("servo.sample_time: the per-sample peer runs the servo at the loop's sample time only")
+    if loop.spec.plant_model.rig.motor.current_limit is not None:
+        raise InputError("motor.current_limit: the per-sample peer has no current limit")
+
+
+def _pid_voltage(sv: Any, ts: float, v_max: float, a: float, e: float, w_ref: float, w_meas: float,
+                 z_int: float) -> tuple[float, float]:
+    """One PID step with feed-forward and back-calculation anti-windup: (saturated voltage, new integrator)."""
+    w_mid = w_ref + 0.5 * ts * a
+    v = sv.kp * e + z_int + sv.kd * (w_ref - w_meas) + sv.kv * w_mid + sv.ka * a
+    if sv.kc:
+        v += sv.kc * math.tanh(w_mid / sv.coulomb_velocity)
+    v_sat = min(max(v, -v_max), v_max)
+    return v_sat, z_int + ts * (sv.ki * e + (v_sat - v) / sv.tracking_time)
+
+
 def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol: float,
                               method: str = "RK45") -> PeerRun:
     """The realistic sampled-data loop as a plain Python loop around ``solve_ivp``.
 
-    Every sample ``t_k = k Ts``, as the workbench's loop (:mod:`fsms_design.sim`): read
-    the six channels (clean voltages plus the *same* seeded noise as the workbench, 12-bit
-    AD conversion), update the estimator, evaluate the law (numpy), limit the acceleration,
-    run the PID with feed-forward and back-calculation anti-windup, DA-convert and saturate
-    the voltage, then integrate the plant and analog filters over the sample with
-    ``solve_ivp`` (voltage held) and integrate the reference generator.
+    Every sample ``t_k = k Ts``, as the workbench's loop (:mod:`fsms_design.sim`): read the six channels
+    (clean voltages plus the *same* seeded noise as the workbench, 12-bit AD conversion), update the
+    estimator, evaluate the law (numpy), limit the acceleration, run the PID (:func:`_pid_voltage`),
+    DA-convert and saturate the voltage, integrate the plant and analog filters over the sample with
+    ``solve_ivp`` (voltage held) and the reference generator.
 
     Parameters
     ----------
     loop
-        The workbench's :class:`~fsms_design.sim.RealisticLoop` of the spec (its
-        sensors, estimator, servo gains, initial carry and noise inputs are reused, so both
-        simulate exactly the same rig, noise and controller).
+        The workbench's :class:`~fsms_design.sim.RealisticLoop` of the spec (its sensors, estimator, servo
+        gains, initial carry and noise inputs are reused: both simulate the same rig, noise and controller).
     law
         The vibration law (``command(x_hat, t)`` is called, as the plain Python loop does).
     rtol, atol, method
@@ -242,52 +260,32 @@ def per_sample_solve_ivp_loop(loop: Any, law: VibrationLaw, *, rtol: float, atol
     PeerRun
         States, converter readings and voltages at the samples.
     """
-    spec = loop.spec
-    _check_disturbance(spec.disturbance.kind)
-    model = spec.plant_model
-    rig = model.rig
-    if loop.m_servo != 1:
-        raise InputError("servo.sample_time: the per-sample peer runs the servo at the loop's sample time only")
-    if rig.motor.current_limit is not None:
-        raise InputError("motor.current_limit: the per-sample peer has no current limit")
-    n = model.n
-    n_p = 2 * n + 3
+    _check_peer_loop(loop)
+    model = loop.spec.plant_model
+    n, mot, ts = model.n, model.rig.motor, loop.ts
     sens, est, sv = loop.sensors, loop.estimator, loop.servo
     g = np.asarray(sens.gains, float)
-    adc, dac = sens.adc, sens.dac
-    ts = loop.ts
-    mot = rig.motor
-    a_lim = rig.servo.acceleration_limit
-    v_max = loop.plant.max_voltage
-    k_amp = mot.amplifier_gain
+    a_lim, v_max, k_amp = model.rig.servo.acceleration_limit, loop.plant.max_voltage, mot.amplifier_gain
     rhs = PlantRhs(model, sens)
     inputs = loop.inputs()
     c0 = loop.carry0()
-    xi = np.array(c0[: n_p + sens.n_chain], float)
+    xi = np.array(c0[: 2 * n + 3 + sens.n_chain], float)
     q_ref, w_ref, z_int, u_prev = float(c0[-5]), 0.0, 0.0, 0.0
     s: Array | None = None
     law.reset()
-    out = np.empty((inputs.shape[0], 2 * n + 2))
-    readings = np.empty((inputs.shape[0], 6))
-    voltages = np.empty(inputs.shape[0])
-    for k in range(inputs.shape[0]):
+    m = inputs.shape[0]
+    out, readings, voltages = np.empty((m, 2 * n + 2)), np.empty((m, 6)), np.empty(m)
+    for k in range(m):
         t = float(inputs[k, 0])
         out[k] = xi[: 2 * n + 2]
         volts = g * channel_signals(sens, xi, n) + inputs[k, 1:7]
-        reading, _ = adc.convert_numpy(volts)
-        readings[k] = reading
-        y = reading / g
+        reading, _ = sens.adc.convert_numpy(volts)
+        readings[k], y = reading, reading / g
         s = est.init(y) if s is None else est.update(s, y, u_prev)
         x_hat = est.estimate(s, y)
         a = min(max(float(law.command(x_hat, t)), -a_lim), a_lim)
-        e = q_ref - y[0]
-        w_mid = w_ref + 0.5 * ts * a
-        v = sv.kp * e + z_int + sv.kd * (w_ref - y[1]) + sv.kv * w_mid + sv.ka * a
-        if sv.kc:
-            v += sv.kc * math.tanh(w_mid / sv.coulomb_velocity)
-        v_sat = min(max(v, -v_max), v_max)
-        z_int += ts * (sv.ki * e + (v_sat - v) / sv.tracking_time)
-        dac_v, _ = dac.convert_numpy(np.array([v_sat / k_amp]))
+        v_sat, z_int = _pid_voltage(sv, ts, v_max, a, q_ref - y[0], w_ref, y[1], z_int)
+        dac_v, _ = sens.dac.convert_numpy(np.array([v_sat / k_amp]))
         voltage = min(max(k_amp * float(dac_v[0]), -mot.voltage_limit), mot.voltage_limit)
         voltages[k] = voltage
         sol = solve_ivp(rhs, (t, t + ts), xi, method=method, args=(voltage, 0.0), rtol=rtol, atol=atol)

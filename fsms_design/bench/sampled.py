@@ -175,22 +175,11 @@ def run(cfg: SampledConfig, progress: Callable[[str], None] | None = None) -> tu
     st = _Setup(model, _law(model, cfg.zeta))
     say("sampled: compiled fast path, first run (may compile)")
     first = timed(lambda: st.workbench(cfg.duration))
-    backend = first.value.backend
     wb = Trace.of_result(first.value)
     say("sampled: references with 16 and 8 substeps per sample")
     ref = st.reference(cfg.duration, REFERENCE_SUBSTEPS[0])
     ref_check = _accuracy(st.reference(cfg.duration, REFERENCE_SUBSTEPS[1]), ref, wb)
-    n_search = st.spec(cfg.search_duration).n_samples
-    ref_s, wb_s = Trace(ref.tip[:n_search], ref.codes[:n_search]), Trace(wb.tip[:n_search], wb.codes[:n_search])
-
-    def check(rtol: float) -> tuple[bool, dict[str, Any]]:
-        say(f"sampled: per-sample solve_ivp, rtol {rtol:g}, first {cfg.search_duration:g} s")
-        t = timed(lambda: st.peer(cfg.search_duration, rtol, ATOL_RATIO * rtol))
-        acc = _accuracy(Trace.of_peer(t.value, model), ref_s, wb_s)
-        ok = acc["window_error_m"] <= max(acc["workbench_window_error_m"], 1e-12)
-        return ok, {"rtol": rtol, "atol": ATOL_RATIO * rtol, "wall_s": t.wall_s, **acc}
-
-    rtol_eq, search = first_passing(RTOLS, check)
+    rtol_eq, search = _equal_accuracy_rtol(cfg, st, ref, wb, say)
     runners: dict[str, Callable[[], Any]] = {
         "workbench-compiled": lambda: st.workbench(cfg.duration, "compiled"),
         "workbench-python": lambda: st.workbench(cfg.duration, "python"),
@@ -200,7 +189,7 @@ def run(cfg: SampledConfig, progress: Callable[[str], None] | None = None) -> tu
     accuracy: dict[str, Any] = {
         "reference": {"substeps": REFERENCE_SUBSTEPS[0],
                       f"substeps_{REFERENCE_SUBSTEPS[1]}_vs_reference": ref_check},
-        "workbench-compiled": {"substeps": first.value.info.get("substeps"), "backend": backend,
+        "workbench-compiled": {"substeps": first.value.info.get("substeps"), "backend": first.value.backend,
                                **_accuracy(wb, ref, wb)},
         "workbench-python": {"difference_from_compiled_m": whole_deviation(
             Trace.of_result(rounds.values["workbench-python"]), wb)},
@@ -210,29 +199,56 @@ def run(cfg: SampledConfig, progress: Callable[[str], None] | None = None) -> tu
                                        "search": search,
                                        "criterion": "window error <= the workbench's on the same window"},
     }
-    tuned: dict[str, Any] = {}
+    tuned = _tuned_timing(cfg, st, rtol_eq, say)
+    section = _section(cfg, st, first, rounds, accuracy, tuned)
+    return section, _targets(cfg, section, rtol_eq)
+
+
+def _equal_accuracy_rtol(cfg: SampledConfig, st: _Setup, ref: Trace, wb: Trace,
+                         say: Callable[[str], None]) -> tuple[float | None, list[dict[str, Any]]]:
+    """The loosest ``rtol`` of the per-sample peer that is as accurate as the workbench on the search window."""
+    n_search = st.spec(cfg.search_duration).n_samples
+    ref_s, wb_s = Trace(ref.tip[:n_search], ref.codes[:n_search]), Trace(wb.tip[:n_search], wb.codes[:n_search])
+
+    def check(rtol: float) -> tuple[bool, dict[str, Any]]:
+        say(f"sampled: per-sample solve_ivp, rtol {rtol:g}, first {cfg.search_duration:g} s")
+        t = timed(lambda: st.peer(cfg.search_duration, rtol, ATOL_RATIO * rtol))
+        acc = _accuracy(Trace.of_peer(t.value, st.model), ref_s, wb_s)
+        ok = acc["window_error_m"] <= max(acc["workbench_window_error_m"], 1e-12)
+        return ok, {"rtol": rtol, "atol": ATOL_RATIO * rtol, "wall_s": t.wall_s, **acc}
+
+    return first_passing(RTOLS, check)
+
+
+def _tuned_timing(cfg: SampledConfig, st: _Setup, rtol_eq: float | None,
+                  say: Callable[[str], None]) -> dict[str, Any]:
+    """The workbench against the peer tuned to its accuracy, on the search window (empty if none was found)."""
     if rtol_eq is not None and rtol_eq == DEFAULT_TOL[0] and math.isclose(ATOL_RATIO * rtol_eq, DEFAULT_TOL[1]):
-        tuned = {"same_as": "per-sample-solve_ivp", "note": "scipy's default tolerances already meet the "
-                 "workbench's accuracy on the common window: the timed straightforward loop is at equal accuracy"}
-    elif rtol_eq is not None:
-        tuned_rounds = alternate({"workbench-compiled": lambda: st.workbench(cfg.search_duration, "compiled"),
-                                  "per-sample-solve_ivp-tuned": lambda: st.peer(cfg.search_duration, rtol_eq,
-                                                                               ATOL_RATIO * rtol_eq)},
-                                 cfg.search_rounds, lambda m: say(f"sampled, {cfg.search_duration:g} s: {m}"))
-        tuned = {"duration_s": cfg.search_duration, "repetitions": cfg.search_rounds,
-                 "times_s": {k: tuned_rounds.stats(k) for k in tuned_rounds.order},
-                 "ratio": tuned_rounds.ratio_stats("per-sample-solve_ivp-tuned", "workbench-compiled")}
-    wb_stats = rounds.stats("workbench-compiled")
-    run_s = float(rounds.values["workbench-compiled"].info.get("run_s", math.nan))
-    rtf = cfg.duration / wb_stats["median"]
-    ratios = {f"{k}/workbench-compiled": rounds.ratio_stats(k, "workbench-compiled")
-              for k in runners if k != "workbench-compiled"}
-    section = {
+        return {"same_as": "per-sample-solve_ivp", "note": "scipy's default tolerances already meet the "
+                "workbench's accuracy on the common window: the timed straightforward loop is at equal accuracy"}
+    if rtol_eq is None:
+        return {}
+    tuned_rounds = alternate({"workbench-compiled": lambda: st.workbench(cfg.search_duration, "compiled"),
+                              "per-sample-solve_ivp-tuned": lambda: st.peer(cfg.search_duration, rtol_eq,
+                                                                           ATOL_RATIO * rtol_eq)},
+                             cfg.search_rounds, lambda m: say(f"sampled, {cfg.search_duration:g} s: {m}"))
+    return {"duration_s": cfg.search_duration, "repetitions": cfg.search_rounds,
+            "times_s": {k: tuned_rounds.stats(k) for k in tuned_rounds.order},
+            "ratio": tuned_rounds.ratio_stats("per-sample-solve_ivp-tuned", "workbench-compiled")}
+
+
+def _section(cfg: SampledConfig, st: _Setup, first: Any, rounds: Any, accuracy: dict[str, Any],
+             tuned: dict[str, Any]) -> dict[str, Any]:
+    """The benchmark's JSON section."""
+    compiled = rounds.values["workbench-compiled"]
+    run_s = float(compiled.info.get("run_s", math.nan))
+    spec = st.spec(cfg.duration)
+    return {
         "name": "sampled",
         "title": "Sampled-data realistic loop: compiled fast path vs Python loop vs per-sample solve_ivp",
         "problem": {
-            "rig": model.rig.name, "n_modes": model.n, "sample_time_s": st.spec(cfg.duration).sample_time,
-            "samples": st.spec(cfg.duration).n_samples, "duration_s": cfg.duration, "estimator": "kalman",
+            "rig": st.model.rig.name, "n_modes": st.model.n, "sample_time_s": spec.sample_time,
+            "samples": spec.n_samples, "duration_s": cfg.duration, "estimator": "kalman",
             "law": st.law.name, "disturbance": "pluck",
             "parts": "DC motor, amplifier, PID servo with feed-forward and anti-windup, 6 sensors with analog "
                      "filters and seeded noise, 12-bit ADC and DAC, steady-state Kalman filter",
@@ -243,28 +259,36 @@ def run(cfg: SampledConfig, progress: Callable[[str], None] | None = None) -> tu
                               "dominated by code differences and only reported",
                      "runners": accuracy},
         "repetitions": cfg.rounds, "order": list(rounds.order),
-        "first_run_s": first.wall_s, "backend": backend,
-        "workbench_split_s": {k: rounds.values["workbench-compiled"].info.get(k)
-                              for k in ("build_s", "run_s", "wall_s")},
+        "first_run_s": first.wall_s, "backend": first.value.backend,
+        "workbench_split_s": {k: compiled.info.get(k) for k in ("build_s", "run_s", "wall_s")},
         "compile_note": str(first.value.info.get("compile_note", "")),
         "times_s": {k: rounds.stats(k) for k in rounds.order},
-        "ratios": ratios,
+        "ratios": {f"{k}/workbench-compiled": rounds.ratio_stats(k, "workbench-compiled")
+                   for k in rounds.order if k != "workbench-compiled"},
         "equal_accuracy": tuned,
-        "real_time_factor": {"wall": rtf, "sample_loop_only": cfg.duration / run_s if run_s > 0 else None},
+        "real_time_factor": {"wall": cfg.duration / rounds.stats("workbench-compiled")["median"],
+                             "sample_loop_only": cfg.duration / run_s if run_s > 0 else None},
     }
-    note_rtf = (f"{cfg.duration:g} s simulated / median wall {wb_stats['median']:.4g} s of simulate() "
-                f"(backend {backend}; sample loop alone {run_s:.4g} s)")
+
+
+def _targets(cfg: SampledConfig, section: dict[str, Any], rtol_eq: float | None) -> list[Target]:
+    """The issue's targets: real-time factor and speed-up over the per-sample peer."""
+    rtf = section["real_time_factor"]["wall"]
+    run_s = section["workbench_split_s"]["run_s"]
+    note_rtf = (f"{cfg.duration:g} s simulated / median wall {section['times_s']['workbench-compiled']['median']:.4g}"
+                f" s of simulate() (backend {section['backend']}; sample loop alone {float(run_s or math.nan):.4g} s)")
     key = "per-sample-solve_ivp/workbench-compiled"
+    ratio = section["ratios"][key]
+    tuned = section["equal_accuracy"]
     extra = ""
     if "same_as" in tuned:
         extra = " (already at least as accurate as the workbench before the codes differ)"
     elif tuned:
         extra = (f"; tuned to the workbench's accuracy (rtol {rtol_eq:g}) it is {tuned['ratio']['median']:.3g}x "
                  f"slower on {cfg.search_duration:g} s")
-    targets = [
+    return [
         Target("sampled: real-time factor of the compiled fast path (n = 3, 1 ms, Kalman)", 160.0, "at_least", rtf,
                "x real time", note_rtf),
-        Target("sampled: speed-up vs per-sample solve_ivp loop", 50.0, "at_least", ratios[key]["median"], "x",
-               f"median of {ratios[key]['n']} paired ratios, solve_ivp at its default tolerances{extra}"),
+        Target("sampled: speed-up vs per-sample solve_ivp loop", 50.0, "at_least", ratio["median"], "x",
+               f"median of {ratio['n']} paired ratios, solve_ivp at its default tolerances{extra}"),
     ]
-    return section, targets

@@ -120,7 +120,46 @@ def run(cfg: TruthConfig, progress: Callable[[str], None] | None = None) -> tupl
                             cfg.rounds, lambda m: say(f"truth, {cfg.peer_duration:g} s: {m}"))
     long_runs = [timed(lambda: simulate(spec)) for _ in range(cfg.rounds)]
     rtf = cfg.duration / summary([t.wall_s for t in long_runs])["median"]
-    # --- prediction: parts built once, then per design
+    if not math.isfinite(rtf):
+        raise RuntimeError("truth: no finite run time")
+    pred, ms = _prediction_timing(cfg, model, law, spec, say)
+    section = {
+        "name": "truth",
+        "title": "Realistic loop on the default truth plant, and the exact loop prediction",
+        "problem": {"rig": model.rig.name, "design_modes": model.n, "plant": spec.plant_order.to_json(),
+                    "sample_time_s": float(spec.sample_time), "duration_s": cfg.duration, "estimator": "kalman",
+                    "law": law.name, "loop_states": pred["loop_states"]},
+        "accuracy": {"prediction_vs_python_control": pred["agreement"],
+                     "check": "eigenvalues of the one-period map with |z| > 1e-3 (slower than 7/Ts), clusters "
+                              "(a defective pole pair is perturbed by sqrt(eps)) compared by their mean",
+                     "loop_peer": "same truth plant, sensors, noise and controller; scipy RK45 at its default "
+                                  "tolerances (benchmark 2 measures the accuracy of this pairing)"},
+        "repetitions": cfg.rounds,
+        "first_run_s": first.wall_s, "backend": first.value.backend,
+        "loop": {"times_s": {k: loop_rounds.stats(k) for k in loop_rounds.order},
+                 "ratio": loop_rounds.ratio_stats("per-sample-solve_ivp", "workbench-compiled"),
+                 "long_run_wall_s": summary([t.wall_s for t in long_runs]), "real_time_factor": rtf,
+                 "substeps": first.value.info.get("substeps")},
+        "prediction_ms": ms, "python_control_vs_prediction": pred["ratio"],
+        "prediction": pred["result"],
+    }
+    ratio, agreement = pred["ratio"], pred["agreement"]
+    targets = [
+        Target("truth: real-time factor, n = 3 on the default truth plant (1 ms, Kalman)", 300.0, "at_least", rtf,
+               "x real time", f"{cfg.duration:g} s simulated, median of {cfg.rounds} runs, "
+               f"{spec.plant_order.modes}-mode plant, {first.value.info.get('substeps')} substeps per sample"),
+        Target("truth: one loop prediction (one-period map, eigenvalues, beam modes)", 5.0, "at_most",
+               ms["prediction_per_design"]["median"], "ms",
+               f"median of {cfg.predictions}; with the estimator designed too: "
+               f"{ms['predict_whole']['median']:.3g} ms; the same loop in python-control: "
+               f"{ms['python_control']['median']:.4g} ms ({ratio:.3g}x), poles agreeing to {agreement:.2g}"),
+    ]
+    return section, targets
+
+
+def _prediction_timing(cfg: TruthConfig, model: FsmsModel, law: Any, spec: SimulationSpec,
+                       say: Callable[[str], None]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Time the loop prediction per design (parts built once), whole, and the python-control peer [ms]."""
     plant, ts = spec.plant_model, float(spec.sample_time)
     pred0 = predict(spec)  # warm: estimator and servo designed, matrices cached
     loop = RealisticLoop(spec)
@@ -134,37 +173,6 @@ def run(cfg: TruthConfig, progress: Callable[[str], None] | None = None) -> tupl
     ms = {k: summary([1e3 * t.wall_s for t in v]) for k, v in
           (("prediction_per_design", per_k), ("predict_whole", whole), ("python_control", peer))}
     ratio = ms["python_control"]["median"] / ms["prediction_per_design"]["median"]
-    section = {
-        "name": "truth",
-        "title": "Realistic loop on the default truth plant, and the exact loop prediction",
-        "problem": {"rig": model.rig.name, "design_modes": model.n, "plant": spec.plant_order.to_json(),
-                    "sample_time_s": ts, "duration_s": cfg.duration, "estimator": "kalman", "law": law.name,
-                    "loop_states": int(parts.plant_chain.A.shape[0] + parts.estimator.n_states + 4)},
-        "accuracy": {"prediction_vs_python_control": agreement,
-                     "check": "eigenvalues of the one-period map with |z| > 1e-3 (slower than 7/Ts), clusters "
-                              "(a defective pole pair is perturbed by sqrt(eps)) compared by their mean",
-                     "loop_peer": "same truth plant, sensors, noise and controller; scipy RK45 at its default "
-                                  "tolerances (benchmark 2 measures the accuracy of this pairing)"},
-        "repetitions": cfg.rounds,
-        "first_run_s": first.wall_s, "backend": first.value.backend,
-        "loop": {"times_s": {k: loop_rounds.stats(k) for k in loop_rounds.order},
-                 "ratio": loop_rounds.ratio_stats("per-sample-solve_ivp", "workbench-compiled"),
-                 "long_run_wall_s": summary([t.wall_s for t in long_runs]), "real_time_factor": rtf,
-                 "substeps": first.value.info.get("substeps")},
-        "prediction_ms": ms, "python_control_vs_prediction": ratio,
-        "prediction": {"stable": pred0.stable, "least_damped_zeta": pred0.least_damped_zeta,
-                       "design_zeta": pred0.design_zeta},
-    }
-    targets = [
-        Target("truth: real-time factor, n = 3 on the default truth plant (1 ms, Kalman)", 300.0, "at_least", rtf,
-               "x real time", f"{cfg.duration:g} s simulated, median of {cfg.rounds} runs, "
-               f"{spec.plant_order.modes}-mode plant, {first.value.info.get('substeps')} substeps per sample"),
-        Target("truth: one loop prediction (one-period map, eigenvalues, beam modes)", 5.0, "at_most",
-               ms["prediction_per_design"]["median"], "ms",
-               f"median of {cfg.predictions}; with the estimator designed too: "
-               f"{ms['predict_whole']['median']:.3g} ms; the same loop in python-control: "
-               f"{ms['python_control']['median']:.4g} ms ({ratio:.3g}x), poles agreeing to {agreement:.2g}"),
-    ]
-    if not math.isfinite(rtf):
-        raise RuntimeError("truth: no finite run time")
-    return section, targets
+    result = {"stable": pred0.stable, "least_damped_zeta": pred0.least_damped_zeta, "design_zeta": pred0.design_zeta}
+    loop_states = int(parts.plant_chain.A.shape[0] + parts.estimator.n_states + 4)
+    return {"agreement": agreement, "ratio": ratio, "result": result, "loop_states": loop_states}, ms
