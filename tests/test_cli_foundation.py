@@ -51,9 +51,10 @@ def test_modal_json_locked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert len(w) == 8 and np.all(np.diff(w) > 0)  # flexible modes only, ascending
     np.testing.assert_allclose(doc["frequencies_hz"], w / (2 * math.pi), rtol=1e-15)
     # the per-mode damping list, in order, to eigenvalue round-off
-    # (eigenvalue round-off grows like eps ω_8/ω_1 ~ 1e-13, see test_linearize)
+    # (the eigenvalue round-off grows with ω_8/ω_1 and with the mass matrix's conditioning: measured 1.1e-11
+    # at mode 8 with one LAPACK build (AMD EPYC), below 1e-12 with another; 1e-10 leaves a margin of 10)
     zeta = [0.004, 0.011, 0.017, 0.023, 0.031, 0.037, 0.041, 0.047]
-    np.testing.assert_allclose(doc["damping_ratios"], zeta, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(doc["damping_ratios"], zeta, rtol=0, atol=1e-10)
     rig = make_rig("unitau").with_values(beam={"length": 1.2, "thickness": 0.004, "mass_per_length": 0.27},
                                          link={"mass": 1.2, "length": 0.45, "inertia": 0.02, "hub_mass": 0.3})
     exact = cantilever_tip_mass_frequencies(rig.beam, 1.5, 8)

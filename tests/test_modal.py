@@ -66,8 +66,10 @@ def test_locked_converges_to_exact_cantilever(rig_name: str) -> None:
     np.testing.assert_allclose(res.exact_rad_s, cantilever_tip_mass_frequencies(rig.beam, rig.tip_mass, TARGET_N),
                                rtol=1e-14)
     assert res.tip_mass_kg == pytest.approx(rig.link.mass + rig.link.hub_mass, rel=1e-15)
-    # Modal damping: |λ| equals the undamped ω for every mode (to eigenvalue round-off)
-    np.testing.assert_allclose(res.frequencies_rad_s, res.undamped_rad_s, rtol=1e-10)
+    # Modal damping: |λ| equals the undamped ω for every mode (to eigenvalue round-off). The eigenvalue
+    # condition of the mass-coupled first-order matrix grows with ω_8/ω_1 ≈ 700: measured 1.0e-10 relative at
+    # mode 8 with one LAPACK build (AMD EPYC), 2e-11 with another; 1e-9 leaves a margin of 10.
+    np.testing.assert_allclose(res.frequencies_rad_s, res.undamped_rad_s, rtol=1e-9)
 
 
 @pytest.mark.parametrize("q_r0", [0.0, 1.0, 2.4])

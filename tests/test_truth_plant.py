@@ -211,9 +211,9 @@ def test_an_unstable_prediction_grows_in_the_simulation() -> None:
 def test_prediction_equals_the_loop_built_in_python_control(name: str, n: int, estimator: str, ts: float) -> None:
     """The same sampled loop assembled independently from python-control blocks (``sample_system`` of the plant
     chain, the estimator, the law, the servo with its reference generator, ``interconnect``) has the
-    prediction's poles: cluster means agree to 1e-7 relative (two different compositions of the same
-    matrices, whose entries span ~1e-6..1e5; measured 4e-10..1.5e-8, the largest at a triple pole of the
-    Kalman loop, where the eigenvalues themselves move by eps^(1/3))."""
+    prediction's poles: cluster means agree to 1e-6 relative (two different compositions of the same
+    matrices, whose entries span ~1e-6..1e5; measured 4e-10..1.3e-7 over two LAPACK builds, the largest at a
+    triple pole of the Kalman loop, where the eigenvalues themselves move by eps^(1/3) ~ 6e-6))."""
     from fsms_design.bench.truth_plant import eigen_agreement, python_control_poles
     from fsms_design.prediction import predict_parts
 
@@ -225,4 +225,4 @@ def test_prediction_equals_the_loop_built_in_python_control(name: str, n: int, e
     parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, loop.ts_servo)), loop.estimator, loop.servo,
                       law.linear_gain(), ts, loop.ts_servo)
     pred = predict_parts(parts, plant, n)
-    assert eigen_agreement(pred, python_control_poles(parts)) < 1e-7
+    assert eigen_agreement(pred, python_control_poles(parts)) < 1e-6
