@@ -68,7 +68,16 @@ def sim_plain(r: Any, *, design_damping: float | None = None, channels: Iterable
             traces[ch] = np.array(r.column(ch)[sl])
     return {"status": r.status.value, "message": r.message, "end_time_s": float(r.t[-1]) if r.n_time else 0.0,
             "metrics": metrics, "traces": traces, "saturation": dict(r.saturation), "backend": r.backend,
-            "sample_time_s": r.sample_time}
+            "sample_time_s": r.sample_time, "plant_modes": int(r.info.get("plant_modes", 0))}
+
+
+def plant_modes_of(sims: Iterable[Mapping[str, Any] | None]) -> str:
+    """The truth-plant order of some :func:`sim_plain` runs, as a table cell or a summary word: ``"5"``,
+    ``"5–6"`` (several), or ``"–"`` (none ran)."""
+    ps = sorted({int(s["plant_modes"]) for s in sims if s and s.get("plant_modes")})
+    if not ps:
+        return "–"
+    return str(ps[0]) if len(ps) == 1 else f"{ps[0]}–{ps[-1]}"
 
 
 def metric(sim: Mapping[str, Any] | None, key: str) -> float | None:

@@ -45,6 +45,7 @@ from ._common import (
     finite,
     metric,
     panel_lines_figure,
+    plant_modes_of,
     sim_plain,
     slug,
     xy_series,
@@ -125,7 +126,8 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             rows.append((label, m, z, v["linear_zeta1"], d["achieved_min_damping"], _realised(v, "ideal"),
                          _realised(v, "realistic"), metric(ideal, "settling_time_s"), metric(real, "settling_time_s"),
                          DEG * d["peak_angle_per_mm"] * p["pluck_mm"], DEG * (metric(real, "peak_joint_rad") or np.nan),
-                         metric(real, "peak_voltage_v"), metric(real, "rms_voltage_v"), real["status"]))
+                         metric(real, "peak_voltage_v"), metric(real, "rms_voltage_v"), real["status"],
+                         plant_modes_of((ideal, real))))
             data[f"{label}/{m}/zeta={z:g}"] = {
                 "linear_zeta1": v["linear_zeta1"], "least_zeta": d["achieved_min_damping"], "ideal": ideal["metrics"],
                 "realistic": real["metrics"], "K": d["K"], "duration_s": v["duration_s"]}
@@ -139,9 +141,11 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             "RMS motor voltage; linear: predicted peak joint angle)",
             ("rig", "method", "target ζ", "linear ζ_1", "linear least ζ", "ideal ζ", "realistic ζ",
              "ideal settling", "realistic settling", "linear peak |q_r|", "realistic peak |q_r|", "peak voltage",
-             "RMS voltage", "realistic status"),
-            ("", "", "1", "1", "1", "1", "1", "s", "s", "deg", "deg", "V", "V", ""), tuple(rows),
-            note="ζ of the simulated loops is identified from the tip-deflection decay (dominated by mode 1)."))
+             "RMS voltage", "realistic status", "plant modes"),
+            ("", "", "1", "1", "1", "1", "1", "s", "s", "deg", "deg", "V", "V", "", "1"), tuple(rows),
+            note="ζ of the simulated loops is identified from the tip-deflection decay (dominated by mode 1). Both "
+                 "simulated loops run on the default truth plant (plant modes: its assumed modes, the design's "
+                 "first n of them); the linear columns are the design model's."))
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
                        figures=tuple(figures), data=data)
 
@@ -239,5 +243,6 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     for m in p["methods"]:
         lo, hi = _ratio_range(p, vals, m, "realistic")
         parts.append(f"{m} {lo:.2f}–{hi:.2f}")
-    return (f"{label}, n = {p['modes']}, ζ = {p['targets'][0]:g}–{p['targets'][-1]:g}: realistic-loop ζ_1 / linear "
-            "design ζ_1 = " + ", ".join(parts))
+    order = plant_modes_of(v.get("realistic") for v in vals.values() if v)
+    return (f"{label}, n = {p['modes']}, truth plant of {order} modes, ζ = {p['targets'][0]:g}–{p['targets'][-1]:g}: "
+            "realistic-loop ζ_1 / linear design ζ_1 = " + ", ".join(parts))

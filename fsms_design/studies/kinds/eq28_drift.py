@@ -41,7 +41,7 @@ from ...plots import Panel, Trace, time_response_figure
 from ...sim import SimulationSpec, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import DEG, check_params, distinct, finite, metric, sim_plain, slug
+from ._common import DEG, check_params, distinct, finite, metric, plant_modes_of, sim_plain, slug
 
 LAWS = ("eq28", "eq28+regulation", "mpc")
 LOOPS = ("ideal", "realistic")
@@ -135,7 +135,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 if v is None:
                     continue
                 mpc = v["mpc"] or {}
-                rows.append((label, loop, LAW_LABELS[law], v["status"], v["end_time_s"],
+                rows.append((label, loop, LAW_LABELS[law], v.get("plant_modes"), v["status"], v["end_time_s"],
                              metric(v, "joint_drift_rate_rad_s"),
                              v["predicted_drift_rate_rad_s"] if law == "eq28" else None,
                              DEG * v["final_joint_rad"], DEG * (metric(v, "peak_joint_rad") or np.nan),
@@ -154,10 +154,10 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             "runs", "Each law after the pluck: how the run ended, the joint drift rate d(sin q_r)/dt = cos q_r dq_r "
             "(median over the second half of the run) and, for the literal law, its prediction from the momentum "
             "balance, the joint's return home (time to stay within 10 % of its peak) and the beam's damping",
-            ("rig", "loop", "law", "status", "end time", "drift rate", "predicted drift rate", "final |q_r|",
-             "peak |q_r|", "joint return", "ζ estimated", "peak voltage", "MPC solve median", "MPC fallbacks",
-             "message"),
-            ("", "", "", "", "s", "rad/s", "rad/s", "deg", "deg", "s", "1", "V", "ms", "1", ""), tuple(rows),
+            ("rig", "loop", "law", "plant modes", "status", "end time", "drift rate", "predicted drift rate",
+             "final |q_r|", "peak |q_r|", "joint return", "ζ estimated", "peak voltage", "MPC solve median",
+             "MPC fallbacks", "message"),
+            ("", "", "", "1", "", "s", "rad/s", "rad/s", "deg", "deg", "s", "1", "V", "ms", "1", ""), tuple(rows),
             note="The predicted rate is exact in the ideal loop (ideal sensors and servo); the realistic loop adds "
                  "the servo's tracking error and the estimator."))
     summary = _summary(study, p, out)
@@ -188,7 +188,8 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     lit = out.value(f"{label}/{loop}/eq28")
     parts = []
     if lit is not None:
-        parts.append(f"{label}, {loop} loop: literal Eq. 28 drifts at {metric(lit, 'joint_drift_rate_rad_s') or 0:.3g}"
+        parts.append(f"{label}, {loop} loop on the truth plant of {plant_modes_of((lit,))} modes: literal Eq. 28 "
+                     f"drifts at {metric(lit, 'joint_drift_rate_rad_s') or 0:.3g}"
                      f" rad/s (predicted {lit['predicted_drift_rate_rad_s']:.3g}) and ends {lit['status']} at "
                      f"{lit['end_time_s']:.3g} s")
     for law, name in (("eq28+regulation", "regulated"), ("mpc", "MPC")):

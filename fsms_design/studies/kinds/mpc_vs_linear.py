@@ -44,6 +44,7 @@ from ._common import (
     distinct,
     metric,
     panel_lines_figure,
+    plant_modes_of,
     sim_plain,
     slug,
     xy_series,
@@ -123,7 +124,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 continue
             mpc = v["mpc"] or {}
             q = metric(v, "peak_joint_rad")
-            rows.append((label, mm, LAW_LABELS[law], v["status"], None if q is None else DEG * q,
+            rows.append((label, mm, LAW_LABELS[law], v["status"], v.get("plant_modes"), None if q is None else DEG * q,
                          None if q is None else q / v["joint_limit_rad"], metric(v, "peak_voltage_v"),
                          metric(v, "rms_voltage_v"), v["saturation"].get("voltage"),
                          metric(v, "estimated_damping_ratio"),
@@ -140,10 +141,10 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             "runs", f"Every law after every pluck (realistic loop): peak joint angle and its ratio to the limit "
             f"±{DEG * p['joint_limit_rad']:.3g} deg, motor voltage (and samples at the amplifier limit), realised beam "
             "damping and settling, MPC fallbacks, infeasible steps (the limits could not all be met) and solve times",
-            ("rig", "pluck", "law", "status", "peak |q_r|", "peak |q_r| / limit", "peak voltage", "RMS voltage",
-             "samples at voltage limit", "ζ estimated", "settling", "MPC fallbacks", "MPC infeasible steps",
-             "solve median", "solve p99", "solve max", "solve CPU median"),
-            ("", "mm", "", "", "deg", "1", "V", "V", "1", "1", "s", "1", "1", "ms", "ms", "ms", "ms"), tuple(rows),
+            ("rig", "pluck", "law", "status", "plant modes", "peak |q_r|", "peak |q_r| / limit", "peak voltage",
+             "RMS voltage", "samples at voltage limit", "ζ estimated", "settling", "MPC fallbacks",
+             "MPC infeasible steps", "solve median", "solve p99", "solve max", "solve CPU median"),
+            ("", "mm", "", "", "1", "deg", "1", "V", "V", "1", "1", "s", "1", "1", "ms", "ms", "ms", "ms"), tuple(rows),
             note="Solve times are wall (and CPU) times per MPC step in a study worker, which shares the machine with "
                  "other cases: indicative, not a benchmark."))
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
@@ -235,4 +236,6 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     tail = ""
     if mpc and mpc["mpc"]:
         tail = f"; MPC median solve {mpc['mpc']['solve_ms_median']:.2g} ms, {mpc['mpc']['fallbacks_total']} fallbacks"
-    return f"{label}, pluck {top:g} mm: peak |q_r| / limit " + ", ".join(parts) + tail
+    order = plant_modes_of(out.value(f"{label}/pluck={top:g}mm/{law}") for law in p["laws"])
+    return (f"{label}, pluck {top:g} mm, truth plant of {order} modes: peak |q_r| / limit " + ", ".join(parts)
+            + tail)

@@ -238,7 +238,8 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
         text = f"{lab}: ω1 = {o['omega_locked_rad_s']:.4g} rad/s, open-loop decay {o['decay_open_loop_s']:.3g} s"
         lp = loops.get(lab) or {}
         if lp.get("decay_ratio") is not None:
-            text += (f", realistic loop {lp['decay_open_s']:.3g} s → {lp['decay_law_s']:.3g} s with the "
+            text += (f", realistic loop on the {lp['plant_modes']}-mode truth plant {lp['decay_open_s']:.3g} s → "
+                     f"{lp['decay_law_s']:.3g} s with the "
                      f"{p['target_zeta']:g} law (ratio {lp['decay_ratio']:.2f})")
         parts.append(text)
     summary = "; ".join(parts) + f" (paper: ≈ {p['paper_decay_s']:g} s, ratio ≈ {p['paper_decay_ratio']:g})"
@@ -282,6 +283,8 @@ def _observations_table(p: dict[str, Any], labels: list[str], obs: dict[str, Any
     if loops:
         tz = p["target_zeta"]
         rows += [
+            row("truth plant of the realistic loop", "modes", "–", "plant_modes",
+                "every beam mode below the sensors' Nyquist frequency, at least n + 3", loops),
             row("time of 1000 controller samples", "s", "≈ 32 (Fig. 6: 1000 samples, 32.29 s)", "thousand_samples_s",
                 "1000 × Ts", loops),
             row("open-loop decay to 2 % after the doublet, realistic loop", "s",
@@ -393,6 +396,7 @@ def _loop_summary(open_v: dict[str, Any] | None, law_v: dict[str, Any] | None, r
             "zeta_law_predicted": None if law_v is None else law_v.get("predicted_zeta1"),
             "decay_ratio": d_law / d_open if d_open and d_law is not None else None,
             "peak_joint_deg": None if q is None else DEG * q, "peak_voltage_v": metric(law_v, "peak_voltage_v"),
+            "plant_modes": next((int(v["plant_modes"]) for v in (law_v, open_v) if v and v.get("plant_modes")), None),
             "status_open": None if open_v is None else open_v["status"],
             "status_law": None if law_v is None else law_v["status"]}
 

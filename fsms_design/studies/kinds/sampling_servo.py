@@ -46,6 +46,7 @@ from ._common import (
     finite,
     metric,
     panel_lines_figure,
+    plant_modes_of,
     sim_plain,
     slug,
     xy_series,
@@ -128,7 +129,8 @@ def sampling_servo(study: Study) -> Plan:
 
 def _row(label: str, experiment: str, ts: float, bw: float | None, est: str, law: str, v: Mapping[str, Any]) -> tuple:
     return (label, experiment, 1e3 * ts, bw, v["servo_bandwidth_rad_s"], v["samples_per_period"], est, law,
-            v["status"], metric(v, "estimated_damping_ratio"), v["predicted_zeta1"], v["linear_zeta1"],
+            v["status"], v.get("plant_modes"), metric(v, "estimated_damping_ratio"), v["predicted_zeta1"],
+            v["linear_zeta1"],
             v["design_zeta1"] if law == "closed" else None, metric(v, "settling_time_s"),
             finite(v["estimate_error_rel"]) if law == "closed" else None,
             DEG * (metric(v, "peak_joint_rad") or np.nan), metric(v, "peak_voltage_v"), metric(v, "rms_voltage_v"))
@@ -174,10 +176,9 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             "loop on the truth plant, the continuous servo-loop model (design model, ideal estimate) and the "
             "design, settling, RMS error of the q_f1 estimate relative to the RMS of q_f1, joint angle and voltage",
             ("rig", "experiment", "Ts", "servo bandwidth requested", "servo bandwidth in use", "samples per period",
-             "estimator", "law", "status", "ζ realised", "ζ loop prediction", "ζ servo-loop model", "ζ design",
-             "settling",
-             "estimate error", "peak |q_r|", "peak voltage", "RMS voltage"),
-            ("", "", "ms", "rad/s", "rad/s", "1", "", "", "", "1", "1", "1", "1", "s", "1", "deg", "V", "V"),
+             "estimator", "law", "status", "plant modes", "ζ realised", "ζ loop prediction", "ζ servo-loop model",
+             "ζ design", "settling", "estimate error", "peak |q_r|", "peak voltage", "RMS voltage"),
+            ("", "", "ms", "rad/s", "rad/s", "1", "", "", "", "1", "1", "1", "1", "1", "s", "1", "deg", "V", "V"),
             tuple(rows)))
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
                        figures=tuple(figures), data=data)
@@ -301,6 +302,7 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     for ts in p["sample_times_s"]:
         v = out.value(f"{label}/Ts={1e3 * ts:g}ms/{p['servo_estimator']}")
         if v is not None:
-            parts.append(f"Ts = {1e3 * ts:g} ms: ζ_1 {metric(v, 'estimated_damping_ratio') or float('nan'):.3g}")
+            parts.append(f"Ts = {1e3 * ts:g} ms: ζ_1 {metric(v, 'estimated_damping_ratio') or float('nan'):.3g} "
+                         f"(truth plant of {plant_modes_of((v,))} modes)")
     return (f"{label}, {p['method']} ζ = {p['target_zeta']:g}, {p['servo_estimator']}: " + ", ".join(parts)
             + f" ({len(p['estimators'])} estimators, {len(p['servo_bandwidths'])} servo bandwidths in the report)")
