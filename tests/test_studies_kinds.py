@@ -15,7 +15,7 @@ import pytest
 from fsms_design.controller import law_from_design
 from fsms_design.design import tune
 from fsms_design.model import FsmsModel
-from fsms_design.plant import DisturbanceSpec
+from fsms_design.plant import DisturbanceSpec, truth_plant_modes
 from fsms_design.sim import SimulationSpec, simulate
 from fsms_design.status import Status
 from fsms_design.studies import load_study, run_study
@@ -78,6 +78,8 @@ def test_eq28_drift_study_singular_vs_home(tmp_path: Path) -> None:
         assert r["final |q_r|"] < 0.05 * r["peak |q_r|"]  # back home
         assert abs(r["drift rate"]) < 0.01 * abs(lit["drift rate"])
         assert r["predicted drift rate"] is None
+    for r in rows.values():
+        assert r["plant modes"] >= 1 + 3  # every law ran on the default truth plant (n = 1)
     assert mpc["MPC fallbacks"] == 0
 
 
@@ -134,6 +136,7 @@ def test_damping_sweep_linear_ideal_realistic(tmp_path: Path) -> None:
     assert place["realistic ζ"] == pytest.approx(place["linear ζ_1"], rel=0.05)
     assert lmi["linear least ζ"] >= 0.05
     for r in rows.values():
+        assert r["plant modes"] >= 1 + 3  # the default truth plant: at least n + 3 modes
         assert r["realistic status"] == "ok"
         assert r["realistic peak |q_r|"] == pytest.approx(r["linear peak |q_r|"], rel=0.10)
     assert {f.family for f in run.result.figures} == {"realised_damping", "costs", "responses"}
@@ -153,6 +156,7 @@ def test_mpc_keeps_the_joint_limit_where_the_lqr_does_not(tmp_path: Path) -> Non
     assert mpc["peak voltage"] <= 24.0 * 1.01
     assert mpc["ζ estimated"] > 0.02  # still damping the beam (open loop 0.0064)
     assert mpc["solve median"] is not None and lqr["solve median"] is None
+    assert mpc["plant modes"] == lqr["plant modes"] >= 1 + 3  # both on the default truth plant
 
 
 # --------------------------------------------------------------------------- sampling-servo
@@ -170,9 +174,12 @@ def test_sampling_servo_against_the_servo_loop_model(tmp_path: Path) -> None:
         assert r["ζ realised"] == pytest.approx(r["ζ servo-loop model"], rel=0.08)
     opens = {r["servo bandwidth requested"]: r["ζ realised"] for r in servo if r["law"] == "open"}
     assert opens[30.0] > 2 * opens[100.0]
+    rig = load_study(tmp_path / "sampling-servo.toml").rig("unitau")
     for r in rows:
         if r["experiment"] == "sampling":
             assert r["servo bandwidth in use"] == pytest.approx(min(100.0, 0.3 / (1e-3 * r["Ts"])), rel=1e-12)
+        # the truth plant of each run: every beam mode below its Nyquist frequency, at least n + 3 (n = 1)
+        assert r["plant modes"] == truth_plant_modes(rig, 1, 1e-3 * r["Ts"]).modes >= 4
 
 
 # --------------------------------------------------------------------------- robustness
@@ -242,4 +249,5 @@ def test_paper_reproduction_closed_loop(tmp_path: Path) -> None:
     assert zeta_pred == pytest.approx(0.02, rel=0.10) and zeta_pred < 0.02
     assert obs["closed-loop / open-loop decay time, realistic loop"] < 0.5
     assert obs["time of 1000 controller samples"] == pytest.approx(1.0)
+    assert obs["truth plant of the realistic loop"] >= 1 + 3
     assert {f.name for f in run.result.figures if f.family == "closed_loop"} == {"closed_loop_unitau"}

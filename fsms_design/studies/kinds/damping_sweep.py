@@ -127,7 +127,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                          _realised(v, "realistic"), metric(ideal, "settling_time_s"), metric(real, "settling_time_s"),
                          DEG * d["peak_angle_per_mm"] * p["pluck_mm"], DEG * (metric(real, "peak_joint_rad") or np.nan),
                          metric(real, "peak_voltage_v"), metric(real, "rms_voltage_v"), real["status"],
-                         plant_modes_of((ideal, real))))
+                         real.get("plant_modes")))
             data[f"{label}/{m}/zeta={z:g}"] = {
                 "linear_zeta1": v["linear_zeta1"], "least_zeta": d["achieved_min_damping"], "ideal": ideal["metrics"],
                 "realistic": real["metrics"], "K": d["K"], "duration_s": v["duration_s"]}
