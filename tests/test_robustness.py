@@ -144,3 +144,35 @@ def test_flexible_damping_picks_the_beam_modes() -> None:
     z, w = flexible_damping(model, ideal_servo_matrix(model, d.K))
     np.testing.assert_allclose(z, d.damping_ratios, rtol=1e-9)
     np.testing.assert_allclose(w, d.frequencies_rad_s, rtol=1e-9)
+
+
+def test_a_plant_rig_is_the_plant_the_loop_runs_and_the_prediction_sees() -> None:
+    """``SimulationSpec.plant_rig``: a beam 21 % stiffer than the design's rings about 10 % faster
+    (ω ∝ √EI).  The realistic loop (the servo holding the joint, the nominal estimator and servo) oscillates
+    at the sampled-loop prediction's first-mode frequency of *that* plant — counted from the tip's zero
+    crossings over 12 periods, one sample (1 ms) in 5 s: 0.1 %, so 0.5 % — and the nominal plant's run, made
+    first in the same process, at the nominal one (the compiled loop is not reused across plants)."""
+    from fsms_design.prediction import predict
+    from fsms_design.robustness import LoopPredictor, loop_metrics
+
+    rig = make_rig("unitau")
+    model = FsmsModel(rig, 1)
+    stiff = perturbed_rig(rig, ("beam.youngs_modulus",), (1.21,))
+    freqs = {}
+    for name, plant_rig in (("nominal", None), ("stiff", stiff)):
+        spec = SimulationSpec(model, None, disturbance=DisturbanceSpec("pluck", 0.01), duration=5.0,
+                              plant_rig=plant_rig)
+        assert spec.plant_model.rig == (rig if plant_rig is None else stiff)
+        run = simulate(spec)
+        w = run.column("tip_deflection")
+        w = w - np.mean(w[run.t > 1.0])
+        up = np.flatnonzero((w[:-1] < 0) & (w[1:] >= 0))
+        f_sim = 2 * math.pi * (up.size - 1) / (run.t[up[-1]] - run.t[up[0]])
+        f_pred = predict(spec).modes[0].frequency_rad_s
+        assert f_sim == pytest.approx(f_pred, rel=5e-3)
+        freqs[name] = f_pred
+    assert freqs["stiff"] / freqs["nominal"] == pytest.approx(1.1, rel=0.02)  # √1.21, the tip mass aside
+    # the robustness predictor assembles the same loop (nominal estimator and servo, the sample's plant)
+    zeta = LoopPredictor(model)(stiff, np.zeros(4))
+    k_zero = SimulationSpec(model, None, plant_rig=stiff, duration=0.01)
+    assert loop_metrics(zeta)["zeta_loop"] == pytest.approx(predict(k_zero).least_damped_zeta, rel=1e-9)
