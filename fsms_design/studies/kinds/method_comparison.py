@@ -24,8 +24,11 @@ quantisation included), started from rest in that mode's locked shape at a small
 motion the law answers with stays in the linear range).  The same run from rest, with the same
 noise sequence, is subtracted, so what is fitted is the loop's response to the initial state.
 The modal coordinate ``η = φ_kᵀ M q_f`` of that response is demodulated at the mode's predicted
-frequency; its envelope decays or grows as ``e^{σ t}``, and the log-linear fit is the realised
-rate, set beside the predicted ``σ = −ζ ω``.
+frequency; its envelope decays or grows as ``e^{σ t}``, and the log-linear fit, averaged over
+``response_seeds`` noise seeds (with its standard error), is the realised rate, set beside the
+predicted ``σ = −ζ ω``.  The converters' rounding is what the subtraction leaves: it drives a
+lightly damped mode, so the agreement is judged against the seeds' scatter
+(:data:`RATE_TOLERANCE`, :data:`SE_BOUND`).
 """
 
 from __future__ import annotations
@@ -488,8 +491,12 @@ def _findings(label: str, n: int, p: Mapping[str, Any], vals: Mapping[str, Any])
         for e, lp in v["loops"].items():
             unmod = lp["zeta"][~lp["designed"]]
             loops.append(f"{e} {lp['status']}" + (f" (unmodelled ζ ≥ {np.min(unmod):.3g})" if unmod.size else ""))
+        r = v["response"]
+        realised = "–" if r["sigma_realised"] is None else f"{r['sigma_realised']:.3g}"
+        spread = "" if r["sigma_se"] is None else f" ± {r['sigma_se']:.2g}"
         parts.append(f"{m}: least ζ {d['achieved_min_damping']:.3g} on the design model; on the truth plant "
-                     + ", ".join(loops))
+                     + ", ".join(loops) + f"; realistic loop, plant mode {r['mode']} ({r['estimator']}): σ "
+                     f"{realised}{spread} 1/s against {r['sigma_predicted']:.3g} 1/s predicted ({r['status']})")
     return [f"{label}, n = {n}, target ζ = {p['target_zeta']:g}: " + "; ".join(parts) + "."]
 
 
