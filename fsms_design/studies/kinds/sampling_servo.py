@@ -314,7 +314,8 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     for ts in p["sample_times_s"]:
         v = out.value(f"{label}/Ts={1e3 * ts:g}ms/{p['servo_estimator']}")
         if v is not None:
-            parts.append(f"Ts = {1e3 * ts:g} ms: ζ_1 {metric(v, 'estimated_damping_ratio') or float('nan'):.3g} "
+            z = metric(v, "estimated_damping_ratio")
+            parts.append(f"Ts = {1e3 * ts:g} ms: ζ_1 {'– (no decay identified)' if z is None else f'{z:.3g}'} "
                          f"(truth plant of {plant_modes_of((v,))} modes)")
     return (f"{label}, {p['method']} ζ = {p['target_zeta']:g}, {p['servo_estimator']}: " + ", ".join(parts)
             + f" ({len(p['estimators'])} estimators, {len(p['servo_bandwidths'])} servo bandwidths in the report)")
