@@ -72,6 +72,10 @@ DEMOD_PERIODS = 8
 #: the rounding is not cancelled by subtracting the same-noise run from rest, and drives the
 #: lightly damped mode.  The mean over the seeds and its standard error say how far off it is.
 RATE_TOLERANCE, SE_BOUND = 0.05, 3.0
+#: An unmodelled mode has "lost damping" to the law when its ζ falls by more than this fraction of the
+#: servo-held value: smaller changes (the far modes move by 1e-3 relative or less) are below what the realistic
+#: loop resolves (the rate scatter above); the table keeps the exact Δζ.
+SPILL_LOSS = 0.01
 
 
 def estimators_for(n: int, estimators: tuple[str, ...]) -> tuple[str, ...]:
@@ -93,12 +97,13 @@ def prediction_plain(pred: LoopPrediction, reference: LoopPrediction, target: fl
 
 
 def spillover_kind(designed: bool, zeta: float, zeta_held: float) -> str:
-    """``unstable`` / ``damping lost`` / ``no`` for an unmodelled mode (``""`` for a modelled one)."""
+    """``unstable`` / ``damping lost`` (more than :data:`SPILL_LOSS` of the servo-held ζ) / ``no`` for an
+    unmodelled mode (``""`` for a modelled one)."""
     if designed:
         return ""
     if zeta <= 0.0:
         return "unstable"
-    return "damping lost" if zeta < zeta_held else "no"
+    return "damping lost" if zeta < (1.0 - SPILL_LOSS) * zeta_held else "no"
 
 
 def demodulated_envelope(t: np.ndarray, eta: np.ndarray, omega: float,
@@ -398,7 +403,7 @@ def _tables(study: Study, p: Mapping[str, Any], design_rows: list, mode_rows: li
         tables.append(Table(
             "spillover", "Every beam mode of the truth plant in each loop: frequency, damping ratio with the servo "
             "holding the joint (K = 0) and with the law, the change, and the spillover on unmodelled modes "
-            "(damping lost to the law, or unstable)",
+            f"(damping lost to the law, by more than {100 * SPILL_LOSS:g} % of the servo-held ζ, or unstable)",
             ("rig", "n", "method", "estimator", "plant modes", "mode", "modelled", "above Nyquist", "ω",
              "ζ servo-held", "ζ closed loop", "Δζ", "spillover"),
             ("", "1", "", "", "1", "1", "", "", "rad/s", "1", "1", "1", ""), tuple(spill_rows)))
