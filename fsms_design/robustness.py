@@ -52,6 +52,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -276,7 +277,7 @@ class LoopPredictor:
     model: FsmsModel
     estimator: str = "kalman"
 
-    @property
+    @cached_property
     def rates(self) -> tuple[float, float]:
         """``Ts`` and the servo's sample time [s]."""
         from .sim import servo_rate
@@ -284,12 +285,17 @@ class LoopPredictor:
         ts = float(self.model.rig.control.sample_time)
         return ts, servo_rate(self.model, ts)[0]
 
-    @property
+    @cached_property
     def plant_modes(self) -> int:
         """``P``: the nominal rig's default truth-plant order (:func:`~fsms_design.plant.truth_plant_modes`)."""
         from .plant import truth_plant_modes
 
         return truth_plant_modes(self.model.rig, self.model.n, self.rates[0]).modes
+
+    @cached_property
+    def servo(self) -> ServoGains:
+        """The PID gains designed on the nominal rig at the servo's rate."""
+        return design_servo(self.model, self.rates[1])
 
     def __call__(self, rig: Rig, K: Array, q_r0: float = 0.0) -> Any:
         """The :class:`~fsms_design.prediction.LoopPrediction` of gain row ``K`` on the truth plant of ``rig``."""
@@ -300,8 +306,8 @@ class LoopPredictor:
         ts, ts_servo = self.rates
         plant = FsmsModel(rig, self.plant_modes)
         est = loop_estimator(self.estimator, self.model, ts, ts_servo, q_r0)  # cached: one design per batch
-        parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), q_r0), est,
-                          design_servo(self.model, ts_servo), np.asarray(K, float).ravel(), ts, ts_servo)
+        parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), q_r0), est, self.servo,
+                          np.asarray(K, float).ravel(), ts, ts_servo)
         return predict_parts(parts, plant, self.model.n)
 
 

@@ -188,7 +188,7 @@ def test_robustness_study_batches_and_sensitivity(tmp_path: Path) -> None:
     payload spread, the sensitivity of ζ to the payload is the only non-zero slope (others have no spread)
     and it matches the finite difference of the nominal design.  The sampled loop runs on the truth plant
     (``P >= n + 3``) and its realistic-loop checks decay at the predicted rate."""
-    body = ('rigs = ["stiff"]\nmodes = 1\nmethods = ["place"]\nsamples = 7\nbatch = 3\n'
+    body = ('rigs = ["stiff"]\nmodes = 1\nmethods = ["place"]\nsamples = 7\nbatch = 3\nchecks = 3\n'
             f'[study.spreads]\n"link.mass" = 0.2\n{_inline("stiff")}')
     run = _run(tmp_path, "robustness", body)
     assert len(run.outcomes) == 1 + 3
@@ -221,7 +221,7 @@ def test_robustness_study_batches_and_sensitivity(tmp_path: Path) -> None:
     assert dist["sampled loop, modelled modes"]["nominal ζ"] == pytest.approx(pred.design_zeta, rel=1e-9)
     assert loop["min"] <= loop["P5"] <= loop["P50"] <= dist["sampled loop, modelled modes"]["P50"]
     checks = _table(run, "checks")
-    assert len(checks) == 3  # one random sample per batch, one design
+    assert len(checks) == 3 and len({r["sample"] for r in checks}) == 3  # one per batch (3 over 3), one design
     for r in checks:
         assert r["plant modes"] == pred.plant_modes
         # the realistic loop on the sampled truth plant decays at the predicted rate of its least-damped mode:

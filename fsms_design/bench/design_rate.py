@@ -84,7 +84,9 @@ def sweep(model: FsmsModel, zetas: np.ndarray, methods: tuple[str, ...],
 
 # --------------------------------------------------------------------------- the study's cases
 def robustness_study(cfg: DesignConfig) -> Any:
-    """The ``robustness`` study (quick overrides, sample count and batch as configured)."""
+    """The ``robustness`` study (quick overrides, sample count and batch as configured), without its
+    realistic-loop checks: they are simulations (a compiled loop per sampled plant), which the sampled
+    and truth-plant sections time; this section times the design and the Monte Carlo's linear loops."""
     from ..studies import find_study, load_study
 
     rig = None if cfg.config is None else resolve_rig(cfg.config)
@@ -94,6 +96,7 @@ def robustness_study(cfg: DesignConfig) -> Any:
         params["samples"] = int(cfg.mc_samples)
     if cfg.mc_batch is not None:
         params["batch"] = int(cfg.mc_batch)
+    params["checks"] = 0
     return dataclasses.replace(study, params=params)
 
 

@@ -7,8 +7,8 @@ the ideal-servo design model, in the continuous servo-loop model (DC motor and P
 designed on the nominal rig, so motor errors matter) and in the exact linear prediction of
 the whole sampled loop on the sample's truth plant (``P`` beam modes, the rig's sensors and
 the ``estimator`` designed on the nominal rig), and the peak joint angle after the rig's
-pluck.  In each batch ``checks`` samples drawn at random are simulated in the realistic
-nonlinear loop on their truth plant, started in the least-damped plant mode the prediction
+pluck.  ``checks`` samples, spread evenly over the batches and drawn at random within each, are
+simulated in the realistic nonlinear loop on their truth plant, started in the least-damped plant mode the prediction
 names (:func:`~fsms_design.studies.kinds.method_comparison.mode_response`), so the realised
 rate checks the prediction.  The samples run in batches of ``batch`` as independent cases,
 each with its own seeded generator, so the Monte Carlo is reproducible batch by batch and
@@ -111,6 +111,11 @@ def nominal_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[st
     return out
 
 
+def check_share(total: int, batches: int, b: int) -> int:
+    """Realistic-loop checks of batch ``b``: ``total`` spread as evenly as integers allow over ``batches``."""
+    return (b + 1) * total // batches - b * total // batches
+
+
 def _check(study: Study) -> dict[str, Any]:
     p = check_params(study.params, {
         "modes": MODE_COUNT, "target_zeta": ZETA, "methods": distinct(METHODS), "pluck_mm": POSITIVE,
@@ -131,7 +136,7 @@ def _check(study: Study) -> dict[str, Any]:
     "robustness",
     params={"modes": 2, "target_zeta": 0.05, "methods": list(METHODS), "samples": 1000, "batch": 25,
             "spreads": dict(DEFAULT_SPREADS), "pluck_mm": 20.0, "duration_s": 10.0, "estimator": "kalman",
-            "checks": 1, "check_s": 4.0, "check_seeds": 2, "gauge_fraction": 0.1},
+            "checks": 8, "check_s": 4.0, "check_seeds": 2, "gauge_fraction": 0.1},
     figures=("zeta_distribution", "joint_distribution"),
     tables=("distribution", "joint", "sensitivity", "checks", "spreads"),
 )
@@ -145,9 +150,12 @@ def robustness(study: Study) -> Plan:
     cases = []
     for label, rig in study.rigs:
         cases.append(Case(f"{label}/nominal", nominal_case, {"rig": rig, **common}))
+        batches = -(-p["samples"] // p["batch"])
         for b, start in enumerate(range(0, p["samples"], p["batch"])):
             count = min(p["batch"], p["samples"] - start)
-            cases.append(Case(f"{label}/batch={b:04d}", batch_case, {"rig": rig, "count": count, **common}))
+            checks = min(count, check_share(p["checks"], batches, b))
+            cases.append(Case(f"{label}/batch={b:04d}", batch_case,
+                              {"rig": rig, **common, "count": count, "checks": checks}))
     return Plan(tuple(cases), _assemble)
 
 
@@ -266,8 +274,9 @@ def _tables(study: Study, p: Mapping[str, Any], rows: Mapping[str, list]) -> tup
             ("", "", "", "1", "1", "1"), tuple(rows["sensitivity"])))
     if study.wants_table("checks"):
         tables.append(Table(
-            "checks", f"{p['checks']} sample(s) per batch, drawn at random, in the realistic nonlinear loop on their "
-            "truth plant: the least-damped plant mode of the sampled-loop prediction, started in its shape; "
+            "checks", f"{p['checks']} sample(s), spread over the batches and drawn at random within each, in the "
+            "realistic nonlinear loop on their truth plant: the least-damped plant mode of the sampled-loop "
+            "prediction, started in its shape; "
             f"predicted and realised rate σ (mean over {p['check_seeds']} noise seed(s), standard error)",
             ("rig", "design", "sample", "plant modes", "mode", "modelled", "ω", "ζ predicted", "ζ realised",
              "σ predicted", "σ realised", "σ standard error", "σ relative error", "status", "reason"),
