@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 QUICK ?=
 STUDY_FLAGS := $(if $(QUICK),--quick,)
 
-.PHONY: studies test lint goldens bench clean
+.PHONY: studies test lint goldens bench docs clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -34,6 +34,17 @@ BENCH_FLAGS := $(if $(QUICK),--quick,)
 
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/fsms-design bench $(BENCH_FLAGS)
+
+# The documentation site (docs/) into build/docs/html; every Sphinx warning is an error.
+DOCS_STAMP := $(VENV)/.docs-installed
+
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install -q -e '.[docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	rm -rf build/docs
+	$(PY) -m sphinx -W --keep-going -b html docs build/docs/html
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check fsms_design tests

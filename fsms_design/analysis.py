@@ -355,7 +355,7 @@ def joint_drift_rate(t: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike) -> float:
 
     ``d/dt sin q_r = dq_r cos q_r``: the coupling momentum ``Π = M_fr dq_r`` of Eq. 25 is
     ``m_r L_r/2 φ(L) cos q_r dq_r``, so once the beam is quiet the literal Eq. 28 law keeps
-    this rate constant while ``dq_r`` itself grows towards the singularity (DESIGN.md
+    this rate constant while ``dq_r`` itself grows towards the singularity (docs/model.rst
     item 4).  A regulated joint gives 0.
     """
     t = np.asarray(t, float)

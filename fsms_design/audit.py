@@ -155,7 +155,7 @@ def _check_frequencies_and_sampling(rig: Rig, n: int) -> list[Finding]:
 
 
 def _truth_plant_finding(rig: Rig, n: int, ts: float) -> Finding:
-    """The default truth plant of the closed-loop checks (DESIGN.md item 8), a warning when its cap binds."""
+    """The default truth plant of the closed-loop checks (docs/model.rst item 8), a warning when its cap binds."""
     order = truth_plant_modes(rig, n, ts)
     return Finding("warning" if order.capped else "note", "plant_modes",
                    f"closed loops are checked on a {order.describe()}; the design knows {n}", order.to_json())

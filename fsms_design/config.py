@@ -1,4 +1,4 @@
-"""Rig configuration: the TOML schema of DESIGN.md loaded into frozen, validated dataclasses.
+"""Rig configuration: the TOML schema (docs: configuration schema) loaded into frozen, validated dataclasses.
 
 A configuration is a preset shipped with the package (``unitau``, ``paper-table1``) or a
 TOML file.  A file overrides any subset of a preset: it starts from ``unitau`` unless it

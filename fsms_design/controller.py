@@ -1,7 +1,7 @@
 """The digital controller: vibration laws, reference generator and PID position servo.
 
 Vibration laws turn the estimated state into a joint-acceleration demand ``ddq_r``
-[rad/s^2] (DESIGN.md conventions).  Every law satisfies :class:`VibrationLaw`
+[rad/s^2] (docs/model.rst, conventions).  Every law satisfies :class:`VibrationLaw`
 (``n_states``, ``reset()``, ``command(x_hat, t)``); laws that can also write themselves as
 a CasADi expression — a method ``symbolic(x_hat, t, p) -> (command, singular_flag)`` with
 its numbers in ``parameters()`` (:class:`LinearLaw`, :class:`Eq28Law`) — run in the
@@ -12,7 +12,7 @@ loop with the same plant, sensors and estimator.  A law that cannot act may rais
 - :class:`LinearLaw`: ``u = −K (x − x_ref)`` from a design result.
 - :class:`Eq28Law`: the paper's Eq. 28 taken literally,
   ``ddq_rd = M_rf(q_r)^+ (G_D dq_f + G_P q_f − N_fr dq_r)``, optionally plus a linear
-  joint regulation.  Without it the joint drifts (DESIGN.md item 4);
+  joint regulation.  Without it the joint drifts (docs/model.rst item 4);
   near ``cos q_r = 0`` the pseudo-inverse blows up and the law reports *singular*.
 
 The servo (Section 3.2, "a position servomechanism with a PID control law"): the
@@ -66,7 +66,7 @@ class LinearLaw:
     Parameters
     ----------
     K
-        Gain row ``(2n+2,)`` in the DESIGN.md state order.
+        Gain row ``(2n+2,)`` in the state order of docs/model.rst.
     x_ref
         Operating point (default the origin).
     name
@@ -147,7 +147,7 @@ class Eq28Law:
     -----
     ``M_fr = m_r L_r/2 cos q_r φ(L)`` is a column, its pseudo-inverse the row
     ``M_fr^T / |M_fr|^2``; with ``n > 1`` only the part of ``G_D dq_f + G_P q_f`` along
-    ``φ(L)`` is realised (DESIGN.md item 5).  ``N_fr dq_r = −m_r L_r/2 φ(L) sin q_r dq_r^2``.
+    ``φ(L)`` is realised (docs/model.rst item 5).  ``N_fr dq_r = −m_r L_r/2 φ(L) sin q_r dq_r^2``.
     """
 
     model: FsmsModel

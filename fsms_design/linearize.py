@@ -4,7 +4,7 @@
   input the tip force.  The beam carries the tip mass ``m_r + m_m``.
 - ``free``: zero joint torque with the rotor inertia still on the joint; states
   ``[q_r, q_f, dq_r, dq_f]``, inputs joint torque and tip force.
-- ``design``: the joint acceleration ``u = ddq_r`` is the input (DESIGN.md), so
+- ``design``: the joint acceleration ``u = ddq_r`` is the input (docs/model.rst), so
   ``M_ff ddq_f + B_f dq_f + K_ff q_f = −M_fr(q_r0) u`` and the joint is a double integrator.
 
 All three are Jacobians of the CasADi model at the rest state (the velocity terms are

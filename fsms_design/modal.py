@@ -8,7 +8,7 @@ modal coordinates participate most (participation factors of the right and left
 eigenvectors, free of the units of any further state), never the ones nearest to a frequency.
 Mode shapes come from the undamped problem of the same joint condition, normalised to unit
 peak and signed so that the tip deflection is positive.  The exact reference is the cantilever with a tip point
-mass (DESIGN.md item 6): ``m_r + m_m`` with the joint locked, the reduced mass of
+mass (docs/model.rst item 6): ``m_r + m_m`` with the joint locked, the reduced mass of
 :meth:`FsmsModel.free_joint_tip_mass` with it free.
 """
 

@@ -1,6 +1,6 @@
 """Nonlinear FSMS model derived symbolically with CasADi from the energies (Eqs. 3–13).
 
-Generalised coordinates ``q = [q_r, q_f1..q_fn]``; state ``x = [q, dq]`` (DESIGN.md order).
+Generalised coordinates ``q = [q_r, q_f1..q_fn]``; state ``x = [q, dq]`` (the order of docs/model.rst).
 The kinetic energy is built from the link's centre-of-mass position (Eq. 3),
 
     T = 1/2 m_r |dr/dt|^2 + 1/2 J_r dq_r^2 + 1/2 m_m w_t'^2 + 1/2 dq_f^T M_b dq_f   (Eqs. 4, 6)
@@ -38,7 +38,7 @@ Array = NDArray[np.float64]
 
 
 def state_names(n: int) -> list[str]:
-    """State names in the DESIGN.md order ``[q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]``."""
+    """State names in the order of docs/model.rst ``[q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]``."""
     q = ["q_r"] + [f"q_f{i}" for i in range(1, n + 1)]
     return q + ["d" + s for s in q]
 

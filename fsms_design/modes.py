@@ -7,7 +7,7 @@ The shape functions of Junkins et al. (Eq. 2),
 satisfy the geometric boundary conditions of a clamped root (phi(0) = phi'(0) = 0) and
 have zero curvature at the tip.  The beam mass matrix is Eq. 17 *corrected* (the
 paper's integrand ``rho phi_i(L) phi_j(L)`` is a typo for ``rho phi_i(x) phi_j(x)``,
-DESIGN.md item 1) and both integrals are evaluated by Gauss–Legendre quadrature.
+docs/model.rst item 1) and both integrals are evaluated by Gauss–Legendre quadrature.
 """
 
 from __future__ import annotations
@@ -145,7 +145,7 @@ def stiffness_closed_form(n: int, length: float, EI: float) -> Array:
 def _cantilever_tip_mass_equation(lam: float, mu: float) -> float:
     """Frequency equation divided by cosh λ (so it stays O(1) for large λ).
 
-    ``1 + cos λ cosh λ + μ λ (cos λ sinh λ − sin λ cosh λ) = 0`` (DESIGN.md item 6).
+    ``1 + cos λ cosh λ + μ λ (cos λ sinh λ − sin λ cosh λ) = 0`` (docs/model.rst item 6).
     """
     return 1.0 / np.cosh(lam) + np.cos(lam) + mu * lam * (np.cos(lam) * np.tanh(lam) - np.sin(lam))
 

@@ -236,7 +236,7 @@ class Plant:
 
         The block solve uses Eqs. 14–18's structure (constant ``M_ff``, ``M_rf ∝ cos q_r``,
         velocity terms only in the flexible rows); if the model ever grows terms outside
-        it (e.g. the tip slope, DESIGN.md item 7) this check fails and the generic
+        it (e.g. the tip slope, docs/model.rst item 7) this check fails and the generic
         CasADi solve of ``model.f_dynamics`` is used instead.
         """
         if not self._check:
@@ -533,7 +533,7 @@ class PlantOrder:
 
 def truth_plant_modes(rig: Rig, design_modes: int, sample_time: float, given: int | None = None,
                       key: str = "plant_modes") -> PlantOrder:
-    """The truth plant's order ``P`` for a design of ``n`` modes sampled at ``Ts`` (DESIGN.md item 8).
+    """The truth plant's order ``P`` for a design of ``n`` modes sampled at ``Ts`` (docs/model.rst item 8).
 
     Default: every beam mode below the Nyquist frequency ``π/Ts`` (counted on the exact
     cantilever with the locked-joint tip mass, :func:`~fsms_design.modes.cantilever_tip_mass_frequencies`),

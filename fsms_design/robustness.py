@@ -8,7 +8,7 @@ each design's *nominal* gain row ``K`` is evaluated on it in two linear closed l
 
 ``ideal servo``
     The design model of the sampled rig (joint acceleration imposed exactly,
-    DESIGN.md conventions) with ``u = ddq_r = −K x``: ``A − B K``.  Only the beam and
+    docs/model.rst, conventions) with ``u = ddq_r = −K x``: ``A − B K``.  Only the beam and
     the link enter it (the motor does not).
 
 ``servo loop``

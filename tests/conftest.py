@@ -158,7 +158,7 @@ def fe_cantilever_frequencies(length: float, EI: float, rho: float, tip_mass: fl
 # Written from the rig's raw values, not from the model's helpers, so a slip in the
 # derivation or in a helper cannot cancel out.
 def joint_inertia(rig: Rig) -> float:
-    """J_r = link inertia + gear^2 * rotor inertia (DESIGN.md)."""
+    """J_r = link inertia + gear^2 * rotor inertia (docs/model.rst)."""
     return rig.link.inertia + rig.motor.gear_ratio**2 * rig.motor.rotor_inertia
 
 

@@ -84,7 +84,7 @@ def test_modal_text_table(capsys: pytest.CaptureFixture[str]) -> None:
     rows = [line.split() for line in out[2:5]]
     assert [r[0] for r in rows] == ["1", "2", "3"]
     first = float(rows[0][1])
-    assert first == pytest.approx(48.25, rel=2e-3)  # ≈ 48 rad/s with Table 1's literal I (DESIGN.md item 2)
+    assert first == pytest.approx(48.25, rel=2e-3)  # ≈ 48 rad/s with Table 1's literal I (docs/model.rst item 2)
 
 
 def test_console_script_in_subprocess(tmp_path: Path) -> None:

@@ -188,7 +188,7 @@ def test_presets_load() -> None:
     for rig in (unitau, paper):
         assert (rig.beam.length, rig.beam.youngs_modulus, rig.beam.mass_per_length) == (0.81, 7.1e10, 0.32)
         assert (rig.link.mass, rig.link.length, rig.motor.gear_ratio) == (0.45, 0.30, 20.0)
-    # first modes of DESIGN.md item 2: ~15.3 rad/s (unitau) and ~48 rad/s (paper-table1)
+    # first modes of docs/model.rst item 2: ~15.3 rad/s (unitau) and ~48 rad/s (paper-table1)
     assert cantilever_tip_mass_frequencies(unitau.beam, unitau.tip_mass, 1)[0] == pytest.approx(15.3, abs=0.1)
     assert cantilever_tip_mass_frequencies(paper.beam, paper.tip_mass, 1)[0] == pytest.approx(48.0, abs=0.5)
     assert paper.control.sample_time == 0.032

@@ -23,7 +23,7 @@ def test_exact_design_is_ok() -> None:
 
 
 def test_imsc_spillover_misses_the_target() -> None:
-    """IMSC with two modes leaves mode 2 near its open-loop damping (DESIGN.md item 5)."""
+    """IMSC with two modes leaves mode 2 near its open-loop damping (docs/model.rst item 5)."""
     res = tune(make_model("unitau", 2), "imsc", 0.1)
     v = res.verdict
     assert v.status is Status.TARGET_MISSED and not res.target_met

@@ -83,7 +83,7 @@ def _beam_blocks(model: FsmsModel, q_r0: float) -> tuple[np.ndarray, np.ndarray,
 
 @pytest.mark.parametrize("q_r0", ANGLES)
 def test_design_model_structure(rig: Rig, q_r0: float) -> None:
-    """Design model: the joint is a double integrator and B = [0, 0, 1, −M_ff^-1 M_fr(q_r0)] (DESIGN.md)."""
+    """Design model: the joint is a double integrator and B = [0, 0, 1, −M_ff^-1 M_fr(q_r0)] (docs/model.rst)."""
     n = 4
     model = FsmsModel(rig, n)
     lin = linearize(model, q_r0, "design")

@@ -1,4 +1,4 @@
-"""Modal analysis against the exact cantilever with a tip mass (DESIGN.md item 6).
+"""Modal analysis against the exact cantilever with a tip mass (docs/model.rst item 6).
 
 Locked joint: the beam carries m_r + m_m.  Free joint: eliminating ddq_r from the
 zero-torque joint row leaves the reduced tip mass m_m + m_r − (m_r L_r cos q_r0 / 2)^2 / M_rr,

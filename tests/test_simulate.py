@@ -81,7 +81,7 @@ def test_continuous_ideal_loop_matches_an_independent_integration(integrator: st
 
 # --------------------------------------------------------------------------- Eq. 28
 def test_literal_eq28_drifts_and_stops_singular() -> None:
-    """DESIGN.md item 4: ~0.2 rad/s after a 20 mm pluck at ζ = 0.05, then singular M_rf, no exception."""
+    """docs/model.rst item 4: ~0.2 rad/s after a 20 mm pluck at ζ = 0.05, then singular M_rf, no exception."""
     model = make_model("unitau", 1)
     res = _imsc(model, 0.05)
     literal = law_from_design(res, "eq28", model=model)

@@ -4,7 +4,7 @@ Sweep: ``targets`` damping targets evenly spaced over ``zeta_range`` times the f
 of :func:`fsms_design.design.tune` on the ``n = 3`` model; the methods alternate within each
 target.  Every design is checked the way ``tune`` reports it: a :class:`DesignError` counts as
 failed, a realised least damping below 99 % of the target as missed (IMSC is exact for one
-mode only, DESIGN.md item 5, so with three modes it misses by construction).
+mode only, docs/model.rst item 5, so with three modes it misses by construction).
 
 Monte Carlo: the cases of the ``robustness`` study (``studies/robustness.toml``: its
 samples in seeded batches, each batch designing the methods on the nominal rig and

@@ -1,6 +1,6 @@
 """What every design method shares: the scaled design model, checks, and closed-loop analysis.
 
-The design model (DESIGN.md) is the linearisation with the joint acceleration as input,
+The design model (docs/model.rst, conventions) is the linearisation with the joint acceleration as input,
 
     x = [q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn],   u = ddq_r = -K x,
     M_ff ddq_f + B_f dq_f + K_ff q_f = -M_fr(q_r0) u.

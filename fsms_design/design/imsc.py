@@ -14,10 +14,10 @@ realised by the joint acceleration of Eq. 28 linearised (``N_fr dq_r`` is quadra
 
 which gives ``M_ff ddq_f + B_f dq_f + K_ff q_f = -P (G_D dq_f + G_P q_f)`` with the projector
 ``P = M_fr M_fr^+``.  For one mode ``P = 1`` and Eq. 29 holds exactly; for ``n > 1`` only the
-part along ``M_fr`` is realised (DESIGN.md item 5) and the poles move ("spillover"): the result
+part along ``M_fr`` is realised (docs/model.rst item 5) and the poles move ("spillover"): the result
 reports the realised poles.
 
-Joint regulation (DESIGN.md item 4): Eq. 28 leaves ``q_r`` a double integrator driven by the
+Joint regulation (docs/model.rst item 4): Eq. 28 leaves ``q_r`` a double integrator driven by the
 beam, so the joint drifts.  With ``joint_compensation`` (default) the joint is regulated through
 the beam-corrected joint coordinate ``z = x_j + X x_f``, where ``X`` solves the Sylvester
 equation ``X F - J X = -C`` of the IMSC closed loop ``[[J, C], [0, F]]`` (``x_j = [q_r, dq_r]``,

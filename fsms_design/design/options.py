@@ -27,7 +27,7 @@ class DesignOptions:
     joint_bandwidth
         Natural frequency of the slow joint regulation [rad/s]; ``None`` means
         ``joint_bandwidth_ratio * omega_1`` (first locked beam mode).  Every method regulates
-        the joint so it does not drift (DESIGN.md item 4).
+        the joint so it does not drift (docs/model.rst item 4).
     joint_bandwidth_ratio
         Default joint bandwidth as a fraction of ``omega_1`` [1], well below the beam.
     joint_damping

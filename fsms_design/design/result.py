@@ -112,7 +112,7 @@ class DesignResult:
 
     @property
     def states(self) -> list[str]:
-        """State names of ``K`` (DESIGN.md order)."""
+        """State names of ``K`` (the order of docs/model.rst)."""
         return state_names(self.n)
 
     @property

@@ -4,7 +4,7 @@ An :class:`MpcDescription` is a frozen, validated statement of the problem.  Con
 (:mod:`.linear`, :mod:`.ltv`, :mod:`.nmpc`) are built from it once; nothing in it changes
 while they run.
 
-Problem (design model of DESIGN.md, input ``u = ddq_r``)
+Problem (design model of docs/model.rst, input ``u = ddq_r``)
 --------------------------------------------------------
 The plant is the design linearisation at the home angle ``q_r0`` (``linearize(model, q_r0,
 "design")``): the joint is a double integrator of ``u`` and the beam obeys

@@ -14,7 +14,7 @@ Realistic loop (:class:`RealisticLoop`), every sample ``t_k = k Ts``:
    exponential RK4 (exact on the stiff electrical pole and the filter poles).
 
 The plant is the *truth plant* (:attr:`~fsms_design.sim.spec.SimulationSpec.plant_model`,
-``P >= n`` modes, DESIGN.md item 8): the sensors read its physical quantities (the joint
+``P >= n`` modes, docs/model.rst item 8): the sensors read its physical quantities (the joint
 angle and rate, the gauges' curvature of its deflection, its tip acceleration) through their
 conditioning and anti-alias filters; the estimator and the law know the design model's ``n``
 modes only.

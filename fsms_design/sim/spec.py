@@ -61,7 +61,7 @@ class SimulationSpec:
         into the plant's first ``n`` modes (the assumed-mode functions are nested, so the
         deflection is the same).  ``None``: the disturbance's.
     plant_modes
-        ``P >= n``: the truth plant's number of assumed modes (DESIGN.md item 8).  The model
+        ``P >= n``: the truth plant's number of assumed modes (docs/model.rst item 8).  The model
         ``model`` (``n`` modes) is what the estimator and the law know; the plant the loop
         integrates and the sensors read has ``P``.  ``None``: the default rule
         (:func:`~fsms_design.plant.truth_plant_modes`: every beam mode below the Nyquist

@@ -12,7 +12,7 @@ once the beam is quiet the joint keeps
 
 (IMSC keeps the frequencies, so ``G_P = 0`` and the rate is ``−φ^T G_D q_f0/(m_r L_r/2 |φ|²)``):
 ``sin q_r`` grows at a constant rate and the joint runs into ``cos q_r = 0`` where ``M_rf``
-vanishes (DESIGN.md item 4).  The simulator stops such a run with the status
+vanishes (docs/model.rst item 4).  The simulator stops such a run with the status
 ``singular_M_rf`` — the expected result here, not a failure.  The same IMSC design with
 its slow joint regulation (``law_from_design(..., joint_regulation=True)``), and a linear
 MPC with joint limits, bring the joint back home.

@@ -2,7 +2,7 @@
 
 Every method of :func:`fsms_design.design.tune` designs for the same damping target on the
 design model with ``n`` assumed modes; the report shows the *realised* closed-loop poles
-(recomputed from ``K``, DESIGN.md item 5), margins and the joint motion per millimetre of pluck.
+(recomputed from ``K``, docs/model.rst item 5), margins and the joint motion per millimetre of pluck.
 
 Spillover: a design with ``n`` modes sees only ``q_f1..q_fn``.  Its gain row is evaluated on
 the design model with ``N = eval_modes > n`` assumed modes (the assumed-mode bases are nested,

@@ -4,7 +4,7 @@ For each rig and joint condition (locked: tip mass ``m_r + m_m``; free: the redu
 mass of :meth:`~fsms_design.model.FsmsModel.free_joint_tip_mass`) and each number of
 assumed modes ``n = 1..max_modes``, the undamped natural frequencies and mode shapes of
 the model are compared with the exact solution of the clamped beam with a tip point
-mass (DESIGN.md item 6): the relative frequency error (Rayleigh–Ritz: it converges from
+mass (docs/model.rst item 6): the relative frequency error (Rayleigh–Ritz: it converges from
 above), the modal assurance criterion ``MAC = (a·e)²/((a·a)(e·e))`` and the largest
 difference of the unit-peak shapes.
 """
