@@ -118,6 +118,21 @@ class Beam:
         """Modal damping ratios for ``n`` modes.
 
         A single number applies to every mode; a list must give at least ``n`` values.
+
+        Parameters
+        ----------
+        n : int
+            Number of assumed modes.
+
+        Returns
+        -------
+        tuple of float
+            ``n`` open-loop damping ratios, mode 1 first.
+
+        Raises
+        ------
+        ConfigError
+            When a list gives fewer than ``n`` values.
         """
         z = self.damping_ratio
         if len(z) == 1:
@@ -398,7 +413,14 @@ class Rig:
         return self.link.mass + self.link.hub_mass
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
-        """Plain nested dict of every value that is set (TOML-able; a derived ``I`` is omitted)."""
+        """Plain nested dict of every value that is set (TOML-able; a derived ``I`` is omitted).
+
+        Returns
+        -------
+        dict
+            ``section -> {key: value}``, tuples as lists, ``None`` values left out;
+            :func:`build_rig` of it gives this rig back.
+        """
         out: dict[str, dict[str, Any]] = {}
         for sec, cls in SECTIONS.items():
             obj = getattr(self, sec)
@@ -412,7 +434,15 @@ class Rig:
         return out
 
     def describe(self) -> list[dict[str, Any]]:
-        """One row per key: section, key, value, unit, description and assumption (or None)."""
+        """One row per key: section, key, value, unit, description and assumption (or None).
+
+        Returns
+        -------
+        list of dict
+            Rows with ``key`` (``"section.name"``), ``value``, ``unit``, ``description`` and
+            ``assumption`` (the preset's reason, or ``None`` for a value the paper gives or the
+            user set); the derived ``beam.area_moment`` is filled in.
+        """
         rows = []
         for sec, cls in SECTIONS.items():
             obj = getattr(self, sec)
@@ -432,7 +462,30 @@ class Rig:
         return rows
 
     def with_values(self, **sections: Mapping[str, Any]) -> Rig:
-        """A copy with some values replaced, validated like a file (e.g. ``link={"mass": 1}``)."""
+        """A copy with some values replaced, validated like a file.
+
+        Parameters
+        ----------
+        **sections : mapping
+            Per section the keys to replace, e.g. ``link={"mass": 1.0}``; a replaced value is
+            no longer an assumption.
+
+        Returns
+        -------
+        Rig
+            The new, validated rig (same ``name``).
+
+        Raises
+        ------
+        ConfigError
+            On an unknown section or key, or a value out of range.
+
+        Examples
+        --------
+        >>> from fsms_design.config import load_rig
+        >>> load_rig("unitau").with_values(link={"mass": 0.5}).link.mass
+        0.5
+        """
         data = self.to_dict()
         assumptions = dict(self.assumptions)
         _merge(data, sections, assumptions)
@@ -441,7 +494,27 @@ class Rig:
 
 # --------------------------------------------------------------------------- loading
 def build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
-    """Build the section dataclass ``cls`` from ``data``, checking every key by its field metadata."""
+    """Build the section dataclass ``cls`` from ``data``, checking every key by its field metadata.
+
+    Parameters
+    ----------
+    sec : str
+        The section's name, the prefix of every key in an error (``"beam"``).
+    cls : type
+        The section's dataclass (a value of :data:`SECTIONS`).
+    data : mapping
+        The section's table as read from TOML.
+
+    Returns
+    -------
+    object
+        An instance of ``cls``; keys absent from ``data`` take the dataclass defaults.
+
+    Raises
+    ------
+    ConfigError
+        On an unknown key, a missing required key, a wrong type or a value out of range.
+    """
     if not isinstance(data, Mapping):
         raise ConfigError(sec, data, f"a table [{sec}]")
     known = {f.name: f for f in fields(cls)}
@@ -463,6 +536,20 @@ def build_rig(
     data: Mapping[str, Any], *, name: str = "custom", assumptions: Mapping[str, str] | None = None
 ) -> Rig:
     """Build and validate a :class:`Rig` from a nested mapping (as read from TOML).
+
+    Parameters
+    ----------
+    data : mapping
+        ``section -> {key: value}``, every section of :data:`SECTIONS` optional.
+    name : str, optional
+        Where the rig came from (a preset name or a file path).
+    assumptions : mapping, optional
+        ``"section.key" -> reason`` of the values that are assumptions.
+
+    Returns
+    -------
+    Rig
+        The validated rig.
 
     Raises
     ------
@@ -500,6 +587,25 @@ def first_mode_estimate(beam: Beam, tip_mass: float) -> float:
 
     Within 1.5 % of the exact frequency for every tip-mass ratio (exact as mu -> inf), and cheap:
     a rig is built for every Monte Carlo sample.
+
+    Parameters
+    ----------
+    beam : Beam
+        The beam.
+    tip_mass : float
+        The point mass at the tip [kg], ``m_r + m_m`` with the joint locked.
+
+    Returns
+    -------
+    float
+        The estimated first natural frequency [rad/s].
+
+    Examples
+    --------
+    >>> from fsms_design.config import load_rig, first_mode_estimate
+    >>> rig = load_rig("unitau")
+    >>> round(first_mode_estimate(rig.beam, rig.tip_mass), 1)  # exact: 15.3 rad/s (docs/model.rst item 2)
+    15.3
     """
     return math.sqrt(3.0 * beam.EI / (beam.length**3 * (tip_mass + 0.2357 * beam.mass_per_length * beam.length)))
 
@@ -569,6 +675,19 @@ def load_rig(spec: str | Path | None = None, *, modes: int | None = None) -> Rig
     -------
     Rig
         The validated rig, with the assumptions still in force.
+
+    Raises
+    ------
+    ConfigError
+        On an unknown preset or a missing file, invalid TOML, an unknown key or a value
+        out of range (one line naming the key, the value and what was expected).
+
+    Examples
+    --------
+    >>> from fsms_design.config import load_rig
+    >>> rig = load_rig("unitau", modes=2)
+    >>> rig.model.modes, rig.link.mass
+    (2, 0.45)
     """
     spec = DEFAULT_PRESET if spec is None else str(spec)
     if spec in PRESETS:

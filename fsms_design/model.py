@@ -38,25 +38,52 @@ Array = NDArray[np.float64]
 
 
 def state_names(n: int) -> list[str]:
-    """State names in the order of docs/model.rst ``[q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]``."""
+    """State names in the order of docs/model.rst ``[q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]``.
+
+    Parameters
+    ----------
+    n : int
+        Number of assumed modes.
+
+    Returns
+    -------
+    list of str
+        ``2n + 2`` names.
+
+    Examples
+    --------
+    >>> state_names(2)
+    ['q_r', 'q_f1', 'q_f2', 'dq_r', 'dq_f1', 'dq_f2']
+    """
     q = ["q_r"] + [f"q_f{i}" for i in range(1, n + 1)]
     return q + ["d" + s for s in q]
 
 
 def state_units(n: int) -> list[str]:
-    """Units of :func:`state_names` (modal coordinates carry metres: φ is dimensionless)."""
+    """Units of :func:`state_names` (modal coordinates carry metres: φ is dimensionless).
+
+    Parameters
+    ----------
+    n : int
+        Number of assumed modes.
+
+    Returns
+    -------
+    list of str
+        ``2n + 2`` units, e.g. ``['rad', 'm', 'rad/s', 'm/s']`` for one mode.
+    """
     return ["rad"] + ["m"] * n + ["rad/s"] + ["m/s"] * n
 
 
 @dataclass(frozen=True)
 class FsmsModel:
-    """The nonlinear FSMS model of a rig with ``n`` assumed modes.
+    """The nonlinear FSMS model of a rig with ``n`` assumed modes (Eqs. 1–20, derived by Lagrange).
 
     Parameters
     ----------
-    rig
+    rig : Rig
         Validated rig description.
-    n
+    n : int, optional
         Number of assumed modes (1..12); default ``rig.model.modes``.
 
     Notes
@@ -65,6 +92,15 @@ class FsmsModel:
     :attr:`f_mass`, :attr:`f_velocity`, :attr:`f_dynamics`, :attr:`f_accel_dynamics`,
     :attr:`f_energy`.  Plain numpy-callable wrappers: :meth:`mass_matrix`,
     :meth:`velocity_terms`, :meth:`dynamics`, :meth:`accel_dynamics`, :meth:`energy`.
+
+    Examples
+    --------
+    >>> from fsms_design.config import load_rig
+    >>> model = FsmsModel(load_rig("unitau"), 2)
+    >>> model.mass_matrix([0.0, 0.0, 0.0]).shape   # M(q) of Eq. 14
+    (3, 3)
+    >>> bool(abs(model.M_rr - (0.45 * 0.30**2 / 4 + model.rig.joint_inertia)) < 1e-15)  # Eq. 15
+    True
     """
 
     rig: Rig
@@ -130,7 +166,18 @@ class FsmsModel:
         return 0.25 * self.rig.link.mass * self.rig.link.length**2 + self.rig.joint_inertia
 
     def M_rf(self, q_r: float) -> Array:  # noqa: N802
-        """Coupling row (Eq. 16) at joint angle ``q_r`` [kg m]."""
+        """Coupling row (Eq. 16) at joint angle ``q_r`` [kg m].
+
+        Parameters
+        ----------
+        q_r : float
+            Joint angle [rad].
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            ``m_r L_r / 2 · cos q_r · φ(L_f)``.
+        """
         return self.coupling * np.cos(q_r) * self.tip
 
     @property
@@ -232,32 +279,119 @@ class FsmsModel:
 
     # ----------------------------------------------------------------- numpy wrappers
     def mass_matrix(self, q: ArrayLike) -> Array:
-        """``M(q)`` as a numpy array, shape (n+1, n+1) [kg, kg m, kg m^2]."""
+        """``M(q)`` of Eq. 14 as a numpy array [kg, kg m, kg m^2].
+
+        Parameters
+        ----------
+        q : array_like, shape (n+1,)
+            Generalised coordinates ``[q_r, q_f1..q_fn]``.
+
+        Returns
+        -------
+        ndarray, shape (n+1, n+1)
+            The symmetric positive definite mass matrix (Eqs. 15–17).
+        """
         return np.asarray(self.f_mass(np.asarray(q, float)), dtype=float)
 
     def velocity_terms(self, q: ArrayLike, dq: ArrayLike) -> Array:
-        """``N(q, dq) dq``, shape (n+1,)."""
+        """The velocity terms ``N(q, dq) dq`` of Eq. 14 (Coriolis and centripetal).
+
+        Parameters
+        ----------
+        q, dq : array_like, shape (n+1,)
+            Generalised coordinates and their rates.
+
+        Returns
+        -------
+        ndarray, shape (n+1,)
+            Joint row first; the beam rows are ``N_fr dq_r`` of Eq. 18.
+        """
         return np.asarray(self.f_velocity(np.asarray(q, float), np.asarray(dq, float))).ravel()
 
     def dynamics(self, x: ArrayLike, tau_r: float = 0.0, f_tip: float = 0.0) -> Array:
-        """``dx/dt`` with joint torque ``tau_r`` [N m] and tip force ``f_tip`` [N]."""
+        """``dx/dt`` of Eq. 14 with the joint torque as input.
+
+        Parameters
+        ----------
+        x : array_like, shape (2n+2,)
+            State ``[q_r, q_f, dq_r, dq_f]``.
+        tau_r : float, optional
+            Joint torque [N m] (after the gear).
+        f_tip : float, optional
+            Force on the beam tip along ``y`` [N].
+
+        Returns
+        -------
+        ndarray, shape (2n+2,)
+            The state derivative.
+        """
         return np.asarray(self.f_dynamics(np.asarray(x, float), [tau_r, f_tip])).ravel()
 
     def accel_dynamics(self, x: ArrayLike, ddq_r: float = 0.0, f_tip: float = 0.0) -> Array:
-        """``dx/dt`` with the joint acceleration ``ddq_r`` [rad/s^2] prescribed."""
+        """``dx/dt`` with the joint acceleration prescribed (the beam rows of Eq. 14, Eq. 22).
+
+        Parameters
+        ----------
+        x : array_like, shape (2n+2,)
+            State ``[q_r, q_f, dq_r, dq_f]``.
+        ddq_r : float, optional
+            Joint acceleration [rad/s^2].
+        f_tip : float, optional
+            Force on the beam tip along ``y`` [N].
+
+        Returns
+        -------
+        ndarray, shape (2n+2,)
+            The state derivative; its ``dq_r`` rate is ``ddq_r``.
+        """
         return np.asarray(self.f_accel_dynamics(np.asarray(x, float), [ddq_r, f_tip])).ravel()
 
     def energy(self, x: ArrayLike) -> float:
-        """Total mechanical energy ``T + V`` [J]."""
+        """Total mechanical energy ``T + V`` (Eqs. 4–7) [J].
+
+        Parameters
+        ----------
+        x : array_like, shape (2n+2,)
+            State ``[q_r, q_f, dq_r, dq_f]``.
+
+        Returns
+        -------
+        float
+            Kinetic plus potential energy.
+        """
         t, v = self.f_energy(np.asarray(x, float))
         return float(t) + float(v)
 
     def tip_deflection(self, x: ArrayLike) -> Array:
-        """Beam tip deflection ``w(L_f) = φ(L)^T q_f`` [m] for states ``(..., 2n+2)``."""
+        """Beam tip deflection ``w(L_f) = φ(L)^T q_f`` (Eq. 1) [m].
+
+        Parameters
+        ----------
+        x : array_like, shape (..., 2n+2)
+            One state or a series of states.
+
+        Returns
+        -------
+        ndarray, shape (...)
+            The tip deflection of each state.
+        """
         return np.asarray(x, float)[..., 1 : self.n + 1] @ self.tip
 
     def strain(self, x_pos: ArrayLike, x: ArrayLike) -> Array:
-        """Surface bending strain ``(thickness/2) w''(x_pos)`` [1] for states ``(..., 2n+2)``."""
+        """Surface bending strain ``(thickness/2) w''(x_pos)`` [1], what a strain gauge reads.
+
+        Parameters
+        ----------
+        x_pos : array_like
+            Position(s) along the beam [m], in ``[0, L_f]``.
+        x : array_like, shape (..., 2n+2)
+            One state or a series of states.
+
+        Returns
+        -------
+        ndarray
+            The strain at each position for each state.
+        """
         q_f = np.asarray(x, float)[..., 1 : self.n + 1]
         return 0.5 * self.rig.beam.thickness * self.modes.curvature(x_pos, q_f)
 
@@ -267,6 +401,16 @@ class FsmsModel:
         Eliminating ``ddq_r`` from the zero-torque joint row leaves
         ``m_m + m_r − (m_r L_r cos q_r0 / 2)^2 / M_rr``; at ``q_r0 = 0`` this is
         ``m_m + m_r J_r / (J_r + m_r L_r^2/4)``.
+
+        Parameters
+        ----------
+        q_r0 : float, optional
+            Joint angle [rad].
+
+        Returns
+        -------
+        float
+            The reduced tip mass [kg] (docs/model.rst item 6).
         """
         return self.rig.tip_mass - (self.coupling * np.cos(q_r0)) ** 2 / self.M_rr
 
@@ -285,7 +429,21 @@ def _spd_solve(a: ca.SX, b: ca.SX) -> ca.SX:
 
 
 def equilibrium(n: int, q_r0: float = 0.0) -> Array:
-    """The rest state at joint angle ``q_r0``: ``[q_r0, 0, ..., 0]``."""
+    """The rest state at joint angle ``q_r0``: ``[q_r0, 0, ..., 0]``.
+
+    Parameters
+    ----------
+    n : int
+        Number of assumed modes.
+    q_r0 : float, optional
+        Joint angle [rad].
+
+    Returns
+    -------
+    ndarray, shape (2n+2,)
+        The state.
+    """
+
     x = np.zeros(2 * n + 2)
     x[0] = q_r0
     return x
