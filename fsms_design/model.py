@@ -1,7 +1,7 @@
 """Nonlinear FSMS model derived symbolically with CasADi from the energies (Eqs. 3–13).
 
 Generalised coordinates ``q = [q_r, q_f1..q_fn]``; state ``x = [q, dq]`` (the order of docs/model.rst).
-The kinetic energy is built from the link's centre-of-mass position (Eq. 3),
+The kinetic energy is built from the link's centre-of-mass position (Eq. 3)::
 
     T = 1/2 m_r |dr/dt|^2 + 1/2 J_r dq_r^2 + 1/2 m_m w_t'^2 + 1/2 dq_f^T M_b dq_f   (Eqs. 4, 6)
     V = 1/2 q_f^T K_ff q_f                                                           (Eq. 7)

@@ -79,7 +79,7 @@ class DesignOptions:
         Smallest ``|cos q_r0|`` accepted [1].  The coupling row ``M_rf`` is proportional to
         ``cos q_r0`` (Eq. 16), so every gain and the joint acceleration per millimetre grow
         like ``1/|cos q_r0|``; and the control authority changes by ``|tan q_r0|`` per radian
-        of joint motion.  At 0.1 (|q_r0| within 84.3 deg of the axis) the gains are ten times
+        of joint motion.  At 0.1 (``|q_r0|`` within 84.3 deg of the axis) the gains are ten times
         those at ``q_r0 = 0`` and a joint excursion of 0.1 rad changes the authority by 100 %:
         beyond that a linear design is meaningless.
     """

@@ -1,6 +1,6 @@
 """Linear MPC on the condensed QP (:mod:`.condensed`), solved by DAQP's dual active-set method.
 
-The QP in the N inputs is
+The QP in the N inputs is::
 
     min ½ vᵀ H v + (F ŝ + f_0)ᵀ v + Σ_i (ρ₁ e_i + ρ₂ e_i²)
     s.t. |v_k| ≤ v_max,   lb − e ≤ G v + E ŝ + y_off ≤ ub + e,   e ≥ 0,

@@ -5,7 +5,7 @@ An :class:`MpcDescription` is a frozen, validated statement of the problem.  Con
 while they run.
 
 Problem (design model of docs/model.rst, input ``u = ddq_r``)
---------------------------------------------------------
+-------------------------------------------------------------
 The plant is the design linearisation at the home angle ``q_r0`` (``linearize(model, q_r0,
 "design")``): the joint is a double integrator of ``u`` and the beam obeys
 ``M_ff ddq_f + B_f dq_f + K_ff q_f = −M_fr(q_r0) u`` (Eqs. 22–24 with Eq. 16 at ``q_r0``).

@@ -1,12 +1,12 @@
 """Study kind ``eq28-drift``: the literal Eq. 28 law drifts into the singularity; regulation or MPC removes it.
 
 The paper's law (Eq. 28), ``ddq_r = M_rf^+ (G_D dq_f + G_P q_f − N_fr dq_r)``, makes the
-coupling momentum of Eq. 25 follow the beam: along ``φ(L)``,
+coupling momentum of Eq. 25 follow the beam: along ``φ(L)``::
 
     d/dt (cos q_r dq_r) = φ^T (G_D dq_f + G_P q_f) / (m_r L_r/2 · |φ|²)
 
 exactly (ideal sensors and servo, any ``n``).  Integrated over a pluck from ``q_f0`` at rest,
-once the beam is quiet the joint keeps
+once the beam is quiet the joint keeps::
 
     cos q_r dq_r → φ^T (−G_D q_f0 + G_P ∫ q_f dt) / (m_r L_r/2 · |φ|²)
 
