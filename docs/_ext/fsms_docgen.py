@@ -26,6 +26,7 @@ import dataclasses
 import importlib
 import importlib.util
 import math
+import re
 import textwrap
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -70,6 +71,21 @@ def list_table(header: Iterable[str], rows: Iterable[Iterable[str]], widths: Ite
     return "\n".join(lines) + "\n"
 
 
+#: A reference to the model notes in a docstring or a study description: ``docs/model.rst``,
+#: optionally with ``item N`` (the numbered corrections of ``docs/model.rst``).
+MODEL_REF = re.compile(r"docs/model\.rst(,? item (\d+))?")
+
+
+def link_model_refs(text: str) -> str:
+    """``text`` with each plain reference to ``docs/model.rst [item N]`` made a cross-reference."""
+
+    def link(m: re.Match[str]) -> str:
+        target = f"model-item-{m.group(2)}" if m.group(2) else "model"
+        return f":ref:`{m.group(0)} <{target}>`"
+
+    return MODEL_REF.sub(link, text)
+
+
 # --------------------------------------------------------------------------- CLI pages
 def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
     """Subcommand name -> parser, in ``--help`` order."""
@@ -100,7 +116,8 @@ def _option_row(action: argparse.Action) -> list[str] | None:
             flags += f" {metavar}"
     else:
         flags = str(action.metavar or action.dest)
-    parts = [escape(action.help or "")]
+    text = escape(action.help or "")
+    parts = [text + "." if text and not text.endswith((".", "!", "?", ")")) else text]
     if action.choices is not None:
         parts.append("Choices: " + ", ".join(literal(c) for c in action.choices) + ".")
     if action.required:
@@ -149,7 +166,7 @@ def _default_text(f: dataclasses.Field[Any]) -> str:
         return "absent" if f.default is None else literal(_value(f.default))
     if f.default_factory is not dataclasses.MISSING:
         return literal(_value(f.default_factory()))
-    return "required"
+    return "–"
 
 
 def _value(v: Any) -> str:
@@ -200,9 +217,11 @@ def config_schema() -> str:
         f"``(m_r + m_m) / (rho L_f)`` of at most {config.MAX_TIP_MASS_RATIO:g}; a list of damping ratios "
         "must cover the model's modes.  A simulation is further bounded by its sample and substep counts "
         "(:data:`fsms_design.checks.MAX_SAMPLES`, :data:`fsms_design.checks.MAX_STEPS`).\n",
-        "*Default* is the value of the code's dataclass when a section is omitted entirely; *unitau* and "
-        "*paper-table1* are the presets' values (a value marked † is an assumption: the paper does not give "
-        "it, and the preset's ``[assumptions]`` table says why it was chosen).\n",
+        "A key a file omits keeps its base preset's value (the *unitau* and *paper-table1* columns; a value "
+        "marked † is an assumption: the paper does not give it, and the preset's ``[assumptions]`` table, "
+        "listed at the end of this page, says why it was chosen).  *Code default* is the dataclass's own "
+        "default, which applies only when a rig is built from plain data "
+        "(:func:`fsms_design.config.build_rig`); \"–\" marks a key only a preset or the data can supply.\n",
         ".. code-block:: toml\n\n   base = \"unitau\"\n   [link]\n   mass = 0.6          # kg\n   [beam]\n"
         "   damping_ratio = [0.006, 0.004, 0.004]\n",
     ]
@@ -223,7 +242,7 @@ def config_schema() -> str:
                 cells.append(cell + (" †" if key in assumed else ""))
             cells.append(escape(r["doc"]))
             rows.append(cells)
-        out.append(list_table(["key", "unit", "valid values", "default", *config.PRESETS, "description"], rows,
+        out.append(list_table(["key", "unit", "valid values", "code default", *config.PRESETS, "description"], rows,
                               widths=[14, 8, 22, 10, 10, 10, 26]))
     out.append(heading("Assumptions of the presets", "-"))
     out.append("Every value the paper does not give, and the reason it was chosen, as listed in the preset "
@@ -283,9 +302,9 @@ def study_catalogue(studies_dir: str | Path | None = None) -> str:
         sec.append(f"File ``studies/{path.name}``, kind ``{kind.name}``; run it with "
                    f"``fsms-design study {name}`` (``--quick`` for the reduced size).\n")
         if st.get("description"):
-            sec.append(escape(st["description"]) + "\n")
+            sec.append(link_model_refs(escape(st["description"])) + "\n")
         sec.append(heading("What the kind computes", "~"))
-        sec.append(_kind_doc(kind) + "\n")
+        sec.append(link_model_refs(_kind_doc(kind)) + "\n")
         generic = {"name", "title", "kind", "description", "figures", "tables"}
         rows = []
         for key in ["rigs", "seed", *kind.params]:
@@ -409,7 +428,20 @@ def _on_builder_inited(app: Any) -> None:
     write_pages()
 
 
+def _on_docstring(app: Any, what: str, name: str, obj: Any, options: Any, lines: list[str]) -> None:
+    """Make the docstrings' references to the model notes links (outside literal text)."""
+    for i, line in enumerate(lines):
+        if "docs/model.rst" not in line or line.startswith("    "):  # indented: maybe a literal block
+            continue
+        following = lines[i + 1].strip() if i + 1 < len(lines) else ""
+        if following and set(following) <= set("-=~^"):  # a section title: its underline fits the text
+            continue
+        parts = line.split("``")  # even parts are outside inline literals
+        lines[i] = "``".join(link_model_refs(p) if k % 2 == 0 else p for k, p in enumerate(parts))
+
+
 def setup(app: Any) -> Mapping[str, Any]:
     """Sphinx entry point: generate the pages before the sources are read."""
     app.connect("builder-inited", _on_builder_inited)
+    app.connect("autodoc-process-docstring", _on_docstring)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
