@@ -118,7 +118,15 @@ class DecayEstimate:
         return self.zeta_fit if self.measured else math.nan
 
     def to_json(self) -> dict[str, Any]:
-        """Plain values (NaN as ``None``); the damping ratios only where measured well."""
+        """Plain values (NaN as ``None``); the damping ratios only where measured well.
+
+        Returns
+        -------
+        dict
+            ``status`` and ``reason`` of the verdict, ``zeta`` (``None`` unless measured well),
+            the fit's and the decrement's ratios, ``σ``, ``ω_d``, peaks, window, residual,
+            first peak and noise floor.
+        """
         def f(v: float) -> float | None:
             return float(v) if math.isfinite(v) else None
 
@@ -140,9 +148,25 @@ def half_cycle_peaks(t: ArrayLike, y: ArrayLike, hysteresis: float | None = None
     (``h = hysteresis``, default ``1e-3 max|y|``), so noise near zero cannot split it; the
     extremum of ``|y|`` inside each complete half-cycle is returned.
 
+    Parameters
+    ----------
+    t, y : array_like
+        Sample times [s] and the signal.
+    hysteresis : float, optional
+        The dead band ``h`` about zero (default ``1e-3 max|y|``).
+
     Returns
     -------
-    (t_peaks, y_peaks)
+    t_peaks, y_peaks : ndarray
+        Time and signed value of each peak; the first and last, possibly partial,
+        half-cycles are dropped.
+
+    Examples
+    --------
+    >>> t = np.linspace(0.0, 4.0, 4001)
+    >>> tp, yp = half_cycle_peaks(t, np.sin(2 * np.pi * t))
+    >>> np.round(tp, 3).tolist(), np.round(yp, 3).tolist()
+    ([0.75, 1.25, 1.75, 2.25, 2.75, 3.25], [-1.0, 1.0, -1.0, 1.0, -1.0, 1.0])
     """
     t = np.asarray(t, float)
     y = np.asarray(y, float)
@@ -174,6 +198,18 @@ def peak_envelope(t: ArrayLike, y: ArrayLike, *, noise: float = 0.0) -> Array:
 
     Linear between ``|y(t_0)|`` and the peaks, held after the last one; ``noise`` is the
     dead band of the half-cycles (0: every sign change ends one).
+
+    Parameters
+    ----------
+    t, y : array_like
+        Sample times [s] and the signal.
+    noise : float, optional
+        Dead band of the half-cycles.
+
+    Returns
+    -------
+    ndarray
+        The envelope at every sample time.
     """
     t = np.asarray(t, float)
     a = np.abs(np.asarray(y, float))
@@ -189,6 +225,20 @@ def decay_time(t: ArrayLike, y: ArrayLike, fraction: float = 0.02, *, noise: flo
     :func:`peak_envelope` with the dead band ``noise``; the crossing is interpolated between
     the last envelope sample above and the next.  ``nan`` if it never falls below within
     the record (or ``y(t_0) = 0``).
+
+    Parameters
+    ----------
+    t, y : array_like
+        Sample times [s] and the signal.
+    fraction : float, optional
+        The level, relative to ``|y(t_0)|``.
+    noise : float, optional
+        Dead band of the half-cycles.
+
+    Returns
+    -------
+    float
+        The decay time [s], or NaN.
     """
     t = np.asarray(t, float)
     env = peak_envelope(t, y, noise=noise)
@@ -217,16 +267,34 @@ def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: fl
 
     Parameters
     ----------
-    t, y
+    t, y : array_like
         Samples of the decaying signal (e.g. the tip deflection).
-    t_start
+    t_start : float, optional
         Ignore the response before this time (the excitation) [s].
-    floor
+    floor : float, optional
         Stop at the first peak below ``floor`` times the first peak.
-    noise
+    noise : float, optional
         Absolute amplitude below which peaks are ignored (e.g. a few noise rms).
-    passive
+    passive : bool, optional
         The system cannot gain energy (no vibration law): a growing fit is then ``fit-poor``.
+
+    Returns
+    -------
+    DecayEstimate
+        The fitted and the log-decrement damping ratios, ``σ``, ``ω_d``, the peaks used and
+        the measurement verdict (``ok``, ``no-decay`` or ``fit-poor``); :attr:`DecayEstimate.zeta`
+        is NaN unless the decay was measured well.
+
+    Examples
+    --------
+    An exact damped sinusoid with ``ζ = 0.02`` at 15 rad/s is measured to its ratio:
+
+    >>> t = np.arange(0.0, 20.0, 1e-3)
+    >>> zeta, w = 0.02, 15.0
+    >>> y = np.exp(-zeta * w * t) * np.cos(w * np.sqrt(1 - zeta**2) * t)
+    >>> est = decay_damping(t, y)
+    >>> est.verdict.status.value, round(est.zeta, 4)
+    ('ok', 0.02)
     """
     t = np.asarray(t, float)
     y = np.asarray(y, float)
@@ -324,6 +392,20 @@ def settling_time(t: ArrayLike, y: ArrayLike, band: float = 0.02, final: float =
 
     Returns NaN if the last sample is still outside the band (not settled within the run),
     and ``t[0]`` if it never leaves it.
+
+    Parameters
+    ----------
+    t, y : array_like
+        Sample times [s] and the signal.
+    band : float, optional
+        Half-width of the band, relative to the largest excursion.
+    final : float, optional
+        The value the signal settles to.
+
+    Returns
+    -------
+    float
+        The settling time [s], ``t[0]`` or NaN.
     """
     t = np.asarray(t, float)
     e = np.abs(np.asarray(y, float) - final)
@@ -339,13 +421,35 @@ def settling_time(t: ArrayLike, y: ArrayLike, band: float = 0.02, final: float =
 
 
 def peak_abs(y: ArrayLike) -> float:
-    """``max |y|`` (NaN for an empty signal)."""
+    """``max |y|`` (NaN for an empty signal).
+
+    Parameters
+    ----------
+    y : array_like
+        The signal.
+
+    Returns
+    -------
+    float
+        The peak absolute value.
+    """
     y = np.asarray(y, float)
     return float(np.max(np.abs(y))) if y.size else float("nan")
 
 
 def rms(y: ArrayLike) -> float:
-    """Root mean square (NaN for an empty signal)."""
+    """Root mean square (NaN for an empty signal).
+
+    Parameters
+    ----------
+    y : array_like
+        The signal.
+
+    Returns
+    -------
+    float
+        ``sqrt(mean(y^2))``.
+    """
     y = np.asarray(y, float)
     return float(np.sqrt(np.mean(y**2))) if y.size else float("nan")
 
@@ -357,6 +461,18 @@ def joint_drift_rate(t: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike) -> float:
     ``m_r L_r/2 φ(L) cos q_r dq_r``, so once the beam is quiet the literal Eq. 28 law keeps
     this rate constant while ``dq_r`` itself grows towards the singularity (docs/model.rst
     item 4).  A regulated joint gives 0.
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times [s].
+    q_r, dq_r : array_like
+        Joint angle [rad] and rate [rad/s] at those times.
+
+    Returns
+    -------
+    float
+        The drift rate [rad/s] (NaN for an empty run).
     """
     t = np.asarray(t, float)
     rate = np.asarray(dq_r, float) * np.cos(np.asarray(q_r, float))
@@ -376,6 +492,18 @@ def saturation_verdict(result: Any, share: float = SATURATION_SHARE) -> Verdict:
     (amplifier voltage, DAC, converters; ``m`` servo samples per controller sample), per
     controller sample (the law's acceleration demand) and per substep (the current limit).
     The reason names each limit beyond the share with its fraction.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A finished run.
+    share : float, optional
+        The largest fraction of the run an actuator may spend at a limit (default 5 %).
+
+    Returns
+    -------
+    Verdict
+        ``saturated`` or ``ok``, with each limit's share in its numbers.
     """
     n = max(int(result.n_time), 1)
     info = result.info
@@ -401,6 +529,19 @@ def closed_loop_metrics(result: Any, *, design_damping: float | None = None, ban
     the settling time is the 2 % band of its peak.  ``design_damping`` (the linear
     design's first-mode ratio) is reported beside the estimate with the relative difference.
     ``passive`` (default: the run had no vibration law) makes a growing fit ``fit-poor``.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A finished run.
+    design_damping : float, optional
+        The linear design's first-mode damping ratio, reported beside the estimate.
+    band : float, optional
+        The settling band, relative to the peak.
+    floor : float, optional
+        The decay fit stops at the first peak below this fraction of the first.
+    passive : bool, optional
+        Whether the loop cannot gain energy (default: the run had no vibration law).
 
     Returns
     -------
@@ -455,7 +596,24 @@ def linear_first_mode(model: Any, gain: ArrayLike, q_r0: float = 0.0) -> tuple[f
     :func:`fsms_design.modal.beam_modes` (picked by modal participation, the rule ``tune``
     reports its modes by).  ``gain`` is the linearised law's ``K`` (zero: the servo-held
     open loop).
+
+    Parameters
+    ----------
+    model : FsmsModel
+        The design model.
+    gain : array_like, shape (2n+2,)
+        The gain row, ``u = ddq_r = -K x``.
+    q_r0 : float, optional
+        Joint angle of the design point [rad].
+
+    Returns
+    -------
+    zeta : float
+        The first beam mode's damping ratio.
+    omega : float
+        Its frequency [rad/s].
     """
+
     from .linearize import linearize
     from .modal import beam_modes
 

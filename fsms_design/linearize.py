@@ -84,11 +84,35 @@ class LinearModel:
         )
 
     def input_column(self, name: str) -> Array:
-        """Column of ``B`` for input ``name``."""
+        """Column of ``B`` for input ``name``.
+
+        Parameters
+        ----------
+        name : str
+            One of :attr:`inputs`, e.g. ``"ddq_r"``.
+
+        Returns
+        -------
+        ndarray, shape (n_states,)
+            The input's column.
+        """
         return self.B[:, self.inputs.index(name)]
 
     def output_row(self, name: str) -> tuple[Array, Array]:
-        """Row of ``C`` and of ``D`` for output ``name``."""
+        """Row of ``C`` and of ``D`` for output ``name``.
+
+        Parameters
+        ----------
+        name : str
+            One of :attr:`outputs`, e.g. ``"w_tip"``.
+
+        Returns
+        -------
+        c : ndarray, shape (n_states,)
+            The output's row of ``C``.
+        d : ndarray, shape (n_inputs,)
+            The output's row of ``D``.
+        """
         i = self.outputs.index(name)
         return self.C[i], self.D[i]
 
@@ -153,11 +177,11 @@ def linearize(model: FsmsModel, q_r0: float = 0.0, joint: Joint = "design") -> L
 
     Parameters
     ----------
-    model
+    model : FsmsModel
         The nonlinear model.
-    q_r0
+    q_r0 : float, optional
         Joint angle [rad].
-    joint
+    joint : {'design', 'locked', 'free'}, optional
         ``"locked"``, ``"free"`` or ``"design"`` (see module docstring).
 
     Returns
@@ -166,7 +190,28 @@ def linearize(model: FsmsModel, q_r0: float = 0.0, joint: Joint = "design") -> L
         Outputs: ``q_r``, ``dq_r``, ``w_tip``, ``dw_tip``, ``y_ee``, ``strain_1..3`` (at
         ``GAUGE_FRACTIONS`` of the length) and ``a_tip`` (tip acceleration, with feed-through);
         the locked model drops the joint outputs.
+
+    Raises
+    ------
+    InputError
+        An unknown ``joint`` or a non-finite ``q_r0``.
+
+    Examples
+    --------
+    The design model (docs/model.rst, conventions): the joint is a double integrator of the
+    input ``u = ddq_r``, and ``.ss`` is a python-control system:
+
+    >>> from fsms_design.config import load_rig
+    >>> from fsms_design.model import FsmsModel
+    >>> lin = linearize(FsmsModel(load_rig("unitau"), 1), joint="design")
+    >>> lin.states, lin.inputs
+    (('q_r', 'q_f1', 'dq_r', 'dq_f1'), ('ddq_r',))
+    >>> float(lin.input_column("ddq_r")[2])
+    1.0
+    >>> lin.ss.nstates
+    4
     """
+
     if joint not in JOINTS:
         raise InputError(f"joint = {joint!r}: expected one of {list(JOINTS)}")
     q_r0 = check_angle(q_r0)

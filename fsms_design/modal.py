@@ -81,7 +81,15 @@ class ModalResult:
         return self.frequencies_rad_s / (2 * np.pi)
 
     def to_json(self) -> dict[str, Any]:
-        """JSON-able summary (the ``modal --json`` object)."""
+        """JSON-able summary (the ``modal --json`` object).
+
+        Returns
+        -------
+        dict
+            Frequencies [rad/s and Hz], damping ratios, undamped and exact frequencies with
+            the relative error, the joint's modal input gains and coupling factors (and the
+            rigid eigenvalues with the joint free).
+        """
         out: dict[str, Any] = {
             "joint": self.joint,
             "angle_rad": self.q_r0,
@@ -106,7 +114,18 @@ REAL_TOL = 1e-9
 
 
 def sort_eigs(eigs: ArrayLike) -> CArray:
-    """Eigenvalues sorted by modulus, then imaginary part (the order results store)."""
+    """Eigenvalues sorted by modulus, then imaginary part (the order results store).
+
+    Parameters
+    ----------
+    eigs : array_like
+        Complex eigenvalues.
+
+    Returns
+    -------
+    ndarray of complex
+        The same eigenvalues, sorted.
+    """
     eigs = np.asarray(eigs, complex)
     return eigs[np.lexsort((eigs.imag, np.round(np.abs(eigs), 12)))]
 
@@ -168,15 +187,15 @@ def beam_participation(model: FsmsModel, vectors: ArrayLike) -> Array:
 
     Parameters
     ----------
-    model
+    model : FsmsModel
         Its ``n`` modes are the beam coordinates (a truth plant: its ``P`` modes).
-    vectors
-        ``(2n + 2 + m, N)`` eigenvectors (columns) of the whole state, ``m >= 0``; square.
+    vectors : array_like, shape (2n+2+m, N)
+        Eigenvectors (columns) of the whole state, ``m >= 0``; square.
 
     Returns
     -------
-    Array
-        ``(n, N)`` participations in [0, 1]; a column sums to at most 1.
+    ndarray, shape (n, N)
+        Participations in [0, 1]; a column sums to at most 1.
     """
     n = model.n
     v = np.asarray(vectors, complex)
@@ -208,15 +227,21 @@ def beam_modes(model: FsmsModel, eigenvalues: ArrayLike, eigenvectors: ArrayLike
 
     Parameters
     ----------
-    model
+    model : FsmsModel
         Gives the beam's locked modal coordinates and the mode count.
-    eigenvalues, eigenvectors
+    eigenvalues, eigenvectors : array_like
         ``np.linalg.eig`` of the closed-loop matrix: ``(N,)`` and ``(2n + 2 + m, N)``.
-    sample_time
+    sample_time : float, optional
         ``None``: continuous-time eigenvalues.  Else those of a sampled loop's transition
         matrix (``z``), reported as ``s = ln z / T_s`` on the branch of each eigenvector's own
         modal rate (a mode above the Nyquist rate keeps its true frequency, and its place in
         the ascending order).
+
+    Returns
+    -------
+    BeamModes
+        The ``n`` beam modes (eigenvalues, frequencies, damping ratios, participations) in
+        ascending frequency and the other poles of the loop.
 
     Raises
     ------
@@ -321,6 +346,16 @@ def shape_sign_fixed(shapes: Array) -> Array:
     """Normalise columns to unit peak, signed so the tip (last row) is positive.
 
     Where the tip value is negligible (a node at the tip) the largest entry is made positive.
+
+    Parameters
+    ----------
+    shapes : ndarray, shape (stations, k)
+        Mode shapes sampled from root to tip, one per column.
+
+    Returns
+    -------
+    ndarray, shape (stations, k)
+        The normalised shapes.
     """
     out = np.array(shapes, float)
     for k in range(out.shape[1]):
@@ -341,14 +376,38 @@ def modal_analysis(
 
     Parameters
     ----------
-    model
+    model : FsmsModel
         The nonlinear model (its ``n`` modes are analysed).
-    joint
+    joint : {'locked', 'free'}, optional
         ``"locked"`` (ideal servo) or ``"free"`` (zero torque, rotor inertia on the joint).
-    q_r0
+    q_r0 : float, optional
         Joint angle [rad].
-    stations
+    stations : int, optional
         Number of beam stations for the mode shapes.
+
+    Returns
+    -------
+    ModalResult
+        Frequencies and damping ratios of the linearised model's beam modes (:func:`beam_modes`),
+        the undamped frequencies, the exact cantilever-with-tip-mass reference
+        (docs/model.rst item 6), the mode shapes and the joint's controllability.
+
+    Raises
+    ------
+    InputError
+        An unknown ``joint``.
+
+    Examples
+    --------
+    The assumed modes converge on the exact cantilever from above (Rayleigh–Ritz):
+
+    >>> from fsms_design.config import load_rig
+    >>> from fsms_design.model import FsmsModel
+    >>> res = modal_analysis(FsmsModel(load_rig("unitau"), 3))
+    >>> round(float(res.exact_rad_s[0]), 1)          # rad/s, docs/model.rst item 2
+    15.3
+    >>> bool(all(res.undamped_rad_s >= res.exact_rad_s))
+    True
     """
     if joint not in ("locked", "free"):
         raise InputError(f"joint = {joint!r}: expected 'locked' or 'free'")
@@ -386,7 +445,15 @@ def modal_analysis(
 def joint_controllability(model: FsmsModel, q_r0: float = 0.0) -> tuple[Array, Array]:
     """How strongly the joint acceleration reaches each locked-joint flexible mode.
 
+    Parameters
+    ----------
+    model : FsmsModel
+        The model (its ``n`` locked-joint modes).
+    q_r0 : float, optional
+        Joint angle [rad]; the coupling row ``M_rf`` scales with ``cos q_r0`` (Eq. 16).
+
     Returns
+
     -------
     gain
         ``b_k = |v_k^T M_fr(q_r0)|`` with mass-normalised locked modes ``v_k``

@@ -105,6 +105,12 @@ def plant_chain_model(plant: FsmsModel, sensors: SensorSuite, q_r0: float = 0.0)
         Its sensor suite (built on ``plant``, with the loop's sample times).
     q_r0
         Joint angle of the operating point [rad].
+
+    Returns
+    -------
+    LinearModel
+        Kind ``"plant-chain"``: continuous-time ``(A, B, C, D)`` from the voltage ``V`` to the
+        channels ``pot``, ``tach``, ``strain_1..3``, ``accel``.
     """
     n = plant.n
     mot = plant.rig.motor
@@ -164,7 +170,18 @@ class LoopParts:
 
 
 def loop_labels(parts: LoopParts) -> tuple[str, ...]:
-    """Names of the loop state ``X`` (the order of :func:`one_period_map`)."""
+    """Names of the loop state ``X`` (the order of :func:`one_period_map`).
+
+    Parameters
+    ----------
+    parts : LoopParts
+        The loop.
+
+    Returns
+    -------
+    tuple of str
+        Plant and chain states, estimator states, ``q_ref``, ``w_ref``, ``z_int``, ``u_prev``.
+    """
     return (*parts.plant_chain.states, *parts.estimator.state_labels, "q_ref", "w_ref", "z_int", "u_prev")
 
 
@@ -172,6 +189,17 @@ def one_period_map(parts: LoopParts) -> Array:
     """The matrix ``M`` of ``X[k+1] = M X[k]`` over one controller period (module docstring).
 
     Every signal is written as a row over ``X``; the servo's samples are composed in order.
+
+    Parameters
+    ----------
+    parts : LoopParts
+        The plant with its sensor chain, the estimator, the servo gains, the law's ``K`` and
+        the sample times.
+
+    Returns
+    -------
+    ndarray, shape (N, N)
+        ``M``, with ``N`` the length of :func:`loop_labels`.
     """
     pc, est, sv = parts.plant_chain, parts.estimator, parts.servo
     n_xi, n_s = pc.A.shape[0], est.n_states
@@ -228,7 +256,14 @@ class BeamMode:
     eigenvalue: complex
 
     def to_json(self) -> dict[str, Any]:
-        """Plain values."""
+        """Plain values.
+
+        Returns
+        -------
+        dict
+            ``mode``, ``designed``, ``frequency_rad_s``, ``damping_ratio``, ``open_loop_rad_s``,
+            ``aliased``, ``participation`` and ``z`` as ``[re, im]``.
+        """
         return {"mode": self.index, "designed": self.designed, "frequency_rad_s": self.frequency_rad_s,
                 "damping_ratio": self.damping_ratio, "open_loop_rad_s": self.open_loop_rad_s,
                 "aliased": self.aliased, "participation": self.share,
@@ -283,7 +318,20 @@ class LoopPrediction:
         return min(m.damping_ratio for m in self.modes if m.designed)
 
     def verdict(self, target: float | None = None) -> Verdict:
-        """``ok``, ``target-missed``, ``spillover-unstable`` or ``unstable``, with the numbers."""
+        """``ok``, ``target-missed``, ``spillover-unstable`` or ``unstable``, with the numbers.
+
+        Parameters
+        ----------
+        target : float, optional
+            The design's damping target: the design modes must reach 0.99 of it.
+
+        Returns
+        -------
+        Verdict
+            ``unstable`` (or ``spillover-unstable`` when only unmodelled modes are), else
+            ``target-missed``, else ``ok``; its numbers are the spectral radius and the
+            least-damped ratios.
+        """
         nums = {"spectral_radius": self.spectral_radius, "least_damped_zeta": self.least_damped_zeta,
                 "design_zeta": self.design_zeta}
         bad = [m for m in self.modes if m.damping_ratio <= 0.0]
@@ -298,7 +346,19 @@ class LoopPrediction:
         return Verdict(Status.OK, "", nums)
 
     def to_json(self, target: float | None = None) -> dict[str, Any]:
-        """The ``loop --json`` object."""
+        """The ``loop --json`` object.
+
+        Parameters
+        ----------
+        target : float, optional
+            The damping target the verdict is judged against.
+
+        Returns
+        -------
+        dict
+            Sample time, plant and design mode counts, stability, spectral radius, the
+            least-damped ratios, one entry per beam mode, the other poles, the verdict, ``info``.
+        """
         def pole(z: complex) -> list[float]:
             return [float(z.real), float(z.imag)]
 
@@ -311,7 +371,22 @@ class LoopPrediction:
 
 
 def predict_parts(parts: LoopParts, plant: FsmsModel, design_modes: int) -> LoopPrediction:
-    """Build ``M``, find its eigenvalues and name the beam modes (:func:`~fsms_design.modal.beam_modes`)."""
+    """Build ``M``, find its eigenvalues and name the beam modes (:func:`~fsms_design.modal.beam_modes`).
+
+    Parameters
+    ----------
+    parts : LoopParts
+        The loop.
+    plant : FsmsModel
+        The truth plant (``P`` modes) whose beam modes are named.
+    design_modes : int
+        ``n``: the plant modes ``1..n`` are the designed ones.
+
+    Returns
+    -------
+    LoopPrediction
+        The prediction (empty ``info``).
+    """
     m = one_period_map(parts)
     eigs, vecs = np.linalg.eig(m)
     found = beam_modes(plant, eigs, vecs, sample_time=parts.sample_time)
@@ -343,6 +418,18 @@ def law_gain(law: Any, q_r0: float = 0.0) -> Array:
     Linear laws give their ``K``; Eq. 28 its exact linearisation; an MPC controller the
     unconstrained LQR of its weights (exact while no limit is active).
 
+    Parameters
+    ----------
+    law : VibrationLaw
+        A law with a ``linear_gain(q_r0)`` method.
+    q_r0 : float, optional
+        Joint angle of the operating point [rad].
+
+    Returns
+    -------
+    ndarray, shape (2n+2,)
+        The gain row.
+
     Raises
     ------
     InputError
@@ -363,6 +450,22 @@ def predict(spec: Any) -> LoopPrediction:
     (:attr:`~fsms_design.sim.SimulationSpec.ideal_sensing`), continuous in time when the law
     is evaluated continuously (``spec.continuous`` and a CasADi law), else the demand held over
     each sample.  Quantisation, noise, saturations and Coulomb friction are left out.
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+        The loop: design model, law, estimator, sample time, truth-plant order, joint angle.
+
+    Returns
+    -------
+    LoopPrediction
+        Per beam mode of the truth plant its frequency and damping ratio, the other poles,
+        stability; ``info`` names the loop and the truth plant.
+
+    Raises
+    ------
+    InputError
+        A law without a linearisation (:func:`law_gain`).
     """
     k = law_gain(spec.law, spec.q_r0)
     info = {"truth_plant": spec.plant_order.to_json(), "q_r0": float(spec.q_r0), "loop": "ideal" if spec.ideal
@@ -409,19 +512,19 @@ def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None,
 
     Parameters
     ----------
-    model
+    model : FsmsModel
         The design model (``n`` modes: what the estimator and the law know).
-    gain
-        The law's ``K`` (``a = −K x̂``, ``(2n+2,)``), e.g. ``DesignResult.K``.
-    plant_modes
+    gain : array_like, shape (2n+2,)
+        The law's ``K`` (``a = −K x̂``), e.g. ``DesignResult.K``.
+    plant_modes : int, optional
         ``P`` of the truth plant (default :func:`~fsms_design.plant.truth_plant_modes`).
-    estimator
+    estimator : str, optional
         One of :data:`~fsms_design.estimator.ESTIMATORS`.
-    sample_time
+    sample_time : float, optional
         Controller sample time [s] (default ``control.sample_time``).
-    q_r0
+    q_r0 : float, optional
         Joint angle of the operating point [rad].
-    ideal
+    ideal : bool, optional
         The ideal loop (perfect servo, ideal sensing) instead of the realistic one.
 
     Returns
@@ -429,7 +532,21 @@ def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None,
     LoopPrediction
         Per beam mode of the truth plant its frequency and damping ratio, the other poles,
         stability and the least-damped ratio.
+
+    Examples
+    --------
+    A one-mode LQR design on the rig's default loop (1 ms, Kalman filter, a truth plant with
+    more modes than the design, docs/model.rst item 8):
+
+    >>> from fsms_design.config import load_rig
+    >>> from fsms_design.design import tune
+    >>> from fsms_design.model import FsmsModel
+    >>> model = FsmsModel(load_rig("unitau"), 1)
+    >>> pred = predict_loop(model, tune(model, "lqr", 0.05).K)
+    >>> pred.stable, pred.plant_modes > model.n, pred.modes[0].designed
+    (True, True, True)
     """
+
     from .controller import LinearLaw
     from .sim import SimulationSpec
 

@@ -39,7 +39,18 @@ assert tuple(DESIGNERS) == METHODS
 
 
 def rig_fingerprint(model: FsmsModel) -> str:
-    """Short hash of the rig values and mode count (to match a gains file with its rig)."""
+    """Short hash of the rig values and mode count (to match a gains file with its rig).
+
+    Parameters
+    ----------
+    model : FsmsModel
+        The model whose rig and mode count are hashed.
+
+    Returns
+    -------
+    str
+        16 hexadecimal digits of the SHA-256 of the rig's values and ``n``.
+    """
     text = dumps({"rig": model.rig.to_dict(), "n": model.n}, indent=None)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -50,18 +61,18 @@ def tune(model: FsmsModel, method: str, zeta: float, q_r0: float = 0.0,
 
     Parameters
     ----------
-    model
+    model : FsmsModel
         The rig's model; its ``n`` modes are designed for.
-    method
+    method : {'imsc', 'place', 'lqr', 'lmi'}
         ``"imsc"`` (the paper's Eqs. 26–29 with joint regulation), ``"place"`` (single-input
         pole placement), ``"lqr"`` (modal-energy LQR, weight searched) or ``"lmi"`` (robust
         regional pole placement over payload and angle ranges).
-    zeta
+    zeta : float
         Target damping ratio of the flexible modes, in (0, 1).
-    q_r0
+    q_r0 : float, optional
         Joint angle of the design point [rad]; ``|cos q_r0| >= options.min_cos_angle``.
-    options
-        Method options (:class:`DesignOptions`).
+    options : DesignOptions, optional
+        Method options (:class:`~fsms_design.design.DesignOptions`); default ``DesignOptions()``.
 
     Returns
     -------
@@ -75,6 +86,18 @@ def tune(model: FsmsModel, method: str, zeta: float, q_r0: float = 0.0,
         Unknown method, ``zeta`` outside (0, 1), ``q_r0`` near +-90 deg, bad options.
     DesignError
         Uncontrollable modes, unreachable or infeasible targets, ill-conditioned placements.
+
+    Examples
+    --------
+    Pole placement for one mode puts the realised first-mode damping on the target:
+
+    >>> from fsms_design.config import load_rig
+    >>> from fsms_design.model import FsmsModel
+    >>> res = tune(FsmsModel(load_rig("unitau"), 1), "place", 0.05)
+    >>> res.K.shape                      # u = ddq_r = -K x, x = [q_r, q_f1, dq_r, dq_f1]
+    (4,)
+    >>> round(float(res.damping_ratios[0]), 4)
+    0.05
     """
     if method not in METHODS:
         raise InputError(f"method = {method!r}: expected one of {list(METHODS)}")
@@ -92,7 +115,35 @@ def tune(model: FsmsModel, method: str, zeta: float, q_r0: float = 0.0,
 
 def analyse(dm: DesignModel, method: str, zeta: float, K: Array, g_p: Array, g_d: Array,
             method_info: dict[str, Any], options: DesignOptions, elapsed: float = 0.0) -> DesignResult:
-    """The closed-loop facts of a gain row ``K`` on the design model, as a :class:`DesignResult`."""
+    """The closed-loop facts of a gain row ``K`` on the design model, as a :class:`DesignResult`.
+
+    Parameters
+    ----------
+    dm : DesignModel
+        The prepared design model (:func:`~fsms_design.design.analysis.prepare`).
+    method : str
+        The method's name, recorded in the result.
+    zeta : float
+        The damping target, in (0, 1).
+    K : ndarray, shape (2n+2,)
+        The gain row, ``u = ddq_r = -K x``.
+    g_p, g_d : ndarray, shape (n, n)
+        The paper's ``G_P``, ``G_D`` (Eq. 26) that go with ``K``.
+    method_info : dict
+        What the method reports about itself (its ``warnings`` are kept).
+    options : DesignOptions
+        The options the design used.
+    elapsed : float, optional
+        Design time [s], recorded in the result's ``info``.
+
+    Returns
+    -------
+    DesignResult
+        The realised closed-loop poles, damping ratios and frequencies of the design model
+        (docs/model.rst item 5), the margins at the plant input, the pluck peaks and the
+        warnings (target missed, unstable, overdamped).
+    """
+
     split = split_modes(dm, K)
     gm, pm = loop_margins(dm, K)
     acc, ang, pluck_warn = pluck_peaks(dm, K)

@@ -28,7 +28,18 @@ CHUNK_SUBSTEPS = 100_000
 
 
 def build_loop(spec: SimulationSpec) -> _Loop:
-    """The loop of a spec: realistic, ideal continuous (RK4, CasADi laws) or ideal sampled."""
+    """The loop of a spec: realistic, ideal continuous (RK4, CasADi laws) or ideal sampled.
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+        What to simulate.
+
+    Returns
+    -------
+    RealisticLoop or IdealContinuousLoop or IdealSampledLoop
+        The loop, not yet run (its sample function is built on first use).
+    """
     if not spec.ideal:
         return RealisticLoop(spec)
     if spec.continuous and is_symbolic(spec.law) and spec.backend != "python":
@@ -45,7 +56,30 @@ def check_work(spec: SimulationSpec, loop: _Loop | None = None, *, duration_key:
     (:data:`~fsms_design.checks.MAX_STEPS`).  The generated code is bounded separately
     (:data:`~fsms_design.sim.codegen.MAX_SOURCE_BYTES`: a larger function runs in the VM).
     The error names ``duration_key`` or ``sample_time_key`` (flags on the command line).
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+        What to simulate.
+    loop : optional
+        The spec's loop if already built (:func:`build_loop`).
+    duration_key, sample_time_key : str, optional
+        The names the error gives the duration and the sample time.
+    error : type, optional
+        :class:`~fsms_design.errors.ConfigError` (a description) or
+        :class:`~fsms_design.errors.InputError` (a flag).
+
+    Returns
+    -------
+    int
+        The plant substeps the run will take (0 for the adaptive CVODES path).
+
+    Raises
+    ------
+    ConfigError or InputError
+        Too many substeps per sample or in all, naming the key to change and what fits.
     """
+
     if _uses_cvodes(spec):
         return 0  # adaptive steps, bounded by CVODES' own step limit per sample
     loop = build_loop(spec) if loop is None else loop

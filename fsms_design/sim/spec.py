@@ -24,48 +24,64 @@ IDEAL_INTEGRATORS: tuple[str, ...] = ("rk4", "cvodes")
 
 @dataclass(frozen=True, eq=False)
 class SimulationSpec:
-    """What to simulate.
+    """What to simulate: the design model, the law and the loop around them (docs/model.rst item 8).
 
     Parameters
     ----------
-    model
+    model : FsmsModel
         The FSMS model (rig and mode count).
-    law
+    law : VibrationLaw, optional
         The vibration law; ``None`` means none (the servo holds the joint).
-    estimator
+    estimator : str, optional
         One of :data:`~fsms_design.estimator.ESTIMATORS` (realistic loop only).
-    disturbance
+    disturbance : DisturbanceSpec, optional
         The excitation (resolved against the rig's ``[disturbance]`` values).
-    duration
+    duration : float, optional
         Simulated time [s]; the samples are ``t_k = k Ts`` for ``t_k <= duration``.
-    sample_time
+    sample_time : float, optional
         ``Ts`` [s]; default ``rig.control.sample_time``.
-    ideal
+    ideal : bool, optional
         Ideal sensors and a perfect acceleration servo.
-    continuous
+    continuous : bool, optional
         With ``ideal`` and a law with a CasADi form: continuous-time closed loop (else sampled).
-    ideal_integrator
+    ideal_integrator : {'rk4', 'cvodes'}, optional
         Continuous ideal loop: ``"rk4"`` (compiled fixed step) or ``"cvodes"`` (adaptive).
-    seed
+    seed : int, optional
         Seed of the sensor noise.
-    q_r0
+    q_r0 : float, optional
         Joint angle of the reference, of the estimator's linearisation and (without
         ``initial_state``) of the start [rad].
-    backend
+    backend : {'auto', 'compiled', 'casadi', 'python'}, optional
         ``auto`` (compiled if possible), ``compiled``, ``casadi`` (CasADi virtual machine) or
         ``python`` (the plain sample loop; the ideal loop is then sampled with a zero-order hold).
-    initial_state
+    initial_state : array_like, optional
         The mechanical state at ``t = 0``, ``x = [q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]``
         (``2n + 2`` finite numbers, or ``2P + 2`` for the truth plant); it replaces the
         disturbance's (rest at ``q_r0``, deflected if a pluck).  A design-sized state is put
         into the plant's first ``n`` modes (the assumed-mode functions are nested, so the
         deflection is the same).  ``None``: the disturbance's.
-    plant_modes
+    plant_modes : int, optional
         ``P >= n``: the truth plant's number of assumed modes (docs/model.rst item 8).  The model
         ``model`` (``n`` modes) is what the estimator and the law know; the plant the loop
         integrates and the sensors read has ``P``.  ``None``: the default rule
         (:func:`~fsms_design.plant.truth_plant_modes`: every beam mode below the Nyquist
         frequency, at least ``n + 3``, at most 12).
+
+    Raises
+    ------
+    ConfigError
+        A law of the wrong size, an unknown choice, a duration or sample time out of range,
+        too many samples, a malformed ``initial_state`` or ``plant_modes``.
+
+    Examples
+    --------
+    The default truth plant of a one-mode design at 1 ms has more modes than the design:
+
+    >>> from fsms_design.config import load_rig
+    >>> from fsms_design.model import FsmsModel
+    >>> spec = SimulationSpec(FsmsModel(load_rig("unitau"), 1), duration=2.0)
+    >>> spec.n_samples, spec.sample_time, spec.plant_order.modes >= 4
+    (2001, 0.001, True)
     """
 
     model: FsmsModel
@@ -186,7 +202,25 @@ def embed_state(x: Array, p: int) -> Array:
 
     The assumed-mode functions of Eq. 2 do not depend on how many are taken, so the first
     ``n`` coordinates of a ``p``-mode model describe the same deflection.
+
+    Parameters
+    ----------
+    x : ndarray, shape (2n+2,)
+        The state ``[q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn]``.
+    p : int
+        The larger mode count.
+
+    Returns
+    -------
+    ndarray, shape (2p+2,)
+        The same state with ``q_f(n+1..p)`` and their rates at 0 (``x`` itself when ``p = n``).
+
+    Examples
+    --------
+    >>> embed_state(np.array([0.1, 0.01, 0.0, 0.2]), 2).tolist()
+    [0.1, 0.01, 0.0, 0.0, 0.2, 0.0]
     """
+
     n = (x.size - 2) // 2
     if n == p:
         return x

@@ -100,7 +100,7 @@ def _check(study: Study) -> dict[str, Any]:
     tables=("runs",),
 )
 def mpc_vs_linear(study: Study) -> Plan:
-    """MPC vs linear laws under joint limits for growing plucks: peak ``|q_r|`` vs limit, voltage, damping, solve times."""
+    """MPC vs linear laws under joint limits for growing plucks: peak angle vs limit, voltage, damping, solve times."""
     p = _check(study)
     top = p["plucks_mm"][-1]
     cases = [Case(f"{label}/pluck={mm:g}mm/{law}", limits_case,
