@@ -613,7 +613,6 @@ def linear_first_mode(model: Any, gain: ArrayLike, q_r0: float = 0.0) -> tuple[f
     omega : float
         Its frequency [rad/s].
     """
-
     from .linearize import linearize
     from .modal import beam_modes
 

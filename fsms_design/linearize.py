@@ -211,7 +211,6 @@ def linearize(model: FsmsModel, q_r0: float = 0.0, joint: Joint = "design") -> L
     >>> lin.ss.nstates
     4
     """
-
     if joint not in JOINTS:
         raise InputError(f"joint = {joint!r}: expected one of {list(JOINTS)}")
     q_r0 = check_angle(q_r0)

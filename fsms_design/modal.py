@@ -453,7 +453,6 @@ def joint_controllability(model: FsmsModel, q_r0: float = 0.0) -> tuple[Array, A
         Joint angle [rad]; the coupling row ``M_rf`` scales with ``cos q_r0`` (Eq. 16).
 
     Returns
-
     -------
     gain
         ``b_k = |v_k^T M_fr(q_r0)|`` with mass-normalised locked modes ``v_k``

@@ -443,7 +443,6 @@ def equilibrium(n: int, q_r0: float = 0.0) -> Array:
     ndarray, shape (2n+2,)
         The state.
     """
-
     x = np.zeros(2 * n + 2)
     x[0] = q_r0
     return x

@@ -546,7 +546,6 @@ def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None,
     >>> pred.stable, pred.plant_modes > model.n, pred.modes[0].designed
     (True, True, True)
     """
-
     from .controller import LinearLaw
     from .sim import SimulationSpec
 

@@ -143,7 +143,6 @@ def analyse(dm: DesignModel, method: str, zeta: float, K: Array, g_p: Array, g_d
         (docs/model.rst item 5), the margins at the plant input, the pluck peaks and the
         warnings (target missed, unstable, overdamped).
     """
-
     split = split_modes(dm, K)
     gm, pm = loop_margins(dm, K)
     acc, ang, pluck_warn = pluck_peaks(dm, K)

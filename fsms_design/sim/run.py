@@ -79,7 +79,6 @@ def check_work(spec: SimulationSpec, loop: _Loop | None = None, *, duration_key:
     ConfigError or InputError
         Too many substeps per sample or in all, naming the key to change and what fits.
     """
-
     if _uses_cvodes(spec):
         return 0  # adaptive steps, bounded by CVODES' own step limit per sample
     loop = build_loop(spec) if loop is None else loop

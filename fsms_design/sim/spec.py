@@ -220,7 +220,6 @@ def embed_state(x: Array, p: int) -> Array:
     >>> embed_state(np.array([0.1, 0.01, 0.0, 0.2]), 2).tolist()
     [0.1, 0.01, 0.0, 0.0, 0.2, 0.0]
     """
-
     n = (x.size - 2) // 2
     if n == p:
         return x
