@@ -13,6 +13,7 @@ import dataclasses
 import doctest
 import importlib
 import importlib.util
+import inspect
 import re
 from pathlib import Path
 from types import ModuleType
@@ -116,3 +117,75 @@ def test_docstring_examples_run(name: str) -> None:
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.attempted > 0, f"{name} has no docstring example"
     assert result.failed == 0
+
+
+#: The main entry modules: every public function and method documents its parameters and result.
+NUMPYDOC_MODULES = (
+    "fsms_design.config",
+    "fsms_design.model",
+    "fsms_design.design.core",
+    "fsms_design.prediction",
+    "fsms_design.sim.run",
+    "fsms_design.sim.spec",
+    "fsms_design.modal",
+    "fsms_design.linearize",
+    "fsms_design.analysis",
+)
+
+
+def undocumented(module: ModuleType) -> list[str]:
+    """``name: section`` for each public function or method of ``module`` whose numpydoc section is missing.
+
+    A callable with arguments (besides ``self``/``cls``) needs a ``Parameters`` section; one
+    whose return annotation is not ``None`` needs ``Returns``.
+    """
+    found = []
+    for name, obj in vars(module).items():
+        if name.startswith("_") or getattr(obj, "__module__", None) != module.__name__:
+            continue
+        members = [(name, obj)] if inspect.isfunction(obj) else []
+        if inspect.isclass(obj):
+            members = [(f"{name}.{k}", v) for k, v in vars(obj).items()
+                       if not k.startswith("_") and inspect.isfunction(v)]
+        for label, fn in members:
+            doc = inspect.getdoc(fn) or ""
+            sig = inspect.signature(fn)
+            if [p for p in sig.parameters if p not in ("self", "cls")] and "Parameters\n----------" not in doc:
+                found.append(f"{label}: Parameters")
+            if sig.return_annotation not in (None, "None", inspect.Signature.empty) and "Returns\n-------" not in doc:
+                found.append(f"{label}: Returns")
+    return found
+
+
+@pytest.mark.parametrize("name", NUMPYDOC_MODULES)
+def test_entry_modules_have_numpydoc_sections(name: str) -> None:
+    missing = undocumented(importlib.import_module(name))
+    assert not missing, f"{name}: " + ", ".join(missing)
+
+
+def test_the_section_check_finds_a_missing_section() -> None:
+    fake = ModuleType("fake_module")
+
+    def documented(x: int) -> int:
+        """Double.
+
+        Parameters
+        ----------
+        x : int
+            A number.
+
+        Returns
+        -------
+        int
+            ``2 x``.
+        """
+        return 2 * x
+
+    def bare(x: int) -> int:
+        """Double."""
+        return 2 * x
+
+    for fn in (documented, bare):
+        fn.__module__ = fake.__name__
+        setattr(fake, fn.__name__, fn)
+    assert undocumented(fake) == ["bare: Parameters", "bare: Returns"]
