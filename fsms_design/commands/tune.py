@@ -10,10 +10,12 @@ import numpy as np
 from ..checks import check_angle, check_zeta
 from ..cli import add_common, add_modes, rig_from_args
 from ..design import METHODS, DesignOptions, DesignResult, tune
-from ..errors import InputError, one_line
-from ..io import dumps, finite_jsonable, write_json_atomic
+from ..errors import InputError
+from ..gains import gains_record
+from ..gains import rig_prediction as rig_prediction  # where it was
+from ..io import dumps, write_json_atomic
 from ..model import FsmsModel, state_names
-from ..prediction import LoopPrediction, predict_loop
+from ..prediction import LoopPrediction
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,8 +49,7 @@ def run(args: argparse.Namespace) -> int:
     rig = rig_from_args(args)
     model = FsmsModel(rig)
     res = tune(model, args.method, zeta, angle)
-    obj = res.to_json()
-    pred, obj["loop_prediction"] = rig_prediction(model, res)
+    pred, obj = gains_record(model, res)  # the design, its loop prediction, the rig and the code version
     if args.out:
         write_json_atomic(args.out, obj)
     if args.json:
@@ -57,21 +58,6 @@ def run(args: argparse.Namespace) -> int:
         print_table(res, rig.name, args.out)
         print_rig_prediction(pred, obj["loop_prediction"])
     return 0
-
-
-def rig_prediction(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction | None, dict[str, Any]]:
-    """The design's gains on the rig: the loop prediction on the default truth plant, sensors and estimator.
-
-    :func:`~fsms_design.prediction.predict_loop` with the rig's sample time and the Kalman
-    filter, so a designer sees at design time whether the gains survive the rig.  The JSON is
-    ``loop --json``'s (per plant mode ``ζ``, ``ω``; stable; the verdict for the design's target),
-    or ``{"available": false, "reason": ...}`` where the prediction cannot be built.
-    """
-    try:
-        pred = predict_loop(model, res.K, q_r0=res.q_r0)
-    except (InputError, ValueError, ArithmeticError) as exc:  # a rig whose loop cannot be set up
-        return None, {"available": False, "reason": one_line(f"{type(exc).__name__}: {exc}")}
-    return pred, {"available": True, **finite_jsonable(pred.to_json(res.zeta_target))}  # ln 0 of a deadbeat pole
 
 
 def print_rig_prediction(pred: LoopPrediction | None, obj: dict[str, Any]) -> None:

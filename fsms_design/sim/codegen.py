@@ -51,6 +51,19 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "fsms-design"
 
 
+#: Environment variable that switches the compiled fast path off (``0``, ``false``, ``no``, ``off``):
+#: every sample function then runs in CasADi's VM, and no compiler is started.
+COMPILE_ENV = "FSMS_DESIGN_COMPILE"
+#: Called with the library's path just before a compilation starts (the top-level API announces
+#: it on stderr; the command line and the study workers add none, their output stays clean).
+COMPILE_HOOKS: list[Callable[[Path], object]] = []
+
+
+def compile_enabled() -> bool:
+    """Whether the compiled fast path is allowed (:data:`COMPILE_ENV` not set to 0/false/no/off)."""
+    return os.environ.get(COMPILE_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
+
+
 def _compiler() -> str | None:
     cc = os.environ.get("CC", "gcc")
     return shutil.which(cc) or shutil.which("cc")
@@ -229,6 +242,8 @@ def compile_function(f: ca.Function) -> LoopRunner:
     library (the last rename wins with identical content), and nothing of a failed, timed
     out or interrupted compilation is left behind.
     """
+    if not compile_enabled():
+        return LoopRunner(f, "casadi", f"compilation switched off ({COMPILE_ENV}={os.environ[COMPILE_ENV]})")
     cc = _compiler()
     if cc is None:
         return LoopRunner(f, "casadi", "no C compiler found")
@@ -248,6 +263,8 @@ def compile_function(f: ca.Function) -> LoopRunner:
     note = f"cached {so}"
     try:
         if not so.exists():
+            for hook in tuple(COMPILE_HOOKS):
+                hook(so)
             failure = _compile_library(cc, src.replace(f.name(), name) + _driver_source(f, name), so)
             if failure:
                 return LoopRunner(f, "casadi", failure)

@@ -53,7 +53,7 @@ def check_work(spec: SimulationSpec, loop: _Loop | None = None, *, duration_key:
                             duration_key=duration_key, sample_time_key=sample_time_key, error=error)
 
 
-def simulate(spec: SimulationSpec, *, progress: bool = False) -> SimulationResult:
+def simulate(spec: SimulationSpec, *, progress: bool | Callable[[int], object] = False) -> SimulationResult:
     """Run a closed-loop simulation.
 
     Parameters
@@ -61,7 +61,8 @@ def simulate(spec: SimulationSpec, *, progress: bool = False) -> SimulationResul
     spec
         What to simulate (:class:`~fsms_design.sim.spec.SimulationSpec`).
     progress
-        Show a progress bar of the samples on stderr (the command line sets it on a terminal).
+        Show a progress bar of the samples on stderr (the command line sets it on a terminal), or a
+        callable called with the number of samples done since its last call.
 
     Returns
     -------
@@ -88,11 +89,12 @@ def simulate(spec: SimulationSpec, *, progress: bool = False) -> SimulationResul
     p = np.r_[law_parameters(spec.law), spec.disturbance.amplitude]
     status: Status | None = None
     message = ""
-    with progress_bar(spec.n_samples, "simulate", "sample", enabled=progress) as bar:
+    with progress_bar(spec.n_samples, "simulate", "sample", enabled=bool(progress) and not callable(progress)) as bar:
+        update = progress if callable(progress) else bar.update
         if backend == "python":
-            rows, status, message = _run_python(loop, spec.law, p, info, bar.update)
+            rows, status, message = _run_python(loop, spec.law, p, info, update)
         else:
-            rows, backend = _run_function(loop, spec.law, p, backend, info, bar.update)
+            rows, backend = _run_function(loop, spec.law, p, backend, info, update)
     info["wall_s"] = time.perf_counter() - started
     return assemble(spec, rows, loop.out_names, loop.out_units, status, message, backend, info,
                     effort=loop.reports_effort)
