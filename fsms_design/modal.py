@@ -75,6 +75,10 @@ class ModalResult:
             if isinstance(v, np.ndarray):
                 object.__setattr__(self, k, readonly(v, None))
 
+    def __repr__(self) -> str:  # one line (the dataclass's prints the mode shapes)
+        omega = ", ".join(f"{w:.4g}" for w in self.frequencies_rad_s[:3]) + (", ..." if self.n > 3 else "")
+        return f"ModalResult(joint={self.joint!r}, n={self.n}, q_r0={self.q_r0:g}, frequencies_rad_s=[{omega}])"
+
     @property
     def frequencies_hz(self) -> Array:
         """Frequencies [Hz]."""

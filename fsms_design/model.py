@@ -78,6 +78,9 @@ class FsmsModel:
         # and numeric blocks are rebuilt lazily on the other side.
         return {"rig": self.rig, "n": self.n}
 
+    def __repr__(self) -> str:  # one line (the dataclass's would print the whole rig)
+        return f"FsmsModel(rig={self.rig.name!r}, n={self.n})"
+
     # ----------------------------------------------------------------- numeric blocks
     @cached_property
     def modes(self) -> AssumedModes:

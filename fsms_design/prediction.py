@@ -267,6 +267,10 @@ class LoopPrediction:
     def __post_init__(self) -> None:
         object.__setattr__(self, "other_poles", readonly(self.other_poles, complex))
 
+    def __repr__(self) -> str:  # one line (the dataclass's prints the one-period map)
+        return (f"LoopPrediction(plant_modes={self.plant_modes}, design_modes={self.design_modes}, "
+                f"stable={self.stable}, least_damped_zeta={self.least_damped_zeta:.4g}, Ts={self.sample_time:g} s)")
+
     @property
     def stable(self) -> bool:
         """Whether every eigenvalue of the one-period map lies inside the unit circle."""

@@ -110,6 +110,10 @@ class DesignResult:
             object.__setattr__(self, name, float(getattr(self, name)))
         object.__setattr__(self, "info", freeze(finite_jsonable(self.info)))
 
+    def __repr__(self) -> str:  # one line (the dataclass's prints every array and the whole info)
+        return (f"DesignResult(method={self.method!r}, n={self.n}, zeta_target={self.zeta_target:g}, "
+                f"achieved_min_damping={self.achieved_min_damping:.4g}, verdict={self.verdict.status.value!r})")
+
     @property
     def states(self) -> list[str]:
         """State names of ``K`` (DESIGN.md order)."""

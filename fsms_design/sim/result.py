@@ -79,6 +79,11 @@ class SimulationResult:
         object.__setattr__(self, "info", FrozenMap(
             {k: FrozenMap(v) if isinstance(v, Mapping) else v for k, v in self.info.items()}))
 
+    def __repr__(self) -> str:  # one line (the dataclass's prints the data)
+        end = float(self.data[-1, 0]) if self.data.shape[0] else 0.0
+        return (f"SimulationResult(status={self.status.value!r}, law={self.law!r}, samples={self.data.shape[0]}, "
+                f"t_end={end:g} s, backend={self.backend!r})")
+
     @property
     def t(self) -> Array:
         """Sample times [s]."""
