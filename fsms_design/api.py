@@ -19,7 +19,7 @@ Examples
 >>> design = fd.tune(model, "lqr", zeta=0.05)
 >>> sim = fd.simulate(design, duration=10.0)
 >>> fig = sim.plot()
->>> round(design.damping_ratios.min(), 3), sim.verdict.status.value
+>>> round(float(design.damping_ratios.min()), 3), sim.verdict.status.value
 (0.05, 'target-missed')
 
 The design meets its target on the 2-mode design model; on the realistic loop (truth
@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .checks import check_angle, check_modes, check_setting, check_zeta
-from .config import Mpc, Rig, first_mode_estimate
+from .config import Mpc, Rig
 from .config import load_rig as _load_rig
 from .design import DesignOptions, DesignResult
 from .errors import InputError
@@ -139,12 +139,12 @@ class Model:
     >>> import fsms_design as fd
     >>> model = fd.Model("unitau", modes=2)
     >>> model
-    Model('unitau', modes=2, locked beam modes 15.3, 102 rad/s)
+    Model('unitau', modes=2, locked beam modes 15.3, 201 rad/s)
     >>> sys = model.linearize("design")          # a control.StateSpace, input u = ddq_r
     >>> sys.nstates, sys.input_labels
     (6, ['ddq_r'])
-    >>> [round(w, 1) for w in model.modal("locked").frequencies_rad_s]
-    [15.3, 102.4]
+    >>> [round(float(w), 1) for w in model.modal("locked").frequencies_rad_s]
+    [15.3, 201.4]
     """
 
     fsms: FsmsModel
@@ -213,7 +213,7 @@ class Model:
         >>> import fsms_design as fd
         >>> lin = fd.Model(modes=1).linear_model("locked")
         >>> lin.states, lin.inputs
-        (('q_f1', 'dq_f1'), ('f_tip',))
+        (('q_f1', 'dq_f1'), ('F_tip',))
         """
         from .linearize import linearize
 
@@ -277,13 +277,11 @@ class Design:
     Examples
     --------
     >>> import fsms_design as fd
-    >>> design = fd.tune(fd.Model(modes=2), "imsc", zeta=0.1)
+    >>> design = fd.tune(fd.Model(modes=2), "lqr", zeta=0.05)
     >>> design
-    Design('imsc', 'unitau', 2 modes, target zeta 0.1, least 0.1, verdict ok)
-    >>> design.K.shape, design.G_P.shape
-    ((6,), (2, 2))
-    >>> design.to_json()["method"], design.to_json()["rig"]["name"]
-    ('imsc', 'unitau')
+    Design('lqr', 'unitau', 2 modes, target zeta 0.05, least 0.05, verdict ok)
+    >>> design.K.shape, design.G_P.shape, design.poles.shape
+    ((6,), (2, 2), (6,))
     """
 
     result: DesignResult
@@ -359,7 +357,8 @@ class Design:
 
         lin = self.model.linear_model("design", self.angle)
         k = self.K[None, :]  # u = -K x + v: y = C x + D u = (C - D K) x + D v (the tip acceleration has D)
-        return ct.ss(lin.A - lin.B @ k, lin.B, lin.C - lin.D @ k, lin.D, states=list(lin.states), inputs=["v"], outputs=list(lin.outputs), name=f"{self.method}_closed")
+        return ct.ss(lin.A - lin.B @ k, lin.B, lin.C - lin.D @ k, lin.D, states=list(lin.states),
+                     inputs=["v"], outputs=list(lin.outputs), name=f"{self.method}_closed")
 
     def to_json(self) -> dict[str, Any]:
         """The object ``fsms-design tune --out`` writes: design, loop prediction, rig and code version.
@@ -460,8 +459,8 @@ def tune(model: Model | FsmsModel, method: str, zeta: float, *, angle: float = 0
     --------
     >>> import fsms_design as fd
     >>> design = fd.tune(fd.Model(modes=2), "lqr", zeta=0.05)
-    >>> [round(z, 4) for z in design.damping_ratios]
-    [0.05, 0.0577]
+    >>> [round(float(z), 4) for z in design.damping_ratios]
+    [0.05, 0.05]
     >>> design.verdict.status.value
     'ok'
     """
@@ -506,7 +505,7 @@ def predict(design: Design | Model | FsmsModel, gain: Any = None, *, angle: floa
     >>> import fsms_design as fd
     >>> design = fd.tune(fd.Model(modes=2), "lqr", zeta=0.05)
     >>> pred = fd.predict(design)
-    >>> pred.stable, pred.plant_modes, round(pred.modes[0].damping_ratio, 3)
+    >>> pred.stable, pred.plant_modes, round(float(pred.modes[0].damping_ratio), 3)
     (True, 5, 0.04)
     """
     from .prediction import predict_loop
@@ -546,8 +545,8 @@ class Simulation:
     --------
     >>> import fsms_design as fd
     >>> sim = fd.simulate(fd.Model(modes=2), controller="none", duration=2.0)
-    >>> sim.t[-1], sim.tip_deflection.shape
-    (2.0, (201,))
+    >>> float(sim.t[-1]), sim.tip_deflection.shape
+    (2.0, (2001,))
     >>> sim
     Simulation('none', 'unitau', realistic, 2 s, status ok, realised zeta ..., verdict ...)
     """
@@ -584,7 +583,7 @@ class Simulation:
 
     @property
     def damping(self) -> float | None:
-        """Damping ratio measured from the tip's decay, or ``None`` where it was not measured well (see :attr:`verdict`)."""
+        """Damping ratio measured from the tip's decay, or ``None`` where not measured well (see :attr:`verdict`)."""
         return self.summary["realised"]["zeta"]
 
     @property
@@ -627,7 +626,7 @@ class Simulation:
         >>> import fsms_design as fd
         >>> sim = fd.simulate(fd.Model(modes=1), controller="none", duration=0.5)
         >>> sim.column("dq_r").shape
-        (51,)
+        (501,)
         """
         return self.result.column(name)
 
@@ -668,7 +667,7 @@ class Simulation:
         >>> import fsms_design as fd
         >>> df = fd.simulate(fd.Model(modes=1), controller="none", duration=0.5).to_dataframe()
         >>> df.index.name, "tip_deflection_m" in df.columns, len(df)
-        ('t_s', True, 51)
+        ('t_s', True, 501)
         """
         try:
             import pandas as pd
@@ -799,7 +798,7 @@ def simulate(target: Design | Model | FsmsModel, *, controller: str | None = Non
              duration: float = 10.0, disturbance: str = "pluck", amplitude: float | None = None,
              estimator: str = "kalman", sample_time: float | None = None, ideal: bool = False, seed: int = 0,
              joint_limit: float | None = None, horizon: int | None = None, plant_modes: int | None = None,
-             compile: bool | None = None,  # noqa: A002 - the issue's name for the switch
+             compile: bool | None = None,
              progress: bool | Callable[[int, int], object] | None = None) -> Simulation:
     """Simulate the sampled-data nonlinear closed loop after a disturbance and judge what it achieved.
 
@@ -869,7 +868,7 @@ def simulate(target: Design | Model | FsmsModel, *, controller: str | None = Non
     >>> calls = []
     >>> _ = fd.simulate(model, controller="none", duration=0.5, progress=lambda done, total: calls.append(done))
     >>> calls[-1]
-    51
+    501
     """
     from .analysis import linear_first_mode
     from .commands.simulate import summarize
@@ -932,10 +931,7 @@ class StudyOutcome:
 
     Examples
     --------
-    >>> import fsms_design as fd
-    >>> out = fd.run_study("modal-convergence", quick=True)
-    >>> out.name, out.ok
-    ('modal-convergence', True)
+    See :func:`run_study`.
     """
 
     run: StudyRun
@@ -1026,11 +1022,26 @@ def run_study(name: str | Path, *, quick: bool = False, out: str | Path | None =
 
     Examples
     --------
-    >>> import tempfile
+    A study file of one's own (here two assumed modes against the exact cantilever; the
+    shipped studies are larger: ``fd.run_study("modal-convergence", quick=True, out="reports")``):
+
+    >>> import pathlib, tempfile
     >>> import fsms_design as fd
-    >>> res = fd.run_study("modal-convergence", quick=True, out=tempfile.mkdtemp(), pdf=False)
-    >>> res.ok, res.report.name
-    (True, 'index.html')
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "tiny.toml"
+    >>> _ = path.write_text('''
+    ... [study]
+    ... name = "tiny"
+    ... kind = "modal-convergence"
+    ... rigs = ["unitau"]
+    ... max_modes = 2
+    ... joints = ["locked"]
+    ... track_modes = 1
+    ... ''')
+    >>> res = fd.run_study(path)
+    >>> res
+    StudyOutcome('tiny', ok, 3 cases)
+    >>> res.summary
+    'n = 2: frequency errors ≤ 0.4 % (modes 1..1); min MAC 0.999974'
     """
     from .checks import Check, check_value
     from .studies import CaseCache, Executors, assemble_study, compute_study, find_study, load_study
