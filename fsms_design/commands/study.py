@@ -51,8 +51,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..studies import find_study, list_studies, load_study, plan_study, study_files
+    from ..studies import find_study, list_studies, load_study, plan_study, study_dir, study_files
 
+    if args.list or args.all:
+        _require_studies(study_dir())
     if args.list:
         studies = list_studies()
         if args.json:
@@ -80,6 +82,13 @@ def run(args: argparse.Namespace) -> int:
         seen[s.name] = s.source
     plans = [plan_study(s) for s in studies]
     return _run_all(args, studies, plans)
+
+
+def _require_studies(folder: Path) -> None:
+    """Refuse ``--list`` and ``--all`` when the study folder holds no study file (not an empty success)."""
+    if not any(folder.glob("*.toml")):
+        raise InputError("studies", str(folder), "a folder of study files (*.toml): none found (run from a folder "
+                                                 "with studies/, or install the package with its study definitions)")
 
 
 def _run_all(args: argparse.Namespace, studies: list, plans: list) -> int:

@@ -102,10 +102,18 @@ class Study:
 
 
 # --------------------------------------------------------------------------- discovery
+#: Where a wheel carries the study definitions (copied from the top-level ``studies/`` by setup.py).
+PACKAGED_STUDIES = Path(__file__).resolve().parent / "definitions"
+
+
 def study_dir() -> Path:
-    """``./studies`` if it exists, else the ``studies/`` folder of the source tree."""
+    """The study folder: ``./studies`` if it exists, else the definitions the installed package
+    carries (:data:`PACKAGED_STUDIES`, a wheel), else the ``studies/`` folder of the source tree
+    (a checkout or an editable install)."""
     here = Path("studies")
-    return here if here.is_dir() else _PACKAGE_ROOT / "studies"
+    if here.is_dir():
+        return here
+    return PACKAGED_STUDIES if PACKAGED_STUDIES.is_dir() else _PACKAGE_ROOT / "studies"
 
 
 def list_studies(directory: str | Path | None = None) -> dict[str, str]:
