@@ -24,6 +24,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fsms_design.commands.modal",
     "fsms_design.commands.study",
     "fsms_design.commands.tune",
+    "fsms_design.commands.regress",
     "fsms_design.commands.simulate",
     "fsms_design.commands.loop",
     "fsms_design.commands.bench",

@@ -216,6 +216,8 @@ def rederive(recorded: Recorded, rig: Rig | None = None) -> tuple[FsmsModel, Des
         raise InputError("gains", recorded.path, "a gains file that records its rig (written by `tune --out` of this "
                                                  "version), or a rig given with --config")
     d = recorded.design
+    if rig.model.modes != d.n:  # the rig's per-mode values must cover the recorded modes
+        rig = rig.with_values(model={"modes": d.n})
     model = FsmsModel(rig, d.n)
     return model, tune(model, d.method, d.zeta_target, d.q_r0, recorded.options)
 
