@@ -187,78 +187,94 @@ def _pick(d: Mapping[tuple[float, str], Any], keys: tuple[float, ...], which: st
     return xy_series(keys, lambda k: d.get((k, which)), fn)
 
 
+def _zeta(v: Any) -> float | None:
+    return metric(v, "estimated_damping_ratio")
+
+
+def _ms(xy: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    return 1e3 * xy[0], xy[1]
+
+
+def _sampling_figure(p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any]) -> FigureOut:
+    """Realised damping and estimation error against the controller sample time, per estimator."""
+    ts_ms = tuple(p["sample_times_s"])
+    left = {f"{est}, simulated": _ms(_pick(samp, ts_ms, est, _zeta)) for est in p["estimators"]}
+    left["open loop, simulated"] = _ms(_pick(samp, ts_ms, "open", _zeta))
+    left["servo-loop model, closed"] = _ms(_pick(samp, ts_ms, p["servo_estimator"], lambda v: v["linear_zeta1"]))
+    left["servo-loop model, open"] = _ms(_pick(samp, ts_ms, "open", lambda v: v["linear_zeta1"]))
+    right = {f"{est}, simulated": _ms(_pick(samp, ts_ms, est, lambda v: finite(v["estimate_error_rel"])))
+             for est in p["estimators"]}
+    return FigureOut(
+        "sampling", f"sampling_{slug(label)}",
+        f"{label}: realised first-mode damping (left) and the RMS error of the q_f1 estimate relative to the RMS "
+        f"of q_f1 (right) against the controller sample time, per estimator ({p['method']}, target ζ = "
+        f"{p['target_zeta']:g}). The continuous servo-loop model includes the servo bandwidth cap but not the "
+        "sampling of the law.",
+        panel_lines_figure([("realised damping", left, "damping ratio ζ_1 [1]"),
+                            ("estimation error", right, "RMS error of q_f1 / RMS q_f1 [1]")],
+                           xlabel="controller sample time Ts [ms]", logx=True, logy=True, sharey=False,
+                           title=f"{label}: sample time and estimator"))
+
+
+def _servo_figure(p: Mapping[str, Any], label: str, serv: Mapping[tuple[float, str], Any]) -> FigureOut:
+    """First-mode damping and motor voltage against the PID servo's bandwidth, open and closed loop."""
+    bws = tuple(p["servo_bandwidths"])
+    left = {"closed loop, simulated": _pick(serv, bws, "closed", _zeta),
+            "closed loop, servo-loop model": _pick(serv, bws, "closed", lambda v: v["linear_zeta1"]),
+            "open loop, simulated": _pick(serv, bws, "open", _zeta),
+            "open loop, servo-loop model": _pick(serv, bws, "open", lambda v: v["linear_zeta1"])}
+    right = {"closed loop, peak": _pick(serv, bws, "closed", lambda v: metric(v, "peak_voltage_v")),
+             "closed loop, RMS": _pick(serv, bws, "closed", lambda v: metric(v, "rms_voltage_v")),
+             "open loop, peak": _pick(serv, bws, "open", lambda v: metric(v, "peak_voltage_v")),
+             "open loop, RMS": _pick(serv, bws, "open", lambda v: metric(v, "rms_voltage_v"))}
+    return FigureOut(
+        "servo", f"servo_{slug(label)}",
+        f"{label}: first-mode damping (left) and motor voltage (right) against the PID servo's bandwidth at "
+        f"Ts = {1e3 * p['servo_sample_time_s']:g} ms. A soft servo lets the joint move with the beam (the open "
+        "loop is then damped, or fed, by the servo); a stiff one amplifies the potentiometer's quantisation.",
+        panel_lines_figure([("damping", left, "damping ratio ζ_1 [1]"), ("voltage", right, "motor voltage [V]")],
+                           xlabel="servo bandwidth ω_s [rad/s]", logx=True, logy=True, sharey=False,
+                           title=f"{label}: servo bandwidth"))
+
+
+def _response_panels(p: Mapping[str, Any], samp: Mapping[tuple[float, str], Any]) -> tuple[list[Panel], list[Trace]]:
+    """Tip-deflection panels (one per sample time, open and closed loop) and the joint-angle traces."""
+    tips, joint = [], []
+    for ts in p["sample_times_s"]:
+        tip = []
+        for est in ("open", p["servo_estimator"]):
+            v = samp.get((ts, est))
+            if v is None or "tip_deflection" not in v["traces"]:
+                continue
+            tr = v["traces"]
+            kind = "open loop" if est == "open" else "closed loop"
+            z = _zeta(v)
+            env = None
+            if z is not None and est != "open":
+                env = decay_envelope(tr["t"], p["pluck_mm"], z, v["omega1_rad_s"])
+            tip.append(Trace(kind, tr["t"], 1e3 * tr["tip_deflection"], envelope=env,
+                             envelope_label=f"± e^(−ζωt), ζ = {z:.3g} (identified)" if env is not None else ""))
+            joint.append(Trace(f"Ts = {1e3 * ts:g} ms, {kind}", tr["t"], DEG * tr["q_r"]))
+        if tip:
+            tips.append(Panel(f"tip deflection, Ts = {1e3 * ts:g} ms", "mm", tip))
+    return tips, joint
+
+
 def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any],
              serv: Mapping[tuple[float, str], Any]) -> list[FigureOut]:
     figs = []
-    s = slug(label)
-    ts_ms = tuple(p["sample_times_s"])
-
-    def zeta(v: Any) -> float | None:
-        return metric(v, "estimated_damping_ratio")
-
-    def ms(xy: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
-        return 1e3 * xy[0], xy[1]
-
     if study.wants_figure("sampling") and samp:
-        left = {f"{est}, simulated": ms(_pick(samp, ts_ms, est, zeta)) for est in p["estimators"]}
-        left["open loop, simulated"] = ms(_pick(samp, ts_ms, "open", zeta))
-        left["servo-loop model, closed"] = ms(_pick(samp, ts_ms, p["servo_estimator"], lambda v: v["linear_zeta1"]))
-        left["servo-loop model, open"] = ms(_pick(samp, ts_ms, "open", lambda v: v["linear_zeta1"]))
-        right = {f"{est}, simulated": ms(_pick(samp, ts_ms, est, lambda v: finite(v["estimate_error_rel"])))
-                 for est in p["estimators"]}
-        figs.append(FigureOut(
-            "sampling", f"sampling_{s}",
-            f"{label}: realised first-mode damping (left) and the RMS error of the q_f1 estimate relative to the RMS "
-            f"of q_f1 (right) against the controller sample time, per estimator ({p['method']}, target ζ = "
-            f"{p['target_zeta']:g}). The continuous servo-loop model includes the servo bandwidth cap but not the "
-            "sampling of the law.",
-            panel_lines_figure([("realised damping", left, "damping ratio ζ_1 [1]"),
-                                ("estimation error", right, "RMS error of q_f1 / RMS q_f1 [1]")],
-                               xlabel="controller sample time Ts [ms]", logx=True, logy=True, sharey=False,
-                               title=f"{label}: sample time and estimator")))
+        figs.append(_sampling_figure(p, label, samp))
     if study.wants_figure("servo") and serv:
-        bws = tuple(p["servo_bandwidths"])
-        left = {"closed loop, simulated": _pick(serv, bws, "closed", zeta),
-                "closed loop, servo-loop model": _pick(serv, bws, "closed", lambda v: v["linear_zeta1"]),
-                "open loop, simulated": _pick(serv, bws, "open", zeta),
-                "open loop, servo-loop model": _pick(serv, bws, "open", lambda v: v["linear_zeta1"])}
-        right = {"closed loop, peak": _pick(serv, bws, "closed", lambda v: metric(v, "peak_voltage_v")),
-                 "closed loop, RMS": _pick(serv, bws, "closed", lambda v: metric(v, "rms_voltage_v")),
-                 "open loop, peak": _pick(serv, bws, "open", lambda v: metric(v, "peak_voltage_v")),
-                 "open loop, RMS": _pick(serv, bws, "open", lambda v: metric(v, "rms_voltage_v"))}
-        figs.append(FigureOut(
-            "servo", f"servo_{s}",
-            f"{label}: first-mode damping (left) and motor voltage (right) against the PID servo's bandwidth at "
-            f"Ts = {1e3 * p['servo_sample_time_s']:g} ms. A soft servo lets the joint move with the beam (the open "
-            "loop is then damped, or fed, by the servo); a stiff one amplifies the potentiometer's quantisation.",
-            panel_lines_figure([("damping", left, "damping ratio ζ_1 [1]"), ("voltage", right, "motor voltage [V]")],
-                               xlabel="servo bandwidth ω_s [rad/s]", logx=True, logy=True, sharey=False,
-                               title=f"{label}: servo bandwidth")))
+        figs.append(_servo_figure(p, label, serv))
     if study.wants_figure("responses") and samp:
-        tips, joint = [], []
-        for ts in ts_ms:
-            tip = []
-            for est in ("open", p["servo_estimator"]):
-                v = samp.get((ts, est))
-                if v is None or "tip_deflection" not in v["traces"]:
-                    continue
-                tr = v["traces"]
-                kind = "open loop" if est == "open" else "closed loop"
-                z = metric(v, "estimated_damping_ratio")
-                env = None
-                if z is not None and est != "open":
-                    env = decay_envelope(tr["t"], p["pluck_mm"], z, v["omega1_rad_s"])
-                tip.append(Trace(kind, tr["t"], 1e3 * tr["tip_deflection"], envelope=env,
-                                 envelope_label=f"± e^(−ζωt), ζ = {z:.3g} (identified)" if env is not None else ""))
-                joint.append(Trace(f"Ts = {1e3 * ts:g} ms, {kind}", tr["t"], DEG * tr["q_r"]))
-            if tip:
-                tips.append(Panel(f"tip deflection, Ts = {1e3 * ts:g} ms", "mm", tip))
+        tips, joint = _response_panels(p, samp)
         if tips:
             fig = time_response_figure(
                 [*tips, Panel("joint angle q_r", "deg", joint)],
                 title=f"{label}: pluck of {p['pluck_mm']:g} mm, {p['servo_estimator']} estimator")
             figs.append(FigureOut(
-                "responses", f"responses_{s}",
+                "responses", f"responses_{slug(label)}",
                 f"{label}: tip deflection and joint angle after the pluck at each sample time, open and closed loop "
                 f"({p['method']}, target ζ = {p['target_zeta']:g}); dashed: the decay envelope of the identified "
                 "damping.", fig))
