@@ -13,7 +13,7 @@ import fsms_design  # noqa: E402
 
 project = "fsms-design"
 author = "fsms-design developers"
-copyright = "fsms-design developers"  # noqa: A001 - Sphinx's name
+copyright = "fsms-design developers"
 release = version = fsms_design.__version__
 
 extensions = [

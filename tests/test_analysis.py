@@ -8,14 +8,13 @@ import numpy as np
 import pytest
 
 from fsms_design.analysis import (
-    decay_damping,
-    half_cycle_peaks,
     joint_drift_rate,
     linear_first_mode,
     peak_abs,
     rms,
     settling_time,
 )
+from fsms_design.decay import decay_damping, half_cycle_peaks
 
 from .conftest import make_model
 

@@ -100,12 +100,14 @@ def test_model_references_become_links(docgen: ModuleType) -> None:
 
 #: Modules whose docstring Examples are run (the main entry points).
 DOCTEST_MODULES = (
-    "fsms_design.config",
+    "fsms_design.config.schema",
+    "fsms_design.config.loading",
     "fsms_design.model",
     "fsms_design.linearize",
     "fsms_design.modal",
     "fsms_design.design.core",
     "fsms_design.prediction",
+    "fsms_design.decay",
     "fsms_design.analysis",
     "fsms_design.sim.spec",
 )
@@ -121,7 +123,8 @@ def test_docstring_examples_run(name: str) -> None:
 
 #: The main entry modules: every public function and method documents its parameters and result.
 NUMPYDOC_MODULES = (
-    "fsms_design.config",
+    "fsms_design.config.schema",
+    "fsms_design.config.loading",
     "fsms_design.model",
     "fsms_design.design.core",
     "fsms_design.prediction",
@@ -129,6 +132,7 @@ NUMPYDOC_MODULES = (
     "fsms_design.sim.spec",
     "fsms_design.modal",
     "fsms_design.linearize",
+    "fsms_design.decay",
     "fsms_design.analysis",
 )
 

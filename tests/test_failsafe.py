@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 from fsms_design import checks, io
-from fsms_design.analysis import MIN_SIGNAL_TO_NOISE, decay_damping
 from fsms_design.config import load_rig
 from fsms_design.controller import law_from_design
+from fsms_design.decay import MIN_SIGNAL_TO_NOISE, decay_damping
 from fsms_design.design import tune
 from fsms_design.errors import ConfigError
 from fsms_design.model import FsmsModel

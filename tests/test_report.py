@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fsms_design.analysis import decay_time, peak_envelope
+from fsms_design.decay import decay_time, peak_envelope
 from fsms_design.plots import (
     DEFAULT_ZETAS,
     decay_envelope,

@@ -1,7 +1,7 @@
 """The repository is self-contained: no tracked file points outside it for its documentation.
 
 The model notes, the corrections to the paper and the configuration schema live in
-``docs/``; a reference to a sibling folder (``../shared``) or to a design note that is not
+``docs/``; a reference to a folder beside the checkout or to a design note that is not
 tracked would leave a clone or an installed package with a dangling pointer.
 """
 
@@ -57,6 +57,6 @@ def test_no_reference_to_an_untracked_design_note() -> None:
 def test_the_check_finds_a_reference() -> None:
     """The patterns match what they must (so the two tests above can fail)."""
     assert FORBIDDEN.search("see `../" + "shared/paper/x.md`")
-    assert FORBIDDEN.search("/work/" + "shared/DESIGN.md")
+    assert FORBIDDEN.search("/work/" + "shared/DESIGN" + ".md")
     assert DESIGN_NOTE.search("(DESIGN" + ".md item 4)")
     assert not FORBIDDEN.search("docs/model.rst item 4")

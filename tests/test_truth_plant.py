@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from fsms_design import sensors as sensors_module
-from fsms_design.analysis import decay_damping
 from fsms_design.controller import law_from_design
+from fsms_design.decay import decay_damping
 from fsms_design.design import tune
 from fsms_design.model import FsmsModel
 from fsms_design.plant import DisturbanceSpec
@@ -179,7 +179,7 @@ def test_an_unstable_prediction_grows_in_the_simulation() -> None:
     that mode's shape, the nonlinear simulation grows at the predicted rate: a log-linear fit of the mode's
     half-cycle peaks until the growing demand first reaches the acceleration limit (which then caps the
     growth), 5 % (measured 0.6 %; the sensor noise adds a random part of ~1e-2 of the start)."""
-    from fsms_design.analysis import half_cycle_peaks
+    from fsms_design.decay import half_cycle_peaks
 
     model = make_model("unitau", 3)
     design = tune(model, "place", 0.1)

@@ -349,6 +349,7 @@ API_MODULES: tuple[str, ...] = (
     "fsms_design.estimator",
     "fsms_design.sim",
     "fsms_design.prediction",
+    "fsms_design.decay",
     "fsms_design.analysis",
     "fsms_design.robustness",
     "fsms_design.mpc",
@@ -358,7 +359,7 @@ API_MODULES: tuple[str, ...] = (
     "fsms_design.io",
 )
 #: Packages whose submodules get pages too.
-API_PACKAGES = ("fsms_design.design", "fsms_design.sim", "fsms_design.mpc", "fsms_design.studies")
+API_PACKAGES = ("fsms_design.config", "fsms_design.design", "fsms_design.sim", "fsms_design.mpc", "fsms_design.studies")
 
 
 def api_modules() -> list[str]:

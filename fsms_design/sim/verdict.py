@@ -20,7 +20,7 @@ of these that applies (its reason says why, with the numbers):
 4. ``target-missed``: the prediction's design modes stay below 0.99 of the target, or the
    measured ratio is below ``(1 -`` :data:`REALISED_TOLERANCE` ``)`` times it;
 5. the decay could not be measured: ``no-decay`` or ``fit-poor``
-   (:func:`~fsms_design.analysis.decay_damping`);
+   (:func:`~fsms_design.decay.decay_damping`);
 6. ``ok``: a completed run, a stable prediction meeting the target, a decay measured well
    that meets it too.
 

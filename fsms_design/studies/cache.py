@@ -42,7 +42,7 @@ _NAME = "fsms_design"
 #: Bump when the layout of cache entries changes.
 CACHE_FORMAT = 1
 #: Package data a module reads without importing it (``importlib.resources``): module -> globs.
-DATA_READ_BY: Mapping[str, tuple[str, ...]] = {f"{_NAME}.config": ("presets/*.toml",)}
+DATA_READ_BY: Mapping[str, tuple[str, ...]] = {f"{_NAME}.config.loading": ("presets/*.toml",)}
 
 
 def code_version() -> str:

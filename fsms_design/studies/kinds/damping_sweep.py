@@ -11,7 +11,7 @@ evaluated
   quantisation, the estimator, sampling at the rig's ``Ts``;
 
 after the same pluck (a static tip deflection).  The realised damping of the two simulated
-loops is identified from the tip-deflection decay (:func:`~fsms_design.analysis.decay_damping`:
+loops is identified from the tip-deflection decay (:func:`~fsms_design.decay.decay_damping`:
 damped-sinusoid fit, else logarithmic decrement), which the first mode dominates; the
 costs are the peak joint angle and the peak and RMS motor voltage of the realistic loop
 (and the linear prediction of the peak angle, ``peak_angle_per_mm`` times the pluck).

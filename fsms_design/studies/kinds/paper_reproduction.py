@@ -25,7 +25,7 @@ release from a static tip deflection is propagated with the matrix exponential o
 locked linearisation.  The decay time to 2 % is measured on its peak envelope and
 compared with ``ln(50)/(ζ ω_1)`` of the configured damping; the damping ratio is
 identified back by the damped-sinusoid fit (decrement as fallback) of
-:func:`~fsms_design.analysis.decay_damping`, the measurement the realistic loop uses too.
+:func:`~fsms_design.decay.decay_damping`, the measurement the realistic loop uses too.
 The "ideal" closed-loop entries are the prediction of a design that realises the paper's
 ζ = 0.02 exactly on the first mode, beside the realised values of the realistic loop.
 """
@@ -38,10 +38,10 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from ...analysis import decay_damping, decay_time
 from ...checks import MODE_COUNT, POSITIVE, ZETA, Check, Choice
 from ...config import Rig
 from ...controller import law_from_design
+from ...decay import decay_damping, decay_time
 from ...design import tune
 from ...errors import ConfigError
 from ...estimator import ESTIMATORS
