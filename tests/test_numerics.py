@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+from fsms_design import numerics
 from fsms_design.numerics import _dare_doubling, solve_dare
 
 
@@ -33,3 +34,25 @@ def test_solve_dare_whitens_the_input_weight(rng: np.random.Generator) -> None:
     x = solve_dare(a, b, q, r)
     res = a.T @ x @ a - a.T @ x @ b @ np.linalg.solve(r + b.T @ x @ b, b.T @ x @ a) + q - x
     assert np.abs(res).max() < 1e-9 * np.abs(x).max()
+
+
+def test_batched_zoh_equals_scipy_per_matrix() -> None:
+    """``zoh_batch`` of a stack equals :func:`zoh` (scipy's expm) matrix by matrix, on stiff, badly scaled stages.
+
+    The stack mixes a beam-like oscillator up to 2000 rad/s with slow poles (norms spanning 1e-2..1e7
+    after scaling by Ts), so the one shared scaling and squaring is exercised; 1e-12 of the largest entry:
+    Padé 13 is accurate to eps in the scaled matrix and squaring multiplies that by ~‖e^{A Ts}‖ ≈ 1.
+    """
+    rng = np.random.default_rng(7)
+    k, nx, nu = 6, 4, 1
+    a = np.zeros((k, nx, nx))
+    for i in range(k):
+        w = 10.0 ** rng.uniform(0.0, 3.3)
+        a[i] = [[0.0, 1.0, 0.0, 0.0], [-w**2, -0.02 * w, 0.0, 0.0], [0.0, 0.0, -0.1, 0.0], [1.0, 0.0, 0.0, -3.0]]
+    b = rng.normal(size=(k, nx, nu))
+    c = rng.normal(size=(k, nx))
+    ad, bd, cd = numerics.zoh_batch(a, b, 1e-2, c)
+    for i in range(k):
+        ref = numerics.zoh(a[i], b[i], 1e-2, c[i])
+        for got, want in zip((ad[i], bd[i], cd[i]), ref, strict=True):
+            assert np.max(np.abs(got - want)) <= 1e-12 * max(1.0, np.max(np.abs(want)))

@@ -27,13 +27,13 @@ from the previous step's active constraints.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from ..numerics import zoh_batch
 from .condensed import Condensed, condense
 from .controller import Plan, SolveRejectedError, shift_plan_guess
 from .dense import DenseMpc
@@ -41,52 +41,6 @@ from .description import MpcDescription
 from .linear import LinearMpc, SparseQp, _pattern
 
 Array = NDArray[np.float64]
-
-
-#: Padé-13 coefficients and the norm bound θ₁₃ of the scaling and squaring (Higham 2005).
-_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0, 129060195264000.0,
-           10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0)
-_THETA13 = 5.371920351148152
-
-
-def expm_batch(m: Array) -> Array:
-    """``expm`` of a stack of small matrices ``(K, n, n)`` at once: Padé 13 with scaling and squaring.
-
-    The algorithm of :func:`scipy.linalg.expm` (Al-Mohy & Higham 2009: the scaling from
-    ``‖A^k‖^{1/k}``, not ``‖A‖``, so a stiff, badly scaled model is not over-scaled), with one
-    scaling for the whole stack (the largest), vectorised over it: scipy's per-matrix calls
-    cost ~30 µs each, which for N = 50 stages is most of an LTV step.
-    """
-    a2 = m @ m
-    a4 = a2 @ a2
-    a6 = a4 @ a2
-
-    def d(p: Array, k: int) -> float:  # ‖p‖₁^{1/k}, the largest over the stack
-        return float(np.max(np.abs(p).sum(axis=-2))) ** (1.0 / k)
-
-    d8 = d(a4 @ a4, 8)
-    eta = min(max(d(a6, 6), d8), max(d8, d(a4 @ a6, 10)))
-    sq = max(0, math.ceil(math.log2(eta / _THETA13))) if eta > _THETA13 else 0
-    a, a2, a4, a6 = m / 2.0**sq, a2 / 4.0**sq, a4 / 16.0**sq, a6 / 64.0**sq
-    b = _PADE13
-    eye = np.eye(m.shape[-1])
-    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * eye)
-    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * eye
-    r = np.linalg.solve(v - u, v + u)
-    for _ in range(sq):
-        r = r @ r
-    return r
-
-
-def zoh_batch(a: Array, b: Array, ts: float, c: Array) -> tuple[Array, Array, Array]:
-    """:func:`~fsms_design.numerics.zoh` of stacks (K, nx, nx), (K, nx, nu), (K, nx), by :func:`expm_batch`."""
-    k, nx, nu = b.shape
-    m = np.zeros((k, nx + nu + 1, nx + nu + 1))
-    m[:, :nx, :nx] = a
-    m[:, :nx, nx : nx + nu] = b
-    m[:, :nx, -1] = c
-    e = expm_batch(m * ts)
-    return e[:, :nx, :nx], e[:, :nx, nx : nx + nu], e[:, :nx, -1]
 
 
 class _InPlace:
