@@ -16,39 +16,33 @@ Preset files mark each value the paper does not give in an ``[assumptions]`` tab
 
 from __future__ import annotations
 
-from .loading import build_rig, build_section, load_rig
-from .schema import (
-    DEFAULT_PRESET,
-    FIRST_MODE,
-    HORIZON,
-    JOINT_LIMIT,
-    MAX_MODES,
-    MAX_TIP_MASS_RATIO,
-    MIN_JOINT_LIMIT,
-    PRESETS,
-    SECTIONS,
-    Beam,
-    Check,
-    Control,
-    Disturbance,
-    Estimator,
-    Link,
-    Model,
-    Motor,
-    Mpc,
-    Rig,
-    Sensors,
-    Servo,
-    Simulation,
-    check_fields,
-    check_modes,
-    first_mode_estimate,
-    setting,
-)
-
-__all__ = [
-    "DEFAULT_PRESET", "FIRST_MODE", "HORIZON", "JOINT_LIMIT", "MAX_MODES", "MAX_TIP_MASS_RATIO", "MIN_JOINT_LIMIT",
-    "PRESETS", "SECTIONS", "Beam", "Check", "Control", "Disturbance", "Estimator", "Link", "Model", "Motor", "Mpc",
-    "Rig", "Sensors", "Servo", "Simulation", "build_rig", "build_section", "check_fields", "check_modes",
-    "first_mode_estimate", "load_rig", "setting",
-]
+# Re-exported without ``__all__``: the reference documents each class once, on its own module's page.
+from .loading import build_rig as build_rig
+from .loading import build_section as build_section
+from .loading import load_rig as load_rig
+from .schema import DEFAULT_PRESET as DEFAULT_PRESET
+from .schema import FIRST_MODE as FIRST_MODE
+from .schema import HORIZON as HORIZON
+from .schema import JOINT_LIMIT as JOINT_LIMIT
+from .schema import MAX_MODES as MAX_MODES
+from .schema import MAX_TIP_MASS_RATIO as MAX_TIP_MASS_RATIO
+from .schema import MIN_JOINT_LIMIT as MIN_JOINT_LIMIT
+from .schema import PRESETS as PRESETS
+from .schema import SECTIONS as SECTIONS
+from .schema import Beam as Beam
+from .schema import Check as Check
+from .schema import Control as Control
+from .schema import Disturbance as Disturbance
+from .schema import Estimator as Estimator
+from .schema import Link as Link
+from .schema import Model as Model
+from .schema import Motor as Motor
+from .schema import Mpc as Mpc
+from .schema import Rig as Rig
+from .schema import Sensors as Sensors
+from .schema import Servo as Servo
+from .schema import Simulation as Simulation
+from .schema import check_fields as check_fields
+from .schema import check_modes as check_modes
+from .schema import first_mode_estimate as first_mode_estimate
+from .schema import setting as setting
