@@ -4,8 +4,8 @@ An :class:`MpcDescription` is a frozen, validated statement of the problem.  Con
 (:mod:`.linear`, :mod:`.ltv`, :mod:`.nmpc`) are built from it once; nothing in it changes
 while they run.
 
-Problem (design model of DESIGN.md, input ``u = ddq_r``)
---------------------------------------------------------
+Problem (design model of docs/model.rst, input ``u = ddq_r``)
+-------------------------------------------------------------
 The plant is the design linearisation at the home angle ``q_r0`` (``linearize(model, q_r0,
 "design")``): the joint is a double integrator of ``u`` and the beam obeys
 ``M_ff ddq_f + B_f dq_f + K_ff q_f = −M_fr(q_r0) u`` (Eqs. 22–24 with Eq. 16 at ``q_r0``).

@@ -2,7 +2,7 @@
 
 Every method of :func:`fsms_design.design.tune` designs for the same damping target on the
 design model with ``n`` assumed modes; the report shows the *realised* closed-loop poles on
-that model (recomputed from ``K``, DESIGN.md item 5), margins and the joint motion per
+that model (recomputed from ``K``, docs/model.rst item 5), margins and the joint motion per
 millimetre of pluck.
 
 Spillover is computed through the physical loop, not by padding ``K`` with zeros: each gain

@@ -196,19 +196,8 @@ def _ms(xy: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
     return 1e3 * xy[0], xy[1]
 
 
-def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any],
-             serv: Mapping[tuple[float, str], Any]) -> list[FigureOut]:
-    figs = []
-    if study.wants_figure("sampling") and samp:
-        figs.append(_sampling_figure(p, label, samp))
-    if study.wants_figure("servo") and serv:
-        figs.append(_servo_figure(p, label, serv))
-    if study.wants_figure("responses") and samp:
-        figs += _response_figure(p, label, samp)
-    return figs
-
-
 def _sampling_figure(p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any]) -> FigureOut:
+    """Realised damping and estimation error against the controller sample time, per estimator."""
     ts_ms = tuple(p["sample_times_s"])
     left = {f"{est}, simulated": _ms(_pick(samp, ts_ms, est, _zeta)) for est in p["estimators"]}
     left["open loop, simulated"] = _ms(_pick(samp, ts_ms, "open", _zeta))
@@ -229,6 +218,7 @@ def _sampling_figure(p: Mapping[str, Any], label: str, samp: Mapping[tuple[float
 
 
 def _servo_figure(p: Mapping[str, Any], label: str, serv: Mapping[tuple[float, str], Any]) -> FigureOut:
+    """First-mode damping and motor voltage against the PID servo's bandwidth, open and closed loop."""
     bws = tuple(p["servo_bandwidths"])
     left = {"closed loop, simulated": _pick(serv, bws, "closed", _zeta),
             "closed loop, servo-loop model": _pick(serv, bws, "closed", lambda v: v["linear_zeta1"]),
@@ -248,7 +238,8 @@ def _servo_figure(p: Mapping[str, Any], label: str, serv: Mapping[tuple[float, s
                            title=f"{label}: servo bandwidth"))
 
 
-def _response_figure(p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any]) -> list[FigureOut]:
+def _response_panels(p: Mapping[str, Any], samp: Mapping[tuple[float, str], Any]) -> tuple[list[Panel], list[Trace]]:
+    """Tip-deflection panels (one per sample time, open and closed loop) and the joint-angle traces."""
     tips, joint = [], []
     for ts in p["sample_times_s"]:
         tip = []
@@ -267,15 +258,28 @@ def _response_figure(p: Mapping[str, Any], label: str, samp: Mapping[tuple[float
             joint.append(Trace(f"Ts = {1e3 * ts:g} ms, {kind}", tr["t"], DEG * tr["q_r"]))
         if tip:
             tips.append(Panel(f"tip deflection, Ts = {1e3 * ts:g} ms", "mm", tip))
-    if not tips:
-        return []
-    fig = time_response_figure([*tips, Panel("joint angle q_r", "deg", joint)],
-                               title=f"{label}: pluck of {p['pluck_mm']:g} mm, {p['servo_estimator']} estimator")
-    return [FigureOut(
-        "responses", f"responses_{slug(label)}",
-        f"{label}: tip deflection and joint angle after the pluck at each sample time, open and closed loop "
-        f"({p['method']}, target ζ = {p['target_zeta']:g}); dashed: the decay envelope of the identified "
-        "damping.", fig)]
+    return tips, joint
+
+
+def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any],
+             serv: Mapping[tuple[float, str], Any]) -> list[FigureOut]:
+    figs = []
+    if study.wants_figure("sampling") and samp:
+        figs.append(_sampling_figure(p, label, samp))
+    if study.wants_figure("servo") and serv:
+        figs.append(_servo_figure(p, label, serv))
+    if study.wants_figure("responses") and samp:
+        tips, joint = _response_panels(p, samp)
+        if tips:
+            fig = time_response_figure(
+                [*tips, Panel("joint angle q_r", "deg", joint)],
+                title=f"{label}: pluck of {p['pluck_mm']:g} mm, {p['servo_estimator']} estimator")
+            figs.append(FigureOut(
+                "responses", f"responses_{slug(label)}",
+                f"{label}: tip deflection and joint angle after the pluck at each sample time, open and closed loop "
+                f"({p['method']}, target ζ = {p['target_zeta']:g}); dashed: the decay envelope of the identified "
+                "damping.", fig))
+    return figs
 
 
 def _findings(label: str, p: Mapping[str, Any], samp: Mapping[tuple[float, str], Any],
