@@ -440,7 +440,7 @@ class Rig:
 
     def __repr__(self) -> str:  # one line (the dataclass's would list every value of every section)
         b = self.beam
-        return (f"Rig({self.name!r}: beam {b.length:g} m, tip mass {self.tip_mass:.4g} kg, first locked mode ~ "
+        return (f"Rig({self.name!r}, beam {b.length:g} m, tip mass {self.tip_mass:.4g} kg, first locked mode ~ "
                 f"{first_mode_estimate(b, self.tip_mass):.3g} rad/s, model.modes {self.model.modes}, "
                 f"Ts {self.control.sample_time:g} s)")
 
