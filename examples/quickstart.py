@@ -7,7 +7,7 @@ prediction and the simulation's verdict, and writes ``quickstart.png`` in the cu
 import fsms_design as fd
 
 rig = fd.load_rig("unitau", link={"mass": 0.5})   # preset or TOML path, optional overrides
-model = fd.Model(rig, modes=2)                      # .modal(), .linearize("design"|"locked"|"free") -> control.StateSpace
+model = fd.Model(rig, modes=2)                      # .modal(), .linearize("design") -> control.StateSpace
 design = fd.tune(model, "lqr", zeta=0.05)           # .K, .G_P, .G_D, .poles, .damping_ratios, .to_json()
 sim = fd.simulate(design, duration=10.0)            # realistic loop; .t, .tip_deflection, .joint_angle, .voltage, ...
 fig = sim.plot()                                    # a matplotlib Figure; never calls show()

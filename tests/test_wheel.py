@@ -1,0 +1,91 @@
+"""The built wheel carries the presets and the study definitions and works outside the checkout.
+
+The wheel is built offline from this source tree (``pip wheel --no-build-isolation``: the
+``dev`` extra brings setuptools and wheel), installed with ``pip install --target`` into a
+temporary folder (no dependencies: they are this environment's), and run from an empty
+folder with only that folder on ``PYTHONPATH`` -- so neither ``./studies`` nor the source
+tree can be what makes it work (the first test checks that the import really comes from the
+installed copy).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDY_FILES = sorted(p.name for p in (ROOT / "studies").glob("*.toml"))
+PRESET_FILES = sorted(p.name for p in (ROOT / "fsms_design" / "presets").glob("*.toml"))
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The wheel built from this tree."""
+    out = tmp_path_factory.mktemp("wheel")
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+                           "--no-index", "-w", str(out), str(ROOT)], capture_output=True, text=True)
+    if proc.returncode != 0 and "No module named" in proc.stderr:
+        pytest.skip(f"cannot build a wheel offline here: {proc.stderr.strip().splitlines()[-1]}")
+    assert proc.returncode == 0, proc.stderr
+    (path,) = out.glob("fsms_design-*.whl")
+    return path
+
+
+@pytest.fixture(scope="module")
+def installed(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A folder holding only the installed package (``pip install --target``, no dependencies)."""
+    target = tmp_path_factory.mktemp("site")
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target",
+                    str(target), str(wheel)], check=True, capture_output=True)
+    return target
+
+
+def run_installed(installed: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    """``python ARGS`` in ``cwd`` with the installed package first on the path."""
+    env = {**os.environ, "PYTHONPATH": str(installed), "OMP_NUM_THREADS": "1"}
+    return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_wheel_carries_presets_and_studies(wheel: Path) -> None:
+    names = set(zipfile.ZipFile(wheel).namelist())
+    assert len(STUDY_FILES) >= 8 and len(PRESET_FILES) >= 2  # an empty glob would pass vacuously
+    for name in STUDY_FILES:
+        assert f"fsms_design/studies/definitions/{name}" in names
+    for name in PRESET_FILES:
+        assert f"fsms_design/presets/{name}" in names
+    assert "fsms_design/py.typed" in names
+    # Byte-identical copies of the source definitions (the top-level studies/ stays the source).
+    with zipfile.ZipFile(wheel) as zf:
+        for name in STUDY_FILES:
+            assert zf.read(f"fsms_design/studies/definitions/{name}") == (ROOT / "studies" / name).read_bytes()
+    assert not [n for n in names if n.startswith(("tests/", "studies/", "examples/"))]
+
+
+def test_installed_package_lists_and_runs_studies_from_an_empty_folder(installed: Path, tmp_path: Path) -> None:
+    where = run_installed(installed, tmp_path, "-c", "import fsms_design; print(fsms_design.__file__)")
+    assert Path(where.stdout.strip()).is_relative_to(installed), where.stdout + where.stderr
+    listed = run_installed(installed, tmp_path, "-m", "fsms_design", "study", "--list", "--json")
+    assert listed.returncode == 0, listed.stderr
+    assert set(json.loads(listed.stdout)) == {Path(n).stem for n in STUDY_FILES}  # name -> title
+    run = run_installed(installed, tmp_path, "-m", "fsms_design", "study", "modal-convergence", "--quick",
+                        "--jobs", "1", "--no-cache", "--out", "OUT")
+    assert run.returncode == 0, run.stderr
+    page = tmp_path / "OUT" / "modal-convergence" / "index.html"
+    assert page.stat().st_size > 10_000 and (tmp_path / "OUT" / "index.html").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["OUT"]  # nothing else written in the folder
+
+
+def test_quickstart_runs_from_the_installed_package(installed: Path, tmp_path: Path) -> None:
+    # The issue's snippet (examples/quickstart.py) in an empty folder against the wheel's copy.
+    script = tmp_path / "quickstart.py"
+    script.write_text((ROOT / "examples" / "quickstart.py").read_text())
+    proc = run_installed(installed, tmp_path, str(script))
+    assert proc.returncode == 0, proc.stderr
+    assert "Design('lqr', 'unitau', 2 modes" in proc.stdout and "verdict:" in proc.stdout
+    assert (tmp_path / "quickstart.png").stat().st_size > 10_000
