@@ -204,6 +204,18 @@ def test_cli_list_and_bad_input(capsys: pytest.CaptureFixture[str], monkeypatch:
     assert main(["study"]) == 2
 
 
+@pytest.mark.parametrize("flag", ["--list", "--all"])
+def test_cli_no_studies_found_is_an_error(flag: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    # An empty ./studies is the study folder (it shadows the package's): nothing to list is exit 2, not 0.
+    (tmp_path / "studies").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert main(["study", flag]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert captured.out == "" and len(err) == 1 and "studies" in err[0] and "none found" in err[0]
+
+
 def test_cli_runs_reports_caches_and_fails_loudly(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Two studies through the command: a failing toy case gives exit 1 and shows in the index; the
     reports pass the checks; an unchanged study is not rerun; a changed one is."""
