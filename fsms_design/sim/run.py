@@ -15,7 +15,7 @@ from ..errors import ConfigError, InputError
 from ..progress import progress_bar
 from ..status import Status
 from .cache import cached, law_structure_key
-from .codegen import LoopRunner, compile_function
+from .codegen import LoopRunner, compile_enabled, compile_function
 from .cvodes import run_cvodes
 from .loops import IdealContinuousLoop, IdealSampledLoop, RealisticLoop, _Loop, law_parameters
 from .result import SimulationResult, assemble
@@ -112,11 +112,12 @@ def _uses_cvodes(spec: SimulationSpec) -> bool:
 
 
 def _backend(spec: SimulationSpec) -> str:
-    """The backend to use: ``auto`` resolved (compiled for CasADi laws, else python), impossible requests refused."""
+    """The backend to use: ``auto`` resolved (compiled for CasADi laws unless ``FSMS_DESIGN_COMPILE=0``, then
+    CasADi's VM; python for the others), impossible requests refused."""
     symbolic = is_symbolic(spec.law)
     backend = spec.backend
-    if backend == "auto":
-        backend = "compiled" if symbolic else "python"
+    if backend == "auto":  # resolved here, so a library loaded earlier in this process is not reused when switched off
+        backend = ("compiled" if compile_enabled() else "casadi") if symbolic else "python"
     if backend in ("compiled", "casadi") and not symbolic:
         raise InputError(f"backend = {backend!r}: the law {type(spec.law).__name__} has no CasADi form; use 'python'")
     return backend
