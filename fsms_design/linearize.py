@@ -74,6 +74,11 @@ class LinearModel:
         for name in ("A", "B", "C", "D"):
             object.__setattr__(self, name, readonly(getattr(self, name)))
 
+    def __repr__(self) -> str:  # one line (the dataclass's would print all four matrices)
+        ts = "continuous" if self.sample_time is None else f"Ts {self.sample_time:g} s"
+        return (f"LinearModel({self.kind!r}, n={self.n}, q_r0={self.q_r0:g}, {len(self.states)} states, "
+                f"inputs {list(self.inputs)}, {len(self.outputs)} outputs, {ts})")
+
     @property
     def ss(self) -> ct.StateSpace:
         """The python-control ``StateSpace`` with named signals."""

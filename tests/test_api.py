@@ -63,7 +63,8 @@ def test_linearize_kinds_are_statespace(kind: str, n_inputs: int, n_states: int)
 
 def test_reprs_are_one_short_line(design: api.Design) -> None:
     sim = fd.simulate(fd.Model(modes=1), controller="none", duration=0.3, compile=False)
-    for obj in (design.model.rig, design.model, design, sim):
+    results = (design.model.modal(), design.model.linear_model(), fd.predict(design), design.result)
+    for obj in (design.model.rig, design.model, design, sim, *results):
         text = repr(obj)
         assert "\n" not in text and len(text) < 200, text
     # The model's repr names its modes (the dataclass repr of the CasADi model ran to ~9,000 characters).
