@@ -18,9 +18,10 @@ from pathlib import Path
 
 import fsms_design as fd
 from fsms_design.io import write_text_atomic
+from fsms_design.prediction import LoopPrediction
 
 
-def report_page(rig: fd.Rig, design: fd.Design, pred, sim: fd.Simulation, figure_svg: str) -> str:
+def report_page(rig: fd.Rig, design: fd.Design, pred: LoopPrediction, sim: fd.Simulation, figure_svg: str) -> str:
     """The report as one self-contained HTML page."""
     esc = html.escape
     rows = "".join(
