@@ -75,7 +75,13 @@ def rig_prediction(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction 
 
 
 def code_version() -> dict[str, str]:
-    """The code a design was made with: ``{"fsms_design": version, "commit": git describe or "unknown"}``."""
+    """The code a design was made with.
+
+    Returns
+    -------
+    dict
+        ``{"fsms_design": version, "commit": git describe or "unknown"}``.
+    """
     from .provenance import git_commit
 
     return {"fsms_design": __version__, "commit": git_commit()}
@@ -252,7 +258,14 @@ class Change:
     moved: bool
 
     def to_json(self) -> dict[str, Any]:
-        """Plain values."""
+        """The change as plain values.
+
+        Returns
+        -------
+        dict
+            ``group``, ``name``, ``recorded``, ``derived``, ``change``, ``relative``, ``moved``
+            (non-finite numbers as ``None``).
+        """
         return finite_jsonable({"group": self.group, "name": self.name, "recorded": self.recorded,
                                 "derived": self.derived, "change": self.change, "relative": self.relative,
                                 "moved": self.moved})

@@ -46,7 +46,13 @@ FUNCTION_NAME = "fsms_sample"
 
 
 def cache_dir() -> Path:
-    """Where compiled sample functions are kept: ``$FSMS_CACHE`` or ``~/.cache/fsms-design``."""
+    """Where compiled sample functions are kept.
+
+    Returns
+    -------
+    Path
+        ``$FSMS_CACHE``, or ``~/.cache/fsms-design``.
+    """
     env = os.environ.get("FSMS_CACHE")
     return Path(env) if env else Path.home() / ".cache" / "fsms-design"
 
@@ -60,7 +66,13 @@ COMPILE_HOOKS: list[Callable[[Path], object]] = []
 
 
 def compile_enabled() -> bool:
-    """Whether the compiled fast path is allowed (:data:`COMPILE_ENV` not set to 0/false/no/off)."""
+    """Whether the compiled fast path is allowed.
+
+    Returns
+    -------
+    bool
+        ``False`` when :data:`COMPILE_ENV` is ``0``, ``false``, ``no`` or ``off`` (any case).
+    """
     return os.environ.get(COMPILE_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
 
 
