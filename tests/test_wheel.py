@@ -1,11 +1,10 @@
 """The built wheel carries the presets and the study definitions and works outside the checkout.
 
 The wheel is built offline from this source tree (``pip wheel --no-build-isolation``: the
-``dev`` extra brings setuptools and wheel), installed with ``pip install --target`` into a
-temporary folder (no dependencies: they are this environment's), and run from an empty
-folder with only that folder on ``PYTHONPATH`` -- so neither ``./studies`` nor the source
-tree can be what makes it work (the first test checks that the import really comes from the
-installed copy).
+``dev`` extra brings setuptools and wheel), installed by pip into a fresh virtual
+environment (its dependencies reached from this one, so no network) and run from an empty
+folder -- so neither ``./studies`` nor the source tree can be what makes it work (the test
+checks that the import really comes from the installed copy).
 """
 
 from __future__ import annotations
@@ -14,6 +13,7 @@ import json
 import os
 import subprocess
 import sys
+import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -38,18 +38,29 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def installed(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A folder holding only the installed package (``pip install --target``, no dependencies)."""
-    target = tmp_path_factory.mktemp("site")
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target",
-                    str(target), str(wheel)], check=True, capture_output=True)
-    return target
+def venv(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A fresh virtual environment with the wheel installed by pip (console script included).
+
+    Offline: its dependencies are this environment's, reached through a ``.pth`` line (a
+    ``.pth`` in a folder named that way is not processed, so this environment's editable
+    install of the package is not visible there; the first test checks it).
+    """
+    root = tmp_path_factory.mktemp("venv")
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(root)], check=True)
+    python = root / "bin" / "python"
+    site = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                          check=True, capture_output=True, text=True).stdout.strip()
+    Path(site, "_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps", "--no-index",
+                    str(wheel)], check=True, capture_output=True)
+    return root
 
 
-def run_installed(installed: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    """``python ARGS`` in ``cwd`` with the installed package first on the path."""
-    env = {**os.environ, "PYTHONPATH": str(installed), "OMP_NUM_THREADS": "1"}
-    return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+def run_in(venv: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    """``ARGS[0]`` of the venv's ``bin/`` (``python``, ``fsms-design``) with ``ARGS[1:]``, in ``cwd``."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    return subprocess.run([str(venv / "bin" / args[0]), *args[1:]], cwd=cwd, env={**env, "OMP_NUM_THREADS": "1"},
+                          capture_output=True, text=True, timeout=600)
 
 
 def test_wheel_carries_presets_and_studies(wheel: Path) -> None:
@@ -67,25 +78,25 @@ def test_wheel_carries_presets_and_studies(wheel: Path) -> None:
     assert not [n for n in names if n.startswith(("tests/", "studies/", "examples/"))]
 
 
-def test_installed_package_lists_and_runs_studies_from_an_empty_folder(installed: Path, tmp_path: Path) -> None:
-    where = run_installed(installed, tmp_path, "-c", "import fsms_design; print(fsms_design.__file__)")
-    assert Path(where.stdout.strip()).is_relative_to(installed), where.stdout + where.stderr
-    listed = run_installed(installed, tmp_path, "-m", "fsms_design", "study", "--list", "--json")
+def test_installed_package_lists_and_runs_studies_from_an_empty_folder(venv: Path, tmp_path: Path) -> None:
+    where = run_in(venv, tmp_path, "python", "-c", "import fsms_design; print(fsms_design.__file__)")
+    assert Path(where.stdout.strip()).is_relative_to(venv), where.stdout + where.stderr
+    listed = run_in(venv, tmp_path, "fsms-design", "study", "--list", "--json")
     assert listed.returncode == 0, listed.stderr
     assert set(json.loads(listed.stdout)) == {Path(n).stem for n in STUDY_FILES}  # name -> title
-    run = run_installed(installed, tmp_path, "-m", "fsms_design", "study", "modal-convergence", "--quick",
-                        "--jobs", "1", "--no-cache", "--out", "OUT")
+    run = run_in(venv, tmp_path, "fsms-design", "study", "modal-convergence", "--quick", "--jobs", "1", "--no-cache",
+                 "--out", "OUT")
     assert run.returncode == 0, run.stderr
     page = tmp_path / "OUT" / "modal-convergence" / "index.html"
     assert page.stat().st_size > 10_000 and (tmp_path / "OUT" / "index.html").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["OUT"]  # nothing else written in the folder
 
 
-def test_quickstart_runs_from_the_installed_package(installed: Path, tmp_path: Path) -> None:
+def test_quickstart_runs_from_the_installed_package(venv: Path, tmp_path: Path) -> None:
     # The issue's snippet (examples/quickstart.py) in an empty folder against the wheel's copy.
     script = tmp_path / "quickstart.py"
     script.write_text((ROOT / "examples" / "quickstart.py").read_text())
-    proc = run_installed(installed, tmp_path, str(script))
+    proc = run_in(venv, tmp_path, "python", str(script))
     assert proc.returncode == 0, proc.stderr
     assert "Design('lqr', 'unitau', 2 modes" in proc.stdout and "verdict:" in proc.stdout
     assert (tmp_path / "quickstart.png").stat().st_size > 10_000
