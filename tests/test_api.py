@@ -12,6 +12,7 @@ from __future__ import annotations
 import doctest
 import itertools
 import os
+import re
 import subprocess
 import sys
 
@@ -153,3 +154,16 @@ def test_import_is_light() -> None:
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_run_study_shipped_definition(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert set(fd.list_studies()) >= {"modal-convergence", "paper-reproduction"}
+    res = fd.run_study("modal-convergence", quick=True, out=tmp_path, pdf=False)
+    assert res.ok and res.report == tmp_path / "modal-convergence" / "index.html" and res.report.is_file()
+    assert (tmp_path / "index.html").is_file() and "\n" not in repr(res)
+    # The quick study's claim: 8 assumed modes give the first three cantilever frequencies within 1 %
+    # (the polynomial modes converge from above; the third mode, the worst, is at ~0.4 %).
+    assert res.summary.startswith("n = 8: frequency errors") and res.findings
+    errors = [float(x) for x in re.findall(r"([0-9.e-]+) %", res.summary.split("(modes")[0])]
+    assert len(errors) == 3 and max(errors) < 1.0
+    assert capsys.readouterr().err == ""  # no progress bar off a terminal
