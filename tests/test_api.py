@@ -162,7 +162,7 @@ def test_run_study_shipped_definition(tmp_path, capsys: pytest.CaptureFixture[st
     assert res.ok and res.report == tmp_path / "modal-convergence" / "index.html" and res.report.is_file()
     assert (tmp_path / "index.html").is_file() and "\n" not in repr(res)
     # The quick study's claim: 8 assumed modes give the first three cantilever frequencies within 1 %
-    # (the polynomial modes converge from above; the third mode, the worst, is at ~0.4 %).
+    # (Rayleigh-Ritz over the shapes of Eq. 2; the third mode, the worst, is at ~0.4 %).
     assert res.summary.startswith("n = 8: frequency errors") and res.findings
     errors = [float(x) for x in re.findall(r"([0-9.e-]+) %", res.summary.split("(modes")[0])]
     assert len(errors) == 3 and max(errors) < 1.0
