@@ -27,6 +27,7 @@ def test_quickstart_script(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, caps
 def test_quickstart_notebook(tmp_path: Path) -> None:
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")  # the kernel (without these the script twin above still runs the snippet)
     nb = nbformat.read(EXAMPLES / "quickstart.ipynb", as_version=4)
     nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                             resources={"metadata": {"path": str(tmp_path)}}).execute()
