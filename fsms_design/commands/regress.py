@@ -40,6 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "options; the recorded rig or --config) and compare gains, realised poles and the loop "
                     "prediction: exit 0 within --rtol, 1 with a table of what moved, 2 on bad input.")
     add_common(p)
+    for action in p._actions:  # here the default is the file's own rig, not a preset
+        if action.dest == "config":
+            action.help = "preset name or TOML file to design for instead of the rig the file records"
     p.add_argument("gains", metavar="GAINS.json", help="a gains file written by `fsms-design tune --out`")
     p.add_argument("--rtol", type=float, default=DEFAULT_RTOL,
                    help=f"relative tolerance per quantity, in (0, 1) (default {DEFAULT_RTOL:g})")
