@@ -293,6 +293,19 @@ class Design:
         return self.result.K
 
     @property
+    def states(self) -> list[str]:
+        """The state names ``K`` multiplies, in order: ``q_r, q_f1..q_fn, dq_r, dq_f1..dq_fn``.
+
+        Examples
+        --------
+        >>> import fsms_design as fd
+        >>> design = fd.tune(fd.Model(modes=1), "lqr", zeta=0.05)
+        >>> design.states, design.K.shape
+        (['q_r', 'q_f1', 'dq_r', 'dq_f1'], (4,))
+        """
+        return self.result.states
+
+    @property
     def G_P(self) -> Array:  # noqa: N802
         """Flexible position gains of Eq. 26 [N/m]."""
         return self.result.G_P
