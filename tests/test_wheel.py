@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -24,12 +25,26 @@ STUDY_FILES = sorted(p.name for p in (ROOT / "studies").glob("*.toml"))
 PRESET_FILES = sorted(p.name for p in (ROOT / "fsms_design" / "presets").glob("*.toml"))
 
 
+def source_files() -> list[str]:
+    """The files git tracks (with the working tree's content), else the tree without build products."""
+    try:
+        out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+        return [n for n in out.decode().split("\0") if n and (ROOT / n).is_file()]
+    except (OSError, subprocess.CalledProcessError):
+        skip = {".venv", "build", ".git", "reports", ".fsms-cache"}
+        return [str(p.relative_to(ROOT)) for p in ROOT.rglob("*")
+                if p.is_file() and not skip & set(p.relative_to(ROOT).parts)]
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The wheel built from this tree."""
-    out = tmp_path_factory.mktemp("wheel")
+    """The wheel built from a copy of this tree's source files (no stale ``build/``, nothing written here)."""
+    src, out = tmp_path_factory.mktemp("src"), tmp_path_factory.mktemp("wheel")
+    for rel in source_files():
+        (src / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / rel, src / rel)
     proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                           "--no-index", "-w", str(out), str(ROOT)], capture_output=True, text=True)
+                           "--no-index", "-w", str(out), str(src)], capture_output=True, text=True)
     if proc.returncode != 0 and "No module named" in proc.stderr:
         pytest.skip(f"cannot build a wheel offline here: {proc.stderr.strip().splitlines()[-1]}")
     assert proc.returncode == 0, proc.stderr
