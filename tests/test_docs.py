@@ -123,6 +123,8 @@ def test_docstring_examples_run(name: str) -> None:
 
 #: The main entry modules: every public function and method documents its parameters and result.
 NUMPYDOC_MODULES = (
+    "fsms_design.api",
+    "fsms_design.gains",
     "fsms_design.config.schema",
     "fsms_design.config.loading",
     "fsms_design.model",

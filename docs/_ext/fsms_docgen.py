@@ -349,6 +349,7 @@ API_MODULES: tuple[str, ...] = (
     "fsms_design.estimator",
     "fsms_design.sim",
     "fsms_design.prediction",
+    "fsms_design.gains",
     "fsms_design.decay",
     "fsms_design.analysis",
     "fsms_design.robustness",
