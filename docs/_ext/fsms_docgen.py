@@ -380,15 +380,8 @@ def api_modules() -> list[str]:
 
 
 def api_page(module: str) -> str:
-    """The reference page of one module: its docstring and every public member (autodoc).
-
-    The package's own page lists what it re-exports (``fsms_design.Rig`` is
-    ``fsms_design.config.schema.Rig``, ``fsms_design.tune`` is ``fsms_design.api.tune``); those
-    are indexed on the pages of the modules that define them, so not a second time here (a
-    duplicate object description is a warning, and warnings fail ``make docs``).
-    """
-    no_index = "   :no-index:\n" if module == "fsms_design" else ""
-    return f"{heading(literal(module), '=')}\n.. automodule:: {module}\n   :members:\n{no_index}"
+    """The reference page of one module: its docstring and every public member (autodoc)."""
+    return f"{heading(literal(module), '=')}\n.. automodule:: {module}\n   :members:\n"
 
 
 def api_pages() -> dict[str, str]:
