@@ -22,17 +22,19 @@ import pytest
 
 import fsms_design as fd
 from fsms_design import api
+from fsms_design.api import models, simulation, studies
 from fsms_design.errors import ConfigError, FsmsError, InputError
 from fsms_design.sim import codegen
 
 
 def test_api_doctests() -> None:
     flags = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
-    results = {module.__name__: doctest.testmod(module, optionflags=flags) for module in (api, fd)}
+    results = {module.__name__: doctest.testmod(module, optionflags=flags)
+               for module in (api, models, simulation, studies, fd)}
     for name, res in results.items():  # a failure prints its example and output (pytest -s shows them)
         assert res.failed == 0, f"{name}: {res.failed} of {res.attempted} doctest examples failed"
     # Every entry point has an example: a docstring walk that found none would pass vacuously.
-    assert results["fsms_design.api"].attempted > 40
+    assert sum(results[f"fsms_design.api{m}"].attempted for m in ("", ".models", ".simulation", ".studies")) > 40
 
 
 @pytest.fixture(scope="module")

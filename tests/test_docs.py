@@ -123,7 +123,9 @@ def test_docstring_examples_run(name: str) -> None:
 
 #: The main entry modules: every public function and method documents its parameters and result.
 NUMPYDOC_MODULES = (
-    "fsms_design.api",
+    "fsms_design.api.models",
+    "fsms_design.api.simulation",
+    "fsms_design.api.studies",
     "fsms_design.gains",
     "fsms_design.config.schema",
     "fsms_design.config.loading",

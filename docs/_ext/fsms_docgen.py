@@ -360,7 +360,8 @@ API_MODULES: tuple[str, ...] = (
     "fsms_design.io",
 )
 #: Packages whose submodules get pages too.
-API_PACKAGES = ("fsms_design.config", "fsms_design.design", "fsms_design.sim", "fsms_design.mpc", "fsms_design.studies")
+API_PACKAGES = ("fsms_design.api", "fsms_design.config", "fsms_design.design", "fsms_design.sim", "fsms_design.mpc",
+                "fsms_design.studies")
 
 
 def api_modules() -> list[str]:
