@@ -1,0 +1,830 @@
+"""Closed-loop-aware gain optimisation: meet the damping target on the sampled loop the rig runs.
+
+The classical methods (:mod:`~fsms_design.design.imsc`, ``place``, ``lqr``, ``lmi``) place the
+poles of the ideal design model ``A − B K``.  On the rig the servo's lag and bandwidth cap,
+sampling and hold, the anti-alias filters, the estimator and the unmodelled modes move them.
+This method optimises the gain row ``K`` over the *exact linear prediction of the whole
+sampled loop* (:mod:`fsms_design.prediction`: truth plant of ``P`` modes, motor, PID servo,
+sensors, estimator, one controller period ``X⁺ = M(K) X``) instead.
+
+**Variables.**  The gains in the energy coordinates of the design model
+(:mod:`fsms_design.design.analysis`), ``p = K T`` (``u = −K x = −p ξ``): every entry is then
+the acceleration per square root of a joule of one state, so the entries are comparable.
+
+**The loop is affine in the gains.**  The law's demand ``a = −K x̂`` enters the one-period map
+linearly (:func:`~fsms_design.prediction.one_period_map`), so
+
+    M(p) = M_0 + Σ_i p_i E_i,     E_i = M(K = T⁻¹_i) − M_0
+
+exactly; ``M_0`` and the ``E_i`` are built once by :func:`~fsms_design.prediction.one_period_map`
+itself (``2n + 3`` calls), and every evaluation is one eigen-decomposition (checked against
+:func:`~fsms_design.prediction.predict_loop` to 1e-9 in the tests).
+
+**Derivatives are exact.**  For a simple eigenvalue ``z`` of ``M`` with right and left
+eigenvectors ``v``, ``w``: ``∂z/∂p_i = wᴴ E_i v / wᴴ v``; with ``λ = ln z / Ts`` (on the branch
+:func:`~fsms_design.modal.beam_modes` names), ``ζ = −Re λ/|λ|`` and
+``∂ζ = −Re ∂λ/|λ| + Re λ · Re(λ̄ ∂λ)/|λ|³``.  A mode that became overdamped (two real
+eigenvalues) is differentiated by central differences.
+
+**Problem** (SLSQP, :func:`scipy.optimize.minimize`)::
+
+    minimise   ‖p‖² / ‖p_0‖²                                  (effort)
+    subject to ζ_k(p) ≥ ζ_target               k = 1..n      (the modes the design knows)
+               ζ_k(p) ≥ 0.95 ζ_k(0)            k = n+1..P    (unmodelled: hardly worse than without the law)
+               smax_i Re s_i(p) ≤ −σ_min                     (every other pole that moves decays)
+
+The effort ``‖p‖ = ‖K T‖`` bounds the joint acceleration per unit of beam-and-joint energy
+(``|u| ≤ ‖p‖ ‖ξ‖``, Cauchy–Schwarz), hence per millimetre of tip deflection; the exact peak
+acceleration and angle per mm are reported (``peak_accel_per_mm``, design model, and
+``loop_peak_accel_per_mm``, the sampled loop).  At the least effort the least-damped designed
+mode sits on its constraint: ``ζ = target``.
+
+**Non-smoothness.**  The least damping over modes and the spectral abscissa are not smooth
+(they switch between eigenvalues).  Each mode's damping is therefore a *separate* constraint
+(fixed dimension: plant mode ``k`` by its locked-mode identity, smooth while that mode's
+eigenvalue is simple), and the decay of the other poles is one smooth *soft-max*
+(log-sum-exp, sharpness ``β = 20/σ_min``) over their continuous-time decay rates
+``Re s_i = ln|z_i| / Ts``; the soft-max is above the max by at most ``ln N / β``, so the
+constraint is conservative.  The poles the law cannot move (eigenvalues of ``M`` that are
+uncontrollable or unobservable through ``a = −K x̂``: the estimator's own error dynamics,
+whose sensitivity ``wᴴ E_i v`` vanishes) are left out: no gain changes them.
+
+**Stability margin and joint bandwidth.**  ``σ_min`` is half the slowest decay rate of the
+movable non-beam poles of the starting design (its joint regulation pair, typically): every
+non-beam pole of the loop keeps decaying at least at half the rate the classical design has,
+a margin on stability in the loop itself and a floor on the joint regulation's bandwidth (the
+effort objective would otherwise let the joint drift).  The design model's gain and phase
+margins at the plant input are reported (not constrained).
+
+**Start.**  The classical designs ``imsc``, ``place`` and ``lqr`` at the target, the one whose
+loop prediction is nearest the target (``lmi`` is left out: its SDP takes seconds).
+
+**Reachable range.**  The lower end is the least damped design mode of the loop with zero
+vibration gain ``ζ(K = 0)`` (the servo holding the joint, which alone damps the beam at slow
+sampling); the upper end the largest least design-mode damping found by maximising it
+(``max t`` s.t. ``ζ_k ≥ t``, same other constraints) from each classical start.  A target
+outside it is an :class:`~fsms_design.errors.InputError` that states the range.
+
+**Robust** (:class:`RobustSpec`).  Scenario plants are drawn from the robustness study's
+uncertainty (:mod:`fsms_design.robustness`: payload, stiffness, damping, motor; uniform
+within the spreads); the estimator and the servo stay designed on the nominal rig (the
+controller does not know the sample).  The worst-case damping over the scenarios (and the
+nominal plant) is raised to the target at least effort: the damping constraints hold on
+every scenario; where no gain brings the worst case to the target, the worst case is
+maximised instead (verdict ``target-missed``).  The result is then evaluated on a *fresh*
+validation set (drawn after the training scenarios from the same seeded generator) beside
+the nominal optimised design.  Caps: :data:`MAX_SCENARIOS` scenarios,
+:data:`MAX_VALIDATION` validation samples, :data:`MAX_ITERATIONS` SLSQP iterations.
+
+**Realistic check** (``realistic=True``).  The design and the classical start are simulated
+in the realistic nonlinear loop (:func:`fsms_design.sim.simulate`: default truth plant,
+converters, noise, the chosen estimator) after a pluck, and the damping is fitted to the tip
+decay (:func:`fsms_design.analysis.decay_damping`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.optimize as so
+from numpy.typing import NDArray
+
+from ..checks import check_zeta
+from ..errors import InputError
+from ..model import FsmsModel
+from ..prediction import LoopParts, LoopPrediction, one_period_map, plant_chain_model, predict_loop, predict_parts
+from ..status import Status
+from .analysis import DesignModel, prepare
+from .options import DesignOptions
+from .result import TARGET_WARNING, DesignResult, _thaw
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+#: The method name (``tune --method optimize``).
+OPTIMIZE = "optimize"
+#: Classical methods tried as the start (``lmi`` is left out: its SDP takes seconds).
+START_METHODS: tuple[str, ...] = ("imsc", "place", "lqr")
+#: Most scenarios of a robust design, validation samples, and SLSQP iterations (the work caps).
+MAX_SCENARIOS = 200
+MAX_VALIDATION = 2000
+MAX_ITERATIONS = 200
+#: SLSQP iterations of the search for the largest reachable damping.
+REACH_ITERATIONS = 60
+#: ``σ_min`` as a share of the starting design's slowest movable non-beam decay rate.
+RATE_SHARE = 0.5
+#: Sharpness of the soft-max of the decay rates, times ``1/σ_min``.
+SHARPNESS = 20.0
+#: Share of its damping in the loop without vibration gain an unmodelled mode must keep.  The
+#: classical designs lose 2-3 % of it on ``unitau`` (spillover); a strict 1 costs several times
+#: the effort for a mode the law can hardly move.
+UNMODELLED_SHARE = 0.95
+#: A design meets its target when its least design-mode damping is within this share of it.
+TARGET_TOL = 2.0e-3
+#: Relative distance within which an eigenvalue counts as one the law cannot move (:func:`_fixed_poles`).
+FIXED_TOL = 1.0e-4
+#: Box on each energy-coordinate gain, in multiples of the start's largest one.
+BOX = 1.0e3
+
+
+# --------------------------------------------------------------------------- the loop as a function of p
+@dataclass(frozen=True)
+class LoopEval:
+    """One evaluation of the loop at gains ``p``.
+
+    Attributes
+    ----------
+    zeta
+        ``(P,)`` damping ratio of each plant mode (by locked-mode index) [1].
+    zeta_grad
+        ``(P, nk)`` its gradient with respect to ``p`` (``None`` when not asked for).
+    rate, rate_grad
+        Soft-max of the decay rates ``Re s`` of the movable non-beam poles [1/s] and its gradient.
+    max_rate
+        The largest of those rates [1/s] (the soft-max is above it).
+    radius
+        Spectral radius of ``M`` (below 1: stable).
+    """
+
+    zeta: Array
+    zeta_grad: Array | None
+    rate: float
+    rate_grad: Array | None
+    max_rate: float
+    radius: float
+
+
+@dataclass(frozen=True)
+class LoopFamily:
+    """``M(p) = M_0 + Σ p_i E_i``: the one-period map of one plant as an affine function of the gains.
+
+    Attributes
+    ----------
+    plant
+        The truth plant (``P`` modes) the loop integrates.
+    design_modes
+        ``n``.
+    sample_time
+        ``Ts`` [s].
+    m0, e
+        ``M_0`` and ``E`` ``(nk, N, N)``.
+    parts
+        The :class:`~fsms_design.prediction.LoopParts` at zero gain (estimator, servo, chain).
+    tinv
+        ``T⁻¹``: ``K = p T⁻¹``.
+    fixed
+        Eigenvalues of ``M`` no gain moves (excluded from the decay constraint).
+    sharpness
+        ``β`` of the soft-max [s].
+    """
+
+    plant: FsmsModel
+    design_modes: int
+    sample_time: float
+    m0: Array
+    e: Array
+    parts: LoopParts
+    tinv: Array
+    fixed: CArray = field(default_factory=lambda: np.zeros(0, complex))
+    sharpness: float = 1.0
+
+    def gain(self, p: Array) -> Array:
+        """``K = p T⁻¹``."""
+        return np.asarray(p, float) @ self.tinv
+
+    def matrix(self, p: Array) -> Array:
+        """``M(p)``."""
+        return self.m0 + np.tensordot(np.asarray(p, float), self.e, axes=1)
+
+    def sensitivity(self, w: CArray, v: CArray) -> CArray:
+        """``∂z/∂p`` of the eigenvalue with left/right eigenvectors ``w``, ``v`` ``(nk,)``."""
+        return np.einsum("a,jab,b->j", w.conj(), self.e, v) / (w.conj() @ v)
+
+    def evaluate(self, p: Array, grad: bool = True) -> LoopEval:
+        """Damping per plant mode, the soft-max decay rate of the other movable poles, their gradients."""
+        from ..modal import beam_modes
+
+        p = np.asarray(p, float)
+        m = self.matrix(p)
+        ts = self.sample_time
+        z, wl, vr = sla.eig(m, left=True, right=True)
+        bm = beam_modes(self.plant, z, vr, sample_time=ts)
+        order = np.argsort(np.asarray(bm.locked_mode))
+        zeta = np.asarray(bm.damping_ratios, float)[order]
+        nk = p.size
+        zg = np.zeros((zeta.size, nk)) if grad else None
+        need_fd = []
+        if grad:
+            for row, k in enumerate(order):
+                unit = bm.indices[k]
+                if len(unit) != 1:
+                    need_fd.append(row)
+                    continue
+                i = unit[0]
+                lam = complex(bm.eigenvalues[k])
+                dz = self.sensitivity(wl[:, i], vr[:, i])
+                dlam = dz / (z[i] * ts)
+                if abs(np.exp(lam * ts) - z[i]) > abs(np.exp(lam * ts) - np.conj(z[i])):
+                    dlam = dlam.conj()
+                r = abs(lam)
+                zg[row] = -dlam.real / r + lam.real * (lam.conjugate() * dlam).real / r**3
+        beam = {i for u in bm.indices for i in u}
+        other = [i for i in range(z.size) if i not in beam and abs(z[i]) > 1e-300]
+        other = _without_fixed(z, other, self.fixed)
+        rates = np.log(np.abs(z[other])) / ts
+        top = float(np.max(rates)) if rates.size else -math.inf
+        if rates.size:
+            wts = np.exp(self.sharpness * (rates - top))
+            smax = top + math.log(float(np.sum(wts))) / self.sharpness
+            wts /= np.sum(wts)
+        else:
+            smax, wts = -math.inf, np.zeros(0)
+        rg = None
+        if grad:
+            rg = np.zeros(nk)
+            for wt, i in zip(wts, other, strict=True):
+                if wt > 1e-12:
+                    rg += wt * (self.sensitivity(wl[:, i], vr[:, i]) / z[i]).real / ts
+        if need_fd:
+            h = 1e-6 * max(1.0, float(np.max(np.abs(p))))
+            for j in range(nk):
+                dp = np.zeros(nk)
+                dp[j] = h
+                up, dn = self.evaluate(p + dp, False).zeta, self.evaluate(p - dp, False).zeta
+                for row in need_fd:
+                    zg[row, j] = (up[row] - dn[row]) / (2.0 * h)
+        return LoopEval(zeta, zg, float(smax), rg, top, float(np.max(np.abs(z))))
+
+
+def _without_fixed(z: CArray, idx: list[int], fixed: CArray) -> list[int]:
+    """``idx`` less the eigenvalue nearest each of ``fixed`` (when it is within :data:`FIXED_TOL`)."""
+    out = list(idx)
+    for f in fixed:
+        if not out:
+            break
+        d = np.abs(z[out] - f)
+        j = int(np.argmin(d))
+        if d[j] <= FIXED_TOL * max(1.0, abs(f)):
+            out.pop(j)
+    return out
+
+
+def loop_family(model: FsmsModel, plant: FsmsModel, tinv: Array, *, sample_time: float, estimator: str = "kalman",
+                q_r0: float = 0.0) -> LoopFamily:
+    """The loop of a plant as an affine function of ``p`` (module docstring).
+
+    The estimator and the servo are designed on ``model`` (the nominal design model), the
+    plant chain is ``plant``'s (the nominal truth plant, or a scenario's).
+    """
+    from ..controller import design_servo
+    from ..estimator import loop_estimator
+    from ..sensors import SensorSuite
+    from ..sim import servo_rate
+
+    ts = float(sample_time)
+    ts_servo, _ = servo_rate(model, ts)
+    est = loop_estimator(estimator, model, ts, ts_servo, float(q_r0))
+    parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), q_r0), est,
+                      design_servo(model, ts_servo), np.zeros(2 * model.n + 2), ts, ts_servo)
+    m0 = one_period_map(parts)
+    e = np.stack([one_period_map(replace(parts, gain=np.asarray(row, float))) - m0 for row in tinv])
+    return LoopFamily(plant, model.n, ts, m0, e, parts, np.asarray(tinv, float))
+
+
+def _fixed_poles(fam: LoopFamily, p: Array) -> CArray:
+    """Eigenvalues of ``M(p)`` no gain moves: those that ``M(0)``, ``M(p)`` and ``M(−p/2 + q)`` share.
+
+    (``q`` a fixed pseudo-random row of the size of ``p``.)  A pole uncontrollable or unobservable
+    through the law stays exactly where it is for every gain; a defective cluster of them (the
+    estimator's repeated filter poles) is perturbed by rounding only, ``eps^(1/m)``, hence the
+    matching tolerance :data:`FIXED_TOL` relative.
+    """
+    q = np.cos(np.arange(1, p.size + 1) * 2.3) * float(np.max(np.abs(p)))
+    sets = [np.linalg.eigvals(fam.matrix(g)) for g in (np.zeros_like(p), p, -0.5 * p + q)]
+    out = []
+    for f in sets[1]:
+        if all(np.min(np.abs(other - f)) <= FIXED_TOL * max(1.0, abs(f)) for other in (sets[0], sets[2])):
+            out.append(f)
+    return np.asarray(out, complex)
+
+
+def _ready(fam: LoopFamily, p_ref: Array, sigma_min: float) -> LoopFamily:
+    return replace(fam, fixed=_fixed_poles(fam, p_ref), sharpness=SHARPNESS / sigma_min)
+
+
+# --------------------------------------------------------------------------- the optimisation problem
+class _Problem:
+    """Objective and constraints over one or several loop families (scenarios), with a cache per ``p``."""
+
+    def __init__(self, fams: Sequence[LoopFamily], open_zeta: Sequence[Array], target: float, sigma_min: float,
+                 p_scale: float, maxmin: bool = False) -> None:
+        self.fams, self.open_zeta, self.target, self.sigma_min = list(fams), list(open_zeta), target, sigma_min
+        self.p_scale, self.maxmin = p_scale, maxmin
+        self.n = fams[0].design_modes
+        self._key: bytes | None = None
+        self._evals: list[LoopEval] = []
+        self.calls = 0
+
+    def evals(self, p: Array) -> list[LoopEval]:
+        key = np.asarray(p, float).tobytes()
+        if key != self._key:
+            self._evals = [f.evaluate(p) for f in self.fams]
+            self._key = key
+            self.calls += 1
+        return self._evals
+
+    def split(self, x: Array) -> tuple[Array, float]:
+        return (x[:-1], float(x[-1])) if self.maxmin else (x, self.target)
+
+    def objective(self, x: Array) -> tuple[float, Array]:
+        if self.maxmin:  # maximise t (scaled by the target scale)
+            g = np.zeros(x.size)
+            g[-1] = -1.0 / self.target
+            return -float(x[-1]) / self.target, g
+        s = self.p_scale**2
+        return float(x @ x) / s, 2.0 * x / s
+
+    def constraints(self, x: Array) -> Array:
+        p, t = self.split(x)
+        out = []
+        for ev, z0 in zip(self.evals(p), self.open_zeta, strict=True):
+            out.append(ev.zeta[: self.n] / self.target - t / self.target)
+            zo = UNMODELLED_SHARE * z0[self.n :]
+            out.append((ev.zeta[self.n :] - zo) / np.maximum(zo, 1e-4))
+            out.append([-ev.rate / self.sigma_min - 1.0])
+        return np.concatenate(out)
+
+    def jacobian(self, x: Array) -> Array:
+        p, _ = self.split(x)
+        rows = []
+        for ev, z0 in zip(self.evals(p), self.open_zeta, strict=True):
+            rows.append(ev.zeta_grad[: self.n] / self.target)
+            rows.append(ev.zeta_grad[self.n :] / np.maximum(UNMODELLED_SHARE * z0[self.n :], 1e-4)[:, None])
+            rows.append(-ev.rate_grad[None, :] / self.sigma_min)
+        jac = np.vstack(rows)
+        if self.maxmin:
+            col = np.zeros((jac.shape[0], 1))
+            col[np.concatenate([np.r_[np.ones(self.n), np.zeros(f.plant.n - self.n + 1)]
+                                for f in self.fams]).astype(bool)] = -1.0 / self.target
+            jac = np.hstack([jac, col])
+        return jac
+
+    def violation(self, x: Array) -> float:
+        """Largest constraint violation (relative units, 0 when feasible)."""
+        return float(max(0.0, -np.min(self.constraints(x))))
+
+    def worst(self, p: Array) -> float:
+        """Least design-mode damping over the families."""
+        return float(min(np.min(ev.zeta[: self.n]) for ev in self.evals(p)))
+
+
+def _solve(prob: _Problem, x0: Array, bounds: Sequence[tuple[float, float]], max_iter: int,
+           history: list[dict[str, Any]], stage: str) -> tuple[Array, list[Array]]:
+    """SLSQP from ``x0``; one history entry per iterate (objective, least damping, violation).
+
+    Returns the solution and every iterate (the reach stage keeps the best feasible one).
+    """
+    iterates: list[Array] = []
+
+    def record(x: Array) -> None:
+        x = np.array(x, float)
+        p, _ = prob.split(x)
+        iterates.append(x)
+        history.append({"stage": stage, "iteration": len(history), "objective": prob.objective(x)[0],
+                        "least_design_zeta": prob.worst(p), "violation": prob.violation(x),
+                        "effort": float(np.linalg.norm(p) / prob.p_scale)})
+
+    record(x0)
+    res = so.minimize(prob.objective, x0, jac=True, method="SLSQP", bounds=bounds, callback=record,
+                      constraints=[{"type": "ineq", "fun": prob.constraints, "jac": prob.jacobian}],
+                      options={"maxiter": int(max_iter), "ftol": 1e-10})
+    x = np.asarray(res.x, float)
+    if not np.all(np.isfinite(x)):
+        return np.asarray(x0, float), iterates
+    iterates.append(x)
+    return x, iterates
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class RobustSpec:
+    """What a robust optimisation samples (module docstring).
+
+    Attributes
+    ----------
+    scenarios
+        Training scenario plants (1..:data:`MAX_SCENARIOS`).
+    validation
+        Fresh validation samples (200..:data:`MAX_VALIDATION`).
+    seed
+        Seed of the generator that draws both (training first).
+    spreads
+        Rig key -> relative half-width (default :data:`fsms_design.robustness.DEFAULT_SPREADS`).
+    """
+
+    scenarios: int = 20
+    validation: int = 200
+    seed: int = 0
+    spreads: Mapping[str, float] | None = None
+
+    def __post_init__(self) -> None:
+        for key, lo, hi in (("scenarios", 1, MAX_SCENARIOS), ("validation", 200, MAX_VALIDATION)):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or not lo <= int(v) <= hi:
+                raise InputError(f"robust.{key}", v, f"an integer in [{lo}, {hi}]")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or self.seed < 0:
+            raise InputError("robust.seed", self.seed, "an integer >= 0")
+
+
+@dataclass(frozen=True)
+class OptimizedDesign:
+    """An optimised design, its classical start and what each does on the loop.
+
+    Attributes
+    ----------
+    design
+        The optimised gains as a :class:`~fsms_design.design.DesignResult` (method ``optimize``;
+        its poles, margins and pluck peaks are those of the design model, as for every method).
+    start
+        The classical design the optimisation started from.
+    predicted, start_predicted
+        Their loop predictions (:func:`~fsms_design.prediction.predict_loop`).
+    reachable
+        ``(low, high)`` least design-mode damping the loop can reach (``high`` only when computed).
+    history
+        One entry per SLSQP iterate: stage, objective, least design damping, violation, effort.
+    realised, start_realised
+        The realistic simulation's fitted damping (``realistic=True``), else ``None``.
+    robust
+        Scenario and validation results of a robust design, else ``None``.
+    elapsed_s
+        Wall time of the optimisation [s].
+    """
+
+    design: DesignResult
+    start: DesignResult
+    predicted: LoopPrediction
+    start_predicted: LoopPrediction
+    reachable: tuple[float, float | None]
+    history: tuple[Mapping[str, Any], ...]
+    realised: Mapping[str, Any] | None = None
+    start_realised: Mapping[str, Any] | None = None
+    robust: Mapping[str, Any] | None = None
+    elapsed_s: float = 0.0
+
+    @property
+    def predicted_zeta(self) -> float:
+        """Least damping over the design modes in the loop prediction [1]."""
+        return self.predicted.design_zeta
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``tune --method optimize --json`` object: the gains contract plus the loop facts."""
+        from ..io import finite_jsonable
+
+        def zr(r: Mapping[str, Any] | None) -> float | None:
+            return None if r is None else r.get("zeta")
+
+        obj = self.design.to_json()
+        obj.update(finite_jsonable({
+            "predicted_zeta": self.predicted.design_zeta,
+            "predicted_least_zeta": self.predicted.least_damped_zeta,
+            "realised_zeta": zr(self.realised),
+            "realised": dict(self.realised) if self.realised is not None else None,
+            "start": {"method": self.start.method, "K": self.start.K, "predicted_zeta": self.start_predicted.design_zeta,
+                      "realised_zeta": zr(self.start_realised),
+                      "realised": dict(self.start_realised) if self.start_realised is not None else None,
+                      "peak_accel_per_mm": self.start.peak_accel_per_mm,
+                      "loop_peak_accel_per_mm": self.start.info.get("loop_peak_accel_per_mm")},
+            "reachable_zeta": list(self.reachable),
+            "robust": dict(self.robust) if self.robust is not None else None,
+            "validation_min_zeta": None if self.robust is None else self.robust["validation"]["robust"]["min"],
+            "history": [dict(h) for h in self.history],
+            "optimize_time_s": self.elapsed_s,
+        }))
+        return obj
+
+
+# --------------------------------------------------------------------------- effort in the loop
+def loop_peak_accel(fam: LoopFamily, p: Array, pluck_m: float = 1.0e-3, max_steps: int = 100_000) -> float:
+    """Peak ``|a|`` [rad/s²] of the sampled loop released from a static tip deflection of ``pluck_m``.
+
+    ``X[k+1] = M X[k]`` from the pluck (plant at rest in the deflected shape, estimator at rest
+    at zero), ``a[k]`` the last state (the demand of the previous sample); stopped when the
+    response has fallen below 1e-4 of its start or after ``max_steps`` samples.
+    """
+    from ..numerics import pluck_shape
+
+    plant = fam.plant
+    m = fam.matrix(p)
+    x = np.zeros(m.shape[0])
+    x[1 : plant.n + 1] = pluck_m * pluck_shape(plant)
+    if np.max(np.abs(np.linalg.eigvals(m))) >= 1.0:
+        return math.inf
+    peak, x0 = 0.0, float(np.linalg.norm(x))
+    for k in range(max_steps):
+        x = m @ x
+        peak = max(peak, abs(float(x[-1])))
+        if k % 500 == 499 and np.linalg.norm(x) < 1e-4 * x0:
+            break
+    return peak
+
+
+# --------------------------------------------------------------------------- the method
+def _classical_starts(model: FsmsModel, zeta: float, q_r0: float, options: DesignOptions) -> list[DesignResult]:
+    from ..errors import DesignError
+    from .core import tune
+
+    out = []
+    for method in START_METHODS:
+        try:
+            out.append(tune(model, method, zeta, q_r0, options))
+        except DesignError:
+            continue
+    if not out:
+        raise InputError("zeta", zeta, f"a target some classical design ({', '.join(START_METHODS)}) reaches "
+                                        "(none could be designed to start from)")
+    return out
+
+
+def _movable_rate(fam: LoopFamily, p: Array) -> float:
+    """The slowest decay rate of the movable non-beam poles at ``p`` [1/s] (positive)."""
+    ev = replace(fam, sharpness=1e6).evaluate(p, grad=False)
+    return -ev.max_rate
+
+
+def _reach_high(fam_list: Sequence[LoopFamily], open_zeta: Sequence[Array], sigma_min: float, start: Array,
+                p_scale: float, bounds: Sequence[tuple[float, float]], history: list[dict[str, Any]],
+                scale: float) -> tuple[float, Array]:
+    """The largest least design-mode damping found (``max t`` s.t. ``ζ_k ≥ t``), and its gains.
+
+    One SLSQP run of at most :data:`REACH_ITERATIONS` iterations from ``start``; the best iterate
+    that meets the other constraints (to :data:`TARGET_TOL`) is kept (the problem is not convex:
+    this is the highest damping found, a lower bound on the true maximum).
+    """
+    prob = _Problem(fam_list, open_zeta, scale, sigma_min, p_scale, maxmin=True)
+    best, best_p = -math.inf, np.asarray(start, float)
+    _, iterates = _solve(prob, np.r_[start, prob.worst(start)], [*bounds, (-1.0, 1.0)], REACH_ITERATIONS, history,
+                         "reach")
+    for x in iterates:
+        p = x[:-1]
+        w = prob.worst(p)
+        if w > best and prob.violation(np.r_[p, w]) <= TARGET_TOL:
+            best, best_p = w, p
+    return best, best_p
+
+
+def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: float | None = None,
+             estimator: str = "kalman", plant_modes: int | None = None, robust: RobustSpec | None = None,
+             realistic: bool = False, options: DesignOptions | None = None, max_iter: int = 100,
+             seed: int = 0) -> OptimizedDesign:
+    """Gains whose sampled loop damps the beam to ``zeta`` at least effort (module docstring).
+
+    Parameters
+    ----------
+    model
+        The design model (``n`` modes: what the estimator and the law know).
+    zeta
+        Target least damping ratio of the design modes in the loop, in (0, 1).
+    q_r0
+        Joint angle of the operating point [rad].
+    sample_time
+        Controller sample time [s] (default ``control.sample_time``).
+    estimator
+        One of :data:`~fsms_design.estimator.ESTIMATORS`.
+    plant_modes
+        ``P`` of the truth plant (default :func:`~fsms_design.plant.truth_plant_modes`).
+    robust
+        Scenario and validation sampling for a robust design (``None``: nominal).
+    realistic
+        Simulate the design and its start in the realistic nonlinear loop and fit the damping.
+    options
+        Options of the classical start designs (joint regulation etc.).
+    max_iter
+        SLSQP iterations per stage (at most :data:`MAX_ITERATIONS`).
+    seed
+        Seed of the realistic simulation's sensor noise.
+
+    Returns
+    -------
+    OptimizedDesign
+
+    Raises
+    ------
+    InputError
+        A target outside the loop's reachable range (the message gives the range), bad arguments.
+    """
+    from ..plant import truth_plant_modes
+    from .core import analyse
+
+    t_begin = time.perf_counter()
+    zeta = check_zeta(zeta)
+    options = options if options is not None else DesignOptions()
+    if isinstance(max_iter, bool) or not isinstance(max_iter, int) or not 1 <= max_iter <= MAX_ITERATIONS:
+        raise InputError("max_iter", max_iter, f"an integer in [1, {MAX_ITERATIONS}]")
+    ts = float(sample_time if sample_time is not None else model.rig.control.sample_time)
+    dm = prepare(model, q_r0, options)
+    order = truth_plant_modes(model.rig, model.n, ts, plant_modes)
+    plant = FsmsModel(model.rig, order.modes)
+    tinv = np.asarray(dm.Tinv, float)
+    T = np.asarray(dm.T, float)
+    fam = loop_family(model, plant, tinv, sample_time=ts, estimator=estimator, q_r0=dm.q_r0)
+    n = model.n
+    starts = _classical_starts(model, zeta, dm.q_r0, options)
+    start_p = [np.asarray(s.K, float) @ T for s in starts]
+    start_zeta = [fam.evaluate(p, grad=False) for p in start_p]
+    pick = int(np.argmin([abs(float(np.min(ev.zeta[:n]) - zeta)) if ev.radius < 1.0 else math.inf
+                          for ev in start_zeta]))
+    start, p0 = starts[pick], start_p[pick]
+    sigma_min = RATE_SHARE * _movable_rate(replace(fam, fixed=_fixed_poles(fam, p0)), p0)
+    if not sigma_min > 0.0:
+        raise InputError("zeta", zeta, "a target whose classical start design is stable in the loop (the start "
+                                       f"{start.method} is not: a pole decays at {-sigma_min / RATE_SHARE:.3g} 1/s)")
+    fam = _ready(fam, p0, sigma_min)
+    open_nominal = fam.evaluate(np.zeros_like(p0), grad=False).zeta
+    low = float(np.min(open_nominal[:n]))
+    p_scale = float(np.linalg.norm(p0))
+    box = BOX * float(np.max(np.abs(p0)))
+    bounds = [(-box, box)] * p0.size
+    history: list[dict[str, Any]] = []
+
+    fams, opens = [fam], [open_nominal]
+    scen: dict[str, Any] | None = None
+    if robust is not None:
+        scen = _scenarios(model, plant.n, tinv, ts, estimator, dm.q_r0, robust, p0, sigma_min)
+        fams += scen["families"]
+        opens += scen["open"]
+
+    def unreachable(high: float | None) -> InputError:
+        rng_txt = f"[{low:.4g}, {high:.4g}]" if high is not None else f"above {low:.4g}"
+        what = ("the least damped design mode over the scenarios" if robust is not None else
+                "the least damped design mode of the sampled loop")
+        return InputError("zeta", zeta, f"a target in the reachable range {rng_txt} of {what} at Ts = {ts:g} s "
+                                        f"({low:.4g} with zero vibration gain, {estimator} estimator, truth plant of "
+                                        f"{plant.n} modes)")
+
+    if zeta < low * (1.0 - TARGET_TOL):
+        high, _ = _reach_high([fam], [open_nominal], sigma_min, p0, p_scale, bounds, [], zeta)
+        raise unreachable(high if math.isfinite(high) else None)
+
+    nominal_prob = _Problem([fam], [open_nominal], zeta, sigma_min, p_scale)
+    p_nom, _ = _solve(nominal_prob, p0, bounds, max_iter, history, "nominal")
+    if nominal_prob.violation(p_nom) > TARGET_TOL:
+        high, p_high = _reach_high([fam], [open_nominal], sigma_min, p0, p_scale, bounds, history, zeta)
+        if not high >= zeta * (1.0 - TARGET_TOL):
+            raise unreachable(high if math.isfinite(high) else None)
+        p_nom, _ = _solve(nominal_prob, p_high, bounds, max_iter, history, "nominal, from the reach solution")
+    p_best = p_nom
+    robust_out: dict[str, Any] | None = None
+    if robust is not None and scen is not None:
+        prob = _Problem(fams, opens, zeta, sigma_min, p_scale)
+        p_rob, _ = _solve(prob, p_nom, bounds, max_iter, history, "robust")
+        met = prob.violation(p_rob) <= TARGET_TOL
+        if not met:  # the worst case cannot reach the target: maximise it instead
+            _, p_rob = _reach_high(fams, opens, sigma_min, p_nom, p_scale, bounds, history, zeta)
+        p_best = p_rob
+        robust_out = _validate(model, plant.n, tinv, ts, estimator, dm.q_r0, robust, scen, p_nom, p_rob, prob, met)
+
+    K = p_best @ tinv
+    g_p, g_d = dm.gains_from_k(K)
+    pred = predict_loop(model, K, plant_modes=plant.n, estimator=estimator, sample_time=ts, q_r0=dm.q_r0)
+    start_pred = predict_loop(model, start.K, plant_modes=plant.n, estimator=estimator, sample_time=ts, q_r0=dm.q_r0)
+    ev = fam.evaluate(p_best, grad=False)
+    info: dict[str, Any] = {
+        "start_method": start.method, "sample_time_s": ts, "estimator": estimator, "plant_modes": plant.n,
+        "sigma_min_1_s": sigma_min, "slowest_other_rate_1_s": -ev.max_rate, "reachable_low": low,
+        "effort_rel": float(np.linalg.norm(p_best) / p_scale), "p": p_best.tolist(),
+        "open_loop_zeta": open_nominal.tolist(), "loop_zeta": ev.zeta.tolist(),
+        "loop_peak_accel_per_mm": loop_peak_accel(fam, p_best), "iterations": len(history),
+        "robust": robust is not None,
+        "warnings": _warnings(pred, zeta, robust_out),
+    }
+    design = analyse(dm, OPTIMIZE, zeta, K, g_p, g_d, info, options, time.perf_counter() - t_begin)
+    # The target is the loop's: the design model's damping is kept in info, the verdict is the loop's.
+    info = _thaw(design.info)
+    info["design_model_min_damping"] = design.achieved_min_damping
+    info["warnings"] = [w for w in info["warnings"] if not w.startswith(TARGET_WARNING)]
+    design = replace(design, achieved_min_damping=pred.design_zeta, info=info)
+    start = replace(start, info={**start.info, "loop_peak_accel_per_mm": loop_peak_accel(fam, p0)})
+    realised = start_realised = None
+    if realistic:
+        realised = realised_damping(model, K, pred, estimator=estimator, q_r0=dm.q_r0, seed=seed)
+        start_realised = realised_damping(model, start.K, start_pred, estimator=estimator, q_r0=dm.q_r0, seed=seed)
+    return OptimizedDesign(design, start, pred, start_pred, (low, None), tuple(history), realised, start_realised,
+                           robust_out, time.perf_counter() - t_begin)
+
+
+def _warnings(pred: LoopPrediction, zeta: float, robust_out: Mapping[str, Any] | None) -> list[str]:
+    out = []
+    v = pred.verdict(zeta)
+    if v.status is not Status.OK:
+        out.append(f"loop prediction: {v.status.value} ({v.reason})")
+    if abs(pred.design_zeta / zeta - 1.0) > 0.01 and robust_out is None:
+        out.append(f"loop prediction: least design-mode damping {pred.design_zeta:.4g} is not the target {zeta:g}")
+    if robust_out is not None and not robust_out["met"]:
+        out.append(f"target missed: robust worst case over the scenarios {robust_out['training_worst']:.4g} < target "
+                   f"{zeta:g} (no gain found that raises it further)")
+    return out
+
+
+# --------------------------------------------------------------------------- robust: scenarios and validation
+def _scenarios(model: FsmsModel, p_modes: int, tinv: Array, ts: float, estimator: str, q_r0: float,
+               spec: RobustSpec, p_ref: Array, sigma_min: float) -> dict[str, Any]:
+    from ..robustness import DEFAULT_SPREADS, check_spreads, perturbed_rig, sample_factors
+
+    spreads = check_spreads(model.rig, DEFAULT_SPREADS if spec.spreads is None else spec.spreads)
+    rng = np.random.default_rng(spec.seed)
+    factors = sample_factors(spreads, int(spec.scenarios), rng)
+    fams, opens = [], []
+    for row in factors:
+        plant = FsmsModel(perturbed_rig(model.rig, tuple(spreads), row), p_modes)
+        fam = _ready(loop_family(model, plant, tinv, sample_time=ts, estimator=estimator, q_r0=q_r0), p_ref,
+                     sigma_min)
+        fams.append(fam)
+        opens.append(fam.evaluate(np.zeros_like(p_ref), grad=False).zeta)
+    return {"families": fams, "open": opens, "keys": tuple(spreads), "factors": factors, "rng": rng}
+
+
+def _validate(model: FsmsModel, p_modes: int, tinv: Array, ts: float, estimator: str, q_r0: float, spec: RobustSpec,
+              scen: Mapping[str, Any], p_nom: Array, p_rob: Array, prob: _Problem, met: bool) -> dict[str, Any]:
+    """Both designs on a fresh validation set: least design-mode damping per sample (unstable: its ζ < 0 or NaN)."""
+    from ..robustness import perturbed_rig, sample_factors
+
+    keys = scen["keys"]
+    factors = sample_factors(_spreads(model, spec), int(spec.validation), scen["rng"])  # after the training draws
+    fam0 = prob.fams[0]
+    vals: dict[str, list[float]] = {"nominal": [], "robust": []}
+    stable: dict[str, list[bool]] = {"nominal": [], "robust": []}
+    for row in factors:
+        plant = FsmsModel(perturbed_rig(model.rig, keys, row), p_modes)
+        parts = replace(fam0.parts, plant_chain=_chain(plant, fam0.parts, q_r0))
+        for lab, p in (("nominal", p_nom), ("robust", p_rob)):
+            pred = predict_parts(replace(parts, gain=p @ tinv), plant, model.n)
+            vals[lab].append(pred.design_zeta if pred.stable else -abs(pred.design_zeta))
+            stable[lab].append(pred.stable)
+
+    def stats(v: list[float], s: list[bool]) -> dict[str, Any]:
+        a = np.asarray(v, float)
+        return {"min": float(np.min(a)), "p05": float(np.percentile(a, 5)), "median": float(np.median(a)),
+                "max": float(np.max(a)), "stable_share": float(np.mean(s)), "values": a.tolist()}
+
+    worst = prob.worst(p_rob)
+    return {"scenarios": int(spec.scenarios), "validation_samples": int(spec.validation), "seed": int(spec.seed),
+            "keys": list(keys), "met": bool(met), "training_worst": worst,
+            "training_worst_nominal_design": prob.worst(p_nom),
+            "validation": {"nominal": stats(vals["nominal"], stable["nominal"]),
+                           "robust": stats(vals["robust"], stable["robust"])},
+            "note": "validation: least design-mode damping of the loop prediction per fresh sample (an unstable "
+                    "loop counts as minus its damping ratio)"}
+
+
+def _spreads(model: FsmsModel, spec: RobustSpec) -> dict[str, float]:
+    from ..robustness import DEFAULT_SPREADS, check_spreads
+
+    return check_spreads(model.rig, DEFAULT_SPREADS if spec.spreads is None else spec.spreads)
+
+
+def _chain(plant: FsmsModel, parts: LoopParts, q_r0: float) -> Any:
+    from ..sensors import SensorSuite
+
+    return plant_chain_model(plant, SensorSuite(plant, parts.sample_time, parts.servo_sample_time), q_r0)
+
+
+# --------------------------------------------------------------------------- realistic check
+def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estimator: str = "kalman",
+                     q_r0: float = 0.0, pluck_m: float = 0.02, seed: int = 0, max_duration: float = 60.0) -> dict[str, Any]:
+    """Damping fitted to the tip decay of the realistic nonlinear loop after a pluck.
+
+    :func:`fsms_design.sim.simulate` (default truth plant, converters, noise, ``estimator``)
+    for ``1 + 6/(ζ_1 ω_1)`` s (six time constants of the predicted first mode, at most
+    ``max_duration``), then :func:`fsms_design.analysis.decay_damping` down to 1 % of the first
+    peak (the quantisation floor is about 0.1 mm of a 20 mm pluck).  Returns the fitted ``zeta``
+    (``None`` unless measured well), its frequency, the measurement status and the predicted
+    damping of the plant mode nearest the fitted frequency.
+    """
+    from ..analysis import decay_damping
+    from ..controller import LinearLaw
+    from ..plant import DisturbanceSpec
+    from ..sim import SimulationSpec, simulate
+
+    mode1 = min(pred.modes, key=lambda m: m.index)
+    duration = float(min(max_duration, 1.0 + 6.0 / max(mode1.damping_ratio * mode1.frequency_rad_s, 1e-3)))
+    x_ref = np.zeros(2 * model.n + 2)
+    x_ref[0] = q_r0
+    t0 = time.perf_counter()
+    r = simulate(SimulationSpec(model, LinearLaw(np.asarray(K, float), x_ref, name=OPTIMIZE), estimator=estimator,
+                                sample_time=pred.sample_time, duration=duration, q_r0=q_r0, seed=int(seed),
+                                disturbance=DisturbanceSpec("pluck", float(pluck_m)), plant_modes=pred.plant_modes))
+    est = decay_damping(r.t, r.column("tip_deflection"), t_start=0.0, floor=0.01)
+    near = min(pred.modes, key=lambda m: abs(m.frequency_rad_s - est.omega_d)) if math.isfinite(est.omega_d) else mode1
+    z = est.zeta
+    return {"zeta": float(z) if math.isfinite(z) else None, "omega_d_rad_s": float(est.omega_d),
+            "status": est.verdict.status.value if r.status is Status.OK else r.status.value,
+            "reason": est.verdict.reason if r.status is Status.OK else r.message,
+            "predicted_mode": near.index, "predicted_mode_zeta": near.damping_ratio,
+            "duration_s": duration, "pluck_m": float(pluck_m), "simulation_time_s": time.perf_counter() - t0}
