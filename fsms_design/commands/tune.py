@@ -1,4 +1,5 @@
-"""``fsms-design tune``: gains for a target damping ratio, by IMSC, pole placement, LQR or LMIs."""
+"""``fsms-design tune``: gains for a target damping ratio, by IMSC, pole placement, LQR, LMIs, or optimised
+over the rig's sampled loop (``--method optimize``)."""
 
 from __future__ import annotations
 
@@ -9,23 +10,42 @@ import numpy as np
 
 from ..checks import check_angle, check_zeta
 from ..cli import add_common, add_modes, rig_from_args
-from ..design import METHODS, DesignOptions, DesignResult, tune
+from ..design import TUNE_METHODS, DesignOptions, DesignResult, tune
+from ..design.optimize import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, RobustSpec, optimize
+from ..design.options import OPTIMIZE
 from ..errors import InputError, one_line
+from ..estimator import ESTIMATORS
 from ..io import dumps, finite_jsonable, write_json_atomic
 from ..model import FsmsModel, state_names
 from ..prediction import LoopPrediction, predict_loop
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("tune", help="gains for a target damping ratio (imsc, place, lqr, lmi)",
+    p = sub.add_parser("tune", help="gains for a target damping ratio (imsc, place, lqr, lmi, optimize)",
                        description="Synthesise the feedback u = ddq_r = -K x (and the paper's G_P, G_D) that "
                                    "damps the beam to a target ratio; report the realised closed loop.")
     add_common(p)
     add_modes(p)
     p.add_argument("--zeta", type=float, required=True, help="target damping ratio of the beam modes, in (0, 1)")
-    p.add_argument("--method", choices=METHODS, required=True, help="design method")
+    p.add_argument("--method", choices=TUNE_METHODS, required=True,
+                   help="design method (optimize: the gains optimised over the sampled loop's exact prediction)")
     p.add_argument("--angle", type=float, default=0.0, metavar="RAD", help="joint angle q_r0 [rad]")
     p.add_argument("--out", default=None, metavar="FILE", help="write the gains (the --json object) to FILE")
+    o = p.add_argument_group("optimize")
+    o.add_argument("--sample-time", type=float, default=None, metavar="TS",
+                   help="controller sample time of the loop optimised for [s] (default control.sample_time)")
+    o.add_argument("--estimator", choices=ESTIMATORS, default="kalman", help="estimator of the loop (default kalman)")
+    o.add_argument("--realistic", action="store_true",
+                   help="also simulate the design and its classical start in the realistic nonlinear loop and fit "
+                        "the damping (realised_zeta)")
+    o.add_argument("--robust", action="store_true",
+                   help="raise the worst case over scenario plants of the robustness uncertainty to the target; "
+                        "report the minimum on a fresh validation set beside the nominal design's")
+    o.add_argument("--scenarios", type=int, default=RobustSpec.scenarios,
+                   help=f"--robust: training scenarios (1..{MAX_SCENARIOS}, default {RobustSpec.scenarios})")
+    o.add_argument("--validation", type=int, default=RobustSpec.validation,
+                   help=f"--robust: validation samples (200..{MAX_VALIDATION}, default {RobustSpec.validation})")
+    o.add_argument("--seed", type=int, default=0, help="seed of the scenarios and of the simulation's noise")
     p.set_defaults(func=run)
 
 
@@ -41,14 +61,41 @@ def design_from_flags(model: FsmsModel, gains: str | None, method: str, zeta: fl
     return res
 
 
+def _optimize(model: FsmsModel, zeta: float, angle: float, args: argparse.Namespace) -> OptimizedDesign:
+    """``--method optimize`` with its flags (checked here, so an error names the flag)."""
+    from ..checks import SAMPLE_TIME, check_value
+
+    for flag in ("realistic", "robust"):
+        if getattr(args, flag) and args.method != OPTIMIZE:
+            raise InputError(f"--{flag}", True, "only with --method optimize")
+    ts = None if args.sample_time is None else check_value("--sample-time", args.sample_time, SAMPLE_TIME)
+    robust = None
+    if args.robust:
+        for flag, lo, hi in (("scenarios", 1, MAX_SCENARIOS), ("validation", 200, MAX_VALIDATION)):
+            v = getattr(args, flag)
+            if not lo <= v <= hi:
+                raise InputError(f"--{flag}", v, f"an integer in [{lo}, {hi}]")
+        if args.seed < 0:
+            raise InputError("--seed", args.seed, "an integer >= 0")
+        robust = RobustSpec(scenarios=args.scenarios, validation=args.validation, seed=args.seed)
+    return optimize(model, zeta, q_r0=angle, sample_time=ts, estimator=args.estimator, robust=robust,
+                    realistic=args.realistic, seed=max(0, args.seed))
+
+
 def run(args: argparse.Namespace) -> int:
     zeta = check_zeta(args.zeta, "--zeta")
     angle = check_angle(args.angle, DesignOptions().min_cos_angle, "--angle")
     rig = rig_from_args(args)
     model = FsmsModel(rig)
-    res = tune(model, args.method, zeta, angle)
-    obj = res.to_json()
-    pred, obj["loop_prediction"] = rig_prediction(model, res)
+    opt = None
+    if args.method == OPTIMIZE:
+        opt = _optimize(model, zeta, angle, args)
+        res, obj = opt.design, opt.to_json()
+    else:
+        _optimize_flags_unused(args)
+        res = tune(model, args.method, zeta, angle)
+        obj = res.to_json()
+    pred, obj["loop_prediction"] = rig_prediction(model, res, args.sample_time, args.estimator)
     if args.out:
         write_json_atomic(args.out, obj)
     if args.json:
@@ -56,10 +103,40 @@ def run(args: argparse.Namespace) -> int:
     else:
         print_table(res, rig.name, args.out)
         print_rig_prediction(pred, obj["loop_prediction"])
+        if opt is not None:
+            print_optimized(opt)
     return 0
 
 
-def rig_prediction(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction | None, dict[str, Any]]:
+def _optimize_flags_unused(args: argparse.Namespace) -> None:
+    """The optimisation's flags with another method: an error naming the flag."""
+    for flag in ("realistic", "robust"):
+        if getattr(args, flag):
+            raise InputError(f"--{flag}", True, "only with --method optimize")
+
+
+def print_optimized(opt: OptimizedDesign) -> None:
+    """The optimisation's own lines: the loop's damping against the classical start's, effort, realised, robust."""
+    s = opt.start
+    print(f"optimised over the sampled loop: least design-mode zeta {opt.predicted_zeta:.5f} (start {s.method}: "
+          f"{opt.start_predicted.design_zeta:.5f}); {len(opt.history)} iterates in {opt.elapsed_s:.3g} s")
+    print(f"effort: peak joint acceleration per mm {opt.design.peak_accel_per_mm:.4g} rad/s^2 (start "
+          f"{s.peak_accel_per_mm:.4g}); in the loop {opt.design.info['loop_peak_accel_per_mm']:.4g} (start "
+          f"{s.info['loop_peak_accel_per_mm']:.4g})")
+    for lab, r in (("optimised", opt.realised), (f"start {s.method}", opt.start_realised)):
+        if r is not None:
+            z = "n/a" if r["zeta"] is None else f"{r['zeta']:.5f}"
+            why = f", {r['reason']}" if r["reason"] else ""
+            print(f"realistic simulation, {lab}: fitted zeta {z} ({r['status']}{why})")
+    if opt.robust is not None:
+        v = opt.robust["validation"]
+        print(f"robust: worst case over {opt.robust['scenarios']} scenarios {opt.robust['training_worst']:.5f}; "
+              f"validation ({opt.robust['validation_samples']} fresh samples) minimum {v['robust']['min']:.5f} "
+              f"(nominal optimised design {v['nominal']['min']:.5f})")
+
+
+def rig_prediction(model: FsmsModel, res: DesignResult, sample_time: float | None = None,
+                   estimator: str = "kalman") -> tuple[LoopPrediction | None, dict[str, Any]]:
     """The design's gains on the rig: the loop prediction on the default truth plant, sensors and estimator.
 
     :func:`~fsms_design.prediction.predict_loop` with the rig's sample time and the Kalman
@@ -68,7 +145,7 @@ def rig_prediction(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction 
     or ``{"available": false, "reason": ...}`` where the prediction cannot be built.
     """
     try:
-        pred = predict_loop(model, res.K, q_r0=res.q_r0)
+        pred = predict_loop(model, res.K, q_r0=res.q_r0, sample_time=sample_time, estimator=estimator)
     except (InputError, ValueError, ArithmeticError) as exc:  # a rig whose loop cannot be set up
         return None, {"available": False, "reason": one_line(f"{type(exc).__name__}: {exc}")}
     return pred, {"available": True, **finite_jsonable(pred.to_json(res.zeta_target))}  # ln 0 of a deadbeat pole

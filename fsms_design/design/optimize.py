@@ -100,15 +100,13 @@ from ..errors import InputError
 from ..model import FsmsModel
 from ..prediction import LoopParts, LoopPrediction, one_period_map, plant_chain_model, predict_loop, predict_parts
 from ..status import Status
-from .analysis import DesignModel, prepare
-from .options import DesignOptions
+from .analysis import prepare
+from .options import OPTIMIZE, DesignOptions
 from .result import TARGET_WARNING, DesignResult, _thaw
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
 
-#: The method name (``tune --method optimize``).
-OPTIMIZE = "optimize"
 #: Classical methods tried as the start (``lmi`` is left out: its SDP takes seconds).
 START_METHODS: tuple[str, ...] = ("imsc", "place", "lqr")
 #: Most scenarios of a robust design, validation samples, and SLSQP iterations (the work caps).
@@ -496,7 +494,8 @@ class OptimizedDesign:
             "predicted_least_zeta": self.predicted.least_damped_zeta,
             "realised_zeta": zr(self.realised),
             "realised": dict(self.realised) if self.realised is not None else None,
-            "start": {"method": self.start.method, "K": self.start.K, "predicted_zeta": self.start_predicted.design_zeta,
+            "start": {"method": self.start.method, "K": self.start.K,
+                      "predicted_zeta": self.start_predicted.design_zeta,
                       "realised_zeta": zr(self.start_realised),
                       "realised": dict(self.start_realised) if self.start_realised is not None else None,
                       "peak_accel_per_mm": self.start.peak_accel_per_mm,
@@ -797,7 +796,8 @@ def _chain(plant: FsmsModel, parts: LoopParts, q_r0: float) -> Any:
 
 # --------------------------------------------------------------------------- realistic check
 def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estimator: str = "kalman",
-                     q_r0: float = 0.0, pluck_m: float = 0.02, seed: int = 0, max_duration: float = 60.0) -> dict[str, Any]:
+                     q_r0: float = 0.0, pluck_m: float = 0.02, seed: int = 0,
+                     max_duration: float = 60.0) -> dict[str, Any]:
     """Damping fitted to the tip decay of the realistic nonlinear loop after a pluck.
 
     :func:`fsms_design.sim.simulate` (default truth plant, converters, noise, ``estimator``)

@@ -11,6 +11,11 @@ from ..errors import InputError
 
 #: Methods of :func:`fsms_design.design.tune`, in the order of the documentation.
 METHODS: tuple[str, ...] = ("imsc", "place", "lqr", "lmi")
+#: The closed-loop-aware optimisation over the sampled loop (:mod:`fsms_design.design.optimize`):
+#: not among :data:`METHODS` (the model-based syntheses every study and benchmark sweeps).
+OPTIMIZE = "optimize"
+#: Every method of :func:`fsms_design.design.tune` and of a gains file.
+TUNE_METHODS: tuple[str, ...] = (*METHODS, OPTIMIZE)
 
 #: ``|cos q_r0|`` below which a design is refused (see :attr:`DesignOptions.min_cos_angle`).
 DEFAULT_MIN_COS = 0.1

@@ -18,7 +18,7 @@ from ..frozen import freeze, readonly
 from ..io import finite_jsonable
 from ..model import state_names, state_units
 from ..status import Status, Verdict, worst
-from .options import METHODS
+from .options import TUNE_METHODS
 
 Array = NDArray[np.float64]
 
@@ -191,8 +191,8 @@ class DesignResult:
         if d.get("version") != FORMAT_VERSION:
             raise InputError(f"gains: version = {d.get('version')!r}: expected {FORMAT_VERSION}")
         method = d.get("method")
-        if method not in METHODS:
-            raise InputError(f"gains: method = {method!r}: expected one of {list(METHODS)}")
+        if method not in TUNE_METHODS:
+            raise InputError(f"gains: method = {method!r}: expected one of {list(TUNE_METHODS)}")
         n = d.get("n")
         if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 12:
             raise InputError(f"gains: n = {n!r}: expected an integer in [1, 12]")
