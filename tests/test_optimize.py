@@ -1,0 +1,133 @@
+"""``tune --method optimize``: gains optimised over the exact prediction of the sampled loop.
+
+The optimiser works on the one-period map written as an affine function of the gains and on
+eigenvalue derivatives; both are checked against the independent pieces (the prediction built
+block by block, central differences).  The claim that matters is checked in the realistic
+nonlinear simulation: the damping fitted to the tip decay after a pluck is the target.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fsms_design.cli import main
+from fsms_design.design import DesignOptions, RobustSpec, load_gains, optimize
+from fsms_design.design.analysis import prepare
+from fsms_design.design.optimize import _fixed_poles, _ready, loop_family
+from fsms_design.errors import InputError
+from fsms_design.model import FsmsModel
+from fsms_design.prediction import predict_loop
+
+from .conftest import make_model, make_rig
+
+
+def test_affine_loop_and_its_derivatives_match_the_prediction() -> None:
+    """``M_0 + Σ p_i E_i`` is the one-period map of :func:`predict_loop` at an arbitrary gain (1e-12 of its largest
+    entry: the same products summed in another order), and the exact damping gradient agrees with central differences.
+    Step 1e-3 of the largest gain: the truncation error O(h²) is ~1e-5 of the gradient (measured: halving h changes
+    the difference quotient by less), the rounding error ~1e-13 / h ~1e-11 absolute; a smaller step is worse (at
+    1e-6 the rounding of the eigen-decomposition, ~1e-13 in ζ, already shows at 3e-3 relative).  Tolerance 1e-4 of
+    the row's largest entry."""
+    model = make_model("unitau", 1)
+    dm = prepare(model, 0.0, DesignOptions())
+    plant = FsmsModel(model.rig, 5)
+    fam = loop_family(model, plant, np.asarray(dm.Tinv), sample_time=1e-3)
+    p = np.array([8.0, -1.5, 12.0, -10.0])
+    k = p @ np.asarray(dm.Tinv)
+    ref = predict_loop(model, k, sample_time=1e-3, plant_modes=5)
+    m_ref = ref.matrix.A
+    assert np.max(np.abs(fam.matrix(p) - m_ref)) <= 1e-12 * np.max(np.abs(m_ref))
+    fam = _ready(fam, p, 0.3)
+    ev = fam.evaluate(p)
+    assert np.allclose(ev.zeta, [m.damping_ratio for m in ref.modes], rtol=1e-9)
+    h = 1e-3 * np.max(np.abs(p))
+    fd = np.zeros((ev.zeta.size, p.size))
+    for j in range(p.size):
+        dp = np.zeros(p.size)
+        dp[j] = h
+        fd[:, j] = (fam.evaluate(p + dp, False).zeta - fam.evaluate(p - dp, False).zeta) / (2 * h)
+    for row in range(ev.zeta.size):
+        scale = np.max(np.abs(fd[row]))
+        assert np.allclose(ev.zeta_grad[row], fd[row], rtol=0.0, atol=1e-4 * scale), (row, ev.zeta_grad[row], fd[row])
+    assert _fixed_poles(fam, p).size > 0  # the estimator's error poles: no gain moves them
+
+
+@pytest.mark.parametrize(("ts", "zeta"), [(1e-3, 0.05), (1e-2, 0.1)])
+def test_realised_damping_meets_the_target_in_the_nonlinear_loop(ts: float, zeta: float) -> None:
+    """unitau, Kalman filter, default truth plant, 20 mm pluck: the damping fitted to the simulated tip decay is
+    within 10 % of the target and 3 % of the optimiser's prediction; the classical start misses by more (its
+    prediction, which the simulation confirms, is off the target)."""
+    model = make_model("unitau", 1)
+    res = optimize(model, zeta, sample_time=ts, realistic=True)
+    assert res.predicted_zeta == pytest.approx(zeta, rel=2e-3)
+    assert res.predicted.stable and res.design.verdict.ok, res.design.verdict
+    real = res.realised
+    assert real["status"] == "ok" and real["predicted_mode"] == 1
+    assert real["zeta"] == pytest.approx(zeta, rel=0.10)
+    assert real["zeta"] == pytest.approx(res.predicted_zeta, rel=0.03), real
+    start = res.start_realised
+    assert abs(res.start_predicted.design_zeta / zeta - 1) > 0.04  # the classical design misses on the loop
+    assert abs(start["zeta"] / zeta - 1) > abs(real["zeta"] / zeta - 1)
+    # each unmodelled mode keeps 95 % of its damping without the law; every mode stable
+    ol = res.design.info["open_loop_zeta"]
+    assert all(m.damping_ratio >= 0.95 * ol[m.index - 1] * (1 - 1e-3) for m in res.predicted.modes if not m.designed)
+    hist = res.history
+    assert hist[0]["stage"] == "nominal" and hist[-1]["violation"] < 2e-3
+
+
+def test_unreachable_targets_state_the_range() -> None:
+    """At 10 ms the servo alone gives the first mode ζ ≈ 0.03: a target of 0.02 is below what the loop gives
+    with zero vibration gain; the error states the range with numbers."""
+    model = make_model("unitau", 1)
+    with pytest.raises(InputError) as exc:
+        optimize(model, 0.02, sample_time=1e-2)
+    msg = str(exc.value)
+    assert msg.startswith("zeta = 0.02: expected a target in the reachable range [0.0299")
+    low = float(msg.split("[")[1].split(",")[0])
+    ol = predict_loop(model, np.zeros(4), sample_time=1e-2)
+    assert low == pytest.approx(ol.design_zeta, rel=1e-3)
+
+
+def test_cli_optimize_json_and_gains_file(tmp_path, capsys) -> None:
+    """``tune --method optimize --json --out``: the gains contract plus predicted_zeta, start, history; the file
+    reads back; an unreachable target is one line on stderr and exit 2."""
+    out = tmp_path / "g.json"
+    code = main(["tune", "--method", "optimize", "--zeta", "0.05", "--json", "--out", str(out)])
+    text, err = capsys.readouterr()
+    assert code == 0 and err == ""
+    obj = json.loads(text)
+    assert obj["method"] == "optimize" and obj["predicted_zeta"] == pytest.approx(0.05, rel=2e-3)
+    assert obj["realised_zeta"] is None and obj["start"]["method"] in ("imsc", "place", "lqr")
+    assert obj["history"] and obj["loop_prediction"]["design_zeta"] == pytest.approx(0.05, rel=2e-3)
+    assert load_gains(out).method == "optimize"
+    assert main(["tune", "--method", "optimize", "--zeta", "0.02", "--sample-time", "0.01"]) == 2
+    text, err = capsys.readouterr()
+    assert text == "" and len(err.splitlines()) == 1
+    assert "zeta = 0.02" in err and "reachable range [0.0299, " in err
+
+
+def test_robust_raises_the_validation_minimum() -> None:
+    """Worst case over 6 scenarios raised to the target: on 200 fresh samples the robust design's minimum
+    design-mode damping is above the nominal optimised design's."""
+    model = make_model("unitau", 1)
+    res = optimize(model, 0.05, sample_time=1e-2, robust=RobustSpec(scenarios=6, validation=200, seed=3))
+    rb = res.robust
+    assert rb["met"] and rb["training_worst"] >= 0.05 * (1 - 2e-3) > rb["training_worst_nominal_design"]
+    val = rb["validation"]
+    assert len(val["robust"]["values"]) == 200
+    assert val["robust"]["min"] > val["nominal"]["min"], val
+    assert res.to_json()["validation_min_zeta"] == val["robust"]["min"]
+
+
+def test_a_rig_not_in_the_repository() -> None:
+    """unitau with a 0.4 kg link and a 1.0 m beam at 10 ms: the optimised loop reaches the target in the realistic
+    nonlinear simulation (10 % of the target, 3 % of the prediction)."""
+    rig = make_rig("unitau").with_values(link={"mass": 0.4}, beam={"length": 1.0})
+    model = FsmsModel(rig, 1)
+    res = optimize(model, 0.08, sample_time=1e-2, realistic=True)
+    assert res.predicted_zeta == pytest.approx(0.08, rel=2e-3)
+    assert res.realised["zeta"] == pytest.approx(0.08, rel=0.10)
+    assert res.realised["zeta"] == pytest.approx(res.predicted_zeta, rel=0.03), res.realised
