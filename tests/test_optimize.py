@@ -16,7 +16,7 @@ import pytest
 from fsms_design.cli import main
 from fsms_design.design import DesignOptions, RobustSpec, load_gains, optimize
 from fsms_design.design.analysis import prepare
-from fsms_design.design.optimize import _fixed_poles, _ready, loop_family
+from fsms_design.design.optimize import _fixed_poles, _ready, loop_family, realised_damping
 from fsms_design.errors import InputError
 from fsms_design.model import FsmsModel
 from fsms_design.prediction import predict_loop
@@ -63,6 +63,11 @@ def test_realised_damping_meets_the_target_in_the_nonlinear_loop(ts: float, zeta
     model = make_model("unitau", 1)
     res = optimize(model, zeta, sample_time=ts, realistic=True)
     assert res.predicted_zeta == pytest.approx(zeta, rel=2e-3)
+    # independently: the returned gains in the loop prediction built block by block (same defaults: truth plant,
+    # Kalman filter); 2e-3 is the optimiser's acceptance of its damping constraint (TARGET_TOL)
+    again = predict_loop(model, np.asarray(res.design.K), sample_time=ts, estimator="kalman")
+    assert again.stable and again.design_zeta == pytest.approx(zeta, rel=2e-3)
+    assert res.design.achieved_min_damping == pytest.approx(again.design_zeta, rel=1e-9)
     assert res.predicted.stable and res.design.verdict.ok, res.design.verdict
     real = res.realised
     assert real["status"] == "ok" and real["predicted_mode"] == 1
@@ -103,23 +108,54 @@ def test_cli_optimize_json_and_gains_file(tmp_path, capsys) -> None:
     assert obj["realised_zeta"] is None and obj["start"]["method"] in ("imsc", "place", "lqr")
     assert obj["history"] and obj["loop_prediction"]["design_zeta"] == pytest.approx(0.05, rel=2e-3)
     assert load_gains(out).method == "optimize"
+    # --realistic: the realised damping of both designs is written, and the optimised one is the prediction's
+    # (3 %: the issue's bound between the fitted decay and the loop prediction)
+    assert main(["tune", "--method", "optimize", "--zeta", "0.1", "--sample-time", "0.01", "--realistic",
+                 "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["realised_zeta"] == pytest.approx(obj["predicted_zeta"], rel=0.03)
+    assert obj["realised"]["status"] == "ok" and obj["start"]["realised_zeta"] is not None
+    assert obj["start"]["predicted_zeta"] > 0 and obj["validation_min_zeta"] is None and obj["robust"] is None
     assert main(["tune", "--method", "optimize", "--zeta", "0.02", "--sample-time", "0.01"]) == 2
     text, err = capsys.readouterr()
     assert text == "" and len(err.splitlines()) == 1
     assert "zeta = 0.02" in err and "reachable range [0.0299, " in err
 
 
-def test_robust_raises_the_validation_minimum() -> None:
+ROBUST = RobustSpec(scenarios=6, validation=200, seed=3)
+
+
+@pytest.fixture(scope="module")
+def robust_result():
+    """unitau at 10 ms, target 0.05, robust over 6 scenarios (small: the claim is the ordering, not the size)."""
+    return optimize(make_model("unitau", 1), 0.05, sample_time=1e-2, robust=ROBUST)
+
+
+def test_robust_raises_the_validation_minimum(robust_result) -> None:
     """Worst case over 6 scenarios raised to the target: on 200 fresh samples the robust design's minimum
-    design-mode damping is above the nominal optimised design's."""
-    model = make_model("unitau", 1)
-    res = optimize(model, 0.05, sample_time=1e-2, robust=RobustSpec(scenarios=6, validation=200, seed=3))
+    design-mode damping is at or above the nominal optimised design's (strictly here: measured 0.0456 vs 0.0418)."""
+    res = robust_result
     rb = res.robust
     assert rb["met"] and rb["training_worst"] >= 0.05 * (1 - 2e-3) > rb["training_worst_nominal_design"]
     val = rb["validation"]
     assert len(val["robust"]["values"]) == 200
     assert val["robust"]["min"] > val["nominal"]["min"], val
     assert res.to_json()["validation_min_zeta"] == val["robust"]["min"]
+    assert len(val["nominal"]["values"]) == 200 and val["robust"]["stable_share"] == 1.0
+
+
+def test_seeded_results_repeat(robust_result) -> None:
+    """Same seed, same everything: the scenarios, the validation samples, the optimiser's path and the gains are
+    bit-identical (no hidden global RNG); the realistic simulation's noise is seeded too."""
+    model = make_model("unitau", 1)
+    again = optimize(model, 0.05, sample_time=1e-2, robust=ROBUST)
+    assert np.array_equal(again.design.K, robust_result.design.K)
+    a, b = again.robust["validation"], robust_result.robust["validation"]
+    assert a["robust"]["values"] == b["robust"]["values"] and a["nominal"]["values"] == b["nominal"]["values"]
+    assert [h["objective"] for h in again.history] == [h["objective"] for h in robust_result.history]
+    k = np.asarray(robust_result.design.K)
+    r1, r2 = (realised_damping(model, k, robust_result.predicted, seed=7) for _ in range(2))
+    assert r1["zeta"] == r2["zeta"] and r1["omega_d_rad_s"] == r2["omega_d_rad_s"]
 
 
 def test_a_rig_not_in_the_repository() -> None:
