@@ -517,10 +517,14 @@ def loop_peak_accel(fam: LoopFamily, p: Array, pluck_m: float = 1.0e-3, max_step
     at zero), ``a[k]`` the last state (the demand of the previous sample); stopped when the
     response has fallen below 1e-4 of its start or after ``max_steps`` samples.
     """
+    return map_peak_accel(fam.matrix(p), fam.plant, pluck_m, max_steps)
+
+
+def map_peak_accel(m: Array, plant: FsmsModel, pluck_m: float = 1.0e-3, max_steps: int = 100_000) -> float:
+    """:func:`loop_peak_accel` of a one-period map ``M`` (e.g. ``predict_loop(...).matrix.A``) of ``plant``'s loop."""
     from ..numerics import pluck_shape
 
-    plant = fam.plant
-    m = fam.matrix(p)
+    m = np.asarray(m, float)
     x = np.zeros(m.shape[0])
     x[1 : plant.n + 1] = pluck_m * pluck_shape(plant)
     if np.max(np.abs(np.linalg.eigvals(m))) >= 1.0:
@@ -805,7 +809,8 @@ def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estima
     ``max_duration``), then :func:`fsms_design.analysis.decay_damping` down to 1 % of the first
     peak (the quantisation floor is about 0.1 mm of a 20 mm pluck).  Returns the fitted ``zeta``
     (``None`` unless measured well), its frequency, the measurement status and the predicted
-    damping of the plant mode nearest the fitted frequency.
+    damping of the plant mode nearest the fitted frequency, and the peak motor voltage per
+    millimetre of pluck (``peak_voltage_per_mm`` [V/mm], the effort on the rig).
     """
     from ..analysis import decay_damping
     from ..controller import LinearLaw
@@ -823,8 +828,11 @@ def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estima
     est = decay_damping(r.t, r.column("tip_deflection"), t_start=0.0, floor=0.01)
     near = min(pred.modes, key=lambda m: abs(m.frequency_rad_s - est.omega_d)) if math.isfinite(est.omega_d) else mode1
     z = est.zeta
+    volts = float(np.max(np.abs(r.column("voltage")))) if r.has("voltage") and r.n_time else math.nan
     return {"zeta": float(z) if math.isfinite(z) else None, "omega_d_rad_s": float(est.omega_d),
             "status": est.verdict.status.value if r.status is Status.OK else r.status.value,
             "reason": est.verdict.reason if r.status is Status.OK else r.message,
             "predicted_mode": near.index, "predicted_mode_zeta": near.damping_ratio,
-            "duration_s": duration, "pluck_m": float(pluck_m), "simulation_time_s": time.perf_counter() - t0}
+            "duration_s": duration, "pluck_m": float(pluck_m),
+            "peak_voltage_per_mm": volts / (1e3 * float(pluck_m)) if math.isfinite(volts) else None,
+            "simulation_time_s": time.perf_counter() - t0}
