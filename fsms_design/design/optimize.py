@@ -676,12 +676,15 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
         raise unreachable(high if math.isfinite(high) else None)
 
     nominal_prob = _Problem([fam], [open_nominal], zeta, sigma_min, p_scale)
-    p_nom, _ = _solve(nominal_prob, p0, bounds, max_iter, history, "nominal")
-    if nominal_prob.violation(p_nom) > TARGET_TOL:
+    p_nom, its = _solve(nominal_prob, p0, bounds, max_iter, history, "nominal")
+    accepted = _accepted(nominal_prob, fam, [p_nom, *its], zeta)
+    if accepted is None:
         high, p_high = _reach_high([fam], [open_nominal], sigma_min, p0, p_scale, bounds, history, zeta)
         if not high >= zeta * (1.0 - TARGET_TOL):
             raise unreachable(high if math.isfinite(high) else None)
-        p_nom, _ = _solve(nominal_prob, p_high, bounds, max_iter, history, "nominal, from the reach solution")
+        p_nom, its = _solve(nominal_prob, p_high, bounds, max_iter, history, "nominal, from the reach solution")
+        accepted = _accepted(nominal_prob, fam, [p_nom, *its, p_high], zeta)
+    p_nom = accepted if accepted is not None else p_nom  # else: the warnings say the target is missed
     p_best = p_nom
     robust_out: dict[str, Any] | None = None
     if robust is not None and scen is not None:
@@ -720,6 +723,27 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
         start_realised = realised_damping(model, start.K, start_pred, estimator=estimator, q_r0=dm.q_r0, seed=seed)
     return OptimizedDesign(design, start, pred, start_pred, (low, None), tuple(history), realised, start_realised,
                            robust_out, time.perf_counter() - t_begin)
+
+
+def _accepted(prob: _Problem, fam: LoopFamily, candidates: Sequence[Array], target: float) -> Array | None:
+    """The solver's answer, or else its least-effort iterate, that the loop prediction confirms.
+
+    A candidate must meet the constraints (to :data:`TARGET_TOL`) and its loop prediction,
+    :func:`~fsms_design.prediction.predict_parts` with its own eigen-decomposition and mode
+    naming, must be stable with the least design-mode damping at the target.  Where a beam mode
+    and a servo pair share the beam about equally (slow sampling), which of them is "the beam
+    mode" can switch between nearby gains: the solver may end on the side of the switch where
+    the well-damped pair carries the name; such a point is rejected.  ``None``: no candidate passes.
+    """
+    first, *rest = (np.asarray(x, float) for x in candidates)
+    order = [first, *sorted(rest, key=lambda x: float(x @ x))]
+    for p in order:
+        if prob.violation(p) > TARGET_TOL:
+            continue
+        pred = predict_parts(replace(fam.parts, gain=fam.gain(p)), fam.plant, fam.design_modes)
+        if pred.stable and any(m.designed for m in pred.modes) and pred.design_zeta >= target * (1.0 - TARGET_TOL):
+            return p
+    return None
 
 
 def _warnings(pred: LoopPrediction, zeta: float, robust_out: Mapping[str, Any] | None) -> list[str]:
