@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from fsms_design.cli import main
-from fsms_design.design import DesignOptions, RobustSpec, load_gains, optimize
+from fsms_design.design import DesignOptions, load_gains
 from fsms_design.design.analysis import prepare
-from fsms_design.design.optimize import _fixed_poles, _ready, loop_family, realised_damping
+from fsms_design.design.optimize import RobustSpec, _fixed_poles, _ready, loop_family, optimize, realised_damping
 from fsms_design.errors import InputError
 from fsms_design.model import FsmsModel
 from fsms_design.prediction import predict_loop
@@ -167,3 +167,28 @@ def test_a_rig_not_in_the_repository() -> None:
     assert res.predicted_zeta == pytest.approx(0.08, rel=2e-3)
     assert res.realised["zeta"] == pytest.approx(0.08, rel=0.10)
     assert res.realised["zeta"] == pytest.approx(res.predicted_zeta, rel=0.03), res.realised
+
+
+def test_optimised_tuning_study_at_tiny_size(tmp_path) -> None:
+    """The study at one sample time and target (10 ms, ζ = 0.05) and a 2-scenario robust design: the optimised row's
+    prediction is the target and the realised damping within the issue's bounds; the classical start misses on the
+    loop (its prediction 23 % high, measured) and the simulation confirms its prediction (3 %), so the miss is the
+    loop's, not the fit's; the matched classical design is on the target (Brent to 1e-7 in the design target, so
+    1e-4 in the loop damping); the robust row's validation minimum is at or above the nominal design's."""
+    from .test_studies_kinds import _run, _table
+
+    run = _run(tmp_path, "optimised-tuning", 'sample_times_s = [0.01]\ntargets = [0.05]\nlow_multiples = []\n'
+               'robust_sample_times_s = [0.01]\nscenarios = 2\nvalidation = 200')
+    rows = {r["design"]: r for r in _table(run, "designs")}
+    opt, start, matched = rows["optimised"], rows["classical start"], rows["classical, matched on the loop"]
+    assert opt["ζ predicted"] == pytest.approx(0.05, rel=2e-3)
+    assert abs(opt["realised vs target"]) <= 0.10 and abs(opt["realised vs predicted"]) <= 0.03
+    assert abs(start["ζ predicted"] / 0.05 - 1) > 0.1 and abs(start["realised vs predicted"]) <= 0.03
+    assert abs(opt["realised vs target"]) < abs(start["realised vs target"])
+    assert matched["method"] == start["method"] and matched["ζ predicted"] == pytest.approx(0.05, rel=1e-4)
+    data = run.result.data["unitau/Ts=10ms/zeta=0.05"]
+    again = predict_loop(make_model("unitau", 1), np.asarray(data["optimised"]["K"]), sample_time=0.01)
+    assert again.design_zeta == pytest.approx(opt["ζ predicted"], rel=1e-9)
+    rob = {r["design"]: r for r in _table(run, "robust")}
+    assert rob["robust"]["validation samples"] == 200
+    assert rob["robust"]["validation min"] >= rob["nominal optimised"]["validation min"]

@@ -5,18 +5,18 @@ All methods work on the linear design model of DESIGN.md (input ``u = ddq_r``, s
 
     tune(model, method, zeta, q_r0=0.0, options=None) -> DesignResult
 
-Every result reports the *realised* closed loop, recomputed from ``K``.  ``method =
-"optimize"`` (:mod:`~fsms_design.design.optimize`) optimises ``K`` over the exact prediction
-of the rig's sampled loop instead of the design model (:func:`optimize` for its options:
-sample time, estimator, robust scenarios, realistic check).
+Every result reports the *realised* closed loop, recomputed from ``K``.  The method
+``"optimize"`` of ``tune --method optimize`` and of gains files is
+:func:`fsms_design.design.optimize.optimize`: it optimises ``K`` over the exact prediction of
+the rig's sampled loop instead of the design model.  It is imported from its module, not
+from here, so that the model-based methods do not depend on the loop prediction (the study
+cache keys of design-only cases follow the sources they run).
 """
 
 from __future__ import annotations
 
 from .core import tune
-from .optimize import OptimizedDesign, RobustSpec, optimize
 from .options import METHODS, OPTIMIZE, TUNE_METHODS, DesignOptions
 from .result import DesignResult, load_gains
 
-__all__ = ["METHODS", "OPTIMIZE", "TUNE_METHODS", "DesignOptions", "DesignResult", "OptimizedDesign", "RobustSpec",
-           "load_gains", "optimize", "tune"]
+__all__ = ["METHODS", "OPTIMIZE", "TUNE_METHODS", "DesignOptions", "DesignResult", "load_gains", "tune"]

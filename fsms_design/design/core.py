@@ -24,7 +24,7 @@ from .analysis import (
     split_modes,
     summary_info,
 )
-from .options import METHODS, OPTIMIZE, TUNE_METHODS, DesignOptions
+from .options import METHODS, DesignOptions
 from .result import TARGET_SHARE, TARGET_WARNING, UNSTABLE_WARNING, DesignResult
 
 Designer = Callable[[DesignModel, float, DesignOptions], tuple[Array, Array, Array, dict[str, Any]]]
@@ -54,10 +54,8 @@ def tune(model: FsmsModel, method: str, zeta: float, q_r0: float = 0.0,
         The rig's model; its ``n`` modes are designed for.
     method
         ``"imsc"`` (the paper's Eqs. 26–29 with joint regulation), ``"place"`` (single-input
-        pole placement), ``"lqr"`` (modal-energy LQR, weight searched), ``"lmi"`` (robust
-        regional pole placement over payload and angle ranges) or ``"optimize"`` (the gains
-        optimised over the rig's sampled loop, :func:`fsms_design.design.optimize.optimize`
-        with its defaults: the rig's sample time, the Kalman filter, the default truth plant).
+        pole placement), ``"lqr"`` (modal-energy LQR, weight searched) or ``"lmi"`` (robust
+        regional pole placement over payload and angle ranges).
     zeta
         Target damping ratio of the flexible modes, in (0, 1).
     q_r0
@@ -78,12 +76,8 @@ def tune(model: FsmsModel, method: str, zeta: float, q_r0: float = 0.0,
     DesignError
         Uncontrollable modes, unreachable or infeasible targets, ill-conditioned placements.
     """
-    if method == OPTIMIZE:  # over the sampled loop of the rig (its defaults): fsms_design.design.optimize
-        from .optimize import optimize
-
-        return optimize(model, zeta, q_r0=q_r0, options=options).design
     if method not in METHODS:
-        raise InputError(f"method = {method!r}: expected one of {list(TUNE_METHODS)}")
+        raise InputError(f"method = {method!r}: expected one of {list(METHODS)}")
     zeta = check_zeta(zeta)
     options = options if options is not None else DesignOptions()
     if not isinstance(options, DesignOptions):

@@ -35,8 +35,16 @@ import scipy.optimize as so
 
 from ...checks import SAMPLE_TIME, ZETA, Check, Choice, Items
 from ...config import Rig
-from ...design import METHODS, RobustSpec, optimize, tune
-from ...design.optimize import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, map_peak_accel, realised_damping
+from ...design import METHODS, tune
+from ...design.optimize import (
+    MAX_SCENARIOS,
+    MAX_VALIDATION,
+    OptimizedDesign,
+    RobustSpec,
+    map_peak_accel,
+    optimize,
+    realised_damping,
+)
 from ...errors import DesignError, InputError
 from ...estimator import ESTIMATORS
 from ...model import FsmsModel
