@@ -65,9 +65,6 @@ def _optimize(model: FsmsModel, zeta: float, angle: float, args: argparse.Namesp
     """``--method optimize`` with its flags (checked here, so an error names the flag)."""
     from ..checks import SAMPLE_TIME, check_value
 
-    for flag in ("realistic", "robust"):
-        if getattr(args, flag) and args.method != OPTIMIZE:
-            raise InputError(f"--{flag}", True, "only with --method optimize")
     ts = None if args.sample_time is None else check_value("--sample-time", args.sample_time, SAMPLE_TIME)
     robust = None
     if args.robust:

@@ -49,6 +49,16 @@ constraint is conservative.  The poles the law cannot move (eigenvalues of ``M``
 uncontrollable or unobservable through ``a = −K x̂``: the estimator's own error dynamics,
 whose sensitivity ``wᴴ E_i v`` vanishes) are left out: no gain changes them.
 
+The naming of the beam modes (:func:`~fsms_design.modal.beam_modes`, by modal participation)
+is itself not smooth where a beam mode and a servo pair share the beam about equally (slow
+sampling: at 32 ms the capped servo, 9.4 rad/s, sits below the first mode): the constraint on
+"mode 1" then switches between two eigenvalues, and SLSQP can end on the side of the switch
+where the well-damped pair carries the name.  The answer is therefore accepted only when the
+loop prediction (:func:`~fsms_design.prediction.predict_parts`, its own eigen-decomposition
+and naming) confirms it: stable, least design-mode damping at the target; otherwise the
+least-effort iterate that passes is taken (its damping may be above the target: the warnings
+say so), and with none the result carries the target-missed warning.
+
 **Stability margin and joint bandwidth.**  ``σ_min`` is half the slowest decay rate of the
 movable non-beam poles of the starting design (its joint regulation pair, typically): every
 non-beam pole of the loop keeps decaying at least at half the rate the classical design has,
@@ -621,6 +631,18 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
     ------
     InputError
         A target outside the loop's reachable range (the message gives the range), bad arguments.
+
+    Notes
+    -----
+    The least damping over modes and the spectral abscissa (the slowest decay) are not
+    smooth: they switch between eigenvalues.  They are never optimised as such.  Each plant
+    mode's damping is one constraint of fixed identity (smooth while its eigenvalue is simple,
+    exact derivative ``∂z = wᴴ E_i v / wᴴ v``; an overdamped pair by central differences), and
+    the decay of the other movable poles is one log-sum-exp soft-max of their rates
+    ``ln|z_i|/Ts`` (sharpness ``β = 20/σ_min``; it exceeds the true maximum by at most
+    ``ln N / β``, so the constraint is conservative).  Where the naming of the beam mode itself
+    switches (a beam mode and a servo pair sharing the beam at slow sampling), the answer is
+    accepted only when the independent loop prediction confirms it (module docstring).
     """
     from ..plant import truth_plant_modes
     from .core import analyse
