@@ -62,6 +62,8 @@ PREDICTION_BAND = 0.03
 PREDICTED_BAND = 2.0e-3
 #: Design targets searched for the matched classical design (geometric grid, then Brent).
 MATCH_GRID = tuple(float(z) for z in np.geomspace(0.005, 0.8, 13))
+#: A matched design's loop damping must be this close to the target (relative; Brent ends ~1e-7 from the root).
+MATCH_TOL = 1.0e-4
 
 
 # --------------------------------------------------------------------------- cases
@@ -104,7 +106,14 @@ def matched_classical(model: FsmsModel, method: str, zeta: float, ts: float, est
     for i in range(len(MATCH_GRID) - 1):
         if np.isfinite(vals[i]) and np.isfinite(vals[i + 1]) and vals[i] * vals[i + 1] <= 0.0:
             zd = float(so.brentq(gap, MATCH_GRID[i], MATCH_GRID[i + 1], xtol=1e-7, rtol=1e-10))
-            return {"found": True, **_classical(model, method, zeta, ts, est, seed, design_target=zd)}
+            if abs(gap(zd)) <= MATCH_TOL * zeta:
+                return {"found": True, **_classical(model, method, zeta, ts, est, seed, design_target=zd)}
+            # a jump across the target (the beam mode's name passes to another pair), no root
+            return {"found": False, "method": method,
+                    "reason": f"the loop's least design-mode damping of {method} jumps across {zeta:.4g} at design "
+                              f"target {zd:.4g} (from {gap(MATCH_GRID[i]) + zeta:.4g} to "
+                              f"{gap(MATCH_GRID[i + 1]) + zeta:.4g} over [{MATCH_GRID[i]:.3g}, {MATCH_GRID[i + 1]:.3g}]"
+                              "): no design puts it on the target"}
     fin = [v + zeta for v in vals if np.isfinite(v)]
     span = f"{min(fin):.4g} to {max(fin):.4g}" if fin else "no stable loop"
     return {"found": False, "method": method,
