@@ -192,3 +192,14 @@ def test_optimised_tuning_study_at_tiny_size(tmp_path) -> None:
     rob = {r["design"]: r for r in _table(run, "robust")}
     assert rob["robust"]["validation samples"] == 200
     assert rob["robust"]["validation min"] >= rob["nominal optimised"]["validation min"]
+
+
+def test_slow_sampling_design_is_confirmed_by_the_loop_prediction() -> None:
+    """At 32 ms the capped servo (9.4 rad/s) and the first beam mode share the beam and the naming of "mode 1"
+    switches near the optimum; the returned design must be one the independently built loop prediction confirms:
+    stable, least design-mode damping on the target 1.5 ζ(K = 0) (2e-3, the optimiser's acceptance)."""
+    model = make_model("unitau", 1)
+    low = predict_loop(model, np.zeros(4), sample_time=0.032).design_zeta
+    res = optimize(model, 1.5 * low, sample_time=0.032)
+    again = predict_loop(model, np.asarray(res.design.K), sample_time=0.032)
+    assert again.stable and again.design_zeta == pytest.approx(1.5 * low, rel=2e-3)
