@@ -644,107 +644,143 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
     switches (a beam mode and a servo pair sharing the beam at slow sampling), the answer is
     accepted only when the independent loop prediction confirms it (module docstring).
     """
-    from ..plant import truth_plant_modes
-    from .core import analyse
-
     t_begin = time.perf_counter()
     zeta = check_zeta(zeta)
     options = options if options is not None else DesignOptions()
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or not 1 <= max_iter <= MAX_ITERATIONS:
         raise InputError("max_iter", max_iter, f"an integer in [1, {MAX_ITERATIONS}]")
     ts = float(sample_time if sample_time is not None else model.rig.control.sample_time)
+    su = _setup(model, zeta, q_r0, ts, estimator, plant_modes, options)
+    history: list[dict[str, Any]] = []
+    if zeta < su.low * (1.0 - TARGET_TOL):
+        high, _ = _reach_high([su.fam], [su.open_zeta], su.sigma_min, su.p0, su.p_scale, su.bounds, [], zeta)
+        raise _unreachable(su, zeta, high, robust is not None)
+    p_best = p_nom = _nominal(su, zeta, max_iter, history, robust is not None)
+    robust_out: dict[str, Any] | None = None
+    if robust is not None:
+        scen = _scenarios(model, su.plant.n, su.tinv, ts, estimator, su.dm.q_r0, robust, su.p0, su.sigma_min)
+        p_best, robust_out = _robust_stage(model, su, zeta, robust, scen, p_nom, max_iter, history)
+    design, start, pred, start_pred = _result(model, su, zeta, p_best, history, robust_out, options, t_begin)
+    realised = start_realised = None
+    if realistic:
+        realised = realised_damping(model, design.K, pred, estimator=estimator, q_r0=su.dm.q_r0, seed=seed)
+        start_realised = realised_damping(model, start.K, start_pred, estimator=estimator, q_r0=su.dm.q_r0,
+                                          seed=seed)
+    return OptimizedDesign(design, start, pred, start_pred, (su.low, None), tuple(history), realised, start_realised,
+                           robust_out, time.perf_counter() - t_begin)
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What every stage of :func:`optimize` shares: the loop family, the start, the margins, the box."""
+
+    dm: Any
+    plant: FsmsModel
+    tinv: Array
+    fam: LoopFamily
+    start: DesignResult
+    p0: Array
+    sigma_min: float
+    open_zeta: Array
+    low: float
+    p_scale: float
+    bounds: tuple[tuple[float, float], ...]
+    estimator: str
+
+
+def _setup(model: FsmsModel, zeta: float, q_r0: float, ts: float, estimator: str, plant_modes: int | None,
+           options: DesignOptions) -> _Setup:
+    """The truth plant, the loop family, the classical start nearest the target in the loop, ``σ_min``, the box."""
+    from ..plant import truth_plant_modes
+
     dm = prepare(model, q_r0, options)
-    order = truth_plant_modes(model.rig, model.n, ts, plant_modes)
-    plant = FsmsModel(model.rig, order.modes)
-    tinv = np.asarray(dm.Tinv, float)
-    T = np.asarray(dm.T, float)
+    plant = FsmsModel(model.rig, truth_plant_modes(model.rig, model.n, ts, plant_modes).modes)
+    tinv, T = np.asarray(dm.Tinv, float), np.asarray(dm.T, float)
     fam = loop_family(model, plant, tinv, sample_time=ts, estimator=estimator, q_r0=dm.q_r0)
-    n = model.n
     starts = _classical_starts(model, zeta, dm.q_r0, options)
     start_p = [np.asarray(s.K, float) @ T for s in starts]
-    start_zeta = [fam.evaluate(p, grad=False) for p in start_p]
-    pick = int(np.argmin([abs(float(np.min(ev.zeta[:n]) - zeta)) if ev.radius < 1.0 else math.inf
-                          for ev in start_zeta]))
+    evs = [fam.evaluate(p, grad=False) for p in start_p]
+    pick = int(np.argmin([abs(float(np.min(ev.zeta[: model.n]) - zeta)) if ev.radius < 1.0 else math.inf
+                          for ev in evs]))
     start, p0 = starts[pick], start_p[pick]
     sigma_min = RATE_SHARE * _movable_rate(replace(fam, fixed=_fixed_poles(fam, p0)), p0)
     if not sigma_min > 0.0:
         raise InputError("zeta", zeta, "a target whose classical start design is stable in the loop (the start "
                                        f"{start.method} is not: a pole decays at {-sigma_min / RATE_SHARE:.3g} 1/s)")
     fam = _ready(fam, p0, sigma_min)
-    open_nominal = fam.evaluate(np.zeros_like(p0), grad=False).zeta
-    low = float(np.min(open_nominal[:n]))
-    p_scale = float(np.linalg.norm(p0))
+    open_zeta = fam.evaluate(np.zeros_like(p0), grad=False).zeta
     box = BOX * float(np.max(np.abs(p0)))
-    bounds = [(-box, box)] * p0.size
-    history: list[dict[str, Any]] = []
+    return _Setup(dm, plant, tinv, fam, start, p0, sigma_min, open_zeta, float(np.min(open_zeta[: model.n])),
+                  float(np.linalg.norm(p0)), ((-box, box),) * p0.size, estimator)
 
-    fams, opens = [fam], [open_nominal]
-    scen: dict[str, Any] | None = None
-    if robust is not None:
-        scen = _scenarios(model, plant.n, tinv, ts, estimator, dm.q_r0, robust, p0, sigma_min)
-        fams += scen["families"]
-        opens += scen["open"]
 
-    def unreachable(high: float | None) -> InputError:
-        rng_txt = f"[{low:.4g}, {high:.4g}]" if high is not None else f"above {low:.4g}"
-        what = ("the least damped design mode over the scenarios" if robust is not None else
-                "the least damped design mode of the sampled loop")
-        return InputError("zeta", zeta, f"a target in the reachable range {rng_txt} of {what} at Ts = {ts:g} s "
-                                        f"({low:.4g} with zero vibration gain, {estimator} estimator, truth plant of "
-                                        f"{plant.n} modes)")
+def _unreachable(su: _Setup, zeta: float, high: float, robust: bool) -> InputError:
+    """The reachable-range error, with its numbers (``high`` not finite: only the lower end is known)."""
+    rng_txt = f"[{su.low:.4g}, {high:.4g}]" if math.isfinite(high) else f"above {su.low:.4g}"
+    what = ("the least damped design mode over the scenarios" if robust else
+            "the least damped design mode of the sampled loop")
+    return InputError("zeta", zeta, f"a target in the reachable range {rng_txt} of {what} at Ts = "
+                                    f"{su.fam.sample_time:g} s ({su.low:.4g} with zero vibration gain, {su.estimator} "
+                                    f"estimator, truth plant of {su.plant.n} modes)")
 
-    if zeta < low * (1.0 - TARGET_TOL):
-        high, _ = _reach_high([fam], [open_nominal], sigma_min, p0, p_scale, bounds, [], zeta)
-        raise unreachable(high if math.isfinite(high) else None)
 
-    nominal_prob = _Problem([fam], [open_nominal], zeta, sigma_min, p_scale)
-    p_nom, its = _solve(nominal_prob, p0, bounds, max_iter, history, "nominal")
-    accepted = _accepted(nominal_prob, fam, [p_nom, *its], zeta)
+def _nominal(su: _Setup, zeta: float, max_iter: int, history: list[dict[str, Any]], robust: bool) -> Array:
+    """Least effort at the target on the nominal loop; from the reach solution where the first run fails."""
+    prob = _Problem([su.fam], [su.open_zeta], zeta, su.sigma_min, su.p_scale)
+    p_nom, its = _solve(prob, su.p0, su.bounds, max_iter, history, "nominal")
+    accepted = _accepted(prob, su.fam, [p_nom, *its], zeta)
     if accepted is None:
-        high, p_high = _reach_high([fam], [open_nominal], sigma_min, p0, p_scale, bounds, history, zeta)
+        high, p_high = _reach_high([su.fam], [su.open_zeta], su.sigma_min, su.p0, su.p_scale, su.bounds, history,
+                                   zeta)
         if not high >= zeta * (1.0 - TARGET_TOL):
-            raise unreachable(high if math.isfinite(high) else None)
-        p_nom, its = _solve(nominal_prob, p_high, bounds, max_iter, history, "nominal, from the reach solution")
-        accepted = _accepted(nominal_prob, fam, [p_nom, *its, p_high], zeta)
-    p_nom = accepted if accepted is not None else p_nom  # else: the warnings say the target is missed
-    p_best = p_nom
-    robust_out: dict[str, Any] | None = None
-    if robust is not None and scen is not None:
-        prob = _Problem(fams, opens, zeta, sigma_min, p_scale)
-        p_rob, _ = _solve(prob, p_nom, bounds, max_iter, history, "robust")
-        met = prob.violation(p_rob) <= TARGET_TOL
-        if not met:  # the worst case cannot reach the target: maximise it instead
-            _, p_rob = _reach_high(fams, opens, sigma_min, p_nom, p_scale, bounds, history, zeta)
-        p_best = p_rob
-        robust_out = _validate(model, plant.n, tinv, ts, estimator, dm.q_r0, robust, scen, p_nom, p_rob, prob, met)
+            raise _unreachable(su, zeta, high, robust)
+        p_nom, its = _solve(prob, p_high, su.bounds, max_iter, history, "nominal, from the reach solution")
+        accepted = _accepted(prob, su.fam, [p_nom, *its, p_high], zeta)
+    return accepted if accepted is not None else p_nom  # else: the warnings say the target is missed
 
-    K = p_best @ tinv
-    g_p, g_d = dm.gains_from_k(K)
-    pred = predict_loop(model, K, plant_modes=plant.n, estimator=estimator, sample_time=ts, q_r0=dm.q_r0)
-    start_pred = predict_loop(model, start.K, plant_modes=plant.n, estimator=estimator, sample_time=ts, q_r0=dm.q_r0)
-    ev = fam.evaluate(p_best, grad=False)
+
+def _robust_stage(model: FsmsModel, su: _Setup, zeta: float, robust: RobustSpec, scen: Mapping[str, Any],
+                  p_nom: Array, max_iter: int, history: list[dict[str, Any]]) -> tuple[Array, dict[str, Any]]:
+    """The worst case over the scenarios raised to the target (else maximised), then the validation set."""
+    fams, opens = [su.fam, *scen["families"]], [su.open_zeta, *scen["open"]]
+    prob = _Problem(fams, opens, zeta, su.sigma_min, su.p_scale)
+    p_rob, _ = _solve(prob, p_nom, su.bounds, max_iter, history, "robust")
+    met = prob.violation(p_rob) <= TARGET_TOL
+    if not met:  # the worst case cannot reach the target: maximise it instead
+        _, p_rob = _reach_high(fams, opens, su.sigma_min, p_nom, su.p_scale, su.bounds, history, zeta)
+    out = _validate(model, su.plant.n, su.tinv, su.fam.sample_time, su.estimator, su.dm.q_r0, robust, scen, p_nom,
+                    p_rob, prob, met)
+    return p_rob, out
+
+
+def _result(model: FsmsModel, su: _Setup, zeta: float, p_best: Array, history: Sequence[Mapping[str, Any]],
+            robust_out: Mapping[str, Any] | None, options: DesignOptions,
+            t_begin: float) -> tuple[DesignResult, DesignResult, LoopPrediction, LoopPrediction]:
+    """The design result (verdict on the loop), the start with its loop effort, and both loop predictions."""
+    from .core import analyse
+
+    ts, q0, est = su.fam.sample_time, su.dm.q_r0, su.estimator
+    K = p_best @ su.tinv
+    g_p, g_d = su.dm.gains_from_k(K)
+    pred = predict_loop(model, K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
+    start_pred = predict_loop(model, su.start.K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
+    ev = su.fam.evaluate(p_best, grad=False)
     info: dict[str, Any] = {
-        "start_method": start.method, "sample_time_s": ts, "estimator": estimator, "plant_modes": plant.n,
-        "sigma_min_1_s": sigma_min, "slowest_other_rate_1_s": -ev.max_rate, "reachable_low": low,
-        "effort_rel": float(np.linalg.norm(p_best) / p_scale), "p": p_best.tolist(),
-        "open_loop_zeta": open_nominal.tolist(), "loop_zeta": ev.zeta.tolist(),
-        "loop_peak_accel_per_mm": loop_peak_accel(fam, p_best), "iterations": len(history),
-        "robust": robust is not None,
-        "warnings": _warnings(pred, zeta, robust_out),
+        "start_method": su.start.method, "sample_time_s": ts, "estimator": est, "plant_modes": su.plant.n,
+        "sigma_min_1_s": su.sigma_min, "slowest_other_rate_1_s": -ev.max_rate, "reachable_low": su.low,
+        "effort_rel": float(np.linalg.norm(p_best) / su.p_scale), "p": p_best.tolist(),
+        "open_loop_zeta": su.open_zeta.tolist(), "loop_zeta": ev.zeta.tolist(),
+        "loop_peak_accel_per_mm": loop_peak_accel(su.fam, p_best), "iterations": len(history),
+        "robust": robust_out is not None, "warnings": _warnings(pred, zeta, robust_out),
     }
-    design = analyse(dm, OPTIMIZE, zeta, K, g_p, g_d, info, options, time.perf_counter() - t_begin)
+    design = analyse(su.dm, OPTIMIZE, zeta, K, g_p, g_d, info, options, time.perf_counter() - t_begin)
     # The target is the loop's: the design model's damping is kept in info, the verdict is the loop's.
     info = _thaw(design.info)
     info["design_model_min_damping"] = design.achieved_min_damping
     info["warnings"] = [w for w in info["warnings"] if not w.startswith(TARGET_WARNING)]
     design = replace(design, achieved_min_damping=pred.design_zeta, info=info)
-    start = replace(start, info={**start.info, "loop_peak_accel_per_mm": loop_peak_accel(fam, p0)})
-    realised = start_realised = None
-    if realistic:
-        realised = realised_damping(model, K, pred, estimator=estimator, q_r0=dm.q_r0, seed=seed)
-        start_realised = realised_damping(model, start.K, start_pred, estimator=estimator, q_r0=dm.q_r0, seed=seed)
-    return OptimizedDesign(design, start, pred, start_pred, (low, None), tuple(history), realised, start_realised,
-                           robust_out, time.perf_counter() - t_begin)
+    start = replace(su.start, info={**su.start.info, "loop_peak_accel_per_mm": loop_peak_accel(su.fam, su.p0)})
+    return design, start, pred, start_pred
 
 
 def _accepted(prob: _Problem, fam: LoopFamily, candidates: Sequence[Array], target: float) -> Array | None:
