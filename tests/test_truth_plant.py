@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from fsms_design import sensors as sensors_module
-from fsms_design.analysis import decay_damping
 from fsms_design.controller import law_from_design
+from fsms_design.decay import decay_damping
 from fsms_design.design import tune
 from fsms_design.model import FsmsModel
 from fsms_design.plant import DisturbanceSpec
@@ -179,7 +179,7 @@ def test_an_unstable_prediction_grows_in_the_simulation() -> None:
     that mode's shape, the nonlinear simulation grows at the predicted rate: a log-linear fit of the mode's
     half-cycle peaks until the growing demand first reaches the acceleration limit (which then caps the
     growth), 5 % (measured 0.6 %; the sensor noise adds a random part of ~1e-2 of the start)."""
-    from fsms_design.analysis import half_cycle_peaks
+    from fsms_design.decay import half_cycle_peaks
 
     model = make_model("unitau", 3)
     design = tune(model, "place", 0.1)
@@ -211,9 +211,9 @@ def test_an_unstable_prediction_grows_in_the_simulation() -> None:
 def test_prediction_equals_the_loop_built_in_python_control(name: str, n: int, estimator: str, ts: float) -> None:
     """The same sampled loop assembled independently from python-control blocks (``sample_system`` of the plant
     chain, the estimator, the law, the servo with its reference generator, ``interconnect``) has the
-    prediction's poles: cluster means agree to 1e-7 relative (two different compositions of the same
-    matrices, whose entries span ~1e-6..1e5; measured 4e-10..1.5e-8, the largest at a triple pole of the
-    Kalman loop, where the eigenvalues themselves move by eps^(1/3))."""
+    prediction's poles: cluster means agree to 1e-6 relative (two different compositions of the same
+    matrices, whose entries span ~1e-6..1e5; measured 4e-10..1.3e-7 over two LAPACK builds, the largest at a
+    triple pole of the Kalman loop, where the eigenvalues themselves move by eps^(1/3) ~ 6e-6))."""
     from fsms_design.bench.truth_plant import eigen_agreement, python_control_poles
     from fsms_design.prediction import predict_parts
 
@@ -225,4 +225,4 @@ def test_prediction_equals_the_loop_built_in_python_control(name: str, n: int, e
     parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, loop.ts_servo)), loop.estimator, loop.servo,
                       law.linear_gain(), ts, loop.ts_servo)
     pred = predict_parts(parts, plant, n)
-    assert eigen_agreement(pred, python_control_poles(parts)) < 1e-7
+    assert eigen_agreement(pred, python_control_poles(parts)) < 1e-6

@@ -10,14 +10,15 @@ import numpy as np
 
 from ..checks import check_angle, check_zeta
 from ..cli import add_common, add_modes, rig_from_args
-from ..design import TUNE_METHODS, DesignOptions, DesignResult, tune
+from ..design import OPTIMIZE, TUNE_METHODS, DesignOptions, DesignResult, tune
 from ..design.optimize import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, RobustSpec, optimize
-from ..design.options import OPTIMIZE
-from ..errors import InputError, one_line
+from ..errors import InputError
 from ..estimator import ESTIMATORS
-from ..io import dumps, finite_jsonable, write_json_atomic
+from ..gains import gains_record
+from ..gains import rig_prediction as rig_prediction  # where it was
+from ..io import dumps, write_json_atomic
 from ..model import FsmsModel, state_names
-from ..prediction import LoopPrediction, predict_loop
+from ..prediction import LoopPrediction
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -87,12 +88,13 @@ def run(args: argparse.Namespace) -> int:
     opt = None
     if args.method == OPTIMIZE:
         opt = _optimize(model, zeta, angle, args)
-        res, obj = opt.design, opt.to_json()
+        res = opt.design
     else:
         _optimize_flags_unused(args)
         res = tune(model, args.method, zeta, angle)
-        obj = res.to_json()
-    pred, obj["loop_prediction"] = rig_prediction(model, res, args.sample_time, args.estimator)
+    # the design, its loop prediction, the rig and the code version (optimize: plus its own loop facts)
+    pred, obj = gains_record(model, res, sample_time=args.sample_time, estimator=args.estimator,
+                             base=None if opt is None else opt.to_json())
     if args.out:
         write_json_atomic(args.out, obj)
     if args.json:
@@ -130,22 +132,6 @@ def print_optimized(opt: OptimizedDesign) -> None:
         print(f"robust: worst case over {opt.robust['scenarios']} scenarios {opt.robust['training_worst']:.5f}; "
               f"validation ({opt.robust['validation_samples']} fresh samples) minimum {v['robust']['min']:.5f} "
               f"(nominal optimised design {v['nominal']['min']:.5f})")
-
-
-def rig_prediction(model: FsmsModel, res: DesignResult, sample_time: float | None = None,
-                   estimator: str = "kalman") -> tuple[LoopPrediction | None, dict[str, Any]]:
-    """The design's gains on the rig: the loop prediction on the default truth plant, sensors and estimator.
-
-    :func:`~fsms_design.prediction.predict_loop` with the rig's sample time and the Kalman
-    filter, so a designer sees at design time whether the gains survive the rig.  The JSON is
-    ``loop --json``'s (per plant mode ``ζ``, ``ω``; stable; the verdict for the design's target),
-    or ``{"available": false, "reason": ...}`` where the prediction cannot be built.
-    """
-    try:
-        pred = predict_loop(model, res.K, q_r0=res.q_r0, sample_time=sample_time, estimator=estimator)
-    except (InputError, ValueError, ArithmeticError) as exc:  # a rig whose loop cannot be set up
-        return None, {"available": False, "reason": one_line(f"{type(exc).__name__}: {exc}")}
-    return pred, {"available": True, **finite_jsonable(pred.to_json(res.zeta_target))}  # ln 0 of a deadbeat pole
 
 
 def print_rig_prediction(pred: LoopPrediction | None, obj: dict[str, Any]) -> None:

@@ -89,7 +89,7 @@ the nominal optimised design.  Caps: :data:`MAX_SCENARIOS` scenarios,
 **Realistic check** (``realistic=True``).  The design and the classical start are simulated
 in the realistic nonlinear loop (:func:`fsms_design.sim.simulate`: default truth plant,
 converters, noise, the chosen estimator) after a pluck, and the damping is fitted to the tip
-decay (:func:`fsms_design.analysis.decay_damping`).
+decay (:func:`fsms_design.decay.decay_damping`).
 """
 
 from __future__ import annotations
@@ -888,14 +888,14 @@ def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estima
 
     :func:`fsms_design.sim.simulate` (default truth plant, converters, noise, ``estimator``)
     for ``1 + 6/(ζ_1 ω_1)`` s (six time constants of the predicted first mode, at most
-    ``max_duration``), then :func:`fsms_design.analysis.decay_damping` down to 1 % of the first
+    ``max_duration``), then :func:`fsms_design.decay.decay_damping` down to 1 % of the first
     peak (the quantisation floor is about 0.1 mm of a 20 mm pluck).  Returns the fitted ``zeta``
     (``None`` unless measured well), its frequency, the measurement status and the predicted
     damping of the plant mode nearest the fitted frequency, and the peak motor voltage per
     millimetre of pluck (``peak_voltage_per_mm`` [V/mm], the effort on the rig).
     """
-    from ..analysis import decay_damping
     from ..controller import LinearLaw
+    from ..decay import decay_damping
     from ..plant import DisturbanceSpec
     from ..sim import SimulationSpec, simulate
 

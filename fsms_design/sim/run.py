@@ -28,7 +28,18 @@ CHUNK_SUBSTEPS = 100_000
 
 
 def build_loop(spec: SimulationSpec) -> _Loop:
-    """The loop of a spec: realistic, ideal continuous (RK4, CasADi laws) or ideal sampled."""
+    """The loop of a spec: realistic, ideal continuous (RK4, CasADi laws) or ideal sampled.
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+        What to simulate.
+
+    Returns
+    -------
+    RealisticLoop or IdealContinuousLoop or IdealSampledLoop
+        The loop, not yet run (its sample function is built on first use).
+    """
     if not spec.ideal:
         return RealisticLoop(spec)
     if spec.continuous and is_symbolic(spec.law) and spec.backend != "python":
@@ -45,6 +56,28 @@ def check_work(spec: SimulationSpec, loop: _Loop | None = None, *, duration_key:
     (:data:`~fsms_design.checks.MAX_STEPS`).  The generated code is bounded separately
     (:data:`~fsms_design.sim.codegen.MAX_SOURCE_BYTES`: a larger function runs in the VM).
     The error names ``duration_key`` or ``sample_time_key`` (flags on the command line).
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+        What to simulate.
+    loop : optional
+        The spec's loop if already built (:func:`build_loop`).
+    duration_key, sample_time_key : str, optional
+        The names the error gives the duration and the sample time.
+    error : type, optional
+        :class:`~fsms_design.errors.ConfigError` (a description) or
+        :class:`~fsms_design.errors.InputError` (a flag).
+
+    Returns
+    -------
+    int
+        The plant substeps the run will take (0 for the adaptive CVODES path).
+
+    Raises
+    ------
+    ConfigError or InputError
+        Too many substeps per sample or in all, naming the key to change and what fits.
     """
     if _uses_cvodes(spec):
         return 0  # adaptive steps, bounded by CVODES' own step limit per sample
@@ -53,7 +86,7 @@ def check_work(spec: SimulationSpec, loop: _Loop | None = None, *, duration_key:
                             duration_key=duration_key, sample_time_key=sample_time_key, error=error)
 
 
-def simulate(spec: SimulationSpec, *, progress: bool = False) -> SimulationResult:
+def simulate(spec: SimulationSpec, *, progress: bool | Callable[[int], object] = False) -> SimulationResult:
     """Run a closed-loop simulation.
 
     Parameters
@@ -61,7 +94,8 @@ def simulate(spec: SimulationSpec, *, progress: bool = False) -> SimulationResul
     spec
         What to simulate (:class:`~fsms_design.sim.spec.SimulationSpec`).
     progress
-        Show a progress bar of the samples on stderr (the command line sets it on a terminal).
+        Show a progress bar of the samples on stderr (the command line sets it on a terminal), or a
+        callable called with the number of samples done since its last call.
 
     Returns
     -------
@@ -88,11 +122,12 @@ def simulate(spec: SimulationSpec, *, progress: bool = False) -> SimulationResul
     p = np.r_[law_parameters(spec.law), spec.disturbance.amplitude]
     status: Status | None = None
     message = ""
-    with progress_bar(spec.n_samples, "simulate", "sample", enabled=progress) as bar:
+    with progress_bar(spec.n_samples, "simulate", "sample", enabled=bool(progress) and not callable(progress)) as bar:
+        update = progress if callable(progress) else bar.update
         if backend == "python":
-            rows, status, message = _run_python(loop, spec.law, p, info, bar.update)
+            rows, status, message = _run_python(loop, spec.law, p, info, update)
         else:
-            rows, backend = _run_function(loop, spec.law, p, backend, info, bar.update)
+            rows, backend = _run_function(loop, spec.law, p, backend, info, update)
     info["wall_s"] = time.perf_counter() - started
     return assemble(spec, rows, loop.out_names, loop.out_units, status, message, backend, info,
                     effort=loop.reports_effort)

@@ -1,18 +1,18 @@
 """Study kind ``eq28-drift``: the literal Eq. 28 law drifts into the singularity; regulation or MPC removes it.
 
 The paper's law (Eq. 28), ``ddq_r = M_rf^+ (G_D dq_f + G_P q_f − N_fr dq_r)``, makes the
-coupling momentum of Eq. 25 follow the beam: along ``φ(L)``,
+coupling momentum of Eq. 25 follow the beam: along ``φ(L)``::
 
     d/dt (cos q_r dq_r) = φ^T (G_D dq_f + G_P q_f) / (m_r L_r/2 · |φ|²)
 
 exactly (ideal sensors and servo, any ``n``).  Integrated over a pluck from ``q_f0`` at rest,
-once the beam is quiet the joint keeps
+once the beam is quiet the joint keeps::
 
     cos q_r dq_r → φ^T (−G_D q_f0 + G_P ∫ q_f dt) / (m_r L_r/2 · |φ|²)
 
 (IMSC keeps the frequencies, so ``G_P = 0`` and the rate is ``−φ^T G_D q_f0/(m_r L_r/2 |φ|²)``):
 ``sin q_r`` grows at a constant rate and the joint runs into ``cos q_r = 0`` where ``M_rf``
-vanishes (DESIGN.md item 4).  The simulator stops such a run with the status
+vanishes (docs/model.rst item 4).  The simulator stops such a run with the status
 ``singular_M_rf`` — the expected result here, not a failure.  The same IMSC design with
 its slow joint regulation (``law_from_design(..., joint_regulation=True)``), and a linear
 MPC with joint limits, bring the joint back home.
@@ -83,7 +83,11 @@ def drift_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str,
     res = simulate(spec)
     out = sim_plain(res, design_damping=float(design.damping_ratios[0]), channels=CHANNELS)
     t = res.t
-    q_f = np.column_stack([res.column(f"q_f{k + 1}") for k in range(n)])
+    # the law acts on the design's view of the truth plant's deflection (the mass projection Π of
+    # SimulationSpec.ideal_sensing), so the momentum balance takes the projected coordinates
+    p_modes = spec.plant_order.modes
+    proj = spec.ideal_sensing[1 : n + 1, 1 : p_modes + 1]
+    q_f = np.column_stack([res.column(f"q_f{k + 1}") for k in range(p_modes)]) @ proj.T
     integral = np.trapezoid(q_f, t, axis=0) if t.size > 1 else np.zeros(n)
     out["predicted_drift_rate_rad_s"] = predicted_drift_rate(model, design.G_P, design.G_D, q_f[0], integral)
     q = res.column("q_r")

@@ -11,8 +11,10 @@ experiments on the same pluck, each in the realistic loop:
 - **servo bandwidth**: every bandwidth of ``servo_bandwidths`` at ``servo_sample_time_s``,
   open and closed loop, with the Kalman filter;
 
-each with the realised first-mode damping identified from the tip decay, beside the
-prediction of the continuous servo-loop model (:func:`fsms_design.robustness.servo_loop_matrix`:
+each with the realised first-mode damping identified from the tip decay, beside the exact
+linear prediction of the sampled loop on the truth plant (:func:`fsms_design.prediction.predict`:
+the same spec, its converters, filters, estimator and hold) and the prediction of the
+continuous servo-loop model (:func:`fsms_design.robustness.servo_loop_matrix`:
 motor and PID in continuous time, ideal estimate), the estimation error of ``q_f1`` and the
 motor voltage.
 """
@@ -32,6 +34,7 @@ from ...estimator import ESTIMATORS
 from ...model import FsmsModel
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, decay_envelope, time_response_figure
+from ...prediction import predict
 from ...robustness import flexible_damping, servo_loop_matrix
 from ...sim import SimulationSpec, servo_rate, simulate
 from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
@@ -61,10 +64,12 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
     k = np.array(design.K) if closed else np.zeros_like(design.K)
     servo = design_servo(model, servo_rate(model, ts)[0])
     z_lin, _ = flexible_damping(model, servo_loop_matrix(model, k, servo))
-    res = simulate(SimulationSpec(model, law_from_design(design) if closed else None, estimator=params["estimator"],
-                                  disturbance=DisturbanceSpec("pluck", float(params["pluck_m"])),
-                                  duration=float(params["duration_s"]), sample_time=ts,
-                                  seed=int(rng.integers(2**31))))
+    spec = SimulationSpec(model, law_from_design(design) if closed else None, estimator=params["estimator"],
+                          disturbance=DisturbanceSpec("pluck", float(params["pluck_m"])),
+                          duration=float(params["duration_s"]), sample_time=ts, seed=int(rng.integers(2**31)))
+    # the exact linear prediction of this very loop (truth plant, converters, filters, estimator, hold)
+    pred = predict(spec)
+    res = simulate(spec)
     channels = ("tip_deflection", "q_r") if params["traces"] else ()
     out = sim_plain(res, design_damping=float(design.damping_ratios[0]) if closed else None, channels=channels)
     if res.n_time > 1 and res.has("q_f1_hat"):
@@ -73,7 +78,8 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
         out["estimate_error_rel"] = float(np.sqrt(np.mean(err**2))) / ref if ref > 0 else float("nan")
     else:
         out["estimate_error_rel"] = float("nan")
-    out.update({"linear_zeta1": float(z_lin[0]), "design_zeta1": float(design.damping_ratios[0]),
+    out.update({"linear_zeta1": float(z_lin[0]), "predicted_zeta1": float(pred.modes[0].damping_ratio),
+                "design_zeta1": float(design.damping_ratios[0]),
                 "servo_bandwidth_rad_s": servo.bandwidth, "omega1_rad_s": float(model.locked_modes[0][0]),
                 "samples_per_period": 2 * np.pi / (float(model.locked_modes[0][0]) * ts)})
     return out
@@ -122,7 +128,7 @@ def sampling_servo(study: Study) -> Plan:
 
 def _row(label: str, experiment: str, ts: float, bw: float | None, est: str, law: str, v: Mapping[str, Any]) -> tuple:
     return (label, experiment, 1e3 * ts, bw, v["servo_bandwidth_rad_s"], v["samples_per_period"], est, law,
-            v["status"], metric(v, "estimated_damping_ratio"), v["linear_zeta1"],
+            v["status"], metric(v, "estimated_damping_ratio"), v["predicted_zeta1"], v["linear_zeta1"],
             v["design_zeta1"] if law == "closed" else None, metric(v, "settling_time_s"),
             finite(v["estimate_error_rel"]) if law == "closed" else None,
             DEG * (metric(v, "peak_joint_rad") or np.nan), metric(v, "peak_voltage_v"), metric(v, "rms_voltage_v"))
@@ -144,6 +150,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 rows.append(_row(label, "sampling", ts, None, p["servo_estimator"] if est == "open" else est,
                                  "open" if est == "open" else "closed", v))
                 data[f"{tag}/{est}"] = {"metrics": v["metrics"], "linear_zeta1": v["linear_zeta1"],
+                                        "predicted_zeta1": v["predicted_zeta1"],
                                         "estimate_error_rel": v["estimate_error_rel"], "status": v["status"]}
         serv: dict[tuple[float, str], Any] = {}
         for bw in p["servo_bandwidths"]:
@@ -154,6 +161,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 serv[(bw, law)] = v
                 rows.append(_row(label, "servo", p["servo_sample_time_s"], bw, p["servo_estimator"], law, v))
                 data[f"{label}/servo={bw:g}/{law}"] = {"metrics": v["metrics"], "linear_zeta1": v["linear_zeta1"],
+                                                       "predicted_zeta1": v["predicted_zeta1"],
                                                        "status": v["status"]}
         figures += _figures(study, p, label, samp, serv)
         findings += _findings(label, p, samp, serv)
@@ -162,12 +170,15 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
         tables.append(Table(
             "runs", "Every run after the pluck (realistic loop): controller sample time, servo bandwidth requested and "
             "in use (capped at max_bandwidth_sampling/Ts), samples per first-mode period, estimator, realised "
-            "first-mode damping (identified from the tip decay) beside the continuous servo-loop model and the "
+            "first-mode damping (identified from the tip decay) beside the exact linear prediction of the sampled "
+            "loop on the truth plant, the continuous servo-loop model (design model, ideal estimate) and the "
             "design, settling, RMS error of the q_f1 estimate relative to the RMS of q_f1, joint angle and voltage",
             ("rig", "experiment", "Ts", "servo bandwidth requested", "servo bandwidth in use", "samples per period",
-             "estimator", "law", "status", "ζ realised", "ζ servo-loop model", "ζ design", "settling",
+             "estimator", "law", "status", "ζ realised", "ζ loop prediction", "ζ servo-loop model", "ζ design",
+             "settling",
              "estimate error", "peak |q_r|", "peak voltage", "RMS voltage"),
-            ("", "", "ms", "rad/s", "rad/s", "1", "", "", "", "1", "1", "1", "s", "1", "deg", "V", "V"), tuple(rows)))
+            ("", "", "ms", "rad/s", "rad/s", "1", "", "", "", "1", "1", "1", "1", "s", "1", "deg", "V", "V"),
+            tuple(rows)))
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
                        figures=tuple(figures), data=data)
 
@@ -176,78 +187,94 @@ def _pick(d: Mapping[tuple[float, str], Any], keys: tuple[float, ...], which: st
     return xy_series(keys, lambda k: d.get((k, which)), fn)
 
 
+def _zeta(v: Any) -> float | None:
+    return metric(v, "estimated_damping_ratio")
+
+
+def _ms(xy: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    return 1e3 * xy[0], xy[1]
+
+
+def _sampling_figure(p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any]) -> FigureOut:
+    """Realised damping and estimation error against the controller sample time, per estimator."""
+    ts_ms = tuple(p["sample_times_s"])
+    left = {f"{est}, simulated": _ms(_pick(samp, ts_ms, est, _zeta)) for est in p["estimators"]}
+    left["open loop, simulated"] = _ms(_pick(samp, ts_ms, "open", _zeta))
+    left["servo-loop model, closed"] = _ms(_pick(samp, ts_ms, p["servo_estimator"], lambda v: v["linear_zeta1"]))
+    left["servo-loop model, open"] = _ms(_pick(samp, ts_ms, "open", lambda v: v["linear_zeta1"]))
+    right = {f"{est}, simulated": _ms(_pick(samp, ts_ms, est, lambda v: finite(v["estimate_error_rel"])))
+             for est in p["estimators"]}
+    return FigureOut(
+        "sampling", f"sampling_{slug(label)}",
+        f"{label}: realised first-mode damping (left) and the RMS error of the q_f1 estimate relative to the RMS "
+        f"of q_f1 (right) against the controller sample time, per estimator ({p['method']}, target ζ = "
+        f"{p['target_zeta']:g}). The continuous servo-loop model includes the servo bandwidth cap but not the "
+        "sampling of the law.",
+        panel_lines_figure([("realised damping", left, "damping ratio ζ_1 [1]"),
+                            ("estimation error", right, "RMS error of q_f1 / RMS q_f1 [1]")],
+                           xlabel="controller sample time Ts [ms]", logx=True, logy=True, sharey=False,
+                           title=f"{label}: sample time and estimator"))
+
+
+def _servo_figure(p: Mapping[str, Any], label: str, serv: Mapping[tuple[float, str], Any]) -> FigureOut:
+    """First-mode damping and motor voltage against the PID servo's bandwidth, open and closed loop."""
+    bws = tuple(p["servo_bandwidths"])
+    left = {"closed loop, simulated": _pick(serv, bws, "closed", _zeta),
+            "closed loop, servo-loop model": _pick(serv, bws, "closed", lambda v: v["linear_zeta1"]),
+            "open loop, simulated": _pick(serv, bws, "open", _zeta),
+            "open loop, servo-loop model": _pick(serv, bws, "open", lambda v: v["linear_zeta1"])}
+    right = {"closed loop, peak": _pick(serv, bws, "closed", lambda v: metric(v, "peak_voltage_v")),
+             "closed loop, RMS": _pick(serv, bws, "closed", lambda v: metric(v, "rms_voltage_v")),
+             "open loop, peak": _pick(serv, bws, "open", lambda v: metric(v, "peak_voltage_v")),
+             "open loop, RMS": _pick(serv, bws, "open", lambda v: metric(v, "rms_voltage_v"))}
+    return FigureOut(
+        "servo", f"servo_{slug(label)}",
+        f"{label}: first-mode damping (left) and motor voltage (right) against the PID servo's bandwidth at "
+        f"Ts = {1e3 * p['servo_sample_time_s']:g} ms. A soft servo lets the joint move with the beam (the open "
+        "loop is then damped, or fed, by the servo); a stiff one amplifies the potentiometer's quantisation.",
+        panel_lines_figure([("damping", left, "damping ratio ζ_1 [1]"), ("voltage", right, "motor voltage [V]")],
+                           xlabel="servo bandwidth ω_s [rad/s]", logx=True, logy=True, sharey=False,
+                           title=f"{label}: servo bandwidth"))
+
+
+def _response_panels(p: Mapping[str, Any], samp: Mapping[tuple[float, str], Any]) -> tuple[list[Panel], list[Trace]]:
+    """Tip-deflection panels (one per sample time, open and closed loop) and the joint-angle traces."""
+    tips, joint = [], []
+    for ts in p["sample_times_s"]:
+        tip = []
+        for est in ("open", p["servo_estimator"]):
+            v = samp.get((ts, est))
+            if v is None or "tip_deflection" not in v["traces"]:
+                continue
+            tr = v["traces"]
+            kind = "open loop" if est == "open" else "closed loop"
+            z = _zeta(v)
+            env = None
+            if z is not None and est != "open":
+                env = decay_envelope(tr["t"], p["pluck_mm"], z, v["omega1_rad_s"])
+            tip.append(Trace(kind, tr["t"], 1e3 * tr["tip_deflection"], envelope=env,
+                             envelope_label=f"± e^(−ζωt), ζ = {z:.3g} (identified)" if env is not None else ""))
+            joint.append(Trace(f"Ts = {1e3 * ts:g} ms, {kind}", tr["t"], DEG * tr["q_r"]))
+        if tip:
+            tips.append(Panel(f"tip deflection, Ts = {1e3 * ts:g} ms", "mm", tip))
+    return tips, joint
+
+
 def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any],
              serv: Mapping[tuple[float, str], Any]) -> list[FigureOut]:
     figs = []
-    s = slug(label)
-    ts_ms = tuple(p["sample_times_s"])
-
-    def zeta(v: Any) -> float | None:
-        return metric(v, "estimated_damping_ratio")
-
-    def ms(xy: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
-        return 1e3 * xy[0], xy[1]
-
     if study.wants_figure("sampling") and samp:
-        left = {f"{est}, simulated": ms(_pick(samp, ts_ms, est, zeta)) for est in p["estimators"]}
-        left["open loop, simulated"] = ms(_pick(samp, ts_ms, "open", zeta))
-        left["servo-loop model, closed"] = ms(_pick(samp, ts_ms, p["servo_estimator"], lambda v: v["linear_zeta1"]))
-        left["servo-loop model, open"] = ms(_pick(samp, ts_ms, "open", lambda v: v["linear_zeta1"]))
-        right = {f"{est}, simulated": ms(_pick(samp, ts_ms, est, lambda v: finite(v["estimate_error_rel"])))
-                 for est in p["estimators"]}
-        figs.append(FigureOut(
-            "sampling", f"sampling_{s}",
-            f"{label}: realised first-mode damping (left) and the RMS error of the q_f1 estimate relative to the RMS "
-            f"of q_f1 (right) against the controller sample time, per estimator ({p['method']}, target ζ = "
-            f"{p['target_zeta']:g}). The continuous servo-loop model includes the servo bandwidth cap but not the "
-            "sampling of the law.",
-            panel_lines_figure([("realised damping", left, "damping ratio ζ_1 [1]"),
-                                ("estimation error", right, "RMS error of q_f1 / RMS q_f1 [1]")],
-                               xlabel="controller sample time Ts [ms]", logx=True, logy=True, sharey=False,
-                               title=f"{label}: sample time and estimator")))
+        figs.append(_sampling_figure(p, label, samp))
     if study.wants_figure("servo") and serv:
-        bws = tuple(p["servo_bandwidths"])
-        left = {"closed loop, simulated": _pick(serv, bws, "closed", zeta),
-                "closed loop, servo-loop model": _pick(serv, bws, "closed", lambda v: v["linear_zeta1"]),
-                "open loop, simulated": _pick(serv, bws, "open", zeta),
-                "open loop, servo-loop model": _pick(serv, bws, "open", lambda v: v["linear_zeta1"])}
-        right = {"closed loop, peak": _pick(serv, bws, "closed", lambda v: metric(v, "peak_voltage_v")),
-                 "closed loop, RMS": _pick(serv, bws, "closed", lambda v: metric(v, "rms_voltage_v")),
-                 "open loop, peak": _pick(serv, bws, "open", lambda v: metric(v, "peak_voltage_v")),
-                 "open loop, RMS": _pick(serv, bws, "open", lambda v: metric(v, "rms_voltage_v"))}
-        figs.append(FigureOut(
-            "servo", f"servo_{s}",
-            f"{label}: first-mode damping (left) and motor voltage (right) against the PID servo's bandwidth at "
-            f"Ts = {1e3 * p['servo_sample_time_s']:g} ms. A soft servo lets the joint move with the beam (the open "
-            "loop is then damped, or fed, by the servo); a stiff one amplifies the potentiometer's quantisation.",
-            panel_lines_figure([("damping", left, "damping ratio ζ_1 [1]"), ("voltage", right, "motor voltage [V]")],
-                               xlabel="servo bandwidth ω_s [rad/s]", logx=True, logy=True, sharey=False,
-                               title=f"{label}: servo bandwidth")))
+        figs.append(_servo_figure(p, label, serv))
     if study.wants_figure("responses") and samp:
-        tips, joint = [], []
-        for ts in ts_ms:
-            tip = []
-            for est in ("open", p["servo_estimator"]):
-                v = samp.get((ts, est))
-                if v is None or "tip_deflection" not in v["traces"]:
-                    continue
-                tr = v["traces"]
-                kind = "open loop" if est == "open" else "closed loop"
-                z = metric(v, "estimated_damping_ratio")
-                env = None
-                if z is not None and est != "open":
-                    env = decay_envelope(tr["t"], p["pluck_mm"], z, v["omega1_rad_s"])
-                tip.append(Trace(kind, tr["t"], 1e3 * tr["tip_deflection"], envelope=env,
-                                 envelope_label=f"± e^(−ζωt), ζ = {z:.3g} (identified)" if env is not None else ""))
-                joint.append(Trace(f"Ts = {1e3 * ts:g} ms, {kind}", tr["t"], DEG * tr["q_r"]))
-            if tip:
-                tips.append(Panel(f"tip deflection, Ts = {1e3 * ts:g} ms", "mm", tip))
+        tips, joint = _response_panels(p, samp)
         if tips:
             fig = time_response_figure(
                 [*tips, Panel("joint angle q_r", "deg", joint)],
                 title=f"{label}: pluck of {p['pluck_mm']:g} mm, {p['servo_estimator']} estimator")
             figs.append(FigureOut(
-                "responses", f"responses_{s}",
+                "responses", f"responses_{slug(label)}",
                 f"{label}: tip deflection and joint angle after the pluck at each sample time, open and closed loop "
                 f"({p['method']}, target ζ = {p['target_zeta']:g}); dashed: the decay envelope of the identified "
                 "damping.", fig))
