@@ -203,3 +203,21 @@ def test_slow_sampling_design_is_confirmed_by_the_loop_prediction() -> None:
     res = optimize(model, 1.5 * low, sample_time=0.032)
     again = predict_loop(model, np.asarray(res.design.K), sample_time=0.032)
     assert again.stable and again.design_zeta == pytest.approx(1.5 * low, rel=2e-3)
+
+
+def test_regress_rederives_an_optimised_gains_file(tmp_path, capsys) -> None:
+    """``regress`` on a ``tune --method optimize --sample-time 0.01 --out`` file optimises again on the recorded loop
+    (10 ms, Kalman, truth plant): same code and rig, so the gains, the poles and the loop modes (compared at the
+    recorded 10 ms, not the rig's 1 ms) repeat to round-off far below the default tolerance (SLSQP is
+    deterministic)."""
+    from fsms_design.gains import DEFAULT_RTOL
+
+    path = tmp_path / "opt.json"
+    assert main(["tune", "--method", "optimize", "--zeta", "0.05", "--sample-time", "0.01", "--out", str(path),
+                 "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["loop_prediction"]["sample_time_s"] == 0.01 and rec["predicted_zeta"] == pytest.approx(0.05, rel=2e-3)
+    assert "rig" in rec and "code_version" in rec
+    assert main(["regress", str(path), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["ok"] and rep["moved"] == [] and rep["largest"]["relative"] < 1e-3 * DEFAULT_RTOL
