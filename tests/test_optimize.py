@@ -185,6 +185,9 @@ def test_optimised_tuning_study_at_tiny_size(tmp_path) -> None:
     assert abs(opt["realised vs target"]) <= 0.10 and abs(opt["realised vs predicted"]) <= 0.03
     assert abs(start["ζ predicted"] / 0.05 - 1) > 0.1 and abs(start["realised vs predicted"]) <= 0.03
     assert abs(opt["realised vs target"]) < abs(start["realised vs target"])
+    # at 10 ms one pole pair carries the first mode: the decay fit of the linear loop's own response is the named
+    # mode's damping (measured 0.1 %; 1 % allows the fit's few cycles and the other modes' residue)
+    assert opt["ζ fitted, linear loop"] == pytest.approx(opt["ζ predicted"], rel=0.01)
     assert matched["method"] == start["method"] and matched["ζ predicted"] == pytest.approx(0.05, rel=1e-4)
     data = run.result.data["unitau/Ts=10ms/zeta=0.05"]
     again = predict_loop(make_model("unitau", 1), np.asarray(data["optimised"]["K"]), sample_time=0.01)

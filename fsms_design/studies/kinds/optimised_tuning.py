@@ -67,10 +67,38 @@ MATCH_TOL = 1.0e-4
 
 
 # --------------------------------------------------------------------------- cases
+def linear_fit_zeta(model: FsmsModel, pred: LoopPrediction, duration_s: float,
+                    pluck_m: float = 0.02) -> float | None:
+    """The damping fitted to the tip decay of the loop prediction's own response to the pluck.
+
+    ``X[k+1] = M X[k]`` from the static pluck of ``pluck_m`` (as
+    :func:`~fsms_design.design.optimize.map_peak_accel`), the tip deflection ``φ(L)ᵀ q_f`` of the
+    truth plant, and the fit of :func:`~fsms_design.design.optimize.realised_damping`
+    (:func:`fsms_design.decay.decay_damping` down to 1 % of the first peak) over ``duration_s``.
+    It separates what the fit of a decay makes of the linear loop itself (several pole pairs
+    sharing the beam) from what the nonlinear simulation adds.  ``None``: no decay measured.
+    """
+    from ...decay import decay_damping
+    from ...numerics import pluck_shape
+
+    plant = FsmsModel(model.rig, pred.plant_modes)
+    m = np.asarray(pred.matrix.A, float)
+    x = np.zeros(m.shape[0])
+    x[1 : plant.n + 1] = pluck_m * pluck_shape(plant)
+    steps = max(2, round(duration_s / pred.sample_time))
+    tip, phi = np.empty(steps), np.asarray(plant.tip, float)
+    for k in range(steps):
+        tip[k] = phi @ x[1 : plant.n + 1]
+        x = m @ x
+    est = decay_damping(np.arange(steps) * pred.sample_time, tip, t_start=0.0, floor=0.01)
+    return finite(est.zeta) if est.measured else None
+
+
 def _plain(method: str, pred: LoopPrediction, realised: Mapping[str, Any], loop_accel: float,
-           design_accel: float) -> dict[str, Any]:
+           design_accel: float, linear_fit: float | None = None) -> dict[str, Any]:
     """One design on the loop: predicted and realised damping, effort."""
     return {"method": method, "predicted_zeta": float(pred.design_zeta), "stable": bool(pred.stable),
+            "linear_fit_zeta": linear_fit,
             "realised_zeta": realised["zeta"], "realised_status": realised["status"],
             "realised_reason": realised["reason"], "realised_mode": int(realised["predicted_mode"]),
             "loop_peak_accel_per_mm": finite(loop_accel), "design_peak_accel_per_mm": finite(design_accel),
@@ -88,7 +116,8 @@ def _classical(model: FsmsModel, method: str, zeta: float, ts: float, est: str, 
     d, pred = _on_loop(model, method, zeta if design_target is None else design_target, ts, est)
     real = realised_damping(model, np.asarray(d.K), pred, estimator=est, seed=seed)
     accel = map_peak_accel(pred.matrix.A, FsmsModel(model.rig, pred.plant_modes))
-    return {**_plain(method, pred, real, accel, d.peak_accel_per_mm), "design_target": float(d.zeta_target)}
+    fit = linear_fit_zeta(model, pred, real["duration_s"])
+    return {**_plain(method, pred, real, accel, d.peak_accel_per_mm, fit), "design_target": float(d.zeta_target)}
 
 
 def matched_classical(model: FsmsModel, method: str, zeta: float, ts: float, est: str, seed: int) -> dict[str, Any]:
@@ -121,10 +150,10 @@ def matched_classical(model: FsmsModel, method: str, zeta: float, ts: float, est
                       f"least design-mode damping at {zeta:.4g} (loop damping {span})"}
 
 
-def _optimised_plain(res: OptimizedDesign) -> dict[str, Any]:
-    info = res.design.info
-    out = _plain("optimize", res.predicted, res.realised or {}, info["loop_peak_accel_per_mm"],
-                 res.design.peak_accel_per_mm)
+def _optimised_plain(model: FsmsModel, res: OptimizedDesign) -> dict[str, Any]:
+    info, real = res.design.info, res.realised or {}
+    out = _plain("optimize", res.predicted, real, info["loop_peak_accel_per_mm"], res.design.peak_accel_per_mm,
+                 linear_fit_zeta(model, res.predicted, real["duration_s"]))
     out.update({"iterations": len(res.history), "elapsed_s": res.elapsed_s, "effort_rel": info["effort_rel"],
                 "warnings": list(info.get("warnings", [])), "objective": [h["objective"] for h in res.history],
                 "K": np.asarray(res.design.K)})
@@ -147,9 +176,10 @@ def design_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
         out.update(reachable=False, reason=str(exc),
                    classical=_classical(model, params["classical_method"], target, ts, est, seed))
         return out
-    start = _plain(res.start.method, res.start_predicted, res.start_realised or {},
-                   res.start.info["loop_peak_accel_per_mm"], res.start.peak_accel_per_mm)
-    out.update(reachable=True, optimised=_optimised_plain(res), start=start,
+    sr = res.start_realised or {}
+    start = _plain(res.start.method, res.start_predicted, sr, res.start.info["loop_peak_accel_per_mm"],
+                   res.start.peak_accel_per_mm, linear_fit_zeta(model, res.start_predicted, sr["duration_s"]))
+    out.update(reachable=True, optimised=_optimised_plain(model, res), start=start,
                matched=matched_classical(model, res.start.method, target, ts, est, seed))
     return out
 
@@ -223,10 +253,11 @@ def _design_row(label: str, v: Mapping[str, Any], role: str, d: Mapping[str, Any
     basis = "absolute" if v["multiple"] is None else f"{v['multiple']:g} × ζ(K = 0)"
     if not d.get("found", True):
         return (label, 1e3 * v["sample_time_s"], v["target"], basis, v["zero_gain_zeta"], role, d["method"], None,
-                None, None, None, None, None, None, None, None, d["reason"])
+                None, None, None, None, None, None, None, None, None, d["reason"])
     note = "; ".join(d.get("warnings", [])) or (d["realised_reason"] or "")
     return (label, 1e3 * v["sample_time_s"], v["target"], basis, v["zero_gain_zeta"], role, d["method"],
-            d.get("design_target"), d["predicted_zeta"], d["realised_zeta"], _rel(d["realised_zeta"], v["target"]),
+            d.get("design_target"), d["predicted_zeta"], d["linear_fit_zeta"], d["realised_zeta"],
+            _rel(d["realised_zeta"], v["target"]),
             _rel(d["realised_zeta"], d["predicted_zeta"]), d["realised_status"], d["loop_peak_accel_per_mm"],
             d["design_peak_accel_per_mm"], d["peak_voltage_per_mm"], note)
 
@@ -239,9 +270,10 @@ def _rows(label: str, v: Mapping[str, Any]) -> list[tuple]:
 
 
 DESIGN_COLUMNS = ("rig", "Ts", "target", "target basis", "ζ(K = 0)", "design", "method", "design target",
-                  "ζ predicted", "ζ realised", "realised vs target", "realised vs predicted", "fit status",
+                  "ζ predicted", "ζ fitted, linear loop", "ζ realised", "realised vs target", "realised vs predicted",
+                  "fit status",
                   "peak accel per mm, loop", "peak accel per mm, design model", "peak voltage per mm", "note")
-DESIGN_UNITS = ("", "ms", "1", "", "1", "", "", "1", "1", "1", "1", "1", "", "rad/s²/mm", "rad/s²/mm", "V/mm", "")
+DESIGN_UNITS = ("", "ms", "1", "", "1", "", "", "1", "1", "1", "1", "1", "1", "", "rad/s²/mm", "rad/s²/mm", "V/mm", "")
 
 
 def _robust_rows(label: str, v: Mapping[str, Any]) -> list[tuple]:
@@ -278,10 +310,13 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
     if study.wants_table("designs"):
         tables.append(Table(
             "designs", "Each target and sample time: the optimised design, the classical design it started from, and "
-            "the classical method retuned until its loop prediction is the target; predicted (loop prediction) and "
-            "realised (fitted to the tip decay of the realistic nonlinear simulation after a 20 mm pluck) damping of "
-            "the least damped design mode; the effort as peak joint acceleration per mm of tip deflection in the "
-            "sampled loop and in the design model, and peak motor voltage per mm of pluck in the simulation",
+            "the classical method retuned until its loop prediction is the target; predicted (loop prediction: the "
+            "damping of the pole pair named the first beam mode), fitted to the tip decay of the linear loop's own "
+            "response to the pluck (the same fit as the simulation's: where several pairs share the beam the fit sees "
+            "their mixture), and realised (fitted to the tip decay of the realistic nonlinear simulation after a "
+            "20 mm pluck) damping of the least damped design mode; the effort as peak joint acceleration per mm of "
+            "tip deflection in the sampled loop and in the design model, and peak motor voltage per mm of pluck in "
+            "the simulation",
             DESIGN_COLUMNS, DESIGN_UNITS, tuple(rows)))
     if study.wants_table("robust") and rrows:
         tables.append(Table(
