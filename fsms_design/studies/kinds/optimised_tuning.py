@@ -10,7 +10,11 @@ heavily, so the absolute targets can lie below what the loop reaches) one case c
   ``lqr`` in the loop), each with its loop prediction (*predicted* ζ,
   :func:`fsms_design.prediction.predict_loop`) and the damping fitted to the tip decay of the
   realistic nonlinear simulation after a pluck (*realised* ζ,
-  :func:`fsms_design.design.optimize.realised_damping`);
+  :func:`fsms_design.design.optimize.realised_damping`), and between them the same fit applied
+  to the linear loop's own response to the pluck (:func:`linear_fit_zeta`): where one pole
+  pair carries the first mode the three agree; where a beam mode and a servo pair share the
+  beam (the paper's 32 ms) the fits see their mixture and the named mode's damping is not what
+  the tip decay shows;
 - the *matched* classical design: the start's method with its design target searched (grid,
   then Brent's method) until its loop prediction is the target, so that the efforts are
   compared at the same damping on the loop;
