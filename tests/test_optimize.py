@@ -73,6 +73,10 @@ def test_realised_damping_meets_the_target_in_the_nonlinear_loop(ts: float, zeta
     assert real["status"] == "ok" and real["predicted_mode"] == 1
     assert real["zeta"] == pytest.approx(zeta, rel=0.10)
     assert real["zeta"] == pytest.approx(res.predicted_zeta, rel=0.03), real
+    # one pole pair carries the first mode here: the linear loop's tip decay fits the named mode's damping (measured
+    # within 0.2 %; 1 % for the fit over a few cycles), and no warning says otherwise
+    assert res.design.info["linear_fit_zeta"] == pytest.approx(res.predicted_zeta, rel=0.01)
+    assert not any("tip decay" in w for w in res.design.info["warnings"])
     start = res.start_realised
     assert abs(res.start_predicted.design_zeta / zeta - 1) > 0.04  # the classical design misses on the loop
     assert abs(start["zeta"] / zeta - 1) > abs(real["zeta"] / zeta - 1)
@@ -206,6 +210,11 @@ def test_slow_sampling_design_is_confirmed_by_the_loop_prediction() -> None:
     res = optimize(model, 1.5 * low, sample_time=0.032)
     again = predict_loop(model, np.asarray(res.design.K), sample_time=0.032)
     assert again.stable and again.design_zeta == pytest.approx(1.5 * low, rel=2e-3)
+    # ... but the tip decay of that linear loop (the same fit as the simulation's) shows the mixture of the two pairs
+    # sharing the beam, well below the named mode's damping (measured 0.378 against 0.514): the result says so
+    fit = res.design.info["linear_fit_zeta"]
+    assert fit is not None and fit < 0.9 * again.design_zeta
+    assert any(w.startswith("loop prediction: the tip decay of the linear loop") for w in res.design.info["warnings"])
 
 
 def test_regress_rederives_an_optimised_gains_file(tmp_path, capsys) -> None:

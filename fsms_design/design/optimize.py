@@ -57,7 +57,12 @@ where the well-damped pair carries the name.  The answer is therefore accepted o
 loop prediction (:func:`~fsms_design.prediction.predict_parts`, its own eigen-decomposition
 and naming) confirms it: stable, least design-mode damping at the target; otherwise the
 least-effort iterate that passes is taken (its damping may be above the target: the warnings
-say so), and with none the result carries the target-missed warning.
+say so), and with none the result carries the target-missed warning.  Even a confirmed design
+is then not what the tip shows: the decay of the pluck response is the mixture of the pairs
+sharing the beam.  The result therefore also fits the linear loop's own pluck response
+(:func:`linear_fit_damping`, ``info["linear_fit_zeta"]``) and warns where it is more than
+:data:`FIT_GAP` from the named mode's damping (measured at 32 ms on ``unitau``: 0.378 for a
+named 0.514, and the nonlinear simulation realises 0.398: it follows the fit).
 
 **Stability margin and joint bandwidth.**  ``σ_min`` is half the slowest decay rate of the
 movable non-beam poles of the starting design (its joint regulation pair, typically): every
@@ -765,13 +770,14 @@ def _result(model: FsmsModel, su: _Setup, zeta: float, p_best: Array, history: S
     pred = predict_loop(model, K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
     start_pred = predict_loop(model, su.start.K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
     ev = su.fam.evaluate(p_best, grad=False)
+    fit = linear_fit_damping(pred, su.plant) if pred.stable else None
     info: dict[str, Any] = {
         "start_method": su.start.method, "sample_time_s": ts, "estimator": est, "plant_modes": su.plant.n,
         "sigma_min_1_s": su.sigma_min, "slowest_other_rate_1_s": -ev.max_rate, "reachable_low": su.low,
         "effort_rel": float(np.linalg.norm(p_best) / su.p_scale), "p": p_best.tolist(),
         "open_loop_zeta": su.open_zeta.tolist(), "loop_zeta": ev.zeta.tolist(),
         "loop_peak_accel_per_mm": loop_peak_accel(su.fam, p_best), "iterations": len(history),
-        "robust": robust_out is not None, "warnings": _warnings(pred, zeta, robust_out),
+        "robust": robust_out is not None, "linear_fit_zeta": fit, "warnings": _warnings(pred, zeta, robust_out, fit),
     }
     design = analyse(su.dm, OPTIMIZE, zeta, K, g_p, g_d, info, options, time.perf_counter() - t_begin)
     # The target is the loop's: the design model's damping is kept in info, the verdict is the loop's.
@@ -804,8 +810,12 @@ def _accepted(prob: _Problem, fam: LoopFamily, candidates: Sequence[Array], targ
     return None
 
 
-def _warnings(pred: LoopPrediction, zeta: float, robust_out: Mapping[str, Any] | None) -> list[str]:
+def _warnings(pred: LoopPrediction, zeta: float, robust_out: Mapping[str, Any] | None,
+              fit: float | None = None) -> list[str]:
     out = []
+    if fit is not None and abs(fit / pred.design_zeta - 1.0) > FIT_GAP:
+        out.append(f"loop prediction: the tip decay of the linear loop fits zeta {fit:.4g}, not the design mode's "
+                   f"{pred.design_zeta:.4g} (several pole pairs share the beam; the realised damping follows the fit)")
     v = pred.verdict(zeta)
     if v.status is not Status.OK:
         out.append(f"loop prediction: {v.status.value} ({v.reason})")
@@ -881,6 +891,45 @@ def _chain(plant: FsmsModel, parts: LoopParts, q_r0: float) -> Any:
 
 
 # --------------------------------------------------------------------------- realistic check
+#: Relative gap between the linear loop's decay fit and the named design mode's damping above which
+#: the result warns (the issue's bound between the prediction and the realised damping).
+FIT_GAP = 0.03
+
+
+def pluck_duration(pred: LoopPrediction, max_duration: float = 60.0) -> float:
+    """``1 + 6/(ζ_1 ω_1)`` s: six time constants of the predicted first mode, at most ``max_duration`` [s]."""
+    mode1 = min(pred.modes, key=lambda m: m.index)
+    return float(min(max_duration, 1.0 + 6.0 / max(mode1.damping_ratio * mode1.frequency_rad_s, 1e-3)))
+
+
+def linear_fit_damping(pred: LoopPrediction, plant: FsmsModel, duration_s: float | None = None,
+                       pluck_m: float = 0.02) -> float | None:
+    """The damping fitted to the tip decay of the loop prediction's own response to a pluck.
+
+    ``X[k+1] = M X[k]`` from the static pluck of ``pluck_m`` (as :func:`map_peak_accel`), the tip
+    deflection ``φ(L)ᵀ q_f`` of ``plant`` (the truth plant of ``pred``), and the fit of
+    :func:`realised_damping` (:func:`fsms_design.decay.decay_damping` down to 1 % of the first
+    peak) over ``duration_s`` (default :func:`pluck_duration`).  Where one pole pair carries the
+    first mode it is that mode's damping; where a beam mode and a servo pair share the beam (slow
+    sampling) it is what the tip decay shows of their mixture, which the realistic simulation
+    follows.  ``None``: no decay measured.
+    """
+    from ..decay import decay_damping
+    from ..numerics import pluck_shape
+
+    ts = pred.sample_time
+    m = np.asarray(pred.matrix.A, float)
+    x = np.zeros(m.shape[0])
+    x[1 : plant.n + 1] = pluck_m * pluck_shape(plant)
+    steps = max(2, round((duration_s if duration_s is not None else pluck_duration(pred)) / ts))
+    tip, phi = np.empty(steps), np.asarray(plant.tip, float)
+    for k in range(steps):
+        tip[k] = phi @ x[1 : plant.n + 1]
+        x = m @ x
+    est = decay_damping(np.arange(steps) * ts, tip, t_start=0.0, floor=0.01)
+    return float(est.zeta) if est.measured and math.isfinite(est.zeta) else None
+
+
 def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estimator: str = "kalman",
                      q_r0: float = 0.0, pluck_m: float = 0.02, seed: int = 0,
                      max_duration: float = 60.0) -> dict[str, Any]:
@@ -900,7 +949,7 @@ def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estima
     from ..sim import SimulationSpec, simulate
 
     mode1 = min(pred.modes, key=lambda m: m.index)
-    duration = float(min(max_duration, 1.0 + 6.0 / max(mode1.damping_ratio * mode1.frequency_rad_s, 1e-3)))
+    duration = pluck_duration(pred, max_duration)
     x_ref = np.zeros(2 * model.n + 2)
     x_ref[0] = q_r0
     t0 = time.perf_counter()

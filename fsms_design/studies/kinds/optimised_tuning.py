@@ -45,6 +45,7 @@ from ...design.optimize import (
     MAX_VALIDATION,
     OptimizedDesign,
     RobustSpec,
+    linear_fit_damping,
     map_peak_accel,
     optimize,
     realised_damping,
@@ -71,31 +72,9 @@ MATCH_TOL = 1.0e-4
 
 
 # --------------------------------------------------------------------------- cases
-def linear_fit_zeta(model: FsmsModel, pred: LoopPrediction, duration_s: float,
-                    pluck_m: float = 0.02) -> float | None:
-    """The damping fitted to the tip decay of the loop prediction's own response to the pluck.
-
-    ``X[k+1] = M X[k]`` from the static pluck of ``pluck_m`` (as
-    :func:`~fsms_design.design.optimize.map_peak_accel`), the tip deflection ``φ(L)ᵀ q_f`` of the
-    truth plant, and the fit of :func:`~fsms_design.design.optimize.realised_damping`
-    (:func:`fsms_design.decay.decay_damping` down to 1 % of the first peak) over ``duration_s``.
-    It separates what the fit of a decay makes of the linear loop itself (several pole pairs
-    sharing the beam) from what the nonlinear simulation adds.  ``None``: no decay measured.
-    """
-    from ...decay import decay_damping
-    from ...numerics import pluck_shape
-
-    plant = FsmsModel(model.rig, pred.plant_modes)
-    m = np.asarray(pred.matrix.A, float)
-    x = np.zeros(m.shape[0])
-    x[1 : plant.n + 1] = pluck_m * pluck_shape(plant)
-    steps = max(2, round(duration_s / pred.sample_time))
-    tip, phi = np.empty(steps), np.asarray(plant.tip, float)
-    for k in range(steps):
-        tip[k] = phi @ x[1 : plant.n + 1]
-        x = m @ x
-    est = decay_damping(np.arange(steps) * pred.sample_time, tip, t_start=0.0, floor=0.01)
-    return finite(est.zeta) if est.measured else None
+def linear_fit_zeta(model: FsmsModel, pred: LoopPrediction, duration_s: float) -> float | None:
+    """:func:`~fsms_design.design.optimize.linear_fit_damping` over the simulation's duration."""
+    return linear_fit_damping(pred, FsmsModel(model.rig, pred.plant_modes), duration_s)
 
 
 def _plain(method: str, pred: LoopPrediction, realised: Mapping[str, Any], loop_accel: float,
