@@ -31,7 +31,7 @@ from scipy.optimize import linear_sum_assignment
 
 from . import __version__
 from .config import Rig, build_rig
-from .design import DesignOptions, DesignResult, load_gains, tune
+from .design import OPTIMIZE, DesignOptions, DesignResult, load_gains, tune
 from .errors import FsmsError, InputError, one_line
 from .io import finite_jsonable
 from .model import FsmsModel, state_names
@@ -46,11 +46,21 @@ DEFAULT_RTOL = 1e-6
 ZERO_SHARE = 1e-9
 
 
-def rig_prediction(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction | None, dict[str, Any]]:
+def _loop_settings(res: DesignResult, sample_time: float | None, estimator: str | None) -> tuple[float | None, str]:
+    """Sample time and estimator of a design's loop: as given, else those an optimised design was made for."""
+    if res.method == OPTIMIZE:  # the loop the gains were optimised for (recorded in info)
+        sample_time = sample_time if sample_time is not None else res.info.get("sample_time_s")
+        estimator = estimator if estimator is not None else res.info.get("estimator")
+    return sample_time, str(estimator or "kalman")
+
+
+def rig_prediction(model: FsmsModel, res: DesignResult, sample_time: float | None = None,
+                   estimator: str | None = None) -> tuple[LoopPrediction | None, dict[str, Any]]:
     """The design's gains on the rig: the loop prediction on the default truth plant, sensors and estimator.
 
     :func:`~fsms_design.prediction.predict_loop` with the rig's sample time and the Kalman
-    filter, so a designer sees at design time whether the gains survive the rig.
+    filter (an ``optimize`` design: the sample time and estimator it was optimised for), so a
+    designer sees at design time whether the gains survive the rig.
 
     Parameters
     ----------
@@ -58,6 +68,8 @@ def rig_prediction(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction 
         The design model (the rig and ``n`` modes).
     res
         The design.
+    sample_time, estimator
+        The loop's controller sample time [s] and estimator, if not the defaults above.
 
     Returns
     -------
@@ -67,8 +79,9 @@ def rig_prediction(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction 
         ``loop --json``'s object (per plant mode ``ζ``, ``ω``; stable; the verdict for the
         design's target) with ``"available": true``, or ``{"available": false, "reason": ...}``.
     """
+    ts, est = _loop_settings(res, sample_time, estimator)
     try:
-        pred = predict_loop(model, res.K, q_r0=res.q_r0)
+        pred = predict_loop(model, res.K, q_r0=res.q_r0, sample_time=ts, estimator=est)
     except (InputError, ValueError, ArithmeticError) as exc:  # a rig whose loop cannot be set up
         return None, {"available": False, "reason": one_line(f"{type(exc).__name__}: {exc}")}
     return pred, {"available": True, **finite_jsonable(pred.to_json(res.zeta_target))}  # ln 0 of a deadbeat pole
@@ -87,7 +100,9 @@ def code_version() -> dict[str, str]:
     return {"fsms_design": __version__, "commit": git_commit()}
 
 
-def gains_record(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction | None, dict[str, Any]]:
+def gains_record(model: FsmsModel, res: DesignResult, *, sample_time: float | None = None,
+                 estimator: str | None = None,
+                 base: Mapping[str, Any] | None = None) -> tuple[LoopPrediction | None, dict[str, Any]]:
     """The object ``tune --out`` writes (and ``tune --json`` prints): the design, its loop prediction, rig and code.
 
     Parameters
@@ -96,6 +111,11 @@ def gains_record(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction | 
         The design model the result was tuned on.
     res
         The design.
+    sample_time, estimator
+        The loop of the prediction (:func:`rig_prediction`).
+    base
+        The design's JSON to extend (default :meth:`DesignResult.to_json`; ``tune --method
+        optimize`` passes :meth:`~fsms_design.design.optimize.OptimizedDesign.to_json`).
 
     Returns
     -------
@@ -105,8 +125,8 @@ def gains_record(model: FsmsModel, res: DesignResult) -> tuple[LoopPrediction | 
         :meth:`DesignResult.to_json` plus ``loop_prediction``, ``rig`` (``name``, ``values``,
         ``assumptions``) and ``code_version`` (module docstring).
     """
-    obj = res.to_json()
-    pred, obj["loop_prediction"] = rig_prediction(model, res)
+    obj = dict(base) if base is not None else res.to_json()
+    pred, obj["loop_prediction"] = rig_prediction(model, res, sample_time, estimator)
     rig = model.rig
     obj["rig"] = finite_jsonable({"name": rig.name, "values": rig.to_dict(), "assumptions": dict(rig.assumptions)})
     obj["code_version"] = code_version()
@@ -225,7 +245,23 @@ def rederive(recorded: Recorded, rig: Rig | None = None) -> tuple[FsmsModel, Des
     if rig.model.modes != d.n:  # the rig's per-mode values must cover the recorded modes
         rig = rig.with_values(model={"modes": d.n})
     model = FsmsModel(rig, d.n)
+    if d.method == OPTIMIZE:
+        return model, _reoptimize(model, recorded)
     return model, tune(model, d.method, d.zeta_target, d.q_r0, recorded.options)
+
+
+def _reoptimize(model: FsmsModel, recorded: Recorded) -> DesignResult:
+    """An ``optimize`` design again: the recorded loop (sample time, estimator, truth plant) and robust sampling."""
+    from .design.optimize import RobustSpec, optimize
+
+    d, rb = recorded.design, recorded.data.get("robust")
+    robust = None
+    if isinstance(rb, Mapping):
+        robust = RobustSpec(scenarios=int(rb["scenarios"]), validation=int(rb["validation_samples"]),
+                            seed=int(rb["seed"]))
+    return optimize(model, d.zeta_target, q_r0=d.q_r0, sample_time=d.info.get("sample_time_s"),
+                    estimator=str(d.info.get("estimator", "kalman")), plant_modes=d.info.get("plant_modes"),
+                    robust=robust, options=recorded.options).design
 
 
 # --------------------------------------------------------------------------- comparing

@@ -76,7 +76,7 @@ def test_one_cli_page_per_command_with_every_option(docgen: ModuleType) -> None:
         for action in sub._actions:
             if action.option_strings and not isinstance(action, argparse._HelpAction):
                 assert f"``{', '.join(action.option_strings)}" in page, f"{name}: {action.option_strings} missing"
-    assert "``--method {imsc,place,lqr,lmi}``" in pages["tune"]
+    assert "``--method {imsc,place,lqr,lmi,optimize}``" in pages["tune"]
 
 
 def test_study_catalogue_lists_every_study_file(docgen: ModuleType) -> None:
