@@ -115,7 +115,7 @@ def gains_record(model: FsmsModel, res: DesignResult, *, sample_time: float | No
         The loop of the prediction (:func:`rig_prediction`).
     base
         The design's JSON to extend (default :meth:`DesignResult.to_json`; ``tune --method
-        optimize`` passes :meth:`~fsms_design.design.optimize.OptimizedDesign.to_json`).
+        optimize`` passes :meth:`~fsms_design.design.optimized.OptimizedDesign.to_json`).
 
     Returns
     -------
@@ -252,7 +252,8 @@ def rederive(recorded: Recorded, rig: Rig | None = None) -> tuple[FsmsModel, Des
 
 def _reoptimize(model: FsmsModel, recorded: Recorded) -> DesignResult:
     """An ``optimize`` design again: the recorded loop (sample time, estimator, truth plant) and robust sampling."""
-    from .design.optimize import RobustSpec, optimize
+    from .design.optimize import optimize
+    from .design.optimized import RobustSpec
 
     d, rb = recorded.design, recorded.data.get("robust")
     robust = None

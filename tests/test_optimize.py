@@ -16,7 +16,10 @@ import pytest
 from fsms_design.cli import main
 from fsms_design.design import DesignOptions, load_gains
 from fsms_design.design.analysis import prepare
-from fsms_design.design.optimize import RobustSpec, _fixed_poles, _ready, loop_family, optimize, realised_damping
+from fsms_design.design.loop_check import realised_damping
+from fsms_design.design.loop_family import fixed_poles, loop_family, ready_family
+from fsms_design.design.optimize import optimize
+from fsms_design.design.optimized import RobustSpec
 from fsms_design.errors import InputError
 from fsms_design.model import FsmsModel
 from fsms_design.prediction import predict_loop
@@ -40,7 +43,7 @@ def test_affine_loop_and_its_derivatives_match_the_prediction() -> None:
     ref = predict_loop(model, k, sample_time=1e-3, plant_modes=5)
     m_ref = ref.matrix.A
     assert np.max(np.abs(fam.matrix(p) - m_ref)) <= 1e-12 * np.max(np.abs(m_ref))
-    fam = _ready(fam, p, 0.3)
+    fam = ready_family(fam, p, 0.3)
     ev = fam.evaluate(p)
     assert np.allclose(ev.zeta, [m.damping_ratio for m in ref.modes], rtol=1e-9)
     h = 1e-3 * np.max(np.abs(p))
@@ -52,7 +55,7 @@ def test_affine_loop_and_its_derivatives_match_the_prediction() -> None:
     for row in range(ev.zeta.size):
         scale = np.max(np.abs(fd[row]))
         assert np.allclose(ev.zeta_grad[row], fd[row], rtol=0.0, atol=1e-4 * scale), (row, ev.zeta_grad[row], fd[row])
-    assert _fixed_poles(fam, p).size > 0  # the estimator's error poles: no gain moves them
+    assert fixed_poles(fam, p).size > 0  # the estimator's error poles: no gain moves them
 
 
 @pytest.mark.parametrize(("ts", "zeta"), [(1e-3, 0.05), (1e-2, 0.1)])

@@ -11,7 +11,8 @@ import numpy as np
 from ..checks import check_angle, check_zeta
 from ..cli import add_common, add_modes, rig_from_args
 from ..design import OPTIMIZE, TUNE_METHODS, DesignOptions, DesignResult, tune
-from ..design.optimize import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, RobustSpec, optimize
+from ..design.optimize import optimize
+from ..design.optimized import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, RobustSpec
 from ..errors import InputError
 from ..estimator import ESTIMATORS
 from ..gains import gains_record

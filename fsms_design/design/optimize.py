@@ -102,233 +102,44 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.optimize as so
 from numpy.typing import NDArray
 
 from ..checks import check_zeta
 from ..errors import InputError
 from ..model import FsmsModel
-from ..prediction import LoopParts, LoopPrediction, one_period_map, plant_chain_model, predict_loop, predict_parts
+from ..prediction import LoopParts, LoopPrediction, plant_chain_model, predict_loop, predict_parts
 from ..status import Status
 from .analysis import prepare
+from .loop_check import FIT_GAP, linear_fit_damping, realised_damping
+from .loop_family import LoopEval, LoopFamily, fixed_poles, loop_family, loop_peak_accel, ready_family
+from .optimized import OptimizedDesign, RobustSpec
 from .options import OPTIMIZE, DesignOptions
 from .result import TARGET_WARNING, DesignResult, _thaw
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
 
+#: Most SLSQP iterations per stage (the work cap).
+MAX_ITERATIONS = 200
 #: Classical methods tried as the start (``lmi`` is left out: its SDP takes seconds).
 START_METHODS: tuple[str, ...] = ("imsc", "place", "lqr")
-#: Most scenarios of a robust design, validation samples, and SLSQP iterations (the work caps).
-MAX_SCENARIOS = 200
-MAX_VALIDATION = 2000
-MAX_ITERATIONS = 200
 #: SLSQP iterations of the search for the largest reachable damping.
 REACH_ITERATIONS = 60
 #: ``σ_min`` as a share of the starting design's slowest movable non-beam decay rate.
 RATE_SHARE = 0.5
-#: Sharpness of the soft-max of the decay rates, times ``1/σ_min``.
-SHARPNESS = 20.0
 #: Share of its damping in the loop without vibration gain an unmodelled mode must keep.  The
 #: classical designs lose 2-3 % of it on ``unitau`` (spillover); a strict 1 costs several times
 #: the effort for a mode the law can hardly move.
 UNMODELLED_SHARE = 0.95
 #: A design meets its target when its least design-mode damping is within this share of it.
 TARGET_TOL = 2.0e-3
-#: Relative distance within which an eigenvalue counts as one the law cannot move (:func:`_fixed_poles`).
-FIXED_TOL = 1.0e-4
 #: Box on each energy-coordinate gain, in multiples of the start's largest one.
 BOX = 1.0e3
-
-
-# --------------------------------------------------------------------------- the loop as a function of p
-@dataclass(frozen=True)
-class LoopEval:
-    """One evaluation of the loop at gains ``p``.
-
-    Attributes
-    ----------
-    zeta
-        ``(P,)`` damping ratio of each plant mode (by locked-mode index) [1].
-    zeta_grad
-        ``(P, nk)`` its gradient with respect to ``p`` (``None`` when not asked for).
-    rate, rate_grad
-        Soft-max of the decay rates ``Re s`` of the movable non-beam poles [1/s] and its gradient.
-    max_rate
-        The largest of those rates [1/s] (the soft-max is above it).
-    radius
-        Spectral radius of ``M`` (below 1: stable).
-    """
-
-    zeta: Array
-    zeta_grad: Array | None
-    rate: float
-    rate_grad: Array | None
-    max_rate: float
-    radius: float
-
-
-@dataclass(frozen=True)
-class LoopFamily:
-    """``M(p) = M_0 + Σ p_i E_i``: the one-period map of one plant as an affine function of the gains.
-
-    Attributes
-    ----------
-    plant
-        The truth plant (``P`` modes) the loop integrates.
-    design_modes
-        ``n``.
-    sample_time
-        ``Ts`` [s].
-    m0, e
-        ``M_0`` and ``E`` ``(nk, N, N)``.
-    parts
-        The :class:`~fsms_design.prediction.LoopParts` at zero gain (estimator, servo, chain).
-    tinv
-        ``T⁻¹``: ``K = p T⁻¹``.
-    fixed
-        Eigenvalues of ``M`` no gain moves (excluded from the decay constraint).
-    sharpness
-        ``β`` of the soft-max [s].
-    """
-
-    plant: FsmsModel
-    design_modes: int
-    sample_time: float
-    m0: Array
-    e: Array
-    parts: LoopParts
-    tinv: Array
-    fixed: CArray = field(default_factory=lambda: np.zeros(0, complex))
-    sharpness: float = 1.0
-
-    def gain(self, p: Array) -> Array:
-        """``K = p T⁻¹``."""
-        return np.asarray(p, float) @ self.tinv
-
-    def matrix(self, p: Array) -> Array:
-        """``M(p)``."""
-        return self.m0 + np.tensordot(np.asarray(p, float), self.e, axes=1)
-
-    def sensitivity(self, w: CArray, v: CArray) -> CArray:
-        """``∂z/∂p`` of the eigenvalue with left/right eigenvectors ``w``, ``v`` ``(nk,)``."""
-        return np.einsum("a,jab,b->j", w.conj(), self.e, v) / (w.conj() @ v)
-
-    def evaluate(self, p: Array, grad: bool = True) -> LoopEval:
-        """Damping per plant mode, the soft-max decay rate of the other movable poles, their gradients."""
-        from ..modal import beam_modes
-
-        p = np.asarray(p, float)
-        m = self.matrix(p)
-        ts = self.sample_time
-        z, wl, vr = sla.eig(m, left=True, right=True)
-        bm = beam_modes(self.plant, z, vr, sample_time=ts)
-        order = np.argsort(np.asarray(bm.locked_mode))
-        zeta = np.asarray(bm.damping_ratios, float)[order]
-        nk = p.size
-        zg = np.zeros((zeta.size, nk)) if grad else None
-        need_fd = []
-        if grad:
-            for row, k in enumerate(order):
-                unit = bm.indices[k]
-                if len(unit) != 1:
-                    need_fd.append(row)
-                    continue
-                i = unit[0]
-                lam = complex(bm.eigenvalues[k])
-                dz = self.sensitivity(wl[:, i], vr[:, i])
-                dlam = dz / (z[i] * ts)
-                if abs(np.exp(lam * ts) - z[i]) > abs(np.exp(lam * ts) - np.conj(z[i])):
-                    dlam = dlam.conj()
-                r = abs(lam)
-                zg[row] = -dlam.real / r + lam.real * (lam.conjugate() * dlam).real / r**3
-        beam = {i for u in bm.indices for i in u}
-        other = [i for i in range(z.size) if i not in beam and abs(z[i]) > 1e-300]
-        other = _without_fixed(z, other, self.fixed)
-        rates = np.log(np.abs(z[other])) / ts
-        top = float(np.max(rates)) if rates.size else -math.inf
-        if rates.size:
-            wts = np.exp(self.sharpness * (rates - top))
-            smax = top + math.log(float(np.sum(wts))) / self.sharpness
-            wts /= np.sum(wts)
-        else:
-            smax, wts = -math.inf, np.zeros(0)
-        rg = None
-        if grad:
-            rg = np.zeros(nk)
-            for wt, i in zip(wts, other, strict=True):
-                if wt > 1e-12:
-                    rg += wt * (self.sensitivity(wl[:, i], vr[:, i]) / z[i]).real / ts
-        if need_fd:
-            h = 1e-6 * max(1.0, float(np.max(np.abs(p))))
-            for j in range(nk):
-                dp = np.zeros(nk)
-                dp[j] = h
-                up, dn = self.evaluate(p + dp, False).zeta, self.evaluate(p - dp, False).zeta
-                for row in need_fd:
-                    zg[row, j] = (up[row] - dn[row]) / (2.0 * h)
-        return LoopEval(zeta, zg, float(smax), rg, top, float(np.max(np.abs(z))))
-
-
-def _without_fixed(z: CArray, idx: list[int], fixed: CArray) -> list[int]:
-    """``idx`` less the eigenvalue nearest each of ``fixed`` (when it is within :data:`FIXED_TOL`)."""
-    out = list(idx)
-    for f in fixed:
-        if not out:
-            break
-        d = np.abs(z[out] - f)
-        j = int(np.argmin(d))
-        if d[j] <= FIXED_TOL * max(1.0, abs(f)):
-            out.pop(j)
-    return out
-
-
-def loop_family(model: FsmsModel, plant: FsmsModel, tinv: Array, *, sample_time: float, estimator: str = "kalman",
-                q_r0: float = 0.0) -> LoopFamily:
-    """The loop of a plant as an affine function of ``p`` (module docstring).
-
-    The estimator and the servo are designed on ``model`` (the nominal design model), the
-    plant chain is ``plant``'s (the nominal truth plant, or a scenario's).
-    """
-    from ..controller import design_servo
-    from ..estimator import loop_estimator
-    from ..sensors import SensorSuite
-    from ..sim import servo_rate
-
-    ts = float(sample_time)
-    ts_servo, _ = servo_rate(model, ts)
-    est = loop_estimator(estimator, model, ts, ts_servo, float(q_r0))
-    parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), q_r0), est,
-                      design_servo(model, ts_servo), np.zeros(2 * model.n + 2), ts, ts_servo)
-    m0 = one_period_map(parts)
-    e = np.stack([one_period_map(replace(parts, gain=np.asarray(row, float))) - m0 for row in tinv])
-    return LoopFamily(plant, model.n, ts, m0, e, parts, np.asarray(tinv, float))
-
-
-def _fixed_poles(fam: LoopFamily, p: Array) -> CArray:
-    """Eigenvalues of ``M(p)`` no gain moves: those that ``M(0)``, ``M(p)`` and ``M(−p/2 + q)`` share.
-
-    (``q`` a fixed pseudo-random row of the size of ``p``.)  A pole uncontrollable or unobservable
-    through the law stays exactly where it is for every gain; a defective cluster of them (the
-    estimator's repeated filter poles) is perturbed by rounding only, ``eps^(1/m)``, hence the
-    matching tolerance :data:`FIXED_TOL` relative.
-    """
-    q = np.cos(np.arange(1, p.size + 1) * 2.3) * float(np.max(np.abs(p)))
-    sets = [np.linalg.eigvals(fam.matrix(g)) for g in (np.zeros_like(p), p, -0.5 * p + q)]
-    out = []
-    for f in sets[1]:
-        if all(np.min(np.abs(other - f)) <= FIXED_TOL * max(1.0, abs(f)) for other in (sets[0], sets[2])):
-            out.append(f)
-    return np.asarray(out, complex)
-
-
-def _ready(fam: LoopFamily, p_ref: Array, sigma_min: float) -> LoopFamily:
-    return replace(fam, fixed=_fixed_poles(fam, p_ref), sharpness=SHARPNESS / sigma_min)
 
 
 # --------------------------------------------------------------------------- the optimisation problem
@@ -422,135 +233,6 @@ def _solve(prob: _Problem, x0: Array, bounds: Sequence[tuple[float, float]], max
         return np.asarray(x0, float), iterates
     iterates.append(x)
     return x, iterates
-
-
-# --------------------------------------------------------------------------- results
-@dataclass(frozen=True)
-class RobustSpec:
-    """What a robust optimisation samples (module docstring).
-
-    Attributes
-    ----------
-    scenarios
-        Training scenario plants (1..:data:`MAX_SCENARIOS`).
-    validation
-        Fresh validation samples (200..:data:`MAX_VALIDATION`).
-    seed
-        Seed of the generator that draws both (training first).
-    spreads
-        Rig key -> relative half-width (default :data:`fsms_design.robustness.DEFAULT_SPREADS`).
-    """
-
-    scenarios: int = 20
-    validation: int = 200
-    seed: int = 0
-    spreads: Mapping[str, float] | None = None
-
-    def __post_init__(self) -> None:
-        for key, lo, hi in (("scenarios", 1, MAX_SCENARIOS), ("validation", 200, MAX_VALIDATION)):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int | np.integer) or not lo <= int(v) <= hi:
-                raise InputError(f"robust.{key}", v, f"an integer in [{lo}, {hi}]")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or self.seed < 0:
-            raise InputError("robust.seed", self.seed, "an integer >= 0")
-
-
-@dataclass(frozen=True)
-class OptimizedDesign:
-    """An optimised design, its classical start and what each does on the loop.
-
-    Attributes
-    ----------
-    design
-        The optimised gains as a :class:`~fsms_design.design.DesignResult` (method ``optimize``;
-        its poles, margins and pluck peaks are those of the design model, as for every method).
-    start
-        The classical design the optimisation started from.
-    predicted, start_predicted
-        Their loop predictions (:func:`~fsms_design.prediction.predict_loop`).
-    reachable
-        ``(low, high)`` least design-mode damping the loop can reach (``high`` only when computed).
-    history
-        One entry per SLSQP iterate: stage, objective, least design damping, violation, effort.
-    realised, start_realised
-        The realistic simulation's fitted damping (``realistic=True``), else ``None``.
-    robust
-        Scenario and validation results of a robust design, else ``None``.
-    elapsed_s
-        Wall time of the optimisation [s].
-    """
-
-    design: DesignResult
-    start: DesignResult
-    predicted: LoopPrediction
-    start_predicted: LoopPrediction
-    reachable: tuple[float, float | None]
-    history: tuple[Mapping[str, Any], ...]
-    realised: Mapping[str, Any] | None = None
-    start_realised: Mapping[str, Any] | None = None
-    robust: Mapping[str, Any] | None = None
-    elapsed_s: float = 0.0
-
-    @property
-    def predicted_zeta(self) -> float:
-        """Least damping over the design modes in the loop prediction [1]."""
-        return self.predicted.design_zeta
-
-    def to_json(self) -> dict[str, Any]:
-        """The ``tune --method optimize --json`` object: the gains contract plus the loop facts."""
-        from ..io import finite_jsonable
-
-        def zr(r: Mapping[str, Any] | None) -> float | None:
-            return None if r is None else r.get("zeta")
-
-        obj = self.design.to_json()
-        obj.update(finite_jsonable({
-            "predicted_zeta": self.predicted.design_zeta,
-            "predicted_least_zeta": self.predicted.least_damped_zeta,
-            "realised_zeta": zr(self.realised),
-            "realised": dict(self.realised) if self.realised is not None else None,
-            "start": {"method": self.start.method, "K": self.start.K,
-                      "predicted_zeta": self.start_predicted.design_zeta,
-                      "realised_zeta": zr(self.start_realised),
-                      "realised": dict(self.start_realised) if self.start_realised is not None else None,
-                      "peak_accel_per_mm": self.start.peak_accel_per_mm,
-                      "loop_peak_accel_per_mm": self.start.info.get("loop_peak_accel_per_mm")},
-            "reachable_zeta": list(self.reachable),
-            "robust": dict(self.robust) if self.robust is not None else None,
-            "validation_min_zeta": None if self.robust is None else self.robust["validation"]["robust"]["min"],
-            "history": [dict(h) for h in self.history],
-            "optimize_time_s": self.elapsed_s,
-        }))
-        return obj
-
-
-# --------------------------------------------------------------------------- effort in the loop
-def loop_peak_accel(fam: LoopFamily, p: Array, pluck_m: float = 1.0e-3, max_steps: int = 100_000) -> float:
-    """Peak ``|a|`` [rad/s²] of the sampled loop released from a static tip deflection of ``pluck_m``.
-
-    ``X[k+1] = M X[k]`` from the pluck (plant at rest in the deflected shape, estimator at rest
-    at zero), ``a[k]`` the last state (the demand of the previous sample); stopped when the
-    response has fallen below 1e-4 of its start or after ``max_steps`` samples.
-    """
-    return map_peak_accel(fam.matrix(p), fam.plant, pluck_m, max_steps)
-
-
-def map_peak_accel(m: Array, plant: FsmsModel, pluck_m: float = 1.0e-3, max_steps: int = 100_000) -> float:
-    """:func:`loop_peak_accel` of a one-period map ``M`` (e.g. ``predict_loop(...).matrix.A``) of ``plant``'s loop."""
-    from ..numerics import pluck_shape
-
-    m = np.asarray(m, float)
-    x = np.zeros(m.shape[0])
-    x[1 : plant.n + 1] = pluck_m * pluck_shape(plant)
-    if np.max(np.abs(np.linalg.eigvals(m))) >= 1.0:
-        return math.inf
-    peak, x0 = 0.0, float(np.linalg.norm(x))
-    for k in range(max_steps):
-        x = m @ x
-        peak = max(peak, abs(float(x[-1])))
-        if k % 500 == 499 and np.linalg.norm(x) < 1e-4 * x0:
-            break
-    return peak
 
 
 # --------------------------------------------------------------------------- the method
@@ -708,11 +390,11 @@ def _setup(model: FsmsModel, zeta: float, q_r0: float, ts: float, estimator: str
     pick = int(np.argmin([abs(float(np.min(ev.zeta[: model.n]) - zeta)) if ev.radius < 1.0 else math.inf
                           for ev in evs]))
     start, p0 = starts[pick], start_p[pick]
-    sigma_min = RATE_SHARE * _movable_rate(replace(fam, fixed=_fixed_poles(fam, p0)), p0)
+    sigma_min = RATE_SHARE * _movable_rate(replace(fam, fixed=fixed_poles(fam, p0)), p0)
     if not sigma_min > 0.0:
         raise InputError("zeta", zeta, "a target whose classical start design is stable in the loop (the start "
                                        f"{start.method} is not: a pole decays at {-sigma_min / RATE_SHARE:.3g} 1/s)")
-    fam = _ready(fam, p0, sigma_min)
+    fam = ready_family(fam, p0, sigma_min)
     open_zeta = fam.evaluate(np.zeros_like(p0), grad=False).zeta
     box = BOX * float(np.max(np.abs(p0)))
     return _Setup(dm, plant, tinv, fam, start, p0, sigma_min, open_zeta, float(np.min(open_zeta[: model.n])),
@@ -838,7 +520,7 @@ def _scenarios(model: FsmsModel, p_modes: int, tinv: Array, ts: float, estimator
     fams, opens = [], []
     for row in factors:
         plant = FsmsModel(perturbed_rig(model.rig, tuple(spreads), row), p_modes)
-        fam = _ready(loop_family(model, plant, tinv, sample_time=ts, estimator=estimator, q_r0=q_r0), p_ref,
+        fam = ready_family(loop_family(model, plant, tinv, sample_time=ts, estimator=estimator, q_r0=q_r0), p_ref,
                      sigma_min)
         fams.append(fam)
         opens.append(fam.evaluate(np.zeros_like(p_ref), grad=False).zeta)
@@ -888,82 +570,3 @@ def _chain(plant: FsmsModel, parts: LoopParts, q_r0: float) -> Any:
     from ..sensors import SensorSuite
 
     return plant_chain_model(plant, SensorSuite(plant, parts.sample_time, parts.servo_sample_time), q_r0)
-
-
-# --------------------------------------------------------------------------- realistic check
-#: Relative gap between the linear loop's decay fit and the named design mode's damping above which
-#: the result warns (the issue's bound between the prediction and the realised damping).
-FIT_GAP = 0.03
-
-
-def pluck_duration(pred: LoopPrediction, max_duration: float = 60.0) -> float:
-    """``1 + 6/(ζ_1 ω_1)`` s: six time constants of the predicted first mode, at most ``max_duration`` [s]."""
-    mode1 = min(pred.modes, key=lambda m: m.index)
-    return float(min(max_duration, 1.0 + 6.0 / max(mode1.damping_ratio * mode1.frequency_rad_s, 1e-3)))
-
-
-def linear_fit_damping(pred: LoopPrediction, plant: FsmsModel, duration_s: float | None = None,
-                       pluck_m: float = 0.02) -> float | None:
-    """The damping fitted to the tip decay of the loop prediction's own response to a pluck.
-
-    ``X[k+1] = M X[k]`` from the static pluck of ``pluck_m`` (as :func:`map_peak_accel`), the tip
-    deflection ``φ(L)ᵀ q_f`` of ``plant`` (the truth plant of ``pred``), and the fit of
-    :func:`realised_damping` (:func:`fsms_design.decay.decay_damping` down to 1 % of the first
-    peak) over ``duration_s`` (default :func:`pluck_duration`).  Where one pole pair carries the
-    first mode it is that mode's damping; where a beam mode and a servo pair share the beam (slow
-    sampling) it is what the tip decay shows of their mixture, which the realistic simulation
-    follows.  ``None``: no decay measured.
-    """
-    from ..decay import decay_damping
-    from ..numerics import pluck_shape
-
-    ts = pred.sample_time
-    m = np.asarray(pred.matrix.A, float)
-    x = np.zeros(m.shape[0])
-    x[1 : plant.n + 1] = pluck_m * pluck_shape(plant)
-    steps = max(2, round((duration_s if duration_s is not None else pluck_duration(pred)) / ts))
-    tip, phi = np.empty(steps), np.asarray(plant.tip, float)
-    for k in range(steps):
-        tip[k] = phi @ x[1 : plant.n + 1]
-        x = m @ x
-    est = decay_damping(np.arange(steps) * ts, tip, t_start=0.0, floor=0.01)
-    return float(est.zeta) if est.measured and math.isfinite(est.zeta) else None
-
-
-def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estimator: str = "kalman",
-                     q_r0: float = 0.0, pluck_m: float = 0.02, seed: int = 0,
-                     max_duration: float = 60.0) -> dict[str, Any]:
-    """Damping fitted to the tip decay of the realistic nonlinear loop after a pluck.
-
-    :func:`fsms_design.sim.simulate` (default truth plant, converters, noise, ``estimator``)
-    for ``1 + 6/(ζ_1 ω_1)`` s (six time constants of the predicted first mode, at most
-    ``max_duration``), then :func:`fsms_design.decay.decay_damping` down to 1 % of the first
-    peak (the quantisation floor is about 0.1 mm of a 20 mm pluck).  Returns the fitted ``zeta``
-    (``None`` unless measured well), its frequency, the measurement status and the predicted
-    damping of the plant mode nearest the fitted frequency, and the peak motor voltage per
-    millimetre of pluck (``peak_voltage_per_mm`` [V/mm], the effort on the rig).
-    """
-    from ..controller import LinearLaw
-    from ..decay import decay_damping
-    from ..plant import DisturbanceSpec
-    from ..sim import SimulationSpec, simulate
-
-    mode1 = min(pred.modes, key=lambda m: m.index)
-    duration = pluck_duration(pred, max_duration)
-    x_ref = np.zeros(2 * model.n + 2)
-    x_ref[0] = q_r0
-    t0 = time.perf_counter()
-    r = simulate(SimulationSpec(model, LinearLaw(np.asarray(K, float), x_ref, name=OPTIMIZE), estimator=estimator,
-                                sample_time=pred.sample_time, duration=duration, q_r0=q_r0, seed=int(seed),
-                                disturbance=DisturbanceSpec("pluck", float(pluck_m)), plant_modes=pred.plant_modes))
-    est = decay_damping(r.t, r.column("tip_deflection"), t_start=0.0, floor=0.01)
-    near = min(pred.modes, key=lambda m: abs(m.frequency_rad_s - est.omega_d)) if math.isfinite(est.omega_d) else mode1
-    z = est.zeta
-    volts = float(np.max(np.abs(r.column("voltage")))) if r.has("voltage") and r.n_time else math.nan
-    return {"zeta": float(z) if math.isfinite(z) else None, "omega_d_rad_s": float(est.omega_d),
-            "status": est.verdict.status.value if r.status is Status.OK else r.status.value,
-            "reason": est.verdict.reason if r.status is Status.OK else r.message,
-            "predicted_mode": near.index, "predicted_mode_zeta": near.damping_ratio,
-            "duration_s": duration, "pluck_m": float(pluck_m),
-            "peak_voltage_per_mm": volts / (1e3 * float(pluck_m)) if math.isfinite(volts) else None,
-            "simulation_time_s": time.perf_counter() - t0}

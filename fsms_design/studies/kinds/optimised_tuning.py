@@ -10,7 +10,7 @@ heavily, so the absolute targets can lie below what the loop reaches) one case c
   ``lqr`` in the loop), each with its loop prediction (*predicted* ζ,
   :func:`fsms_design.prediction.predict_loop`) and the damping fitted to the tip decay of the
   realistic nonlinear simulation after a pluck (*realised* ζ,
-  :func:`fsms_design.design.optimize.realised_damping`), and between them the same fit applied
+  :func:`fsms_design.design.loop_check.realised_damping`), and between them the same fit applied
   to the linear loop's own response to the pluck (:func:`linear_fit_zeta`): where one pole
   pair carries the first mode the three agree; where a beam mode and a servo pair share the
   beam (the paper's 32 ms) the fits see their mixture and the named mode's damping is not what
@@ -19,7 +19,7 @@ heavily, so the absolute targets can lie below what the loop reaches) one case c
   then Brent's method) until its loop prediction is the target, so that the efforts are
   compared at the same damping on the loop;
 - the effort of each: the peak joint acceleration per millimetre of tip deflection of the
-  sampled loop released from a static pluck (:func:`~fsms_design.design.optimize.map_peak_accel`)
+  sampled loop released from a static pluck (:func:`~fsms_design.design.loop_family.map_peak_accel`)
   and the peak motor voltage per millimetre of pluck in the simulation.
 
 A target outside the loop's reachable range is a row with the optimiser's error (the range,
@@ -40,16 +40,10 @@ import scipy.optimize as so
 from ...checks import SAMPLE_TIME, ZETA, Check, Choice, Items
 from ...config import Rig
 from ...design import METHODS, tune
-from ...design.optimize import (
-    MAX_SCENARIOS,
-    MAX_VALIDATION,
-    OptimizedDesign,
-    RobustSpec,
-    linear_fit_damping,
-    map_peak_accel,
-    optimize,
-    realised_damping,
-)
+from ...design.loop_check import linear_fit_damping, realised_damping
+from ...design.loop_family import map_peak_accel
+from ...design.optimize import optimize
+from ...design.optimized import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, RobustSpec
 from ...errors import DesignError, InputError
 from ...estimator import ESTIMATORS
 from ...model import FsmsModel
@@ -73,7 +67,7 @@ MATCH_TOL = 1.0e-4
 
 # --------------------------------------------------------------------------- cases
 def linear_fit_zeta(model: FsmsModel, pred: LoopPrediction, duration_s: float) -> float | None:
-    """:func:`~fsms_design.design.optimize.linear_fit_damping` over the simulation's duration."""
+    """:func:`~fsms_design.design.loop_check.linear_fit_damping` over the simulation's duration."""
     return linear_fit_damping(pred, FsmsModel(model.rig, pred.plant_modes), duration_s)
 
 

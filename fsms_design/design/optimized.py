@@ -1,0 +1,121 @@
+"""What the loop-aware optimisation takes and returns: :class:`RobustSpec` and :class:`OptimizedDesign`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError
+from ..prediction import LoopPrediction
+from .result import DesignResult
+
+Array = NDArray[np.float64]
+
+#: Most scenarios of a robust design and validation samples (work caps; SLSQP iterations: optimize).
+MAX_SCENARIOS = 200
+MAX_VALIDATION = 2000
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class RobustSpec:
+    """What a robust optimisation samples (module docstring).
+
+    Attributes
+    ----------
+    scenarios
+        Training scenario plants (1..:data:`MAX_SCENARIOS`).
+    validation
+        Fresh validation samples (200..:data:`MAX_VALIDATION`).
+    seed
+        Seed of the generator that draws both (training first).
+    spreads
+        Rig key -> relative half-width (default :data:`fsms_design.robustness.DEFAULT_SPREADS`).
+    """
+
+    scenarios: int = 20
+    validation: int = 200
+    seed: int = 0
+    spreads: Mapping[str, float] | None = None
+
+    def __post_init__(self) -> None:
+        for key, lo, hi in (("scenarios", 1, MAX_SCENARIOS), ("validation", 200, MAX_VALIDATION)):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or not lo <= int(v) <= hi:
+                raise InputError(f"robust.{key}", v, f"an integer in [{lo}, {hi}]")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or self.seed < 0:
+            raise InputError("robust.seed", self.seed, "an integer >= 0")
+
+
+@dataclass(frozen=True)
+class OptimizedDesign:
+    """An optimised design, its classical start and what each does on the loop.
+
+    Attributes
+    ----------
+    design
+        The optimised gains as a :class:`~fsms_design.design.DesignResult` (method ``optimize``;
+        its poles, margins and pluck peaks are those of the design model, as for every method).
+    start
+        The classical design the optimisation started from.
+    predicted, start_predicted
+        Their loop predictions (:func:`~fsms_design.prediction.predict_loop`).
+    reachable
+        ``(low, high)`` least design-mode damping the loop can reach (``high`` only when computed).
+    history
+        One entry per SLSQP iterate: stage, objective, least design damping, violation, effort.
+    realised, start_realised
+        The realistic simulation's fitted damping (``realistic=True``), else ``None``.
+    robust
+        Scenario and validation results of a robust design, else ``None``.
+    elapsed_s
+        Wall time of the optimisation [s].
+    """
+
+    design: DesignResult
+    start: DesignResult
+    predicted: LoopPrediction
+    start_predicted: LoopPrediction
+    reachable: tuple[float, float | None]
+    history: tuple[Mapping[str, Any], ...]
+    realised: Mapping[str, Any] | None = None
+    start_realised: Mapping[str, Any] | None = None
+    robust: Mapping[str, Any] | None = None
+    elapsed_s: float = 0.0
+
+    @property
+    def predicted_zeta(self) -> float:
+        """Least damping over the design modes in the loop prediction [1]."""
+        return self.predicted.design_zeta
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``tune --method optimize --json`` object: the gains contract plus the loop facts."""
+        from ..io import finite_jsonable
+
+        def zr(r: Mapping[str, Any] | None) -> float | None:
+            return None if r is None else r.get("zeta")
+
+        obj = self.design.to_json()
+        obj.update(finite_jsonable({
+            "predicted_zeta": self.predicted.design_zeta,
+            "predicted_least_zeta": self.predicted.least_damped_zeta,
+            "realised_zeta": zr(self.realised),
+            "realised": dict(self.realised) if self.realised is not None else None,
+            "start": {"method": self.start.method, "K": self.start.K,
+                      "predicted_zeta": self.start_predicted.design_zeta,
+                      "realised_zeta": zr(self.start_realised),
+                      "realised": dict(self.start_realised) if self.start_realised is not None else None,
+                      "peak_accel_per_mm": self.start.peak_accel_per_mm,
+                      "loop_peak_accel_per_mm": self.start.info.get("loop_peak_accel_per_mm")},
+            "reachable_zeta": list(self.reachable),
+            "robust": dict(self.robust) if self.robust is not None else None,
+            "validation_min_zeta": None if self.robust is None else self.robust["validation"]["robust"]["min"],
+            "history": [dict(h) for h in self.history],
+            "optimize_time_s": self.elapsed_s,
+        }))
+        return obj
