@@ -60,11 +60,18 @@ def test_report_contents_and_checks_pass(reports: Path) -> None:
     assert [c["key"] for c in data["cases"]] == ["unitau/c0", "unitau/c1", "unitau/c2"]
     assert all(isinstance(c["seed"], int) for c in data["cases"])
     page = parse_page(folder / "index.html")
-    assert page.h2 == data["sections"] == ["Summary", "Figures", "Tables", "Cases", "Parameter audit",
-                                           "Rig parameters", "Provenance"]
+    assert page.h2 == data["sections"] == [
+        "Executive summary", "Findings", "Figures", "Tables", "Appendix A. Values in force", "Appendix B. Cases",
+        "Appendix C. Parameter audit", "Appendix D. Rig parameters", "Appendix E. Provenance"]
+    # a failed case makes the study's verdict failed, whatever its findings say; the executive block says so
+    assert data["verdict"]["status"] == "failed" and "1 of 3 cases failed" in data["verdict"]["reason"]
+    assert any("1 of 3 cases failed" in c for c in data["executive"]["caveats"])
+    for anchor in ('href="#executive"', 'href="#fig-trace"', 'href="#table-values-title"', 'href="#provenance"'):
+        assert anchor in html  # the table of contents
     assert len(set(page.ids)) == len(page.ids)  # the two inline SVGs' ids were prefixed apart
     index = (reports / "index.html").read_text()
     assert "toyrep/index.html" in index and "1 of 3 cases failed" in index
+    assert 'class="status status-failed">failed<' in index
 
 
 def test_pdf_has_the_sections_and_pages(reports: Path) -> None:
@@ -85,7 +92,8 @@ def test_pdf_has_the_sections_and_pages(reports: Path) -> None:
     assert "Toy study toyrep" in reader.pages[0].extract_text()
 
 
-@pytest.mark.parametrize("damage", ["csv", "html-number", "figure", "link", "pdf", "summary", "index", "dup-id"])
+@pytest.mark.parametrize("damage", ["csv", "html-number", "figure", "link", "pdf", "summary", "index", "dup-id",
+                                    "verdict", "text-number"])
 def test_checks_catch_damage(copy: Path, damage: str) -> None:
     """Each check can fail: damage one thing and the checker names it."""
     folder = copy / "toyrep"
@@ -118,8 +126,22 @@ def test_checks_catch_damage(copy: Path, damage: str) -> None:
         index = copy / "index.html"
         index.write_text(index.read_text().replace("mean draw", "mean drawn"))
         want = "result of toyrep"
+    elif damage == "verdict":
+        index = copy / "index.html"
+        index.write_text(index.read_text().replace('status-failed">failed<', 'status-ok">ok<'))
+        want = "status of toyrep"
+    elif damage == "text-number":
+        data = json.loads((folder / "data.json").read_text())
+        mass = data["tables"]["values"]["rows"][0][2]
+        data["findings"].append({"text": f"unitau/c0: link mass {fmt(mass * 1.01)} kg", "status": None,
+                                 "reason": ""})
+        data["findings"].append({"text": f"unitau/c1: link mass = {fmt(mass)} kg", "status": None, "reason": ""})
+        (folder / "data.json").write_text(json.dumps(data))
+        want = "text states link mass"
+        problems = check_reports(copy)
+        assert sum(want in p for p in problems) == 1, problems  # the wrong one only
     else:
-        html.write_text(html.read_text().replace('id="tables"', 'id="summary"', 1))
+        html.write_text(html.read_text().replace('id="executive"', 'id="tables"', 1))
         want = "duplicate ids"
     problems = check_reports(copy)
     assert any(want in p for p in problems), problems
@@ -132,10 +154,33 @@ def test_unbalanced_html_is_caught(copy: Path) -> None:
 
 
 def test_cell_formats_round_trip() -> None:
-    for v in (0.1, 1 / 3, -2.5e-12, 6.02214076e23, 0.0):
+    for v in (0.1, 1 / 3, -2.5e-12, 6.02214076e23, 0.0, 0.00993824, 36.43, 9.996, 1234.5):
         assert float(csv_cell(v)) == v  # repr round-trips exactly
-        assert float(fmt(v)) == pytest.approx(v, rel=5e-6)  # 6 significant digits: half a unit in the 6th
+        assert float(fmt(v)) == pytest.approx(v, rel=5e-3, abs=0.5)  # 3 significant figures (integers whole)
+    assert [fmt(v) for v in (0.00993824, 2.9762e-10, 36.43, 9.996, 1234.5, -0.5, 0.0)] == [
+        "0.00994", "2.98e-10", "36.4", "10", "1234", "-0.5", "0"]
     assert fmt(None) == "–" and csv_cell(None) == "" and fmt(3) == "3" and fmt([0.5, 2]) == "0.5, 2"
+    assert fmt(float("nan")) == "–"
+
+
+def test_stated_numbers_and_tolerance() -> None:
+    from fsms_design.report.check import _tolerance, stated_numbers
+
+    assert stated_numbers("MPC: solve max 37.1 ms, peak voltage = 12 V", "solve max", "ms") == ["37.1"]
+    assert stated_numbers("peak voltage 12 V", "peak voltage", "V") == ["12"]
+    assert stated_numbers("peak voltage 12 s", "peak voltage", "V") == []  # another unit: another quantity
+    assert stated_numbers("peak voltage ratio 3", "peak voltage", "V") == []
+    assert _tolerance("0.761") == pytest.approx(5e-4) and _tolerance("2.98e-10") == pytest.approx(5e-13)
+
+
+def test_wide_tables_go_landscape() -> None:
+    from fsms_design.report.writer import LANDSCAPE_MM, PORTRAIT_MM, table_width_mm
+    from fsms_design.studies.core import Table
+
+    cols = tuple(f"quantity {i}" for i in range(16))
+    wide = Table("w", "wide", cols, ("ms",) * 16, ((1234.5678,) * 16,))
+    narrow = Table("n", "narrow", cols[:3], ("ms",) * 3, ((1.0,) * 3,))
+    assert PORTRAIT_MM < table_width_mm(wide) and table_width_mm(narrow) < PORTRAIT_MM < LANDSCAPE_MM
 
 
 def test_inline_svg_prefixes_every_reference() -> None:

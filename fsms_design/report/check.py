@@ -9,8 +9,11 @@ For every study folder (one with a ``data.json``) and for ``reports/index.html``
   exist; the page's sections are those listed in ``data.json``;
 - every number shown in a table equals the value in ``data.json`` (as formatted) and the
   CSV file holds exactly the ``data.json`` values; the one-line result matches;
+- the text agrees with the tables (:func:`text_table_problems`): a number the headline, a finding
+  or the executive answer states right after a table column's name (``peak voltage 12.3 V``,
+  ``solve max = 37.1 ms``) must equal a cell of that column to the precision the text shows;
 - the PDF opens (pypdf), has the recorded number of pages and its outline lists every section;
-- the index links every study and shows its one-line result and status.
+- the index links every study and shows its one-line result and its verdict.
 
 ``python -m fsms_design.report.check [DIR]`` (or ``fsms-design study --check --out DIR``)
 prints the problems and exits 1 if there are any.
@@ -202,6 +205,61 @@ def _table_problems(name: str, spec: dict[str, Any], page: PageParser, folder: P
     return out
 
 
+_NUMBER = r"([-−+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)"
+
+
+def _tolerance(text: str) -> float:
+    """Half a unit in the last digit ``text`` shows (``0.761`` -> 5e-4, ``2.98e-10`` -> 5e-13)."""
+    mant, _, exp = text.lower().partition("e")
+    decimals = len(mant.partition(".")[2])
+    return 0.5 * 10.0 ** (-decimals + (int(exp) if exp else 0))
+
+
+def stated_numbers(text: str, column: str, unit: str) -> list[str]:
+    """Numbers ``text`` states for ``column``: the column's name, an optional ``=``, ``:``, ``≈``, ``of`` or
+    ``is``, then a number not followed by another unit than ``unit`` (e.g. "peak voltage 12.3 V")."""
+    pat = (re.escape(column) + r"(?![\w|])\s*(?:=|:|≈|of|is)?\s*" + _NUMBER
+           + r"(?![\d.])\s*([^\s,;.)]*)")
+    out = []
+    for m in re.finditer(pat, text, flags=re.IGNORECASE):
+        num, after = m.group(1), m.group(2)
+        if unit and unit != "1" and after and after != unit and re.match(r"[A-Za-zµ°%]", after):
+            continue  # another quantity (e.g. "settling 2 cycles" against a column in s)
+        out.append(num.replace("−", "-"))
+    return out
+
+
+def text_table_problems(texts: Sequence[str], tables: dict[str, Any]) -> list[str]:
+    """Numbers the text states for a table column that no cell of that column shows (see the module docstring).
+
+    A text that names a row's key cells (its text cells before the first number, e.g. the rig
+    and the law) is compared with those rows only; otherwise with every row.
+    """
+    out = []
+    for name, spec in tables.items():
+        rows = spec["rows"]
+        cols, units = spec["columns"], spec["units"]
+        numeric = [j for j in range(len(cols)) if any(isinstance(r[j], int | float) and not isinstance(r[j], bool)
+                                                      for r in rows)]
+        first_num = min(numeric, default=len(cols))
+        for text in texts:
+            low = text.lower()
+            named = [r for r in rows if all(str(r[k]).lower() in low for k in range(first_num)
+                                            if isinstance(r[k], str) and r[k])]
+            candidates = named if named and first_num else rows
+            for j in numeric:
+                if len(cols[j]) < 4:  # "n", "ζ", "f": too short to be a label in running text
+                    continue
+                for num in stated_numbers(text, cols[j], units[j]):
+                    value, tol = float(num), _tolerance(num)
+                    cells = [r[j] for r in candidates if isinstance(r[j], int | float) and not isinstance(r[j], bool)]
+                    if cells and not any(abs(c - value) <= tol * (1 + 1e-9) + 1e-12 * abs(value) for c in cells):
+                        shown = ", ".join(fmt(c) for c in cells[:6])
+                        out.append(f"text states {cols[j]} {num} but table {name} column "
+                                   f"{spec['headers'][j]!r} shows {shown}: {text[:90]!r}")
+    return out
+
+
 def _pdf_problems(path: Path, data: dict[str, Any]) -> list[str]:
     try:
         from pypdf import PdfReader
@@ -265,6 +323,9 @@ def check_study_report(folder: str | Path, root: str | Path | None = None) -> li
         out += [f"index.html: {p}" for p in _table_problems(name, spec, page, folder)]
     if data.get("summary") and page.texts.get("summary-text") != _squash(data["summary"]):
         out.append(f"index.html: one-line result {page.texts.get('summary-text')!r} differs from data.json")
+    texts = [data.get("summary", ""), *[f["text"] for f in data.get("findings", [])],
+             (data.get("executive") or {}).get("answer", "")]
+    out += text_table_problems([t for t in texts if t], data["tables"])
     out += _cases_problems(folder, data)
     if data.get("pdf_pages") is not None and (folder / "report.pdf").is_file():
         out += _pdf_problems(folder / "report.pdf", data)
@@ -318,10 +379,15 @@ def check_index(root: str | Path) -> list[str]:
         if row is None:
             out.append(f"index.html: no row for study {name}")
             continue
-        if row[2] != _squash(d.get("summary", "")):
-            out.append(f"index.html: result of {name} {row[2]!r} differs from its data.json")
-        if (row[1] == "ok") != (d.get("status") == "ok"):
-            out.append(f"index.html: status of {name} {row[1]!r} but data.json says {d.get('status')!r}")
+        if row[3] != _squash(d.get("summary", "")):
+            out.append(f"index.html: result of {name} {row[3]!r} differs from its data.json")
+        want = (d.get("verdict") or {}).get("status")
+        if row[1] != want:
+            out.append(f"index.html: status of {name} {row[1]!r} but data.json says {want!r}")
+        if d.get("status") != "ok" and row[1] == "ok":
+            out.append(f"index.html: {name} shows ok but the study ended {d.get('status')!r}")
+    if (root / "bench" / "index.html").is_file() and "bench/index.html" not in hrefs:
+        out.append("index.html: no link to the benchmark report bench/index.html")
     return out
 
 

@@ -34,26 +34,29 @@ from ..audit import audit
 from ..io import OutputSet, dumps, finite_jsonable, write_text_atomic
 from ..provenance import git_commit, package_versions
 from ..studies.cache import package_digest
-from ..studies.core import FigureOut, Table
+from ..status import Status, Verdict, worst
+from ..studies.core import SIG_FIGS, Executive, FigureOut, Override, Table, fmt_num
 from ..studies.runner import Computed, StudyRun, assemble_study
 from .templates import CSS, INDEX, STUDY
 
-#: The report's h2 sections in order (the PDF outline must show the same).
-SECTIONS_OK = ("Summary", "Figures", "Tables", "Cases", "Parameter audit", "Rig parameters", "Provenance")
+#: The report's h2 sections in order (the PDF outline must show the same); "Findings", "Figures" and
+#: "Tables" only when the study has some.
+SECTIONS_OK = ("Executive summary", "Findings", "Figures", "Tables", "Appendix A. Values in force",
+               "Appendix B. Cases", "Appendix C. Parameter audit", "Appendix D. Rig parameters",
+               "Appendix E. Provenance")
+_IDS = {"Executive summary": "executive", "Findings": "findings", "Figures": "figures", "Tables": "tables",
+        "Appendix A. Values in force": "in-force", "Appendix B. Cases": "cases",
+        "Appendix C. Parameter audit": "audit", "Appendix D. Rig parameters": "rigs",
+        "Appendix E. Provenance": "provenance"}
 _SVG_RC = {"svg.fonttype": "none", "svg.hashsalt": "fsms-design", "svg.image_inline": True}
+#: Page widths [mm] a table must fit: A4 portrait and landscape less the margins.
+PORTRAIT_MM, LANDSCAPE_MM = 184.0, 271.0
 
 
 def fmt(v: Any) -> str:
-    """How a cell is shown: floats with 6 significant digits, ``None`` as an en dash."""
-    if v is None:
-        return "–"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    if isinstance(v, list | tuple):
-        return ", ".join(fmt(x) for x in v)
-    return str(v)
+    """How a cell is shown: numbers to three significant figures (:func:`~fsms_design.studies.core.fmt_num`),
+    ``None`` as an en dash."""
+    return fmt_num(v)
 
 
 def csv_cell(v: Any) -> str:
@@ -140,6 +143,106 @@ def _rig_sections(run: StudyRun) -> list[dict[str, Any]]:
     return out
 
 
+# --------------------------------------------------------------------------- verdict, executive, layout
+def study_verdict(run: StudyRun) -> Verdict:
+    """The study's status: the worst of its findings, ``failed`` if it or any of its cases failed."""
+    if run.result is None:
+        return Verdict(Status.FAILED, f"study failed: {run.error}")
+    out = [run.result.verdict]
+    failed = run.outcomes.failed
+    if failed:
+        out.append(Verdict(Status.FAILED, f"{len(failed)} of {len(run.outcomes)} cases failed "
+                                          f"(first: {failed[0].key}: {failed[0].error})"))
+    return worst(out)
+
+
+def executive_of(run: StudyRun, verdict: Verdict) -> Executive:
+    """The kind's executive block, or one written from the headline, findings and cases; the quick size and
+    failed cases are always among the caveats."""
+    res = run.result
+    n, n_failed = len(run.outcomes), len(run.outcomes.failed)
+    extra = []
+    if run.study.quick:
+        extra.append("Quick size: the study ran with its [quick] overrides (Appendix A), smaller than the full study.")
+    if n_failed:
+        extra.append(f"{n_failed} of {n} cases failed; the results that need them are missing (Appendix B).")
+    if res is not None and res.executive is not None:
+        e = res.executive
+        return replace(e, caveats=(*e.caveats, *extra))
+    claims = [f for f in (res.findings if res else ()) if f.status is not None]
+    bad = [f for f in claims if f.status is not Status.OK]
+    answer = res.summary if res else f"No answer: {run.error}"
+    confidence = (f"{n - n_failed} of {n} cases completed; {len(claims) - len(bad)} of {len(claims)} claims "
+                  f"checked ok; study verdict {verdict.status.value}.")
+    caveats = tuple(f"{f.status.value}: {f.reason or f.text}" for f in bad)
+    return Executive(f"What does '{run.study.title}' find?", answer, confidence, (*caveats, *extra))
+
+
+def table_width_mm(table: Table, font_pt: float = 7.6) -> float:
+    """Estimated width of a table whose cells wrap at spaces: each column as wide as its longest word or
+    number (headers included), an average glyph of 0.55 em plus 3 mm of padding and rules."""
+    char_mm = 0.55 * font_pt * 25.4 / 72.0
+    total = 0.0
+    for j, h in enumerate(table.headers):
+        words = [len(w) for w in h.split()] + [len(w) for r in table.rows for w in fmt(r[j]).split()]
+        total += min(max(words, default=1), 40) * char_mm + 3.0
+    return total
+
+
+def _table_layout(table: Table) -> dict[str, Any]:
+    """A table with its layout: ``landscape`` when it does not fit a portrait page, ``wide`` (smaller type)
+    when it would not fit a landscape page at the normal size either."""
+    w = table_width_mm(table)
+    return {"name": table.name, "title": table.title, "headers": table.headers, "rows": table.rows,
+            "note": table.note, "landscape": w > PORTRAIT_MM, "wide": w > LANDSCAPE_MM}
+
+
+def servo_overrides(label: str, rig: Any) -> list[Override]:
+    """The servo bandwidth in force when the sampling rule caps the rig's (``design_servo``)."""
+    try:
+        from ..controller import design_servo
+        from ..model import FsmsModel
+        from ..sim import servo_rate
+
+        model = FsmsModel(rig, 1)
+        ts = servo_rate(model, rig.control.sample_time)[0]
+        w = float(design_servo(model, ts).bandwidth)
+    except Exception:  # a rig the servo cannot be designed for: nothing in force to show
+        return []
+    if abs(w - rig.servo.bandwidth) <= 1e-9 * rig.servo.bandwidth:
+        return []
+    return [Override(label, "servo.bandwidth", w, "rad/s",
+                     f"in force at the servo sample time {fmt(1e3 * ts)} ms: the servo design caps the rig's "
+                     f"{fmt(rig.servo.bandwidth)} rad/s (servo.max_bandwidth_sampling / Ts and the motor's poles)")]
+
+
+def study_parameters(run: StudyRun) -> list[dict[str, Any]]:
+    """The kind's parameters as used, with where each came from (study file, default, ``[quick]``)."""
+    import tomllib
+
+    try:
+        doc = tomllib.loads(Path(run.study.source).read_text("utf-8"))
+    except (OSError, ValueError):
+        doc = {}
+    quick = set(doc.get("quick", {})) if run.study.quick else set()
+    given = set(doc.get("study", {}))
+    return [{"key": k, "value": v, "quick": k in quick, "source": "study file" if k in given else "default"}
+            for k, v in run.study.params.items()]
+
+
+def _toc(sections: list[str], figures: list[dict[str, Any]], tables: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    out = []
+    for s in sections:
+        children = []
+        if s == "Figures":
+            children = [{"id": f"fig-{f['name']}", "title": f"Figure {i + 1}"} for i, f in enumerate(figures)]
+        elif s == "Tables":
+            children = [{"id": f"table-{t['name']}-title", "title": f"Table {i + 1}. {t['title'][:70]}"
+                         + ("…" if len(t["title"]) > 70 else "")} for i, t in enumerate(tables)]
+        out.append({"id": _IDS[s], "title": s, "children": children})
+    return out
+
+
 # --------------------------------------------------------------------------- the report
 def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: bool = True) -> Path:
     """Write the report of ``run`` under ``out_dir/<study name>/``; return the page path.
@@ -174,14 +277,29 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
     failed = list(run.outcomes.failed)
     prov = provenance(run, command)
     rigs = _rig_sections(run)
-    sections = [s for s in SECTIONS_OK if (s != "Figures" or figures) and (s != "Tables" or tables)]
+    findings = res.findings if res else ()
+    sections = [s for s in SECTIONS_OK if (s != "Figures" or figures) and (s != "Tables" or tables)
+                and (s != "Findings" or findings)]
+    verdict = study_verdict(run)
+    executive = executive_of(run, verdict)
+    overrides = [*(res.overrides if res else ())]
+    for label, rig in study.rigs:
+        overrides += [o for o in servo_overrides(label, rig) if (o.rig, o.key) not in {(x.rig, x.key) for x in overrides}]
+    marked = {(o.rig, o.key) for o in overrides}
+    rows = rig_rows(rigs)
+    labels = [lab for lab, _ in study.rigs]
+    for row in rows:
+        row["overridden"] = any((lab, row["key"]) in marked for lab in [*labels, ""])
+    rows.sort(key=lambda r: not r["overridden"])  # the values the study changes first
+    laid = [_table_layout(t) for t in tables]
     ctx = {
         "title": study.title, "name": study.name, "kind": study.kind, "quick": study.quick, "status": run.status,
         "error": run.error, "traceback": run.traceback, "summary": res.summary if res else "",
-        "findings": res.findings if res else (), "description": study.description, "figures": figures,
-        "tables": tables, "cases": list(run.outcomes.values()), "failed": failed, "n_cached": run.outcomes.cached,
+        "findings": findings, "description": study.description, "figures": figures,
+        "tables": laid, "cases": list(run.outcomes.values()), "failed": failed, "n_cached": run.outcomes.cached,
         "executor": run.executor, "seed": study.seed, "rigs": rigs, "prov": prov, "css": CSS, "fmt": fmt,
-        "has_pdf": pdf, "rig_rows": rig_rows(rigs),
+        "has_pdf": pdf, "rig_rows": rows, "verdict": verdict, "executive": executive, "overrides": overrides,
+        "params": study_parameters(run), "toc": _toc(sections, figures, laid), "sig": SIG_FIGS,
     }
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
     html = env.from_string(STUDY).render(**ctx)
@@ -194,14 +312,17 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
         files.add("report.pdf", writer)
     data = {
         "study": study.name, "title": study.title, "kind": study.kind, "quick": study.quick,
-        "status": run.status, "error": run.error, "summary": res.summary if res else "",
+        "status": run.status, "verdict": {"status": verdict.status.value, "reason": verdict.reason},
+        "executive": asdict(executive), "error": run.error, "summary": res.summary if res else "",
         "findings": [{"text": f.text, "status": None if f.status is None else f.status.value, "reason": f.reason}
                      for f in res.findings] if res else [], "description": study.description,
         "seed": study.seed, "study_key": run.study_key, "provenance": prov, "sections": sections,
         "pdf_pages": pages, "files": sorted([*files.paths(), "data.json"]),
         "figures": [{k: f[k] for k in ("family", "name", "caption")} for f in figures],
         "tables": {t.name: {"title": t.title, "columns": list(t.columns), "units": list(t.units),
-                            "headers": list(t.headers), "rows": [list(r) for r in t.rows]} for t in tables},
+                            "headers": list(t.headers), "rows": [list(r) for r in t.rows],
+                            "landscape": lay["landscape"]} for t, lay in zip(tables, laid, strict=True)},
+        "overrides": [asdict(o) for o in overrides],
         "cases": [{"key": o.key, "ok": o.ok, "seed": o.seed, "runtime_s": o.runtime_s, "cached": o.cached,
                    "error": o.error} for o in run.outcomes.values()],
         "rigs": {r["label"]: {k: r[k] for k in ("source", "parameters", "assumptions", "audit")} for r in rigs},
@@ -299,24 +420,27 @@ def index_entries(out_dir: str | Path) -> list[dict[str, Any]]:
             d = json.loads(p.read_text("utf-8"))
         except (OSError, ValueError):
             continue
-        n_failed = sum(not c["ok"] for c in d.get("cases", []))
-        if d.get("status") == "failed":
-            status = f"study failed: {d.get('error', '')}"
-        elif n_failed:
-            first = next(c for c in d["cases"] if not c["ok"])
-            status = f"{n_failed} of {len(d['cases'])} cases failed (first: {first['key']}: {first['error']})"
-        else:
-            status = "ok"
+        verdict = d.get("verdict") or {"status": "failed", "reason": "the report has no verdict (written by an "
+                                                                     "older version: run the study again)"}
+        reason = one_line(verdict.get("reason", ""))
         entries.append({"name": d["study"], "title": d.get("title", d["study"]), "status": d.get("status"),
-                        "status_text": status, "summary": d.get("summary", ""), "quick": d.get("quick", False),
+                        "verdict": verdict["status"], "reason": reason, "summary": d.get("summary", ""),
+                        "quick": d.get("quick", False),
                         "wall_s": d.get("provenance", {}).get("wall_s", 0.0), "pdf": d.get("pdf_pages") is not None,
                         "date": d.get("provenance", {}).get("date", "")})
     return entries
+
+
+def one_line(text: str, limit: int = 220) -> str:
+    """``text`` on one line, cut at ``limit`` characters (with an ellipsis)."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 1].rstrip() + "…"
 
 
 def write_index(out_dir: str | Path) -> Path:
     """``out_dir/index.html`` linking every study report found, with its one-line result and status."""
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
     date = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
-    html = env.from_string(INDEX).render(entries=index_entries(out_dir), css=CSS, date=date)
+    bench = (Path(out_dir) / "bench" / "index.html").is_file()
+    html = env.from_string(INDEX).render(entries=index_entries(out_dir), css=CSS, date=date, bench=bench)
     return write_text_atomic(Path(out_dir) / "index.html", html)

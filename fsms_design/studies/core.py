@@ -241,6 +241,77 @@ class Executive:
 
 
 @dataclass(frozen=True)
+class Override:
+    """A value in force in the study that differs from its rig's file (listed first in the report's appendix).
+
+    Attributes
+    ----------
+    rig
+        The rig label (``""``: every rig of the study).
+    key
+        The rig key (``"mpc.joint_limit"``) or the quantity (``"servo bandwidth in force"``).
+    value
+        The value the study uses (a number in the key's unit, or text).
+    unit
+        Its unit (``""`` for text).
+    reason
+        Why it differs (the study parameter that sets it, the rule that caps it).
+    """
+
+    rig: str
+    key: str
+    value: Any
+    unit: str
+    reason: str
+
+
+#: Significant figures of the numbers a report shows (tables and text); CSV and JSON keep full precision.
+SIG_FIGS = 3
+
+
+def fmt_num(v: Any, unit: str = "", sig: int = SIG_FIGS) -> str:
+    """A number as a report shows it: ``sig`` significant figures, ``None``/NaN as "–", then the unit.
+
+    Integers print in full; floats of magnitude in [1e-3, 1e5) in fixed notation (``0.00994``,
+    ``36.4``, ``1235``: no more decimals than ``sig`` significant figures need, trailing zeros
+    dropped: ``0.05``), others in scientific notation (``2.98e-10``).  Text and booleans print as
+    they are.
+    """
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        text = "–"
+    elif isinstance(v, bool):
+        text = "yes" if v else "no"
+    elif isinstance(v, int | np.integer):
+        text = str(int(v))
+    elif isinstance(v, float | np.floating):
+        text = _sig(float(v), sig)
+    elif isinstance(v, list | tuple):
+        text = ", ".join(fmt_num(x, sig=sig) for x in v)
+    else:
+        text = str(v)
+    return f"{text} {unit}" if unit and text != "–" else text
+
+
+def _sig(v: float, sig: int) -> str:
+    if v == 0.0:
+        return "0"
+    a = abs(v)
+    if 1e-3 <= a < 1e5:
+        decimals = max(0, sig - 1 - math.floor(math.log10(a)))
+        text = f"{v:.{decimals}f}"
+        r = abs(float(text))
+        if r and math.floor(math.log10(r)) > math.floor(math.log10(a)) and decimals:  # 9.996 -> 10.0, not 10.00
+            text = f"{v:.{decimals - 1}f}"
+        if "." in text:  # at most sig figures: 0.05 stays 0.05, not 0.0500
+            text = text.rstrip("0").rstrip(".")
+        return "0" if float(text) == 0.0 else text
+    mant, exp = f"{v:.{sig - 1}e}".split("e")
+    if "." in mant:
+        mant = mant.rstrip("0").rstrip(".")
+    return f"{mant}e{int(exp)}"
+
+
+@dataclass(frozen=True)
 class StudyResult:
     """What a kind's ``assemble`` returns: the content of the report.
 
@@ -256,7 +327,10 @@ class StudyResult:
     data
         Further JSON-able data written to ``data.json`` (arrays allowed).
     executive
-        The question / answer / confidence / caveats block (``None``: not written yet).
+        The question / answer / confidence / caveats block (``None``: the report writes one from
+        the summary, the findings and the cases).
+    overrides
+        Values in force that differ from the rigs' files (:class:`Override`).
     """
 
     summary: str
@@ -265,10 +339,12 @@ class StudyResult:
     figures: tuple[FigureOut, ...] = ()
     data: Mapping[str, Any] = field(default_factory=dict)
     executive: Executive | None = None
+    overrides: tuple[Override, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "findings", tuple(f if isinstance(f, Finding) else Finding(str(f))
                                                    for f in self.findings))
+        object.__setattr__(self, "overrides", tuple(self.overrides))
 
     @property
     def verdict(self) -> Verdict:
