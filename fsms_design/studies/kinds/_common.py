@@ -14,6 +14,8 @@ import numpy as np
 
 from ...analysis import closed_loop_metrics
 from ...checks import AnyCheck, Choice, Items, check_value
+from ...status import Status, Verdict, worst
+from ..core import Finding, fmt_num
 
 #: Most samples of a time series kept for a figure (a 45 s record at 1 ms is decimated 18x;
 #: a 2.4 Hz oscillation keeps > 20 points per period).
@@ -166,3 +168,60 @@ def panel_lines_figure(panels: Sequence[tuple[Any, ...]], *, xlabel: str, ylabel
     if title:
         fig.suptitle(title, fontsize=10)
     return fig
+
+
+# --------------------------------------------------------------------------- verdicts of findings
+#: Share of the design's (or the target's) damping a simulated loop must realise for its claim to stand:
+#: the decay identification of a noisy sampled loop scatters by a few per cent, a loop that realises
+#: less than 80 % of what the design promises has lost the claim.
+REALISED_SHARE = 0.8
+
+
+def num(v: Any, unit: str = "") -> str:
+    """A number as the report shows it (three significant figures, "–" for a missing one), with its unit."""
+    return fmt_num(v, unit)
+
+
+def design_verdict(d: Mapping[str, Any], what: str = "design") -> Verdict:
+    """The verdict of a design from its plain numbers (:func:`design_plain`), by the rule of
+    :attr:`fsms_design.design.DesignResult.verdict`: unstable, target-missed, warning, ok."""
+    from ...design.result import TARGET_SHARE, TARGET_WARNING, UNSTABLE_WARNING
+
+    ev = np.asarray(d["eigenvalues"], complex)
+    max_re = float(np.max(ev.real)) if ev.size else math.nan
+    zmin, target = float(d["achieved_min_damping"]), float(d["zeta_target"])
+    if not max_re < 0.0:
+        return Verdict(Status.UNSTABLE, f"{what}: closed-loop eigenvalue with Re = {num(max_re)} ≥ 0")
+    if not zmin >= TARGET_SHARE * target:
+        return Verdict(Status.TARGET_MISSED, f"{what}: least flexible ζ {num(zmin)} below the target {num(target)}")
+    other = [w for w in d.get("warnings", ()) if not w.startswith((UNSTABLE_WARNING, TARGET_WARNING))]
+    if other:
+        return Verdict(Status.WARNING, f"{what}: {other[0]}")
+    return Verdict(Status.OK)
+
+
+def run_verdict(v: Mapping[str, Any] | None, what: str) -> Verdict:
+    """The verdict of a simulation from its plain status (:func:`sim_plain`); a missing run is ``failed``."""
+    if v is None:
+        return Verdict(Status.FAILED, f"{what}: the run failed")
+    status = Status(v["status"])
+    if status is Status.OK:
+        return Verdict(Status.OK)
+    return Verdict(status, f"{what}: {status.value}" + (f" ({v['message']})" if v.get("message") else ""))
+
+
+def realised_verdict(realised: float | None, promised: float | None, what: str,
+                     share: float = REALISED_SHARE) -> Verdict:
+    """``no-decay`` when no damping was identified, ``target-missed`` below ``share`` of the promise."""
+    if realised is None:
+        return Verdict(Status.NO_DECAY, f"{what}: no decay identified above the noise floor")
+    if promised is not None and realised < share * promised:
+        return Verdict(Status.TARGET_MISSED, f"{what}: realised ζ {num(realised)} is below {share:.0%} of the "
+                                             f"{num(promised)} promised")
+    return Verdict(Status.OK)
+
+
+def finding(text: str, verdicts: Iterable[Verdict]) -> Finding:
+    """A finding whose status is the worst of ``verdicts`` (``ok`` for none), with that verdict's reason."""
+    w = worst(verdicts)
+    return Finding(text, w.status, "" if w.ok else w.reason)
