@@ -61,7 +61,8 @@ def test_report_contents_and_checks_pass(reports: Path) -> None:
     assert all(isinstance(c["seed"], int) for c in data["cases"])
     page = parse_page(folder / "index.html")
     assert page.h2 == data["sections"] == [
-        "Executive summary", "Findings", "Figures", "Tables", "Appendix A. Values in force", "Appendix B. Cases",
+        "Executive summary", "Findings", "Figures", "Tables", "Conclusion and caveats",
+        "Appendix A. Values in force", "Appendix B. Cases",
         "Appendix C. Parameter audit", "Appendix D. Rig parameters", "Appendix E. Provenance"]
     # a failed case makes the study's verdict failed, whatever its findings say; the executive block says so
     assert data["verdict"]["status"] == "failed" and "1 of 3 cases failed" in data["verdict"]["reason"]

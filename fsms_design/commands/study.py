@@ -133,7 +133,10 @@ def _collect(args: argparse.Namespace, results: dict[str, Any], name: str, get: 
         results[name] = r
         return
     results[name] = r
-    state = r["status"] if not r["error"] else f"FAILED ({r['error']})"
+    verdict = r.get("verdict") or {}
+    state = (r["status"] if verdict.get("status", "ok") == "ok" else
+             f"{r['status']}, verdict {verdict['status']} ({one_line(verdict.get('reason', ''))})")
+    state = state if not r["error"] else f"FAILED ({r['error']})"
     _say(args, f"{name}: {state}: {r['summary']} [{r['cases']} cases, {r['cached']} cached, "
                f"{len(r['failed_cases'])} failed; {r['wall_s']:.1f} s] -> {r['report']}")
     for c in r["failed_cases"]:

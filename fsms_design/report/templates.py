@@ -90,14 +90,22 @@ run {{ prov.date }} in {{ fmt(prov.wall_s) }} s;
 {% if tables %}<h2 id="tables">Tables</h2>
 {% for t in tables %}<section class="{{ 'landscape' if t.landscape else 'portrait' }}">
 <h3 id="table-{{ t.name }}-title">Table {{ loop.index }}. {{ t.title }}</h3>
-<table id="table-{{ t.name }}" class="{{ 'wide' if t.wide else '' }}"><thead><tr>{% for h in t.headers %}<th>{{ h }}</th>
-{%- endfor %}</tr></thead><tbody>
+<table id="table-{{ t.name }}" class="{{ 'wide' if t.wide else '' }}"><thead><tr>
+{%- for h in t.headers %}<th>{{ h }}</th>{%- endfor %}</tr></thead><tbody>
 {% for row in t.rows %}<tr>{% for v in row %}<td{% if v is number %} class="num"{% endif %}>{{ fmt(v) }}</td>
 {%- endfor %}</tr>
 {% endfor %}</tbody></table>
 <p class="meta">{% if t.note %}{{ t.note }} {% endif %}Numbers to {{ sig }} significant figures; full precision in
 <a href="{{ t.name }}.csv">{{ t.name }}.csv</a>.</p></section>
 {% endfor %}{% endif %}
+
+<h2 id="conclusion">Conclusion and caveats</h2>
+<p id="conclusion-text">Verdict <span class="status status-{{ verdict.status }}">{{ verdict.status }}</span>
+{%- if verdict.reason %} ({{ verdict.reason }}){% endif %}. {{ executive.answer }}</p>
+{% set claims = findings|selectattr("status")|list %}{% if claims %}<p>Claims checked: {{ claims|length }},
+of which {{ claims|selectattr("status", "equalto", "ok")|list|length }} hold (<code>ok</code>).</p>{% endif %}
+<p><b>Caveats.</b></p>{% if executive.caveats %}<ul id="conclusion-caveats">{% for c in executive.caveats %}
+<li>{{ c }}</li>{% endfor %}</ul>{% else %}<p>None found in the data.</p>{% endif %}
 
 <h2 id="in-force">Appendix A. Values in force</h2>
 <p>What this study sets or uses in place of its rigs' files (highlighted, listed first), then the study's own
@@ -165,8 +173,8 @@ INDEX = """<!DOCTYPE html>
 Each study has a self-contained page, a PDF and its data (CSV, JSON). The status is the worst of the study's
 findings (<code>ok</code> only when every claim was achieved and measured).
 {% if bench %}Benchmarks: <a href="bench/index.html" id="bench-link">the benchmark report</a>.{% endif %}</p>
-<table id="studies"><thead><tr><th>study</th><th>status</th><th>why</th><th>headline</th><th>PDF</th><th>run time [s]</th>
-<th>date (UTC)</th></tr></thead><tbody>
+<table id="studies"><thead><tr><th>study</th><th>status</th><th>why</th><th>headline</th><th>PDF</th>
+<th>run time [s]</th><th>date (UTC)</th></tr></thead><tbody>
 {% for e in entries %}<tr id="study-{{ e.name }}"><td><a href="{{ e.name }}/index.html">{{ e.title }}</a><br>
 <code>{{ e.name }}</code>{% if e.quick %} (quick){% endif %}</td>
 <td><span class="status status-{{ e.verdict }}">{{ e.verdict }}</span></td><td class="reason">{{ e.reason }}</td>

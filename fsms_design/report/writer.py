@@ -33,18 +33,20 @@ from .. import __version__
 from ..audit import audit
 from ..io import OutputSet, dumps, finite_jsonable, write_text_atomic
 from ..provenance import git_commit, package_versions
-from ..studies.cache import package_digest
 from ..status import Status, Verdict, worst
+from ..studies.cache import package_digest
 from ..studies.core import SIG_FIGS, Executive, FigureOut, Override, Table, fmt_num
 from ..studies.runner import Computed, StudyRun, assemble_study
 from .templates import CSS, INDEX, STUDY
 
 #: The report's h2 sections in order (the PDF outline must show the same); "Findings", "Figures" and
 #: "Tables" only when the study has some.
-SECTIONS_OK = ("Executive summary", "Findings", "Figures", "Tables", "Appendix A. Values in force",
+SECTIONS_OK = ("Executive summary", "Findings", "Figures", "Tables", "Conclusion and caveats",
+               "Appendix A. Values in force",
                "Appendix B. Cases", "Appendix C. Parameter audit", "Appendix D. Rig parameters",
                "Appendix E. Provenance")
 _IDS = {"Executive summary": "executive", "Findings": "findings", "Figures": "figures", "Tables": "tables",
+        "Conclusion and caveats": "conclusion",
         "Appendix A. Values in force": "in-force", "Appendix B. Cases": "cases",
         "Appendix C. Parameter audit": "audit", "Appendix D. Rig parameters": "rigs",
         "Appendix E. Provenance": "provenance"}
@@ -258,49 +260,11 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
     pdf
         Render ``report.pdf`` (WeasyPrint).
     """
-    import matplotlib.pyplot as plt
-
     study = run.study
     out = Path(out_dir) / study.name
     files = OutputSet(out)  # the report's files appear together, or an earlier report stays whole
-    res = run.result
-    figures = []
-    for f in (res.figures if res else ()):
-        if f.family not in study.figures:
-            continue
-        figures.append(_add_figure(f, files))
-        plt.close(f.figure)
-    tables = [t for t in (res.tables if res else ()) if t.name in study.tables]
-    for t in tables:
-        files.add_text(f"{t.name}.csv", table_csv(t))
-    files.add_text("cases.csv", cases_csv(run))
-    failed = list(run.outcomes.failed)
-    prov = provenance(run, command)
-    rigs = _rig_sections(run)
-    findings = res.findings if res else ()
-    sections = [s for s in SECTIONS_OK if (s != "Figures" or figures) and (s != "Tables" or tables)
-                and (s != "Findings" or findings)]
-    verdict = study_verdict(run)
-    executive = executive_of(run, verdict)
-    overrides = [*(res.overrides if res else ())]
-    for label, rig in study.rigs:
-        overrides += [o for o in servo_overrides(label, rig) if (o.rig, o.key) not in {(x.rig, x.key) for x in overrides}]
-    marked = {(o.rig, o.key) for o in overrides}
-    rows = rig_rows(rigs)
-    labels = [lab for lab, _ in study.rigs]
-    for row in rows:
-        row["overridden"] = any((lab, row["key"]) in marked for lab in [*labels, ""])
-    rows.sort(key=lambda r: not r["overridden"])  # the values the study changes first
-    laid = [_table_layout(t) for t in tables]
-    ctx = {
-        "title": study.title, "name": study.name, "kind": study.kind, "quick": study.quick, "status": run.status,
-        "error": run.error, "traceback": run.traceback, "summary": res.summary if res else "",
-        "findings": findings, "description": study.description, "figures": figures,
-        "tables": laid, "cases": list(run.outcomes.values()), "failed": failed, "n_cached": run.outcomes.cached,
-        "executor": run.executor, "seed": study.seed, "rigs": rigs, "prov": prov, "css": CSS, "fmt": fmt,
-        "has_pdf": pdf, "rig_rows": rows, "verdict": verdict, "executive": executive, "overrides": overrides,
-        "params": study_parameters(run), "toc": _toc(sections, figures, laid), "sig": SIG_FIGS,
-    }
+    figures, tables = _figure_and_table_files(run, files)
+    ctx = report_context(run, figures, tables, command, pdf)
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
     html = env.from_string(STUDY).render(**ctx)
     files.add_text("index.html", html)
@@ -310,29 +274,97 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
 
         writer, pages = render_pdf(html, base_url=out)
         files.add("report.pdf", writer)
-    data = {
-        "study": study.name, "title": study.title, "kind": study.kind, "quick": study.quick,
-        "status": run.status, "verdict": {"status": verdict.status.value, "reason": verdict.reason},
-        "executive": asdict(executive), "error": run.error, "summary": res.summary if res else "",
-        "findings": [{"text": f.text, "status": None if f.status is None else f.status.value, "reason": f.reason}
-                     for f in res.findings] if res else [], "description": study.description,
-        "seed": study.seed, "study_key": run.study_key, "provenance": prov, "sections": sections,
-        "pdf_pages": pages, "files": sorted([*files.paths(), "data.json"]),
-        "figures": [{k: f[k] for k in ("family", "name", "caption")} for f in figures],
-        "tables": {t.name: {"title": t.title, "columns": list(t.columns), "units": list(t.units),
-                            "headers": list(t.headers), "rows": [list(r) for r in t.rows],
-                            "landscape": lay["landscape"]} for t, lay in zip(tables, laid, strict=True)},
-        "overrides": [asdict(o) for o in overrides],
-        "cases": [{"key": o.key, "ok": o.ok, "seed": o.seed, "runtime_s": o.runtime_s, "cached": o.cached,
-                   "error": o.error} for o in run.outcomes.values()],
-        "rigs": {r["label"]: {k: r[k] for k in ("source", "parameters", "assumptions", "audit")} for r in rigs},
-        "data": finite_jsonable(dict(res.data) if res else {}),
-    }
+    data = report_data(run, ctx, tables, pages, sorted([*files.paths(), "data.json"]))
     files.add_text("data.json", dumps(data) + "\n")
     earlier = _earlier_files(out)
     files.commit()
     _remove_stale(out, earlier, set(data["files"]))
     return out / "index.html"
+
+
+def _figure_and_table_files(run: StudyRun, files: OutputSet) -> tuple[list[dict[str, Any]], list[Table]]:
+    """Add the selected figures (SVG, PNG; each closed once drawn), tables (CSV) and ``cases.csv`` to ``files``."""
+    import matplotlib.pyplot as plt
+
+    res, study = run.result, run.study
+    figures = []
+    for f in (res.figures if res else ()):
+        if f.family in study.figures:
+            figures.append(_add_figure(f, files))
+        plt.close(f.figure)
+    tables = [t for t in (res.tables if res else ()) if t.name in study.tables]
+    for t in tables:
+        files.add_text(f"{t.name}.csv", table_csv(t))
+    files.add_text("cases.csv", cases_csv(run))
+    return figures, tables
+
+
+def study_overrides(run: StudyRun) -> list[Override]:
+    """The values the study uses in place of its rigs' files: the kind's, then the servo bandwidths in force."""
+    overrides = [*(run.result.overrides if run.result else ())]
+    for label, rig in run.study.rigs:
+        seen = {(x.rig, x.key) for x in overrides}
+        overrides += [o for o in servo_overrides(label, rig) if (o.rig, o.key) not in seen]
+    return overrides
+
+
+def marked_rig_rows(run: StudyRun, rigs: list[dict[str, Any]], overrides: list[Override]) -> list[dict[str, Any]]:
+    """The rig table's rows, those a study value replaces marked ``overridden`` (and listed first)."""
+    marked = {(o.rig, o.key) for o in overrides}
+    labels = [lab for lab, _ in run.study.rigs]
+    rows = rig_rows(rigs)
+    for row in rows:
+        row["overridden"] = any((lab, row["key"]) in marked for lab in [*labels, ""])
+    rows.sort(key=lambda r: not r["overridden"])  # the values the study changes first
+    return rows
+
+
+def report_context(run: StudyRun, figures: list[dict[str, Any]], tables: list[Table], command: str,
+                   pdf: bool) -> dict[str, Any]:
+    """Everything the study template shows (also the source of ``data.json``)."""
+    study, res = run.study, run.result
+    findings = res.findings if res else ()
+    sections = [s for s in SECTIONS_OK if (s != "Figures" or figures) and (s != "Tables" or tables)
+                and (s != "Findings" or findings)]
+    verdict = study_verdict(run)
+    overrides = study_overrides(run)
+    rigs = _rig_sections(run)
+    laid = [_table_layout(t) for t in tables]
+    return {
+        "title": study.title, "name": study.name, "kind": study.kind, "quick": study.quick, "status": run.status,
+        "error": run.error, "traceback": run.traceback, "summary": res.summary if res else "",
+        "findings": findings, "description": study.description, "figures": figures, "sections": sections,
+        "tables": laid, "cases": list(run.outcomes.values()), "failed": list(run.outcomes.failed),
+        "n_cached": run.outcomes.cached, "executor": run.executor, "seed": study.seed, "rigs": rigs,
+        "prov": provenance(run, command), "css": CSS, "fmt": fmt, "has_pdf": pdf,
+        "rig_rows": marked_rig_rows(run, rigs, overrides), "verdict": verdict,
+        "executive": executive_of(run, verdict), "overrides": overrides, "params": study_parameters(run),
+        "toc": _toc(sections, figures, laid), "sig": SIG_FIGS,
+    }
+
+
+def report_data(run: StudyRun, ctx: dict[str, Any], tables: list[Table], pages: int | None,
+                files: list[str]) -> dict[str, Any]:
+    """``data.json``: what the report shows, at full precision."""
+    study, res, verdict = run.study, run.result, ctx["verdict"]
+    return {
+        "study": study.name, "title": study.title, "kind": study.kind, "quick": study.quick,
+        "status": run.status, "verdict": {"status": verdict.status.value, "reason": verdict.reason},
+        "executive": asdict(ctx["executive"]), "error": run.error, "summary": ctx["summary"],
+        "findings": [{"text": f.text, "status": None if f.status is None else f.status.value, "reason": f.reason}
+                     for f in ctx["findings"]], "description": study.description,
+        "seed": study.seed, "study_key": run.study_key, "provenance": ctx["prov"], "sections": ctx["sections"],
+        "pdf_pages": pages, "files": files,
+        "figures": [{k: f[k] for k in ("family", "name", "caption")} for f in ctx["figures"]],
+        "tables": {t.name: {"title": t.title, "columns": list(t.columns), "units": list(t.units),
+                            "headers": list(t.headers), "rows": [list(r) for r in t.rows],
+                            "landscape": lay["landscape"]} for t, lay in zip(tables, ctx["tables"], strict=True)},
+        "overrides": [asdict(o) for o in ctx["overrides"]],
+        "cases": [{"key": o.key, "ok": o.ok, "seed": o.seed, "runtime_s": o.runtime_s, "cached": o.cached,
+                   "error": o.error} for o in run.outcomes.values()],
+        "rigs": {r["label"]: {k: r[k] for k in ("source", "parameters", "assumptions", "audit")} for r in ctx["rigs"]},
+        "data": finite_jsonable(dict(res.data) if res else {}),
+    }
 
 
 def _add_figure(f: FigureOut, files: OutputSet) -> dict[str, Any]:
@@ -404,6 +436,7 @@ def finish_study(job: ReportJob) -> dict[str, Any]:
         write_report(run, job.out_dir, command=job.command, pdf=False)
     return {
         "study": run.study.name, "status": run.status, "ok": run.ok, "error": run.error,
+        "verdict": study_verdict(run).to_json(),
         "summary": run.result.summary if run.result else "", "wall_s": run.wall_s, "cases": len(run.outcomes),
         "cached": run.outcomes.cached, "failed_cases": [{"key": o.key, "error": o.error} for o in run.outcomes.failed],
         "report": str(Path(job.out_dir) / run.study.name / "index.html"),

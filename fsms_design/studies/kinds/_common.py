@@ -211,9 +211,12 @@ def run_verdict(v: Mapping[str, Any] | None, what: str) -> Verdict:
 
 
 def realised_verdict(realised: float | None, promised: float | None, what: str,
-                     share: float = REALISED_SHARE) -> Verdict:
-    """``no-decay`` when no damping was identified, ``target-missed`` below ``share`` of the promise."""
+                     share: float = REALISED_SHARE, decay: Mapping[str, Any] | None = None) -> Verdict:
+    """``no-decay`` (or the decay's own status and reason, from ``decay``: the ``metrics["decay"]`` of
+    :func:`sim_plain`) when no damping was identified, ``target-missed`` below ``share`` of the promise."""
     if realised is None:
+        if decay and decay.get("status") not in (None, "ok"):
+            return Verdict(decay["status"], f"{what}: no damping measured: {decay.get('reason') or decay['status']}")
         return Verdict(Status.NO_DECAY, f"{what}: no decay identified above the noise floor")
     if promised is not None and realised < share * promised:
         return Verdict(Status.TARGET_MISSED, f"{what}: realised ζ {num(realised)} is below {share:.0%} of the "

@@ -52,9 +52,10 @@ from ...modes import cantilever_tip_mass_frequencies
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, decay_envelope, pole_map, time_response_figure
 from ...sim import SimulationSpec, simulate
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ...status import worst
+from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import DEG, check_params, metric, sim_plain
+from ._common import DEG, check_params, finding, finite, metric, num, realised_verdict, run_verdict, sim_plain
 
 #: Envelope level that defines the decay time (2 %: the usual settling criterion).
 DECAY_FRACTION = 0.02
@@ -143,14 +144,25 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
     after = t >= res.disturbance.end_time
     out["decay_envelope_s"] = (decay_time(t[after], w[after], DECAY_FRACTION) - float(t[after][0])
                                if after.sum() > 2 else float("nan"))
-    sigma = (out["metrics"].get("decay") or {}).get("sigma_1_s") if out["metrics"] else None
-    # The realistic loop's tip settles on a noise floor (servo dither, ~0.1 mm) near 2 % of the doublet's
-    # response, so the 2 % time of the envelope is fragile; ln(50)/σ of the decay identified above 5 % is not.
-    out["decay_s"] = float(np.log(1.0 / DECAY_FRACTION) / sigma) if sigma and sigma > 0 else out["decay_envelope_s"]
+    out["decay_s"], out["decay_note"] = loop_decay_time((out["metrics"] or {}).get("decay") or {})
     out["excitation_end_s"] = res.disturbance.end_time
     out["omega1_rad_s"] = float(model.locked_modes[0][0])
     out["sample_time_s"] = res.sample_time
     return out
+
+
+def loop_decay_time(dec: Mapping[str, Any]) -> tuple[float | None, str]:
+    """The 2 % decay time ``ln(50)/σ`` of a decay identified well, else ``None`` with the reason.
+
+    The realistic loop's tip settles on a noise floor (servo dither, ~0.1 mm) near 2 % of the doublet's
+    response, so the 2 % time of the envelope measures the noise floor, not the damping: a decay time is
+    only given where the damped-sinusoid fit above the floor (``dec["zeta"]`` not ``None``) measured σ.
+    """
+    sigma = dec.get("sigma_1_s")
+    if dec.get("zeta") is None or not sigma or sigma <= 0:
+        why = dec.get("reason") or dec.get("message") or "no decay identified"
+        return None, f"no decay time: {dec.get('status', 'no-decay')} ({why})"
+    return float(np.log(1.0 / DECAY_FRACTION) / sigma), ""
 
 
 def _check(study: Study) -> dict[str, Any]:
@@ -227,22 +239,31 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                     "rays: constant damping ratio. The flexible poles sit at the configured modal damping.",
                     pole_map(poles, upper_half=True, title=f"Open-loop poles, {lab}")))
     findings = (*_findings(p, labels, obs, dec), *_loop_findings(p, loops))
-    parts = []
-    for lab, o in obs.items():
-        if o is None:
-            continue
-        text = f"{lab}: ω1 = {o['omega_locked_rad_s']:.4g} rad/s, open-loop decay {o['decay_open_loop_s']:.3g} s"
-        lp = loops.get(lab) or {}
-        if lp.get("decay_ratio") is not None:
-            text += (f", realistic loop {lp['decay_open_s']:.3g} s → {lp['decay_law_s']:.3g} s with the "
-                     f"{p['target_zeta']:g} law (ratio {lp['decay_ratio']:.2f})")
-        parts.append(text)
-    summary = "; ".join(parts) + f" (paper: ≈ {p['paper_decay_s']:g} s, ratio ≈ {p['paper_decay_ratio']:g})"
+    summary = _summary(p, obs, loops)
     data = {lab: {k: v for k, v in d.items() if k not in ("t_s", "w_tip", "strain_1", "strain_2", "strain_3")}
             for lab, d in dec.items() if d is not None}
     return StudyResult(summary=summary, findings=findings, tables=tuple(tables), figures=tuple(figures),
                        data={"observations": {k: v for k, v in obs.items() if v is not None}, "decay": data,
-                             "closed_loop": {k: v for k, v in loops.items() if v is not None}})
+                             "closed_loop": {k: {**v, "verdict": v["verdict"].to_json()}
+                                             for k, v in loops.items() if v is not None}})
+
+
+def _summary(p: dict[str, Any], obs: dict[str, Any], loops: dict[str, Any]) -> str:
+    """The headline: per rig ω1, the open-loop decay time and the realistic loop's decay times and ratio
+    (a "–" where a decay time was not measured, with the reason in the findings)."""
+    parts = []
+    for lab, o in obs.items():
+        if o is None:
+            continue
+        text = (f"{lab}: ω1 = {num(o['omega_locked_rad_s'], 'rad/s')}, "
+                f"open-loop decay {num(o['decay_open_loop_s'], 's')}")
+        lp = loops.get(lab)
+        if lp:
+            ratio = num(lp["decay_ratio"]) if lp["decay_ratio"] is not None else "– (no measured decay time)"
+            text += (f", realistic loop {num(lp['decay_open_s'], 's')} → {num(lp['decay_law_s'], 's')} with the "
+                     f"{p['target_zeta']:g} law (ratio {ratio})")
+        parts.append(text)
+    return "; ".join(parts) + f" (paper: ≈ {p['paper_decay_s']:g} s, ratio ≈ {p['paper_decay_ratio']:g})"
 
 
 def _observations_table(p: dict[str, Any], labels: list[str], obs: dict[str, Any], dec: dict[str, Any],
@@ -290,7 +311,9 @@ def _observations_table(p: dict[str, Any], labels: list[str], obs: dict[str, Any
             row("ζ identified from the closed-loop response", "1", f"{tz:g} (the law's damping)", "zeta_law",
                 "the realised damping of the law", loops),
             row("closed-loop / open-loop decay time, realistic loop", "1",
-                f"≈ {p['paper_decay_ratio']:g} ('half the time', Fig. 6)", "decay_ratio", "measured", loops),
+                f"≈ {p['paper_decay_ratio']:g} ('half the time', Fig. 6)", "decay_ratio",
+                "; ".join(["measured", *(f"{lab}: – {lp['ratio_note']}" for lab, lp in loops.items()
+                                        if lp and lp["ratio_note"])]), loops),
             row(f"peak joint angle, {tz:g} law", "deg", "not stated", "peak_joint_deg", "doublet included", loops),
             row(f"peak motor voltage, {tz:g} law", "V", "not stated", "peak_voltage_v",
                 "amplifier limit in the rig parameters", loops),
@@ -347,63 +370,74 @@ def _decay_figure(p: dict[str, Any], dec: dict[str, Any]) -> FigureOut:
 
 
 def _findings(p: dict[str, Any], labels: list[str], obs: dict[str, Any], dec: dict[str, Any]) -> tuple[str, ...]:
+    """The observations (no claims): the rig's numbers against the paper's."""
     out = []
     for lab in labels:
         o, d = obs[lab], dec[lab]
         if o is None:
             continue
         ratio = o["I_m4"] / o["section_I_m4"]
-        out.append(f"{lab}: I = {o['I_m4']:.4g} m^4 is {ratio:.3g} × the listed section's {o['section_I_m4']:.4g} "
-                   f"m^4; first mode {o['omega_locked_rad_s']:.4g} rad/s ({o['omega_locked_rad_s'] / 2 / np.pi:.3g} "
-                   f"Hz), {o['samples_per_period_paper_ts']:.3g} samples per period at the paper's "
-                   f"{p['paper_sample_time_s'] * 1e3:g} ms.")
+        out.append(f"{lab}: I = {num(o['I_m4'], 'm^4')} is {num(ratio)} × the listed section's "
+                   f"{num(o['section_I_m4'], 'm^4')}; first mode {num(o['omega_locked_rad_s'], 'rad/s')} "
+                   f"({num(o['omega_locked_rad_s'] / 2 / np.pi, 'Hz')}), {num(o['samples_per_period_paper_ts'])} "
+                   f"samples per period at the paper's {p['paper_sample_time_s'] * 1e3:g} ms.")
         if d is not None:
-            out.append(f"{lab}: with ζ = {o['zeta']:.3g} the open-loop oscillation decays to 2 % in "
-                       f"{d['decay_s']:.3g} s (formula {o['decay_open_loop_s']:.3g} s; "
+            out.append(f"{lab}: with ζ = {num(o['zeta'])} the open-loop oscillation decays to 2 % in "
+                       f"{num(d['decay_s'], 's')} (formula {num(o['decay_open_loop_s'], 's')}; "
                        f"paper ≈ {p['paper_decay_s']:g} s); ζ identified back from the response: "
-                       f"{d['zeta_identified']:.4g}.")
+                       f"{num(d['zeta_identified'])}.")
         out.append(f"{lab}: a design realising ζ = {p['target_zeta']:g} exactly would decay in "
-                   f"{o['decay_closed_loop_ideal_s']:.3g} s, {o['decay_ratio_ideal']:.2f} of the open-loop time "
+                   f"{num(o['decay_closed_loop_ideal_s'], 's')}, {num(o['decay_ratio_ideal'])} of the open-loop time "
                    f"(the paper reports about {p['paper_decay_ratio']:g}).")
     return tuple(out)
 
 
 def _loop_summary(open_v: dict[str, Any] | None, law_v: dict[str, Any] | None, rig: Rig) -> dict[str, Any] | None:
-    """The closed-loop numbers of one rig for the observation table (``None`` if both runs failed)."""
+    """The closed-loop numbers of one rig for the observation table (``None`` if both runs failed).
+
+    The decay ratio is only computed from two measured decay times; otherwise it is ``None`` and
+    ``ratio_note`` says which is missing and why (never a ratio of a noise-floor time).
+    """
     if open_v is None and law_v is None:
         return None
 
     def num(v: dict[str, Any] | None, key: str) -> float | None:
-        if v is None:
-            return None
-        x = float(v[key])
-        return x if np.isfinite(x) else None
+        return None if v is None or v.get(key) is None else finite(v[key])
+
+    def note(v: dict[str, Any] | None, what: str) -> str:
+        return f"{what}: the run failed" if v is None else (f"{what}: {v['decay_note']}" if v.get("decay_note") else "")
 
     d_open, d_law = num(open_v, "decay_s"), num(law_v, "decay_s")
     q = metric(law_v, "peak_joint_rad")
+    notes = [n for n in (note(open_v, "open loop") if d_open is None else "",
+                         note(law_v, "law") if d_law is None else "") if n]
     return {"thousand_samples_s": 1000.0 * rig.control.sample_time, "decay_open_s": d_open,
             "zeta_open": metric(open_v, "estimated_damping_ratio"), "decay_law_s": d_law,
             "zeta_law": metric(law_v, "estimated_damping_ratio"),
             "decay_ratio": d_law / d_open if d_open and d_law is not None else None,
-            "peak_joint_deg": None if q is None else DEG * q, "peak_voltage_v": metric(law_v, "peak_voltage_v"),
+            "ratio_note": "; ".join(notes), "peak_joint_deg": None if q is None else DEG * q,
+            "peak_voltage_v": metric(law_v, "peak_voltage_v"),
             "status_open": None if open_v is None else open_v["status"],
-            "status_law": None if law_v is None else law_v["status"]}
+            "status_law": None if law_v is None else law_v["status"],
+            "verdict": worst([run_verdict(open_v, "open-loop run"), run_verdict(law_v, "closed-loop run")]),
+            "decay_law": ((law_v or {}).get("metrics") or {}).get("decay")}
 
 
-def _loop_findings(p: dict[str, Any], loops: dict[str, Any]) -> list[str]:
+def _loop_findings(p: dict[str, Any], loops: dict[str, Any]) -> list[Finding]:
+    """One finding per rig: the realised damping of the law against its target (and the runs' statuses)."""
     out = []
+    tz = p["target_zeta"]
     for lab, lp in loops.items():
         if lp is None:
             continue
-
-        def f(v: float | None, fmt: str = ".3g") -> str:
-            return "–" if v is None else format(v, fmt)
-
-        out.append(f"{lab}, realistic loop after the doublet: open loop decays to 2 % in {f(lp['decay_open_s'])} s "
-                   f"(ζ {f(lp['zeta_open'])}; paper ≈ {p['paper_decay_s']:g} s); the {p['target_zeta']:g} law in "
-                   f"{f(lp['decay_law_s'])} s (ζ {f(lp['zeta_law'])}), {f(lp['decay_ratio'], '.2f')} of the open-loop "
-                   f"time (paper: about {p['paper_decay_ratio']:g}); peak joint angle {f(lp['peak_joint_deg'])} deg, "
-                   f"peak voltage {f(lp['peak_voltage_v'])} V.")
+        ratio = num(lp["decay_ratio"]) if lp["decay_ratio"] is not None else f"– ({lp['ratio_note']})"
+        text = (f"{lab}, realistic loop after the doublet: open loop decays to 2 % in {num(lp['decay_open_s'], 's')} "
+                f"(ζ {num(lp['zeta_open'])}; paper ≈ {p['paper_decay_s']:g} s); the {tz:g} law in "
+                f"{num(lp['decay_law_s'], 's')} (ζ {num(lp['zeta_law'])}), decay time ratio {ratio} "
+                f"(paper: about {p['paper_decay_ratio']:g}); peak joint angle {num(lp['peak_joint_deg'], 'deg')}, "
+                f"peak voltage {num(lp['peak_voltage_v'], 'V')}.")
+        out.append(finding(text, [lp["verdict"], realised_verdict(lp["zeta_law"], tz, f"{lab}, {tz:g} law",
+                                                                    decay=lp["decay_law"])]))
     return out
 
 
