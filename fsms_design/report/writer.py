@@ -309,12 +309,16 @@ def study_overrides(run: StudyRun) -> list[Override]:
 
 
 def marked_rig_rows(run: StudyRun, rigs: list[dict[str, Any]], overrides: list[Override]) -> list[dict[str, Any]]:
-    """The rig table's rows, those a study value replaces marked ``overridden`` (and listed first)."""
-    marked = {(o.rig, o.key) for o in overrides}
+    """The rig table's rows, those a study value replaces marked ``overridden`` (and listed first), their
+    cells showing the file's value and the value in force (``0.785 (file) → 0.05 in force``)."""
+    by_key = {(o.rig, o.key): o for o in overrides}
     labels = [lab for lab, _ in run.study.rigs]
     rows = rig_rows(rigs)
     for row in rows:
-        row["overridden"] = any((lab, row["key"]) in marked for lab in [*labels, ""])
+        found = [by_key.get((lab, row["key"])) or by_key.get(("", row["key"])) for lab in labels]
+        row["overridden"] = any(found)
+        row["cells"] = [v if o is None else f"{fmt(v)} (file) → {fmt(o.value)} in force"
+                        for v, o in zip(row["cells"], found, strict=True)]
     rows.sort(key=lambda r: not r["overridden"])  # the values the study changes first
     return rows
 

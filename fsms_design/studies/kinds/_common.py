@@ -224,6 +224,38 @@ def realised_verdict(realised: float | None, promised: float | None, what: str,
     return Verdict(Status.OK)
 
 
+#: Share of MPC steps that may overrun the re-plan period before the real-time claim is lost (a rare
+#: overrun on a shared machine is a ``warning``; more than 1 % of the steps late is a controller that
+#: does not keep its period).
+LATE_SHARE = 0.01
+
+
+def realtime_verdict(stats: Iterable[Mapping[str, Any]], what: str, late_share: float = LATE_SHARE) -> Verdict:
+    """The real-time claim of MPC runs: every step's solve within the re-plan period.
+
+    ``stats`` are :meth:`fsms_design.mpc.MpcController.stats` of one or more runs (``period_ms``,
+    ``steps_over_period``, ``solve_ms_max``, ``solve_ms_p99``, ``steps``).  ``ok`` when no step was
+    slower than the period, ``warning`` when some were (at most ``late_share`` of them),
+    ``target-missed`` beyond; without measured steps ``warning`` (nothing to claim).
+    """
+    st = [s for s in stats if s and s.get("steps")]
+    if not st:
+        return Verdict(Status.WARNING, f"{what}: no MPC step timed, the real-time claim is not checked")
+    steps = sum(int(s["steps"]) for s in st)
+    late = sum(int(s.get("steps_over_period") or 0) for s in st)
+    worst_ms = max(float(s["solve_ms_max"]) for s in st if s.get("solve_ms_max") is not None)
+    p99 = max(float(s["solve_ms_p99"]) for s in st if s.get("solve_ms_p99") is not None)
+    period = min(float(s["period_ms"]) for s in st)
+    numbers = {"steps": steps, "steps_over_period": late, "solve_ms_max": worst_ms, "solve_ms_p99": p99,
+               "period_ms": period}
+    if late == 0:
+        return Verdict(Status.OK, "", numbers)
+    text = (f"{what}: {late} of {steps} steps slower than the {num(period, 'ms')} re-plan period "
+            f"(worst solve {num(worst_ms, 'ms')}, p99 {num(p99, 'ms')})")
+    status = Status.WARNING if late <= late_share * steps else Status.TARGET_MISSED
+    return Verdict(status, text, numbers)
+
+
 def finding(text: str, verdicts: Iterable[Verdict]) -> Finding:
     """A finding whose status is the worst of ``verdicts`` (``ok`` for none), with that verdict's reason."""
     w = worst(verdicts)

@@ -36,14 +36,19 @@ from ...mpc import MpcDescription, SaturatedLqr, build_controller
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, time_response_figure
 from ...sim import SimulationSpec, simulate
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ...status import Status, Verdict
+from ..core import Case, FigureOut, Finding, Outcomes, Override, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import (
     DEG,
     check_params,
     distinct,
+    finding,
     metric,
+    num,
     panel_lines_figure,
+    realtime_verdict,
+    run_verdict,
     sim_plain,
     slug,
     xy_series,
@@ -147,7 +152,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             note="Solve times are wall (and CPU) times per MPC step in a study worker, which shares the machine with "
                  "other cases: indicative, not a benchmark."))
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
-                       figures=tuple(figures), data=data)
+                       figures=tuple(figures), data=data, overrides=mpc_overrides(study, p))
 
 
 def _series(p: Mapping[str, Any], vals: Mapping[tuple[float, str], Any], law: str, fn: Any) -> tuple[np.ndarray, ...]:
@@ -204,22 +209,69 @@ def _figures(study: Study, p: Mapping[str, Any], label: str,
     return figs
 
 
-def _findings(label: str, p: Mapping[str, Any], vals: Mapping[tuple[float, str], Any]) -> list[str]:
+#: Excess of the MPC's peak joint angle over its (soft) limit that still counts as kept: 1 % (the limit is
+#: a soft constraint on the design model; the truth plant and the estimator move the realised peak a little).
+#: Up to 5 % is a ``warning``, beyond it the claim "keeps the joint limit" is ``target-missed``.
+LIMIT_KEPT, LIMIT_WARN = 1.01, 1.05
+
+
+def limit_verdict(ratio: float | None, what: str) -> Verdict:
+    """Whether a peak ``|q_r|`` / joint limit ``ratio`` keeps the limit (:data:`LIMIT_KEPT`, :data:`LIMIT_WARN`)."""
+    if ratio is None:
+        return Verdict(Status.FAILED, f"{what}: no peak joint angle measured")
+    if ratio <= LIMIT_KEPT:
+        return Verdict(Status.OK)
+    status = Status.WARNING if ratio <= LIMIT_WARN else Status.TARGET_MISSED
+    return Verdict(status, f"{what}: peak |q_r| is {num(ratio)} × the joint limit")
+
+
+def _q_ratio(v: Mapping[str, Any] | None) -> float | None:
+    q = metric(v, "peak_joint_rad")
+    return None if q is None else q / v["joint_limit_rad"]
+
+
+def _findings(label: str, p: Mapping[str, Any], vals: Mapping[tuple[float, str], Any]) -> list[Finding]:
+    """Per law where it exceeds the joint limit; for the MPC the claims (limit kept, real time) with statuses."""
     out = []
     for law in p["laws"]:
-        over = [mm for mm in p["plucks_mm"] if (v := vals.get((mm, law))) is not None
-                and (metric(v, "peak_joint_rad") or 0.0) > 1.01 * v["joint_limit_rad"]]
+        runs = [(mm, v) for mm in p["plucks_mm"] if (v := vals.get((mm, law))) is not None]
+        over = [mm for mm, v in runs if (_q_ratio(v) or 0.0) > LIMIT_KEPT]
         first = f"from {over[0]:g} mm on" if over else "never"
         text = f"{label}, {LAW_LABELS[law]}: exceeds the joint limit {first}"
-        if law == "mpc":
-            st = [v["mpc"] for mm in p["plucks_mm"] if (v := vals.get((mm, law))) is not None and v["mpc"]]
-            if st:
-                text += (f"; {sum(s['fallbacks_total'] for s in st)} fallbacks and "
-                         f"{sum(s['infeasible_steps'] for s in st)} infeasible steps in all runs, median solve "
-                         f"{np.median([s['solve_ms_median'] for s in st]):.3g} ms, worst "
-                         f"{max(s['solve_ms_max'] for s in st):.3g} ms")
-        out.append(text + ".")
+        if law != "mpc":
+            out.append(Finding(text + "."))
+            continue
+        st = [v["mpc"] for _, v in runs if v["mpc"]]
+        verdicts = [limit_verdict(_q_ratio(v), f"MPC, {mm:g} mm") for mm, v in runs]
+        verdicts += [run_verdict(v, f"MPC, {mm:g} mm") for mm, v in runs]
+        verdicts += [Verdict(s["verdict"]["status"], f"MPC: {s['verdict']['reason']}") for s in st if s.get("verdict")]
+        if st:
+            rt = realtime_verdict(st, "MPC")
+            verdicts.append(rt)
+            text += (f"; {sum(s['fallbacks_total'] for s in st)} fallbacks and "
+                     f"{sum(s['infeasible_steps'] for s in st)} infeasible steps in all runs, median solve "
+                     f"{num(_median_solve(st), 'ms')}, worst {num(rt.numbers['solve_ms_max'], 'ms')} against the "
+                     f"re-plan period {num(rt.numbers['period_ms'], 'ms')} "
+                     f"({rt.numbers['steps_over_period']} of {rt.numbers['steps']} steps later than it)")
+        out.append(finding(text + ".", verdicts))
     return out
+
+
+def _median_solve(st: list[Mapping[str, Any]]) -> float:
+    """The median over runs of each run's median MPC solve time [ms] (the headline's and the findings' number)."""
+    return float(np.median([s["solve_ms_median"] for s in st]))
+
+
+def mpc_overrides(study: Study, p: Mapping[str, Any]) -> tuple[Override, ...]:
+    """The rigs' ``[mpc]`` values this study replaces (joint limit, horizon, MPC sample time)."""
+    out = []
+    for label, rig in study.rigs:
+        for key, par, unit in (("joint_limit", "joint_limit_rad", "rad"), ("horizon", "horizon", "1"),
+                               ("sample_time", "mpc_sample_time_s", "s")):
+            if p[par] != getattr(rig.mpc, key):
+                out.append(Override(label, f"mpc.{key}", p[par], unit, f"study.{par} (the rig file gives "
+                                                                        f"{num(getattr(rig.mpc, key))})"))
+    return tuple(out)
 
 
 def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
@@ -230,9 +282,12 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
         v = out.value(f"{label}/pluck={top:g}mm/{law}")
         q = metric(v, "peak_joint_rad") if v else None
         if q is not None:
-            parts.append(f"{law} {q / v['joint_limit_rad']:.2f}")
-    mpc = out.value(f"{label}/pluck={top:g}mm/mpc")
+            parts.append(f"{law} {num(q / v['joint_limit_rad'])}")
+    st = [v["mpc"] for mm in p["plucks_mm"] if (v := out.value(f"{label}/pluck={mm:g}mm/mpc")) and v["mpc"]]
     tail = ""
-    if mpc and mpc["mpc"]:
-        tail = f"; MPC median solve {mpc['mpc']['solve_ms_median']:.2g} ms, {mpc['mpc']['fallbacks_total']} fallbacks"
+    if st:
+        worst_ms = max(s["solve_ms_max"] for s in st)
+        tail = (f"; MPC median solve {num(_median_solve(st), 'ms')} (worst {num(worst_ms, 'ms')}"
+                f" against the {num(st[0]['period_ms'], 'ms')} re-plan period), "
+                f"{sum(s['fallbacks_total'] for s in st)} fallbacks")
     return f"{label}, pluck {top:g} mm: peak |q_r| / limit " + ", ".join(parts) + tail
