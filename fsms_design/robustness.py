@@ -217,15 +217,24 @@ def peak_response(a_cl: Array, x0: Array, row: Array, duration: float, max_steps
 
 
 # --------------------------------------------------------------------------- one sample
+def _padded(z: Array, n: int) -> Array:
+    """``z`` in ``n`` slots, ``nan`` for the modes not identified."""
+    out = np.full(n, math.nan)
+    out[: min(n, z.size)] = z[:n]
+    return out
+
+
 def evaluate(model: FsmsModel, K: Array, servo: ServoGains, *, q_r0: float = 0.0, pluck: float | None = None,
-             duration: float = 10.0) -> dict[str, float]:
+             duration: float = 10.0) -> dict[str, Any]:
     """Realised damping (both loops), stability and peak joint angle of one gain row on one plant.
 
     Returns
     -------
     dict
         ``zeta_ideal``, ``zeta_servo`` [1] (least flexible damping ratio; ``nan`` if the
-        loop has no identifiable flexible mode), ``stable_ideal``, ``stable_servo`` (0/1),
+        loop has no identifiable flexible mode), ``zeta_ideal_modes``, ``zeta_servo_modes``
+        (``(n,)``: each beam mode's ratio in ascending frequency, ``nan`` where not identified,
+        so that a design is judged on the modes it damps), ``stable_ideal``, ``stable_servo`` (0/1),
         ``peak_joint_rad`` (servo loop, ``inf`` if unstable) after a pluck of ``pluck`` [m]
         (default the rig's ``disturbance.pluck_deflection``).
     """
@@ -242,6 +251,7 @@ def evaluate(model: FsmsModel, K: Array, servo: ServoGains, *, q_r0: float = 0.0
     return {
         "zeta_ideal": float(np.min(z_i)) if z_i.size else math.nan,
         "zeta_servo": float(np.min(z_s)) if z_s.size else math.nan,
+        "zeta_ideal_modes": _padded(z_i, n), "zeta_servo_modes": _padded(z_s, n),
         "stable_ideal": float(np.max(np.linalg.eigvals(a_i).real) < 0.0),
         "stable_servo": float(np.max(np.linalg.eigvals(a_s).real) < 0.0),
         "peak_joint_rad": peak_response(a_s, x0, row, duration),

@@ -26,9 +26,10 @@ from ...model import FsmsModel
 from ...plots import distribution_figure
 from ...robustness import DEFAULT_SPREADS, check_spreads, evaluate, monte_carlo
 from ...sim import servo_rate
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ...status import Status, Verdict, worst
+from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import DEG, check_params, distinct, finite, slug
+from ._common import DEG, REALISED_SHARE, check_params, distinct, finding, finite, num, slug
 
 LOOP_KEYS = {"ideal servo": "zeta_ideal", "servo loop": "zeta_servo"}
 
@@ -121,6 +122,49 @@ def sensitivity(factors: np.ndarray, y: np.ndarray) -> np.ndarray:
     return coef[1:]
 
 
+def claimed_modes(nominal: Mapping[str, Any] | None, target: float) -> tuple[int, ...]:
+    """The beam modes (0-based, ascending frequency) a design claims to damp: those its nominal design-model
+    loop brings near the target (at least :data:`~._common.REALISED_SHARE` of it; the one-actuator IMSC of
+    unitau realises 0.985 of it on mode 1 through the joint coupling and leaves mode 2 near its open-loop
+    0.007).  So IMSC claims mode 1 only and its other modes' open-loop damping is not held against it."""
+    z = np.asarray((nominal or {}).get("zeta_ideal_modes", ()), float)
+    return tuple(int(k) for k in np.flatnonzero(z >= REALISED_SHARE * target))
+
+
+def claimed_zeta(m: Mapping[str, Any], key: str, modes: tuple[int, ...]) -> np.ndarray:
+    """Per sample the least damping ratio over the claimed ``modes`` of ``key`` (``zeta_servo``, ``zeta_ideal``)."""
+    zm = np.atleast_2d(np.asarray(m[f"{key}_modes"], float))
+    if not modes:
+        return np.full(zm.shape[0], np.nan)
+    return np.min(zm[:, list(modes)], axis=1)
+
+
+def _mode_text(modes: tuple[int, ...]) -> str:
+    return ", ".join(str(k + 1) for k in modes) if modes else "none"
+
+
+def robust_verdict(label: str, d: str, zc: np.ndarray, stable: np.ndarray, modes: tuple[int, ...],
+                   target: float) -> Verdict:
+    """The claim "keeps its damping over the sampled rigs" of one design, servo loop.
+
+    ``target-missed`` if the nominal design claims no mode (:func:`claimed_modes`) or the 5th percentile of
+    the claimed modes
+    least ζ is below :data:`~._common.REALISED_SHARE` of the target; ``unstable`` if a sampled loop is.
+    """
+    what = f"{label}, {d}"
+    out = [Verdict(Status.OK)]
+    if not modes:
+        out.append(Verdict(Status.TARGET_MISSED, f"{what}: the nominal design reaches ζ = {target:g} on no mode"))
+    p5 = _pct(zc, 5)
+    if modes and (p5 is None or p5 < REALISED_SHARE * target):
+        out.append(Verdict(Status.TARGET_MISSED, f"{what}: P5 of the claimed modes' ζ {num(p5)} is below "
+                                                 f"{REALISED_SHARE:.0%} of the target {target:g}"))
+    if np.mean(stable) < 1.0:
+        out.append(Verdict(Status.UNSTABLE, f"{what}: {num(100 * (1 - float(np.mean(stable))))} % of the sampled "
+                                            "servo loops are unstable"))
+    return worst(out)
+
+
 def _assemble(study: Study, out: Outcomes) -> StudyResult:
     p = _check(study)
     z_t = p["target_zeta"]
@@ -132,33 +176,48 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
         if mc is None:
             continue
         n_s = mc["factors"].shape[0]
+        mc["claimed"] = {d: claimed_modes(nom.get(d), z_t) for d in mc["metrics"]}
         for d, m in mc["metrics"].items():
             nd = nom.get(d, {})
+            modes = mc["claimed"][d]
             for loop, key in LOOP_KEYS.items():
-                z = m[key]
+                z = claimed_zeta(m, key, modes)
+                nz = claimed_zeta(nd, key, modes)[0] if nd else None
                 stable = m["stable_ideal" if key == "zeta_ideal" else "stable_servo"]
-                dist_rows.append((label, d, loop, n_s, finite(nd.get(key)), _pct(z, 5), _pct(z, 50), _pct(z, 95),
-                                  finite(np.nanmin(z)) if np.isfinite(z).any() else None,
+                dist_rows.append((label, d, loop, _mode_text(modes), n_s, finite(nz), _pct(z, 5), _pct(z, 50),
+                                  _pct(z, 95), finite(np.nanmin(z)) if np.isfinite(z).any() else None,
                                   float(np.mean(z >= z_t * (1 - 1e-9))), float(np.mean(stable))))
             q = DEG * m["peak_joint_rad"]
             nq = nd.get("peak_joint_rad")
             joint_rows.append((label, d, n_s, None if nq is None else finite(DEG * nq), _pct(q, 50), _pct(q, 95),
                                finite(np.nanmax(q[np.isfinite(q)])) if np.isfinite(q).any() else None))
-            slopes = sensitivity(mc["factors"], m["zeta_servo"])
+            slopes = sensitivity(mc["factors"], claimed_zeta(m, "zeta_servo", modes))
             for key, b in zip(mc["keys"], slopes, strict=True):
                 sens_rows.append((label, d, key, p["spreads"][key], finite(b), finite(b * p["spreads"][key])))
-            data[f"{label}/{d}"] = {"zeta_servo_p5": _pct(m["zeta_servo"], 5),
-                                    "zeta_ideal_p5": _pct(m["zeta_ideal"], 5), "peak_joint_deg_p95": _pct(q, 95),
-                                    "samples": n_s}
+            data[f"{label}/{d}"] = {"claimed_modes": [k + 1 for k in modes],
+                                    "zeta_servo_p5": _pct(claimed_zeta(m, "zeta_servo", modes), 5),
+                                    "zeta_ideal_p5": _pct(claimed_zeta(m, "zeta_ideal", modes), 5),
+                                    "peak_joint_deg_p95": _pct(q, 95), "samples": n_s}
         findings += _findings(label, p, mc, nom)
         figures += _figures(study, p, label, mc)
+    tables = _tables(study, p, dist_rows, joint_rows, sens_rows)
+    summary = _summary(study, p, out)
+    return StudyResult(summary=summary, findings=tuple(findings), tables=tuple(tables), figures=tuple(figures),
+                       data=data)
+
+
+def _tables(study: Study, p: Mapping[str, Any], dist_rows: list[tuple], joint_rows: list[tuple],
+            sens_rows: list[tuple]) -> list[Table]:
+    z_t = p["target_zeta"]
     tables = []
     if study.wants_table("distribution"):
         tables.append(Table(
-            "distribution", f"Realised least flexible damping ratio over the sampled rigs (target ζ = {z_t:g}): "
-            "nominal value, percentiles, minimum, the fraction that keeps the target and the stable fraction",
-            ("rig", "design", "loop", "samples", "nominal ζ", "P5", "P50", "P95", "min", "fraction ≥ target",
-             "fraction stable"), ("", "", "", "1", "1", "1", "1", "1", "1", "1", "1"), tuple(dist_rows)))
+            "distribution", f"Realised damping ratio over the sampled rigs (target ζ = {z_t:g}), the least over the "
+            "modes each design claims (those its nominal design brings to the target): nominal value, percentiles, "
+            "minimum, the fraction that keeps the target and the stable fraction",
+            ("rig", "design", "loop", "claimed modes", "samples", "nominal ζ", "P5", "P50", "P95", "min",
+             "fraction ≥ target", "fraction stable"), ("", "", "", "", "1", "1", "1", "1", "1", "1", "1", "1"),
+            tuple(dist_rows)))
     if study.wants_table("joint"):
         tables.append(Table(
             "joint", f"Peak joint angle after a {p['pluck_mm']:g} mm pluck, servo loop",
@@ -174,9 +233,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
         tables.append(Table("spreads", "Sampled parameters: uniform within ± the relative half-width of the nominal "
                             "value (the back-emf constant follows the torque constant)",
                             ("parameter", "half-width"), ("", "1"), tuple((k, v) for k, v in p["spreads"].items())))
-    summary = _summary(study, p, out)
-    return StudyResult(summary=summary, findings=tuple(findings), tables=tuple(tables), figures=tuple(figures),
-                       data=data)
+    return tables
 
 
 def _figures(study: Study, p: Mapping[str, Any], label: str, mc: Mapping[str, Any]) -> list[FigureOut]:
@@ -185,11 +242,12 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, mc: Mapping[str, An
     n_s = mc["factors"].shape[0]
     if study.wants_figure("zeta_distribution"):
         for loop, key in LOOP_KEYS.items():
-            samples = {d: m[key] for d, m in mc["metrics"].items()}
+            samples = {f"{d} (mode {_mode_text(mc['claimed'][d])})": claimed_zeta(m, key, mc["claimed"][d])
+                       for d, m in mc["metrics"].items()}
             figs.append(FigureOut(
                 "zeta_distribution", f"zeta_distribution_{s}_{key}",
-                f"{label}: empirical distribution of the realised least flexible damping ratio over {n_s} sampled "
-                f"rigs, {loop} (ticks: 5 %, 50 %, 95 %; dashed: the target).",
+                f"{label}: empirical distribution of the realised damping ratio (the least over the modes each design "
+                f"claims) over {n_s} sampled rigs, {loop} (ticks: 5 %, 50 %, 95 %; dashed: the target).",
                 distribution_figure(samples, xlabel="realised damping ratio ζ [1]", reference=p["target_zeta"],
                                     title=f"{label}: realised ζ, {loop}, {n_s} samples")))
     if study.wants_figure("joint_distribution"):
@@ -203,17 +261,22 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, mc: Mapping[str, An
     return figs
 
 
-def _findings(label: str, p: Mapping[str, Any], mc: Mapping[str, Any], nom: Mapping[str, Any]) -> list[str]:
+def _findings(label: str, p: Mapping[str, Any], mc: Mapping[str, Any], nom: Mapping[str, Any]) -> list[Finding]:
+    """Per design: the claimed modes' servo-loop ζ percentiles with the robustness claim's status."""
     out = []
     for d, m in mc["metrics"].items():
-        slopes = sensitivity(mc["factors"], m["zeta_servo"])
+        modes = mc["claimed"][d]
+        zc = claimed_zeta(m, "zeta_servo", modes)
+        slopes = sensitivity(mc["factors"], zc)
         spread = np.array([p["spreads"][k] for k in mc["keys"]])
         j = int(np.nanargmax(np.abs(slopes * spread))) if np.isfinite(slopes).any() else 0
-        out.append(f"{label}, {d}: servo-loop ζ P5/P50/P95 = {_pct(m['zeta_servo'], 5) or float('nan'):.3g}/"
-                   f"{_pct(m['zeta_servo'], 50) or float('nan'):.3g}/{_pct(m['zeta_servo'], 95) or float('nan'):.3g} "
-                   f"(nominal {nom.get(d, {}).get('zeta_servo', float('nan')):.3g}); most sensitive to "
-                   f"{mc['keys'][j]} (Δζ {slopes[j] * spread[j]:+.3g} over ±{spread[j]:g}); peak joint angle P95 "
-                   f"{_pct(DEG * m['peak_joint_rad'], 95) or float('nan'):.3g} deg.")
+        nz = claimed_zeta(nom[d], "zeta_servo", modes)[0] if nom.get(d) else None
+        text = (f"{label}, {d} (claims mode {_mode_text(modes)}): servo-loop ζ P5/P50/P95 = {num(_pct(zc, 5))}/"
+                f"{num(_pct(zc, 50))}/{num(_pct(zc, 95))} (nominal {num(finite(nz))}); "
+                f"{num(100 * float(np.mean(zc >= p['target_zeta'] * (1 - 1e-9))))} % ≥ target; most sensitive to "
+                f"{mc['keys'][j]} (Δζ {num(finite(slopes[j] * spread[j]))} over ±{spread[j]:g}); peak joint angle "
+                f"P95 {num(_pct(DEG * m['peak_joint_rad'], 95), 'deg')}.")
+        out.append(finding(text, [robust_verdict(label, d, zc, m["stable_servo"], modes, p["target_zeta"])]))
     return out
 
 
@@ -222,7 +285,13 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     mc = _gather(label, p, out)
     if mc is None:
         return "no batch completed"
+    nom = out.value(f"{label}/nominal") or {}
     n_s = mc["factors"].shape[0]
-    parts = [f"{d} {_pct(m['zeta_servo'], 5) or float('nan'):.3g} "
-             f"({100 * np.mean(m['zeta_servo'] >= p['target_zeta']):.0f} % ≥ target)" for d, m in mc["metrics"].items()]
-    return f"{label}, {n_s} samples, target ζ = {p['target_zeta']:g}: P5 of the servo-loop ζ " + ", ".join(parts)
+    parts = []
+    for d, m in mc["metrics"].items():
+        modes = claimed_modes(nom.get(d), p["target_zeta"])
+        zc = claimed_zeta(m, "zeta_servo", modes)
+        parts.append(f"{d} (mode {_mode_text(modes)}) {num(_pct(zc, 5))} "
+                     f"({num(100 * float(np.mean(zc >= p['target_zeta'] * (1 - 1e-9))))} % ≥ target)")
+    return (f"{label}, {n_s} samples, target ζ = {p['target_zeta']:g}: P5 of the servo-loop ζ on the claimed modes "
+            + ", ".join(parts))
