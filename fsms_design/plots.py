@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -35,6 +36,21 @@ def _figure(width: float = 7.0, height: float = 4.2, rows: int = 1, sharex: bool
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
     return fig, list(axes)
+
+
+def legend_below(fig: Figure, axes: Sequence[Any], fontsize: float = 7.0) -> None:
+    """One figure legend below the axes (never over the data) with every labelled artist of ``axes`` once
+    (the first of each label); one to three columns by the length of the labels."""
+    entries: dict[str, Any] = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            entries.setdefault(lab, h)
+    if not entries:
+        return
+    longest = max(len(lab) for lab in entries)
+    ncols = 1 if longest > 60 else 2 if longest > 32 else 3
+    fig.legend(list(entries.values()), list(entries), loc="outside lower center", ncols=min(ncols, len(entries)),
+               fontsize=fontsize)
 
 
 def label(name: str, unit: str) -> str:
@@ -57,6 +73,7 @@ def pole_map(
     title: str = "",
     upper_half: bool = False,
     markers: Sequence[str] = ("x", "o", "+", "s", "^", "d", "v"),
+    focus: ArrayLike | None = None,
 ) -> Figure:
     """Poles in the s-plane with the damping cone.
 
@@ -70,6 +87,9 @@ def pole_map(
         Natural frequencies [rad/s] of the constant-``|s|`` arcs.
     upper_half
         Show only ``Im s >= 0`` (one pole of each pair).
+    focus
+        The poles the view is fitted to (e.g. the beam modes; default all): a fast joint or estimator pole
+        would crush the beam modes into the origin.  Each set's legend entry counts its poles beyond the view.
 
     Notes
     -----
@@ -77,36 +97,14 @@ def pole_map(
     """
     fig, (ax,) = _figure(7.0, 4.6 + 0.2 * ((len(poles) + 2) // 3))
     allp = np.concatenate([np.atleast_1d(np.asarray(p, complex)) for p in poles.values()] or [np.zeros(0)])
-    r_max = float(np.max(np.abs(allp))) if allp.size else 1.0
-    re_min = float(np.min(allp.real)) if allp.size else -1.0
-    x_lo = 1.3 * min(re_min, -1e-3 * r_max)
-    x_hi = 0.15 * abs(x_lo)
-    y_hi = 1.12 * max(r_max, 1e-12)
-    radius = 2.0 * np.hypot(x_lo, y_hi)
-    placed: list[tuple[float, float]] = []
-    for z in zetas:
-        xs, ys = damping_ray(z, radius)
-        for sign in ((1.0,) if upper_half else (1.0, -1.0)):
-            ax.plot(xs, sign * ys, color="0.55", lw=0.7, ls="--", zorder=1)
-        # label where the ray leaves the plotted box (top or left edge), unless it would overlap another
-        t_top = y_hi / np.sqrt(1 - z**2)
-        xl, yl = (-z * t_top, 0.97 * y_hi) if -z * t_top > x_lo else (0.98 * x_lo, 0.98 * x_lo * np.sqrt(1 - z**2) / -z)
-        if all(abs(xl - a) > 0.08 * (x_hi - x_lo) or abs(yl - b) > 0.06 * y_hi for a, b in placed):
-            placed.append((xl, yl))
-            ax.annotate(f"ζ={z:g}", (xl, yl), fontsize=7, color="0.35", ha="left" if xl == 0.98 * x_lo else "center",
-                        va="top")
+    view = _pole_view(allp if focus is None else np.atleast_1d(np.asarray(focus, complex)))
+    x_lo, x_hi, y_hi = view
+    _damping_rays(ax, zetas, view, upper_half)
     th = np.linspace(np.pi / 2, np.pi, 200)
     for w in omegas:
         for sign in ((1.0,) if upper_half else (1.0, -1.0)):
             ax.plot(w * np.cos(th), sign * w * np.sin(th), color="0.7", lw=0.6, ls=":", zorder=1)
-    for i, (name, p) in enumerate(poles.items()):
-        p = np.atleast_1d(np.asarray(p, complex))
-        if upper_half:
-            p = p[p.imag >= 0]
-        m = markers[i % len(markers)]
-        face = "none" if m in "os^dv" else None
-        ax.scatter(p.real, p.imag, marker=m, s=46, label=name, zorder=3, facecolors=face,
-                   edgecolors=f"C{i}" if face else None, color=None if face else f"C{i}")
+    _pole_sets(ax, poles, markers, view, upper_half)
     ax.axvline(0.0, color="k", lw=0.8)
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlim(x_lo, x_hi)
@@ -120,6 +118,47 @@ def pole_map(
         fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=min(len(poles), 3),
                    fontsize=8)
     return fig
+
+
+def _pole_sets(ax: Any, poles: Mapping[str, ArrayLike], markers: Sequence[str], view: tuple[float, float, float],
+               upper_half: bool) -> None:
+    """Each pole set in its colour and marker; its legend entry counts the poles beyond the view."""
+    x_lo, x_hi, y_hi = view
+    for i, (name, p) in enumerate(poles.items()):
+        p = np.atleast_1d(np.asarray(p, complex))
+        if upper_half:
+            p = p[p.imag >= 0]
+        beyond = int(np.sum((p.real < x_lo) | (p.real > x_hi) | (np.abs(p.imag) > y_hi)))
+        m = markers[i % len(markers)]
+        face = "none" if m in "os^dv" else None
+        ax.scatter(p.real, p.imag, marker=m, s=46, zorder=3, facecolors=face,
+                   label=name + (f" ({beyond} beyond the view)" if beyond else ""),
+                   edgecolors=f"C{i}" if face else None, color=None if face else f"C{i}")
+
+
+def _pole_view(p: Array) -> tuple[float, float, float]:
+    """``(x_lo, x_hi, y_hi)`` of a pole map showing the poles ``p`` with a margin."""
+    r_max = float(np.max(np.abs(p))) if p.size else 1.0
+    re_min = float(np.min(p.real)) if p.size else -1.0
+    x_lo = 1.3 * min(re_min, -1e-3 * r_max)
+    return x_lo, 0.15 * abs(x_lo), 1.12 * max(r_max, 1e-12)
+
+
+def _damping_rays(ax: Any, zetas: Sequence[float], view: tuple[float, float, float], upper_half: bool) -> None:
+    """The dashed constant-ζ rays, each labelled where it leaves the box (unless it would overlap another)."""
+    x_lo, x_hi, y_hi = view
+    radius = 2.0 * np.hypot(x_lo, y_hi)
+    placed: list[tuple[float, float]] = []
+    for z in zetas:
+        xs, ys = damping_ray(z, radius)
+        for sign in ((1.0,) if upper_half else (1.0, -1.0)):
+            ax.plot(xs, sign * ys, color="0.55", lw=0.7, ls="--", zorder=1)
+        t_top = y_hi / np.sqrt(1 - z**2)
+        xl, yl = (-z * t_top, 0.97 * y_hi) if -z * t_top > x_lo else (0.98 * x_lo, 0.98 * x_lo * np.sqrt(1 - z**2) / -z)
+        if all(abs(xl - a) > 0.08 * (x_hi - x_lo) or abs(yl - b) > 0.06 * y_hi for a, b in placed):
+            placed.append((xl, yl))
+            ax.annotate(f"ζ={z:g}", (xl, yl), fontsize=7, color="0.35", ha="left" if xl == 0.98 * x_lo else "center",
+                        va="top")
 
 
 # --------------------------------------------------------------------------- time responses
@@ -192,7 +231,7 @@ def time_response_figure(panels: Sequence[Panel], *, title: str = "", xlabel: st
                         label=tr.envelope_label if tr.y is not None else tr.label)
                 ax.plot(t, lo, color=ecol, lw=1.0, ls="--", alpha=0.9)
         ax.set_ylabel(label(panel.quantity, panel.unit))
-        ax.legend(fontsize=7, loc="upper right")
+    legend_below(fig, axes)
     axes[-1].set_xlabel(xlabel)
     if title:
         axes[0].set_title(title)
@@ -245,7 +284,7 @@ def convergence_figure(
     ax.set_ylabel(ylabel)
     if title:
         ax.set_title(title)
-    ax.legend(fontsize=6.5, ncols=2)
+    legend_below(fig, [ax], fontsize=6.5)
     return fig
 
 
@@ -269,13 +308,12 @@ def mode_shapes_figure(x: ArrayLike, approx: ArrayLike, exact: ArrayLike | None 
             axes[1].plot(x, a[:, k] - e[:, k], color=f"C{k}", lw=1.0, label=lab)
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_ylabel(label("normalised deflection", "1"))
-    ax.legend(fontsize=7, ncols=2)
+    legend_below(fig, [ax])  # the difference panel's curves have the same colours
     if title:
         ax.set_title(title)
     if exact is not None:
         axes[1].axhline(0.0, color="k", lw=0.5)
         axes[1].set_ylabel(label(f"{approx_label} − {exact_label}", "1"))
-        axes[1].legend(fontsize=7)
     axes[-1].set_xlabel(label("position along the beam x", "m"))
     return fig
 
@@ -312,8 +350,7 @@ def line_figure(
     ax.set_ylabel(ylabel)
     if title:
         ax.set_title(title)
-    if curves:
-        ax.legend(fontsize=7.5)
+    legend_below(fig, [ax], fontsize=7.5)
     return fig
 
 
@@ -345,6 +382,5 @@ def distribution_figure(samples: Mapping[str, ArrayLike], *, xlabel: str, title:
     ax.set_ylabel(label("empirical cumulative probability", "1"))
     if title:
         ax.set_title(title)
-    if samples:
-        ax.legend(fontsize=7)
+    legend_below(fig, [ax])
     return fig

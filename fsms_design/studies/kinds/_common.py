@@ -14,6 +14,7 @@ import numpy as np
 
 from ...analysis import closed_loop_metrics
 from ...checks import AnyCheck, Choice, Items, check_value
+from ...plots import legend_below
 from ...status import Status, Verdict, worst
 from ..core import Finding, fmt_num
 
@@ -162,7 +163,7 @@ def panel_lines_figure(panels: Sequence[tuple[Any, ...]], *, xlabel: str, ylabel
         ax.set_xlabel(xlabel, fontsize=8)
         if len(panel) > 2:
             ax.set_ylabel(panel[2])
-        ax.legend(fontsize=6.5) if not sharey or ax is axes[0] else None
+    legend_below(fig, axes, fontsize=6.5)  # below the panels: never over a curve
     if ylabel:
         axes[0].set_ylabel(ylabel)
     if title:

@@ -31,9 +31,10 @@ from ...design import METHODS, DesignOptions, tune
 from ...design.analysis import prepare, split_modes
 from ...model import FsmsModel
 from ...plots import line_figure, pole_map
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ...status import Status, Verdict
+from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import check_params, design_plain, distinct, finite, slug
+from ._common import check_params, design_plain, design_verdict, distinct, finding, finite, num, slug
 
 
 def pad_gain(K: np.ndarray, n: int, big: int) -> np.ndarray:
@@ -121,10 +122,11 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 figures.append(FigureOut(
                     "pole_map", f"pole_map_{slug(label)}_n{n}",
                     f"{label}, n = {n}: realised closed-loop poles of each method on the design model "
-                    f"(target ζ = {p['target_zeta']:g}; recomputed from K), with the open-loop beam poles. Dashed "
-                    "rays: constant damping ratio.",
-                    pole_map(poles, upper_half=True, title=f"{label}, n = {n}: closed-loop poles, target "
-                             f"ζ = {p['target_zeta']:g}")))
+                    f"(target ζ = {p['target_zeta']:g}; recomputed from K), with the open-loop beam poles, the view "
+                    "fitted to the beam modes (faster poles counted in the legend). Dashed rays: constant damping "
+                    "ratio.",
+                    pole_map(poles, upper_half=True, focus=beam_focus(poles),
+                             title=f"{label}, n = {n}: closed-loop poles, target ζ = {p['target_zeta']:g}")))
             if study.wants_figure("spillover"):
                 first = next(iter(vals.values()))
                 big = first["eval_modes"]
@@ -164,15 +166,32 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                        figures=tuple(figures), data=data)
 
 
-def _findings(label: str, n: int, p: Mapping[str, Any], vals: Mapping[str, Any]) -> list[str]:
-    parts = []
+def beam_focus(poles: Mapping[str, Any], reach: float = 1.5) -> np.ndarray:
+    """The poles a map should show: the open-loop beam poles and every pole within ``reach`` × their largest
+    ``|s|`` (a closed loop moves the beam modes little in frequency; a fast joint pole would crush them)."""
+    open_p = np.asarray(poles["open loop (joint locked)"], complex)
+    limit = reach * float(np.max(np.abs(open_p))) if open_p.size else np.inf
+    allp = np.concatenate([np.atleast_1d(np.asarray(v, complex)) for v in poles.values()])
+    return allp[np.abs(allp) <= limit]
+
+
+def _findings(label: str, n: int, p: Mapping[str, Any], vals: Mapping[str, Any]) -> list[Finding]:
+    """One claim per method: its design's verdict (stable, target on the n design modes) and stability on the
+    larger evaluation model (``spillover-unstable`` when an unmodelled mode is destabilised)."""
+    out = []
     for m, v in vals.items():
         d = v["design"]
         unmod = v["eval_zeta"][n:]
-        parts.append(f"{m}: least ζ {d['achieved_min_damping']:.3g}"
-                     + (f", unmodelled modes ζ ≥ {np.min(unmod):.3g}" if unmod.size else "")
-                     + ("" if v["eval_max_real"] < 0 else " (UNSTABLE on the larger model)"))
-    return [f"{label}, n = {n}, target ζ = {p['target_zeta']:g}: " + "; ".join(parts) + "."]
+        what = f"{label}, n = {n}, {m}"
+        spill = Verdict(Status.OK)
+        if not v["eval_max_real"] < 0:
+            spill = Verdict(Status.SPILLOVER_UNSTABLE, f"{what}: unstable on the {v['eval_modes']}-mode evaluation "
+                                                       f"model (max Re λ = {num(v['eval_max_real'])} 1/s)")
+        text = (f"{what} (target ζ = {p['target_zeta']:g}): least ζ {num(d['achieved_min_damping'])}"
+                + (f", unmodelled modes ζ ≥ {num(float(np.min(unmod)))}" if unmod.size else "")
+                + ("" if v["eval_max_real"] < 0 else f"; unstable on the {v['eval_modes']}-mode model") + ".")
+        out.append(finding(text, [design_verdict(d, what), spill]))
+    return out
 
 
 def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
@@ -183,5 +202,5 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
         v = out.value(f"{label}/n={n}/{m}")
         if v is not None:
             stable = "stable" if v["eval_max_real"] < 0 else "unstable"
-            parts.append(f"{m} {v['design']['achieved_min_damping']:.3g} ({stable} on {v['eval_modes']} modes)")
+            parts.append(f"{m} {num(v['design']['achieved_min_damping'])} ({stable} on {v['eval_modes']} modes)")
     return f"{label}, n = {n}, target ζ = {p['target_zeta']:g}: least realised ζ " + ", ".join(parts)

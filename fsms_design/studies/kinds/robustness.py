@@ -148,8 +148,8 @@ def robust_verdict(label: str, d: str, zc: np.ndarray, stable: np.ndarray, modes
     """The claim "keeps its damping over the sampled rigs" of one design, servo loop.
 
     ``target-missed`` if the nominal design claims no mode (:func:`claimed_modes`) or the 5th percentile of
-    the claimed modes
-    least ζ is below :data:`~._common.REALISED_SHARE` of the target; ``unstable`` if a sampled loop is.
+    the claimed modes' least ζ is below :data:`~._common.REALISED_SHARE` of the target; ``unstable`` if a
+    sampled loop is.
     """
     what = f"{label}, {d}"
     out = [Verdict(Status.OK)]
