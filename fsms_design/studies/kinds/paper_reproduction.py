@@ -443,7 +443,9 @@ def _loop_findings(p: dict[str, Any], loops: dict[str, Any]) -> list[Finding]:
                 f"{num(lp['decay_law_s'], 's')} (ζ {num(lp['zeta_law'])}), decay time ratio {ratio} "
                 f"(paper: about {p['paper_decay_ratio']:g}); peak joint angle {num(lp['peak_joint_deg'], 'deg')}, "
                 f"peak voltage {num(lp['peak_voltage_v'], 'V')}.")
-        out.append(finding(text, [lp["verdict"], realised_verdict(lp["zeta_law"], tz, f"{lab}, {tz:g} law",
+        # the promise is the exact sampled-loop prediction of this loop where there is one, else the target
+        promised = lp.get("zeta_law_predicted") or tz
+        out.append(finding(text, [lp["verdict"], realised_verdict(lp["zeta_law"], promised, f"{lab}, {tz:g} law",
                                                                     decay=lp["decay_law"])]))
     return out
 
