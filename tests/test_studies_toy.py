@@ -31,7 +31,7 @@ from fsms_design.studies import (
     load_study,
     run_study,
 )
-from fsms_design.studies.core import study_kind
+from fsms_design.studies.core import Finding, study_kind
 
 
 def toy_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
@@ -46,8 +46,9 @@ def toy_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, A
             "mass": params["rig"].link.mass}
 
 
-@study_kind("toy", params={"count": 3, "fail": ["none"], "crash": ["none"], "unpicklable": ["none"], "scale": 1.0},
-            figures=("trace", "poles"), tables=("values",))
+@study_kind("toy", params={"count": 3, "fail": ["none"], "crash": ["none"], "unpicklable": ["none"], "scale": 1.0,
+                          "claim": "none", "wide_columns": 0},
+            figures=("trace", "poles"), tables=("values", "wide"))
 def toy(study: Study) -> Plan:
     """A toy kind: random draws per case, deliberate failures."""
     p = study.params
@@ -68,10 +69,28 @@ def assemble_toy(study: Study, out: Outcomes) -> StudyResult:
                   pole_map({"a": [-0.3 + 6j, -0.3 - 6j], "b": [-1 + 20j, -1 - 20j]})),
     )
     return StudyResult(summary=f"{len(rows)} of {len(out)} cases: mean draw {np.mean([r[1] for r in rows]):.4f}",
-                       findings=("a toy finding",),
+                       findings=("a toy finding", *_toy_claim(study.params["claim"], rows)),
                        tables=(Table("values", "Mean of each case's draws", ("case", "mean", "link mass"),
-                                     ("", "1", "kg"), rows),),
+                                     ("", "1", "kg"), rows), *_wide(int(study.params["wide_columns"]), rows)),
                        figures=figs, data={"means": [r[1] for r in rows]})
+
+
+def _wide(columns: int, rows: tuple[tuple[Any, ...], ...]) -> tuple[Table, ...]:
+    """``wide_columns = N``: a table of N numeric columns (the case means scaled), for the page layout."""
+    if not columns:
+        return ()
+    return (Table("wide", "Many columns", ("case", *(f"scaled mean number {j}" for j in range(columns))),
+                  ("", *("ms",) * columns), tuple((r[0], *(1234.5678 * (j + 1) * r[1] for j in range(columns)))
+                                                  for r in rows)),)
+
+
+def _toy_claim(claim: str, rows: tuple[tuple[Any, ...], ...]) -> tuple[Finding, ...]:
+    """``claim = "<status>"``: a claim about the draws with that status (``"none"``: no claim)."""
+    if claim == "none":
+        return ()
+    mean = float(np.mean([r[1] for r in rows]))
+    return (Finding(f"the mean draw {mean:.3g} stays below 10", claim,
+                    "" if claim == "ok" else f"toy claim {claim}: the draws were judged {claim}"),)
 
 
 def write_toy(folder: Path, name: str = "toy", extra: str = "", seed: int = 7, rigs: str = '["unitau"]') -> Path:

@@ -215,6 +215,11 @@ def _tolerance(text: str) -> float:
     return 0.5 * 10.0 ** (-decimals + (int(exp) if exp else 0))
 
 
+#: What follows a number when it is a dimensional quantity (SI units and their usual prefixes as the reports
+#: print them): a dimensionless column does not state it.
+_UNIT_WORD = r"(?:[mµnkM]?(?:s|m|V|A|N|W|Hz|kg|g|rad|deg|°)(?:/s2?|\^\d|²)?|rad/s|m\^4|kg/m|N/m|N s/m|kg m\^2)"
+
+
 def stated_numbers(text: str, column: str, unit: str) -> list[str]:
     """Numbers ``text`` states for ``column``: the column's name, an optional ``=``, ``:``, ``≈``, ``of`` or
     ``is``, then a number not followed by another unit than ``unit`` (e.g. "peak voltage 12.3 V")."""
@@ -225,6 +230,8 @@ def stated_numbers(text: str, column: str, unit: str) -> list[str]:
         num, after = m.group(1), m.group(2)
         if unit and unit != "1" and after and after != unit and re.match(r"[A-Za-zµ°%]", after):
             continue  # another quantity (e.g. "settling 2 cycles" against a column in s)
+        if unit in ("", "1") and after and re.fullmatch(_UNIT_WORD, after):
+            continue  # a dimensionless column against a number with a unit ("first mode 15.3 rad/s")
         out.append(num.replace("−", "-"))
     return out
 
@@ -268,9 +275,14 @@ def _pdf_problems(path: Path, data: dict[str, Any]) -> list[str]:
         pages = len(reader.pages)
         titles = [_squash(o.title) for o in _flat_outline(reader.outline)]
         first = _squash(reader.pages[0].extract_text() or "")
+        every = "".join(_squash(p.extract_text() or "") for p in reader.pages).replace(" ", "")
     except Exception as exc:  # any failure to read is the finding
         return [f"report.pdf does not open: {type(exc).__name__}: {exc}"]
-    out = []
+    out = [f"report.pdf: {o}" for o in data.get("pdf_overflows", [])]
+    for name, spec in data.get("tables", {}).items():  # a column cut at the page edge loses its header
+        lost = [h for h in spec["headers"] if _squash(h).replace(" ", "") not in every]
+        if lost:
+            out.append(f"report.pdf: table {name} lacks the column(s) {lost} (cut at the page edge?)")
     if data.get("pdf_pages") is not None and pages != data["pdf_pages"]:
         out.append(f"report.pdf has {pages} pages, data.json says {data['pdf_pages']}")
     missing = [s for s in data.get("sections", []) if s not in titles]

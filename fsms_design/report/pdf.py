@@ -13,7 +13,7 @@ import logging
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from ..errors import FsmsError
 from ..io import write_atomic
@@ -27,13 +27,15 @@ def write_pdf(html: str, path: str | Path, *, base_url: str | Path | None = None
     FsmsError
         If WeasyPrint (or the Pango library it needs) is not available.
     """
-    writer, pages = render_pdf(html, base_url=base_url)
+    writer, pages, _overflows = render_pdf(html, base_url=base_url)
     write_atomic(path, writer)
     return pages
 
 
-def render_pdf(html: str, *, base_url: str | Path | None = None) -> tuple[Callable[[IO[bytes]], None], int]:
-    """Lay out ``html`` as PDF pages: a writer of the PDF (for :class:`~fsms_design.io.OutputSet`) and the page count.
+def render_pdf(html: str, *, base_url: str | Path | None = None) -> tuple[Callable[[IO[bytes]], None], int,
+                                                                         list[str]]:
+    """Lay out ``html`` as PDF pages: a writer of the PDF (for :class:`~fsms_design.io.OutputSet`), the page
+    count and what reaches beyond a page's text area (:func:`page_overflows`).
 
     Raises
     ------
@@ -49,4 +51,33 @@ def render_pdf(html: str, *, base_url: str | Path | None = None) -> tuple[Callab
     logging.getLogger("weasyprint").setLevel(logging.ERROR)
     logging.getLogger("fontTools").setLevel(logging.ERROR)
     doc = weasyprint.HTML(string=html, base_url=str(base_url) if base_url else None).render()
-    return (lambda fh: doc.write_pdf(fh)), len(doc.pages)
+    return (lambda fh: doc.write_pdf(fh)), len(doc.pages), page_overflows(doc)
+
+
+#: Elements whose right edge must stay within the page's content area (a table cut at the page edge loses
+#: its right-hand columns in print); 0.5 CSS px of rounding allowed (0.13 mm).
+CHECKED_TAGS = ("table", "figure", "svg", "img", "pre")
+_SLACK_PX = 0.5
+_MM_PER_PX = 25.4 / 96.0
+
+
+def page_overflows(doc: Any) -> list[str]:
+    """The boxes of a laid-out WeasyPrint document that reach beyond their page's content area, one line
+    each (page, element, id, how far in mm); empty when everything fits."""
+    out = []
+    for number, page in enumerate(doc.pages, start=1):
+        box = page._page_box
+        right = box.content_box_x() + box.width
+        stack = list(box.children)
+        while stack:
+            b = stack.pop()
+            stack.extend(getattr(b, "children", ()) or ())
+            tag = getattr(b, "element_tag", None)
+            if tag not in CHECKED_TAGS or type(b).__name__ == "TableBox":  # the table's wrapper box is enough
+                continue
+            edge = b.border_box_x() + b.border_width()
+            if edge > right + _SLACK_PX:
+                ident = b.element.get("id", "") if getattr(b, "element", None) is not None else ""
+                out.append(f"page {number}: <{tag}{f' id={ident}' if ident else ''}> reaches "
+                           f"{(edge - right) * _MM_PER_PX:.1f} mm beyond the page's text area")
+    return out

@@ -268,13 +268,14 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
     html = env.from_string(STUDY).render(**ctx)
     files.add_text("index.html", html)
-    pages = None
+    pages, overflows = None, []
     if pdf:
         from .pdf import render_pdf
 
-        writer, pages = render_pdf(html, base_url=out)
+        writer, pages, overflows = render_pdf(html, base_url=out)
         files.add("report.pdf", writer)
     data = report_data(run, ctx, tables, pages, sorted([*files.paths(), "data.json"]))
+    data["pdf_overflows"] = overflows
     files.add_text("data.json", dumps(data) + "\n")
     earlier = _earlier_files(out)
     files.commit()
