@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 from fsms_design.plots import DEFAULT_ZETAS, pole_map
 
@@ -50,3 +51,46 @@ def test_pole_map_legend_hides_no_pole(upper_half: bool) -> None:
     rays = [ln for ln in ax.lines if ln.get_linestyle() == "--"]
     assert len(rays) == len(DEFAULT_ZETAS) * (1 if upper_half else 2)  # the damping cone is kept
     assert "[rad/s]" in ax.get_xlabel() and "[rad/s]" in ax.get_ylabel()
+
+
+def _legend_clear_of_axes(fig: Figure) -> None:
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    assert all(ax.get_legend() is None for ax in fig.axes) and len(fig.legends) == 1
+    box = fig.legends[0].get_window_extent(renderer)
+    for ax in fig.axes:
+        assert not box.overlaps(ax.get_window_extent(renderer))  # no curve of any panel under the legend
+    assert fig.bbox.contains(box.x0, box.y0) and fig.bbox.contains(box.x1, box.y1)
+
+
+def test_time_response_and_panel_legends_cover_no_data() -> None:
+    """Stacked responses whose oscillation fills every panel, and side-by-side panels with a limit line at the
+    top (the 24 V line of mpc-vs-linear): one legend below them all, every label once."""
+    from fsms_design.plots import Panel, Trace, time_response_figure
+    from fsms_design.studies.kinds._common import panel_lines_figure
+
+    t = np.linspace(0.0, 5.0, 400)
+    y = np.cos(15 * t)
+    fig = time_response_figure([Panel("tip", "mm", [Trace("MPC", t, y), Trace("LQR", t, 0.5 * y)]),
+                                Panel("voltage", "V", [Trace("MPC", t, 24 * y),
+                                                       Trace("limit ±24 V", t[[0, -1]], None,
+                                                             envelope=(np.full(2, -24.0), np.full(2, 24.0)))])])
+    _legend_clear_of_axes(fig)
+    assert [x.get_text() for x in fig.legends[0].get_texts()] == ["MPC", "LQR", "limit ±24 V"]
+    x = np.array([5.0, 10.0, 80.0])
+    fig = panel_lines_figure([("joint", {"MPC": (x, [0.5, 0.9, 1.04]), "joint limit": (x, np.ones(3))}),
+                              ("voltage", {"MPC": (x, [3.0, 10.0, 24.0]), "amplifier limit": (x, np.full(3, 24.0))})],
+                             xlabel="pluck [mm]", logx=True, sharey=False)
+    _legend_clear_of_axes(fig)
+    assert [x.get_text() for x in fig.legends[0].get_texts()] == ["MPC", "joint limit", "amplifier limit"]
+
+
+def test_pole_map_fits_the_beam_modes() -> None:
+    """A fast joint pole (700 rad/s) does not set the view: the beam modes fill it, the fast pole is counted."""
+    beam = [-0.1 + 15.3j, -0.5 + 96j]
+    fig = pole_map({"open loop": beam, "closed loop": [*beam, -700.0 + 0j]}, upper_half=True, focus=beam)
+    ax = fig.axes[0]
+    assert ax.get_ylim()[1] == pytest.approx(1.12 * abs(beam[1]))  # the 12 % margin of the view
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert labels == ["open loop", "closed loop (1 beyond the view)"]

@@ -232,7 +232,7 @@ def test_ecdf_and_distribution_figure_percentiles() -> None:
     x, f = ecdf(vals)
     assert x.size == 200 and np.all(np.diff(x) >= 0) and f[0] == 1 / 200 and f[-1] == 1.0
     fig = distribution_figure({"imsc": vals}, xlabel="realised ζ [1]", reference=0.02)
-    legend = fig.axes[0].get_legend().get_texts()[0].get_text()
+    legend = fig.legends[0].get_texts()[0].get_text()  # the legend is below the axes, never over the curves
     assert f"P50 = {np.percentile(x, 50):.4g}" in legend and "N = 200" in legend
     line = line_figure({"a": ([0.01, 0.02], [0.011, 0.019])}, xlabel="target ζ [1]", ylabel="realised ζ [1]",
                        identity=True)
