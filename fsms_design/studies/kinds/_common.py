@@ -257,6 +257,28 @@ def realtime_verdict(stats: Iterable[Mapping[str, Any]], what: str, late_share: 
     return Verdict(status, text, numbers)
 
 
+def zeta_text(v: Mapping[str, Any] | None) -> str:
+    """A run's identified damping ratio as the report shows it, or "–" with the decay's status (``no-decay``,
+    ``fit-poor``) or "run failed" when there is none."""
+    if v is None:
+        return "– (run failed)"
+    x = metric(v, "estimated_damping_ratio")
+    if x is not None:
+        return num(x)
+    dec = (v.get("metrics") or {}).get("decay") or {}
+    return f"– ({dec.get('status', 'no-decay')})"
+
+
+def loop_claim(v: Mapping[str, Any] | None, promised: float | None, what: str) -> Verdict:
+    """A closed loop's claim "realises its damping": the run's status and the realised ζ against ``promised``
+    (:func:`realised_verdict`)."""
+    if v is None:
+        return run_verdict(None, what)
+    decay = (v.get("metrics") or {}).get("decay")
+    return worst([run_verdict(v, what), realised_verdict(metric(v, "estimated_damping_ratio"), promised, what,
+                                                         decay=decay)])
+
+
 def finding(text: str, verdicts: Iterable[Verdict]) -> Finding:
     """A finding whose status is the worst of ``verdicts`` (``ok`` for none), with that verdict's reason."""
     w = worst(verdicts)

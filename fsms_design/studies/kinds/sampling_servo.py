@@ -37,18 +37,22 @@ from ...plots import Panel, Trace, decay_envelope, time_response_figure
 from ...prediction import predict
 from ...robustness import flexible_damping, servo_loop_matrix
 from ...sim import SimulationSpec, servo_rate, simulate
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import (
     DEG,
     check_params,
     distinct,
+    finding,
     finite,
+    loop_claim,
     metric,
+    num,
     panel_lines_figure,
     sim_plain,
     slug,
     xy_series,
+    zeta_text,
 )
 
 
@@ -266,32 +270,32 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple
 
 
 def _findings(label: str, p: Mapping[str, Any], samp: Mapping[tuple[float, str], Any],
-              serv: Mapping[tuple[float, str], Any]) -> list[str]:
-    out = []
+              serv: Mapping[tuple[float, str], Any]) -> list[Finding]:
+    """Per sample time the realised ζ_1 of each estimator, a claim against the exact prediction of that loop;
+    the servo-bandwidth runs and their amplifier saturation as observations."""
+    out: list[Finding] = []
     for ts in p["sample_times_s"]:
-        parts = [f"{est} {metric(v, 'estimated_damping_ratio') or float('nan'):.3g}"
-                 for est in p["estimators"] if (v := samp.get((ts, est))) is not None]
+        runs = {est: v for est in p["estimators"] if (v := samp.get((ts, est))) is not None}
+        parts = [f"{est} {zeta_text(v)} (predicted {num(v['predicted_zeta1'])})" for est, v in runs.items()]
         o = samp.get((ts, "open"))
         if parts:
             extra = ""
             if o is not None:
-                extra = (f"; open loop {metric(o, 'estimated_damping_ratio') or float('nan'):.3g} (servo "
-                         f"{o['servo_bandwidth_rad_s']:.3g} rad/s, {o['samples_per_period']:.3g} samples per period)")
-            out.append(f"{label}, Ts = {1e3 * ts:g} ms: realised ζ_1 " + ", ".join(parts) + extra + ".")
+                extra = (f"; open loop {zeta_text(o)} (servo {num(o['servo_bandwidth_rad_s'], 'rad/s')}, "
+                         f"{num(o['samples_per_period'])} samples per period)")
+            claims = [loop_claim(v, v["predicted_zeta1"], f"Ts = {1e3 * ts:g} ms, {est}") for est, v in runs.items()]
+            out.append(finding(f"{label}, Ts = {1e3 * ts:g} ms: realised ζ_1 " + ", ".join(parts) + extra + ".",
+                               claims))
     if serv:
-        def z(v: Any) -> str:
-            x = metric(v, "estimated_damping_ratio")
-            return "no decay identified" if x is None else f"{x:.3g}"
-
-        parts = [f"{bw:g} rad/s: open {z(o)} / closed {z(c)}" for bw in p["servo_bandwidths"]
+        parts = [f"{bw:g} rad/s: open {zeta_text(o)} / closed {zeta_text(c)}" for bw in p["servo_bandwidths"]
                  if (o := serv.get((bw, "open"))) is not None and (c := serv.get((bw, "closed"))) is not None]
-        out.append(f"{label}, servo bandwidth (ζ_1): " + "; ".join(parts) + ".")
+        out.append(Finding(f"{label}, servo bandwidth (ζ_1): " + "; ".join(parts) + "."))
         for (bw, law), v in serv.items():
             rms_v, n_sat = metric(v, "rms_voltage_v"), v["saturation"].get("voltage", 0)
             if n_sat:
-                out.append(f"{label}, servo {bw:g} rad/s, {law} loop: the motor voltage is at the amplifier limit in "
-                           f"{n_sat} samples (RMS {rms_v or float('nan'):.3g} V): the stiff servo turns the "
-                           "potentiometer's quantisation steps into a limit cycle.")
+                out.append(Finding(f"{label}, servo {bw:g} rad/s, {law} loop: the motor voltage is at the amplifier "
+                                   f"limit in {n_sat} samples (RMS {num(rms_v, 'V')}): the stiff servo turns the "
+                                   "potentiometer's quantisation steps into a limit cycle."))
     return out
 
 
@@ -301,6 +305,6 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     for ts in p["sample_times_s"]:
         v = out.value(f"{label}/Ts={1e3 * ts:g}ms/{p['servo_estimator']}")
         if v is not None:
-            parts.append(f"Ts = {1e3 * ts:g} ms: ζ_1 {metric(v, 'estimated_damping_ratio') or float('nan'):.3g}")
+            parts.append(f"Ts = {1e3 * ts:g} ms: ζ_1 {zeta_text(v)}")
     return (f"{label}, {p['method']} ζ = {p['target_zeta']:g}, {p['servo_estimator']}: " + ", ".join(parts)
             + f" ({len(p['estimators'])} estimators, {len(p['servo_bandwidths'])} servo bandwidths in the report)")
