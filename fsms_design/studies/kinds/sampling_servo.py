@@ -37,7 +37,7 @@ from ...plots import Panel, Trace, decay_envelope, time_response_figure
 from ...prediction import predict
 from ...robustness import flexible_damping, servo_loop_matrix
 from ...sim import SimulationSpec, servo_rate, simulate
-from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
+from ..core import Case, FigureOut, Finding, Outcomes, Override, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import (
     DEG,
@@ -184,7 +184,23 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             ("", "", "ms", "rad/s", "rad/s", "1", "", "", "", "1", "1", "1", "1", "s", "1", "deg", "V", "V"),
             tuple(rows)))
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
-                       figures=tuple(figures), data=data)
+                       figures=tuple(figures), data=data, overrides=sampling_overrides(study, p, out))
+
+
+def sampling_overrides(study: Study, p: Mapping[str, Any], out: Outcomes) -> tuple[Override, ...]:
+    """The sample times the study runs in place of the rig's, and the servo bandwidth in force at each
+    (the servo design caps the rig's bandwidth at a long sample time)."""
+    res = []
+    for label, rig in study.rigs:
+        res.append(Override(label, "control.sample_time", list(p["sample_times_s"]), "s",
+                            "study.sample_times_s: one set of runs per sample time"))
+        for ts in p["sample_times_s"]:
+            v = out.value(f"{label}/Ts={1e3 * ts:g}ms/open")
+            if v is not None and abs(v["servo_bandwidth_rad_s"] - rig.servo.bandwidth) > 1e-9 * rig.servo.bandwidth:
+                res.append(Override(label, f"servo.bandwidth at Ts = {1e3 * ts:g} ms", v["servo_bandwidth_rad_s"],
+                                    "rad/s", f"in force at Ts = {1e3 * ts:g} ms: the servo design caps the rig's "
+                                             f"{num(rig.servo.bandwidth)} rad/s"))
+    return tuple(res)
 
 
 def _pick(d: Mapping[tuple[float, str], Any], keys: tuple[float, ...], which: str, fn: Any) -> tuple[np.ndarray, ...]:
