@@ -39,9 +39,9 @@ from ...mpc import MpcDescription, build_controller
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, time_response_figure
 from ...sim import SimulationSpec, simulate
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import DEG, check_params, distinct, finite, metric, sim_plain, slug
+from ._common import DEG, check_params, distinct, finding, finite, loop_claim, metric, num, sim_plain, slug, zeta_text
 
 LAWS = ("eq28", "eq28+regulation", "mpc")
 LOOPS = ("ideal", "realistic")
@@ -91,8 +91,9 @@ def drift_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str,
     integral = np.trapezoid(q_f, t, axis=0) if t.size > 1 else np.zeros(n)
     out["predicted_drift_rate_rad_s"] = predicted_drift_rate(model, design.G_P, design.G_D, q_f[0], integral)
     q = res.column("q_r")
-    last = t >= t[-1] - 1.0
-    out["final_joint_rad"] = float(np.mean(np.abs(q[last]))) if q.size else float("nan")
+    # at the run's last sample (a literal run ends at the singularity: a mean over its last second would be
+    # an angle the figure never shows at the end)
+    out["final_joint_rad"] = float(abs(q[-1])) if q.size else float("nan")
     out["joint_return_s"] = settling_time(t, q, 0.1) if q.size else float("nan")
     out["singular_cos"] = rig.simulation.singular_cos
     out["mpc"] = law.stats() if law_name == "mpc" else None
@@ -153,7 +154,8 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
         tables.append(Table(
             "runs", "Each law after the pluck: how the run ended, the joint drift rate d(sin q_r)/dt = cos q_r dq_r "
             "(median over the second half of the run) and, for the literal law, its prediction from the momentum "
-            "balance, the joint's return home (time to stay within 10 % of its peak) and the beam's damping",
+            "balance, the joint angle at the end time, the joint's return home (time to stay within 10 % of its "
+            "peak) and the beam's damping",
             ("rig", "loop", "law", "status", "end time", "drift rate", "predicted drift rate", "final |q_r|",
              "peak |q_r|", "joint return", "ζ estimated", "peak voltage", "MPC solve median", "MPC fallbacks",
              "message"),
@@ -165,20 +167,24 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                        data=data)
 
 
-def _findings(label: str, loop: str, runs: Mapping[str, Any]) -> list[str]:
+def _findings(label: str, loop: str, runs: Mapping[str, Any]) -> list[Finding]:
+    """The literal law's drift (an observation: the singularity is the result); the regulated law's and the
+    MPC's claims (the run completes, the beam realises the design's damping) with their statuses."""
     out = []
     lit, reg, mpc = runs.get("eq28"), runs.get("eq28+regulation"), runs.get("mpc")
     if lit is not None:
-        rate = metric(lit, "joint_drift_rate_rad_s")
-        out.append(f"{label}, {loop} loop: the literal Eq. 28 law ends '{lit['status']}' at t = "
-                   f"{lit['end_time_s']:.3g} s; the joint drifts at cos q_r dq_r = "
-                   f"{rate if rate is not None else float('nan'):.4g} rad/s "
-                   f"(momentum balance: {lit['predicted_drift_rate_rad_s']:.4g} rad/s).")
+        out.append(Finding(f"{label}, {loop} loop: the literal Eq. 28 law ends '{lit['status']}' at t = "
+                           f"{num(lit['end_time_s'], 's')}; the joint drifts at cos q_r dq_r = "
+                           f"{num(metric(lit, 'joint_drift_rate_rad_s'), 'rad/s')} (momentum balance: "
+                           f"{num(lit['predicted_drift_rate_rad_s'], 'rad/s')})."))
     for name, v in (("with joint regulation", reg), ("with MPC", mpc)):
         if v is not None:
-            out.append(f"{label}, {loop} loop, {name}: '{v['status']}' after {v['end_time_s']:.3g} s, joint back to "
-                       f"{DEG * v['final_joint_rad']:.3g} deg (peak {DEG * (metric(v, 'peak_joint_rad') or np.nan):.3g}"
-                       f" deg), beam ζ ≈ {metric(v, 'estimated_damping_ratio') or float('nan'):.3g}.")
+            peak = metric(v, "peak_joint_rad")
+            text = (f"{label}, {loop} loop, {name}: '{v['status']}' after {num(v['end_time_s'], 's')}, joint back "
+                    f"to {num(DEG * v['final_joint_rad'], 'deg')} (peak {num(None if peak is None else DEG * peak)}"
+                    f" deg), beam ζ ≈ {zeta_text(v)}.")
+            promised = (v.get("metrics") or {}).get("linear_damping_ratio")
+            out.append(finding(text, [loop_claim(v, promised, f"{loop} loop {name}")]))
     return out
 
 
@@ -188,13 +194,14 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     lit = out.value(f"{label}/{loop}/eq28")
     parts = []
     if lit is not None:
-        parts.append(f"{label}, {loop} loop: literal Eq. 28 drifts at {metric(lit, 'joint_drift_rate_rad_s') or 0:.3g}"
-                     f" rad/s (predicted {lit['predicted_drift_rate_rad_s']:.3g}) and ends {lit['status']} at "
-                     f"{lit['end_time_s']:.3g} s")
+        parts.append(f"{label}, {loop} loop: literal Eq. 28 drifts at "
+                     f"{num(metric(lit, 'joint_drift_rate_rad_s'), 'rad/s')} (predicted "
+                     f"{num(lit['predicted_drift_rate_rad_s'])}) and ends {lit['status']} at "
+                     f"{num(lit['end_time_s'], 's')}")
     for law, name in (("eq28+regulation", "regulated"), ("mpc", "MPC")):
         v = out.value(f"{label}/{loop}/{law}")
         if v is not None:
-            parts.append(f"{name}: joint home to {DEG * v['final_joint_rad']:.2g} deg")
+            parts.append(f"{name}: joint home to {num(DEG * v['final_joint_rad'], 'deg')}")
     return "; ".join(parts) or "no run completed"
 
 
