@@ -188,16 +188,24 @@ def design_verdict(d: Mapping[str, Any], what: str = "design") -> Verdict:
     :attr:`fsms_design.design.DesignResult.verdict`: unstable, target-missed, warning, ok."""
     from ...design.result import TARGET_SHARE, TARGET_WARNING, UNSTABLE_WARNING
 
-    ev = np.asarray(d["eigenvalues"], complex)
-    max_re = float(np.max(ev.real)) if ev.size else math.nan
     zmin, target = float(d["achieved_min_damping"]), float(d["zeta_target"])
-    if not max_re < 0.0:
-        return Verdict(Status.UNSTABLE, f"{what}: closed-loop eigenvalue with Re = {num(max_re)} ≥ 0")
+    stable = stability_verdict(d, what)
+    if not stable.ok:
+        return stable
     if not zmin >= TARGET_SHARE * target:
         return Verdict(Status.TARGET_MISSED, f"{what}: least flexible ζ {num(zmin)} below the target {num(target)}")
     other = [w for w in d.get("warnings", ()) if not w.startswith((UNSTABLE_WARNING, TARGET_WARNING))]
     if other:
         return Verdict(Status.WARNING, f"{what}: {other[0]}")
+    return Verdict(Status.OK)
+
+
+def stability_verdict(d: Mapping[str, Any], what: str = "design") -> Verdict:
+    """``unstable`` when a closed-loop eigenvalue of a design (:func:`design_plain`) has ``Re >= 0``, else ``ok``."""
+    ev = np.asarray(d["eigenvalues"], complex)
+    max_re = float(np.max(ev.real)) if ev.size else math.nan
+    if not max_re < 0.0:
+        return Verdict(Status.UNSTABLE, f"{what}: closed-loop eigenvalue with Re = {num(max_re)} ≥ 0")
     return Verdict(Status.OK)
 
 

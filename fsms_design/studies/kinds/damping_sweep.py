@@ -35,18 +35,24 @@ from ...model import FsmsModel
 from ...plant import DisturbanceSpec
 from ...plots import Panel, Trace, time_response_figure
 from ...sim import SimulationSpec, simulate
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import (
     DEG,
     check_params,
     design_plain,
     distinct,
+    finding,
     finite,
+    loop_claim,
     metric,
+    num,
     panel_lines_figure,
+    realised_verdict,
+    run_verdict,
     sim_plain,
     slug,
+    stability_verdict,
     xy_series,
 )
 
@@ -214,21 +220,35 @@ def _ratio_range(p: Mapping[str, Any], vals: Mapping[tuple[str, float], Any], m:
     return (min(r), max(r)) if r else (float("nan"), float("nan"))
 
 
-def _findings(label: str, p: Mapping[str, Any], vals: Mapping[tuple[str, float], Any]) -> list[str]:
+def _range_text(lo: float, hi: float) -> str:
+    return "– (no damping identified)" if not math.isfinite(lo) else f"{num(lo)}–{num(hi)}"
+
+
+def _findings(label: str, p: Mapping[str, Any], vals: Mapping[tuple[str, float], Any]) -> list[Finding]:
+    """Per method the realised/designed ζ_1 ranges, a claim: the linear first mode reaches its target (a stable
+    design, ζ_1 of at least 0.8 of the target) and each simulated loop realises the linear design's ζ_1
+    (:func:`~._common.loop_claim`)."""
     out = []
     for m in p["methods"]:
-        parts = []
-        for loop in LOOPS:
-            lo, hi = _ratio_range(p, vals, m, loop)
-            parts.append(f"{loop} {lo:.3f}–{hi:.3f}")
+        parts = [f"{loop} {_range_text(*_ratio_range(p, vals, m, loop))}" for loop in LOOPS]
         top = vals.get((m, p["targets"][-1]))
         cost = ""
         if top is not None:
-            cost = (f"; at ζ = {p['targets'][-1]:g} the joint swings "
-                    f"{DEG * (metric(top['realistic'], 'peak_joint_rad') or np.nan):.3g} deg and the motor needs "
-                    f"{metric(top['realistic'], 'peak_voltage_v') or float('nan'):.3g} V peak")
-        out.append(f"{label}, {m}: linear ζ_1/target {parts[0].split(' ', 1)[1]}; realised/linear ζ_1 "
-                   + ", ".join(parts[1:]) + cost + ".")
+            q = metric(top["realistic"], "peak_joint_rad")
+            cost = (f"; at ζ = {p['targets'][-1]:g} the joint swings {num(None if q is None else DEG * q, 'deg')} and "
+                    f"the motor needs {num(metric(top['realistic'], 'peak_voltage_v'), 'V')} peak")
+        claims = []
+        for z in p["targets"]:
+            if (v := vals.get((m, z))) is None:
+                claims.append(run_verdict(None, f"{m}, ζ = {z:g}"))
+                continue
+            # the sweep is about the first mode: the linear ζ_1 against the target (a one-actuator IMSC of n modes
+            # leaves the higher ones near their open-loop damping, which the method comparison reports)
+            claims += [stability_verdict(v["design"], f"{m}, ζ = {z:g} design"),
+                       realised_verdict(finite(v["linear_zeta1"]), z, f"{m}, ζ = {z:g}, linear ζ_1")]
+            claims += [loop_claim(v[loop], v["linear_zeta1"], f"{m}, ζ = {z:g}, {loop} loop") for loop in LOOPS[1:]]
+        out.append(finding(f"{label}, {m}: linear ζ_1/target {parts[0].split(' ', 1)[1]}; realised/linear ζ_1 "
+                           + ", ".join(parts[1:]) + cost + ".", claims))
     return out
 
 
@@ -238,6 +258,6 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     parts = []
     for m in p["methods"]:
         lo, hi = _ratio_range(p, vals, m, "realistic")
-        parts.append(f"{m} {lo:.2f}–{hi:.2f}")
+        parts.append(f"{m} {_range_text(lo, hi)}")
     return (f"{label}, n = {p['modes']}, ζ = {p['targets'][0]:g}–{p['targets'][-1]:g}: realistic-loop ζ_1 / linear "
             "design ζ_1 = " + ", ".join(parts))
