@@ -118,8 +118,24 @@ def test_no_table_runs_off_a_pdf_page(tmp_path: Path) -> None:
     write_report(run, out)
     write_index(out)
     data = json.loads((out / "widey" / "data.json").read_text())
-    assert data["tables"]["wide"]["landscape"] and data["pdf_overflows"] == []
+    assert data["tables"]["wide"]["landscape"] and data["pdf_layout_problems"] == []
     assert check_reports(out, expect=["widey"]) == []
     cells = "".join(f"<td>{123456.789 * (i + 1):.3f}_{'x' * 20}</td>" for i in range(40))
     _w, _n, overflows = render_pdf(f'<html><body><table id="too-wide"><tr>{cells}</tr></table></body></html>')
     assert len(overflows) == 1 and "id=too-wide" in overflows[0] and "beyond the page" in overflows[0]
+
+
+def test_a_figure_split_from_its_caption_is_caught() -> None:
+    """A drawing that fills a page (A4 less the default margins) pushes its caption onto the next: the layout
+    check names the figure and both pages.  The report's CSS scales a drawing to keep its caption with it."""
+    pytest.importorskip("weasyprint")
+    from fsms_design.report.pdf import render_pdf
+    from fsms_design.report.templates import CSS
+
+    svg = '<svg xmlns="http://www.w3.org/2000/svg" width="500" height="960"><rect width="500" height="960"/></svg>'
+    body = (f'<p style="height:700px">text</p><figure id="fig-x">{svg}<figcaption>Figure 1. caption</figcaption>'
+            "</figure>")
+    _w, _n, problems = render_pdf(f"<html><body>{body}</body></html>")
+    assert problems == ["figure fig-x: drawing on page(s) [2], caption on page(s) [3]"]
+    _w, _n, problems = render_pdf(f"<html><head><style>{CSS}</style></head><body>{body}</body></html>")
+    assert not [p for p in problems if p.startswith("figure")], problems

@@ -278,7 +278,7 @@ def _pdf_problems(path: Path, data: dict[str, Any]) -> list[str]:
         every = "".join(_squash(p.extract_text() or "") for p in reader.pages).replace(" ", "")
     except Exception as exc:  # any failure to read is the finding
         return [f"report.pdf does not open: {type(exc).__name__}: {exc}"]
-    out = [f"report.pdf: {o}" for o in data.get("pdf_overflows", [])]
+    out = [f"report.pdf: {o}" for o in data.get("pdf_layout_problems", [])]
     for name, spec in data.get("tables", {}).items():  # a column cut at the page edge loses its header
         lost = [h for h in spec["headers"] if _squash(h).replace(" ", "") not in every]
         if lost:

@@ -55,24 +55,37 @@ def render_pdf(html: str, *, base_url: str | Path | None = None) -> tuple[Callab
 
 
 #: Elements whose right edge must stay within the page's content area (a table cut at the page edge loses
-#: its right-hand columns in print); 0.5 CSS px of rounding allowed (0.13 mm).
+#: its right-hand columns in print); 0.5 CSS px of rounding allowed (0.13 mm).  Inline SVG boxes carry the
+#: namespaced tag ``{http://www.w3.org/2000/svg}svg``.
 CHECKED_TAGS = ("table", "figure", "svg", "img", "pre")
 _SLACK_PX = 0.5
 _MM_PER_PX = 25.4 / 96.0
 
 
+def _tag(box: Any) -> str | None:
+    tag = getattr(box, "element_tag", None)
+    return tag.rpartition("}")[2] if tag else None
+
+
 def page_overflows(doc: Any) -> list[str]:
-    """The boxes of a laid-out WeasyPrint document that reach beyond their page's content area, one line
-    each (page, element, id, how far in mm); empty when everything fits."""
+    """Layout problems of a laid-out WeasyPrint document, one line each (empty when everything fits): boxes
+    that reach beyond their page's content area (page, element, id, how far in mm) and figures whose drawing
+    and caption are on different pages."""
     out = []
+    pages_of: dict[str, dict[str, set[int]]] = {}
     for number, page in enumerate(doc.pages, start=1):
         box = page._page_box
         right = box.content_box_x() + box.width
-        stack = list(box.children)
+        stack = [(c, "") for c in box.children]
         while stack:
-            b = stack.pop()
-            stack.extend(getattr(b, "children", ()) or ())
-            tag = getattr(b, "element_tag", None)
+            b, fig = stack.pop()
+            tag = _tag(b)
+            if tag == "figure":
+                fig = b.element.get("id", "") if getattr(b, "element", None) is not None else ""
+            if fig and tag in ("svg", "img", "figcaption"):
+                pages_of.setdefault(fig, {}).setdefault("caption" if tag == "figcaption" else "drawing",
+                                                        set()).add(number)
+            stack.extend((c, fig) for c in (getattr(b, "children", ()) or ()))
             if tag not in CHECKED_TAGS or type(b).__name__ == "TableBox":  # the table's wrapper box is enough
                 continue
             edge = b.border_box_x() + b.border_width()
@@ -80,4 +93,8 @@ def page_overflows(doc: Any) -> list[str]:
                 ident = b.element.get("id", "") if getattr(b, "element", None) is not None else ""
                 out.append(f"page {number}: <{tag}{f' id={ident}' if ident else ''}> reaches "
                            f"{(edge - right) * _MM_PER_PX:.1f} mm beyond the page's text area")
+    for fig, where in pages_of.items():
+        if where.get("caption") and where.get("drawing") and where["caption"] != where["drawing"]:
+            out.append(f"figure {fig}: drawing on page(s) {sorted(where['drawing'])}, caption on page(s) "
+                       f"{sorted(where['caption'])}")
     return out

@@ -275,7 +275,7 @@ def write_report(run: StudyRun, out_dir: str | Path, *, command: str = "", pdf: 
         writer, pages, overflows = render_pdf(html, base_url=out)
         files.add("report.pdf", writer)
     data = report_data(run, ctx, tables, pages, sorted([*files.paths(), "data.json"]))
-    data["pdf_overflows"] = overflows
+    data["pdf_layout_problems"] = overflows
     files.add_text("data.json", dumps(data) + "\n")
     earlier = _earlier_files(out)
     files.commit()
