@@ -201,6 +201,10 @@ class Panel:
     traces: Sequence[Trace]
 
 
+#: Line styles of the traces of a panel, in order (the envelopes are black dashed lines).
+TRACE_STYLES: tuple[Any, ...] = ("-", (0, (6, 2)), "-.", (0, (1, 1.5)))
+
+
 def decay_envelope(t: ArrayLike, amplitude: float, zeta: float, omega: float) -> Array:
     """``amplitude · exp(−ζ ω t)``: the envelope of a free mode of damping ``ζ``, frequency ``ω`` [rad/s]."""
     return amplitude * np.exp(-zeta * omega * np.asarray(t, float))
@@ -217,8 +221,9 @@ def time_response_figure(panels: Sequence[Panel], *, title: str = "", xlabel: st
             if tr.band is not None:
                 ax.fill_between(t, np.asarray(tr.band[0], float), np.asarray(tr.band[1], float),
                                 color=color, alpha=0.22, lw=0, label=tr.band_label or None)
-            if tr.y is not None:
-                ax.plot(t, np.asarray(tr.y, float), color=color, lw=0.9, label=tr.label)
+            if tr.y is not None:  # a line style per trace, the first widest: curves that coincide stay apart
+                ax.plot(t, np.asarray(tr.y, float), color=color, lw=1.5 if i == 0 else 0.9,
+                        ls=TRACE_STYLES[i % len(TRACE_STYLES)], label=tr.label)
             if tr.envelope is not None:
                 if isinstance(tr.envelope, tuple):
                     lo, hi = (np.asarray(e, float) for e in tr.envelope)

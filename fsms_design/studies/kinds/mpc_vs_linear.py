@@ -86,6 +86,7 @@ def limits_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
     out["joint_limit_rad"] = desc.settings.joint_limit
     out["voltage_limit_v"] = rig.motor.voltage_limit
     out["accel_limit"] = desc.accel_limit_value
+    out["damping_target"] = desc.settings.damping_target
     return out
 
 
@@ -177,6 +178,9 @@ def _figures(study: Study, p: Mapping[str, Any], label: str,
         volts["amplifier limit"] = (plucks, np.full(plucks.size, any_v["voltage_limit_v"]))
         zeta = {LAW_LABELS[law]: _series(p, vals, law, lambda v: metric(v, "estimated_damping_ratio"))
                 for law in p["laws"]}
+        if any_v.get("damping_target"):
+            zeta[f"damping target ζ = {num(any_v['damping_target'])}"] = (plucks, np.full(plucks.size,
+                                                                                     any_v["damping_target"]))
         figs.append(FigureOut(
             "limits", f"limits_{slug(label)}",
             f"{label}: peak joint angle over the joint limit ±{DEG * p['joint_limit_rad']:.3g} deg, peak motor voltage "
