@@ -115,33 +115,47 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             if not vals:
                 continue
             findings += _findings(label, n, p, vals)
-            if study.wants_figure("pole_map"):
-                first = next(iter(vals.values()))
-                poles = {"open loop (joint locked)": _open_poles(first["omega_open"][:n], first["zeta_open"][:n])}
-                poles.update({m: v["design"]["eigenvalues"] for m, v in vals.items()})
-                figures.append(FigureOut(
-                    "pole_map", f"pole_map_{slug(label)}_n{n}",
-                    f"{label}, n = {n}: realised closed-loop poles of each method on the design model "
-                    f"(target ζ = {p['target_zeta']:g}; recomputed from K), with the open-loop beam poles, the view "
-                    "fitted to the beam modes (faster poles counted in the legend). Dashed rays: constant damping "
-                    "ratio.",
-                    pole_map(poles, upper_half=True, focus=beam_focus(poles),
-                             title=f"{label}, n = {n}: closed-loop poles, target ζ = {p['target_zeta']:g}")))
-            if study.wants_figure("spillover"):
-                first = next(iter(vals.values()))
-                big = first["eval_modes"]
-                ks = np.arange(1, big + 1)
-                curves = {"open loop": (ks, first["zeta_open"])}
-                curves.update({m: (ks, v["eval_zeta"]) for m, v in vals.items()})
-                curves[f"target ζ = {p['target_zeta']:g}"] = (ks, np.full(big, p["target_zeta"]))
-                curves["ζ = 0 (below: unstable)"] = (ks, np.zeros(big))
-                figures.append(FigureOut(
-                    "spillover", f"spillover_{slug(label)}_n{n}",
-                    f"{label}: gains designed with n = {n} modes evaluated on the {big}-mode model (zeros on the "
-                    f"extra coordinates). Damping ratio of each beam mode; modes 1..{n} are modelled, "
-                    f"{n + 1}..{big} are not; below ζ = 0 a mode is unstable.",
-                    line_figure(curves, xlabel="beam mode number k [1]", ylabel="damping ratio ζ_k [1]",
-                                title=f"{label}: spillover of n = {n} designs on {big} modes")))
+            figures += _figures(study, p, label, n, vals)
+    tables = _tables(study, p, design_rows, mode_rows, spill_rows)
+    return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
+                       figures=tuple(figures), data=data)
+
+
+def _figures(study: Study, p: Mapping[str, Any], label: str, n: int, vals: Mapping[str, Any]) -> list[FigureOut]:
+    """The pole map and the spillover figure of the designs with ``n`` modes."""
+    figures = []
+    if study.wants_figure("pole_map"):
+        first = next(iter(vals.values()))
+        poles = {"open loop (joint locked)": _open_poles(first["omega_open"][:n], first["zeta_open"][:n])}
+        poles.update({m: v["design"]["eigenvalues"] for m, v in vals.items()})
+        figures.append(FigureOut(
+            "pole_map", f"pole_map_{slug(label)}_n{n}",
+            f"{label}, n = {n}: realised closed-loop poles of each method on the design model "
+            f"(target ζ = {p['target_zeta']:g}; recomputed from K), with the open-loop beam poles, the view "
+            "fitted to the beam modes (faster poles counted in the legend). Dashed rays: constant damping "
+            "ratio.",
+            pole_map(poles, upper_half=True, focus=beam_focus(poles),
+                     title=f"{label}, n = {n}: closed-loop poles, target ζ = {p['target_zeta']:g}")))
+    if study.wants_figure("spillover"):
+        first = next(iter(vals.values()))
+        big = first["eval_modes"]
+        ks = np.arange(1, big + 1)
+        curves = {"open loop": (ks, first["zeta_open"])}
+        curves.update({m: (ks, v["eval_zeta"]) for m, v in vals.items()})
+        curves[f"target ζ = {p['target_zeta']:g}"] = (ks, np.full(big, p["target_zeta"]))
+        curves["ζ = 0 (below: unstable)"] = (ks, np.zeros(big))
+        figures.append(FigureOut(
+            "spillover", f"spillover_{slug(label)}_n{n}",
+            f"{label}: gains designed with n = {n} modes evaluated on the {big}-mode model (zeros on the "
+            f"extra coordinates). Damping ratio of each beam mode; modes 1..{n} are modelled, "
+            f"{n + 1}..{big} are not; below ζ = 0 a mode is unstable.",
+            line_figure(curves, xlabel="beam mode number k [1]", ylabel="damping ratio ζ_k [1]",
+                        title=f"{label}: spillover of n = {n} designs on {big} modes")))
+    return figures
+
+
+def _tables(study: Study, p: Mapping[str, Any], design_rows: list[tuple], mode_rows: list[tuple],
+            spill_rows: list[tuple]) -> list[Table]:
     tables = []
     if study.wants_table("designs"):
         tables.append(Table(
@@ -162,8 +176,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             ("rig", "n", "method", "N", "mode", "modelled", "open-loop ω", "open-loop ζ", "closed-loop ω",
              "closed-loop ζ", "Δζ"), ("", "1", "", "1", "1", "", "rad/s", "1", "rad/s", "1", "1"),
             tuple(spill_rows)))
-    return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
-                       figures=tuple(figures), data=data)
+    return tables
 
 
 def beam_focus(poles: Mapping[str, Any], reach: float = 1.5) -> np.ndarray:
