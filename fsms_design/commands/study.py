@@ -135,12 +135,17 @@ def _collect(args: argparse.Namespace, results: dict[str, Any], name: str, get: 
     results[name] = r
     verdict = r.get("verdict") or {}
     state = (r["status"] if verdict.get("status", "ok") == "ok" else
-             f"{r['status']}, verdict {verdict['status']} ({one_line(verdict.get('reason', ''))})")
+             f"{r['status']}, verdict {verdict['status']} ({_cut(one_line(verdict.get('reason', '')))})")
     state = state if not r["error"] else f"FAILED ({r['error']})"
     _say(args, f"{name}: {state}: {r['summary']} [{r['cases']} cases, {r['cached']} cached, "
                f"{len(r['failed_cases'])} failed; {r['wall_s']:.1f} s] -> {r['report']}")
     for c in r["failed_cases"]:
         print(one_line(f"fsms-design study: {name}: case {c['key']} failed: {c['error']}"), file=sys.stderr)
+
+
+def _cut(text: str, limit: int = 160) -> str:
+    """``text`` cut at ``limit`` characters with an ellipsis (the report has the whole reason)."""
+    return text if len(text) <= limit else text[: limit - 1].rstrip() + "…"
 
 
 def _say(args: argparse.Namespace, text: str) -> None:
