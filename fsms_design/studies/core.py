@@ -348,8 +348,15 @@ class StudyResult:
 
     @property
     def verdict(self) -> Verdict:
-        """The study's status: the worst of its findings' (``ok`` when no finding claims anything)."""
-        return worst(Verdict(f.status, f.reason or f.text) for f in self.findings if f.status is not None)
+        """The study's status: the worst of its findings' (``ok`` when no finding claims anything); with more
+        than two claims of that status the reason counts them and gives the first."""
+        claims = [Verdict(f.status, f.reason or f.text) for f in self.findings if f.status is not None]
+        top = worst(claims)
+        same = [v for v in claims if v.status is top.status]
+        if top.ok or len(same) <= 2:
+            return top
+        return Verdict(top.status, f"{len(same)} of {len(claims)} claims {top.status.value}: {same[0].reason} "
+                                   f"(and {len(same) - 1} more: see the findings)", top.numbers)
 
 
 @dataclass(frozen=True)
