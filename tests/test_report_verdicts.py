@@ -139,3 +139,20 @@ def test_a_figure_split_from_its_caption_is_caught() -> None:
     assert problems == ["figure fig-x: drawing on page(s) [2], caption on page(s) [3]"]
     _w, _n, problems = render_pdf(f"<html><head><style>{CSS}</style></head><body>{body}</body></html>")
     assert not [p for p in problems if p.startswith("figure")], problems
+
+
+def test_a_study_verdict_counts_many_claims_of_its_status() -> None:
+    """The worst status wins; more than two claims of it are counted, the first reason given (the index line
+    stays readable), fewer are joined; observations (no status) claim nothing."""
+    from fsms_design.studies import StudyResult
+    from fsms_design.studies.core import Finding
+
+    many = StudyResult("s", findings=[Finding("obs"), Finding("a", "ok"),
+                                      *(Finding(f"c{i}", "spillover-unstable", f"r{i}") for i in range(4)),
+                                      Finding("w", "warning", "w0")])
+    v = many.verdict
+    assert v.status is Status.SPILLOVER_UNSTABLE
+    assert v.reason == "4 of 6 claims spillover-unstable: r0 (and 3 more: see the findings)"
+    two = StudyResult("s", findings=[Finding("c0", "unstable", "r0"), Finding("c1", "unstable", "r1")])
+    assert two.verdict.reason == "r0; r1"
+    assert StudyResult("s", findings=["plain text"]).verdict.ok
