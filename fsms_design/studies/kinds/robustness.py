@@ -272,7 +272,7 @@ def _findings(label: str, p: Mapping[str, Any], mc: Mapping[str, Any], nom: Mapp
         j = int(np.nanargmax(np.abs(slopes * spread))) if np.isfinite(slopes).any() else 0
         nz = claimed_zeta(nom[d], "zeta_servo", modes)[0] if nom.get(d) else None
         text = (f"{label}, {d} (claims mode {_mode_text(modes)}): servo-loop ζ P5/P50/P95 = {num(_pct(zc, 5))}/"
-                f"{num(_pct(zc, 50))}/{num(_pct(zc, 95))} (nominal {num(finite(nz))}); "
+                f"{num(_pct(zc, 50))}/{num(_pct(zc, 95))} (nominal ζ {num(finite(nz))}); "
                 f"{num(100 * float(np.mean(zc >= p['target_zeta'] * (1 - 1e-9))))} % ≥ target; most sensitive to "
                 f"{mc['keys'][j]} (Δζ {num(finite(slopes[j] * spread[j]))} over ±{spread[j]:g}); peak joint angle "
                 f"P95 {num(_pct(DEG * m['peak_joint_rad'], 95), 'deg')}.")
