@@ -120,6 +120,48 @@ def pole_map(
     return fig
 
 
+def pole_chart(
+    poles: Mapping[str, ArrayLike],
+    *,
+    title: str = "",
+    target: float | None = None,
+    markers: Sequence[str] = ("x", "o", "+", "s", "^", "d", "v"),
+) -> Figure:
+    """Damping ratio against natural frequency of each oscillatory pole (one of each pair), log frequency axis.
+
+    Unlike a linear s-plane map, modes from 10 to 1000 rad/s are all readable; ``ζ = −Re s/|s|``,
+    ``ω = |s|``.  Real poles (no oscillation) are left out and counted in their set's legend entry.
+    The damping axis is logarithmic when every ratio is positive, else symmetric-logarithmic
+    (linear within ±10⁻³) so that an unstable pole (ζ < 0) shows below the dotted ζ = 0 line.
+    ``target`` draws the dashed damping target.  The legend is below the axes.
+    """
+    fig, (ax,) = _figure(7.0, 4.4 + 0.2 * ((len(poles) + 2) // 3))
+    all_z = []
+    for i, (name, p) in enumerate(poles.items()):
+        p = np.atleast_1d(np.asarray(p, complex))
+        osc = p[p.imag > 1e-9 * np.maximum(1.0, np.abs(p))]
+        w, z = np.abs(osc), -osc.real / np.maximum(np.abs(osc), 1e-300)
+        all_z += list(z)
+        real = int(np.sum(np.abs(p.imag) <= 1e-9 * np.maximum(1.0, np.abs(p))))
+        m = markers[i % len(markers)]
+        face = "none" if m in "os^dv" else None
+        ax.scatter(w, z, marker=m, s=46, zorder=3, facecolors=face, edgecolors=f"C{i}" if face else None,
+                   color=None if face else f"C{i}", label=name + (f" ({real} real poles not shown)" if real else ""))
+    if target is not None:
+        ax.axhline(target, color="k", ls="--", lw=0.9, label=f"target ζ = {target:g}")
+    ax.set_xscale("log")
+    if all_z and min(all_z) <= 0.0:
+        ax.set_yscale("symlog", linthresh=1e-3)
+        ax.axhline(0.0, color="0.3", ls=":", lw=0.8, label="ζ = 0 (below: unstable)")
+    else:
+        ax.set_yscale("log")
+    ax.set_xlabel(label("natural frequency |s|", "rad/s"))
+    ax.set_ylabel(label("damping ratio ζ = −Re s / |s|", "1"))
+    ax.set_title(title or "Damping ratio against frequency of each mode")
+    legend_below(fig, [ax], fontsize=8)
+    return fig
+
+
 def _pole_sets(ax: Any, poles: Mapping[str, ArrayLike], markers: Sequence[str], view: tuple[float, float, float],
                upper_half: bool) -> None:
     """Each pole set in its colour and marker; its legend entry counts the poles beyond the view."""

@@ -94,3 +94,20 @@ def test_pole_map_fits_the_beam_modes() -> None:
     assert ax.get_ylim()[1] == pytest.approx(1.12 * abs(beam[1]))  # the 12 % margin of the view
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert labels == ["open loop", "closed loop (1 beyond the view)"]
+
+
+def test_pole_chart_places_each_mode_at_its_damping_and_frequency() -> None:
+    """ζ–ω chart: s = ω(−ζ + j√(1−ζ²)) is drawn at (ω, ζ) to round-off; real poles are counted, not drawn;
+    an unstable pole switches the damping axis to symlog with the ζ = 0 line."""
+    from fsms_design.plots import pole_chart
+
+    pairs = [(15.3, 0.05), (197.0, 0.0066), (628.0, 0.2)]
+    s = [w * (-z + 1j * np.sqrt(1 - z**2)) for w, z in pairs]
+    fig = pole_chart({"loop": [*s, np.conj(s[0]), -700.0 + 0j]}, target=0.05)
+    ax = fig.axes[0]
+    xy = ax.collections[0].get_offsets()
+    assert np.allclose(np.asarray(xy), pairs, rtol=1e-12)
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["loop (1 real poles not shown)", "target ζ = 0.05"]
+    unstable = pole_chart({"loop": [0.5 + 20j]})
+    assert unstable.axes[0].get_yscale() == "symlog"

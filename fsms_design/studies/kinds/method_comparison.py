@@ -30,7 +30,7 @@ from ...config import MAX_MODES, Rig
 from ...design import METHODS, DesignOptions, tune
 from ...design.analysis import prepare, split_modes
 from ...model import FsmsModel
-from ...plots import line_figure, pole_map
+from ...plots import line_figure, pole_chart
 from ...status import Status, Verdict
 from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
@@ -131,11 +131,11 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, n: int, vals: Mappi
         figures.append(FigureOut(
             "pole_map", f"pole_map_{slug(label)}_n{n}",
             f"{label}, n = {n}: realised closed-loop poles of each method on the design model "
-            f"(target ζ = {p['target_zeta']:g}; recomputed from K), with the open-loop beam poles, the view "
-            "fitted to the beam modes (faster poles counted in the legend). Dashed rays: constant damping "
-            "ratio.",
-            pole_map(poles, upper_half=True, focus=beam_focus(poles),
-                     title=f"{label}, n = {n}: closed-loop poles, target ζ = {p['target_zeta']:g}")))
+            f"(target ζ = {p['target_zeta']:g}; recomputed from K) with the open-loop beam poles: the damping ratio "
+            "of each oscillatory pole against its natural frequency (log axis, so that every beam mode is readable; "
+            "dashed: the target).",
+            pole_chart(poles, target=p["target_zeta"],
+                       title=f"{label}, n = {n}: closed-loop poles, target ζ = {p['target_zeta']:g}")))
     if study.wants_figure("spillover"):
         first = next(iter(vals.values()))
         big = first["eval_modes"]
@@ -177,15 +177,6 @@ def _tables(study: Study, p: Mapping[str, Any], design_rows: list[tuple], mode_r
              "closed-loop ζ", "Δζ"), ("", "1", "", "1", "1", "", "rad/s", "1", "rad/s", "1", "1"),
             tuple(spill_rows)))
     return tables
-
-
-def beam_focus(poles: Mapping[str, Any], reach: float = 1.5) -> np.ndarray:
-    """The poles a map should show: the open-loop beam poles and every pole within ``reach`` × their largest
-    ``|s|`` (a closed loop moves the beam modes little in frequency; a fast joint pole would crush them)."""
-    open_p = np.asarray(poles["open loop (joint locked)"], complex)
-    limit = reach * float(np.max(np.abs(open_p))) if open_p.size else np.inf
-    allp = np.concatenate([np.atleast_1d(np.asarray(v, complex)) for v in poles.values()])
-    return allp[np.abs(allp) <= limit]
 
 
 def _findings(label: str, n: int, p: Mapping[str, Any], vals: Mapping[str, Any]) -> list[Finding]:

@@ -50,7 +50,7 @@ from ...modal import modal_analysis
 from ...model import FsmsModel
 from ...modes import cantilever_tip_mass_frequencies
 from ...plant import DisturbanceSpec
-from ...plots import Panel, Trace, decay_envelope, pole_map, time_response_figure
+from ...plots import Panel, Trace, decay_envelope, pole_chart, time_response_figure
 from ...prediction import predict
 from ...sim import SimulationSpec, simulate
 from ...status import worst
@@ -239,9 +239,10 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in lab)
                 figures.append(FigureOut(
                     "pole_map", f"pole_map_{safe}",
-                    f"Open-loop poles of {lab} (linearised at q_r0 = 0) with the joint locked and free; dashed "
-                    "rays: constant damping ratio. The flexible poles sit at the configured modal damping.",
-                    pole_map(poles, upper_half=True, title=f"Open-loop poles, {lab}")))
+                    f"Open-loop poles of {lab} (linearised at q_r0 = 0) with the joint locked and free: the damping "
+                    "ratio of each oscillatory pole against its natural frequency (log axis). The flexible poles sit "
+                    "at the configured modal damping.",
+                    pole_chart(poles, title=f"Open-loop poles, {lab}")))
     findings = (*_findings(p, labels, obs, dec), *_loop_findings(p, loops))
     summary = _summary(p, obs, loops)
     data = {lab: {k: v for k, v in d.items() if k not in ("t_s", "w_tip", "strain_1", "strain_2", "strain_3")}
