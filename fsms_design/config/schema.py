@@ -1,31 +1,18 @@
-"""Rig configuration: the TOML schema of DESIGN.md loaded into frozen, validated dataclasses.
+"""The rig's TOML schema: one frozen, validated dataclass per section and the :class:`Rig` of them all.
 
-A configuration is a preset shipped with the package (``unitau``, ``paper-table1``) or a
-TOML file.  A file overrides any subset of a preset: it starts from ``unitau`` unless it
-names another with a top-level ``base = "paper-table1"``.
-
-Every value is checked when the dataclasses are built (by :mod:`fsms_design.checks`): unknown
-keys, wrong types, NaN/inf and values outside each key's physical range raise
-:class:`~fsms_design.errors.ConfigError`, whose one-line message names the key, the value and
-the valid range.  The ranges keep every derived quantity finite; what needs more than one key
-(damping ratios per mode, the tip-mass ratio, the first locked mode) is checked on the whole rig.
-
-Preset files mark each value the paper does not give in an ``[assumptions]`` table
-(``"section.key" = "reason"``); a value a user file overrides is no longer an assumption.
+Every field carries its check, unit and documentation as metadata (:func:`fsms_design.checks.setting`);
+:mod:`fsms_design.config.loading` reads files and presets into these classes.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import MISSING, dataclass, field, fields
-from importlib import resources
-from pathlib import Path
+from dataclasses import dataclass, field, fields
 from typing import Any
 
-from .checks import (
+from ..checks import (
     MAX_DURATION,
     MAX_MODES,
     MODE_COUNT,
@@ -36,14 +23,12 @@ from .checks import (
     Check,
     Choice,
     Items,
-    check_value,
-    read_toml,
     setting,
 )
-from .checks import check_fields as check_fields  # the mechanism, re-exported for the descriptions
-from .checks import check_modes as check_modes
-from .errors import ConfigError
-from .frozen import FrozenMap
+from ..checks import check_fields as check_fields  # the mechanism, re-exported for the descriptions
+from ..checks import check_modes as check_modes
+from ..errors import ConfigError
+from ..frozen import FrozenMap
 
 PRESETS = ("unitau", "paper-table1")
 DEFAULT_PRESET = "unitau"
@@ -118,6 +103,21 @@ class Beam:
         """Modal damping ratios for ``n`` modes.
 
         A single number applies to every mode; a list must give at least ``n`` values.
+
+        Parameters
+        ----------
+        n : int
+            Number of assumed modes.
+
+        Returns
+        -------
+        tuple of float
+            ``n`` open-loop damping ratios, mode 1 first.
+
+        Raises
+        ------
+        ConfigError
+            When a list gives fewer than ``n`` values.
         """
         z = self.damping_ratio
         if len(z) == 1:
@@ -398,7 +398,14 @@ class Rig:
         return self.link.mass + self.link.hub_mass
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
-        """Plain nested dict of every value that is set (TOML-able; a derived ``I`` is omitted)."""
+        """Plain nested dict of every value that is set (TOML-able; a derived ``I`` is omitted).
+
+        Returns
+        -------
+        dict
+            ``section -> {key: value}``, tuples as lists, ``None`` values left out;
+            :func:`build_rig` of it gives this rig back.
+        """
         out: dict[str, dict[str, Any]] = {}
         for sec, cls in SECTIONS.items():
             obj = getattr(self, sec)
@@ -412,7 +419,15 @@ class Rig:
         return out
 
     def describe(self) -> list[dict[str, Any]]:
-        """One row per key: section, key, value, unit, description and assumption (or None)."""
+        """One row per key: section, key, value, unit, description and assumption (or None).
+
+        Returns
+        -------
+        list of dict
+            Rows with ``key`` (``"section.name"``), ``value``, ``unit``, ``description`` and
+            ``assumption`` (the preset's reason, or ``None`` for a value the paper gives or the
+            user set); the derived ``beam.area_moment`` is filled in.
+        """
         rows = []
         for sec, cls in SECTIONS.items():
             obj = getattr(self, sec)
@@ -432,67 +447,42 @@ class Rig:
         return rows
 
     def with_values(self, **sections: Mapping[str, Any]) -> Rig:
-        """A copy with some values replaced, validated like a file (e.g. ``link={"mass": 1}``)."""
+        """A copy with some values replaced, validated like a file.
+
+        Parameters
+        ----------
+        **sections : mapping
+            Per section the keys to replace, e.g. ``link={"mass": 1.0}``; a replaced value is
+            no longer an assumption.
+
+        Returns
+        -------
+        Rig
+            The new, validated rig (same ``name``).
+
+        Raises
+        ------
+        ConfigError
+            On an unknown section or key, or a value out of range.
+
+        Examples
+        --------
+        >>> from fsms_design.config import load_rig
+        >>> load_rig("unitau").with_values(link={"mass": 0.5}).link.mass
+        0.5
+        """
+        from .loading import _merge, build_rig  # the loader builds on this module
+
         data = self.to_dict()
         assumptions = dict(self.assumptions)
         _merge(data, sections, assumptions)
         return build_rig(data, name=self.name, assumptions=assumptions)
 
-
-# --------------------------------------------------------------------------- loading
-def build_section(sec: str, cls: type, data: Mapping[str, Any]) -> Any:
-    """Build the section dataclass ``cls`` from ``data``, checking every key by its field metadata."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(sec, data, f"a table [{sec}]")
-    known = {f.name: f for f in fields(cls)}
-    for k in data:
-        if k not in known:
-            raise ConfigError(f"{sec}.{k}", data[k], f"one of the keys {sorted(known)} (unknown key)")
-    kwargs: dict[str, Any] = {}
-    for name, f in known.items():
-        key = f"{sec}.{name}"
-        if name not in data:
-            if f.metadata["optional"] or f.default is not MISSING:
-                continue
-            raise ConfigError(key, None, f"a value (required, {f.metadata['doc']})")
-        kwargs[name] = check_value(key, data[name], f.metadata["check"], f.metadata["unit"])
-    return cls(**kwargs)
-
-
-def build_rig(
-    data: Mapping[str, Any], *, name: str = "custom", assumptions: Mapping[str, str] | None = None
-) -> Rig:
-    """Build and validate a :class:`Rig` from a nested mapping (as read from TOML).
-
-    Raises
-    ------
-    ConfigError
-        On the first unknown key, wrong type or out-of-range value.
-    """
-    for sec in data:
-        if sec not in SECTIONS:
-            raise ConfigError(sec, data[sec], f"one of the sections {sorted(SECTIONS)} (unknown section)")
-    parts = {sec: build_section(sec, cls, data.get(sec, {})) for sec, cls in SECTIONS.items()}
-    rig = Rig(**parts, name=name, assumptions=FrozenMap(assumptions))
-    _check_rig(rig)
-    return rig
-
-
-def _check_rig(rig: Rig) -> None:
-    """The checks that need more than one key: damping ratios per mode, tip-mass ratio, first mode."""
-    rig.beam.damping_ratios(rig.model.modes)  # a list must cover the modes the rig's model uses
-    b = rig.beam
-    beam_mass = b.mass_per_length * b.length
-    mu = rig.tip_mass / beam_mass
-    if mu > MAX_TIP_MASS_RATIO:
-        key, value = ("link.mass", rig.link.mass) if rig.link.mass >= rig.link.hub_mass else \
-            ("link.hub_mass", rig.link.hub_mass)
-        raise ConfigError(key, value, f"a tip mass link.mass + link.hub_mass <= {MAX_TIP_MASS_RATIO:g} times the "
-                                      f"beam's mass beam.mass_per_length * beam.length = {beam_mass:.4g} kg (tip-mass "
-                                      f"ratio {mu:.3g}; beyond it the beam's mass matrix is too ill-conditioned)")
-    w1 = first_mode_estimate(b, rig.tip_mass)
-    if not FIRST_MODE.ok(w1):
-        raise _first_mode_error(b, rig.tip_mass, w1)
+    def __repr__(self) -> str:  # one line (the dataclass's would list every value of every section)
+        b = self.beam
+        return (f"Rig({self.name!r}: beam {b.length:g} m, tip mass {self.tip_mass:.4g} kg, first locked mode ~ "
+                f"{first_mode_estimate(b, self.tip_mass):.3g} rad/s, model.modes {self.model.modes}, "
+                f"Ts {self.control.sample_time:g} s)")
 
 
 def first_mode_estimate(beam: Beam, tip_mass: float) -> float:
@@ -500,6 +490,25 @@ def first_mode_estimate(beam: Beam, tip_mass: float) -> float:
 
     Within 1.5 % of the exact frequency for every tip-mass ratio (exact as mu -> inf), and cheap:
     a rig is built for every Monte Carlo sample.
+
+    Parameters
+    ----------
+    beam : Beam
+        The beam.
+    tip_mass : float
+        The point mass at the tip [kg], ``m_r + m_m`` with the joint locked.
+
+    Returns
+    -------
+    float
+        The estimated first natural frequency [rad/s].
+
+    Examples
+    --------
+    >>> from fsms_design.config import load_rig, first_mode_estimate
+    >>> rig = load_rig("unitau")
+    >>> round(first_mode_estimate(rig.beam, rig.tip_mass), 1)  # exact: 15.3 rad/s (docs/model.rst item 2)
+    15.3
     """
     return math.sqrt(3.0 * beam.EI / (beam.length**3 * (tip_mass + 0.2357 * beam.mass_per_length * beam.length)))
 
@@ -531,68 +540,3 @@ def _first_mode_error(beam: Beam, tip_mass: float, w1: float) -> ConfigError:
     return ConfigError("beam.youngs_modulus", beam.youngs_modulus,
                        f"a beam whose first locked mode ({w1:.3g} rad/s) lies in [{lo:g}, {hi:g}] rad/s (no Young's "
                        "modulus or length in range gives that: change the section or the tip mass)")
-
-
-def _preset_data(preset: str) -> tuple[dict[str, Any], dict[str, str]]:
-    if preset not in PRESETS:
-        raise ConfigError("config", preset, f"a preset name {list(PRESETS)} or an existing TOML file")
-    text = resources.files("fsms_design.presets").joinpath(f"{preset}.toml").read_text("utf-8")
-    data = read_toml(text, preset)
-    assumptions = data.pop("assumptions", {})
-    return data, dict(assumptions)
-
-
-def _merge(base: dict[str, Any], over: Mapping[str, Any], assumptions: dict[str, str]) -> None:
-    for sec, vals in over.items():
-        if sec not in SECTIONS:
-            raise ConfigError(sec, vals, f"one of the sections {sorted(SECTIONS)} (unknown section)")
-        if not isinstance(vals, Mapping):
-            raise ConfigError(sec, vals, f"a table [{sec}]")
-        tgt = base.setdefault(sec, {})
-        for k, v in vals.items():
-            tgt[k] = v
-            assumptions.pop(f"{sec}.{k}", None)
-
-
-def load_rig(spec: str | Path | None = None, *, modes: int | None = None) -> Rig:
-    """Load a rig from a preset name or a TOML file.
-
-    Parameters
-    ----------
-    spec
-        ``None`` (the default preset), a preset name, or a path to a TOML file that
-        overrides any subset of its ``base`` preset (default ``unitau``).
-    modes
-        If given, overrides ``model.modes`` (validated to 1..12).
-
-    Returns
-    -------
-    Rig
-        The validated rig, with the assumptions still in force.
-    """
-    spec = DEFAULT_PRESET if spec is None else str(spec)
-    if spec in PRESETS:
-        data, assumptions = _preset_data(spec)
-        name = spec
-    else:
-        path = Path(spec)
-        if not path.is_file():
-            raise ConfigError("config", spec, f"a preset name {list(PRESETS)} or an existing TOML file")
-        try:
-            text = path.read_text("utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError("config", spec, f"a readable UTF-8 TOML file ({exc})") from None
-        user = read_toml(text, spec)
-        base = user.pop("base", DEFAULT_PRESET)
-        if not isinstance(base, str) or base not in PRESETS:
-            raise ConfigError("base", base, f"one of the presets {list(PRESETS)}")
-        if "assumptions" in user:
-            raise ConfigError("assumptions", user["assumptions"], "no [assumptions] table in a user file")
-        data, assumptions = _preset_data(base)
-        data = copy.deepcopy(data)
-        _merge(data, user, assumptions)
-        name = str(path)
-    if modes is not None:
-        data.setdefault("model", {})["modes"] = modes
-        assumptions.pop("model.modes", None)
-    return build_rig(data, name=name, assumptions=assumptions)
