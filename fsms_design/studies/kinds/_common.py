@@ -14,6 +14,9 @@ import numpy as np
 
 from ...analysis import closed_loop_metrics
 from ...checks import AnyCheck, Choice, Items, check_value
+from ...plots import legend_below
+from ...status import Status, Verdict, worst
+from ..core import Finding, fmt_num
 
 #: Most samples of a time series kept for a figure (a 45 s record at 1 ms is decimated 18x;
 #: a 2.4 Hz oscillation keeps > 20 points per period).
@@ -169,9 +172,131 @@ def panel_lines_figure(panels: Sequence[tuple[Any, ...]], *, xlabel: str, ylabel
         ax.set_xlabel(xlabel, fontsize=8)
         if len(panel) > 2:
             ax.set_ylabel(panel[2])
-        ax.legend(fontsize=6.5) if not sharey or ax is axes[0] else None
+    legend_below(fig, axes, fontsize=6.5)  # below the panels: never over a curve
     if ylabel:
         axes[0].set_ylabel(ylabel)
     if title:
         fig.suptitle(title, fontsize=10)
     return fig
+
+
+# --------------------------------------------------------------------------- verdicts of findings
+#: Share of the design's (or the target's) damping a simulated loop must realise for its claim to stand:
+#: the decay identification of a noisy sampled loop scatters by a few per cent, a loop that realises
+#: less than 80 % of what the design promises has lost the claim.
+REALISED_SHARE = 0.8
+
+
+def num(v: Any, unit: str = "") -> str:
+    """A number as the report shows it (three significant figures, "–" for a missing one), with its unit."""
+    return fmt_num(v, unit)
+
+
+def design_verdict(d: Mapping[str, Any], what: str = "design") -> Verdict:
+    """The verdict of a design from its plain numbers (:func:`design_plain`), by the rule of
+    :attr:`fsms_design.design.DesignResult.verdict`: unstable, target-missed, warning, ok."""
+    from ...design.result import TARGET_SHARE, TARGET_WARNING, UNSTABLE_WARNING
+
+    zmin, target = float(d["achieved_min_damping"]), float(d["zeta_target"])
+    stable = stability_verdict(d, what)
+    if not stable.ok:
+        return stable
+    if not zmin >= TARGET_SHARE * target:
+        return Verdict(Status.TARGET_MISSED, f"{what}: least flexible ζ {num(zmin)} below the target {num(target)}")
+    other = [w for w in d.get("warnings", ()) if not w.startswith((UNSTABLE_WARNING, TARGET_WARNING))]
+    if other:
+        return Verdict(Status.WARNING, f"{what}: {other[0]}")
+    return Verdict(Status.OK)
+
+
+def stability_verdict(d: Mapping[str, Any], what: str = "design") -> Verdict:
+    """``unstable`` when a closed-loop eigenvalue of a design (:func:`design_plain`) has ``Re >= 0``, else ``ok``."""
+    ev = np.asarray(d["eigenvalues"], complex)
+    max_re = float(np.max(ev.real)) if ev.size else math.nan
+    if not max_re < 0.0:
+        return Verdict(Status.UNSTABLE, f"{what}: closed-loop eigenvalue with Re = {num(max_re)} ≥ 0")
+    return Verdict(Status.OK)
+
+
+def run_verdict(v: Mapping[str, Any] | None, what: str) -> Verdict:
+    """The verdict of a simulation from its plain status (:func:`sim_plain`); a missing run is ``failed``."""
+    if v is None:
+        return Verdict(Status.FAILED, f"{what}: the run failed")
+    status = Status(v["status"])
+    if status is Status.OK:
+        return Verdict(Status.OK)
+    return Verdict(status, f"{what}: {status.value}" + (f" ({v['message']})" if v.get("message") else ""))
+
+
+def realised_verdict(realised: float | None, promised: float | None, what: str,
+                     share: float = REALISED_SHARE, decay: Mapping[str, Any] | None = None) -> Verdict:
+    """``no-decay`` (or the decay's own status and reason, from ``decay``: the ``metrics["decay"]`` of
+    :func:`sim_plain`) when no damping was identified, ``target-missed`` below ``share`` of the promise."""
+    if realised is None:
+        if decay and decay.get("status") not in (None, "ok"):
+            return Verdict(decay["status"], f"{what}: no damping measured: {decay.get('reason') or decay['status']}")
+        return Verdict(Status.NO_DECAY, f"{what}: no decay identified above the noise floor")
+    if promised is not None and realised < share * promised:
+        return Verdict(Status.TARGET_MISSED, f"{what}: realised ζ {num(realised)} is below {share:.0%} of the "
+                                             f"{num(promised)} promised")
+    return Verdict(Status.OK)
+
+
+#: Share of MPC steps that may overrun the re-plan period before the real-time claim is lost (a rare
+#: overrun on a shared machine is a ``warning``; more than 1 % of the steps late is a controller that
+#: does not keep its period).
+LATE_SHARE = 0.01
+
+
+def realtime_verdict(stats: Iterable[Mapping[str, Any]], what: str, late_share: float = LATE_SHARE) -> Verdict:
+    """The real-time claim of MPC runs: every step's solve within the re-plan period.
+
+    ``stats`` are :meth:`fsms_design.mpc.MpcController.stats` of one or more runs (``period_ms``,
+    ``steps_over_period``, ``solve_ms_max``, ``solve_ms_p99``, ``steps``).  ``ok`` when no step was
+    slower than the period, ``warning`` when some were (at most ``late_share`` of them),
+    ``target-missed`` beyond; without measured steps ``warning`` (nothing to claim).
+    """
+    st = [s for s in stats if s and s.get("steps")]
+    if not st:
+        return Verdict(Status.WARNING, f"{what}: no MPC step timed, the real-time claim is not checked")
+    steps = sum(int(s["steps"]) for s in st)
+    late = sum(int(s.get("steps_over_period") or 0) for s in st)
+    worst_ms = max(float(s["solve_ms_max"]) for s in st if s.get("solve_ms_max") is not None)
+    p99 = max(float(s["solve_ms_p99"]) for s in st if s.get("solve_ms_p99") is not None)
+    period = min(float(s["period_ms"]) for s in st)
+    numbers = {"steps": steps, "steps_over_period": late, "solve_ms_max": worst_ms, "solve_ms_p99": p99,
+               "period_ms": period}
+    if late == 0:
+        return Verdict(Status.OK, "", numbers)
+    text = (f"{what}: {late} of {steps} steps slower than the {num(period, 'ms')} re-plan period "
+            f"(worst solve {num(worst_ms, 'ms')}, p99 {num(p99, 'ms')})")
+    status = Status.WARNING if late <= late_share * steps else Status.TARGET_MISSED
+    return Verdict(status, text, numbers)
+
+
+def zeta_text(v: Mapping[str, Any] | None) -> str:
+    """A run's identified damping ratio as the report shows it, or "–" with the decay's status (``no-decay``,
+    ``fit-poor``) or "run failed" when there is none."""
+    if v is None:
+        return "– (run failed)"
+    x = metric(v, "estimated_damping_ratio")
+    if x is not None:
+        return num(x)
+    dec = (v.get("metrics") or {}).get("decay") or {}
+    return f"– ({dec.get('status', 'no-decay')})"
+
+
+def loop_claim(v: Mapping[str, Any] | None, promised: float | None, what: str) -> Verdict:
+    """A closed loop's claim "realises its damping": the run's status and the realised ζ against ``promised``
+    (:func:`realised_verdict`)."""
+    if v is None:
+        return run_verdict(None, what)
+    decay = (v.get("metrics") or {}).get("decay")
+    return worst([run_verdict(v, what), realised_verdict(metric(v, "estimated_damping_ratio"), promised, what,
+                                                         decay=decay)])
+
+
+def finding(text: str, verdicts: Iterable[Verdict]) -> Finding:
+    """A finding whose status is the worst of ``verdicts`` (``ok`` for none), with that verdict's reason."""
+    w = worst(verdicts)
+    return Finding(text, w.status, "" if w.ok else w.reason)

@@ -47,14 +47,25 @@ from ...design.analysis import prepare
 from ...estimator import ESTIMATORS
 from ...model import FsmsModel
 from ...plant import DisturbanceSpec
-from ...plots import Panel, Trace, pole_map, time_response_figure
+from ...plots import Panel, Trace, pole_chart, time_response_figure
 from ...prediction import LoopPrediction, predict_loop
 from ...sensors import SensorSuite
 from ...sim import SimulationSpec, simulate
-from ...status import Status
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ...status import Status, Verdict
+from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import check_params, decimate, design_plain, distinct, finite, panel_lines_figure, slug
+from ._common import (
+    check_params,
+    decimate,
+    design_plain,
+    design_verdict,
+    distinct,
+    finding,
+    finite,
+    num,
+    panel_lines_figure,
+    slug,
+)
 
 #: The fit of a response starts after the estimator's start-up transient and ends when the mode's
 #: envelope has fallen to this fraction of its start (below it the sensor noise and the quantisation
@@ -436,10 +447,10 @@ def _pole_and_spill_figures(study: Study, p: Mapping[str, Any], label: str, n: i
         figures.append(FigureOut(
             "pole_map", f"pole_map_{slug(label)}_n{n}",
             f"{label}, n = {n}: realised closed-loop poles of each method on the design model "
-            f"(target ζ = {target:g}; recomputed from K), with the open-loop beam poles. Dashed "
-            "rays: constant damping ratio.",
-            pole_map(poles, upper_half=True, title=f"{label}, n = {n}: closed-loop poles, target "
-                     f"ζ = {target:g}")))
+            f"(target ζ = {target:g}; recomputed from K) with the open-loop beam poles: the damping ratio of each "
+            "oscillatory pole against its natural frequency (log axis, so that every beam mode is readable; dashed: "
+            "the target).",
+            pole_chart(poles, target=target, title=f"{label}, n = {n}: closed-loop poles, target ζ = {target:g}")))
     if study.wants_figure("spillover"):
         ests = list(first["loops"])
         panels = []
@@ -488,21 +499,30 @@ def _response_figures(study: Study, label: str, responses: list[tuple[int, str, 
         time_response_figure(panels, title=f"{label}: spillover in the realistic loop"))]
 
 
-def _findings(label: str, n: int, p: Mapping[str, Any], vals: Mapping[str, Any]) -> list[str]:
-    parts = []
+def _findings(label: str, n: int, p: Mapping[str, Any], vals: Mapping[str, Any]) -> list[Finding]:
+    """One claim per method: its design's verdict (stable, target on the n design modes), each estimator's loop on
+    the truth plant (``spillover-unstable`` when a plant mode is destabilised) and the realistic loop's rate of the
+    least-damped mode against the prediction."""
+    out = []
     for m, v in vals.items():
         d = v["design"]
+        what = f"{label}, n = {n}, {m}"
+        verdicts = [design_verdict(d, what)]
         loops = []
         for e, lp in v["loops"].items():
             unmod = lp["zeta"][~lp["designed"]]
-            loops.append(f"{e} {lp['status']}" + (f" (unmodelled ζ ≥ {np.min(unmod):.3g})" if unmod.size else ""))
+            least = f" (unmodelled ζ ≥ {num(float(np.min(unmod)))})" if unmod.size else ""
+            loops.append(f"{e} {lp['status']}{least}")
+            verdicts.append(Verdict(Status(lp["status"]), f"{what}, {e} estimator on the truth plant: {lp['reason']}"))
         r = v["response"]
-        realised = "–" if r["sigma_realised"] is None else f"{r['sigma_realised']:.3g}"
-        spread = "" if r["sigma_se"] is None else f" ± {r['sigma_se']:.2g}"
-        parts.append(f"{m}: least ζ {d['achieved_min_damping']:.3g} on the design model; on the truth plant "
-                     + ", ".join(loops) + f"; realistic loop, plant mode {r['mode']} ({r['estimator']}): σ "
-                     f"{realised}{spread} 1/s against {r['sigma_predicted']:.3g} 1/s predicted ({r['status']})")
-    return [f"{label}, n = {n}, target ζ = {p['target_zeta']:g}: " + "; ".join(parts) + "."]
+        spread = "" if r["sigma_se"] is None else f" ± {num(r['sigma_se'])}"
+        verdicts.append(Verdict(Status(r["status"]), f"{what}, realistic loop: {r['reason']}"))
+        text = (f"{what} (target ζ = {p['target_zeta']:g}): least ζ {num(d['achieved_min_damping'])} on the design "
+                "model; on the truth plant " + ", ".join(loops) + f"; realistic loop, plant mode {r['mode']} "
+                f"({r['estimator']}): σ {num(r['sigma_realised'], '1/s')}{spread} against "
+                f"{num(r['sigma_predicted'], '1/s')} predicted ({r['status']}).")
+        out.append(finding(text, verdicts))
+    return out
 
 
 def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
@@ -513,7 +533,7 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
         v = out.value(f"{label}/n={n}/{m}")
         if v is not None:
             worst = min(v["loops"].values(), key=lambda lp: float(np.min(lp["zeta"])))
-            parts.append(f"{m} {v['design']['achieved_min_damping']:.3g} (truth plant of {worst['plant_modes']} "
-                         f"modes: least ζ {float(np.min(worst['zeta'])):.3g}, {worst['status']})")
+            parts.append(f"{m} {num(v['design']['achieved_min_damping'])} (truth plant of {worst['plant_modes']} "
+                         f"modes: least ζ {num(float(np.min(worst['zeta'])))}, {worst['status']})")
     return f"{label}, n = {n}, target ζ = {p['target_zeta']:g}: least realised ζ " + ", ".join(parts)
 

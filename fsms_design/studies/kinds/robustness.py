@@ -40,9 +40,10 @@ from ...robustness import (
     perturbed_rig,
 )
 from ...sim import servo_rate
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ...status import Status, Verdict, worst
+from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import DEG, check_params, distinct, finite, slug
+from ._common import DEG, REALISED_SHARE, check_params, distinct, finding, finite, num, slug
 from .method_comparison import mode_response
 
 LOOP_KEYS = {"ideal servo": "zeta_ideal", "servo loop": "zeta_servo", "sampled loop": "zeta_loop",
@@ -185,24 +186,86 @@ def sensitivity(factors: np.ndarray, y: np.ndarray) -> np.ndarray:
     return coef[1:]
 
 
+def claimed_modes(nominal: Mapping[str, Any] | None, target: float) -> tuple[int, ...]:
+    """The beam modes (0-based, ascending frequency) a design claims to damp: those its nominal design-model
+    loop brings near the target (at least :data:`~._common.REALISED_SHARE` of it; the one-actuator IMSC of
+    unitau realises 0.985 of it on mode 1 through the joint coupling and leaves mode 2 near its open-loop
+    0.007).  So IMSC claims mode 1 only and its other modes' open-loop damping is not held against it."""
+    z = np.asarray((nominal or {}).get("zeta_ideal_modes", ()), float)
+    return tuple(int(k) for k in np.flatnonzero(z >= REALISED_SHARE * target))
+
+
+def claimed_zeta(m: Mapping[str, Any], key: str, modes: tuple[int, ...]) -> np.ndarray:
+    """Per sample the least damping ratio over the claimed ``modes`` of ``key`` (``zeta_servo``, ``zeta_ideal``).
+
+    The sampled loop on the truth plant (``zeta_loop``, ``zeta_loop_modelled``) has no per-mode record: its
+    value is already the least over every plant mode (or every modelled one), which is what it claims.
+    """
+    if f"{key}_modes" not in m:
+        return np.atleast_1d(np.asarray(m[key], float))
+    zm = np.atleast_2d(np.asarray(m[f"{key}_modes"], float))
+    if not modes:
+        return np.full(zm.shape[0], np.nan)
+    return np.min(zm[:, list(modes)], axis=1)
+
+
+def _mode_text(modes: tuple[int, ...]) -> str:
+    return ", ".join(str(k + 1) for k in modes) if modes else "none"
+
+
+def robust_verdict(label: str, d: str, zc: np.ndarray, stable: np.ndarray, modes: tuple[int, ...],
+                   target: float) -> Verdict:
+    """The claim "keeps its damping over the sampled rigs" of one design, servo loop.
+
+    ``target-missed`` if the nominal design claims no mode (:func:`claimed_modes`) or the 5th percentile of
+    the claimed modes' least ζ is below :data:`~._common.REALISED_SHARE` of the target; ``unstable`` if a
+    sampled loop is.
+    """
+    what = f"{label}, {d}"
+    out = [Verdict(Status.OK)]
+    if not modes:
+        out.append(Verdict(Status.TARGET_MISSED, f"{what}: the nominal design reaches ζ = {target:g} on no mode"))
+    p5 = _pct(zc, 5)
+    if modes and (p5 is None or p5 < REALISED_SHARE * target):
+        out.append(Verdict(Status.TARGET_MISSED, f"{what}: P5 of the claimed modes' ζ {num(p5)} is below "
+                                                 f"{REALISED_SHARE:.0%} of the target {target:g}"))
+    if np.mean(stable) < 1.0:
+        out.append(Verdict(Status.UNSTABLE, f"{what}: {num(100 * (1 - float(np.mean(stable))))} % of the sampled "
+                                            "servo loops are unstable"))
+    return worst(out)
+
+
+def _loop_verdict(label: str, d: str, m: Mapping[str, Any], order: int | None) -> Verdict:
+    """The claim "stays stable on the truth plant" of one design: ``spillover-unstable`` if the sampled loop on
+    some sampled rig's truth plant is unstable (a mode the design did not model, or one it did)."""
+    if "stable_loop" not in m or np.mean(m["stable_loop"]) >= 1.0:
+        return Verdict(Status.OK)
+    return Verdict(Status.SPILLOVER_UNSTABLE, f"{label}, {d}: the sampled loop on the {order}-mode truth plant is "
+                                              f"unstable on {num(100 * (1 - float(np.mean(m['stable_loop']))))} % "
+                                              "of the sampled rigs")
+
+
 def _design_rows(label: str, d: str, m: Mapping[str, np.ndarray], nd: Mapping[str, Any], p: Mapping[str, Any],
                  mc: Mapping[str, Any], orders: Mapping[str, int]) -> tuple[list, tuple, list]:
     """The ``distribution`` rows (one per loop), the ``joint`` row and the ``sensitivity`` rows of design ``d``."""
     z_t = p["target_zeta"]
     n_s = mc["factors"].shape[0]
+    modes = mc["claimed"][d]
     dist_rows = []
     for loop, key in LOOP_KEYS.items():
         if key not in m:
             continue
-        z = m[key]
-        dist_rows.append((label, d, loop, orders[key], n_s, finite(nd.get(key)), _pct(z, 5), _pct(z, 50),
+        z = claimed_zeta(m, key, modes)
+        nz = None if not nd or nd.get(key) is None else claimed_zeta(nd, key, modes)[0]
+        claimed = _mode_text(modes) if f"{key}_modes" in m else "all"
+        dist_rows.append((label, d, loop, orders[key], claimed, n_s, finite(nz), _pct(z, 5), _pct(z, 50),
                           _pct(z, 95), finite(np.nanmin(z)) if np.isfinite(z).any() else None,
                           float(np.mean(z >= z_t * (1 - 1e-9))), float(np.mean(m[STABLE_KEYS[key]]))))
     q = DEG * m["peak_joint_rad"]
     nq = nd.get("peak_joint_rad")
     joint_row = (label, d, n_s, None if nq is None else finite(DEG * nq), _pct(q, 50), _pct(q, 95),
                  finite(np.nanmax(q[np.isfinite(q)])) if np.isfinite(q).any() else None)
-    slopes = sensitivity(mc["factors"], m["zeta_servo"])
+    slopes = sensitivity(mc["factors"], claimed_zeta(m, "zeta_servo", modes))
     sens_rows = [(label, d, key, p["spreads"][key], finite(b), finite(b * p["spreads"][key]))
                  for key, b in zip(mc["keys"], slopes, strict=True)]
     return dist_rows, joint_row, sens_rows
@@ -231,13 +294,16 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             continue
         orders = {"zeta_ideal": p["modes"], "zeta_servo": p["modes"], "zeta_loop": nom.get("plant_modes"),
                   "zeta_loop_modelled": nom.get("plant_modes")}
+        mc["claimed"] = {d: claimed_modes(nom.get(d), p["target_zeta"]) for d in mc["metrics"]}
         for d, m in mc["metrics"].items():
             dist_rows, joint_row, sens_rows = _design_rows(label, d, m, nom.get(d, {}), p, mc, orders)
             rows["distribution"] += dist_rows
             rows["joint"].append(joint_row)
             rows["sensitivity"] += sens_rows
-            data[f"{label}/{d}"] = {"zeta_servo_p5": _pct(m["zeta_servo"], 5),
-                                    "zeta_ideal_p5": _pct(m["zeta_ideal"], 5),
+            modes = mc["claimed"][d]
+            data[f"{label}/{d}"] = {"claimed_modes": [k + 1 for k in modes],
+                                    "zeta_servo_p5": _pct(claimed_zeta(m, "zeta_servo", modes), 5),
+                                    "zeta_ideal_p5": _pct(claimed_zeta(m, "zeta_ideal", modes), 5),
                                     "zeta_loop_p5": _pct(m["zeta_loop"], 5) if "zeta_loop" in m else None,
                                     "peak_joint_deg_p95": _pct(DEG * m["peak_joint_rad"], 95),
                                     "samples": mc["factors"].shape[0], "plant_modes": nom.get("plant_modes")}
@@ -253,14 +319,14 @@ def _tables(study: Study, p: Mapping[str, Any], rows: Mapping[str, list]) -> tup
     tables = []
     if study.wants_table("distribution"):
         tables.append(Table(
-            "distribution", f"Realised least flexible damping ratio over the sampled rigs (target ζ = {z_t:g}) in "
-            "each loop, with the plant order it evaluates (the sampled loop: every beam mode of the truth plant, "
-            f"{p['estimator']} estimator; its modelled modes alone in the next row): nominal value, percentiles, "
-            "minimum, the fraction that keeps the target "
-            "and the stable fraction",
-            ("rig", "design", "loop", "plant modes", "samples", "nominal ζ", "P5", "P50", "P95", "min",
-             "fraction ≥ target", "fraction stable"), ("", "", "", "1", "1", "1", "1", "1", "1", "1", "1", "1"),
-            tuple(rows["distribution"])))
+            "distribution", f"Realised damping ratio over the sampled rigs (target ζ = {z_t:g}) in each loop, with "
+            "the plant order it evaluates: in the design-model loops the least over the modes each design claims "
+            "(those its nominal design brings to the target), in the sampled loop on the truth plant the least "
+            f"over every beam mode ({p['estimator']} estimator; its modelled modes alone in the next row); nominal "
+            "value, percentiles, minimum, the fraction that keeps the target and the stable fraction",
+            ("rig", "design", "loop", "plant modes", "claimed modes", "samples", "nominal ζ", "P5", "P50", "P95",
+             "min", "fraction ≥ target", "fraction stable"),
+            ("", "", "", "1", "", "1", "1", "1", "1", "1", "1", "1", "1"), tuple(rows["distribution"])))
     if study.wants_table("joint"):
         tables.append(Table(
             "joint", f"Peak joint angle after a {p['pluck_mm']:g} mm pluck, servo loop",
@@ -296,11 +362,12 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, mc: Mapping[str, An
     n_s = mc["factors"].shape[0]
     if study.wants_figure("zeta_distribution"):
         for loop, key in LOOP_KEYS.items():
-            samples = {d: m[key] for d, m in mc["metrics"].items()}
+            samples = {f"{d} (mode {_mode_text(mc['claimed'][d])})": claimed_zeta(m, key, mc["claimed"][d])
+                       for d, m in mc["metrics"].items()}
             figs.append(FigureOut(
                 "zeta_distribution", f"zeta_distribution_{s}_{key}",
-                f"{label}: empirical distribution of the realised least flexible damping ratio over {n_s} sampled "
-                f"rigs, {loop} (ticks: 5 %, 50 %, 95 %; dashed: the target).",
+                f"{label}: empirical distribution of the realised damping ratio (the least over the modes each design "
+                f"claims) over {n_s} sampled rigs, {loop} (ticks: 5 %, 50 %, 95 %; dashed: the target).",
                 distribution_figure(samples, xlabel="realised damping ratio ζ [1]", reference=p["target_zeta"],
                                     title=f"{label}: realised ζ, {loop}, {n_s} samples")))
     if study.wants_figure("joint_distribution"):
@@ -314,27 +381,30 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, mc: Mapping[str, An
     return figs
 
 
-def _fmt(v: float | None) -> str:
-    return "–" if v is None else f"{v:.3g}"
-
-
-def _findings(label: str, p: Mapping[str, Any], mc: Mapping[str, Any], nom: Mapping[str, Any]) -> list[str]:
+def _findings(label: str, p: Mapping[str, Any], mc: Mapping[str, Any], nom: Mapping[str, Any]) -> list[Finding]:
+    """Per design: the claimed modes' servo-loop ζ percentiles and the sampled loop on the truth plant, with the
+    robustness claims' status."""
     out = []
     for d, m in mc["metrics"].items():
-        slopes = sensitivity(mc["factors"], m["zeta_servo"])
+        modes = mc["claimed"][d]
+        zc = claimed_zeta(m, "zeta_servo", modes)
+        slopes = sensitivity(mc["factors"], zc)
         spread = np.array([p["spreads"][k] for k in mc["keys"]])
         j = int(np.nanargmax(np.abs(slopes * spread))) if np.isfinite(slopes).any() else 0
-        zs = m["zeta_servo"]
+        nz = claimed_zeta(nom[d], "zeta_servo", modes)[0] if nom.get(d) else None
         loop = ""
         if "zeta_loop" in m:
             zl = m["zeta_loop"]
             loop = (f"; sampled loop on the {nom.get('plant_modes')}-mode truth plant: least ζ P5/P50 = "
-                    f"{_fmt(_pct(zl, 5))}/{_fmt(_pct(zl, 50))} (nominal {_fmt(finite(nom.get(d, {}).get('zeta_loop')))}"
-                    f"), {100 * np.mean(m['stable_loop']):.0f} % stable")
-        out.append(f"{label}, {d}: servo-loop ζ P5/P50/P95 = {_fmt(_pct(zs, 5))}/{_fmt(_pct(zs, 50))}/"
-                   f"{_fmt(_pct(zs, 95))} (nominal {_fmt(finite(nom.get(d, {}).get('zeta_servo')))}); most sensitive "
-                   f"to {mc['keys'][j]} (Δζ {slopes[j] * spread[j]:+.3g} over ±{spread[j]:g}){loop}; peak joint "
-                   f"angle P95 {_fmt(_pct(DEG * m['peak_joint_rad'], 95))} deg.")
+                    f"{num(_pct(zl, 5))}/{num(_pct(zl, 50))} (nominal {num(finite(nom.get(d, {}).get('zeta_loop')))}"
+                    f"), {num(100 * float(np.mean(m['stable_loop'])))} % stable")
+        text = (f"{label}, {d} (claims mode {_mode_text(modes)}): servo-loop ζ P5/P50/P95 = {num(_pct(zc, 5))}/"
+                f"{num(_pct(zc, 50))}/{num(_pct(zc, 95))} (nominal ζ {num(finite(nz))}); "
+                f"{num(100 * float(np.mean(zc >= p['target_zeta'] * (1 - 1e-9))))} % ≥ target; most sensitive to "
+                f"{mc['keys'][j]} (Δζ {num(finite(slopes[j] * spread[j]))} over ±{spread[j]:g}){loop}; peak joint "
+                f"angle P95 {num(_pct(DEG * m['peak_joint_rad'], 95), 'deg')}.")
+        out.append(finding(text, [robust_verdict(label, d, zc, m["stable_servo"], modes, p["target_zeta"]),
+                                  _loop_verdict(label, d, m, nom.get("plant_modes"))]))
     return out
 
 
@@ -343,12 +413,18 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     mc = _gather(label, p, out)
     if mc is None:
         return "no batch completed"
+    nom = out.value(f"{label}/nominal") or {}
     n_s = mc["factors"].shape[0]
-    order = (out.value(f"{label}/nominal") or {}).get("plant_modes")
-    parts = [f"{d} {_fmt(_pct(m['zeta_servo'], 5))} ({100 * np.mean(m['zeta_servo'] >= p['target_zeta']):.0f} % ≥ "
-             f"target; sampled loop on the {order}-mode truth plant {_fmt(_pct(m['zeta_loop'], 5))}, "
-             f"{100 * np.mean(m['stable_loop']):.0f} % stable)" for d, m in mc["metrics"].items()]
+    order = nom.get("plant_modes")
+    parts = []
+    for d, m in mc["metrics"].items():
+        modes = claimed_modes(nom.get(d), p["target_zeta"])
+        zc = claimed_zeta(m, "zeta_servo", modes)
+        loop = (f"; sampled loop on the {order}-mode truth plant {num(_pct(m['zeta_loop'], 5))}, "
+                f"{num(100 * float(np.mean(m['stable_loop'])))} % stable" if "zeta_loop" in m else "")
+        parts.append(f"{d} (mode {_mode_text(modes)}) {num(_pct(zc, 5))} "
+                     f"({num(100 * float(np.mean(zc >= p['target_zeta'] * (1 - 1e-9))))} % ≥ target{loop})")
     checks = [r["status"] for _, c in mc["checks"] for r in c["designs"].values()]
     agree = f"; realistic-loop checks: {checks.count('ok')} of {len(checks)} at the predicted rate" if checks else ""
-    return (f"{label}, {n_s} samples, target ζ = {p['target_zeta']:g}: P5 of the servo-loop ζ " + ", ".join(parts)
-            + agree)
+    return (f"{label}, {n_s} samples, target ζ = {p['target_zeta']:g}: P5 of the servo-loop ζ on the claimed modes "
+            + ", ".join(parts) + agree)

@@ -37,19 +37,23 @@ from ...plots import Panel, Trace, decay_envelope, time_response_figure
 from ...prediction import predict
 from ...robustness import flexible_damping, servo_loop_matrix
 from ...sim import SimulationSpec, servo_rate, simulate
-from ..core import Case, FigureOut, Outcomes, Plan, StudyResult, Table, study_kind
+from ..core import Case, FigureOut, Finding, Outcomes, Override, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import (
     DEG,
     check_params,
     distinct,
+    finding,
     finite,
+    loop_claim,
     metric,
+    num,
     panel_lines_figure,
     plant_modes_of,
     sim_plain,
     slug,
     xy_series,
+    zeta_text,
 )
 
 
@@ -181,7 +185,23 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             ("", "", "ms", "rad/s", "rad/s", "1", "", "", "", "1", "1", "1", "1", "1", "s", "1", "deg", "V", "V"),
             tuple(rows)))
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
-                       figures=tuple(figures), data=data)
+                       figures=tuple(figures), data=data, overrides=sampling_overrides(study, p, out))
+
+
+def sampling_overrides(study: Study, p: Mapping[str, Any], out: Outcomes) -> tuple[Override, ...]:
+    """The sample times the study runs in place of the rig's, and the servo bandwidth in force at each
+    (the servo design caps the rig's bandwidth at a long sample time)."""
+    res = []
+    for label, rig in study.rigs:
+        res.append(Override(label, "control.sample_time", list(p["sample_times_s"]), "s",
+                            "study.sample_times_s: one set of runs per sample time"))
+        for ts in p["sample_times_s"]:
+            v = out.value(f"{label}/Ts={1e3 * ts:g}ms/open")
+            if v is not None and abs(v["servo_bandwidth_rad_s"] - rig.servo.bandwidth) > 1e-9 * rig.servo.bandwidth:
+                res.append(Override(label, f"servo.bandwidth at Ts = {1e3 * ts:g} ms", v["servo_bandwidth_rad_s"],
+                                    "rad/s", f"in force at Ts = {1e3 * ts:g} ms: the servo design caps the rig's "
+                                             f"{num(rig.servo.bandwidth)} rad/s"))
+    return tuple(res)
 
 
 def _pick(d: Mapping[tuple[float, str], Any], keys: tuple[float, ...], which: str, fn: Any) -> tuple[np.ndarray, ...]:
@@ -283,32 +303,32 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple
 
 
 def _findings(label: str, p: Mapping[str, Any], samp: Mapping[tuple[float, str], Any],
-              serv: Mapping[tuple[float, str], Any]) -> list[str]:
-    out = []
+              serv: Mapping[tuple[float, str], Any]) -> list[Finding]:
+    """Per sample time the realised ζ_1 of each estimator, a claim against the exact prediction of that loop;
+    the servo-bandwidth runs and their amplifier saturation as observations."""
+    out: list[Finding] = []
     for ts in p["sample_times_s"]:
-        parts = [f"{est} {metric(v, 'estimated_damping_ratio') or float('nan'):.3g}"
-                 for est in p["estimators"] if (v := samp.get((ts, est))) is not None]
+        runs = {est: v for est in p["estimators"] if (v := samp.get((ts, est))) is not None}
+        parts = [f"{est} {zeta_text(v)} (predicted {num(v['predicted_zeta1'])})" for est, v in runs.items()]
         o = samp.get((ts, "open"))
         if parts:
             extra = ""
             if o is not None:
-                extra = (f"; open loop {metric(o, 'estimated_damping_ratio') or float('nan'):.3g} (servo "
-                         f"{o['servo_bandwidth_rad_s']:.3g} rad/s, {o['samples_per_period']:.3g} samples per period)")
-            out.append(f"{label}, Ts = {1e3 * ts:g} ms: realised ζ_1 " + ", ".join(parts) + extra + ".")
+                extra = (f"; open loop {zeta_text(o)} (servo {num(o['servo_bandwidth_rad_s'], 'rad/s')}, "
+                         f"{num(o['samples_per_period'])} samples per period)")
+            claims = [loop_claim(v, v["predicted_zeta1"], f"Ts = {1e3 * ts:g} ms, {est}") for est, v in runs.items()]
+            out.append(finding(f"{label}, Ts = {1e3 * ts:g} ms: realised ζ_1 " + ", ".join(parts) + extra + ".",
+                               claims))
     if serv:
-        def z(v: Any) -> str:
-            x = metric(v, "estimated_damping_ratio")
-            return "no decay identified" if x is None else f"{x:.3g}"
-
-        parts = [f"{bw:g} rad/s: open {z(o)} / closed {z(c)}" for bw in p["servo_bandwidths"]
+        parts = [f"{bw:g} rad/s: open {zeta_text(o)} / closed {zeta_text(c)}" for bw in p["servo_bandwidths"]
                  if (o := serv.get((bw, "open"))) is not None and (c := serv.get((bw, "closed"))) is not None]
-        out.append(f"{label}, servo bandwidth (ζ_1): " + "; ".join(parts) + ".")
+        out.append(Finding(f"{label}, servo bandwidth (ζ_1): " + "; ".join(parts) + "."))
         for (bw, law), v in serv.items():
             rms_v, n_sat = metric(v, "rms_voltage_v"), v["saturation"].get("voltage", 0)
             if n_sat:
-                out.append(f"{label}, servo {bw:g} rad/s, {law} loop: the motor voltage is at the amplifier limit in "
-                           f"{n_sat} samples (RMS {rms_v or float('nan'):.3g} V): the stiff servo turns the "
-                           "potentiometer's quantisation steps into a limit cycle.")
+                out.append(Finding(f"{label}, servo {bw:g} rad/s, {law} loop: the motor voltage is at the amplifier "
+                                   f"limit in {n_sat} samples (RMS {num(rms_v, 'V')}): the stiff servo turns the "
+                                   "potentiometer's quantisation steps into a limit cycle."))
     return out
 
 
@@ -318,8 +338,6 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
     for ts in p["sample_times_s"]:
         v = out.value(f"{label}/Ts={1e3 * ts:g}ms/{p['servo_estimator']}")
         if v is not None:
-            z = metric(v, "estimated_damping_ratio")
-            parts.append(f"Ts = {1e3 * ts:g} ms: ζ_1 {'– (no decay identified)' if z is None else f'{z:.3g}'} "
-                         f"(truth plant of {plant_modes_of((v,))} modes)")
+            parts.append(f"Ts = {1e3 * ts:g} ms: ζ_1 {zeta_text(v)} (truth plant of {plant_modes_of((v,))} modes)")
     return (f"{label}, {p['method']} ζ = {p['target_zeta']:g}, {p['servo_estimator']}: " + ", ".join(parts)
             + f" ({len(p['estimators'])} estimators, {len(p['servo_bandwidths'])} servo bandwidths in the report)")
