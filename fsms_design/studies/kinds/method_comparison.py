@@ -406,7 +406,7 @@ def _tables(study: Study, p: Mapping[str, Any], design_rows: list, mode_rows: li
             "(P plant modes, the rig's sensors, servo and sample time) per estimator: least damping ratio over the "
             "plant's beam modes, over the modelled and the unmodelled ones, how many unmodelled modes lose damping "
             "to the law (or go unstable), spectral radius of the one-period map, verdict",
-            ("rig", "n", "method", "estimator", "plant modes", "Ts", "least ζ", "least modelled ζ",
+            ("rig", "n", "method", "estimator", "plant modes", "Ts", "least plant ζ", "least modelled ζ",
              "least unmodelled ζ", "spillover modes", "spectral radius", "verdict", "reason"),
             ("", "1", "", "", "1", "ms", "1", "1", "1", "1", "1", "", ""), tuple(loop_rows),
             note="The static estimator is the paper's one-gauge estimator of one mode: it runs for n = 1 only."))
@@ -534,6 +534,6 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
         if v is not None:
             worst = min(v["loops"].values(), key=lambda lp: float(np.min(lp["zeta"])))
             parts.append(f"{m} {num(v['design']['achieved_min_damping'])} (truth plant of {worst['plant_modes']} "
-                         f"modes: least ζ {num(float(np.min(worst['zeta'])))}, {worst['status']})")
+                         f"modes: least plant ζ {num(float(np.min(worst['zeta'])))}, {worst['status']})")
     return f"{label}, n = {n}, target ζ = {p['target_zeta']:g}: least realised ζ " + ", ".join(parts)
 

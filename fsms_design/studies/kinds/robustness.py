@@ -362,7 +362,7 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, mc: Mapping[str, An
     n_s = mc["factors"].shape[0]
     if study.wants_figure("zeta_distribution"):
         for loop, key in LOOP_KEYS.items():
-            samples = {f"{d} (mode {_mode_text(mc['claimed'][d])})": claimed_zeta(m, key, mc["claimed"][d])
+            samples = {f"{d} (claimed modes: {_mode_text(mc['claimed'][d])})": claimed_zeta(m, key, mc["claimed"][d])
                        for d, m in mc["metrics"].items()}
             figs.append(FigureOut(
                 "zeta_distribution", f"zeta_distribution_{s}_{key}",
@@ -395,10 +395,11 @@ def _findings(label: str, p: Mapping[str, Any], mc: Mapping[str, Any], nom: Mapp
         loop = ""
         if "zeta_loop" in m:
             zl = m["zeta_loop"]
-            loop = (f"; sampled loop on the {nom.get('plant_modes')}-mode truth plant: least ζ P5/P50 = "
-                    f"{num(_pct(zl, 5))}/{num(_pct(zl, 50))} (nominal {num(finite(nom.get(d, {}).get('zeta_loop')))}"
+            loop = (f"; on the {nom.get('plant_modes')}-mode truth plant (sampled-loop prediction): least ζ P5/P50 = "
+                    f"{num(_pct(zl, 5))}/{num(_pct(zl, 50))} "
+                    f"(the nominal rig's {num(finite(nom.get(d, {}).get('zeta_loop')))}"
                     f"), {num(100 * float(np.mean(m['stable_loop'])))} % stable")
-        text = (f"{label}, {d} (claims mode {_mode_text(modes)}): servo-loop ζ P5/P50/P95 = {num(_pct(zc, 5))}/"
+        text = (f"{label}, {d} (claimed modes: {_mode_text(modes)}): servo-loop ζ P5/P50/P95 = {num(_pct(zc, 5))}/"
                 f"{num(_pct(zc, 50))}/{num(_pct(zc, 95))} (nominal ζ {num(finite(nz))}); "
                 f"{num(100 * float(np.mean(zc >= p['target_zeta'] * (1 - 1e-9))))} % ≥ target; most sensitive to "
                 f"{mc['keys'][j]} (Δζ {num(finite(slopes[j] * spread[j]))} over ±{spread[j]:g}){loop}; peak joint "
@@ -422,7 +423,7 @@ def _summary(study: Study, p: Mapping[str, Any], out: Outcomes) -> str:
         zc = claimed_zeta(m, "zeta_servo", modes)
         loop = (f"; sampled loop on the {order}-mode truth plant {num(_pct(m['zeta_loop'], 5))}, "
                 f"{num(100 * float(np.mean(m['stable_loop'])))} % stable" if "zeta_loop" in m else "")
-        parts.append(f"{d} (mode {_mode_text(modes)}) {num(_pct(zc, 5))} "
+        parts.append(f"{d} (claimed modes: {_mode_text(modes)}) {num(_pct(zc, 5))} "
                      f"({num(100 * float(np.mean(zc >= p['target_zeta'] * (1 - 1e-9))))} % ≥ target{loop})")
     checks = [r["status"] for _, c in mc["checks"] for r in c["designs"].values()]
     agree = f"; realistic-loop checks: {checks.count('ok')} of {len(checks)} at the predicted rate" if checks else ""
