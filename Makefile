@@ -18,10 +18,10 @@ studies: $(STAMP)
 	$(PY) -m fsms_design study --all $(STUDY_FLAGS)
 	$(PY) -m fsms_design study --check
 
-# The whole suite: pytest (threads pinned), ruff, then every study at reduced size into
+# The whole suite: pytest (threads pinned, two worker processes: pytest-xdist), ruff, then every study at reduced size into
 # build/ci-reports with the report checker (HTML, links, figures, PDF, numbers vs data).
 test: $(STAMP)
-	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -n 2
 	$(VENV)/bin/ruff check fsms_design tests
 	rm -rf build/ci-reports
 	$(PY) -m fsms_design study --all --quick --no-cache --out build/ci-reports
