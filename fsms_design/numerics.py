@@ -68,33 +68,48 @@ def zoh(a: ArrayLike, b: ArrayLike, ts: float, c: ArrayLike | None = None) -> tu
     return e[..., :nx, :nx], e[..., :nx, nx : nx + nu], e[..., :nx, -1]
 
 
-#: Padé-13 coefficients and the norm bound θ₁₃ of the scaling and squaring (Higham 2005).
+#: Padé coefficients of degrees 7, 9 and 13 and their norm bounds θ_m (Higham 2005; Al-Mohy & Higham 2009).
+_PADE7 = (17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0)
+_PADE9 = (17643225600.0, 8821612800.0, 2075673600.0, 302702400.0, 30270240.0, 2162160.0, 110880.0, 3960.0, 90.0,
+          1.0)
 _PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0, 129060195264000.0,
            10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0)
-_THETA13 = 5.371920351148152
+_THETA7, _THETA9, _THETA13 = 0.9504178996162932, 2.097847961257068, 5.371920351148152
 
 
 def expm_batch(m: Array) -> Array:
-    """``expm`` of a stack of small matrices ``(K, n, n)`` at once: Padé 13 with scaling and squaring.
+    """``expm`` of a stack of small matrices ``(K, n, n)`` at once: Padé 7, 9 or 13 with scaling and squaring.
 
-    The algorithm of :func:`scipy.linalg.expm` (Al-Mohy & Higham 2009: the scaling from
-    ``‖A^k‖^{1/k}``, not ``‖A‖``, so a stiff, badly scaled model is not over-scaled), with one
-    scaling for the whole stack (the largest), vectorised over it: scipy's per-matrix calls
-    cost ~30 µs each, which for N = 50 stages is most of an LTV step.
+    The algorithm of :func:`scipy.linalg.expm` (Al-Mohy & Higham 2009: the degree and the scaling
+    from ``‖A^k‖^{1/k}``, not ``‖A‖``, so a stiff, badly scaled model is not over-scaled; degrees
+    3 and 5 are left out, the sampled beam models never come that close to zero), with one degree and
+    scaling for the whole stack (the largest), vectorised over it: scipy's per-matrix calls cost
+    ~30 µs each, which for N = 50 stages is most of an LTV step.
     """
     a2 = m @ m
     a4 = a2 @ a2
     a6 = a4 @ a2
+    a8 = a4 @ a4
 
     def d(p: Array, k: int) -> float:  # ‖p‖₁^{1/k}, the largest over the stack
         return float(np.max(np.abs(p).sum(axis=-2))) ** (1.0 / k)
 
-    d8 = d(a4 @ a4, 8)
-    eta = min(max(d(a6, 6), d8), max(d8, d(a4 @ a6, 10)))
+    eye = np.eye(m.shape[-1])
+    d8 = d(a8, 8)
+    eta3 = max(d(a6, 6), d8)
+    if eta3 <= _THETA9:  # degree 7 or 9, no scaling: five products instead of eight
+        b = _PADE7 if eta3 <= _THETA7 else _PADE9
+        if b is _PADE7:
+            u = m @ (b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * eye)
+            v = b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * eye
+        else:
+            u = m @ (b[9] * a8 + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * eye)
+            v = b[8] * a8 + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * eye
+        return np.linalg.solve(v - u, v + u)
+    eta = min(eta3, max(d8, d(a4 @ a6, 10)))
     sq = max(0, math.ceil(math.log2(eta / _THETA13))) if eta > _THETA13 else 0
     a, a2, a4, a6 = m / 2.0**sq, a2 / 4.0**sq, a4 / 16.0**sq, a6 / 64.0**sq
     b = _PADE13
-    eye = np.eye(m.shape[-1])
     u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * eye)
     v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * eye
     r = np.linalg.solve(v - u, v + u)

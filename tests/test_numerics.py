@@ -36,23 +36,25 @@ def test_solve_dare_whitens_the_input_weight(rng: np.random.Generator) -> None:
     assert np.abs(res).max() < 1e-9 * np.abs(x).max()
 
 
-def test_batched_zoh_equals_scipy_per_matrix() -> None:
+@pytest.mark.parametrize(("log_w_max", "ts"), [(3.3, 1e-2), (2.05, 1e-2), (1.6, 1e-2), (1.0, 1e-3)])
+def test_batched_zoh_equals_scipy_per_matrix(log_w_max: float, ts: float) -> None:
     """``zoh_batch`` of a stack equals :func:`zoh` (scipy's expm) matrix by matrix, on stiff, badly scaled stages.
 
-    The stack mixes a beam-like oscillator up to 2000 rad/s with slow poles (norms spanning 1e-2..1e7
-    after scaling by Ts), so the one shared scaling and squaring is exercised; 1e-12 of the largest entry:
-    Padé 13 is accurate to eps in the scaled matrix and squaring multiplies that by ~‖e^{A Ts}‖ ≈ 1.
+    The stack mixes a beam-like oscillator up to ``10**log_w_max`` rad/s with slow poles, so each branch is
+    exercised: Padé 13 with scaling and squaring (ω Ts up to 20), Padé 9 (ω Ts ≈ 1-2), Padé 7 (below 0.95);
+    1e-12 of the largest entry: each degree is accurate to eps where it is chosen (its θ bound), and the
+    squaring multiplies that by ~‖e^{A Ts}‖ ≈ 1.
     """
     rng = np.random.default_rng(7)
     k, nx, nu = 6, 4, 1
     a = np.zeros((k, nx, nx))
     for i in range(k):
-        w = 10.0 ** rng.uniform(0.0, 3.3)
+        w = np.geomspace(1.0, 10.0**log_w_max, k)[i]  # the fastest sets the degree: η ≈ 44, 1.6, 0.5, 0.01
         a[i] = [[0.0, 1.0, 0.0, 0.0], [-w**2, -0.02 * w, 0.0, 0.0], [0.0, 0.0, -0.1, 0.0], [1.0, 0.0, 0.0, -3.0]]
     b = rng.normal(size=(k, nx, nu))
     c = rng.normal(size=(k, nx))
-    ad, bd, cd = numerics.zoh_batch(a, b, 1e-2, c)
+    ad, bd, cd = numerics.zoh_batch(a, b, ts, c)
     for i in range(k):
-        ref = numerics.zoh(a[i], b[i], 1e-2, c[i])
+        ref = numerics.zoh(a[i], b[i], ts, c[i])
         for got, want in zip((ad[i], bd[i], cd[i]), ref, strict=True):
             assert np.max(np.abs(got - want)) <= 1e-12 * max(1.0, np.max(np.abs(want)))

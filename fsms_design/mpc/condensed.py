@@ -99,11 +99,11 @@ def prediction_stack(a: Array, b: Array, c: Array) -> Array:
     n_h, nx = b.shape
     stack = np.zeros((n_h + 1, nx, nx + n_h + 1))
     stack[0, :, :nx] = np.eye(nx)
+    stage = np.arange(n_h)
+    stack[stage + 1, :, nx + stage] = b  # each stage's own input and offset, placed at once: the loop then
+    stack[1:, :, -1] = c  # makes one call per stage (the call overhead, not the flops, is its cost)
     for k in range(n_h):
-        nxt = stack[k + 1]
-        np.matmul(a[k], stack[k], out=nxt)
-        nxt[:, nx + k] = b[k]
-        nxt[:, -1] += c[k]
+        stack[k + 1] += a[k] @ stack[k]
     return stack
 
 
