@@ -27,6 +27,7 @@ from the previous step's active constraints.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -87,6 +88,9 @@ class Relinearisation:
     """
 
     description: MpcDescription
+    #: One linearise–solve pass ``(x̄, ū, x̂, t, *, first) -> Plan``: the QP form's own (:class:`LtvMpc`,
+    #: :class:`DenseLtvMpc` define it; this mixin only declares what :meth:`_solve` calls).
+    _pass: Callable[..., Plan]
 
     def _relinearisation(self, description: MpcDescription, iterations: int) -> None:
         if int(iterations) < 1:
@@ -169,9 +173,6 @@ class Relinearisation:
         assert plan is not None
         return plan
 
-    def _pass(self, xbar: Array, ubar: Array, x_hat: Array, t: float, *, first: bool) -> Plan:
-        """One linearise–solve pass (the QP form's own)."""
-        raise NotImplementedError
 
 
 class LtvMpc(Relinearisation, LinearMpc):
