@@ -9,7 +9,7 @@ the whole sampled loop on the sample's truth plant (``P`` beam modes, the rig's 
 the ``estimator`` designed on the nominal rig), and the peak joint angle after the rig's
 pluck.  ``checks`` samples, spread evenly over the batches and drawn at random within each, are
 simulated in the realistic nonlinear loop on their truth plant, started in the least-damped plant mode the prediction
-names (:func:`~fsms_design.studies.kinds.method_comparison.mode_response`), so the realised
+names (:func:`~fsms_design.studies.kinds._mode_response.mode_response`), so the realised
 rate checks the prediction.  The samples run in batches of ``batch`` as independent cases,
 each with its own seeded generator, so the Monte Carlo is reproducible batch by batch and
 moves to a cluster (``--scheduler``) unchanged.
@@ -44,7 +44,7 @@ from ...status import Status, Verdict, worst
 from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
 from ._common import DEG, REALISED_SHARE, check_params, distinct, finding, finite, num, slug
-from .method_comparison import mode_response
+from ._mode_response import mode_response
 
 LOOP_KEYS = {"ideal servo": "zeta_ideal", "servo loop": "zeta_servo", "sampled loop": "zeta_loop",
              "sampled loop, modelled modes": "zeta_loop_modelled"}
