@@ -187,10 +187,19 @@ class Plant:
     ----------
     model
         The nonlinear FSMS model (any ``n``).
+    modal
+        Whether the flexible coordinates of the state are the amplitudes ``η`` of the model's
+        mass-normalised locked-joint modes, ``q_f = Φ η`` (:attr:`basis`), instead of the
+        assumed-mode coordinates.  The same Ritz model of Eq. 14 in another basis: there
+        ``M_ff = I`` and ``K_ff``, ``B_f`` are diagonal (``ω²``, ``2ζω``; :attr:`FsmsModel.B_f`
+        is built that way), so a right-hand side costs a third of the dense one.  The
+        realistic loop integrates its truth plant so over each held interval
+        (:meth:`to_internal` before, :meth:`to_physical` after).
     """
 
     model: FsmsModel
     _check: bool = field(default=True, repr=False)
+    modal: bool = False
 
     @property
     def n(self) -> int:
@@ -223,12 +232,50 @@ class Plant:
 
     # ----------------------------------------------------------------- mechanics
     @cached_property
+    def basis(self) -> Array:
+        """``Φ`` with ``q_f = Φ η`` for the state's flexible coordinates ``η`` (the identity unless :attr:`modal`)."""
+        return self.model.locked_modes[1] if self.modal else np.eye(self.n)
+
+    def to_physical(self, x_mech: ca.SX) -> ca.SX:
+        """Mechanical state ``[q_r, q_f, dq_r, dq_f]`` (CasADi) in assumed-mode coordinates from the state's."""
+        return self._change_basis(x_mech, self.basis) if self.modal else x_mech
+
+    def to_internal(self, x_mech: ca.SX) -> ca.SX:
+        """The state's coordinates of a mechanical state ``[q_r, q_f, dq_r, dq_f]`` (CasADi).
+
+        ``η = Φ^T M_ff q_f`` (the inverse of a mass-normalised ``Φ``).
+        """
+        return self._change_basis(x_mech, self.basis.T @ self.model.M_ff_locked) if self.modal else x_mech
+
+    def _change_basis(self, x_mech: ca.SX, mat: Array) -> ca.SX:
+        n, t = self.n, ca.DM(mat)
+        return ca.vertcat(x_mech[0], ca.mtimes(t, x_mech[1 : n + 1]), x_mech[n + 1],
+                          ca.mtimes(t, x_mech[n + 2 : 2 * n + 2]))
+
+    @cached_property
     def _blocks(self) -> dict[str, Array | float]:
         m = self.model
+        if self.modal:  # M_ff = I; K_ff, B_f diagonal (FsmsModel.B_f is diagonal in these modes by construction)
+            omega = m.locked_modes[0]
+            tip = self.basis.T @ m.tip
+            zeta = np.asarray(m.rig.beam.damping_ratios(self.n), float)
+            return {"Minv": np.eye(self.n), "u": tip, "g": float(tip @ tip), "tip": tip, "k": omega**2,
+                    "b": 2.0 * zeta * omega}
         minv = np.linalg.inv(m.M_ff_locked)
         minv = 0.5 * (minv + minv.T)
         u = minv @ m.tip
-        return {"Minv": minv, "u": u, "g": float(m.tip @ u)}
+        return {"Minv": minv, "u": u, "g": float(m.tip @ u), "tip": m.tip, "k": m.K_ff, "b": m.B_f}
+
+    def _elastic(self, q_f: ca.SX, dq_f: ca.SX) -> ca.SX:
+        """``B_f dq_f + K_ff q_f`` in the state's coordinates (elementwise when :attr:`modal`)."""
+        b = self._blocks
+        if self.modal:
+            return ca.DM(b["b"]) * dq_f + ca.DM(b["k"]) * q_f
+        return ca.mtimes(ca.DM(b["b"]), dq_f) + ca.mtimes(ca.DM(b["k"]), q_f)
+
+    def _minv(self, r_f: ca.SX) -> ca.SX:
+        """``M_ff^{-1} r_f`` in the state's coordinates."""
+        return r_f if self.modal else ca.mtimes(ca.DM(self._blocks["Minv"]), r_f)
 
     @cached_property
     def structured(self) -> bool:
@@ -245,12 +292,13 @@ class Plant:
         n = self.n
         x = ca.SX.sym("x", 2 * n + 2)
         uu = ca.SX.sym("u", 2)
-        f = ca.Function("s", [x, uu], [ca.vertcat(x[n + 1 :], self._ddq_structured(x, uu[0], uu[1]))])
+        f = ca.Function("s", [x, uu], [ca.vertcat(self.to_physical(x)[n + 1 :], self._ddq_structured(x, uu[0], uu[1]))])
         scale = np.r_[1.0, 0.05 * np.ones(n), 2.0, 0.5 * np.ones(n)]
         for _ in range(4):
-            xs = rng.uniform(-1.0, 1.0, 2 * n + 2) * scale
+            xs = rng.uniform(-1.0, 1.0, 2 * n + 2) * scale  # physical coordinates
             us = rng.uniform(-1.0, 1.0, 2)
-            a = np.asarray(f(xs, us)).ravel()
+            a = np.asarray(f(np.asarray(ca.DM(self.to_internal(ca.DM(xs)))).ravel(), us)).ravel()
+            a[n + 2 :] = self.basis @ a[n + 2 :]
             b = self.model.dynamics(xs, us[0], us[1])
             if not np.allclose(a, b, rtol=_STRUCTURE_RTOL, atol=_STRUCTURE_RTOL * np.abs(b).max()):
                 return False
@@ -261,16 +309,13 @@ class Plant:
         m = self.model
         n = self.n
         b = self._blocks
-        tip = ca.DM(m.tip)
         q_r, q_f, dq_r, dq_f = x[0], x[1 : n + 1], x[n + 1], x[n + 2 :]
         c = m.coupling
         mc = c * ca.cos(q_r)
         # Right-hand sides of Eq. 14: joint row (no velocity term) and flexible rows (Eq. 18).
         r_r = tau - m.rig.link.viscous_friction * dq_r
-        r_f = (f_tip + c * ca.sin(q_r) * dq_r**2) * tip - ca.mtimes(ca.DM(m.B_f), dq_f) - ca.mtimes(
-            ca.DM(m.K_ff), q_f
-        )
-        y = ca.mtimes(ca.DM(b["Minv"]), r_f)
+        r_f = (f_tip + c * ca.sin(q_r) * dq_r**2) * ca.DM(b["tip"]) - self._elastic(q_f, dq_f)
+        y = self._minv(r_f)
         schur = m.M_rr - mc**2 * b["g"]
         ddq_r = (r_r - mc * ca.dot(ca.DM(b["u"]), r_f)) / schur
         ddq_f = y - mc * ca.DM(b["u"]) * ddq_r
@@ -280,21 +325,28 @@ class Plant:
         """``ddq`` for joint torque ``tau`` [N m] and tip force ``f_tip`` [N] (CasADi)."""
         if self.structured:
             return self._ddq_structured(x, tau, f_tip)
-        return self.model.f_dynamics(x, ca.vertcat(tau, f_tip))[self.n + 1 :]
+        ddq = self.model.f_dynamics(self.to_physical(x), ca.vertcat(tau, f_tip))[self.n + 1 :]
+        return self._flex_internal(ddq)
+
+    def _flex_internal(self, ddq: ca.SX) -> ca.SX:
+        """``[ddq_r, ddq_f]`` with the flexible part in the state's coordinates (``Φ^{-1} = Φ^T M_ff``)."""
+        if not self.modal:
+            return ddq
+        inv = ca.DM(self.basis.T @ self.model.M_ff_locked)
+        return ca.vertcat(ddq[0], ca.mtimes(inv, ddq[1:]))
 
     def accel_mechanics(self, x: ca.SX, ddq_r: ca.SX, f_tip: ca.SX) -> ca.SX:
         """``ddq_f`` with the joint acceleration prescribed (the ideal servo), CasADi."""
         m = self.model
         n = self.n
         if not self.structured:
-            return m.f_accel_dynamics(x, ca.vertcat(ddq_r, f_tip))[n + 2 :]
+            ddq = m.f_accel_dynamics(self.to_physical(x), ca.vertcat(ddq_r, f_tip))[n + 1 :]
+            return self._flex_internal(ddq)[1:]
         q_r, q_f, dq_r, dq_f = x[0], x[1 : n + 1], x[n + 1], x[n + 2 :]
-        tip = ca.DM(m.tip)
         c = m.coupling
-        r_f = (f_tip + c * ca.sin(q_r) * dq_r**2 - c * ca.cos(q_r) * ddq_r) * tip - ca.mtimes(
-            ca.DM(m.B_f), dq_f
-        ) - ca.mtimes(ca.DM(m.K_ff), q_f)
-        return ca.mtimes(ca.DM(self._blocks["Minv"]), r_f)
+        r_f = (f_tip + c * ca.sin(q_r) * dq_r**2 - c * ca.cos(q_r) * ddq_r) * ca.DM(self._blocks["tip"]) - \
+            self._elastic(q_f, dq_f)
+        return self._minv(r_f)
 
     # ----------------------------------------------------------------- drive
     def friction_torque(self, dq_r: ca.SX) -> ca.SX:
@@ -321,7 +373,7 @@ class Plant:
         x, cur = xp[: 2 * n + 2], xp[2 * n + 2]
         ddq = self.mechanics(x, self.joint_torque(cur, x[n + 1]), f_tip)
         di = (voltage - m.back_emf_constant * m.gear_ratio * x[n + 1]) / m.inductance
-        a_tip = ca.dot(ca.DM(self.model.tip), ddq[1:])
+        a_tip = ca.dot(ca.DM(self._blocks["tip"]), ddq[1:])
         return ca.vertcat(x[n + 1 :], ddq, di), a_tip
 
     def rhs(self, xp: ca.SX, voltage: ca.SX, f_tip: ca.SX) -> ca.SX:
@@ -348,7 +400,7 @@ class Plant:
         x, dev = yp[: 2 * n + 2], yp[2 * n + 2]
         cur = dev + self.steady_current(x[n + 1], voltage)
         ddq = self.mechanics(x, self.joint_torque(cur, x[n + 1]), f_tip)
-        a_tip = ca.dot(ca.DM(self.model.tip), ddq[1:])
+        a_tip = ca.dot(ca.DM(self._blocks["tip"]), ddq[1:])
         return ca.vertcat(x[n + 1 :], ddq, m.back_emf_constant * m.gear_ratio / m.resistance * ddq[0]), a_tip
 
     def integrate(self, scheme: ExponentialRK4, y: ca.SX, t0: ca.SX, voltage: ca.SX,

@@ -117,11 +117,16 @@ class SensorSuite:
     servo_sample_time
         Rate at which the servo reads the potentiometer and tachometer [s] (default
         ``sample_time``).
+    modal
+        Whether the flexible coordinates the gauges read are the model's locked-joint modal
+        amplitudes ``η`` (``q_f = Φ η``, as in a :class:`~fsms_design.plant.Plant` with
+        ``modal=True``) instead of the assumed-mode coordinates (:attr:`strain_matrix`).
     """
 
     model: FsmsModel
     sample_time: float | None = None
     servo_sample_time: float | None = None
+    modal: bool = False
 
     @property
     def n_channels(self) -> int:
@@ -173,9 +178,13 @@ class SensorSuite:
 
     @cached_property
     def strain_matrix(self) -> Array:
-        """``C_ε`` (3 × n): surface strain ``(thickness/2) φ''(x_k)`` per unit modal coordinate [1/m]."""
+        """``C_ε`` (3 × n): surface strain ``(thickness/2) φ''(x_k)`` per unit modal coordinate [1/m].
+
+        Per unit locked-mode amplitude (``C_ε Φ``) when :attr:`modal`.
+        """
         t = self.model.rig.beam.thickness
-        return 0.5 * t * self.model.modes.ddphi(self.gauge_positions)
+        c = 0.5 * t * self.model.modes.ddphi(self.gauge_positions)
+        return c @ self.model.locked_modes[1] if self.modal else c
 
     # ----------------------------------------------------------------- analog dynamics
     @cached_property

@@ -39,6 +39,47 @@ def test_structured_dynamics_equal_model(name: str, n: int, rng: np.random.Gener
         np.testing.assert_allclose(ddq_f, ref_acc, rtol=1e-10, atol=1e-10 * np.abs(ref_acc).max())
 
 
+
+@pytest.mark.parametrize("name", ["unitau", "heavy", "point_link"])
+@pytest.mark.parametrize("structured", [True, False])
+def test_modal_plant_is_the_same_model_in_its_locked_modes(name: str, structured: bool,
+                                                           rng: np.random.Generator) -> None:
+    """``Plant(modal=True)``: the right-hand side in ``η`` (``q_f = Φ η``) is ``model.f_dynamics``
+    transformed, on the block solve and on the generic fallback, with M_ff = I and diagonal
+    K_ff, B_f (``Φ^T B_f Φ = diag(2ζω)`` by the construction of ``B_f``); the basis round trip is
+    the identity."""
+    n = 4
+    model = make_model(name, n)
+    plant = Plant(model, modal=True, _check=structured)
+    if not structured:  # force the generic path: f_dynamics in physical coordinates, transformed
+        plant.__dict__["structured"] = False
+    phi, omega = model.locked_modes[1], model.locked_modes[0]
+    # eigh's M-orthonormality holds to ~cond(M_ff) eps: cond(M_ff) = 1e5..6e5 at n = 4 on these rigs.
+    np.testing.assert_allclose(phi.T @ model.M_ff_locked @ phi, np.eye(n), atol=1e-9)
+    zeta = np.asarray(model.rig.beam.damping_ratios(n))
+    # eigh's vectors are orthonormal to 1e-15 in M; K and B reduce to their diagonals to ~1e-12 relative.
+    np.testing.assert_allclose(phi.T @ model.B_f @ phi, np.diag(2 * zeta * omega), atol=1e-10 * omega.max())
+    x = ca.SX.sym("x", 2 * n + 2)
+    u = ca.SX.sym("u", 2)
+    f = ca.Function("f", [x, u], [plant.mechanics(x, u[0], u[1]), plant.accel_mechanics(x, u[0], u[1]),
+                                  plant.to_physical(plant.to_internal(x))])
+    inv = phi.T @ model.M_ff_locked
+    for _ in range(5):
+        xs = rng.uniform(-1, 1, 2 * n + 2) * np.r_[3.0, 0.01 * np.ones(n), 3.0, 0.1 * np.ones(n)]
+        us = rng.uniform(-2, 2, 2)
+        eta = xs.copy()
+        eta[1 : n + 1], eta[n + 2 :] = inv @ xs[1 : n + 1], inv @ xs[n + 2 :]
+        ddq, ddeta_acc, back = (np.asarray(v).ravel() for v in f(eta, us))
+        # Round trip through Φ and Φ^T M_ff: cond(Φ) eps, cond(Φ) = 5e2..8e2 at n = 4 on these rigs.
+        np.testing.assert_allclose(back, eta, rtol=0, atol=1e-12 * np.abs(eta).max())
+        ref = model.dynamics(xs, us[0], us[1])[n + 1 :]
+        ref_acc = model.accel_dynamics(xs, us[0], us[1])[n + 2 :]
+        got = np.r_[ddq[0], phi @ ddq[1:]]
+        # Exact solves of the same system in two bases (cond(M) <~ 1e4): 1e-9 relative.
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+        np.testing.assert_allclose(phi @ ddeta_acc, ref_acc, rtol=1e-9, atol=1e-9 * np.abs(ref_acc).max())
+
+
 def test_drive_torque_friction_amplifier() -> None:
     """``tau = n_m K_t i − F_c tanh(dq/v_c)``; amplifier clips at ``±voltage_limit``; current limit flags."""
     rig = make_rig("unitau").with_values(link={"coulomb_friction": 0.05}, motor={"current_limit": 1.5})

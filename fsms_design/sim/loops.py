@@ -224,6 +224,11 @@ class RealisticLoop(_Loop):
         self.ts_servo, self.m_servo = servo_rate(spec.model, self.ts)
         #: The sensors on the truth plant, with the loop's rates (the anti-alias corners).
         self.sensors = SensorSuite(self.plant_model, self.ts, self.ts_servo)
+        # The held intervals integrate the truth plant in its locked-joint modes (diagonal
+        # K_ff, B_f and M_ff = I: a third of the arithmetic of the dense assumed-mode form);
+        # the carry, the sampled sensors and the outputs stay in assumed-mode coordinates.
+        self.plant = Plant(self.plant_model, modal=True)
+        self._sense = SensorSuite(self.plant_model, self.ts, self.ts_servo, modal=True)
         self.estimator: LinearEstimator = loop_estimator(spec.estimator, spec.model, self.ts, self.ts_servo,
                                                          float(spec.q_r0))
         self.servo = design_servo(spec.model, self.ts_servo)
@@ -278,7 +283,7 @@ class RealisticLoop(_Loop):
 
     def _analog(self, yp: Any, a_tip: Any, z: Any) -> Any:
         p = self.p
-        return self.sensors.chain_nonlinear(yp[p + 1], yp[1 : p + 1], a_tip, yp[: 2 * p + 2], z)
+        return self._sense.chain_nonlinear(yp[p + 1], yp[1 : p + 1], a_tip, yp[: 2 * p + 2], z)
 
     def _held_interval(self) -> Callable[[Any, Any, Any, Any], tuple[Any, Any]]:
         """``hold(xi, t0, voltage, amp) -> (xi', limited)``: the plant over one servo sample, voltage held.
@@ -291,9 +296,16 @@ class RealisticLoop(_Loop):
         def f_tip_of(amp: Any) -> Callable[[Any], Any]:
             return lambda t: disturbance_signals(self.dist, t, amp)["f_tip"]
 
+        def modal(integrate: Callable[[Any, Any, Any, Any], tuple[Any, Any]]) -> Callable[..., tuple[Any, Any]]:
+            def hold(xi: Any, t0: Any, v: Any, amp: Any) -> tuple[Any, Any]:
+                k = 2 * self.p + 2
+                y, limited = integrate(ca.vertcat(self.plant.to_internal(xi[:k]), xi[k:]), t0, v, amp)
+                return ca.vertcat(self.plant.to_physical(y[:k]), y[k:]), limited
+            return hold
+
         if self.S - 1 <= UNROLL_MAX:
-            return lambda xi, t0, v, amp: self.plant.integrate(self.etd, xi, t0, v, f_tip_of(amp), self.S,
-                                                               self._analog)
+            return modal(lambda xi, t0, v, amp: self.plant.integrate(self.etd, xi, t0, v, f_tip_of(amp), self.S,
+                                                                     self._analog))
         h = self.etd.h
 
         def uniform(y: Any, j: Any, consts: Any) -> tuple[Any, Any]:
@@ -308,7 +320,7 @@ class RealisticLoop(_Loop):
             y_t, more = tail(ca.vertcat(y, t0 + h), (v, amp))
             return y_t[:-1], limited + more
 
-        return hold
+        return modal(hold)
 
     def _servo_reading(self, xi: Any, noise: Any) -> tuple[Any, Any]:
         """Potentiometer and tachometer read again inside the sample (multi-rate servo), through their filters."""

@@ -171,14 +171,18 @@ def scan(model: FsmsModel, data: Array, names: tuple[str, ...], ts: float) -> tu
     """First bad sample, its status and a message (``None`` if the run is clean)."""
     n = model.n
     sim = model.rig.simulation
-    finite = np.all(np.isfinite(data), axis=1)
+    # One sum instead of a boolean copy of the whole run: a finite total means every entry is finite
+    # (an overflowing sum of finite entries only sends the run to the exact check).
+    all_finite = bool(np.isfinite(np.sum(data)))
     candidates: list[tuple[int, Status, str]] = []
-    if not finite.all():
-        k = int(np.flatnonzero(~finite)[0])
-        cols = [names[j] for j in np.flatnonzero(~np.isfinite(data[k]))][:3]
-        candidates.append((k, Status.DIVERGED, f"non-finite {', '.join(cols)} at t = {k * ts:.6g} s"))
+    if not all_finite:
+        finite = np.all(np.isfinite(data), axis=1)
+        if not finite.all():
+            k = int(np.flatnonzero(~finite)[0])
+            cols = [names[j] for j in np.flatnonzero(~np.isfinite(data[k]))][:3]
+            candidates.append((k, Status.DIVERGED, f"non-finite {', '.join(cols)} at t = {k * ts:.6g} s"))
     xs = data[:, : 2 * n + 2]
-    k_state = first_bad_state(model, np.where(np.isfinite(xs), xs, 0.0))
+    k_state = first_bad_state(model, xs if all_finite else np.where(np.isfinite(xs), xs, 0.0))
     if k_state is not None:
         w = float(xs[k_state, 1 : n + 1] @ model.tip)
         candidates.append((k_state, Status.DIVERGED,
@@ -240,13 +244,22 @@ def _labelled(spec: SimulationSpec, rows: Array, names: tuple[str, ...], units: 
     model = spec.plant_model
     n = model.n
     keep = [j for j in range(len(names)) if j not in flag_cols]
-    t = np.arange(rows.shape[0]) * spec.sample_time
-    tip = rows[:, 1 : n + 1] @ model.tip if rows.size else np.zeros(0)
-    data = np.column_stack([t, rows[:, keep[: 2 * n + 2]], tip, rows[:, keep[2 * n + 2 :]]]) if rows.size else \
-        np.zeros((0, len(keep) + 2))
+    data = np.empty((rows.shape[0], len(keep) + 2))  # filled in place: one copy of the run, not three
+    data[:, 0] = np.arange(rows.shape[0]) * spec.sample_time
+    data[:, 1 : 2 * n + 3] = _columns(rows, keep[: 2 * n + 2])
+    data[:, 2 * n + 3] = rows[:, 1 : n + 1] @ model.tip
+    data[:, 2 * n + 4 :] = _columns(rows, keep[2 * n + 2 :])
     ch = ("t", *(names[j] for j in keep[: 2 * n + 2]), "tip_deflection", *(names[j] for j in keep[2 * n + 2 :]))
     un = ("s", *(units[j] for j in keep[: 2 * n + 2]), "m", *(units[j] for j in keep[2 * n + 2 :]))
     return data, ch, un
+
+
+def _columns(rows: Array, idx: list[int]) -> Array:
+    """``rows[:, idx]``: a view when ``idx`` is a run of consecutive columns (the flags are last), else a take
+    (fancy indexing copies at a third of the speed on the long runs)."""
+    if idx and idx == list(range(idx[0], idx[-1] + 1)):
+        return rows[:, idx[0] : idx[-1] + 1]
+    return np.take(rows, idx, axis=1)
 
 
 def _with_effort(model: FsmsModel, data: Array, channels: tuple[str, ...],
