@@ -13,7 +13,7 @@ h1{font-size:1.6em;margin-bottom:.2em}h2{border-bottom:1px solid #999;margin-top
 h3{font-size:1.05em;margin-bottom:.3em}
 h1{bookmark-level:1}h2{bookmark-level:2}h3{bookmark-level:3}h4,h5,h6{bookmark-level:none}
 table{border-collapse:collapse;font-size:.8em;margin:.6em 0;max-width:100%}td,th{border:1px solid #bbb;
- padding:2px 4px;vertical-align:top;overflow-wrap:anywhere}th{background:#eee;text-align:left;font-weight:600}
+ padding:2px 4px;vertical-align:top;overflow-wrap:break-word}th{background:#eee;text-align:left;font-weight:600}
 td.num{text-align:right;font-variant-numeric:tabular-nums}
 thead{display:table-header-group}tr{break-inside:avoid}
 table.wide{font-size:.7em}table.wide td,table.wide th{padding:1px 3px}
@@ -32,7 +32,7 @@ figcaption{font-size:.85em;color:#333;break-before:avoid}table.rig{font-size:.72
 nav.toc ol{margin:.2em 0;padding-left:1.5em}nav.toc{font-size:.9em}
 tr.override td{background:#fff4d6}
 pre{font-size:.72em;white-space:pre-wrap;background:#f4f4f4;padding:.5em;overflow-wrap:anywhere}
-code{font-size:.92em;overflow-wrap:anywhere}a{color:#0645ad}
+code{font-size:.92em;overflow-wrap:anywhere}td code,th code{overflow-wrap:break-word}a{color:#0645ad}
 @page{size:A4;margin:16mm 13mm 17mm 13mm;
  @top-left{content:string(title);font-size:8pt;color:#555;font-family:"DejaVu Sans",Helvetica,Arial,sans-serif}
  @bottom-right{content:"page " counter(page) " of " counter(pages);font-size:8pt;color:#555;
