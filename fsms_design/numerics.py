@@ -4,7 +4,9 @@ One place for each piece of numerics the workbench uses more than once:
 
 - :func:`zoh` — exact zero-order-hold discretisation of ``dx/dt = A x + B u (+ c)`` by one
   matrix exponential (the Kalman filter, the MPC prediction models, the loop prediction);
-  :func:`zoh_batch` the same for a stack of stage models at once (:func:`expm_batch`, the LTV MPC);
+  :func:`zoh_batch` the same for a stack of stage models at once (:func:`expm_batch`), and
+  :class:`BlockZoh` exactly, without an exponential per stage, when only a block that constant
+  states drive changes from stage to stage (the LTV MPC);
 - :func:`phi_functions` and :class:`ExponentialRK4` — the exponential time-differencing RK4
   of Cox & Matthews (2002) for ``y' = λ ∘ y + N(y, t)`` with a constant diagonal ``λ``;
   with ``λ = 0`` it *is* classical RK4, so :func:`rk4` is the same stepper (the ideal loop
@@ -127,6 +129,103 @@ def zoh_batch(a: Array, b: Array, ts: float, c: Array) -> tuple[Array, Array, Ar
     m[:, :nx, -1] = c
     e = expm_batch(m * ts)
     return e[:, :nx, :nx], e[:, :nx, nx : nx + nu], e[:, :nx, -1]
+
+
+
+def driven_states(varying: ArrayLike, nonzero: ArrayLike) -> Array | None:
+    """The states ``Y`` of a block-triangular split of a stage-varying augmented model (:class:`BlockZoh`).
+
+    Parameters
+    ----------
+    varying, nonzero
+        ``(nx, m)`` masks of the augmented rows ``[A_k | B_k | c_k]`` (``m = nx + nu + 1``): entries that
+        change from stage to stage, and entries that may be non-zero at some stage.
+
+    Returns
+    -------
+    ndarray or None
+        ``Y`` (sorted state indices): the rows of the varying entries, closed under "a row reading a state
+        of ``Y`` is in ``Y``", so that ``M[Z, Y] = 0``.  ``None`` when no split helps: nothing varies, a
+        varying entry reads a state of ``Y`` (``M[Y, Y]`` would change), or ``Y`` is every state.
+    """
+    var = np.asarray(varying, bool)
+    nz = np.asarray(nonzero, bool) | var
+    nx = var.shape[0]
+    y = var.any(axis=1)
+    while True:
+        grown = y | nz[:, :nx][:, y].any(axis=1)
+        if np.array_equal(grown, y):
+            break
+        y = grown
+    if not y.any() or y.all() or var[:, :nx][:, y].any():
+        return None
+    return np.nonzero(y)[0]
+
+
+@dataclass(frozen=True)
+class BlockZoh:
+    """Exact ZOH of stage models that differ only in how constant "driving" states feed the others.
+
+    With ``Y`` the driven states (:func:`driven_states`) and ``Z`` the rest of the augmented
+    variables (the other states, the inputs and the constant 1 of :func:`zoh`), the augmented
+    matrix of stage ``k`` is, rows and columns ordered ``(Y, Z)``,
+
+        M_k = [[F, H_k], [0, N]],     exp(Ts M_k) = [[e^{Ts F}, L(H_k)], [0, e^{Ts N}]],
+
+    with ``F`` and ``N`` the same at every stage and the Sylvester-type integral
+    ``L(H) = ∫_0^Ts e^{(Ts−τ)F} H e^{τN} dτ`` linear in ``H`` (Van Loan 1978).  So one matrix
+    ``K`` (``vec L(H) = K vec H``), built once from the exponentials of the unit couplings, gives
+    every stage's exact ZOH by one product: no matrix exponential per stage.  For the LTV MPC
+    (acceleration-driven model, Eq. 22) ``Y`` is the beam and ``Z`` the joint, its input and the
+    offset: the beam block and the joint's double integrator do not depend on the trajectory.
+
+    Attributes
+    ----------
+    template
+        ``exp(Ts M)`` with ``H = 0`` (m, m): the constant blocks.
+    rows, cols
+        ``Y`` and ``Z`` (augmented indices).
+    gain
+        ``K`` (|Y|·|Z|, |Y|·|Z|), row-major ``vec``.
+    nx, nu
+        Sizes of the state and the input.
+    """
+
+    template: Array
+    rows: Array
+    cols: Array
+    gain: Array
+    nx: int
+    nu: int
+
+    @classmethod
+    def build(cls, top: ArrayLike, rows: ArrayLike, ts: float) -> BlockZoh:
+        """From one stage's continuous rows ``[A | B | c]`` (nx, m), the driven states ``Y`` and ``Ts`` [s].
+
+        The constant blocks are read from ``top``; its ``M[Y, Z]`` block is ignored.
+        """
+        top = np.asarray(top, float)
+        nx, size = top.shape
+        full = np.zeros((size, size))
+        full[:nx] = top
+        y = np.asarray(rows, int)
+        z = np.setdiff1d(np.arange(size), y)
+        full[np.ix_(y, z)] = 0.0
+        if np.any(full[np.ix_(z, y)] != 0.0):
+            raise ValueError("BlockZoh.build: the model is not block-triangular in the given rows (M[Z, Y] != 0)")
+        unit = np.repeat(full[None], y.size * z.size, axis=0)
+        pos = np.arange(y.size * z.size)
+        unit[pos, np.repeat(y, z.size), np.tile(z, y.size)] = 1.0  # E_pq, row-major over (Y, Z)
+        gain = sla.expm(unit * ts)[:, y[:, None], z[None, :]].reshape(pos.size, -1).T
+        return cls(template=sla.expm(full * ts), rows=y, cols=z, gain=gain, nx=nx, nu=size - nx - 1)
+
+    def __call__(self, h: Array) -> tuple[Array, Array, Array]:
+        """``Ad``, ``Bd``, ``cd`` of :func:`zoh` for the stages' couplings ``H_k = M_k[Y, Z]`` (K, |Y|, |Z|)."""
+        k = h.shape[0]
+        e = np.repeat(self.template[None, : self.nx], k, axis=0)
+        e[:, self.rows[:, None], self.cols[None, :]] = (h.reshape(k, -1) @ self.gain.T).reshape(h.shape)
+        nx = self.nx
+        return e[:, :, :nx], e[:, :, nx : nx + self.nu], e[:, :, -1]
 
 
 # --------------------------------------------------------------------------- exponential RK4

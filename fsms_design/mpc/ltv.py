@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from ..numerics import zoh_batch
+from ..numerics import BlockZoh, driven_states, zoh_batch
 from .condensed import Condensed, condense
 from .controller import Plan, SolveRejectedError, shift_plan_guess
 from .dense import DenseMpc
@@ -42,6 +42,37 @@ from .description import MpcDescription
 from .linear import LinearMpc, SparseQp, _pattern
 
 Array = NDArray[np.float64]
+
+
+#: The stage discretisations of :class:`Relinearisation` (its ``zoh`` parameter).
+ZOH_METHODS: tuple[str, ...] = ("auto", "expm")
+
+
+def block_zoh(jac: ca.Function, x0: Array, ts: float) -> BlockZoh | None:
+    """The exact per-stage ZOH without exponentials (:class:`~fsms_design.numerics.BlockZoh`), if the model allows it.
+
+    ``jac(x, u) -> (∂f/∂x, ∂f/∂u, f)``.  Which entries of ``[A | B | c]`` change along a trajectory
+    is read symbolically (an entry that depends on ``(x, u)``; the offset ``c = f − A x − B u`` of a
+    row whose Jacobian does); the constant blocks are evaluated at ``(x0, 0)``.  ``None`` when the
+    varying entries do not form the block of :func:`~fsms_design.numerics.driven_states`.
+    """
+    x, u = jac.sx_in()
+    xu = ca.vertcat(x, u)
+    jx, ju, _ = jac(x, u)
+    sym = ca.horzcat(jx, ju)
+    nx, m = sym.size1(), sym.size2() + 1
+    varying = np.zeros((nx, m), bool)
+    nonzero = np.zeros((nx, m), bool)
+    for i in range(nx):
+        for j in range(m - 1):
+            varying[i, j] = ca.depends_on(sym[i, j], xu)
+            nonzero[i, j] = not sym[i, j].is_zero()
+    varying[:, -1] = varying[:, :-1].any(axis=1)
+    a, b, f = (np.asarray(v, float) for v in jac(np.asarray(x0, float), 0.0))
+    top = np.hstack([a, b, (f - a @ np.asarray(x0, float)[:, None])])
+    nonzero[:, -1] = varying[:, -1] | (top[:, -1] != 0.0)
+    rows = driven_states(varying, nonzero)
+    return None if rows is None else BlockZoh.build(top, rows, ts)
 
 
 class _InPlace:
@@ -83,6 +114,12 @@ class Relinearisation:
         The problem.
     iterations
         Linearise–solve passes per step (1: one QP per step).
+    zoh
+        How the stage models are discretised: ``"auto"`` (default) by :class:`~fsms_design.numerics.BlockZoh`
+        when the model allows it (the acceleration-driven model does: only the beam rows × joint columns,
+        the input and the offset change along the trajectory), else by
+        :func:`~fsms_design.numerics.zoh_batch`; ``"expm"``: always :func:`~fsms_design.numerics.zoh_batch`.
+        Both are the exact ZOH (they agree to round-off); ``"auto"`` needs no exponential per stage.
     **kwargs
         Passed to the QP controller (:class:`LtvMpc`: OSQP's, :class:`DenseLtvMpc`: DAQP's).
     """
@@ -92,9 +129,11 @@ class Relinearisation:
     #: :class:`DenseLtvMpc` define it; this mixin only declares what :meth:`_solve` calls).
     _pass: Callable[..., Plan]
 
-    def _relinearisation(self, description: MpcDescription, iterations: int) -> None:
+    def _relinearisation(self, description: MpcDescription, iterations: int, zoh: str) -> None:
         if int(iterations) < 1:
             raise ValueError(f"iterations = {iterations!r}: expected an integer >= 1")
+        if zoh not in ZOH_METHODS:
+            raise ValueError(f"zoh = {zoh!r}: expected one of {list(ZOH_METHODS)}")
         self.iterations = int(iterations)
         d = description
         x = ca.SX.sym("x", d.nx)
@@ -102,6 +141,7 @@ class Relinearisation:
         f = d.model.f_accel_dynamics(x, ca.vertcat(u, 0.0))
         jac = ca.Function("ltv_jac", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u), f])
         self._jac = _InPlace(jac, d.settings.horizon)
+        self._block_zoh = block_zoh(jac, d.x_eq, d.settings.sample_time) if zoh == "auto" else None
         self._soft_jac = _InPlace(d.soft_jacobian, d.settings.horizon)
         self._mixed_idx = np.nonzero(d.soft_mixed)[0]
 
@@ -126,7 +166,12 @@ class Relinearisation:
         d = self.description
         a_c, b_c, f0 = self._jac(xbar, ubar)  # (N, nx, nx), (N, nx, 1), (N, nx, 1)
         aff = f0[:, :, 0] - (a_c @ xbar[:, :, None])[:, :, 0] - b_c[:, :, 0] * ubar[:, None]
-        ad, bd, cd = zoh_batch(a_c, b_c, d.settings.sample_time, aff)
+        bz = self._block_zoh
+        if bz is None:
+            ad, bd, cd = zoh_batch(a_c, b_c, d.settings.sample_time, aff)
+        else:
+            top = np.concatenate([a_c, b_c, aff[:, :, None]], axis=2)
+            ad, bd, cd = bz(top[:, bz.rows[:, None], bz.cols[None, :]])
         s, s_inv = d.scaling, d.unscaling
         a_s = s @ ad @ s_inv
         b_s = (s @ bd)[:, :, 0] * d.input_scale
@@ -158,8 +203,8 @@ class Relinearisation:
         x[0] = x_hat
         return x[:-1], u
 
-    def __init__(self, description: MpcDescription, *, iterations: int = 1, **kwargs: Any) -> None:
-        self._relinearisation(description, iterations)
+    def __init__(self, description: MpcDescription, *, iterations: int = 1, zoh: str = "auto", **kwargs: Any) -> None:
+        self._relinearisation(description, iterations, zoh)
         super().__init__(description, **kwargs)  # type: ignore[call-arg] - the QP controller's
 
     def _solve(self, x_hat: Array, t: float, previous: Plan | None) -> Plan:
