@@ -17,6 +17,7 @@ import pytest
 
 from fsms_design.model import FsmsModel
 from fsms_design.mpc import DenseLtvMpc, LtvMpc, MpcDescription
+from fsms_design.mpc.condensed import condense
 from fsms_design.numerics import accel_step, pluck_state
 from tests.conftest import RIG_NAMES, make_model, make_rig
 from tests.test_mpc_qp import TIGHT
@@ -84,3 +85,46 @@ def test_closed_loop_with_active_limits_is_the_same_either_way(cls: type) -> Non
         st = c.stats()
         assert st["fallbacks_total"] == 0 and all(st["tolerance_met_per_step"])
     assert reach >= 0.6 * 0.99
+
+
+def test_condensed_qp_of_time_varying_stages_is_the_rollout(rng: np.random.Generator) -> None:
+    """:func:`~fsms_design.mpc.condensed.condense` with a different model and soft row at every stage: its states,
+    cost and soft rows are those of the explicit stage-by-stage rollout (an independent loop here).
+
+    1e-12 relative: the same sums in another order (entries O(1), 30 stages of a contracting-to-mildly-growing
+    model keep the states O(10)).
+    """
+    n_h, nx, ns = 30, 4, 3
+    a = np.eye(nx) + 0.15 * rng.normal(size=(n_h, nx, nx))
+    b, c = rng.normal(size=(n_h, nx)), 0.1 * rng.normal(size=(n_h, nx))
+    q = np.diag(rng.uniform(0.5, 2.0, nx))
+    p = q + np.eye(nx)
+    r = 0.3
+    mixed = np.array([False, True, False])
+    cs = np.repeat(rng.normal(size=(1, ns, nx)), n_h, axis=0)
+    cs[:, 1] = rng.normal(size=(n_h, nx))  # the input-dependent row changes with the stage
+    ds = np.where(mixed, rng.normal(size=(n_h, ns)), 0.0)
+    y0 = rng.normal(size=(n_h, ns))
+    lb, ub = -np.ones(ns), np.ones(ns)
+    cq = condense(a, b, c, (q, r, p), (cs, ds, y0, lb, ub), mixed)
+    s0 = rng.normal(size=nx)
+
+    def rollout(v: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        s = [s0]
+        for k in range(n_h):
+            s.append(a[k] @ s[-1] + b[k] * v[k] + c[k])
+        cost = sum(s[k] @ q @ s[k] + r * v[k] ** 2 for k in range(n_h)) + s[n_h] @ p @ s[n_h]
+        y = np.array([[cs[m, j] @ s[m if mixed[j] else m + 1] + ds[m, j] * v[m] + y0[m, j] for m in range(n_h)]
+                      for j in range(ns)]).ravel()
+        return np.array(s), float(cost), y
+
+    _, j0, _ = rollout(np.zeros(n_h))
+    for _ in range(3):
+        v = rng.normal(size=n_h)
+        s, cost, y = rollout(v)
+        np.testing.assert_allclose(cq.states(s0, v), s, rtol=1e-12, atol=1e-12 * np.abs(s).max())
+        quad = 0.5 * v @ cq.hessian @ v + (cq.f_state @ s0 + cq.f_offset) @ v
+        assert quad == pytest.approx(cost - j0, rel=1e-12, abs=1e-12 * cost)
+        np.testing.assert_allclose(cq.soft_outputs(s0, v), y, rtol=1e-12, atol=1e-12 * np.abs(y).max())
+    np.testing.assert_array_equal(cq.lb, np.repeat(lb, n_h))
+    np.testing.assert_array_equal(cq.hessian, cq.hessian.T)

@@ -101,9 +101,14 @@ def prediction_stack(a: Array, b: Array, c: Array) -> Array:
     stack[0, :, :nx] = np.eye(nx)
     stage = np.arange(n_h)
     stack[stage + 1, :, nx + stage] = b  # each stage's own input and offset, placed at once: the loop then
-    stack[1:, :, -1] = c  # makes one call per stage (the call overhead, not the flops, is its cost)
-    for k in range(n_h):
-        stack[k + 1] += a[k] @ stack[k]
+    stack[1:, :, -1] = c  # makes one product and one sum per stage (the call overhead, not the flops, is its cost)
+    product = np.empty(stack.shape[1:])
+    dot = np.dot
+    prev = stack[0]
+    for a_k, nxt in zip(a, stack[1:], strict=True):
+        dot(a_k, prev, out=product)
+        nxt += product
+        prev = nxt
     return stack
 
 
@@ -138,29 +143,42 @@ def condense(a: Array, b: Array, c: Array, weights: tuple[Array, float, Array],
     w = np.empty((n_h + 1, nx, nx))
     w[:n_h] = q
     w[n_h] = p
-    wg = (w @ gamma).reshape(-1, n_h)  # (N+1)·nx × N
-    hess = 2.0 * (gamma.reshape(-1, n_h).T @ wg + r * np.eye(n_h))
+    cols = stack.shape[2]
+    gram = stack.reshape(-1, cols).T @ (w @ stack).reshape(-1, cols)  # Σ_k [Φ|Γ|o]_kᵀ W_k [Φ|Γ|o]_k
+    inputs = slice(nx, nx + n_h)
+    hess = 2.0 * gram[inputs, inputs]
+    hess[np.diag_indices(n_h)] += 2.0 * r
     hess = 0.5 * (hess + hess.T)
-    f_both = 2.0 * wg.T @ np.concatenate([phi, off[:, :, None]], axis=2).reshape(-1, nx + 1)
-    c_soft, d_soft, y0, lb, ub = soft
-    ns = lb.size
-    mix = np.asarray(mixed, bool)
-    rows = np.empty((ns, n_h, nx + n_h + 1))  # [E | G | y_off] of each constraint's N rows
-    for j in range(ns):  # row (j, m) is on s_m (input-dependent) or s_{m+1} (state-only)
-        part = stack[0:n_h] if mix[j] else stack[1 : n_h + 1]
-        cj = c_soft[:, j]
-        if np.all(cj == cj[0]):  # the same row at every stage (every state-only limit): one product
-            rows[j] = np.tensordot(cj[0], part, axes=(0, 1))
-        else:
-            rows[j] = (cj[:, None, :] @ part)[:, 0]
-        rows[j, :, -1] += y0[:, j]
-        if mix[j]:
-            rows[j, :, nx : nx + n_h] += np.diag(d_soft[:, j])
-    rows = rows.reshape(ns * n_h, -1)
-    f_state, f_offset = f_both[:, :nx], f_both[:, nx]
+    f_state, f_offset = 2.0 * gram[inputs, :nx], 2.0 * gram[inputs, -1]
+    rows = _soft_rows(stack, soft, np.asarray(mixed, bool))
+    lb, ub = soft[3], soft[4]
     g, e, y_off = rows[:, nx : nx + n_h], rows[:, :nx], rows[:, -1]
     return Condensed(phi=phi, gamma=gamma, offset=off, hessian=hess, f_state=f_state, f_offset=f_offset,
                      g=g, e=e, y_offset=y_off, lb=np.repeat(lb, n_h), ub=np.repeat(ub, n_h))
+
+
+def _soft_rows(stack: Array, soft: tuple[Array, Array, Array, Array, Array], mix: Array) -> Array:
+    """``[E | G | y_off]`` of the soft rows (ns·N, nx + N + 1), constraint by constraint (:func:`condense`).
+
+    Row ``(j, m)`` is ``C_mj s_k + D_mj v_m + y0_mj`` on ``s_m`` (input-dependent) or ``s_{m+1}`` (state-only):
+    one product for the constraints whose row is the same at every stage (every state-only limit), one
+    batched product for the others, per kind.
+    """
+    c_soft, d_soft, y0 = soft[0], soft[1], soft[2]
+    n_h, ns, nx = c_soft.shape
+    rows = np.empty((ns, n_h, stack.shape[2]))
+    same = np.all(c_soft == c_soft[:1], axis=(0, 2))
+    for first, kind in ((0, mix), (1, ~mix)):
+        part = stack[first : first + n_h]
+        for sel, coef in ((kind & same, c_soft[0]), (kind & ~same, c_soft)):
+            js = np.nonzero(sel)[0]
+            if js.size:
+                rows[js] = np.matmul(coef[..., js, :], part).transpose(1, 0, 2)
+    rows[:, :, -1] += y0.T
+    jm = np.nonzero(mix)[0]
+    stage = np.arange(n_h)
+    rows[jm[:, None], stage, nx + stage] += d_soft[:, jm].T
+    return rows.reshape(ns * n_h, -1)
 
 
 def lti_condensed(d: MpcDescription) -> Condensed:
