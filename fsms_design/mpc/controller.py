@@ -347,20 +347,24 @@ def shift_plan_guess(plan: Plan, description: MpcDescription, steps: int = 1) ->
     Returns
     -------
     x, u
-        Guessed states ``(N+1, nx)`` and inputs ``(N,)`` in physical units.
+        Guessed states ``(N+1, nx)`` and inputs ``(N,)`` in physical units (new arrays).
     """
     d = description
-    steps = int(min(max(steps, 0), plan.u.size))
-    lm = d.scaled_model
-    xs = list(plan.x[steps:])
-    us = list(plan.u[steps:])
-    s = d.to_scaled(xs[-1])
-    while len(us) < plan.u.size:
-        v = d.lqr_v(s)
-        s = lm.A @ s + lm.B[:, 0] * v
-        us.append(v * d.input_scale)
-        xs.append(d.to_physical(s))
-    return np.array(xs), np.array(us)
+    n = plan.u.size
+    steps = int(min(max(steps, 0), n))
+    x, u = np.empty(plan.x.shape), np.empty(n)  # new arrays: the caller may write into them
+    x[: n + 1 - steps] = plan.x[steps:]
+    u[: n - steps] = plan.u[steps:]
+    if steps:
+        lm = d.scaled_model
+        a, b = lm.A, lm.B[:, 0]
+        s = d.to_scaled(x[n - steps])
+        for i in range(n - steps, n):
+            v = d.lqr_v(s)
+            s = a @ s + b * v
+            u[i] = v * d.input_scale
+            x[i + 1] = d.to_physical(s)
+    return x, u
 
 
 class SaturatedLqr:

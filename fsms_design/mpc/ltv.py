@@ -28,6 +28,7 @@ from the previous step's active constraints.
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import cached_property
 from typing import Any
 
 import casadi as ca
@@ -73,6 +74,27 @@ def block_zoh(jac: ca.Function, x0: Array, ts: float) -> BlockZoh | None:
     nonzero[:, -1] = varying[:, -1] | (top[:, -1] != 0.0)
     rows = driven_states(varying, nonzero)
     return None if rows is None else BlockZoh.build(top, rows, ts)
+
+
+def scaled_stage(d: MpcDescription, ad: Array, bd: Array, cd: Array) -> tuple[Array, Array, Array]:
+    """Scaled stage models ``(A_k, B_k, c_k)`` of the discrete ``(A_d, B_d, c_d)`` (see ``stage_models``)."""
+    s, s_inv = d.scaling, d.unscaling
+    return s @ ad @ s_inv, (s @ bd)[:, :, 0] * d.input_scale, (ad @ d.x_eq + cd - d.x_eq) @ s.T
+
+
+def scaled_stage_map(d: MpcDescription, bz: BlockZoh) -> tuple[Array, Array]:
+    """``(g0, G)``: the scaled stage ``[vec A_k, B_k, c_k] = g0 + vec(H_k) G`` of the couplings ``H_k`` (affine).
+
+    :class:`~fsms_design.numerics.BlockZoh` is linear in ``H_k`` and the scaling
+    (:func:`scaled_stage`) a fixed similarity and shift, so the map is read off at ``H = 0``
+    and at each unit coupling.
+    """
+    p = bz.rows.size * bz.cols.size
+    units = np.zeros((p + 1, p))
+    units[1:] = np.eye(p)
+    a_s, b_s, c_s = scaled_stage(d, *bz(units.reshape(p + 1, bz.rows.size, bz.cols.size)))
+    flat = np.hstack([a_s.reshape(p + 1, -1), b_s, c_s])
+    return flat[0], flat[1:] - flat[0]
 
 
 class _InPlace:
@@ -139,11 +161,22 @@ class Relinearisation:
         x = ca.SX.sym("x", d.nx)
         u = ca.SX.sym("u")
         f = d.model.f_accel_dynamics(x, ca.vertcat(u, 0.0))
-        jac = ca.Function("ltv_jac", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u), f])
-        self._jac = _InPlace(jac, d.settings.horizon)
-        self._block_zoh = block_zoh(jac, d.x_eq, d.settings.sample_time) if zoh == "auto" else None
-        self._soft_jac = _InPlace(d.soft_jacobian, d.settings.horizon)
+        jx, ju = ca.jacobian(f, x), ca.jacobian(f, u)
+        jac = ca.Function("ltv_jac", [x, u], [jx, ju, f])
+        bz = block_zoh(jac, d.x_eq, d.settings.sample_time) if zoh == "auto" else None
+        self._block_zoh = bz
+        top = ca.horzcat(jx, ju, f - ca.mtimes(jx, x) - ju * u)  # [A | B | c] of the linearisation
+        if bz is None:
+            outs = [jx, ju, top[:, -1]]
+        else:  # the couplings H_k = M_k[Y, Z], row-major, and the affine map of H_k to the scaled stage model
+            outs = [ca.vec(top[bz.rows.tolist(), bz.cols.tolist()].T)]
+            self._stage_map = scaled_stage_map(d, bz)
         self._mixed_idx = np.nonzero(d.soft_mixed)[0]
+        if self._mixed_idx.size:  # the input-dependent soft rows in scaled coordinates (stage_soft)
+            y, jy, juy = (v[self._mixed_idx.tolist(), :] for v in d.soft_jacobian(x, u))
+            outs += [ca.mtimes(jy, ca.DM(d.unscaling)), juy * d.input_scale,
+                     y - ca.mtimes(jy, x - ca.DM(d.x_eq)) - juy * u]
+        self._stage = _InPlace(ca.Function("ltv_stage", [x, u], outs), d.settings.horizon)
 
     def _build_qp(self, description: MpcDescription) -> SparseQp:
         d = description
@@ -163,34 +196,31 @@ class Relinearisation:
         ``s_{k+1} = A_k s_k + B_k v_k + c_k`` with ``A_k = S A_d S⁻¹``, ``B_k = σ_u S B_d`` and
         ``c_k = S (A_d x_eq + c_d − x_eq)`` (``x = x_eq + S⁻¹ s``).
         """
+        return self._models(self._stage(xbar, ubar))
+
+    def _models(self, out: list[Array]) -> tuple[Array, Array, Array]:
+        """:meth:`stage_models` from the stage function's outputs at the stages."""
         d = self.description
-        a_c, b_c, f0 = self._jac(xbar, ubar)  # (N, nx, nx), (N, nx, 1), (N, nx, 1)
-        aff = f0[:, :, 0] - (a_c @ xbar[:, :, None])[:, :, 0] - b_c[:, :, 0] * ubar[:, None]
-        bz = self._block_zoh
-        if bz is None:
-            ad, bd, cd = zoh_batch(a_c, b_c, d.settings.sample_time, aff)
-        else:
-            top = np.concatenate([a_c, b_c, aff[:, :, None]], axis=2)
-            ad, bd, cd = bz(top[:, bz.rows[:, None], bz.cols[None, :]])
-        s, s_inv = d.scaling, d.unscaling
-        a_s = s @ ad @ s_inv
-        b_s = (s @ bd)[:, :, 0] * d.input_scale
-        c_s = (ad @ d.x_eq + cd - d.x_eq) @ s.T
-        return a_s, b_s, c_s
+        nx = d.nx
+        if self._block_zoh is None:
+            a_c, b_c, aff = out[0], out[1], out[2][:, :, 0]  # (N, nx, nx), (N, nx, 1), (N, nx)
+            return scaled_stage(d, *zoh_batch(a_c, b_c, d.settings.sample_time, aff))
+        g0, gain = self._stage_map
+        flat = out[0][:, :, 0] @ gain
+        flat += g0
+        return flat[:, : nx * nx].reshape(-1, nx, nx), flat[:, nx * nx : nx * nx + nx], flat[:, nx * nx + nx :]
 
     def stage_soft(self, xbar: Array, ubar: Array) -> tuple[Array, Array, Array]:
         """Input-dependent soft constraints linearised per stage: ``y ≈ C_k s + D_k v + y0_k``.
 
         Returns shapes ``(N, nm, nx)``, ``(N, nm)``, ``(N, nm)`` for the ``nm`` mixed constraints.
         """
-        d = self.description
-        y, jx, ju = self._soft_jac(xbar, ubar)  # (N, ns, 1), (N, ns, nx), (N, ns, 1)
-        y, ju = y[:, :, 0], ju[:, :, 0]
-        sel = self._mixed_idx
-        c = jx[:, sel] @ d.unscaling
-        dd = ju[:, sel] * d.input_scale
-        y0 = y[:, sel] - np.einsum("kji,ki->kj", jx[:, sel], xbar - d.x_eq) - ju[:, sel] * ubar[:, None]
-        return c, dd, y0
+        return self._soft(self._stage(xbar, ubar))
+
+    def _soft(self, out: list[Array]) -> tuple[Array, Array, Array]:
+        """:meth:`stage_soft` from the stage function's outputs (the last three)."""
+        c, dd, y0 = out[-3:]
+        return c, dd[:, :, 0], y0[:, :, 0]
 
     def _trajectory(self, x_hat: Array, t: float, previous: Plan | None) -> tuple[Array, Array]:
         d = self.description
@@ -199,7 +229,6 @@ class Relinearisation:
             return np.repeat(x_hat[None, :], n_h, axis=0), np.zeros(n_h)
         age = round((t - previous.t0) / d.settings.sample_time)
         x, u = shift_plan_guess(previous, d, max(age, 1))
-        x = x.copy()
         x[0] = x_hat
         return x[:-1], u
 
@@ -231,7 +260,8 @@ class LtvMpc(Relinearisation, LinearMpc):
     def _load(self, xbar: Array, ubar: Array) -> None:
         qp = self.qp
         lay = qp.layout
-        a_s, b_s, c_s = self.stage_models(xbar, ubar)
+        out = self._stage(xbar, ubar)
+        a_s, b_s, c_s = self._models(out)
         outside = ~qp.a_mask
         if np.any(np.abs(a_s[:, outside]) > 1e-9 * max(1.0, float(np.max(np.abs(a_s))))):
             raise SolveRejectedError("exception", "LTV stage model has entries outside the fixed sparsity pattern")
@@ -240,7 +270,7 @@ class LtvMpc(Relinearisation, LinearMpc):
         self._l[rows] = c_s.ravel()
         self._u[rows] = c_s.ravel()
         if qp.mixed_idx.size:
-            c_m, d_m, y0 = self.stage_soft(xbar, ubar)
+            c_m, d_m, y0 = self._soft(out)
             self._A.data[qp.mixed_pos] = qp.mixed_values(c_m, d_m)
             for i, j in enumerate(qp.mixed_idx):
                 up = qp.soft_row_index(int(j), 0) + 2 * np.arange(lay.horizon)
@@ -264,20 +294,27 @@ class DenseLtvMpc(Relinearisation, DenseMpc):
     def stage_condensed(self, xbar: Array, ubar: Array) -> Condensed:
         """The condensed QP of the stage models and soft rows linearised along ``(x̄_k, ū_k)``."""
         d = self.description
-        n_h = d.settings.horizon
-        a_s, b_s, c_s = self.stage_models(xbar, ubar)
-        c, dd, lb, ub = d.soft_rows
-        cs = np.repeat(np.asarray(c)[None], n_h, axis=0)
-        ds = np.repeat(np.asarray(dd)[None], n_h, axis=0)
-        y0 = np.zeros((n_h, lb.size))
+        out = self._stage(xbar, ubar)
+        a_s, b_s, c_s = self._models(out)
+        cs, ds, y0 = self._soft_stages
         if self._mixed_idx.size:
-            c_m, d_m, y0_m = self.stage_soft(xbar, ubar)
+            c_m, d_m, y0_m = self._soft(out)
             cs[:, self._mixed_idx] = c_m
             ds[:, self._mixed_idx] = d_m
             y0[:, self._mixed_idx] = y0_m
         q, r = d.stage_weights
+        _, _, lb, ub = d.soft_rows
         return condense(a_s, b_s, c_s, (q, r, np.asarray(d.terminal_weight)), (cs, ds, y0, lb, ub),
                         np.asarray(d.soft_mixed, bool))
+
+    @cached_property
+    def _soft_stages(self) -> tuple[Array, Array, Array]:
+        """Buffers of the soft rows per stage ``(C, D, y0)``: the LTI rows, the input-dependent ones set each pass."""
+        d = self.description
+        n_h = d.settings.horizon
+        c, dd, lb, _ = d.soft_rows
+        return (np.repeat(np.asarray(c)[None], n_h, axis=0), np.repeat(np.asarray(dd)[None], n_h, axis=0),
+                np.zeros((n_h, lb.size)))
 
     def _pass(self, xbar: Array, ubar: Array, x_hat: Array, t: float, *, first: bool) -> Plan:
         self._load(self.stage_condensed(xbar, ubar))
