@@ -114,31 +114,44 @@ class DenseMpc(MpcController):
         self._model: Any = None  # set up at the first solve (a cold start)
 
     def _load(self, cq: Condensed) -> None:
-        """Keep the condensed data and the maps of one step (every ŝ-map premultiplied by ``S``).
-
-        One product ``M δx`` (``δx = x̂ − x_eq``) then gives the linear term, the soft rows'
-        free part, ``ŝ`` and ``P ŝ`` (for ``ρ₁``) and the free state prediction; the
-        stationarity check is one product ``[H | I | Gᵀ] [v; λ]``.
-        """
-        d = self.description
-        n_h, ns_n, nx = self._n_h, cq.lb.size, d.nx
-        s, s_inv = np.asarray(d.scaling), np.asarray(d.unscaling)
-        self.cq = cq
-        p_s = np.asarray(d.terminal_weight) @ s
-        self._state_map = np.vstack([cq.f_state @ s, cq.e @ s, s, p_s, (s_inv @ cq.phi @ s).reshape(-1, nx)])
-        off = np.concatenate([cq.f_offset, cq.y_offset, np.zeros(2 * nx), (cq.offset @ s_inv.T).reshape(-1)])
-        self._state_off = off if np.any(off) else None
-        self._cuts = (n_h, n_h + ns_n, n_h + ns_n + nx, n_h + ns_n + 2 * nx)
-        self._input_map = (s_inv @ cq.gamma).reshape(-1, n_h)  # physical states per input
-        self._hess = np.array(cq.hessian)  # writable copies: DAQP takes buffers it may write
-        self._g = np.array(cq.g)
-        self._kkt = np.hstack([self._hess, np.eye(n_h), self._g.T])
+        """Keep the condensed data: the maps of one step (:meth:`_load_maps`) and the bounds and weights of the rows."""
+        self._load_maps(cq)
+        n_h, ns_n = self._n_h, cq.lb.size
         self._lb, self._ub = np.asarray(cq.lb), np.asarray(cq.ub)
         self._bu = np.concatenate([np.full(n_h, self._v_max), cq.ub])
         self._bl = np.concatenate([np.full(n_h, -self._v_max), cq.lb])
         self._sense = np.concatenate([np.zeros(n_h, np.intc), np.full(ns_n, SOFT, np.intc)])
         self._rho_q = np.concatenate([np.zeros(n_h), np.full(ns_n, self._half_inv_l2)])
         self._w = np.concatenate([np.zeros(n_h), np.full(ns_n, self._l1)])
+
+    def _load_maps(self, cq: Condensed) -> None:
+        """Keep the condensed data and the maps of one step (every ŝ-map premultiplied by ``S``).
+
+        One product ``M δx`` (``δx = x̂ − x_eq``) then gives the linear term, the soft rows'
+        free part, ``ŝ`` and ``P ŝ`` (for ``ρ₁``) and the free state prediction; the
+        stationarity check is one product ``[H | I | Gᵀ] [v; λ]``.  The rows' limits are the
+        bounds of :meth:`_load` (the same for the LTV model's rows, :class:`~.ltv.DenseLtvMpc`).
+        """
+        d = self.description
+        n_h, ns_n, nx = self._n_h, cq.lb.size, d.nx
+        s, s_inv = np.asarray(d.scaling), np.asarray(d.unscaling)
+        self.cq = cq
+        cuts = self._cuts = (n_h, n_h + ns_n, n_h + ns_n + nx, n_h + ns_n + 2 * nx)
+        m = self._state_map = np.empty((cuts[3] + (n_h + 1) * nx, nx))  # [F S; E S; S; P S; S⁻¹ Φ_k S]
+        np.matmul(cq.f_state, s, out=m[: cuts[0]])
+        np.matmul(cq.e, s, out=m[cuts[0] : cuts[1]])
+        m[cuts[1] : cuts[2]] = s
+        np.matmul(np.asarray(d.terminal_weight), s, out=m[cuts[2] : cuts[3]])
+        np.matmul(np.matmul(s_inv, cq.phi).reshape(-1, nx), s, out=m[cuts[3] :])
+        off = np.concatenate([cq.f_offset, cq.y_offset, np.zeros(2 * nx), (cq.offset @ s_inv.T).reshape(-1)])
+        self._state_off = off if np.any(off) else None
+        self._input_map = np.matmul(s_inv, cq.gamma).reshape(-1, n_h)  # physical states per input
+        self._hess = np.array(cq.hessian)  # writable copies: DAQP takes buffers it may write
+        self._g = np.array(cq.g)
+        kkt = self._kkt = np.empty((n_h, 2 * n_h + ns_n))  # [H | I | Gᵀ]
+        kkt[:, :n_h] = cq.hessian
+        kkt[:, n_h : 2 * n_h] = np.eye(n_h)
+        kkt[:, 2 * n_h :] = cq.g.T
         self._new_matrices = True  # H and G to hand to the workspace at the next solve
 
     def _setup(self, f: Array) -> None:

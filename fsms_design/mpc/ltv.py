@@ -317,5 +317,5 @@ class DenseLtvMpc(Relinearisation, DenseMpc):
                 np.zeros((n_h, lb.size)))
 
     def _pass(self, xbar: Array, ubar: Array, x_hat: Array, t: float, *, first: bool) -> Plan:
-        self._load(self.stage_condensed(xbar, ubar))
+        self._load_maps(self.stage_condensed(xbar, ubar))  # the rows' bounds are the LTI ones (set at reset)
         return self._solve_dense(x_hat, t)
