@@ -160,20 +160,16 @@ def condense(a: Array, b: Array, c: Array, weights: tuple[Array, float, Array],
 def _soft_rows(stack: Array, soft: tuple[Array, Array, Array, Array, Array], mix: Array) -> Array:
     """``[E | G | y_off]`` of the soft rows (ns·N, nx + N + 1), constraint by constraint (:func:`condense`).
 
-    Row ``(j, m)`` is ``C_mj s_k + D_mj v_m + y0_mj`` on ``s_m`` (input-dependent) or ``s_{m+1}`` (state-only):
-    one product for the constraints whose row is the same at every stage (every state-only limit), one
-    batched product for the others, per kind.
+    Row ``(j, m)`` is ``C_mj s_k + D_mj v_m + y0_mj`` on ``s_m`` (input-dependent) or ``s_{m+1}``
+    (state-only): one batched product per kind.
     """
     c_soft, d_soft, y0 = soft[0], soft[1], soft[2]
     n_h, ns, nx = c_soft.shape
     rows = np.empty((ns, n_h, stack.shape[2]))
-    same = np.all(c_soft == c_soft[:1], axis=(0, 2))
     for first, kind in ((0, mix), (1, ~mix)):
-        part = stack[first : first + n_h]
-        for sel, coef in ((kind & same, c_soft[0]), (kind & ~same, c_soft)):
-            js = np.nonzero(sel)[0]
-            if js.size:
-                rows[js] = np.matmul(coef[..., js, :], part).transpose(1, 0, 2)
+        js = np.nonzero(kind)[0]
+        if js.size:
+            rows[js] = np.matmul(c_soft[:, js], stack[first : first + n_h]).transpose(1, 0, 2)
     rows[:, :, -1] += y0.T
     jm = np.nonzero(mix)[0]
     stage = np.arange(n_h)
