@@ -19,6 +19,14 @@ the pattern) and their offsets into the bounds.
 With ``iterations > 1`` it re-linearises about the new plan and solves again within the step
 (a sequential-QP iteration); the first step, without a previous plan, always makes two passes.
 
+The ZOH needs no matrix exponential per stage: along any trajectory only the beam rows of the
+joint columns, of the input and of the offset change (the beam block ``M_ff⁻¹ K_ff``,
+``M_ff⁻¹ B_f`` and the joint's double integrator do not), so the exact ZOH of every stage is one
+affine map of those couplings (:class:`~fsms_design.numerics.BlockZoh`, composed with the
+scaling once, :func:`scaled_stage_map`); the structure is read from the CasADi Jacobian, and a
+model without it (or ``zoh="expm"``) takes the batched exponential
+(:func:`~fsms_design.numerics.zoh_batch`) instead.
+
 :class:`DenseLtvMpc` solves the same QP condensed (:mod:`.condensed`, :mod:`.dense`): each
 pass condenses the stage models (``Φ_k``, ``Γ_k``, ``H``: a few small products per stage)
 and hands DAQP the new ``H`` and rows; its working set is kept, so the solve still starts
