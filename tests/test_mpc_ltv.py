@@ -57,17 +57,20 @@ def test_zoh_choice_is_checked() -> None:
         DenseLtvMpc(d, zoh="pade")
 
 
+@pytest.mark.parametrize("amplifier", [True, False])
 @pytest.mark.parametrize("cls", [DenseLtvMpc, LtvMpc])
-def test_closed_loop_with_active_limits_is_the_same_either_way(cls: type) -> None:
+def test_closed_loop_with_active_limits_is_the_same_either_way(cls: type, amplifier: bool) -> None:
     """The heavy non-preset rig on a 3 V amplifier, a pluck against the joint stop at a large, moving angle: 25 steps
-    of the closed loop give the same commands and plans with either discretisation.
+    of the closed loop give the same commands and plans with either discretisation (and without the amplifier
+    limits, i.e. no input-dependent soft row: the stage function then has the model's output only).
 
     1e-9 of a_max: the QPs differ by round-off of the stage models (1e-14) and the active-set solve is exact for
     the same working set (DAQP; OSQP polished at 1e-10, :data:`tests.test_mpc_qp.TIGHT`, ends on the same active
     set's exact solve).  The plans reach the joint stop: the limits are active.
     """
     m = FsmsModel(make_rig("heavy").with_values(motor={"voltage_limit": 3.0}), 2)
-    d = MpcDescription.from_rig(m, joint_limit=0.6, horizon=30, sample_time=0.01)
+    d = MpcDescription.from_rig(m, joint_limit=0.6, horizon=30, sample_time=0.01, amplifier_limits=amplifier)
+    assert bool(np.any(d.soft_mixed)) is amplifier
     x = pluck_state(m, 0.04, 0.3) + np.r_[0, 0, 0, 1.5, 0, 0]
     step = accel_step(m, d.settings.sample_time)
     opts = {} if cls is DenseLtvMpc else {"osqp_settings": TIGHT, "time_budget": math.inf}

@@ -116,7 +116,8 @@ class _InPlace:
     def __init__(self, fn: ca.Function, n_h: int) -> None:
         nx = fn.size1_in(0)
         x, u = ca.SX.sym("x", nx), ca.SX.sym("u")
-        dense = ca.Function(fn.name() + "_dense", [x, u], [ca.densify(o) for o in fn(x, u)])  # buffers hold nonzeros
+        outs = [ca.densify(o) for o in fn.call([x, u])]  # a list also for one output; buffers hold nonzeros
+        dense = ca.Function(fn.name() + "_dense", [x, u], outs)
         fn = dense.map(n_h)
         self._fn = fn  # the buffer refers to it
         self._buf, self._eval = fn.buffer()
