@@ -40,10 +40,13 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{one_line(f'{self.prog}: error: {message}')}\n")
 
 
-def add_common(p: argparse.ArgumentParser) -> None:
-    """Add the options every subcommand takes: ``--config`` and ``--json``."""
-    p.add_argument("--config", default=None, metavar="FILE_OR_PRESET",
-                   help="preset name (unitau, paper-table1) or TOML file; default unitau")
+#: ``--config``'s help where the rig defaults to the ``unitau`` preset.
+CONFIG_HELP = "preset name (unitau, paper-table1) or TOML file; default unitau"
+
+
+def add_common(p: argparse.ArgumentParser, config_help: str = CONFIG_HELP) -> None:
+    """Add the options every subcommand takes: ``--config`` (``config_help``: what it defaults to) and ``--json``."""
+    p.add_argument("--config", default=None, metavar="FILE_OR_PRESET", help=config_help)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 

@@ -119,6 +119,8 @@ def test_compile_switch_off() -> None:
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("FSMS_DESIGN_COMPILE", "0")
         assert fd.simulate(model, controller="none", duration=0.2).summary["backend"] == "casadi"
+        if codegen._compiler() is not None:  # an explicit compile=True outranks the environment's switch
+            assert fd.simulate(model, controller="none", duration=0.2, compile=True).summary["backend"] == "compiled"
     assert fd.simulate(model, controller="none", duration=0.2, compile=False).summary["backend"] == "casadi"
 
 

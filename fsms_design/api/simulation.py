@@ -343,7 +343,8 @@ def simulate(target: Design | Model | FsmsModel, *, controller: str | None = Non
     compile
         ``None`` (default): the compiled C fast path where a compiler is found, unless
         ``FSMS_DESIGN_COMPILE=0``; ``False``: CasADi's virtual machine; ``True``: insist on
-        compiling.  A compilation (once per machine and loop) is announced on stderr.
+        compiling (also under ``FSMS_DESIGN_COMPILE=0``: the argument outranks the
+        environment).  A compilation (once per machine and loop) is announced on stderr.
     progress
         ``None``: a progress bar on an interactive terminal only; ``True``/``False``; or a
         callback ``progress(done, total)`` in samples.

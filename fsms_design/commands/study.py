@@ -31,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "study", help="run studies and write their reports under reports/",
         description="Run studies declared in studies/*.toml (cases in parallel, results cached) and write "
                     "reports/<study>/index.html, report.pdf, figures and data, and reports/index.html.")
-    add_common(p)
+    add_common(p, "preset name or TOML file: run the studies on this rig only (default: the rigs each study "
+                  "file names)")
     p.add_argument("names", nargs="*", metavar="NAME|FILE", help="study names (studies/NAME.toml) or study files")
     p.add_argument("--list", action="store_true", help="list the studies and exit")
     p.add_argument("--all", action="store_true", help="run every study in studies/")

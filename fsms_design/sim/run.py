@@ -188,7 +188,9 @@ def _run_function(loop: _Loop, law: VibrationLaw, p: Array, backend: str, info: 
 
     def build() -> LoopRunner:
         f = loop.full(law)
-        return compile_function(f) if backend == "compiled" else LoopRunner(f, "casadi", "requested")
+        if backend != "compiled":
+            return LoopRunner(f, "casadi", "requested")
+        return compile_function(f, insist=loop.spec.backend == "compiled")  # asked for by name: not the env's call
 
     runner, info["function_cache"] = cached(key, build, lambda r: r.backend == backend)
     info["compile_note"] = runner.note if info["function_cache"] != "hit" else \
