@@ -94,6 +94,9 @@ def test_simulation_arrays_and_dataframe_agree() -> None:
     (lambda: fd.simulate(fd.Model(modes=1), duration=-1.0), "duration"),
     (lambda: fd.simulate(fd.Model(modes=1), estimator="magic", duration=0.2), "estimator"),
     (lambda: fd.predict(fd.Model(modes=1)), "gain"),
+    (lambda: fd.tune(fd.Model(modes=1), "lqr", 0.05, realistic=True), "realistic"),
+    (lambda: fd.tune(fd.Model(modes=1), "lqr", 0.05, sample_time=0.01), "sample_time"),
+    (lambda: fd.tune(fd.Model(modes=1), "optimize", 0.05, robust="yes"), "robust"),
     (lambda: fd.run_study("no-such-study"), "no-such-study"),
 ])
 def test_bad_input_raises_an_error_naming_the_key(call, key: str) -> None:
@@ -101,6 +104,25 @@ def test_bad_input_raises_an_error_naming_the_key(call, key: str) -> None:
     with pytest.raises((InputError, ConfigError)) as info:
         call()
     assert isinstance(info.value, FsmsError) and key in str(info.value) and "\n" not in str(info.value)
+
+
+def test_tune_optimize_is_the_loop_design_and_simulates_its_loop() -> None:
+    """``fd.tune(model, "optimize", ...)``: the gains meet the target in the loop they were optimised on,
+    as predicted independently by ``fd.predict`` (its own loop assembly and eigen-decomposition), carry
+    the ``tune --method optimize`` record, and ``fd.simulate`` runs that loop (Ts = 10 ms) by default."""
+    model = fd.Model(modes=1)
+    design = fd.tune(model, "optimize", zeta=0.05, sample_time=0.01)
+    assert design.method == "optimize" and design.optimized is not None
+    pred = fd.predict(design, sample_time=0.01)
+    # The optimiser accepts a design within TARGET_TOL (2e-3 relative) of the target; the two
+    # predictions are the same map built twice: agreement to rounding (1e-9).
+    assert abs(design.optimized.predicted_zeta - 0.05) <= 2e-3 * 0.05
+    assert abs(pred.design_zeta - design.optimized.predicted_zeta) <= 1e-9
+    obj = design.to_json()
+    assert obj["method"] == "optimize" and obj["history"] and obj["loop_prediction"]["sample_time_s"] == 0.01
+    assert abs(obj["predicted_zeta"] - design.optimized.predicted_zeta) <= 1e-12
+    sim = fd.simulate(design, duration=0.3)
+    assert sim.spec.sample_time == 0.01 and sim.spec.estimator == "kalman"
 
 
 def test_progress_quiet_off_a_terminal_and_callback(capsys: pytest.CaptureFixture[str]) -> None:

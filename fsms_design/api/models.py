@@ -21,6 +21,7 @@ from ..status import Verdict
 if TYPE_CHECKING:  # types only: these modules load python-control, matplotlib, the simulator
     import control as ct
 
+    from ..design.optimized import OptimizedDesign, RobustSpec
     from ..linearize import LinearModel
     from ..modal import ModalResult
     from ..prediction import LoopPrediction
@@ -235,6 +236,9 @@ class Design:
         The :class:`~fsms_design.design.DesignResult` (margins, pluck peaks, ``info``).
     model
         The :class:`Model` it was designed on.
+    optimized
+        For ``method="optimize"``: the :class:`~fsms_design.design.optimized.OptimizedDesign`
+        (loop prediction, realised damping, classical start, history); else ``None``.
 
     Examples
     --------
@@ -248,6 +252,7 @@ class Design:
 
     result: DesignResult
     model: Model
+    optimized: OptimizedDesign | None = None
 
     @property
     def K(self) -> Array:  # noqa: N802 - the paper's symbol
@@ -353,7 +358,11 @@ class Design:
         """
         from ..gains import gains_record
 
-        return gains_record(self.model.fsms, self.result)[1]
+        if self.optimized is None:
+            return gains_record(self.model.fsms, self.result)[1]
+        opt = self.optimized  # the record's loop prediction is of the loop the gains were optimised on
+        return gains_record(self.model.fsms, self.result, sample_time=opt.predicted.sample_time,
+                            estimator=opt.predicted.info.get("estimator"), base=opt.to_json())[1]
 
     def save(self, path: str | Path) -> Path:
         """Write :meth:`to_json` to ``path`` atomically (a gains file for ``regress`` and ``simulate --gains``).
@@ -400,7 +409,9 @@ def _options(options: DesignOptions | Mapping[str, Any] | None) -> DesignOptions
 
 
 def tune(model: Model | FsmsModel, method: str, zeta: float, *, angle: float = 0.0,
-         options: DesignOptions | Mapping[str, Any] | None = None) -> Design:
+         options: DesignOptions | Mapping[str, Any] | None = None, sample_time: float | None = None,
+         estimator: str = "kalman", plant_modes: int | None = None, robust: bool | RobustSpec = False,
+         realistic: bool = False, seed: int = 0) -> Design:
     """Gains that damp the beam modes to ``zeta``, with the closed loop they really achieve.
 
     Parameters
@@ -409,14 +420,21 @@ def tune(model: Model | FsmsModel, method: str, zeta: float, *, angle: float = 0
         The :class:`Model` (its ``modes`` are designed for).
     method
         ``"imsc"`` (independent modal-space control, Eqs. 26–29, with joint regulation),
-        ``"place"`` (pole placement), ``"lqr"`` (modal-energy LQR, weight searched) or
-        ``"lmi"`` (robust regional pole placement over payload and angle ranges).
+        ``"place"`` (pole placement), ``"lqr"`` (modal-energy LQR, weight searched),
+        ``"lmi"`` (robust regional pole placement over payload and angle ranges) or
+        ``"optimize"`` (``K`` optimised over the exact prediction of the rig's sampled loop:
+        :func:`fsms_design.design.optimize.optimize`, ``tune --method optimize``).
     zeta
         Target damping ratio of the flexible modes, in (0, 1).
     angle
         Joint angle of the design point ``q_r0`` [rad].
     options
         :class:`~fsms_design.design.DesignOptions` or a mapping of its fields.
+    sample_time, estimator, plant_modes, robust, realistic, seed
+        ``"optimize"`` only: the loop's sample time [s] (default the rig's), estimator, truth
+        plant modes (default :func:`~fsms_design.plant.truth_plant_modes`), a robust design
+        (``True`` or a :class:`~fsms_design.design.optimized.RobustSpec`), the realistic
+        nonlinear check of the design and its start, and that simulation's noise seed.
 
     Returns
     -------
@@ -439,10 +457,39 @@ def tune(model: Model | FsmsModel, method: str, zeta: float, *, angle: float = 0
     >>> design.verdict.status.value
     'ok'
     """
+    from ..design import OPTIMIZE
     from ..design import tune as _tune
 
     m = _as_model(model)
-    return Design(_tune(m.fsms, method, zeta, angle, _options(options)), m)
+    loop_args = {"sample_time": (sample_time, None), "estimator": (estimator, "kalman"),
+                 "plant_modes": (plant_modes, None), "robust": (robust, False), "realistic": (realistic, False),
+                 "seed": (seed, 0)}
+    if method != OPTIMIZE:
+        for key, (value, default) in loop_args.items():
+            if value is not default and value != default:
+                raise InputError(key, value, f"only with method {OPTIMIZE!r} (the loop-based design)")
+        return Design(_tune(m.fsms, method, zeta, angle, _options(options)), m)
+    opt = _optimized(m, zeta, angle, _options(options), sample_time, estimator, plant_modes, robust, realistic, seed)
+    return Design(opt.design, m, opt)
+
+
+def _optimized(m: Model, zeta: float, angle: float, options: DesignOptions | None, sample_time: float | None,
+               estimator: str, plant_modes: int | None, robust: bool | RobustSpec, realistic: bool,
+               seed: int) -> OptimizedDesign:
+    """:func:`fsms_design.design.optimize.optimize` with :func:`tune`'s arguments checked."""
+    from ..design.optimize import optimize
+    from ..design.optimized import RobustSpec
+
+    if robust is True:
+        robust = RobustSpec(seed=seed)
+    elif robust is False:
+        robust = None
+    elif not isinstance(robust, RobustSpec):
+        raise InputError("robust", robust, "True, False or a RobustSpec")
+    if not isinstance(realistic, bool):
+        raise InputError("realistic", realistic, "True or False")
+    return optimize(m.fsms, zeta, q_r0=angle, sample_time=sample_time, estimator=estimator, plant_modes=plant_modes,
+                    robust=robust, realistic=realistic, options=options, seed=seed)
 
 
 # --------------------------------------------------------------------------- the loop prediction

@@ -297,7 +297,7 @@ def _law(model: Model, target: Design | None, controller: str, zeta: float, samp
 
 def simulate(target: Design | Model | FsmsModel, *, controller: str | None = None, zeta: float = 0.05,
              duration: float = 10.0, disturbance: str = "pluck", amplitude: float | None = None,
-             estimator: str = "kalman", sample_time: float | None = None, ideal: bool = False, seed: int = 0,
+             estimator: str | None = None, sample_time: float | None = None, ideal: bool = False, seed: int = 0,
              joint_limit: float | None = None, horizon: int | None = None, plant_modes: int | None = None,
              compile: bool | None = None,
              progress: bool | Callable[[int, int], object] | None = None) -> Simulation:
@@ -327,9 +327,11 @@ def simulate(target: Design | Model | FsmsModel, *, controller: str | None = Non
     amplitude
         Disturbance size: m of tip deflection, rad or N (default the rig's ``[disturbance]``).
     estimator
-        ``"kalman"``, ``"static"`` or ``"least-squares"`` (realistic loop).
+        ``"kalman"``, ``"static"`` or ``"least-squares"`` (realistic loop); default ``"kalman"``,
+        or the estimator an ``"optimize"`` design was optimised with.
     sample_time
-        Controller sample time [s] (default the rig's ``control.sample_time``).
+        Controller sample time [s]; default the rig's ``control.sample_time``, or the sample
+        time an ``"optimize"`` design was optimised for (its gains are for that loop).
     ideal
         Ideal sensors and a perfect servo (continuous in time for a linear law).
     seed
@@ -391,6 +393,11 @@ def simulate(target: Design | Model | FsmsModel, *, controller: str | None = Non
         if controller not in CONTROLLERS:
             raise InputError("controller", controller, f"one of {list(CONTROLLERS)}")
     zeta = check_zeta(zeta)
+    opt = None if design is None else design.optimized
+    if opt is not None:  # the loop the gains were optimised on, unless asked otherwise
+        sample_time = opt.predicted.sample_time if sample_time is None else sample_time
+        estimator = opt.predicted.info.get("estimator", "kalman") if estimator is None else estimator
+    estimator = "kalman" if estimator is None else estimator
     for key, value in (("joint_limit", joint_limit), ("horizon", horizon)):
         if value is not None and controller not in MPC_CONTROLLERS:
             raise InputError(key, value, f"None: {key} applies to controller 'mpc', 'mpc-ltv' or 'nmpc'")
