@@ -30,7 +30,8 @@ from .test_studies_toy import write_toy
 def reports(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One reports folder: a toy study with a failed case (two figures, a table) and its index."""
     root = tmp_path_factory.mktemp("reports")
-    run = run_study(load_study(write_toy(root.parent, "toyrep", extra='count = 3\nfail = ["c2"]')))
+    extra = 'count = 3\nfail = ["c2"]\nquestion = "Does the toy fail where told?"'
+    run = run_study(load_study(write_toy(root.parent, "toyrep", extra=extra)))
     write_report(run, root / "out", command="fsms-design study toyrep")
     write_index(root / "out")
     return root / "out"
@@ -67,6 +68,7 @@ def test_report_contents_and_checks_pass(reports: Path) -> None:
     # a failed case makes the study's verdict failed, whatever its findings say; the executive block says so
     assert data["verdict"]["status"] == "failed" and "1 of 3 cases failed" in data["verdict"]["reason"]
     assert any("1 of 3 cases failed" in c for c in data["executive"]["caveats"])
+    assert data["executive"]["question"] == "Does the toy fail where told?"  # the study file's own question
     for anchor in ('href="#executive"', 'href="#fig-trace"', 'href="#table-values-title"', 'href="#provenance"'):
         assert anchor in html  # the table of contents
     assert len(set(page.ids)) == len(page.ids)  # the two inline SVGs' ids were prefixed apart

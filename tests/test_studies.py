@@ -89,6 +89,7 @@ def test_quick_overrides_and_the_repository_studies() -> None:
         full, quick = load_study(path), load_study(path, quick=True)
         assert quick.quick and not full.quick
         assert 0 < len(plan_study(quick).cases) <= len(plan_study(full).cases)
+        assert full.question.endswith("?") and full.question == quick.question  # the report's executive question
 
 
 # --------------------------------------------------------------------------- modal convergence

@@ -177,7 +177,8 @@ def executive_of(run: StudyRun, verdict: Verdict) -> Executive:
     confidence = (f"{n - n_failed} of {n} cases completed; {len(claims) - len(bad)} of {len(claims)} claims "
                   f"checked ok; study verdict {verdict.status.value}.")
     caveats = tuple(f"{f.status.value}: {f.reason or f.text}" for f in bad)
-    return Executive(f"What does '{run.study.title}' find?", answer, confidence, (*caveats, *extra))
+    question = run.study.question or f"What does '{run.study.title}' find?"
+    return Executive(question, answer, confidence, (*caveats, *extra))
 
 
 def table_width_mm(table: Table, font_pt: float = 7.6) -> float:

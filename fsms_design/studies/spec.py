@@ -9,6 +9,7 @@ A study file has a ``[study]`` table::
     rigs = ["unitau", "paper-table1"] # presets, TOML files (relative to the study file) or [rigs.X]
     seed = 0                          # seeds every case's generator
     description = "..."               # a paragraph for the report
+    question = "..."                  # what the study asks: the report's executive block
     figures = ["convergence"]         # optional: a subset of the kind's figures (default all)
     tables = ["convergence"]          # optional: a subset of the kind's tables (default all)
     max_modes = 12                    # the kind's own keys (typed by the kind's defaults)
@@ -41,7 +42,7 @@ from .core import StudyKind, kind_of
 
 #: Keys every study understands (besides its kind's own).
 GENERIC_KEYS: dict[str, Any] = {
-    "name": "", "title": "", "kind": "", "rigs": ["unitau"], "seed": 0, "description": "",
+    "name": "", "title": "", "kind": "", "rigs": ["unitau"], "seed": 0, "description": "", "question": "",
     "figures": [], "tables": [],
 }
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
@@ -56,6 +57,8 @@ class Study:
     ----------
     name, title, kind, description
         From the file (``title`` defaults to ``name``).
+    question
+        What the study asks, one sentence (the report's executive block; ``""``: one made of the title).
     rigs
         ``(label, rig)`` pairs in file order; the label names the rig in tables and files.
     seed
@@ -84,6 +87,7 @@ class Study:
     quick: bool
     source: str
     table: Mapping[str, Any]
+    question: str = ""
 
     def rig(self, label: str) -> Rig:
         """The rig called ``label``."""
@@ -210,7 +214,7 @@ def load_study(path: str | Path, quick: bool = False, rig: Rig | None = None) ->
         description=str(table.get("description", "")), rigs=rigs, seed=int(seed),
         params=FrozenMap(params),
         figures=_selection("figures", table, kind.figures), tables=_selection("tables", table, kind.tables),
-        quick=quick, source=str(path), table=FrozenMap(table),
+        quick=quick, source=str(path), table=FrozenMap(table), question=str(table.get("question", "")),
     )
 
 
