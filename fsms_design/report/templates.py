@@ -6,6 +6,27 @@ The same HTML is the page (``index.html``) and the source of the PDF (WeasyPrint
 
 from __future__ import annotations
 
+#: A4 [mm] (width, height) of a portrait page.
+A4_MM = (210.0, 297.0)
+#: The ``@page`` margins [mm] (top, right, bottom, left) of portrait and landscape pages: the CSS below, the
+#: table widths the writer sizes tables for and the rendered-page check (:mod:`.pages`) all use these.
+PAGE_MARGINS_MM = {"portrait": (16.0, 13.0, 17.0, 13.0), "landscape": (13.0, 13.0, 14.0, 13.0)}
+#: Font size [pt] of the running header (title, top left) and footer (page number, bottom right).
+MARGIN_TEXT_PT = 8.0
+
+
+def _margin_css(kind: str) -> str:
+    return " ".join(f"{v:g}mm" for v in PAGE_MARGINS_MM[kind])
+
+
+_PAGE_CSS = (
+    f"@page{{size:A4;margin:{_margin_css('portrait')};\n"
+    f" @top-left{{content:string(title);font-size:{MARGIN_TEXT_PT:g}pt;color:#555;"
+    'font-family:"DejaVu Sans",Helvetica,Arial,sans-serif}\n'
+    f' @bottom-right{{content:"page " counter(page) " of " counter(pages);font-size:{MARGIN_TEXT_PT:g}pt;color:#555;\n'
+    '  font-family:"DejaVu Sans",Helvetica,Arial,sans-serif}}\n'
+    f"@page landscape{{size:A4 landscape;margin:{_margin_css('landscape')}}}\n")
+
 CSS = """
 body{font-family:"DejaVu Sans",Helvetica,Arial,sans-serif;max-width:62em;margin:1.5em auto;padding:0 1em;
  line-height:1.4;color:#111;font-size:11pt}
@@ -33,16 +54,11 @@ nav.toc ol{margin:.2em 0;padding-left:1.5em}nav.toc{font-size:.9em}
 tr.override td{background:#fff4d6}
 pre{font-size:.72em;white-space:pre-wrap;background:#f4f4f4;padding:.5em;overflow-wrap:anywhere}
 code{font-size:.92em;overflow-wrap:anywhere}td code,th code{overflow-wrap:break-word}a{color:#0645ad}
-@page{size:A4;margin:16mm 13mm 17mm 13mm;
- @top-left{content:string(title);font-size:8pt;color:#555;font-family:"DejaVu Sans",Helvetica,Arial,sans-serif}
- @bottom-right{content:"page " counter(page) " of " counter(pages);font-size:8pt;color:#555;
-  font-family:"DejaVu Sans",Helvetica,Arial,sans-serif}}
-@page landscape{size:A4 landscape;margin:13mm 13mm 14mm 13mm}
-@media print{body{max-width:none;margin:0;padding:0;font-size:9.5pt}h1{string-set:title content()}
+@PAGE@@media print{body{max-width:none;margin:0;padding:0;font-size:9.5pt}h1{string-set:title content()}
  h2{break-after:avoid}h3{break-after:avoid}figure svg{max-width:100%}
  section.landscape{page:landscape}
  nav.toc a::after{content:leader('.') target-counter(attr(href), page)}}
-"""
+""".replace("@PAGE@", _PAGE_CSS)
 
 STUDY = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{{ title }}</title>

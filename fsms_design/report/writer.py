@@ -37,7 +37,7 @@ from ..status import Status, Verdict, worst
 from ..studies.cache import package_digest
 from ..studies.core import SIG_FIGS, Executive, FigureOut, Override, Table, fmt_num
 from ..studies.runner import Computed, StudyRun, assemble_study
-from .templates import CSS, INDEX, STUDY
+from .templates import A4_MM, CSS, INDEX, PAGE_MARGINS_MM, STUDY
 
 #: The report's h2 sections in order (the PDF outline must show the same); "Findings", "Figures" and
 #: "Tables" only when the study has some.
@@ -51,8 +51,9 @@ _IDS = {"Executive summary": "executive", "Findings": "findings", "Figures": "fi
         "Appendix C. Parameter audit": "audit", "Appendix D. Rig parameters": "rigs",
         "Appendix E. Provenance": "provenance"}
 _SVG_RC = {"svg.fonttype": "none", "svg.hashsalt": "fsms-design", "svg.image_inline": True}
-#: Page widths [mm] a table must fit: A4 portrait and landscape less the margins.
-PORTRAIT_MM, LANDSCAPE_MM = 184.0, 271.0
+#: Page widths [mm] a table must fit: A4 portrait and landscape less the margins (184 and 271 mm).
+PORTRAIT_MM = A4_MM[0] - PAGE_MARGINS_MM["portrait"][1] - PAGE_MARGINS_MM["portrait"][3]
+LANDSCAPE_MM = A4_MM[1] - PAGE_MARGINS_MM["landscape"][1] - PAGE_MARGINS_MM["landscape"][3]
 
 
 def fmt(v: Any) -> str:
