@@ -164,16 +164,20 @@ def _say(args: argparse.Namespace, text: str) -> None:
 
 def _check(args: argparse.Namespace) -> int:
     from ..report import check_reports
+    from ..report.pages import pages_note
 
     out = Path(args.out)
     if not out.is_dir():
         raise InputError("--out", str(out), "a reports folder to check")
     problems = check_reports(out, expect=args.names)
     n = len(list(out.glob("*/data.json")))
+    note = pages_note()
     if args.json:
-        print(dumps({"reports": n, "problems": problems}))
+        print(dumps({"reports": n, "problems": problems, "notes": [note] if note else []}))
     else:
         for p in problems:
             print(p)
+        if note:
+            print(note)
         print(f"checked {n} report(s) under {out}: {len(problems)} problem(s)")
     return EXIT_FAILED if problems else 0

@@ -13,6 +13,8 @@ For every study folder (one with a ``data.json``) and for ``reports/index.html``
   or the executive answer states right after a table column's name (``peak voltage 12.3 V``,
   ``solve max = 37.1 ms``) must equal a cell of that column to the precision the text shows;
 - the PDF opens (pypdf), has the recorded number of pages and its outline lists every section;
+- its rendered pages (:mod:`.pages`, pypdfium2) have no ink in the margins outside the running header and footer,
+  and show every column header of the page's tables (a note says when pypdfium2 is missing);
 - the index links every study and shows its one-line result and its verdict.
 
 ``python -m fsms_design.report.check [DIR]`` (or ``fsms-design study --check --out DIR``)
@@ -32,6 +34,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import unquote, urlparse
 
+from .pages import pages_note, rendered_page_problems
 from .writer import csv_cell, fmt
 
 _VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta", "source", "track", "wbr"}
@@ -55,6 +58,7 @@ class PageParser(HTMLParser):
         self.h2: list[str] = []
         self.title = ""
         self.tables: dict[str, list[list[str]]] = {}
+        self.headers: dict[str, list[str]] = {}  # table -> texts of its <th> cells
         self.row_ids: dict[str, list[str]] = {}
         self.texts: dict[str, str] = {}  # id -> text of elements with an id (spans, tds)
         self._table: str | None = None
@@ -85,6 +89,7 @@ class PageParser(HTMLParser):
         if tag == "table":
             self._table = a.get("id") or f"#anon{len(self.tables)}"
             self.tables[self._table] = []
+            self.headers[self._table] = []
         elif tag == "tr" and self._table is not None:
             self.tables[self._table].append([])
             self.row_ids.setdefault(self._table, []).append(a.get("id", ""))
@@ -116,6 +121,8 @@ class PageParser(HTMLParser):
             rows = self.tables[self._table]
             if rows:
                 rows[-1].append(_squash("".join(self._cell)))
+            if tag == "th":
+                self.headers[self._table].append(_squash("".join(self._cell)))
             self._cell = None
         elif tag == "table":
             self._table = None
@@ -341,6 +348,7 @@ def check_study_report(folder: str | Path, root: str | Path | None = None) -> li
     out += _cases_problems(folder, data)
     if data.get("pdf_pages") is not None and (folder / "report.pdf").is_file():
         out += _pdf_problems(folder / "report.pdf", data)
+        out += rendered_page_problems(folder / "report.pdf", page.headers)
     return [f"{folder.name}: {p}" for p in out]
 
 
@@ -423,6 +431,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for p in problems:
         print(p, file=sys.stderr)
     n = len(list(root.glob("*/data.json")))
+    if note := pages_note():
+        print(note)
     print(f"checked {n} report(s) under {root}: {len(problems)} problem(s)")
     return 1 if problems else 0
 
