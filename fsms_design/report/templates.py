@@ -50,7 +50,7 @@ figcaption{font-size:.85em;color:#333;break-before:avoid}table.rig{font-size:.72
 .status-spillover-unstable,.status-unstable,.status-singular_M_rf,.status-diverged,.status-failed{background:#a00000}
 .exec{border:1px solid #999;background:#f7f7f7;padding:.4em .8em;margin:.6em 0;break-inside:avoid}
 .exec dt{font-weight:bold;margin-top:.3em}.exec dd{margin-left:1.2em}
-nav.toc ol{margin:.2em 0;padding-left:1.5em}nav.toc{font-size:.9em}
+nav.toc ol{margin:.2em 0;padding-left:2.2em}nav.toc{font-size:.9em}
 tr.override td{background:#fff4d6}
 pre{font-size:.72em;white-space:pre-wrap;background:#f4f4f4;padding:.5em;overflow-wrap:anywhere}
 code{font-size:.92em;overflow-wrap:anywhere}td code,th code{overflow-wrap:break-word}a{color:#0645ad}
