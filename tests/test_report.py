@@ -94,7 +94,7 @@ def test_pdf_has_the_sections_and_pages(reports: Path) -> None:
 
 
 @pytest.mark.parametrize("damage", ["csv", "html-number", "figure", "link", "pdf", "summary", "index", "dup-id",
-                                    "verdict", "text-number"])
+                                    "verdict", "text-number", "lost-header"])
 def test_checks_catch_damage(copy: Path, damage: str) -> None:
     """Each check can fail: damage one thing and the checker names it."""
     folder = copy / "toyrep"
@@ -141,6 +141,11 @@ def test_checks_catch_damage(copy: Path, damage: str) -> None:
         want = "text states link mass"
         problems = check_reports(copy)
         assert sum(want in p for p in problems) == 1, problems  # the wrong one only
+    elif damage == "lost-header":  # a column the page shows but the PDF does not (rendered-page check)
+        pytest.importorskip("pypdfium2")
+        html.write_text(html.read_text().replace("</body>", '<table id="extra"><thead><tr><th>ghost column</th>'
+                                                 "</tr></thead></table></body>"))
+        want = "report.pdf: column 'ghost column' of table 'extra' is not in the PDF"
     else:
         html.write_text(html.read_text().replace('id="executive"', 'id="tables"', 1))
         want = "duplicate ids"
