@@ -174,17 +174,24 @@ def rendered_page_problems(path: str | Path, headers: Mapping[str, Sequence[str]
         return []
     try:
         doc = pdfium.PdfDocument(str(path))
-    except pdfium.PdfiumError as exc:
-        return [f"report.pdf does not open in PDFium: {exc}"]
+        try:
+            out, text = _scan(doc, dpi)
+        finally:
+            doc.close()
+    except (pdfium.PdfiumError, OSError) as exc:
+        return [f"report.pdf does not render in PDFium: {exc}"]
+    return out + [f"report.pdf: {p}" for p in lost_headers(text, headers)]
+
+
+def _scan(doc: Any, dpi: float) -> tuple[list[str], str]:
+    """The ink problems of every page of an open PDFium document and the text its pages show (within each
+    page's box: what lies beyond is not on the page)."""
     out, texts = [], []
-    try:
-        for number in range(1, len(doc) + 1):
-            page = doc[number - 1]
-            w, h = page.get_size()
-            gray = page.render(scale=dpi / 72.0, grayscale=True).to_numpy()
-            frame = page_frame(w * _MM_PER_PT, h * _MM_PER_PT)
-            out += [f"report.pdf page {number}: {p}" for p in ink_problems(gray.reshape(gray.shape[:2]), frame, dpi)]
-            texts.append(page.get_textpage().get_text_bounded(left=0, bottom=0, right=w, top=h))
-    finally:
-        doc.close()
-    return out + [f"report.pdf: {p}" for p in lost_headers(" ".join(texts), headers)]
+    for number in range(1, len(doc) + 1):
+        page = doc[number - 1]
+        w, h = page.get_size()
+        gray = page.render(scale=dpi / 72.0, grayscale=True).to_numpy()
+        frame = page_frame(w * _MM_PER_PT, h * _MM_PER_PT)
+        out += [f"report.pdf page {number}: {p}" for p in ink_problems(gray.reshape(gray.shape[:2]), frame, dpi)]
+        texts.append(page.get_textpage().get_text_bounded(left=0, bottom=0, right=w, top=h))
+    return out, "\n".join(texts)
