@@ -6,12 +6,14 @@ its own PDF path (``report.pdf.write_pdf``, WeasyPrint), then rasterised by PDFi
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fsms_design.cli import main as cli_main
 from fsms_design.report import pages
 from fsms_design.report.check import main as check_main
 from fsms_design.report.check import parse_page
@@ -148,3 +150,7 @@ def test_without_pypdfium2_the_check_says_it_skipped(monkeypatch: pytest.MonkeyP
     assert check_main([str(tmp_path)]) == 0
     out = capsys.readouterr().out.splitlines()
     assert len(out) == 2 and out[0].startswith("note: pypdfium2 is not installed") and "skipped" in out[0]
+    assert cli_main(["study", "--check", "--out", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == out[0]
+    assert cli_main(["study", "--check", "--json", "--out", str(tmp_path)]) == 0
+    assert json.loads(capsys.readouterr().out)["notes"] == [out[0]]
