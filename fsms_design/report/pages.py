@@ -6,7 +6,8 @@ Every page of ``report.pdf`` is rasterised at :data:`DPI` (grey levels) and
   (the page number, bottom right) that the ``@page`` rules of :mod:`.templates` put there: the margins are
   those of :data:`~fsms_design.report.templates.PAGE_MARGINS_MM` for the page's orientation;
 - every column header (``<th>``) of every table of the HTML page must be in the text the PDF shows on its
-  pages (a column pushed past the page edge is drawn outside the page box and so is not).
+  pages: a column pushed past the page edge is still in the PDF's content, but outside the page box, where
+  no reader sees it (so only the text within each page's box counts).
 
 The layout check of :func:`~fsms_design.report.pdf.page_overflows` looks at WeasyPrint's boxes; this one at the
 pixels, so it also sees what a box does not bound (a long unbreakable cell, a list marker, an SVG drawn past
