@@ -155,6 +155,19 @@ def test_checks_catch_damage(copy: Path, damage: str) -> None:
     assert any(want in p for p in problems), problems
 
 
+def test_lost_column_without_pdfium_is_caught_by_pypdf(copy: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without pypdfium2 the lost-column check falls back to pypdf's text of every page (and says so)."""
+    from fsms_design.report import pages
+
+    monkeypatch.setattr(pages, "_pdfium", lambda: None)
+    folder = copy / "toyrep"
+    data = json.loads((folder / "data.json").read_text())
+    data["tables"]["values"]["headers"].append("ghost column")
+    (folder / "data.json").write_text(json.dumps(data))
+    problems = check_study_report(folder, copy)
+    assert any("lacks the column(s) ['ghost column']" in p for p in problems), problems
+
+
 def test_unbalanced_html_is_caught(copy: Path) -> None:
     html = copy / "toyrep" / "index.html"
     html.write_text(html.read_text().replace("</table>", "", 1))

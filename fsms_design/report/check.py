@@ -282,12 +282,15 @@ def _pdf_problems(path: Path, data: dict[str, Any]) -> list[str]:
         pages = len(reader.pages)
         titles = [_squash(o.title) for o in _flat_outline(reader.outline)]
         first = _squash(reader.pages[0].extract_text() or "")
-        every = "".join(_squash(p.extract_text() or "") for p in reader.pages).replace(" ", "")
+        # With PDFium the rendered-page check reads every page's text within its box (a stricter test of lost
+        # columns, and ten times faster than pypdf's extraction); without it, pypdf's text of every page.
+        every = None if pages_note() is None else \
+            "".join(_squash(p.extract_text() or "") for p in reader.pages).replace(" ", "")
     except Exception as exc:  # any failure to read is the finding
         return [f"report.pdf does not open: {type(exc).__name__}: {exc}"]
     out = [f"report.pdf: {o}" for o in data.get("pdf_layout_problems", [])]
-    for name, spec in data.get("tables", {}).items():  # a column cut at the page edge loses its header
-        lost = [h for h in spec["headers"] if _squash(h).replace(" ", "") not in every]
+    for name, spec in data.get("tables", {}).items() if every is not None else ():
+        lost = [h for h in spec["headers"] if _squash(h).replace(" ", "") not in every]  # cut at the page edge
         if lost:
             out.append(f"report.pdf: table {name} lacks the column(s) {lost} (cut at the page edge?)")
     if data.get("pdf_pages") is not None and pages != data["pdf_pages"]:
