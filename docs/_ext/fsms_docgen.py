@@ -301,11 +301,13 @@ def study_catalogue(studies_dir: str | Path | None = None) -> str:
         sec = [f".. _study-{name}:\n", heading(name, "-"), f"*{escape(st.get('title', name))}*\n"]
         sec.append(f"File ``studies/{path.name}``, kind ``{kind.name}``; run it with "
                    f"``fsms-design study {name}`` (``--quick`` for the reduced size).\n")
+        if st.get("question"):
+            sec.append(f"**Question.** {escape(st['question'])}\n")
         if st.get("description"):
             sec.append(link_model_refs(escape(st["description"])) + "\n")
         sec.append(heading("What the kind computes", "~"))
         sec.append(link_model_refs(_kind_doc(kind)) + "\n")
-        generic = {"name", "title", "kind", "description", "figures", "tables"}
+        generic = {"name", "title", "kind", "description", "question", "figures", "tables"}
         rows = []
         for key in ["rigs", "seed", *kind.params]:
             default = {"rigs": ["unitau"], "seed": 0}.get(key, kind.params.get(key))
