@@ -242,23 +242,42 @@ def split_modes(dm: DesignModel, K: Array) -> ModeSplit:
 def loop_margins(dm: DesignModel, K: Array) -> tuple[float, float]:
     """Gain margin [1] and phase margin [deg] of the loop ``K (sI - A)^-1 B`` at the plant input.
 
-    python-control :func:`control.stability_margins` on ``ss(A, B, K, 0)`` (the loop broken
-    at ``u``), evaluated in the energy coordinates (a similarity transform: the same transfer
-    function, better conditioned).  ``inf`` when the phase (gain) never crosses over.  Where
-    its polynomial method overflows (a loop of high order, e.g. 12 modes: the polynomial
-    coefficients leave the float range), the margins are read from the frequency response on
-    a dense grid instead (20 000 points, log-spaced from 1e-3 rad/s to 100 times the fastest
-    open-loop eigenvalue; crossings interpolated by python-control).
+    The first two values of :func:`loop_margin_data`.
     """
-    loop = ct.ss(dm.At, dm.Bt, K[None, :] @ dm.T, np.zeros((1, 1)))
+    gm, pm, _, _ = loop_margin_data(dm, K)
+    return gm, pm
+
+
+def plant_input_loop(dm: DesignModel, K: Array) -> ct.StateSpace:
+    """The loop ``L(s) = K (sI - A)^-1 B`` broken at the plant input ``u = ddq_r`` (``u = -L e``).
+
+    Realised in the energy coordinates (module docstring): a similarity transform of
+    ``ss(A, B, K, 0)``, so the same transfer function, better conditioned.
+    """
+    return ct.ss(dm.At, dm.Bt, K[None, :] @ dm.T, np.zeros((1, 1)))
+
+
+def loop_margin_data(dm: DesignModel, K: Array) -> tuple[float, float, float, float]:
+    """Gain margin [1], phase margin [deg] and their crossover frequencies [rad/s] at the plant input.
+
+    python-control :func:`control.stability_margins` on :func:`plant_input_loop` (the loop
+    broken at ``u``): ``(gm, pm, w_pc, w_gc)`` with ``w_pc`` the phase crossover (where the
+    gain margin is read, ``∠L = −180°``) and ``w_gc`` the gain crossover (``|L| = 1``, where
+    the phase margin is read).  ``inf`` margins (and ``nan`` frequencies) when the phase (gain)
+    never crosses over.  Where its polynomial method overflows (a loop of high order, e.g.
+    12 modes: the polynomial coefficients leave the float range), the margins are read from
+    the frequency response on a dense grid instead (20 000 points, log-spaced from 1e-3 rad/s
+    to 100 times the fastest open-loop eigenvalue; crossings interpolated by python-control).
+    """
+    loop = plant_input_loop(dm, K)
     try:
         with np.errstate(all="ignore"):
-            gm, pm, *_ = ct.stability_margins(loop)
+            gm, pm, _, wpc, wgc, _ = ct.stability_margins(loop)
     except (np.linalg.LinAlgError, ValueError):
         w_max = float(np.max(np.abs(np.linalg.eigvals(dm.A))))
         grid = np.logspace(-3.0, math.log10(100.0 * max(w_max, 1e-2)), 20_000)
-        gm, pm, *_ = ct.stability_margins(ct.frd(loop, grid))
-    return float(gm), float(pm)
+        gm, pm, _, wpc, wgc, _ = ct.stability_margins(ct.frd(loop, grid))
+    return float(gm), float(pm), float(wpc), float(wgc)
 
 
 def pluck_peaks(dm: DesignModel, K: Array, max_samples: int = 2_000_000) -> tuple[float, float, list[str]]:
