@@ -557,8 +557,8 @@ def magnitude_figure(curves: Mapping[str, tuple[ArrayLike, ArrayLike]], *, ylabe
 
 
 def locus_chart(loci: Mapping[str, ArrayLike], *, parameter: ArrayLike, parameter_name: str = "target ζ",
-                reference: ArrayLike | None = None, reference_label: str = "open loop", title: str = "",
-                levels: bool = True) -> Figure:
+                branches: Sequence[str] = (), reference: ArrayLike | None = None,
+                reference_label: str = "open loop", title: str = "", levels: bool = True) -> Figure:
     """A root locus over a design parameter on the damping-ratio–frequency chart of :func:`pole_chart`.
 
     Parameters
@@ -569,6 +569,8 @@ def locus_chart(loci: Mapping[str, ArrayLike], *, parameter: ArrayLike, paramete
     parameter
         The swept values, ascending; arrows point along increasing values, the first point of a branch is
         filled.
+    branches
+        Names of the branches (columns), each shown in the legend by its line style.
     reference
         Poles drawn as black stars (e.g. the open loop, where the locus starts as the parameter → 0).
     levels
@@ -590,6 +592,8 @@ def locus_chart(loci: Mapping[str, ArrayLike], *, parameter: ArrayLike, paramete
                 ax.annotate("", xy=(w[k + 1, b], z[k + 1, b]), xytext=(w[k, b], z[k, b]),
                             arrowprops={"arrowstyle": "-|>", "color": color, "lw": 0.0, "shrinkA": 0,
                                         "shrinkB": 4, "mutation_scale": 9})
+    for b, name in enumerate(branches):
+        ax.plot([], [], color="0.2", ls=("-", "--", ":", "-.")[b % 4], lw=0.9, label=name)
     if reference is not None:
         r = np.atleast_1d(np.asarray(reference, complex))
         ax.plot(np.abs(r), -r.real / np.abs(r), ls="none", marker="*", ms=9, color="k", label=reference_label)

@@ -37,6 +37,7 @@ from ...plots import Panel, Trace, time_response_figure
 from ...sim import SimulationSpec, simulate
 from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
+from . import _frequency
 from ._common import (
     DEG,
     check_params,
@@ -98,8 +99,8 @@ def _check(study: Study) -> dict[str, Any]:
     "damping-sweep",
     params={"modes": 2, "methods": list(METHODS), "targets": [0.01, 0.02, 0.05, 0.1, 0.2], "pluck_mm": 20.0,
             "max_duration_s": 40.0, "estimator": "kalman", "floor": 0.02, "response_target": 0.05},
-    figures=("realised_damping", "costs", "responses"),
-    tables=("sweep",),
+    figures=("realised_damping", "costs", "responses", "bode", "tip_response", "root_locus"),
+    tables=("sweep", "margins"),
 )
 def damping_sweep(study: Study) -> Plan:
     """Designed vs realised ζ for every method: linear model, ideal nonlinear loop, realistic loop; the costs."""
@@ -120,7 +121,7 @@ def _realised(v: Mapping[str, Any], loop: str) -> float | None:
 
 def _assemble(study: Study, out: Outcomes) -> StudyResult:
     p = _check(study)
-    rows, figures, findings = [], [], []
+    rows, figures, findings, margin_rows = [], [], [], []
     data: dict[str, Any] = {}
     for label, rig in study.rigs:
         vals = {(m, z): out.value(f"{label}/{m}/zeta={z:g}") for m in p["methods"] for z in p["targets"]}
@@ -138,6 +139,9 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
                 "linear_zeta1": v["linear_zeta1"], "least_zeta": d["achieved_min_damping"], "ideal": ideal["metrics"],
                 "realistic": real["metrics"], "K": d["K"], "duration_s": v["duration_s"]}
         figures += _figures(study, p, label, rig, vals)
+        extra, margins = _frequency_figures(study, p, label, rig, vals)
+        figures += extra
+        margin_rows += margins
         findings += _findings(label, p, vals)
     tables = []
     if study.wants_table("sweep"):
@@ -152,6 +156,13 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
             note="ζ of the simulated loops is identified from the tip-deflection decay (dominated by mode 1). Both "
                  "simulated loops run on the default truth plant (plant modes: its assumed modes, the design's "
                  "first n of them); the linear columns are the design model's."))
+    if study.wants_table("margins"):
+        tables.append(Table(
+            "margins", "Stability margins of each design's loop at the plant input, L(s) = K (sI − A)⁻¹ B on the "
+            "design model (the loop broken at the joint-acceleration demand), and the frequencies where they are "
+            "read", ("rig", "method", "target ζ", "gain margin", "phase crossover ω", "phase margin",
+                     "gain crossover ω"), ("", "", "1", "1", "rad/s", "deg", "rad/s"), tuple(margin_rows),
+            note="An empty gain margin and phase crossover: the phase never crosses −180° above 0 rad/s (∞)."))
     return StudyResult(summary=_summary(study, p, out), findings=tuple(findings), tables=tuple(tables),
                        figures=tuple(figures), data=data)
 
@@ -214,6 +225,27 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, rig: Rig,
                                   f"{label}: realistic closed loops of every method at the target ζ = {z:g} after a "
                                   f"{p['pluck_mm']:g} mm pluck.", fig))
     return figs
+
+
+def _frequency_figures(study: Study, p: Mapping[str, Any], label: str, rig: Rig,
+                       vals: Mapping[tuple[str, float], Any]) -> tuple[list[FigureOut], list[tuple[Any, ...]]]:
+    """The frequency-domain figures (Bode at the response target, tip response, root locus) and margin rows."""
+    gains = {(m, z): v["design"]["K"] for (m, z), v in vals.items() if v is not None}
+    if not gains:
+        return [], []
+    s = slug(label)
+    dm = _frequency.design_model(rig, int(p["modes"]))
+    figs = []
+    z = next((t for t in p["targets"] if math.isclose(t, p["response_target"])), p["targets"][0])
+    at = {m: gains[(m, z)] for m in p["methods"] if (m, z) in gains}
+    if study.wants_figure("bode") and at:
+        figs.append(_frequency.bode_out(label, s, dm, at, z))
+    if study.wants_figure("tip_response"):
+        figs.append(_frequency.tip_response_out(label, s, rig, int(p["modes"])))
+    if study.wants_figure("root_locus"):
+        locus = _frequency.locus_out(label, s, dm, gains, p["methods"], p["targets"])
+        figs += [locus] if locus is not None else []
+    return figs, _frequency.margin_rows(label, dm, gains) if study.wants_table("margins") else []
 
 
 def _ratio_range(p: Mapping[str, Any], vals: Mapping[tuple[str, float], Any], m: str, loop: str) -> tuple[float, float]:
