@@ -583,11 +583,12 @@ def locus_chart(loci: Mapping[str, ArrayLike], *, parameter: ArrayLike, paramete
         p = np.asarray(p, complex).reshape(par.size, -1)
         w, z = np.abs(p), -p.real / np.maximum(np.abs(p), 1e-300)
         all_z += list(z.ravel())
-        color, m = f"C{i % 10}", "osd^v<>"[i % 7]
+        # open markers shrinking from set to set: where methods coincide they nest instead of hiding each other
+        color, m, ms = f"C{i % 10}", "osd^v<>"[i % 7], max(3.5, 9.0 - 1.5 * i)
         for b in range(p.shape[1]):
-            ax.plot(w[:, b], z[:, b], color=color, ls=("-", "--", ":", "-.")[b % 4], lw=0.9, marker=m, ms=5,
+            ax.plot(w[:, b], z[:, b], color=color, ls=("-", "--", ":", "-.")[b % 4], lw=0.9, marker=m, ms=ms,
                     fillstyle="none", label=name if b == 0 else None)
-            ax.plot(w[:1, b], z[:1, b], ls="none", marker=m, ms=5, color=color)
+            ax.plot(w[:1, b], z[:1, b], ls="none", marker=m, ms=ms, color=color)
             for k in range(par.size - 1):  # an arrowhead at each segment's end: the direction of increase
                 ax.annotate("", xy=(w[k + 1, b], z[k + 1, b]), xytext=(w[k, b], z[k, b]),
                             arrowprops={"arrowstyle": "-|>", "color": color, "lw": 0.0, "shrinkA": 0,

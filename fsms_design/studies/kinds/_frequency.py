@@ -75,7 +75,7 @@ def tip_response_out(label: str, s: str, rig: Rig, n: int) -> FigureOut:
     curves = {f"design model, n = {n} modes": (r.omega, np.abs(r.design)),
               f"truth plant, P = {p} modes": (r.omega, np.abs(r.truth))}
     fig = magnitude_figure(
-        curves, ylabel="tip deflection per joint acceleration |w(L_f) / ddq_r| [m s²/rad]",
+        curves, ylabel="tip per joint acceleration |w(L_f)/ddq_r| [m s²/rad]",
         verticals={f"Nyquist frequency π/Ts, Ts = {1e3 * ts:g} ms": r.nyquist_rad_s},
         points={f"unmodelled modes {n + 1}..{p} of the truth plant": (extra, at)} if extra.size else None,
         title=f"{label}: joint acceleration to tip deflection, n = {n} against P = {p}")
