@@ -464,6 +464,14 @@ class Margins:
         return f"{gm}, {pm}"
 
 
+def _major_grid(*axes: Any) -> None:
+    """Grid lines at the major ticks only: on log axes of many decades the minor grid costs more to draw than the
+    data and does not help reading it."""
+    for ax in axes:
+        ax.grid(False, which="minor")
+        ax.grid(True, which="major", alpha=0.3)
+
+
 def _at(omega: Array, values: Array, w: float) -> float:
     """``values`` at the grid point of ``omega`` nearest to ``w`` (on a log scale)."""
     return float(values[int(np.argmin(np.abs(np.log(omega / w))))])
@@ -502,6 +510,7 @@ def bode_figure(curves: Mapping[str, tuple[ArrayLike, ArrayLike, ArrayLike]], *,
     """
     margins = margins or {}
     fig, (mag_ax, ph_ax) = _figure(7.0, 5.8 + 0.15 * len(curves), rows=2)
+    _major_grid(mag_ax, ph_ax)
     lo_ph, hi_ph = np.inf, -np.inf
     for i, (name, (w, mag, ph)) in enumerate(curves.items()):
         w, mag, ph = (np.asarray(a, float) for a in (w, mag, ph))
@@ -538,6 +547,7 @@ def magnitude_figure(curves: Mapping[str, tuple[ArrayLike, ArrayLike]], *, ylabe
     the first widest, so that curves that coincide (the modelled modes) stay apart.
     """
     fig, (ax,) = _figure(7.0, 4.8)
+    _major_grid(ax)
     for i, (name, (w, g)) in enumerate(curves.items()):
         ax.plot(np.asarray(w, float), np.asarray(g, float), color=f"C{i % 10}", ls=TRACE_STYLES[i % len(TRACE_STYLES)],
                 lw=1.6 if i == 0 else 1.0, label=name)
@@ -577,6 +587,7 @@ def locus_chart(loci: Mapping[str, ArrayLike], *, parameter: ArrayLike, paramete
         Dotted horizontals at the parameter values (when the parameter is a damping ratio).
     """
     fig, (ax,) = _figure(7.0, 4.8 + 0.2 * ((len(loci) + 2) // 3))
+    _major_grid(ax)
     par = np.asarray(parameter, float)
     all_z: list[float] = []
     for i, (name, p) in enumerate(loci.items()):

@@ -80,7 +80,8 @@ def tip_response_out(label: str, s: str, rig: Rig, n: int) -> FigureOut:
         points={f"unmodelled modes {n + 1}..{p} of the truth plant": (extra, at)} if extra.size else None,
         title=f"{label}: joint acceleration to tip deflection, n = {n} against P = {p}")
     caption = (f"{label}: frequency response from the joint acceleration ddq_r to the tip deflection w(L_f) of the "
-               f"design model (n = {n} assumed modes) and of the default truth plant (P = {p}: {order.describe()}), "
+               f"design model (n = {n} assumed modes) and of the default truth plant (P = "
+               f"{order.describe().removeprefix('truth plant: ')}), "
                "both with the joint acceleration as input (the beam of Eq. 14 driven by −M_fr ddq_r). The truth "
                f"plant's modes {n + 1}..{p}, at " + ", ".join(num(w) for w in extra) + " rad/s, are not in the "
                "design model; dash-dotted: the Nyquist frequency of the controller's sample time, "
