@@ -139,7 +139,13 @@ def test_damping_sweep_linear_ideal_realistic(tmp_path: Path) -> None:
         assert r["plant modes"] >= 1 + 3  # the default truth plant: at least n + 3 modes
         assert r["realistic status"] == "ok"
         assert r["realistic peak |q_r|"] == pytest.approx(r["linear peak |q_r|"], rel=0.10)
-    assert {f.family for f in run.result.figures} == {"realised_damping", "costs", "responses"}
+    # one target: no root locus over the targets (it needs two), the Bode plot and the tip response are there
+    assert {f.family for f in run.result.figures} == {"realised_damping", "costs", "responses", "bode",
+                                                      "tip_response"}
+    margins = {r["method"]: r for r in _table(run, "margins")}
+    assert set(margins) == {"place", "lmi"}
+    for r in margins.values():  # a stable loop of a double integrator with lead: a positive phase margin
+        assert 0.0 < r["phase margin"] < 180.0 and r["gain crossover ω"] > 0.0
 
 
 # --------------------------------------------------------------------------- mpc-vs-linear
