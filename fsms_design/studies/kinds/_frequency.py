@@ -22,7 +22,7 @@ from ...frequency import damping_locus, loop_bode, tip_response
 from ...model import FsmsModel
 from ...plant import truth_plant_modes
 from ...plots import Margins, bode_figure, locus_chart, magnitude_figure
-from ..core import FigureOut
+from ..core import FigureOut, Finding
 from ._common import num
 
 #: Where each method's gains come from: ``(method, target ζ) -> K`` of the designs that ran.
@@ -111,3 +111,26 @@ def locus_out(label: str, s: str, dm: DesignModel, gains: Gains, methods: Sequen
                "arrows point towards the larger target, the filled marker is the smallest; dotted horizontals: the "
                "targets; stars: the open-loop beam poles.")
     return FigureOut("root_locus", f"root_locus_{s}", caption, fig)
+
+
+def margin_finding(label: str, rows: Sequence[tuple[Any, ...]]) -> Finding | None:
+    """An observation (no claim) from :func:`margin_rows`: the range of phase margins, the least, and the least
+    finite gain margin per method that has one."""
+    if not rows:
+        return None
+    pms = [r for r in rows if np.isfinite(r[5])]
+    parts = []
+    if pms:
+        least = min(pms, key=lambda r: r[5])
+        parts.append(f"phase margin {num(least[5], 'deg')} (least: {least[1]}, target ζ = {least[2]:g}, at "
+                     f"{num(least[6], 'rad/s')}) to {num(max(r[5] for r in pms), 'deg')}")
+    methods = list(dict.fromkeys(r[1] for r in rows))
+    for m in methods:
+        gms = [r for r in rows if r[1] == m and np.isfinite(r[3])]
+        if gms:
+            g = min(gms, key=lambda r: r[3])
+            parts.append(f"{m}: least gain margin {num(g[3])} (target ζ = {g[2]:g}, at {num(g[4], 'rad/s')})")
+    infinite = [m for m in methods if all(not np.isfinite(r[3]) for r in rows if r[1] == m)]
+    if infinite:
+        parts.append(f"{', '.join(infinite)}: no phase crossover (gain margin ∞)")
+    return Finding(f"{label}, loop at the plant input (every method and target): " + "; ".join(parts) + ".")

@@ -15,6 +15,13 @@ loops is identified from the tip-deflection decay (:func:`~fsms_design.decay.dec
 damped-sinusoid fit, else logarithmic decrement), which the first mode dominates; the
 costs are the peak joint angle and the peak and RMS motor voltage of the realistic loop
 (and the linear prediction of the peak angle, ``peak_angle_per_mm`` times the pluck).
+
+In the frequency domain (:mod:`._frequency`, :mod:`fsms_design.frequency`): the Bode plot of each
+method's loop ``K (sI − A)^-1 B`` at the plant input for the response target with its gain and
+phase margins marked (and the margins of every design in a table), the frequency response from
+the joint acceleration to the tip deflection of the design model against the default truth
+plant with the Nyquist frequency of ``Ts``, and the root locus of each method's closed-loop poles
+over the damping targets.
 """
 
 from __future__ import annotations
@@ -143,6 +150,8 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
         figures += extra
         margin_rows += margins
         findings += _findings(label, p, vals)
+        margin_note = _frequency.margin_finding(label, margins)
+        findings += [margin_note] if margin_note is not None else []
     tables = []
     if study.wants_table("sweep"):
         tables.append(Table(
