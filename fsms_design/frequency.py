@@ -34,7 +34,7 @@ from .model import FsmsModel
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
 
-#: Points of the log-spaced part of a frequency grid (per decade about 150 over the 5 decades drawn).
+#: Points of the log-spaced part of a frequency grid (about 200 per decade over the 3–4 decades drawn).
 GRID_POINTS = 800
 
 #: Half-width, in units of ``ζ_k ω_k``, of the dense patch around each lightly damped mode, and its points:

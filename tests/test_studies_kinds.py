@@ -146,6 +146,10 @@ def test_damping_sweep_linear_ideal_realistic(tmp_path: Path) -> None:
     assert set(margins) == {"place", "lmi"}
     for r in margins.values():  # a stable loop of a double integrator with lead: a positive phase margin
         assert 0.0 < r["phase margin"] < 180.0 and r["gain crossover ω"] > 0.0
+    note = [f for f in run.result.findings if "loop at the plant input" in f.text]
+    assert len(note) == 1 and note[0].status is None  # an observation, not a claim
+    least = min(margins.values(), key=lambda r: r["phase margin"])
+    assert f"phase margin {least['phase margin']:.3g} deg (least: {least['method']}" in note[0].text
 
 
 # --------------------------------------------------------------------------- mpc-vs-linear
