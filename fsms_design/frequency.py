@@ -45,7 +45,23 @@ PATCH_WIDTH, PATCH_POINTS = 4.0, 41
 
 def frequency_grid(lo: float, hi: float, modes: Sequence[tuple[float, float]] = (),
                    exact: Sequence[float] = ()) -> Array:
-    """A log grid ``lo..hi`` [rad/s] densified around each ``(ω_k, ζ_k)`` resonance, with ``exact`` points added."""
+    """A log grid ``lo..hi`` [rad/s] densified around each resonance, with ``exact`` points added.
+
+    Parameters
+    ----------
+    lo, hi : float
+        Ends of the grid [rad/s], ``0 < lo < hi``.
+    modes : sequence of (float, float), optional
+        ``(ω_k [rad/s], ζ_k [1])`` of lightly damped modes: :data:`PATCH_POINTS` points over
+        ``ω_k ± PATCH_WIDTH ζ_k ω_k`` each (the mode's own frequency among them).
+    exact : sequence of float, optional
+        Frequencies put on the grid as they are (e.g. crossovers); non-finite ones are skipped.
+
+    Returns
+    -------
+    ndarray
+        Ascending, unique frequencies within ``[lo, hi]`` [rad/s].
+    """
     parts = [np.logspace(math.log10(lo), math.log10(hi), GRID_POINTS)]
     for w, z in modes:
         half = PATCH_WIDTH * max(float(z), 1e-4) * float(w)
@@ -61,7 +77,18 @@ def _response(sys: ct.StateSpace, omega: Array) -> CArray:
 
 
 def unwrapped_phase_deg(g: CArray) -> Array:
-    """Unwrapped phase of ``g`` [deg], shifted by whole turns so that its first value is in ``(−360, 0]``."""
+    """Unwrapped phase of a frequency response, shifted by whole turns to start in ``(−360°, 0°]``.
+
+    Parameters
+    ----------
+    g : ndarray of complex
+        Response on an ascending grid, fine enough that the phase moves less than 180° per step.
+
+    Returns
+    -------
+    ndarray
+        Phase [deg], continuous along the grid.
+    """
     ph = np.degrees(np.unwrap(np.angle(g)))
     return ph - 360.0 * math.ceil(ph[0] / 360.0) if ph.size else ph
 
@@ -96,10 +123,35 @@ class LoopBode:
 
 
 def loop_bode(dm: DesignModel, K: ArrayLike) -> LoopBode:
-    """Bode data of ``L(s) = K (sI − A)^-1 B`` (the design model ``dm``, the gains ``K``) and its margins.
+    """Bode data of ``L(s) = K (sI − A)^-1 B`` at the plant input and its margins.
 
-    The grid spans a decade below the slower of the joint bandwidth and the gain crossover to three
-    times the fastest beam mode, densified at the beam resonances (:func:`frequency_grid`).
+    The loop of ``u = ddq_r = −K x`` on the design model (Eqs. 14–17 with the joint
+    acceleration as input) broken at ``u``.  The grid spans a decade below the slower of the
+    joint bandwidth and the crossovers to three times the fastest beam mode, densified at the
+    beam resonances, with the crossover frequencies on it exactly (:func:`frequency_grid`).
+
+    Parameters
+    ----------
+    dm : DesignModel
+        The design model (:func:`fsms_design.design.analysis.prepare`).
+    K : array_like, shape (2n + 2,)
+        State-feedback gains [rad/s² per state unit].
+
+    Returns
+    -------
+    LoopBode
+        ``L(jω)``, its magnitude [dB] and phase [deg], the margins and crossover frequencies.
+
+    Examples
+    --------
+    >>> from fsms_design.config import load_rig
+    >>> from fsms_design.design import DesignOptions, tune
+    >>> from fsms_design.design.analysis import prepare
+    >>> model = FsmsModel(load_rig("unitau"), 1)
+    >>> b = loop_bode(prepare(model, 0.0, DesignOptions()), tune(model, "place", 0.05).K)
+    >>> i = list(b.omega).index(b.omega_gc)  # the gain crossover is on the grid: |L| = 1 there
+    >>> round(float(abs(b.response[i])), 9), bool(abs(b.phase_deg[i] + 180 - b.phase_margin_deg) < 1e-6)
+    (1.0, True)
     """
     K = np.asarray(K, float)
     gm, pm, wpc, wgc = loop_margin_data(dm, K)
@@ -145,17 +197,46 @@ class TipResponse:
 
 
 def tip_channel(model: FsmsModel, q_r0: float = 0.0) -> ct.StateSpace:
-    """The SISO system ``ddq_r -> w_tip`` of the ``design`` linearisation of ``model`` at ``q_r0``."""
+    """The channel from the joint acceleration to the tip deflection of the design linearisation.
+
+    Parameters
+    ----------
+    model : FsmsModel
+        The model (its ``n`` assumed modes).
+    q_r0 : float, optional
+        Joint angle of the operating point [rad].
+
+    Returns
+    -------
+    control.StateSpace
+        SISO ``ddq_r`` [rad/s²] -> ``w_tip`` [m] (:func:`fsms_design.linearize.linearize`, ``"design"``).
+    """
     lin = linearize(model, q_r0, "design")
     c, d = lin.output_row("w_tip")
     return ct.ss(lin.A, lin.B, c[None, :], d[None, :])
 
 
 def tip_response(model: FsmsModel, truth: FsmsModel, sample_time: float, q_r0: float = 0.0) -> TipResponse:
-    """The joint-acceleration-to-tip responses of ``model`` (design) and ``truth`` (the truth plant's modes).
+    """The joint-acceleration-to-tip responses of the design model and of the truth plant on one grid.
 
     The grid spans a decade below the first beam mode to 1.5 times the larger of the truth plant's
     fastest mode and the Nyquist frequency ``π / Ts``, densified at both models' resonances.
+
+    Parameters
+    ----------
+    model : FsmsModel
+        The design model's ``n`` assumed modes.
+    truth : FsmsModel
+        The truth plant's ``P`` modes (:func:`fsms_design.plant.truth_plant_modes`).
+    sample_time : float
+        Controller sample time ``Ts`` [s] (for the Nyquist frequency).
+    q_r0 : float, optional
+        Joint angle of the operating point [rad].
+
+    Returns
+    -------
+    TipResponse
+        Both responses [m s²/rad], the locked-joint frequencies and ``π / Ts``.
     """
     wd, wt = model.locked_modes[0], truth.locked_modes[0]
     zd = np.asarray(model.rig.beam.damping_ratios(model.n), float)
@@ -170,15 +251,41 @@ def tip_response(model: FsmsModel, truth: FsmsModel, sample_time: float, q_r0: f
 
 
 def static_tip_gain(model: FsmsModel, q_r0: float = 0.0) -> float:
-    """Tip deflection per unit joint acceleration at zero frequency [m s²/rad]: ``−φ(L_f)ᵀ K_ff⁻¹ M_fr(q_r0)``.
+    """Tip deflection per unit joint acceleration at zero frequency: ``−φ(L_f)ᵀ K_ff⁻¹ M_fr(q_r0)``.
 
-    The quasi-static beam of ``K_ff q_f = −M_fr ddq_r`` (Eq. 14 without inertia and damping of the beam).
+    The quasi-static beam of ``K_ff q_f = −M_fr ddq_r`` (Eq. 14 without the beam's inertia and
+    damping; ``K_ff`` of Eq. 20, ``M_fr`` of Eq. 16).
+
+    Parameters
+    ----------
+    model : FsmsModel
+        The model.
+    q_r0 : float, optional
+        Joint angle [rad].
+
+    Returns
+    -------
+    float
+        ``w_tip / ddq_r`` at ``ω → 0`` [m s²/rad] (negative: the tip lags the accelerating link).
     """
     return -float(model.tip @ np.linalg.solve(model.K_ff, model.M_rf(q_r0)))
 
 
 def resonance_peaks(omega: ArrayLike, response: ArrayLike) -> Array:
-    """Frequencies [rad/s] of the local maxima of ``|response|`` on the grid ``omega``."""
+    """Frequencies of the local maxima of a response's magnitude on its grid.
+
+    Parameters
+    ----------
+    omega : array_like
+        Ascending frequencies [rad/s].
+    response : array_like
+        The response on ``omega``.
+
+    Returns
+    -------
+    ndarray
+        Frequencies [rad/s] of the interior local maxima of ``|response|``.
+    """
     w = np.asarray(omega, float)
     a = np.abs(np.asarray(response))
     i = np.nonzero((a[1:-1] > a[:-2]) & (a[1:-1] >= a[2:]))[0] + 1
@@ -206,10 +313,22 @@ class DampingLocus:
 
 
 def damping_locus(dm: DesignModel, gains: Mapping[float, ArrayLike]) -> DampingLocus:
-    """The locus of ``eig(A − BK)`` over the targets of ``gains`` (target ``ζ`` -> ``K``) on the design model.
+    """The locus of ``eig(A − BK)`` on the design model over the damping targets of the gains.
 
     The poles are split into the joint pair and the flexible modes (one per mode, in ascending
     open-loop frequency) by :func:`fsms_design.design.analysis.split_modes`.
+
+    Parameters
+    ----------
+    dm : DesignModel
+        The design model the gains were designed on.
+    gains : mapping of float to array_like
+        Target ``ζ`` -> that design's ``K``.
+
+    Returns
+    -------
+    DampingLocus
+        Targets (ascending), each one's flexible poles and joint pair [rad/s].
     """
     targets = sorted(float(z) for z in gains)
     splits = [split_modes(dm, np.asarray(gains[z], float)) for z in targets]

@@ -109,6 +109,7 @@ DOCTEST_MODULES = (
     "fsms_design.prediction",
     "fsms_design.decay",
     "fsms_design.analysis",
+    "fsms_design.frequency",
     "fsms_design.sim.spec",
 )
 
@@ -138,6 +139,7 @@ NUMPYDOC_MODULES = (
     "fsms_design.linearize",
     "fsms_design.decay",
     "fsms_design.analysis",
+    "fsms_design.frequency",
 )
 
 

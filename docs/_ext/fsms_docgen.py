@@ -352,6 +352,7 @@ API_MODULES: tuple[str, ...] = (
     "fsms_design.gains",
     "fsms_design.decay",
     "fsms_design.analysis",
+    "fsms_design.frequency",
     "fsms_design.robustness",
     "fsms_design.mpc",
     "fsms_design.studies",
