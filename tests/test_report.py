@@ -30,7 +30,8 @@ from .test_studies_toy import write_toy
 def reports(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One reports folder: a toy study with a failed case (two figures, a table) and its index."""
     root = tmp_path_factory.mktemp("reports")
-    run = run_study(load_study(write_toy(root.parent, "toyrep", extra='count = 3\nfail = ["c2"]')))
+    extra = 'count = 3\nfail = ["c2"]\nquestion = "Does the toy fail where told?"'
+    run = run_study(load_study(write_toy(root.parent, "toyrep", extra=extra)))
     write_report(run, root / "out", command="fsms-design study toyrep")
     write_index(root / "out")
     return root / "out"
@@ -67,6 +68,7 @@ def test_report_contents_and_checks_pass(reports: Path) -> None:
     # a failed case makes the study's verdict failed, whatever its findings say; the executive block says so
     assert data["verdict"]["status"] == "failed" and "1 of 3 cases failed" in data["verdict"]["reason"]
     assert any("1 of 3 cases failed" in c for c in data["executive"]["caveats"])
+    assert data["executive"]["question"] == "Does the toy fail where told?"  # the study file's own question
     for anchor in ('href="#executive"', 'href="#fig-trace"', 'href="#table-values-title"', 'href="#provenance"'):
         assert anchor in html  # the table of contents
     assert len(set(page.ids)) == len(page.ids)  # the two inline SVGs' ids were prefixed apart
@@ -94,7 +96,7 @@ def test_pdf_has_the_sections_and_pages(reports: Path) -> None:
 
 
 @pytest.mark.parametrize("damage", ["csv", "html-number", "figure", "link", "pdf", "summary", "index", "dup-id",
-                                    "verdict", "text-number"])
+                                    "verdict", "text-number", "lost-header"])
 def test_checks_catch_damage(copy: Path, damage: str) -> None:
     """Each check can fail: damage one thing and the checker names it."""
     folder = copy / "toyrep"
@@ -141,11 +143,29 @@ def test_checks_catch_damage(copy: Path, damage: str) -> None:
         want = "text states link mass"
         problems = check_reports(copy)
         assert sum(want in p for p in problems) == 1, problems  # the wrong one only
+    elif damage == "lost-header":  # a column the page shows but the PDF does not (rendered-page check)
+        pytest.importorskip("pypdfium2")
+        html.write_text(html.read_text().replace("</body>", '<table id="extra"><thead><tr><th>ghost column</th>'
+                                                 "</tr></thead></table></body>"))
+        want = "report.pdf: column 'ghost column' of table 'extra' is not in the PDF"
     else:
         html.write_text(html.read_text().replace('id="executive"', 'id="tables"', 1))
         want = "duplicate ids"
     problems = check_reports(copy)
     assert any(want in p for p in problems), problems
+
+
+def test_lost_column_without_pdfium_is_caught_by_pypdf(copy: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without pypdfium2 the lost-column check falls back to pypdf's text of every page (and says so)."""
+    from fsms_design.report import pages
+
+    monkeypatch.setattr(pages, "_pdfium", lambda: None)
+    folder = copy / "toyrep"
+    data = json.loads((folder / "data.json").read_text())
+    data["tables"]["values"]["headers"].append("ghost column")
+    (folder / "data.json").write_text(json.dumps(data))
+    problems = check_study_report(folder, copy)
+    assert any("lacks the column(s) ['ghost column']" in p for p in problems), problems
 
 
 def test_unbalanced_html_is_caught(copy: Path) -> None:

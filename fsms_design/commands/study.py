@@ -31,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "study", help="run studies and write their reports under reports/",
         description="Run studies declared in studies/*.toml (cases in parallel, results cached) and write "
                     "reports/<study>/index.html, report.pdf, figures and data, and reports/index.html.")
-    add_common(p)
+    add_common(p, "preset name or TOML file: run the studies on this rig only (default: the rigs each study "
+                  "file names)")
     p.add_argument("names", nargs="*", metavar="NAME|FILE", help="study names (studies/NAME.toml) or study files")
     p.add_argument("--list", action="store_true", help="list the studies and exit")
     p.add_argument("--all", action="store_true", help="run every study in studies/")
@@ -164,16 +165,20 @@ def _say(args: argparse.Namespace, text: str) -> None:
 
 def _check(args: argparse.Namespace) -> int:
     from ..report import check_reports
+    from ..report.pages import pages_note
 
     out = Path(args.out)
     if not out.is_dir():
         raise InputError("--out", str(out), "a reports folder to check")
     problems = check_reports(out, expect=args.names)
     n = len(list(out.glob("*/data.json")))
+    note = pages_note()
     if args.json:
-        print(dumps({"reports": n, "problems": problems}))
+        print(dumps({"reports": n, "problems": problems, "notes": [note] if note else []}))
     else:
         for p in problems:
             print(p)
+        if note:
+            print(note)
         print(f"checked {n} report(s) under {out}: {len(problems)} problem(s)")
     return EXIT_FAILED if problems else 0
