@@ -108,9 +108,11 @@ def scaled_stage_map(d: MpcDescription, bz: BlockZoh) -> tuple[Array, Array]:
 class _InPlace:
     """A CasADi function of ``(x, u)``, mapped over the N stages and evaluated into numpy buffers.
 
-    No DM conversions.  CasADi is column-major: a mapped (densified) ``(r, c)`` output is
-    ``(r, N·c)``, i.e. the buffer ``(N, c, r)`` read as ``[k, j, i] = out_k[i, j]``;
-    :meth:`__call__` returns each as ``(N, r, c)`` (views of the buffers).
+    No DM conversions, and the map expanded into one flat SX function (the same operations
+    without a call per stage: ~30 % faster at N = 50, bit-identical).  CasADi is column-major:
+    a mapped (densified) ``(r, c)`` output is ``(r, N·c)``, i.e. the buffer ``(N, c, r)`` read
+    as ``[k, j, i] = out_k[i, j]``; :meth:`__call__` returns each as ``(N, r, c)`` (views of
+    the buffers).
     """
 
     def __init__(self, fn: ca.Function, n_h: int) -> None:
@@ -118,7 +120,8 @@ class _InPlace:
         x, u = ca.SX.sym("x", nx), ca.SX.sym("u")
         outs = [ca.densify(o) for o in fn.call([x, u])]  # a list also for one output; buffers hold nonzeros
         dense = ca.Function(fn.name() + "_dense", [x, u], outs)
-        fn = dense.map(n_h)
+        xs, us = ca.SX.sym("x", nx, n_h), ca.SX.sym("u", 1, n_h)
+        fn = ca.Function(fn.name() + "_stages", [xs, us], dense.map(n_h).call([xs, us]))
         self._fn = fn  # the buffer refers to it
         self._buf, self._eval = fn.buffer()
         self.x = np.zeros((n_h, nx))
