@@ -2,6 +2,9 @@
 
 - :func:`pole_map`: s-plane poles with the constant-damping rays (the damping cone) and
   optional constant-frequency arcs;
+- :func:`z_plane_map`: the eigenvalues of a sampled loop's one-period map in the unit circle
+  with the z-plane grid (:func:`z_damping_spiral`, :func:`z_frequency_curve`) and a zoom on
+  ``z = 1``;
 - :func:`time_response_figure`: stacked time responses with envelopes (± an exponential
   decay or a measured peak envelope) and bands (e.g. Monte Carlo percentiles);
 - :func:`convergence_figure`: errors on log axes;
@@ -203,6 +206,163 @@ def _damping_rays(ax: Any, zetas: Sequence[float], view: tuple[float, float, flo
                         va="top")
 
 
+# --------------------------------------------------------------------------- z-plane maps
+#: Damping ratios of the z-plane grid's spirals drawn by :func:`z_plane_map` by default.
+DEFAULT_Z_ZETAS: tuple[float, ...] = (0.0, 0.01, 0.05, 0.1, 0.2, 0.5, 0.8)
+#: Values of ``ω_n T_s`` of the grid's constant-frequency curves in the full unit circle (``kπ/5``).
+DEFAULT_WN_TS: tuple[float, ...] = tuple(k * np.pi / 5.0 for k in range(1, 6))
+
+
+def z_damping_spiral(zeta: float, wn_ts_max: float | None = None, points: int = 400) -> NDArray[np.complex128]:
+    """The constant-damping spiral ``z = exp(s T_s)``, ``s = ω_n(−ζ + j sqrt(1−ζ²))``, upper half plane.
+
+    ``ω_n T_s`` runs from 0 to ``wn_ts_max`` (default ``π / sqrt(1−ζ²)``, where the spiral meets the
+    negative real axis: the Nyquist frequency of the damped oscillation), ``0 <= ζ < 1``.
+    """
+    root = np.sqrt(1.0 - zeta**2)
+    top = np.pi / root if wn_ts_max is None else min(float(wn_ts_max), np.pi / root)
+    wt = np.linspace(0.0, top, points)
+    return np.exp(wt * (-zeta + 1j * root))
+
+
+def z_frequency_curve(wn_ts: float, points: int = 200) -> NDArray[np.complex128]:
+    """The constant-natural-frequency curve ``z = exp(ω_n T_s(−ζ + j sqrt(1−ζ²)))``, ζ from 0 to 1 (upper half)."""
+    zeta = np.linspace(0.0, 1.0, points)
+    return np.exp(float(wn_ts) * (-zeta + 1j * np.sqrt(1.0 - zeta**2)))
+
+
+def z_damping(z: ArrayLike) -> Array:
+    """``ζ = −ln|z| / sqrt(ln²|z| + (arg z)²)`` of discrete poles (the principal ``ln z``; 1 for ``z = 1``)."""
+    lz = np.log(np.asarray(z, complex))
+    mag = np.abs(lz)
+    return np.where(mag > 0, -lz.real / np.where(mag > 0, mag, 1.0), 1.0)
+
+
+def z_plane_map(
+    points: Mapping[str, ArrayLike],
+    *,
+    focus: ArrayLike | None = None,
+    zetas: Sequence[float] = DEFAULT_Z_ZETAS,
+    wn_ts: Sequence[float] = DEFAULT_WN_TS,
+    title: str = "",
+    markers: Sequence[str] = ("x", "o", "+", "s", "^", "d", "v"),
+) -> Figure:
+    """Discrete poles in the unit circle with the z-plane grid, and a zoom on ``z = 1`` around ``focus``.
+
+    Parameters
+    ----------
+    points
+        Label -> complex eigenvalues ``z`` of a one-period map (both halves of the plane).
+    focus
+        The poles the zoom (right panel, upper half plane) is fitted to, with ``z = 1`` (e.g. the beam
+        modes of a short sample time, crowded at ``z = 1``); ``None`` draws the full circle only.
+    zetas
+        Damping ratios of the spirals ``z = e^{sT_s}`` along ``s = ω_n(−ζ + j sqrt(1−ζ²))``.
+    wn_ts
+        ``ω_n T_s`` of the constant-frequency curves of the full panel (the zoom picks its own).
+
+    Notes
+    -----
+    The legend is below the axes; each set's entry counts its points beyond the zoom.
+    """
+    zoom = focus is not None and np.size(focus) > 0
+    fig = Figure(figsize=(7.0, 4.3 + 0.2 * ((len(points) + 1) // 2)), layout="constrained")
+    axes = fig.subplots(1, 2 if zoom else 1, squeeze=False)[0]
+    allz = np.concatenate([np.atleast_1d(np.asarray(p, complex)) for p in points.values()] or [np.zeros(0)])
+    r = max(1.05, 1.05 * float(np.max(np.abs(allz)))) if allz.size else 1.05
+    full = (-r, r, -r, r)
+    _z_grid(axes[0], zetas, wn_ts, full)
+    _z_sets(axes[0], points, markers, None)
+    axes[0].set_aspect("equal")
+    axes[0].set_title("unit circle", fontsize=9)
+    if zoom:
+        view = _z_zoom_view(np.atleast_1d(np.asarray(focus, complex)))
+        _z_grid(axes[1], zetas, _nice_wn_ts(view), view)
+        _z_sets(axes[1], points, markers, view)
+        axes[1].set_title("zoom on z = 1 (upper half)", fontsize=9)
+        x0, y0, w, h = view[0], view[2], view[1] - view[0], view[3] - view[2]
+        axes[0].add_patch(_rectangle(x0, y0, w, h))
+    for ax in axes:
+        ax.set_xlabel(label("real part Re z", "1"))
+        ax.grid(True, alpha=0.25)
+    axes[0].set_ylabel(label("imaginary part Im z", "1"))
+    fig.suptitle(title or "z-plane map (dashed: constant ζ; dotted: constant ω_n T_s)", fontsize=10)
+    legend_below(fig, [axes[-1]], fontsize=7.5)
+    return fig
+
+
+def _rectangle(x0: float, y0: float, w: float, h: float) -> Any:
+    from matplotlib.patches import Rectangle
+
+    return Rectangle((x0, y0), w, h, fill=False, ec="0.3", lw=0.8, ls="-", zorder=4)
+
+
+def _z_zoom_view(focus: NDArray[np.complex128]) -> tuple[float, float, float, float]:
+    """``(x_lo, x_hi, y_lo, y_hi)`` around ``z = 1`` and the upper-half ``focus`` poles, with a margin."""
+    up = np.concatenate([focus, focus.conj()])
+    up = up[up.imag >= 0]
+    y_hi = 1.25 * max(float(np.max(up.imag)), 1e-6)
+    x_lo = min(float(np.min(up.real)), 1.0)
+    span = max(1.0 - x_lo, 0.02 * y_hi)
+    return 1.0 - 1.6 * span, 1.0 + 0.5 * span, -0.05 * y_hi, y_hi
+
+
+def _nice_wn_ts(view: tuple[float, float, float, float]) -> list[float]:
+    """A few round ``ω_n T_s`` values of the constant-frequency curves crossing a zoom ``view``."""
+    from matplotlib.ticker import MaxNLocator
+
+    reach = float(np.hypot(view[3], 1.0 - view[0]))
+    ticks = MaxNLocator(4).tick_values(0.0, reach)
+    return [float(v) for v in ticks if 0.0 < v <= min(reach, np.pi)]
+
+
+def _z_grid(ax: Any, zetas: Sequence[float], wn_ts: Sequence[float], view: tuple[float, float, float, float]) -> None:
+    """Unit circle, constant-ζ spirals (dashed, labelled) and constant-``ω_n T_s`` curves (dotted, labelled)."""
+    x_lo, x_hi, y_lo, y_hi = view
+    th = np.linspace(0.0, 2.0 * np.pi, 720)
+    ax.plot(np.cos(th), np.sin(th), color="k", lw=0.9, zorder=2)
+    ax.axhline(0.0, color="k", lw=0.5)
+    span = max(x_hi - x_lo, y_hi - y_lo)
+    placed: list[complex] = []
+
+    def note(text: str, at: complex, **kw: Any) -> None:  # a label unless it would overlap another
+        if all(abs(at - b) > 0.06 * span for b in placed):
+            placed.append(at)
+            ax.annotate(text, (at.real, at.imag), fontsize=6, color="0.35", annotation_clip=True, **kw)
+
+    for wt in wn_ts:
+        zz = z_frequency_curve(wt)
+        for sign in (1.0, -1.0):
+            ax.plot(zz.real, sign * zz.imag, color="0.6", lw=0.6, ls=":", zorder=1)
+        note(f"{wt:.3g}", zz[0] * (1.0 + 0.02 * span), ha="left", va="bottom")
+    for z in zetas:
+        zz = z_damping_spiral(z)
+        for sign in (1.0, -1.0):
+            ax.plot(zz.real, sign * zz.imag, color="0.55", lw=0.6, ls="--", zorder=1)
+        inside = np.flatnonzero((zz.real >= x_lo) & (zz.real <= x_hi) & (zz.imag >= y_lo) & (zz.imag <= y_hi))
+        if inside.size:  # in a zoom where the spiral leaves the view; in the circle where it crosses Re z = 0
+            k = inside[-1] if y_hi < 1.0 else int(np.argmin(np.abs(np.angle(zz) - 0.5 * np.pi)))
+            note(f"ζ={z:g}", complex(zz[k]), ha="right", va="top")
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(y_lo, y_hi)
+
+
+def _z_sets(ax: Any, points: Mapping[str, ArrayLike], markers: Sequence[str],
+            view: tuple[float, float, float, float] | None) -> None:
+    """Each set in its colour and marker; with a ``view`` its label counts the points beyond it."""
+    for i, (name, p) in enumerate(points.items()):
+        p = np.atleast_1d(np.asarray(p, complex))
+        extra = ""
+        if view is not None:
+            out = (p.real < view[0]) | (p.real > view[1]) | (p.imag < view[2]) | (p.imag > view[3])
+            out = out & (p.imag >= 0)
+            extra = f" ({int(np.sum(out))} beyond the zoom)" if np.any(out) else ""
+        m = markers[i % len(markers)]
+        face = "none" if m in "os^dv" else None
+        ax.scatter(p.real, p.imag, marker=m, s=40, zorder=3, facecolors=face, label=f"{name} ({p.size}){extra}",
+                   edgecolors=f"C{i}" if face else None, color=None if face else f"C{i}")
+
+
 # --------------------------------------------------------------------------- time responses
 @dataclass(frozen=True)
 class Trace:
@@ -223,6 +383,9 @@ class Trace:
         ``(lower, upper)`` shaded (e.g. 5–95 % of a Monte Carlo set).
     band_label
         Legend entry of the band.
+    color, width, alpha
+        Line colour (default the panel's ``C<i>`` of the trace), width and opacity (e.g. a raw signal
+        faint under its filtered version).
     """
 
     label: str
@@ -232,15 +395,24 @@ class Trace:
     envelope_label: str = "envelope"
     band: tuple[ArrayLike, ArrayLike] | None = None
     band_label: str = ""
+    color: str | None = None
+    width: float | None = None
+    alpha: float = 1.0
 
 
 @dataclass(frozen=True)
 class Panel:
-    """A stacked axis of :func:`time_response_figure`: quantity, unit and traces."""
+    """A stacked axis of :func:`time_response_figure`: quantity, unit and traces.
+
+    ``inset`` is a time window ``(t0, t1)`` [s] drawn again, zoomed, in an inset axes placed in the
+    corner of the panel its traces leave emptiest (:func:`emptiest_corner`); ``inset_label`` titles it.
+    """
 
     quantity: str
     unit: str
     traces: Sequence[Trace]
+    inset: tuple[float, float] | None = None
+    inset_label: str = ""
 
 
 #: Line styles of the traces of a panel, in order (the envelopes are black dashed lines).
@@ -254,35 +426,103 @@ def decay_envelope(t: ArrayLike, amplitude: float, zeta: float, omega: float) ->
 
 def time_response_figure(panels: Sequence[Panel], *, title: str = "", xlabel: str = "time t [s]",
                          height_per_panel: float = 2.4) -> Figure:
-    """Stacked time responses with envelopes and bands, one panel per quantity."""
+    """Stacked time responses with envelopes and bands, one panel per quantity.
+
+    A panel with an ``inset`` window gets a zoomed inset axes of that window (the long decay's
+    first periods, say) in its emptiest corner, the window shaded in the panel.
+    """
     fig, axes = _figure(7.0, max(2.8, height_per_panel * len(panels) + 0.6), rows=len(panels))
     for ax, panel in zip(axes, panels, strict=True):
-        for i, tr in enumerate(panel.traces):
-            t = np.asarray(tr.t, float)
-            color = f"C{i}"
-            if tr.band is not None:
-                ax.fill_between(t, np.asarray(tr.band[0], float), np.asarray(tr.band[1], float),
-                                color=color, alpha=0.22, lw=0, label=tr.band_label or None)
-            if tr.y is not None:  # a line style per trace, the first widest: curves that coincide stay apart
-                ax.plot(t, np.asarray(tr.y, float), color=color, lw=1.5 if i == 0 else 0.9,
-                        ls=TRACE_STYLES[i % len(TRACE_STYLES)], label=tr.label)
-            if tr.envelope is not None:
-                if isinstance(tr.envelope, tuple):
-                    lo, hi = (np.asarray(e, float) for e in tr.envelope)
-                else:
-                    hi = np.asarray(tr.envelope, float)
-                    lo = -hi
-                # the envelope of a drawn signal in black so it shows over the oscillation
-                ecol = "k" if tr.y is not None else color
-                ax.plot(t, hi, color=ecol, lw=1.0, ls="--", alpha=0.9,
-                        label=tr.envelope_label if tr.y is not None else tr.label)
-                ax.plot(t, lo, color=ecol, lw=1.0, ls="--", alpha=0.9)
+        _draw_traces(ax, panel.traces)
         ax.set_ylabel(label(panel.quantity, panel.unit))
-    legend_below(fig, axes)
+    legend_below(fig, axes)  # before the insets: their artists repeat the panel's labels
+    for ax, panel in zip(axes, panels, strict=True):
+        if panel.inset is not None:
+            time_inset(ax, panel.traces, panel.inset, panel.inset_label)
     axes[-1].set_xlabel(xlabel)
     if title:
         axes[0].set_title(title)
     return fig
+
+
+def _draw_traces(ax: Any, traces: Sequence[Trace], window: tuple[float, float] | None = None) -> None:
+    """The traces of a panel (only their samples inside ``window`` if given), each in its colour and style."""
+    for i, tr in enumerate(traces):
+        t = np.asarray(tr.t, float)
+        keep = slice(None) if window is None else (t >= window[0]) & (t <= window[1])
+        t = t[keep]
+        color = tr.color or f"C{i}"
+        if tr.band is not None:
+            ax.fill_between(t, np.asarray(tr.band[0], float)[keep], np.asarray(tr.band[1], float)[keep],
+                            color=color, alpha=0.22, lw=0, label=tr.band_label or None)
+        if tr.y is not None:  # a line style per trace, the first widest: curves that coincide stay apart
+            ax.plot(t, np.asarray(tr.y, float)[keep], color=color, alpha=tr.alpha,
+                    lw=tr.width or (1.5 if i == 0 else 0.9), ls=TRACE_STYLES[i % len(TRACE_STYLES)], label=tr.label)
+        if tr.envelope is not None:
+            if isinstance(tr.envelope, tuple):
+                lo, hi = (np.asarray(e, float)[keep] for e in tr.envelope)
+            else:
+                hi = np.asarray(tr.envelope, float)[keep]
+                lo = -hi
+            # the envelope of a drawn signal in black so it shows over the oscillation
+            ecol = "k" if tr.y is not None else color
+            ax.plot(t, hi, color=ecol, lw=1.0, ls="--", alpha=0.9,
+                    label=tr.envelope_label if tr.y is not None else tr.label)
+            ax.plot(t, lo, color=ecol, lw=1.0, ls="--", alpha=0.9)
+
+
+#: Size of a zoomed inset [axes fraction] and its margin from the axes' edges.
+INSET_SIZE: tuple[float, float] = (0.42, 0.4)
+INSET_MARGIN = 0.02
+
+
+def oscillation_window(omega_rad_s: float, zeta: float, periods: float, start: float = 0.0) -> tuple[float, float]:
+    """``(t0, t0 + k T_d)``: the first ``k`` damped periods ``T_d = 2π / (ω sqrt(1 − ζ²))`` of a mode from ``t0``."""
+    return float(start), float(start + periods * 2.0 * np.pi / (omega_rad_s * np.sqrt(1.0 - zeta**2)))
+
+
+def emptiest_corner(ax: Any, size: tuple[float, float] = INSET_SIZE,
+                    margin: float = INSET_MARGIN) -> tuple[float, float, float, float]:
+    """The inset bounds ``(x0, y0, w, h)`` [axes fraction] of the corner of ``ax`` its lines' points avoid most.
+
+    Every drawn point of every line (after autoscaling) is mapped to axes fractions and counted in
+    each corner's box; the corner with the fewest wins (upper right first on a tie, as a legend would).
+    """
+    ax.autoscale_view()
+    (x_lo, x_hi), (y_lo, y_hi) = ax.get_xlim(), ax.get_ylim()
+    pts = [np.column_stack([(np.asarray(ln.get_xdata(), float) - x_lo) / (x_hi - x_lo),
+                            (np.asarray(ln.get_ydata(), float) - y_lo) / (y_hi - y_lo)]) for ln in ax.get_lines()]
+    xy = np.concatenate(pts) if pts else np.zeros((0, 2))
+    xy = xy[np.all(np.isfinite(xy), axis=1)]
+    w, h = size
+    best, bounds = None, (1.0 - margin - w, 1.0 - margin - h, w, h)
+    for x0 in (1.0 - margin - w, margin):
+        for y0 in (1.0 - margin - h, margin):
+            inside = int(np.sum((xy[:, 0] >= x0) & (xy[:, 0] <= x0 + w) & (xy[:, 1] >= y0) & (xy[:, 1] <= y0 + h)))
+            if best is None or inside < best:
+                best, bounds = inside, (x0, y0, w, h)
+    return bounds
+
+
+def time_inset(ax: Any, traces: Sequence[Trace], window: tuple[float, float], title: str = "") -> Any:
+    """A zoomed inset of ``traces`` over ``window`` in the emptiest corner of ``ax``; the window shaded in ``ax``.
+
+    Returns the inset axes (its x limits are ``window``).
+    """
+    bounds = emptiest_corner(ax)
+    lims = ax.get_xlim(), ax.get_ylim()
+    ins = ax.inset_axes(bounds)
+    _draw_traces(ins, traces, window)
+    ins.set_xlim(*window)
+    ins.grid(True, alpha=0.3)
+    ins.tick_params(labelsize=6)
+    ins.set_facecolor("white")
+    if title:
+        ins.set_title(title, fontsize=6.5, pad=2)
+    ax.axvspan(*window, color="0.5", alpha=0.12, lw=0, zorder=0)
+    ax.set_xlim(*lims[0])
+    ax.set_ylim(*lims[1])
+    return ins
 
 
 # --------------------------------------------------------------------------- convergence

@@ -374,6 +374,35 @@ class LoopPrediction:
                 "verdict": self.verdict(target).to_json(), "info": dict(self.info)}
 
 
+def z_plane_points(pred: LoopPrediction) -> dict[str, CArray]:
+    """Every eigenvalue ``z`` of the one-period map, sorted into the design's beam modes, the unmodelled
+    ones and the loop's other poles (both halves of the plane).
+
+    Each beam mode (and its conjugate) takes the nearest unused eigenvalue of ``M`` to its
+    :attr:`BeamMode.eigenvalue`, so the three sets together are exactly the spectrum of ``M``.
+
+    Parameters
+    ----------
+    pred : LoopPrediction
+        A prediction (:func:`predict`).
+
+    Returns
+    -------
+    dict
+        ``"design"``, ``"unmodelled"`` and ``"other"`` -> complex arrays.
+    """
+    eigs = np.linalg.eigvals(pred.matrix.A)
+    free = list(range(eigs.size))
+    sets: dict[str, list[complex]] = {"design": [], "unmodelled": [], "other": []}
+    for m in pred.modes:
+        for target in (m.eigenvalue, m.eigenvalue.conjugate()):
+            j = min(free, key=lambda i: abs(eigs[i] - target))
+            free.remove(j)
+            sets["design" if m.designed else "unmodelled"].append(complex(eigs[j]))
+    sets["other"] = [complex(eigs[i]) for i in free]
+    return {k: np.array(v, complex) for k, v in sets.items()}
+
+
 def predict_parts(parts: LoopParts, plant: FsmsModel, design_modes: int) -> LoopPrediction:
     """Build ``M``, find its eigenvalues and name the beam modes (:func:`~fsms_design.modal.beam_modes`).
 
