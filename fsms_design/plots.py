@@ -359,7 +359,7 @@ def _z_sets(ax: Any, points: Mapping[str, ArrayLike], markers: Sequence[str],
             extra = f" ({int(np.sum(out))} beyond the zoom)" if np.any(out) else ""
         m = markers[i % len(markers)]
         face = "none" if m in "os^dv" else None
-        ax.scatter(p.real, p.imag, marker=m, s=40, zorder=3, facecolors=face, label=f"{name} ({p.size}){extra}",
+        ax.scatter(p.real, p.imag, marker=m, s=40, zorder=3, facecolors=face, label=f"{name} ({p.size} z){extra}",
                    edgecolors=f"C{i}" if face else None, color=None if face else f"C{i}")
 
 

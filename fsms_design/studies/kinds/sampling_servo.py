@@ -33,8 +33,8 @@ from ...design import METHODS, tune
 from ...estimator import ESTIMATORS
 from ...model import FsmsModel
 from ...plant import DisturbanceSpec
-from ...plots import Panel, Trace, decay_envelope, time_response_figure
-from ...prediction import predict
+from ...plots import Panel, Trace, decay_envelope, time_response_figure, z_damping, z_plane_map
+from ...prediction import predict, z_plane_points
 from ...robustness import flexible_damping, servo_loop_matrix
 from ...sim import SimulationSpec, servo_rate, simulate
 from ..core import Case, FigureOut, Finding, Outcomes, Override, Plan, StudyResult, Table, study_kind
@@ -86,7 +86,9 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
     out.update({"linear_zeta1": float(z_lin[0]), "predicted_zeta1": float(pred.modes[0].damping_ratio),
                 "design_zeta1": float(design.damping_ratios[0]),
                 "servo_bandwidth_rad_s": servo.bandwidth, "omega1_rad_s": float(model.locked_modes[0][0]),
-                "samples_per_period": 2 * np.pi / (float(model.locked_modes[0][0]) * ts)})
+                "samples_per_period": 2 * np.pi / (float(model.locked_modes[0][0]) * ts),
+                "z_points": z_plane_points(pred), "spectral_radius": pred.spectral_radius,
+                "design_modes": pred.design_modes, "loop_plant_modes": pred.plant_modes})
     return out
 
 
@@ -106,7 +108,7 @@ def _check(study: Study) -> dict[str, Any]:
     params={"modes": 1, "method": "imsc", "target_zeta": 0.05, "sample_times_s": [0.001, 0.032],
             "estimators": list(ESTIMATORS), "servo_bandwidths": [10.0, 30.0, 100.0, 300.0],
             "servo_sample_time_s": 0.001, "servo_estimator": "kalman", "pluck_mm": 20.0, "duration_s": 30.0},
-    figures=("sampling", "servo", "responses"),
+    figures=("sampling", "servo", "responses", "z_plane"),
     tables=("runs",),
 )
 def sampling_servo(study: Study) -> Plan:
@@ -281,6 +283,37 @@ def _response_panels(p: Mapping[str, Any], samp: Mapping[tuple[float, str], Any]
     return tips, joint
 
 
+def _z_figure(p: Mapping[str, Any], label: str, ts: float, v: Mapping[str, Any]) -> FigureOut:
+    """The eigenvalues of the one-period map of the closed loop at ``ts`` on the z-plane grid, zoomed on z = 1."""
+    pts = v["z_points"]
+    n = int(v["design_modes"])
+    sets = {f"the design's beam modes 1–{n}" if n > 1 else "the design's beam mode 1": pts["design"],
+            "unmodelled beam modes": pts["unmodelled"], "other loop poles": pts["other"]}
+    est, ms = p["servo_estimator"], f"{1e3 * ts:g}"
+    top = complex(pts["design"][np.argmax(pts["design"].imag)]) if pts["design"].size else None
+    where = ""
+    if top is not None:  # read back from z itself: ω_n T_s = |ln z|, ζ = −ln|z| / |ln z|
+        where = (f" The design's first mode sits at ω_n T_s = {num(abs(np.log(top)))} with ζ = "
+                 f"{num(float(z_damping(top)))} read from its z.")
+    fig = z_plane_map(sets, focus=pts["design"], title=f"{label}: closed loop at Ts = {ms} ms, {est} estimator")
+    return FigureOut(
+        "z_plane", f"z_plane_{slug(label)}_Ts{slug(ms)}ms",
+        f"{label}, closed loop sampled at Ts = {ms} ms ({p['method']}, {est} estimator): the "
+        f"{sum(a.size for a in pts.values())} eigenvalues z of the exact one-period map of the sampled loop on the "
+        f"{v['loop_plant_modes']}-mode truth plant (converters, filters, estimator, hold), inside the unit circle, "
+        "with the spirals of constant ζ (dashed) and the curves of constant ω_n T_s (dotted) of z = exp(s T_s). "
+        "Crosses: the beam modes the design knows; circles: the unmodelled beam modes; plus signs: the loop's other "
+        "poles (joint, servo, motor, filters, estimator). Right: the zoom on z = 1 around the design's modes."
+        + _radius_text(float(v["spectral_radius"])) + where, fig)
+
+
+def _radius_text(rho: float) -> str:
+    """The spectral radius in words: how far inside the unit circle (or outside: unstable)."""
+    if rho < 1.0:
+        return f" The largest |z| is 1 − {num(1.0 - rho)}: inside the unit circle."
+    return f" The largest |z| is {num(rho)}: outside the unit circle, the loop is unstable."
+
+
 def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple[float, str], Any],
              serv: Mapping[tuple[float, str], Any]) -> list[FigureOut]:
     figs = []
@@ -299,6 +332,9 @@ def _figures(study: Study, p: Mapping[str, Any], label: str, samp: Mapping[tuple
                 f"{label}: tip deflection and joint angle after the pluck at each sample time, open and closed loop "
                 f"({p['method']}, target ζ = {p['target_zeta']:g}); dashed: the decay envelope of the identified "
                 "damping.", fig))
+    if study.wants_figure("z_plane"):
+        figs += [_z_figure(p, label, ts, v) for ts in p["sample_times_s"]
+                 if (v := samp.get((ts, p["servo_estimator"]))) is not None]
     return figs
 
 
