@@ -74,6 +74,37 @@ def sim_plain(r: Any, *, design_damping: float | None = None, channels: Iterable
             "sample_time_s": r.sample_time, "plant_modes": int(r.info.get("plant_modes", 0))}
 
 
+def zero_phase_lowpass(y: np.ndarray, sample_time: float, corner_rad_s: float, order: int = 2,
+                       max_ratio: float = 0.8) -> tuple[np.ndarray, float]:
+    """A record low-passed by a Butterworth filter run forward and backward (zero phase), and the corner used.
+
+    Forward and backward squares the magnitude, ``|H(jω)|² = 1/(1 + (ω/ω_c)^{2·order})``, and cancels the
+    phase, so a display of the filtered signal lags nothing.  The corner is capped at ``max_ratio`` of the
+    Nyquist frequency ``π/T_s`` of the record (a digital design needs ``ω_c`` below it).
+
+    Parameters
+    ----------
+    y
+        Samples at ``sample_time`` [s] (a record of the realistic loop: one row per controller sample).
+    corner_rad_s
+        Requested corner ``ω_c`` [rad/s].
+
+    Returns
+    -------
+    tuple
+        The filtered samples (a copy of ``y`` when the record is too short to filter) and ``ω_c`` in use.
+    """
+    from scipy.signal import butter, sosfiltfilt
+
+    nyquist = np.pi / float(sample_time)
+    corner = min(float(corner_rad_s), max_ratio * nyquist)
+    sos = butter(order, corner / nyquist, output="sos")
+    y = np.asarray(y, float)
+    if y.size <= 3 * (2 * order + 1):  # sosfiltfilt's default padding needs a longer record
+        return y.copy(), corner
+    return sosfiltfilt(sos, y), corner
+
+
 def plant_modes_of(sims: Iterable[Mapping[str, Any] | None]) -> str:
     """The truth-plant order of some :func:`sim_plain` runs, as a table cell or a summary word: ``"5"``,
     ``"5–6"`` (several), or ``"–"`` (none ran)."""

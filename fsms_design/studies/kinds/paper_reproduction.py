@@ -50,13 +50,25 @@ from ...modal import modal_analysis
 from ...model import FsmsModel
 from ...modes import cantilever_tip_mass_frequencies
 from ...plant import DisturbanceSpec
-from ...plots import Panel, Trace, decay_envelope, pole_chart, time_response_figure
+from ...plots import Panel, Trace, decay_envelope, oscillation_window, pole_chart, time_response_figure
 from ...prediction import predict
 from ...sim import SimulationSpec, simulate
 from ...status import worst
 from ..core import Case, FigureOut, Finding, Outcomes, Plan, StudyResult, Table, study_kind
 from ..spec import Study
-from ._common import DEG, check_params, finding, finite, metric, num, realised_verdict, run_verdict, sim_plain
+from ._common import (
+    DEG,
+    check_params,
+    decimate,
+    finding,
+    finite,
+    metric,
+    num,
+    realised_verdict,
+    run_verdict,
+    sim_plain,
+    zero_phase_lowpass,
+)
 
 #: Envelope level that defines the decay time (2 %: the usual settling criterion).
 DECAY_FRACTION = 0.02
@@ -127,7 +139,14 @@ def observations_case(params: Mapping[str, Any], rng: np.random.Generator) -> di
     }
 
 
-LOOP_CHANNELS = ("tip_deflection", "adc_strain_1", "q_r", "voltage")
+LOOP_CHANNELS = ("tip_deflection", "adc_strain_1", "q_r", "voltage", "current")
+#: Corner of the display filter of the motor voltage, in first-mode frequencies: the filter run forward and
+#: backward passes the first mode (|H|² = 0.998 at ω_1 for a second-order Butterworth) and takes off the
+#: servo's dither on the potentiometer's quantisation steps, far above it.
+VOLTAGE_FILTER_CORNER = 5.0
+#: Periods of mode 1 a zoomed inset shows, and the decay (to 2 %, in periods) beyond which a panel gets one.
+INSET_PERIODS = 5
+LONG_DECAY_PERIODS = 20.0
 
 
 def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
@@ -148,6 +167,11 @@ def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, 
                                if after.sum() > 2 else float("nan"))
     out["decay_s"], out["decay_note"] = loop_decay_time((out["metrics"] or {}).get("decay") or {})
     out["excitation_end_s"] = res.disturbance.end_time
+    # the voltage filtered on the full record (the traces are decimated), for display beside the raw one
+    filtered, corner = zero_phase_lowpass(res.column("voltage"), res.sample_time,
+                                          VOLTAGE_FILTER_CORNER * float(model.locked_modes[0][0]))
+    out["traces"]["voltage_filtered"] = np.array(filtered[decimate(t)])
+    out["voltage_filter_rad_s"] = corner
     # the exact linear prediction of the same loop (truth plant, sensors, filters, estimator, hold)
     out["predicted_zeta1"] = float(predict(spec).modes[0].damping_ratio)
     out["omega1_rad_s"] = float(model.locked_modes[0][0])
@@ -353,7 +377,7 @@ def _modal_table(p: dict[str, Any], labels: list[str], out: Outcomes) -> Table:
 
 
 def _decay_figure(p: dict[str, Any], dec: dict[str, Any]) -> FigureOut:
-    panels = []
+    panels, zoomed = [], []
     microstrain = 1e6  # strain [1] -> [µε]
     for lab, d in dec.items():
         if d is None:
@@ -361,13 +385,16 @@ def _decay_figure(p: dict[str, Any], dec: dict[str, Any]) -> FigureOut:
         t = d["t_s"]
         w_mm = 1e3 * d["w_tip"]
         amp = float(np.max(np.abs(w_mm)))
+        window = _inset(d["omega1_rad_s"], d["zeta1"], 0.0, finite(d["decay_s"]))
         panels.append(Panel("tip deflection", "mm", [
             Trace(f"{lab}: free response, joint locked", t, w_mm,
                   envelope=decay_envelope(t, amp, d["zeta1"], d["omega1_rad_s"]),
                   envelope_label=f"± exp(−ζω1 t), ζ = {d['zeta1']:.3g}"),
             Trace(f"ideal closed-loop envelope, ζ = {p['target_zeta']:g}", t, None,
                   envelope=decay_envelope(t, amp, p["target_zeta"], d["omega1_rad_s"])),
-        ]))
+        ], inset=window, inset_label=f"first {INSET_PERIODS} periods of mode 1"))
+        if window is not None:
+            zoomed.append(f"{lab} (the first {num(window[1], 's')})")
     strain = [Trace(f"{lab}", d["t_s"], microstrain * d["strain_1"]) for lab, d in dec.items() if d is not None]
     panels.append(Panel(f"strain at {GAUGE_FRACTIONS[0]:g} L_f", "µε", strain))
     fig = time_response_figure(panels, title="Open-loop free decay after a static tip deflection "
@@ -376,7 +403,10 @@ def _decay_figure(p: dict[str, Any], dec: dict[str, Any]) -> FigureOut:
                      "Open-loop free decay of the beam tip and the strain-gauge signal after release from a static "
                      f"tip deflection of {p['initial_tip_mm']:g} mm, joint locked (exact solution of the locked "
                      "linear beam equations). Dashed: the first-mode envelope of the configured damping and the "
-                     f"ideal closed-loop envelope of ζ = {p['target_zeta']:g}.", fig)
+                     f"ideal closed-loop envelope of ζ = {p['target_zeta']:g}." + (
+                         f" Insets: the first {INSET_PERIODS} damped periods of mode 1 of " + " and ".join(zoomed)
+                         + f", where the decay lasts longer than {LONG_DECAY_PERIODS:g} periods." if zoomed else ""),
+                     fig)
 
 
 def _findings(p: dict[str, Any], labels: list[str], obs: dict[str, Any], dec: dict[str, Any]) -> tuple[str, ...]:
@@ -469,31 +499,58 @@ def _envelope(v: dict[str, Any], t: np.ndarray, scale: float) -> tuple[np.ndarra
     return np.where(t >= t0, env, np.nan), float(zeta)
 
 
+def _voltage_traces(name: str, i: int, v: dict[str, Any]) -> list[Trace]:
+    """The motor voltage of run ``i``: as the amplifier applied it (faint) and its zero-phase filtered version."""
+    tr = v["traces"]
+    return [Trace(name, tr["t"], tr["voltage"], color=f"C{i}", width=0.5, alpha=0.4, style="-"),
+            Trace(f"{name}: voltage low-passed (zero phase)", tr["t"], tr["voltage_filtered"], color=f"C{i}",
+                  width=1.3, style="-")]
+
+
+def _inset(omega: float, zeta: float, start: float, decay_s: float | None) -> tuple[float, float] | None:
+    """The first :data:`INSET_PERIODS` periods of mode 1 from ``start`` where the decay lasts longer than
+    :data:`LONG_DECAY_PERIODS` periods (``None``: the decay is short or was not measured)."""
+    window = oscillation_window(omega, zeta, INSET_PERIODS, start)
+    period = (window[1] - window[0]) / INSET_PERIODS
+    return window if decay_s is not None and decay_s > LONG_DECAY_PERIODS * period else None
+
+
 def _loop_figure(p: dict[str, Any], lab: str, open_v: dict[str, Any] | None, law_v: dict[str, Any] | None) -> FigureOut:
     runs = {name: v for name, v in (("open loop (servo only)", open_v), (f"{p['target_zeta']:g} law", law_v))
             if v is not None}
-    strain, q, volt, tips = [], [], [], []
+    strain, q, volt, amps, tips = [], [], [], [], []
     for i, (name, v) in enumerate(runs.items()):
         tr = v["traces"]
         t = tr["t"]
         strain.append(Trace(name, t, tr["adc_strain_1"]))
         q.append(Trace(name, t, DEG * tr["q_r"]))
-        volt.append(Trace(name, t, tr["voltage"]))
+        volt += _voltage_traces(name, i, v)
+        amps.append(Trace(name, t, tr["current"]))
         env = _envelope(v, t, 1e3)
         tip = Trace(name, t, 1e3 * tr["tip_deflection"], envelope=None if env is None else env[0],
                     envelope_label="" if env is None else f"± e^(−ζω(t − t_0)), ζ = {env[1]:.3g} (identified)")
         # empty traces (nothing drawn) keep each run's colour the same in every panel
-        tips.append(Panel("tip w(L_f)", "mm", [Trace("", t, None)] * i + [tip]))
+        window = _inset(v["omega1_rad_s"], 0.0, v["excitation_end_s"], v.get("decay_s"))
+        tips.append(Panel("tip w(L_f)", "mm", [Trace("", t, None)] * i + [tip], inset=window,
+                          inset_label=f"first {INSET_PERIODS} periods of mode 1"))
     panels = [Panel(f"gauge at {GAUGE_FRACTIONS[0]:g} L_f (ADC)", "V", strain), *tips,
-              Panel("joint angle q_r", "deg", q), Panel("motor voltage", "V", volt)]
+              Panel("joint angle q_r", "deg", q), Panel("motor voltage V", "V", volt),
+              Panel("armature current i_a", "A", amps)]
     ts = next(iter(runs.values()))["sample_time_s"]
     fig = time_response_figure(
-        panels, height_per_panel=1.9,
+        panels, height_per_panel=1.6,
         title=f"{lab}: doublet of {p['doublet_rad']:g} rad, Ts = {1e3 * ts:g} ms (cf. Figs. 4–7)")
+    corner = next(iter(runs.values()))["voltage_filter_rad_s"]
+    zoomed = [name for (name, _v), panel in zip(runs.items(), tips, strict=True) if panel.inset is not None]
+    inset = (f" The tip panels of the {' and the '.join(zoomed)} zoom, inset, on the first {INSET_PERIODS} periods "
+             "of the locked first mode after the doublet (the decay lasts longer than "
+             f"{LONG_DECAY_PERIODS:g} periods)." if zoomed else "")
     return FigureOut(
         "closed_loop", f"closed_loop_{''.join(c if c.isalnum() or c in '-_' else '_' for c in lab)}",
         f"{lab}, realistic loop: response to a joint-reference doublet of {p['doublet_rad']:g} rad "
         f"({p['doublet_width_s']:g} s per half), open loop (the servo holds the joint, cf. Figs. 4–5) and with the "
         f"paper's law for ζ = {p['target_zeta']:g} (Eq. 28 with joint regulation, cf. Figs. 6–7): the strain-gauge "
         "signal as read by the AD converter, the tip deflection (open loop, then the law) with the envelope of the "
-        "identified damping, the joint angle and the motor voltage.", fig)
+        "identified damping, the joint angle, the motor voltage the amplifier applies (faint: as held each sample; "
+        f"solid: low-passed forward and backward by a second-order Butterworth filter with its corner at "
+        f"{num(corner, 'rad/s')}, no lag) and the armature current." + inset, fig)
