@@ -149,15 +149,21 @@ INSET_PERIODS = 5
 LONG_DECAY_PERIODS = 20.0
 
 
-def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-    """Figs. 4–7: the realistic loop after a joint-reference doublet, open loop or with the 0.02 law (Eq. 28)."""
+def loop_spec(params: Mapping[str, Any], seed: int) -> tuple[SimulationSpec, Any]:
+    """The realistic loop of Figs. 4–7 (:func:`loop_case`) and its IMSC design, the noise seeded by ``seed``."""
     rig: Rig = params["rig"]
     model = FsmsModel(rig, int(params["n"]))
     design = tune(model, "imsc", float(params["zeta"]))
     law = (law_from_design(design, "eq28", model=model, joint_regulation=True) if params["closed"] else None)
     dist = DisturbanceSpec("doublet", float(params["doublet_rad"]), float(params["doublet_width_s"]))
-    spec = SimulationSpec(model, law, estimator=params["estimator"], disturbance=dist,
-                          duration=float(params["duration_s"]), seed=int(rng.integers(2**31)))
+    return SimulationSpec(model, law, estimator=params["estimator"], disturbance=dist,
+                          duration=float(params["duration_s"]), seed=int(seed)), design
+
+
+def loop_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """Figs. 4–7: the realistic loop after a joint-reference doublet, open loop or with the 0.02 law (Eq. 28)."""
+    spec, design = loop_spec(params, int(rng.integers(2**31)))
+    model = spec.model
     res = simulate(spec)
     out = sim_plain(res, design_damping=float(design.damping_ratios[0]) if params["closed"] else None,
                     channels=LOOP_CHANNELS)
