@@ -18,6 +18,11 @@ fit above 5 % of the first peak) and the decay time to 2 % is ``ln(50)/σ`` of t
 realistic loop settles on a noise floor (the servo dithers on the potentiometer's 12-bit
 steps) too close to 2 % for the envelope's own 2 % crossing to be a stable measure (it is
 kept in the data as ``decay_envelope_s``).
+The figure shows the tip deflection, the joint angle, the motor voltage the amplifier
+applies (as held each sample, and low-passed forward and backward for display, the corner at
+:data:`VOLTAGE_FILTER_CORNER` first-mode frequencies) and the armature current; a tip panel
+whose decay lasts longer than :data:`LONG_DECAY_PERIODS` periods of mode 1 gets an inset of its
+first :data:`INSET_PERIODS` periods (the exact open-loop decay too).
 
 The open-loop response is exact, not simulated: with the joint locked (the servo holds
 ``q_r``) the beam equations are linear (``M_ff ddq_f + B_f dq_f + K_ff q_f = 0``), so the

@@ -17,6 +17,12 @@ the same spec, its converters, filters, estimator and hold) and the prediction o
 continuous servo-loop model (:func:`fsms_design.robustness.servo_loop_matrix`:
 motor and PID in continuous time, ideal estimate), the estimation error of ``q_f1`` and the
 motor voltage.
+
+The ``z_plane`` figures map, per sample time, every eigenvalue ``z`` of the exact one-period
+map ``M`` of the closed loop (:func:`fsms_design.prediction.z_plane_points`: the design's
+beam modes, the unmodelled ones, the other poles) in the unit circle on the z-plane grid
+(spirals of constant ζ and curves of constant ``ω_n T_s`` of ``z = exp(s T_s)``), with a zoom on
+``z = 1`` where the design's modes crowd at a short sample time.
 """
 
 from __future__ import annotations
