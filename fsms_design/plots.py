@@ -342,7 +342,8 @@ def _z_grid(ax: Any, zetas: Sequence[float], wn_ts: Sequence[float], view: tuple
         inside = np.flatnonzero((zz.real >= x_lo) & (zz.real <= x_hi) & (zz.imag >= y_lo) & (zz.imag <= y_hi))
         if inside.size:  # in a zoom where the spiral leaves the view; in the circle where it crosses Re z = 0
             k = inside[-1] if y_hi < 1.0 else int(np.argmin(np.abs(np.angle(zz) - 0.5 * np.pi)))
-            note(f"ζ={z:g}", complex(zz[k]), ha="right", va="top")
+            near_left = zz.real[k] - x_lo < 0.2 * (x_hi - x_lo)  # keep the label inside the view
+            note(f"ζ={z:g}", complex(zz[k]), ha="left" if near_left else "right", va="top")
     ax.set_xlim(x_lo, x_hi)
     ax.set_ylim(y_lo, y_hi)
 
