@@ -13,6 +13,8 @@ For every study folder (one with a ``data.json``) and for ``reports/index.html``
   or the executive answer states right after a table column's name (``peak voltage 12.3 V``,
   ``solve max = 37.1 ms``) must equal a cell of that column to the precision the text shows;
 - the PDF opens (pypdf), has the recorded number of pages and its outline lists every section;
+- its rendered pages (:mod:`.pages`, pypdfium2) have no ink in the margins outside the running header and footer,
+  and show every column header of the page's tables (a note says when pypdfium2 is missing);
 - the index links every study and shows its one-line result and its verdict.
 
 ``python -m fsms_design.report.check [DIR]`` (or ``fsms-design study --check --out DIR``)
@@ -32,6 +34,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import unquote, urlparse
 
+from .pages import pages_note, rendered_page_problems
 from .writer import csv_cell, fmt
 
 _VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta", "source", "track", "wbr"}
@@ -55,6 +58,7 @@ class PageParser(HTMLParser):
         self.h2: list[str] = []
         self.title = ""
         self.tables: dict[str, list[list[str]]] = {}
+        self.headers: dict[str, list[str]] = {}  # table -> texts of its <th> cells
         self.row_ids: dict[str, list[str]] = {}
         self.texts: dict[str, str] = {}  # id -> text of elements with an id (spans, tds)
         self._table: str | None = None
@@ -85,6 +89,7 @@ class PageParser(HTMLParser):
         if tag == "table":
             self._table = a.get("id") or f"#anon{len(self.tables)}"
             self.tables[self._table] = []
+            self.headers[self._table] = []
         elif tag == "tr" and self._table is not None:
             self.tables[self._table].append([])
             self.row_ids.setdefault(self._table, []).append(a.get("id", ""))
@@ -116,6 +121,8 @@ class PageParser(HTMLParser):
             rows = self.tables[self._table]
             if rows:
                 rows[-1].append(_squash("".join(self._cell)))
+            if tag == "th":
+                self.headers[self._table].append(_squash("".join(self._cell)))
             self._cell = None
         elif tag == "table":
             self._table = None
@@ -275,12 +282,15 @@ def _pdf_problems(path: Path, data: dict[str, Any]) -> list[str]:
         pages = len(reader.pages)
         titles = [_squash(o.title) for o in _flat_outline(reader.outline)]
         first = _squash(reader.pages[0].extract_text() or "")
-        every = "".join(_squash(p.extract_text() or "") for p in reader.pages).replace(" ", "")
+        # With PDFium the rendered-page check reads every page's text within its box (a stricter test of lost
+        # columns, and ten times faster than pypdf's extraction); without it, pypdf's text of every page.
+        every = None if pages_note() is None else \
+            "".join(_squash(p.extract_text() or "") for p in reader.pages).replace(" ", "")
     except Exception as exc:  # any failure to read is the finding
         return [f"report.pdf does not open: {type(exc).__name__}: {exc}"]
     out = [f"report.pdf: {o}" for o in data.get("pdf_layout_problems", [])]
-    for name, spec in data.get("tables", {}).items():  # a column cut at the page edge loses its header
-        lost = [h for h in spec["headers"] if _squash(h).replace(" ", "") not in every]
+    for name, spec in data.get("tables", {}).items() if every is not None else ():
+        lost = [h for h in spec["headers"] if _squash(h).replace(" ", "") not in every]  # cut at the page edge
         if lost:
             out.append(f"report.pdf: table {name} lacks the column(s) {lost} (cut at the page edge?)")
     if data.get("pdf_pages") is not None and pages != data["pdf_pages"]:
@@ -341,6 +351,7 @@ def check_study_report(folder: str | Path, root: str | Path | None = None) -> li
     out += _cases_problems(folder, data)
     if data.get("pdf_pages") is not None and (folder / "report.pdf").is_file():
         out += _pdf_problems(folder / "report.pdf", data)
+        out += rendered_page_problems(folder / "report.pdf", page.headers)
     return [f"{folder.name}: {p}" for p in out]
 
 
@@ -423,6 +434,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for p in problems:
         print(p, file=sys.stderr)
     n = len(list(root.glob("*/data.json")))
+    if note := pages_note():
+        print(note)
     print(f"checked {n} report(s) under {root}: {len(problems)} problem(s)")
     return 1 if problems else 0
 
