@@ -216,8 +216,20 @@ DEFAULT_WN_TS: tuple[float, ...] = tuple(k * np.pi / 5.0 for k in range(1, 6))
 def z_damping_spiral(zeta: float, wn_ts_max: float | None = None, points: int = 400) -> NDArray[np.complex128]:
     """The constant-damping spiral ``z = exp(s T_s)``, ``s = ω_n(−ζ + j sqrt(1−ζ²))``, upper half plane.
 
-    ``ω_n T_s`` runs from 0 to ``wn_ts_max`` (default ``π / sqrt(1−ζ²)``, where the spiral meets the
-    negative real axis: the Nyquist frequency of the damped oscillation), ``0 <= ζ < 1``.
+    Parameters
+    ----------
+    zeta
+        Damping ratio, ``0 <= ζ < 1``.
+    wn_ts_max
+        Largest ``ω_n T_s`` (default ``π / sqrt(1−ζ²)``, where the spiral meets the negative real axis:
+        the Nyquist frequency of the damped oscillation).
+    points
+        Number of points.
+
+    Returns
+    -------
+    ndarray of complex
+        ``z`` for ``ω_n T_s`` from 0 up.
     """
     root = np.sqrt(1.0 - zeta**2)
     top = np.pi / root if wn_ts_max is None else min(float(wn_ts_max), np.pi / root)
@@ -226,13 +238,37 @@ def z_damping_spiral(zeta: float, wn_ts_max: float | None = None, points: int = 
 
 
 def z_frequency_curve(wn_ts: float, points: int = 200) -> NDArray[np.complex128]:
-    """The constant-natural-frequency curve ``z = exp(ω_n T_s(−ζ + j sqrt(1−ζ²)))``, ζ from 0 to 1 (upper half)."""
+    """The constant-natural-frequency curve ``z = exp(ω_n T_s(−ζ + j sqrt(1−ζ²)))``, upper half plane.
+
+    Parameters
+    ----------
+    wn_ts
+        ``ω_n T_s`` of the curve [1].
+    points
+        Number of points.
+
+    Returns
+    -------
+    ndarray of complex
+        ``z`` for ζ from 0 (on the unit circle) to 1 (on the positive real axis).
+    """
     zeta = np.linspace(0.0, 1.0, points)
     return np.exp(float(wn_ts) * (-zeta + 1j * np.sqrt(1.0 - zeta**2)))
 
 
 def z_damping(z: ArrayLike) -> Array:
-    """``ζ = −ln|z| / sqrt(ln²|z| + (arg z)²)`` of discrete poles (the principal ``ln z``; 1 for ``z = 1``)."""
+    """The damping ratio of discrete poles, ``ζ = −ln|z| / sqrt(ln²|z| + (arg z)²)``.
+
+    Parameters
+    ----------
+    z
+        Poles of a sampled system (the principal branch of ``ln z`` is taken).
+
+    Returns
+    -------
+    ndarray
+        ``ζ`` of each (1 for ``z = 1``).
+    """
     lz = np.log(np.asarray(z, complex))
     mag = np.abs(lz)
     return np.where(mag > 0, -lz.real / np.where(mag > 0, mag, 1.0), 1.0)
@@ -486,7 +522,22 @@ INSET_MAX_GROWTH = 1.8
 
 
 def oscillation_window(omega_rad_s: float, zeta: float, periods: float, start: float = 0.0) -> tuple[float, float]:
-    """``(t0, t0 + k T_d)``: the first ``k`` damped periods ``T_d = 2π / (ω sqrt(1 − ζ²))`` of a mode from ``t0``."""
+    """The time window of the first ``k`` damped periods of a mode.
+
+    Parameters
+    ----------
+    omega_rad_s, zeta
+        The mode's natural frequency ``ω`` [rad/s] and damping ratio ``ζ``.
+    periods
+        ``k``.
+    start
+        ``t0`` [s].
+
+    Returns
+    -------
+    tuple of float
+        ``(t0, t0 + k T_d)`` with ``T_d = 2π / (ω sqrt(1 − ζ²))`` [s].
+    """
     return float(start), float(start + periods * 2.0 * np.pi / (omega_rad_s * np.sqrt(1.0 - zeta**2)))
 
 
