@@ -583,6 +583,18 @@ def emptiest_corner(ax: Any, size: tuple[float, float] = INSET_SIZE,
     fractions and the occupied cells inside each corner's region counted; upper right wins a tie,
     then lower right, upper left, lower left.  The y range then grows (by at most
     :data:`INSET_MAX_GROWTH`) until the data under the region's time span clear it.
+
+    Parameters
+    ----------
+    ax
+        The panel (its lines drawn).
+    size, room, margin
+        Inset width and height, the room of its tick labels and the margin [axes fraction].
+
+    Returns
+    -------
+    InsetPlace
+        Bounds, corner, region, the y limits to set and the occupied cells.
     """
     ax.autoscale_view()
     (x_lo, x_hi), (y_lo, y_hi) = ax.get_xlim(), ax.get_ylim()
@@ -629,8 +641,23 @@ def _cleared(place: InsetPlace, fx: Array, y: Array, ylim: tuple[float, float]) 
 def time_inset(ax: Any, traces: Sequence[Trace], window: tuple[float, float], title: str = "") -> Any:
     """A zoomed inset of ``traces`` over ``window`` in the emptiest corner of ``ax``; the window shaded in ``ax``.
 
-    The inset's tick labels face the outer edges of its corner (inside the region counted empty);
-    ``title`` is written inside the inset.  Returns the inset axes (its x limits are ``window``).
+    The inset's tick labels face the outer edges of its corner (inside the region counted empty).
+
+    Parameters
+    ----------
+    ax
+        The panel, its traces drawn.
+    traces
+        The traces to draw again (only their samples inside ``window``).
+    window
+        ``(t0, t1)`` [s].
+    title
+        Written inside the inset.
+
+    Returns
+    -------
+    Axes
+        The inset axes (its x limits are ``window``).
     """
     place = emptiest_corner(ax)
     xlim = ax.get_xlim()
