@@ -116,8 +116,8 @@ def matched_classical(model: FsmsModel, method: str, zeta: float, ts: float, est
                 return {"found": True, **_classical(model, method, zeta, ts, est, seed, design_target=zd)}
             # a jump across the target (the beam mode's name passes to another pair), no root
             return {"found": False, "method": method,
-                    "reason": f"the loop's least design-mode damping of {method} jumps across {zeta:.4g} at design "
-                              f"target {zd:.4g} (from {gap(MATCH_GRID[i]) + zeta:.4g} to "
+                    "reason": f"the loop's least design-mode damping of {method} jumps across {zeta:.4g} at its "
+                              f"ζ setting {zd:.4g} (from {gap(MATCH_GRID[i]) + zeta:.4g} to "
                               f"{gap(MATCH_GRID[i + 1]) + zeta:.4g} over [{MATCH_GRID[i]:.3g}, {MATCH_GRID[i + 1]:.3g}]"
                               "): no design puts it on the target"}
     fin = [v + zeta for v in vals if np.isfinite(v)]
@@ -352,7 +352,7 @@ def _findings(label: str, ts: float, vals: Sequence[Mapping[str, Any]]) -> list[
         if not v["reachable"]:
             c = v["classical"]
             cr = "–" if c["realised_zeta"] is None else f"{c['realised_zeta']:.4g}"
-            out.append(Finding(f"{label}, Ts = {1e3 * ts:g} ms, target {v['target']:.4g}: no optimised design "
+            out.append(Finding(f"{label}, Ts = {1e3 * ts:g} ms, ζ = {v['target']:.4g}: no optimised design "
                                f"({v['reason']}); the classical {c['method']} design gives predicted "
                                f"{c['predicted_zeta']:.4g} / realised {cr} on the loop."))
     return out
