@@ -155,17 +155,22 @@ def pole_chart(
                    color=None if face else f"C{i}", label=name + (f" ({real} real poles not shown)" if real else ""))
     if target is not None:
         ax.axhline(target, color="k", ls="--", lw=0.9, label=f"target ζ = {target:g}")
+    _zeta_omega_axes(ax, all_z, ":")
+    ax.set_title(title or "Damping ratio against frequency of each mode")
+    legend_below(fig, [ax], fontsize=8)
+    return fig
+
+
+def _zeta_omega_axes(ax: Any, zetas: Sequence[float], zero_style: str) -> None:
+    """The ζ–ω chart's axes: log frequency, log damping (symlog with a ζ = 0 line when a pole is unstable)."""
     ax.set_xscale("log")
-    if all_z and min(all_z) <= 0.0:
+    if len(zetas) and min(zetas) <= 0.0:
         ax.set_yscale("symlog", linthresh=1e-3)
-        ax.axhline(0.0, color="0.3", ls=":", lw=0.8, label="ζ = 0 (below: unstable)")
+        ax.axhline(0.0, color="0.3", ls=zero_style, lw=0.8, label="ζ = 0 (below: unstable)")
     else:
         ax.set_yscale("log")
     ax.set_xlabel(label("natural frequency |s|", "rad/s"))
     ax.set_ylabel(label("damping ratio ζ = −Re s / |s|", "1"))
-    ax.set_title(title or "Damping ratio against frequency of each mode")
-    legend_below(fig, [ax], fontsize=8)
-    return fig
 
 
 def _pole_sets(ax: Any, poles: Mapping[str, ArrayLike], markers: Sequence[str], view: tuple[float, float, float],
@@ -1011,14 +1016,7 @@ def locus_chart(loci: Mapping[str, ArrayLike], *, parameter: ArrayLike, paramete
             ax.axhline(v, color="0.45", ls=":", lw=0.8)
         ax.plot([], [], color="0.45", ls=":", lw=0.8,
                 label=f"{parameter_name} = " + ", ".join(f"{v:g}" for v in par))
-    ax.set_xscale("log")
-    if all_z and min(all_z) <= 0.0:
-        ax.set_yscale("symlog", linthresh=1e-3)
-        ax.axhline(0.0, color="0.3", ls="-.", lw=0.8, label="ζ = 0 (below: unstable)")
-    else:
-        ax.set_yscale("log")
-    ax.set_xlabel(label("natural frequency |s|", "rad/s"))
-    ax.set_ylabel(label("damping ratio ζ = −Re s / |s|", "1"))
+    _zeta_omega_axes(ax, all_z, "-.")
     ax.set_title(title or f"Closed-loop poles as the {parameter_name} increases (arrows; filled: the first)")
     legend_below(fig, [ax], fontsize=7.5)
     return fig
