@@ -37,7 +37,7 @@ Where to look for each concept (one place each):
 ``analysis``               the closed-loop metrics of a run (settling, peaks, saturation, damping)
 ``robustness``             Monte Carlo over the rig's uncertainty
 ``gains``                  gains files (``tune --out``) and their re-derivation (``regress``)
-``studies/``, ``report/``  study runner, cache keys and kinds; HTML/PDF reports (``plots``: figures)
+``studies/``, ``report/``  study runner, cache keys and kinds; HTML/PDF reports (``plots/``: figures)
 ``bench/``                 benchmarks against the peer tools
 ``api``                    the notebook-friendly API below; ``cli``, ``commands/`` the command line
 ``io``, ``frozen``         the one output writer; immutable containers of results

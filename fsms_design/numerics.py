@@ -186,7 +186,7 @@ class BlockZoh:
     rows, cols
         ``Y`` and ``Z`` (augmented indices).
     gain
-        ``K`` (|Y|·|Z|, |Y|·|Z|), row-major ``vec``.
+        ``K`` of shape ``(len(Y)·len(Z), len(Y)·len(Z))``, row-major ``vec``.
     nx, nu
         Sizes of the state and the input.
     """

@@ -364,7 +364,7 @@ API_MODULES: tuple[str, ...] = (
 )
 #: Packages whose submodules get pages too.
 API_PACKAGES = ("fsms_design.api", "fsms_design.config", "fsms_design.design", "fsms_design.sim", "fsms_design.mpc",
-                "fsms_design.studies")
+                "fsms_design.plots", "fsms_design.studies")
 
 
 def api_modules() -> list[str]:

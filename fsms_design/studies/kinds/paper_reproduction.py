@@ -146,7 +146,7 @@ def observations_case(params: Mapping[str, Any], rng: np.random.Generator) -> di
 
 LOOP_CHANNELS = ("tip_deflection", "adc_strain_1", "q_r", "voltage", "current")
 #: Corner of the display filter of the motor voltage, in first-mode frequencies: the filter run forward and
-#: backward passes the first mode (|H|² = 0.998 at ω_1 for a second-order Butterworth) and takes off the
+#: backward passes the first mode (``|H|² = 0.998`` at ω_1 for a second-order Butterworth) and takes off the
 #: servo's dither on the potentiometer's quantisation steps, far above it.
 VOLTAGE_FILTER_CORNER = 5.0
 #: Periods of mode 1 a zoomed inset shows, and the decay (to 2 %, in periods) beyond which a panel gets one.
