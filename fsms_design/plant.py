@@ -236,6 +236,11 @@ class Plant:
         """``Φ`` with ``q_f = Φ η`` for the state's flexible coordinates ``η`` (the identity unless :attr:`modal`)."""
         return self.model.locked_modes[1] if self.modal else np.eye(self.n)
 
+    @cached_property
+    def _basis_inverse(self) -> Array:
+        """``Φ⁻¹ = Φᵀ M_ff`` (``Φ`` is mass-normalised)."""
+        return self.basis.T @ self.model.M_ff_locked
+
     def to_physical(self, x_mech: ca.SX) -> ca.SX:
         """Mechanical state ``[q_r, q_f, dq_r, dq_f]`` (CasADi) in assumed-mode coordinates from the state's."""
         return self._change_basis(x_mech, self.basis) if self.modal else x_mech
@@ -245,7 +250,7 @@ class Plant:
 
         ``η = Φ^T M_ff q_f`` (the inverse of a mass-normalised ``Φ``).
         """
-        return self._change_basis(x_mech, self.basis.T @ self.model.M_ff_locked) if self.modal else x_mech
+        return self._change_basis(x_mech, self._basis_inverse) if self.modal else x_mech
 
     def _change_basis(self, x_mech: ca.SX, mat: Array) -> ca.SX:
         n, t = self.n, ca.DM(mat)
@@ -259,7 +264,7 @@ class Plant:
             omega = m.locked_modes[0]
             tip = self.basis.T @ m.tip
             zeta = np.asarray(m.rig.beam.damping_ratios(self.n), float)
-            return {"Minv": np.eye(self.n), "u": tip, "g": float(tip @ tip), "tip": tip, "k": omega**2,
+            return {"u": tip, "g": float(tip @ tip), "tip": tip, "k": omega**2,
                     "b": 2.0 * zeta * omega}
         minv = np.linalg.inv(m.M_ff_locked)
         minv = 0.5 * (minv + minv.T)
@@ -297,7 +302,7 @@ class Plant:
         for _ in range(4):
             xs = rng.uniform(-1.0, 1.0, 2 * n + 2) * scale  # physical coordinates
             us = rng.uniform(-1.0, 1.0, 2)
-            a = np.asarray(f(np.asarray(ca.DM(self.to_internal(ca.DM(xs)))).ravel(), us)).ravel()
+            a = np.asarray(f(self.to_internal(ca.DM(xs)), us)).ravel()
             a[n + 2 :] = self.basis @ a[n + 2 :]
             b = self.model.dynamics(xs, us[0], us[1])
             if not np.allclose(a, b, rtol=_STRUCTURE_RTOL, atol=_STRUCTURE_RTOL * np.abs(b).max()):
@@ -332,7 +337,7 @@ class Plant:
         """``[ddq_r, ddq_f]`` with the flexible part in the state's coordinates (``Φ^{-1} = Φ^T M_ff``)."""
         if not self.modal:
             return ddq
-        inv = ca.DM(self.basis.T @ self.model.M_ff_locked)
+        inv = ca.DM(self._basis_inverse)
         return ca.vertcat(ddq[0], ca.mtimes(inv, ddq[1:]))
 
     def accel_mechanics(self, x: ca.SX, ddq_r: ca.SX, f_tip: ca.SX) -> ca.SX:

@@ -466,7 +466,7 @@ def tune(model: Model | FsmsModel, method: str, zeta: float, *, angle: float = 0
                  "seed": (seed, 0)}
     if method != OPTIMIZE:
         for key, (value, default) in loop_args.items():
-            if value is not default and value != default:
+            if value != default:
                 raise InputError(key, value, f"only with method {OPTIMIZE!r} (the loop-based design)")
         return Design(_tune(m.fsms, method, zeta, angle, _options(options)), m)
     opt = _optimized(m, zeta, angle, _options(options), sample_time, estimator, plant_modes, robust, realistic, seed)

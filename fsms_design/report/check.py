@@ -289,10 +289,8 @@ def _pdf_problems(path: Path, data: dict[str, Any]) -> list[str]:
     except Exception as exc:  # any failure to read is the finding
         return [f"report.pdf does not open: {type(exc).__name__}: {exc}"]
     out = [f"report.pdf: {o}" for o in data.get("pdf_layout_problems", [])]
-    for name, spec in data.get("tables", {}).items() if every is not None else ():
-        lost = [h for h in spec["headers"] if _squash(h).replace(" ", "") not in every]  # cut at the page edge
-        if lost:
-            out.append(f"report.pdf: table {name} lacks the column(s) {lost} (cut at the page edge?)")
+    if every is not None:
+        out += _lost_columns(data, every)
     if data.get("pdf_pages") is not None and pages != data["pdf_pages"]:
         out.append(f"report.pdf has {pages} pages, data.json says {data['pdf_pages']}")
     missing = [s for s in data.get("sections", []) if s not in titles]
@@ -300,6 +298,16 @@ def _pdf_problems(path: Path, data: dict[str, Any]) -> list[str]:
         out.append(f"report.pdf outline lacks the sections {missing}")
     if _squash(data["title"])[:40].replace(" ", "") not in first.replace(" ", ""):
         out.append("report.pdf: the first page does not show the study title")
+    return out
+
+
+def _lost_columns(data: dict[str, Any], text: str) -> list[str]:
+    """Tables of ``data.json`` with a column header missing from ``text`` (the PDF's, spaces removed)."""
+    out = []
+    for name, spec in data.get("tables", {}).items():
+        lost = [h for h in spec["headers"] if _squash(h).replace(" ", "") not in text]
+        if lost:
+            out.append(f"report.pdf: table {name} lacks the column(s) {lost} (cut at the page edge?)")
     return out
 
 

@@ -228,7 +228,7 @@ class RealisticLoop(_Loop):
         # K_ff, B_f and M_ff = I: a third of the arithmetic of the dense assumed-mode form);
         # the carry, the sampled sensors and the outputs stay in assumed-mode coordinates.
         self.plant = Plant(self.plant_model, modal=True)
-        self._sense = SensorSuite(self.plant_model, self.ts, self.ts_servo, modal=True)
+        self._modal_sensors = SensorSuite(self.plant_model, self.ts, self.ts_servo, modal=True)
         self.estimator: LinearEstimator = loop_estimator(spec.estimator, spec.model, self.ts, self.ts_servo,
                                                          float(spec.q_r0))
         self.servo = design_servo(spec.model, self.ts_servo)
@@ -283,7 +283,7 @@ class RealisticLoop(_Loop):
 
     def _analog(self, yp: Any, a_tip: Any, z: Any) -> Any:
         p = self.p
-        return self._sense.chain_nonlinear(yp[p + 1], yp[1 : p + 1], a_tip, yp[: 2 * p + 2], z)
+        return self._modal_sensors.chain_nonlinear(yp[p + 1], yp[1 : p + 1], a_tip, yp[: 2 * p + 2], z)
 
     def _held_interval(self) -> Callable[[Any, Any, Any, Any], tuple[Any, Any]]:
         """``hold(xi, t0, voltage, amp) -> (xi', limited)``: the plant over one servo sample, voltage held.
