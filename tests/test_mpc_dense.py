@@ -163,8 +163,10 @@ def test_a_step_out_of_time_returns_the_shifted_plan(weak: MpcDescription, cls: 
 
 
 def _fake_clock(monkeypatch: pytest.MonkeyPatch, c: object, left: list[float]) -> None:
-    """``remaining_time`` gives ``left`` in turn, then 0 (the CPU budget used up)."""
+    """The step's clocks (``solve_time_limit``, then ``remaining_time``) give ``left`` in turn, then 0 (the CPU
+    budget used up)."""
     it = iter(left)
+    monkeypatch.setattr(c, "solve_time_limit", lambda: next(it, 0.0))
     monkeypatch.setattr(c, "remaining_time", lambda: next(it, 0.0))
 
 

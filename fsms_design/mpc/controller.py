@@ -40,7 +40,9 @@ import math
 import time
 from abc import ABC, abstractmethod
 from collections import Counter
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -66,8 +68,10 @@ class Plan:
         Time of the state it was computed from [s].
     u
         Planned joint accelerations ``(N,)`` [rad/s²].
-    x
-        Predicted states ``(N+1, nx)`` (``x[0]`` is the measured state).
+    states
+        The predicted states ``(N+1, nx)``, or a function that computes them: a controller
+        that does not need them itself (the linear dense MPC) leaves them to the reader of
+        :attr:`x`, as most steps' plans are only used for their first move.
     slack_max
         Largest soft-constraint slack (scaled units; > 0 means a state limit could not be met).
     iterations
@@ -76,13 +80,17 @@ class Plan:
 
     t0: float
     u: Array
-    x: Array
+    states: Array | Callable[[], Array] = field(repr=False)
     slack_max: float
     iterations: int
 
     def __post_init__(self) -> None:
-        for name in ("u", "x"):
-            object.__setattr__(self, name, readonly(getattr(self, name)))
+        object.__setattr__(self, "u", readonly(self.u))
+
+    @cached_property
+    def x(self) -> Array:
+        """Predicted states ``(N+1, nx)`` (``x[0]`` is the measured state), read-only."""
+        return readonly(self.states() if callable(self.states) else self.states)
 
 
 class SolveRejectedError(Exception):
@@ -109,7 +117,7 @@ class MpcController(ABC):
         A plan whose largest slack exceeds this (scaled units) counts as an infeasible step.
     time_budget
         CPU time a step may take [s] (default: the MPC sample time; module docstring).  The
-        solver gets what is left of it (:meth:`remaining_time`) as its time limit; a solve it
+        solver gets what is left of it (:meth:`solve_time_limit`, :meth:`remaining_time`) as its time limit; a solve it
         stops is rejected (``time_limit``) and the step falls back to the shifted previous plan.  ``math.inf``
         removes the limit (for tight-tolerance checks).  The first step after :meth:`reset` is
         not limited: it is the cold start (no warm start, no previous plan to fall back to),
@@ -135,6 +143,7 @@ class MpcController(ABC):
             raise ValueError(f"time_budget = {time_budget!r}: expected a positive time [s]")
         self.time_budget = budget
         self._deadline = math.inf  # thread CPU time at which the current step's budget runs out
+        self._wall_deadline = math.inf  # the same budget counted from the step's start in wall time
         self._a_max = description.accel_limit_value
         self.reset()
 
@@ -221,8 +230,17 @@ class MpcController(ABC):
         }
 
     def remaining_time(self) -> float:
-        """What is left of the current step's CPU-time budget [s] (the solver's time limit)."""
+        """What is left of the current step's CPU-time budget [s] (the time limit of a resumed solve)."""
         return self._deadline - time.thread_time()
+
+    def solve_time_limit(self) -> float:
+        """The time limit of the step's first solve [s]: the budget less the wall time the step has taken.
+
+        Never more than :meth:`remaining_time` (a thread's CPU time cannot advance faster than
+        the wall clock), and it needs no system call: the CPU clock is read only to resume a
+        solve the wall clock stopped.
+        """
+        return self._wall_deadline - time.perf_counter()
 
     def verdict(self) -> Verdict:
         """How the run went: ``ok``, ``warning`` (fallbacks or infeasible steps) or ``failed`` (none solved).
@@ -281,7 +299,8 @@ class MpcController(ABC):
 
     def _step(self, x_hat: Array, t: float) -> float:
         self._steps += 1
-        if x_hat.shape != (self.n_states,) or not np.isfinite(x_hat).all():
+        # a finite xᵀx means every entry is finite; only a non-finite one (or an overflow) is looked at closely
+        if x_hat.shape != (self.n_states,) or not (math.isfinite(x_hat @ x_hat) or np.isfinite(x_hat).all()):
             self._failures["invalid_state"] += 1
             self.last_failure = "invalid_state: non-finite or mis-shaped state estimate"
             self._record_step(0, False)
@@ -289,31 +308,33 @@ class MpcController(ABC):
         start, start_cpu = time.perf_counter(), time.thread_time()
         first = not self._times_ms  # the first solve after reset(): a cold start, not limited (module docstring)
         self._deadline = math.inf if first else start_cpu + self.time_budget
-
-        def record(iterations: int, met: bool) -> None:
-            self._times_ms.append(1e3 * (time.perf_counter() - start))
-            self._cpu_ms.append(1e3 * (time.thread_time() - start_cpu))
-            self._record_step(iterations, met)
-
+        self._wall_deadline = math.inf if first else start + self.time_budget
         try:
             plan = self._solve(x_hat, t, self._plan)
         except SolveRejectedError as exc:
-            record(exc.iterations, False)
+            self._record_time(start, start_cpu, exc.iterations, False)
             self._failures[exc.reason] += 1
             self.last_failure = str(exc)
             return self._fallback(x_hat, t)
         except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            record(0, False)
+            self._record_time(start, start_cpu, 0, False)
             self._failures["exception"] += 1
             self.last_failure = f"exception: {exc}"
             return self._fallback(x_hat, t)
-        record(plan.iterations, True)
+        self._record_time(start, start_cpu, plan.iterations, True)
         self._iterations.append(plan.iterations)
         if plan.slack_max > self.slack_tol:
             self._infeasible += 1
         self._plan = plan
         a_max = self._a_max
         return min(max(float(plan.u[0]), -a_max), a_max)
+
+    def _record_time(self, start: float, start_cpu: float, iterations: int, met: bool) -> None:
+        """A step that planned: its wall and CPU time since ``start``/``start_cpu`` [s], iterations and tolerance."""
+        self._times_ms.append(1e3 * (time.perf_counter() - start))
+        self._cpu_ms.append(1e3 * (time.thread_time() - start_cpu))
+        self._step_iterations.append(int(iterations))
+        self._step_converged.append(bool(met))
 
     def _record_step(self, iterations: int, met: bool) -> None:
         self._step_iterations.append(int(iterations))

@@ -33,6 +33,7 @@ working set).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import daqp
@@ -114,50 +115,61 @@ class DenseMpc(MpcController):
         self._model: Any = None  # set up at the first solve (a cold start)
 
     def _load(self, cq: Condensed) -> None:
-        """Keep the condensed data: the maps of one step (:meth:`_load_maps`) and the bounds and weights of the rows."""
+        """Keep the condensed data (:meth:`_load_maps`) and the rows' senses and soft weights."""
         self._load_maps(cq)
         n_h, ns_n = self._n_h, cq.lb.size
-        self._lb, self._ub = np.asarray(cq.lb), np.asarray(cq.ub)
-        self._bu = np.concatenate([np.full(n_h, self._v_max), cq.ub])
-        self._bl = np.concatenate([np.full(n_h, -self._v_max), cq.lb])
         self._sense = np.concatenate([np.zeros(n_h, np.intc), np.full(ns_n, SOFT, np.intc)])
         self._rho_q = np.concatenate([np.zeros(n_h), np.full(ns_n, self._half_inv_l2)])
         self._w = np.concatenate([np.zeros(n_h), np.full(ns_n, self._l1)])
+        self._neg_w = -self._w
 
     def _load_maps(self, cq: Condensed) -> None:
-        """Keep the condensed data and the maps of one step (every ŝ-map premultiplied by ``S``).
+        """Keep the condensed data and one affine map of the physical state for everything a step needs.
 
-        One product ``M δx`` (``δx = x̂ − x_eq``) then gives the linear term, the soft rows'
-        free part, ``ŝ`` and ``P ŝ`` (for ``ρ₁``) and the free state prediction; the
-        stationarity check is one product ``[H | I | Gᵀ] [v; λ]``.  The rows' limits are the
-        bounds of :meth:`_load` (the same for the LTV model's rows, :class:`~.ltv.DenseLtvMpc`).
+        ``lin = M x̂ + c`` (:attr:`_lin`, written in place) holds, in this order, the linear
+        term ``f``, the upper and the lower bounds of all rows (the input bounds ``±v_max``,
+        then ``ub − y_free`` and ``lb − y_free`` of the soft rows, ``y_free = E ŝ + y_off``),
+        ``ŝ`` and ``P ŝ`` (for ``ρ₁``): one product and one sum per step, and ``f`` and the
+        bounds are views DAQP reads in place.  The predicted states are a second map, applied
+        only when a plan's ``x`` is read (:class:`~.controller.Plan`).  The stationarity check
+        is one product ``[H | I | Gᵀ] [v; λ]``.  Called once for the LTI model and at every
+        pass of the LTV one (:class:`~.ltv.DenseLtvMpc`), whose rows keep the LTI limits.
         """
         d = self.description
         n_h, ns_n, nx = self._n_h, cq.lb.size, d.nx
-        s, s_inv = np.asarray(d.scaling), np.asarray(d.unscaling)
+        m = n_h + ns_n  # rows: input bounds, then the soft rows
+        s, s_inv, x_eq = np.asarray(d.scaling), np.asarray(d.unscaling), self._x_eq
         self.cq = cq
-        cuts = self._cuts = (n_h, n_h + ns_n, n_h + ns_n + nx, n_h + ns_n + 2 * nx)
-        m = self._state_map = np.empty((cuts[3] + (n_h + 1) * nx, nx))  # [F S; E S; S; P S; S⁻¹ Φ_k S]
-        np.matmul(cq.f_state, s, out=m[: cuts[0]])
-        np.matmul(cq.e, s, out=m[cuts[0] : cuts[1]])
-        m[cuts[1] : cuts[2]] = s
-        np.matmul(np.asarray(d.terminal_weight), s, out=m[cuts[2] : cuts[3]])
-        np.matmul(np.matmul(s_inv, cq.phi).reshape(-1, nx), s, out=m[cuts[3] :])
-        off = np.concatenate([cq.f_offset, cq.y_offset, np.zeros(2 * nx), (cq.offset @ s_inv.T).reshape(-1)])
-        self._state_off = off if np.any(off) else None
+        cut = np.cumsum([0, n_h, m, m, nx, nx])
+        rows = np.zeros((int(cut[-1]), nx))  # [F S; 0; −E S; 0; −E S; S; P S]
+        np.matmul(cq.f_state, s, out=rows[: cut[1]])
+        np.matmul(-np.asarray(cq.e), s, out=rows[cut[1] + n_h : cut[2]])
+        rows[cut[2] + n_h : cut[3]] = rows[cut[1] + n_h : cut[2]]
+        rows[cut[3] : cut[4]] = s
+        np.matmul(np.asarray(d.terminal_weight), s, out=rows[cut[4] :])
+        vmax = np.full(n_h, self._v_max)
+        const = np.concatenate([cq.f_offset, vmax, cq.ub - cq.y_offset, -vmax, cq.lb - cq.y_offset, np.zeros(2 * nx)])
+        self._map, self._map_off = rows, const - rows @ x_eq  # lin = M (x̂ − x_eq) + offsets
+        if getattr(self, "_lin", None) is None or self._lin.size != rows.shape[0]:
+            self._lin = np.empty(rows.shape[0])
+        lin = self._lin
+        self._f, self._bu, self._bl = lin[: cut[1]], lin[cut[1] : cut[2]], lin[cut[2] : cut[3]]
+        self._s, self._ps = lin[cut[3] : cut[4]], lin[cut[4] :]
+        self._pred_map = np.matmul(np.matmul(s_inv, cq.phi).reshape(-1, nx), s)  # S⁻¹ Φ_k S, stacked
+        self._pred_off = (cq.offset @ s_inv.T).reshape(-1) - self._pred_map @ x_eq + np.tile(x_eq, n_h + 1)
         self._input_map = np.matmul(s_inv, cq.gamma).reshape(-1, n_h)  # physical states per input
         self._hess = np.array(cq.hessian)  # writable copies: DAQP takes buffers it may write
         self._g = np.array(cq.g)
-        kkt = self._kkt = np.empty((n_h, 2 * n_h + ns_n))  # [H | I | Gᵀ]
+        self._rows = np.vstack([np.eye(n_h), cq.g])  # every row of the QP: [I; G]
+        kkt = self._kkt = np.empty((n_h, n_h + m))  # [H | I | Gᵀ]
         kkt[:, :n_h] = cq.hessian
-        kkt[:, n_h : 2 * n_h] = np.eye(n_h)
-        kkt[:, 2 * n_h :] = cq.g.T
+        kkt[:, n_h:] = self._rows.T
         self._new_matrices = True  # H and G to hand to the workspace at the next solve
 
-    def _setup(self, f: Array) -> None:
+    def _setup(self) -> None:
         """A new DAQP workspace (a cold start): factor ``H``, form the rows, set the weights."""
         model = daqp.Model()
-        flag = model.setup(self._hess, f, self._g, self._bu, self._bl, self._sense)
+        flag = model.setup(self._hess, self._f, self._g, self._bu, self._bl, self._sense)
         flag = flag[0] if isinstance(flag, tuple) else flag
         if flag < 0:
             raise SolveRejectedError("solver_status", f"DAQP set-up failed (exit flag {flag})")
@@ -171,18 +183,13 @@ class DenseMpc(MpcController):
 
     def _solve_dense(self, x_hat: Array, t: float) -> Plan:
         """Update ``f`` and the bounds from ``x̂``, solve from the last working set, check (module docstring)."""
-        c_f, c_y, c_s, c_p = self._cuts
-        dx = x_hat - self._x_eq
-        lin = self._state_map @ dx
-        if self._state_off is not None:
-            lin += self._state_off
-        f, y_free = lin[:c_f], lin[c_f:c_y]
-        energy = float(lin[c_y:c_s] @ lin[c_s:c_p])  # V(ŝ) = ŝᵀ P ŝ
+        lin = self._lin
+        np.matmul(self._map, x_hat, out=lin)
+        lin += self._map_off
+        energy = float(self._s @ self._ps)  # V(ŝ) = ŝᵀ P ŝ
         rho = self._l1 * energy if energy > 1.0 else self._l1  # ρ₁(ŝ) of soft.slack_weight
-        np.subtract(self._ub, y_free, out=self._bu[c_f:])
-        np.subtract(self._lb, y_free, out=self._bl[c_f:])
-        self._send(f, rho)
-        left = self.remaining_time()
+        self._send(rho)
+        left = self.solve_time_limit()
         if left <= 0.0:
             raise SolveRejectedError("time_limit", "no time left for the solve in this step")
         self._model.settings = {"time_limit": left if math.isfinite(left) else 0.0}  # 0: no limit
@@ -196,52 +203,74 @@ class DenseMpc(MpcController):
             self._model = None
             reason = "time_limit" if flag == TIME_LIMIT_FLAG else "solver_status"
             raise SolveRejectedError(reason, f"DAQP exit flag {flag} after {its} iterations", its)
-        y = self._g @ v
-        y += y_free
-        slack = self._check(v, f, y, info["lam"], rho, its)
-        x = (lin[c_p:] + self._input_map @ v).reshape(c_f + 1, -1)
-        x += self._x_eq
-        return Plan(t0=t, u=v * self._sigma_u, x=x, slack_max=slack, iterations=its)
+        slack = self._check(v, info["lam"], rho, its)
+        return Plan(t0=t, u=v * self._sigma_u, states=self._prediction(x_hat, v), slack_max=slack, iterations=its)
 
-    def _send(self, f: Array, rho: float) -> None:
+    def _prediction(self, x_hat: Array, v: Array) -> Callable[[], Array]:
+        """The plan's states ``(N+1, nx)``, computed when they are first read (most steps never read them)."""
+        pred, off, inputs, x0 = self._pred_map, self._pred_off, self._input_map, x_hat.copy()
+
+        def states() -> Array:
+            x = pred @ x0
+            x += off
+            x += inputs @ v
+            return x.reshape(-1, x0.size)
+
+        return states
+
+    def _send(self, rho: float) -> None:
         """Hand the step's data to the workspace (a new one after a rejection or at the first step)."""
         if self._model is None:
-            self._w[self._n_h :] = rho
-            self._setup(f)
+            self._set_rho(rho)
+            self._setup()
         else:
             if self._new_matrices:  # LTV: new Hessian and rows, the working set is kept
-                self._model.update(H=self._hess, f=f, A=self._g, bupper=self._bu, blower=self._bl)
+                self._model.update(H=self._hess, f=self._f, A=self._g, bupper=self._bu, blower=self._bl)
             else:
-                self._model.update(f=f, bupper=self._bu, blower=self._bl)
+                self._model.update(f=self._f, bupper=self._bu, blower=self._bl)
             if rho != self._rho:
-                self._w[self._n_h :] = rho
+                self._set_rho(rho)
                 self._model.soft_weights(w_l=self._w, w_u=self._w)
         self._new_matrices = False
         self._rho = rho
 
-    def _check(self, v: Array, f: Array, y: Array, lam: Array, rho: float, its: int) -> float:
+    def _set_rho(self, rho: float) -> None:
+        """The soft rows' linear weight ``ρ₁`` (and its negative, for :meth:`_check`)."""
+        self._w[self._n_h :] = rho
+        self._neg_w[self._n_h :] = -rho
+
+    def _check(self, v: Array, lam: Array, rho: float, its: int) -> float:
         """KKT residuals from ``v`` and DAQP's ``λ`` (module docstring); the largest slack, or raises.
 
-        Stationarity in ``v`` relative to ``1 + ρ₁`` (the scale of the multipliers, and above
-        ``‖f‖∞`` for the scaled problem); the slacks' stationarity as the slack each multiplier
-        implies, ``(|λ| − ρ₁)⁺/(2ρ₂)``, against the row's violation ``max(0, y − ub, lb − y)``,
-        and the input bound, both in scaled units (the soft rows are normalised by their limits).
+        With ``g = [v; G v]`` the rows, ``b_l ≤ g ≤ b_u`` their bounds and ``w = g − clip(g, b_l, b_u)``
+        the signed violation: stationarity ``H v + f + [I; G]ᵀ λ`` relative to ``1 + ρ₁`` (the
+        scale of the multipliers, and above ``‖f‖∞`` for the scaled problem), and each row's
+        implied slack ``(λ − clip(λ, −ρ₁, ρ₁)) / (2ρ₂)`` (zero for the hard input bounds) against
+        ``w``, in scaled units (the soft rows are normalised by their limits): an upper row
+        violated by ``e`` needs ``λ = ρ₁ + 2ρ₂ e``, a lower one ``λ = −ρ₁ − 2ρ₂ e``, a row within
+        its limits ``|λ| ≤ ρ₁``, and a bound is never exceeded.  Both residuals are accepted
+        on their 2-norms (which bound the ∞-norms); only a step that fails that is measured in
+        ∞-norms, the tolerance's norm.
         """
         r = self._kkt @ np.concatenate((v, lam))
-        r += f
-        stat = np.abs(r).max()
-        viol = np.maximum(y - self._ub, self._lb - y)
-        np.maximum(viol, 0.0, out=viol)
-        implied = np.abs(lam[self._n_h :])
-        implied -= rho
-        np.maximum(implied, 0.0, out=implied)
-        implied *= self._half_inv_l2
-        implied -= viol
-        prim = max(np.abs(implied).max(), np.abs(v).max() - self._v_max)
-        if not (stat <= self.kkt_check * (1.0 + rho) and prim <= self.kkt_check):
-            self._model = None
-            raise SolveRejectedError("residual", f"stationarity {stat:.3g}, slack or bound {prim:.3g}", its)
-        return float(viol.max())
+        r += self._f
+        g = self._rows @ v
+        w = np.maximum(g, self._bl)
+        np.minimum(w, self._bu, out=w)
+        np.subtract(g, w, out=w)  # signed violation of every row
+        implied = np.maximum(lam, self._neg_w)
+        np.minimum(implied, self._w, out=implied)
+        np.subtract(lam, implied, out=implied)
+        implied *= self._rho_q  # the slack λ implies (0 on the hard rows)
+        implied -= w
+        tol = self.kkt_check
+        if not (float(r @ r) <= (tol * (1.0 + rho)) ** 2 and float(implied @ implied) <= tol * tol):
+            stat, prim = float(np.abs(r).max()), float(np.abs(implied).max())
+            if not (stat <= tol * (1.0 + rho) and prim <= tol):
+                self._model = None
+                raise SolveRejectedError("residual", f"stationarity {stat:.3g}, slack or bound {prim:.3g}", its)
+        soft = w[self._n_h :]
+        return float(np.abs(soft).max()) if soft @ soft > 0.0 else 0.0
 
     def qp_data(self, x_hat: Array) -> dict[str, Any]:
         """The dense QP at ``x̂`` as DAQP takes it (for checks, peers and debugging).

@@ -404,7 +404,7 @@ class LinearMpc(MpcController):
         elif shift and self.shift_warm_start:
             zs, ys = self._shifted_guess(s0)
             self.solver.warm_start(x=zs, y=ys)
-        left = self.remaining_time()
+        left = self.solve_time_limit()
         if left <= 0.0:
             raise SolveRejectedError("time_limit", "no time left for the solve in this step")
         self.solver.update_settings(time_limit=min(left, 1e10))  # OSQP's default 1e10 s: no limit
@@ -445,7 +445,7 @@ class LinearMpc(MpcController):
         s = z[: lay.off_u].reshape(lay.horizon + 1, lay.nx)
         v = np.clip(z[lay.off_u : lay.off_e], -d.input_bound, d.input_bound)
         e = z[lay.off_e :]
-        return Plan(t0=t, u=v * d.input_scale, x=d.to_physical(s),
+        return Plan(t0=t, u=v * d.input_scale, states=d.to_physical(s),
                     slack_max=float(np.max(e)) if e.size else 0.0, iterations=iterations)
 
     def _lqr_guess(self, s0: Array) -> tuple[Array, Array]:

@@ -175,7 +175,7 @@ class Nmpc(MpcController):
         v = np.clip(w[nx * (n_h + 1) : nx * (n_h + 1) + n_h], -d.input_bound, d.input_bound)
         e = w[nx * (n_h + 1) + n_h :]
         iters = int(st.get("iter_count", 0))
-        return Plan(t0=t, u=v * d.input_scale, x=d.to_physical(s),
+        return Plan(t0=t, u=v * d.input_scale, states=d.to_physical(s),
                     slack_max=float(np.max(e)) if e.size else 0.0, iterations=iters)
 
     def _check(self, w: Array, p: Array) -> None:

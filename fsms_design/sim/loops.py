@@ -267,12 +267,15 @@ class RealisticLoop(_Loop):
         return np.r_[xi, np.zeros(self.estimator.n_states), self.spec.q_r0, 0.0, 0.0, 0.0, 1.0]
 
     def inputs(self) -> Array:
-        n_s = self.spec.n_samples
+        n_s, n_ch = self.spec.n_samples, len(CHANNELS)
         rng = np.random.default_rng(int(self.spec.seed))
-        noise = rng.standard_normal((n_s, len(CHANNELS))) * self.sensors.noise_std
-        inner = rng.standard_normal((n_s, 2 * (self.m_servo - 1))) * np.tile(self.sensors.noise_std[:2],
-                                                                              self.m_servo - 1)
-        return np.column_stack([np.arange(n_s) * self.ts, noise, inner])
+        rows = np.empty((n_s, self.n_in))  # written in place: the run's inputs are large (40 s at 1 ms: 2 MB)
+        np.multiply(np.arange(n_s), self.ts, out=rows[:, 0])
+        np.multiply(rng.standard_normal((n_s, n_ch)), self.sensors.noise_std, out=rows[:, 1 : 1 + n_ch])
+        if self.m_servo > 1:  # the servo's own readings of pot and tach inside the sample
+            np.multiply(rng.standard_normal((n_s, 2 * (self.m_servo - 1))),
+                        np.tile(self.sensors.noise_std[:2], self.m_servo - 1), out=rows[:, 1 + n_ch :])
+        return rows
 
     def pre(self, c: dict[str, Any], inp: Any) -> dict[str, Any]:
         xi = c["xi"]

@@ -71,8 +71,11 @@ class SimulationResult:
     info: Mapping[str, Any]
 
     def __post_init__(self) -> None:
-        arr = np.array(self.data, dtype=float)
-        arr.setflags(write=False)
+        arr = self.data
+        if not (isinstance(arr, np.ndarray) and arr.dtype == np.float64 and arr.flags.owndata
+                and not arr.flags.writeable):  # a read-only array of its own (assemble's) is kept, not copied
+            arr = np.array(arr, dtype=float)
+            arr.setflags(write=False)
         object.__setattr__(self, "data", arr)
         # FrozenMap, not MappingProxyType: results must pickle (study workers return them).
         object.__setattr__(self, "saturation", FrozenMap(self.saturation))
@@ -155,13 +158,17 @@ class SimulationResult:
 
 
 
-def first_bad_state(model: FsmsModel, xs: Array) -> int | None:
-    """First row of mechanical states that is non-finite or beyond the divergence limits."""
+def first_bad_state(model: FsmsModel, xs: Array, *, finite: bool = False) -> int | None:
+    """First row of mechanical states that is non-finite or beyond the divergence limits.
+
+    ``finite``: the caller knows every entry is finite (the test is then skipped).
+    """
     sim = model.rig.simulation
     n = model.n
-    bad = ~np.all(np.isfinite(xs), axis=1)
     with np.errstate(invalid="ignore"):
-        bad |= np.abs(xs[:, 1 : n + 1] @ model.tip) > sim.max_tip_deflection_ratio * model.rig.beam.length
+        bad = np.abs(xs[:, 1 : n + 1] @ model.tip) > sim.max_tip_deflection_ratio * model.rig.beam.length
+        if not finite:
+            bad |= ~np.all(np.isfinite(xs), axis=1)
         bad |= np.abs(xs[:, n + 1]) > sim.max_joint_rate
     idx = np.flatnonzero(bad)
     return int(idx[0]) if idx.size else None
@@ -182,7 +189,7 @@ def scan(model: FsmsModel, data: Array, names: tuple[str, ...], ts: float) -> tu
             cols = [names[j] for j in np.flatnonzero(~np.isfinite(data[k]))][:3]
             candidates.append((k, Status.DIVERGED, f"non-finite {', '.join(cols)} at t = {k * ts:.6g} s"))
     xs = data[:, : 2 * n + 2]
-    k_state = first_bad_state(model, xs if all_finite else np.where(np.isfinite(xs), xs, 0.0))
+    k_state = first_bad_state(model, xs if all_finite else np.where(np.isfinite(xs), xs, 0.0), finite=True)
     if k_state is not None:
         w = float(xs[k_state, 1 : n + 1] @ model.tip)
         candidates.append((k_state, Status.DIVERGED,
@@ -228,6 +235,7 @@ def assemble(spec: SimulationSpec, rows: Array, names: tuple[str, ...], units: t
     data, ch, un = _labelled(spec, rows, names, units, flag_cols)
     if effort:
         data, ch, un = _with_effort(spec.plant_model, data, ch, un)
+    data.setflags(write=False)  # a new array no one else holds: the result keeps it without a copy
     law = spec.law
     return SimulationResult(
         status=status, message=message, data=data, channels=ch, units=un, saturation=saturation,
