@@ -10,8 +10,15 @@ The damping ratio of the dominant (first) mode is estimated from a free decay tw
   zero crossings with hysteresis), ``ln|p_k| = a − σ t_k`` fitted by least squares,
   ``ω_d = π / mean half-period``, so the decrement per cycle is ``δ = 2π σ / ω_d`` and
   ``ζ = δ / sqrt(4π^2 + δ^2) = σ / sqrt(σ^2 + ω_d^2)``;
-- **damped-sinusoid fit**: ``y = A e^{−σ(t−t_0)} cos(ω_d (t−t_0) + φ) + c`` fitted by
-  nonlinear least squares over the same window, started from the decrement estimate.
+- **damped-sinusoid fit**: ``y = A e^{−σ(t−t_0)} cos(ω_d (t−t_0) + φ) + b(t)`` fitted by
+  nonlinear least squares over the same window, started from the decrement estimate; the
+  baseline ``b`` is a constant, or with ``baseline = d > 0`` a polynomial of degree ``d`` in
+  time over the window.  A slow second component of the response (a pole pair well below the
+  mode, e.g. the joint regulation's, seen by the tip) is not a constant over a window of a few
+  cycles: the constant-baseline fit then reads part of it as the mode's decay.  A cubic
+  baseline removes that bias (:data:`SMOOTH_BASELINE`; measured on a linear sampled loop whose
+  first-mode pair has ζ = 0.2 and a slow pair carries 6 % of the tip: 0.212 with the constant,
+  0.19997 with the cubic).
 
 Both use the window from the end of the excitation to the peak where the amplitude
 falls below ``floor`` times the first peak, so later noise or limit cycles do not bias them.
@@ -43,6 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
+from .errors import InputError
 from .status import Status, Verdict
 
 Array = NDArray[np.float64]
@@ -59,6 +67,9 @@ MIN_SIGNAL_TO_NOISE = 10.0
 MAX_FIT_RESIDUAL = 0.15
 #: Largest relative disagreement between the fit's and the decrement's damping ratio.
 MAX_ESTIMATE_SPREAD = 0.5
+#: Degree of the smooth baseline for decays that carry a slow second component (module docstring):
+#: a cubic over the window follows a slow pair through about half its period.
+SMOOTH_BASELINE = 3
 
 
 @dataclass(frozen=True)
@@ -256,7 +267,7 @@ def _nan_estimate(window: tuple[float, float], n_peaks: int, message: str) -> De
 
 
 def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: float = 0.05,
-                  noise: float = 0.0, passive: bool = False) -> DecayEstimate:
+                  noise: float = 0.0, passive: bool = False, baseline: int = 0) -> DecayEstimate:
     """Damping ratio of the dominant mode of a free decay, with its measurement status (module docstring).
 
     Parameters
@@ -271,6 +282,9 @@ def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: fl
         Absolute amplitude below which peaks are ignored (e.g. a few noise rms).
     passive : bool, optional
         The system cannot gain energy (no vibration law): a growing fit is then ``fit-poor``.
+    baseline : int, optional
+        Degree of the fit's polynomial baseline (0: a constant; :data:`SMOOTH_BASELINE` where a
+        slow second component rides under the decay, module docstring).
 
     Returns
     -------
@@ -312,7 +326,7 @@ def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: fl
     delta = 2.0 * math.pi * sigma_ld / omega_ld
     half = 0.5 * math.pi / omega_ld
     win = (t >= tp[0] - half) & (t <= tp[-1] + half)
-    fit = _fit_damped_sinusoid(t[win], y[win], tp[0], yp[0], sigma_ld, omega_ld)
+    fit = _fit_damped_sinusoid(t[win], y[win], tp[0], yp[0], sigma_ld, omega_ld, _baseline_degree(baseline))
     w = (float(t[win][0]), float(t[win][-1]))
     nan = float("nan")
     sigma, omega, rms = fit if fit is not None else (sigma_ld, omega_ld, nan)
@@ -359,19 +373,32 @@ def _decay_verdict(est: DecayEstimate, passive: bool) -> Verdict:
     return Verdict(Status.OK, "", numbers)
 
 
-def _fit_damped_sinusoid(t: Array, y: Array, t0: float, a0: float, sigma0: float,
-                         omega0: float) -> tuple[float, float, float] | None:
-    """Least-squares ``A e^{−σ(t−t0)} cos(ω(t−t0) + φ) + c``; ``(σ, ω, rms/|A|)`` or ``None``."""
+def _baseline_degree(baseline: object) -> int:
+    """The checked degree of the fit's baseline (an integer in ``[0, 3]``)."""
+    if isinstance(baseline, bool) or not isinstance(baseline, int | np.integer) or not 0 <= int(baseline) <= 3:
+        raise InputError("baseline", baseline, "an integer degree in [0, 3] of the fit's polynomial baseline")
+    return int(baseline)
+
+
+def _fit_damped_sinusoid(t: Array, y: Array, t0: float, a0: float, sigma0: float, omega0: float,
+                         degree: int = 0) -> tuple[float, float, float] | None:
+    """Least-squares ``A e^{−σ(t−t0)} cos(ω(t−t0) + φ) + Σ_j c_j τ^j``; ``(σ, ω, rms/|A|)`` or ``None``.
+
+    ``τ = (t − t0)/(t_end − t0)`` on the window (so the baseline's coefficients are comparable);
+    ``degree = 0`` is the constant baseline.
+    """
     step = max(1, t.size // 20000)  # ≥ 20 points per period remain for any sampled decay
     tt, yy = t[::step] - t0, y[::step]
     scale = abs(a0)
-    p0 = np.array([a0 / scale, sigma0, omega0, 0.0, 0.0])
+    span = max(float(tt[-1]), 1e-12)
+    powers = np.vstack([(tt / span) ** j for j in range(degree + 1)])
+    p0 = np.r_[a0 / scale, sigma0, omega0, np.zeros(degree + 2)]
 
     def resid(p: Array) -> Array:
-        return p[0] * np.exp(-p[1] * tt) * np.cos(p[2] * tt + p[3]) + p[4] - yy / scale
+        return p[0] * np.exp(-p[1] * tt) * np.cos(p[2] * tt + p[3]) + p[4:] @ powers - yy / scale
 
     try:
-        sol = least_squares(resid, p0, x_scale=np.array([1.0, max(abs(sigma0), 1e-3), omega0, 1.0, 1.0]),
+        sol = least_squares(resid, p0, x_scale=np.r_[1.0, max(abs(sigma0), 1e-3), omega0, np.ones(degree + 2)],
                             xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000)
     except (ValueError, np.linalg.LinAlgError):
         return None

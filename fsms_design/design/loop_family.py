@@ -167,12 +167,13 @@ def _without_fixed(z: CArray, idx: list[int], fixed: CArray) -> list[int]:
     return out
 
 
-def loop_family(model: FsmsModel, plant: FsmsModel, tinv: Array, *, sample_time: float, estimator: str = "kalman",
-                q_r0: float = 0.0) -> LoopFamily:
-    """The loop of a plant as an affine function of ``p`` (module docstring).
+def loop_parts(model: FsmsModel, plant: FsmsModel, gain: Array | None = None, *, sample_time: float,
+               estimator: str = "kalman", q_r0: float = 0.0) -> LoopParts:
+    """The :class:`~fsms_design.prediction.LoopParts` of ``plant``'s loop with the law ``gain`` (default zero).
 
     The estimator and the servo are designed on ``model`` (the nominal design model), the
-    plant chain is ``plant``'s (the nominal truth plant, or a scenario's).
+    plant chain is ``plant``'s (the nominal truth plant, or a scenario's); the same parts as
+    :func:`~fsms_design.prediction.predict_loop` builds.
     """
     from ..controller import design_servo
     from ..estimator import loop_estimator
@@ -182,8 +183,20 @@ def loop_family(model: FsmsModel, plant: FsmsModel, tinv: Array, *, sample_time:
     ts = float(sample_time)
     ts_servo, _ = servo_rate(model, ts)
     est = loop_estimator(estimator, model, ts, ts_servo, float(q_r0))
-    parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), q_r0), est,
-                      design_servo(model, ts_servo), np.zeros(2 * model.n + 2), ts, ts_servo)
+    k = np.zeros(2 * model.n + 2) if gain is None else np.asarray(gain, float).ravel()
+    return LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), q_r0), est,
+                     design_servo(model, ts_servo), k, ts, ts_servo)
+
+
+def loop_family(model: FsmsModel, plant: FsmsModel, tinv: Array, *, sample_time: float, estimator: str = "kalman",
+                q_r0: float = 0.0) -> LoopFamily:
+    """The loop of a plant as an affine function of ``p`` (module docstring).
+
+    The estimator and the servo are designed on ``model`` (the nominal design model), the
+    plant chain is ``plant``'s (the nominal truth plant, or a scenario's): :func:`loop_parts`.
+    """
+    ts = float(sample_time)
+    parts = loop_parts(model, plant, sample_time=ts, estimator=estimator, q_r0=q_r0)
     m0 = one_period_map(parts)
     e = np.stack([one_period_map(replace(parts, gain=np.asarray(row, float))) - m0 for row in tinv])
     return LoopFamily(plant, model.n, ts, m0, e, parts, np.asarray(tinv, float))

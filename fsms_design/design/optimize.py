@@ -115,7 +115,7 @@ from ..model import FsmsModel
 from ..prediction import LoopParts, LoopPrediction, plant_chain_model, predict_loop, predict_parts
 from ..status import Status
 from .analysis import prepare
-from .loop_check import FIT_GAP, linear_fit_damping, realised_damping
+from .loop_check import FIT_GAP, linear_fit_damping, pluck_duration, realised_damping
 from .loop_family import LoopEval, LoopFamily, fixed_poles, loop_family, loop_peak_accel, ready_family
 from .optimized import OptimizedDesign, RobustSpec
 from .options import OPTIMIZE, DesignOptions
@@ -452,7 +452,7 @@ def _result(model: FsmsModel, su: _Setup, zeta: float, p_best: Array, history: S
     pred = predict_loop(model, K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
     start_pred = predict_loop(model, su.start.K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
     ev = su.fam.evaluate(p_best, grad=False)
-    fit = linear_fit_damping(pred, su.plant) if pred.stable else None
+    fit = linear_fit_damping(replace(su.fam.parts, gain=K), su.plant, pluck_duration(pred)) if pred.stable else None
     info: dict[str, Any] = {
         "start_method": su.start.method, "sample_time_s": ts, "estimator": est, "plant_modes": su.plant.n,
         "sigma_min_1_s": su.sigma_min, "slowest_other_rate_1_s": -ev.max_rate, "reachable_low": su.low,

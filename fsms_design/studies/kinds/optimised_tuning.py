@@ -41,7 +41,7 @@ from ...checks import SAMPLE_TIME, ZETA, Check, Choice, Items
 from ...config import Rig
 from ...design import METHODS, tune
 from ...design.loop_check import linear_fit_damping, realised_damping
-from ...design.loop_family import map_peak_accel
+from ...design.loop_family import loop_parts, map_peak_accel
 from ...design.optimize import optimize
 from ...design.optimized import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, RobustSpec
 from ...errors import DesignError, InputError
@@ -66,9 +66,12 @@ MATCH_TOL = 1.0e-4
 
 
 # --------------------------------------------------------------------------- cases
-def linear_fit_zeta(model: FsmsModel, pred: LoopPrediction, duration_s: float) -> float | None:
-    """:func:`~fsms_design.design.loop_check.linear_fit_damping` over the simulation's duration."""
-    return linear_fit_damping(pred, FsmsModel(model.rig, pred.plant_modes), duration_s)
+def linear_fit_zeta(model: FsmsModel, gain: Any, pred: LoopPrediction, duration_s: float,
+                    est: str) -> float | None:
+    """:func:`~fsms_design.design.loop_check.linear_fit_damping` of ``gain``'s loop over the simulation's duration."""
+    plant = FsmsModel(model.rig, pred.plant_modes)
+    parts = loop_parts(model, plant, np.asarray(gain, float), sample_time=pred.sample_time, estimator=est)
+    return linear_fit_damping(parts, plant, duration_s)
 
 
 def _plain(method: str, pred: LoopPrediction, realised: Mapping[str, Any], loop_accel: float,
@@ -93,7 +96,7 @@ def _classical(model: FsmsModel, method: str, zeta: float, ts: float, est: str, 
     d, pred = _on_loop(model, method, zeta if design_target is None else design_target, ts, est)
     real = realised_damping(model, np.asarray(d.K), pred, estimator=est, seed=seed)
     accel = map_peak_accel(pred.matrix.A, FsmsModel(model.rig, pred.plant_modes))
-    fit = linear_fit_zeta(model, pred, real["duration_s"])
+    fit = linear_fit_zeta(model, d.K, pred, real["duration_s"], est)
     return {**_plain(method, pred, real, accel, d.peak_accel_per_mm, fit), "design_target": float(d.zeta_target)}
 
 
@@ -130,7 +133,7 @@ def matched_classical(model: FsmsModel, method: str, zeta: float, ts: float, est
 def _optimised_plain(model: FsmsModel, res: OptimizedDesign) -> dict[str, Any]:
     info, real = res.design.info, res.realised or {}
     out = _plain("optimize", res.predicted, real, info["loop_peak_accel_per_mm"], res.design.peak_accel_per_mm,
-                 linear_fit_zeta(model, res.predicted, real["duration_s"]))
+                 linear_fit_zeta(model, res.design.K, res.predicted, real["duration_s"], res.design.info["estimator"]))
     out.update({"iterations": len(res.history), "elapsed_s": res.elapsed_s, "effort_rel": info["effort_rel"],
                 "warnings": list(info.get("warnings", [])), "objective": [h["objective"] for h in res.history],
                 "K": np.asarray(res.design.K)})
@@ -155,7 +158,8 @@ def design_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
         return out
     sr = res.start_realised or {}
     start = _plain(res.start.method, res.start_predicted, sr, res.start.info["loop_peak_accel_per_mm"],
-                   res.start.peak_accel_per_mm, linear_fit_zeta(model, res.start_predicted, sr["duration_s"]))
+                   res.start.peak_accel_per_mm,
+                   linear_fit_zeta(model, res.start.K, res.start_predicted, sr["duration_s"], est))
     out.update(reachable=True, optimised=_optimised_plain(model, res), start=start,
                matched=matched_classical(model, res.start.method, target, ts, est, seed))
     return out
