@@ -30,6 +30,20 @@ FIT_GAP = 0.03
 FIT_BASELINE = SMOOTH_BASELINE
 
 
+def measurable_zeta(floor: float = 0.01) -> float:
+    """The largest damping ratio a decay fit can measure from one pole pair (``decay_damping``, ``floor``).
+
+    :func:`fsms_design.decay.decay_damping` needs :data:`~fsms_design.decay.MIN_PEAKS`
+    half-cycle peaks above ``floor`` times the first; the peaks of one pair fall by
+    ``exp(−π ζ/√(1 − ζ²))`` per half-cycle, so ``(MIN_PEAKS − 1) π ζ/√(1 − ζ²) ≤ ln(1/floor)``:
+    ζ ≤ 0.439 at 1 %.
+    """
+    from ..decay import MIN_PEAKS
+
+    x = math.log(1.0 / float(floor)) / (MIN_PEAKS - 1)
+    return x / math.hypot(math.pi, x)
+
+
 def pluck_duration(pred: LoopPrediction, max_duration: float = 60.0) -> float:
     """``1 + 6/(ζ_1 ω_1)`` s: six time constants of the predicted first mode, at most ``max_duration`` [s]."""
     mode1 = min(pred.modes, key=lambda m: m.index)

@@ -115,7 +115,7 @@ from ..model import FsmsModel
 from ..prediction import LoopParts, LoopPrediction, plant_chain_model, predict_loop, predict_parts
 from ..status import Status
 from .analysis import prepare
-from .loop_check import FIT_GAP, linear_fit_damping, pluck_duration, realised_damping
+from .loop_check import FIT_GAP, linear_fit_damping, measurable_zeta, pluck_duration, realised_damping
 from .loop_family import LoopEval, LoopFamily, fixed_poles, loop_family, loop_peak_accel, ready_family
 from .optimized import OptimizedDesign, RobustSpec
 from .options import OPTIMIZE, DesignOptions
@@ -140,6 +140,11 @@ UNMODELLED_SHARE = 0.95
 TARGET_TOL = 2.0e-3
 #: Box on each energy-coordinate gain, in multiples of the start's largest one.
 BOX = 1.0e3
+#: Tip-decay prediction (module docstring): inner targets on the grid, the accepted gap between the
+#: linear loop's tip fit and the target (the issue's 2 %), and the designs the effort is lowered from.
+TIP_GRID = 10
+TIP_TOL = 0.02
+TIP_STARTS = 3
 
 
 # --------------------------------------------------------------------------- the optimisation problem
@@ -343,11 +348,14 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
         high, _ = _reach_high([su.fam], [su.open_zeta], su.sigma_min, su.p0, su.p_scale, su.bounds, [], zeta)
         raise _unreachable(su, zeta, high, robust is not None)
     p_best = p_nom = _nominal(su, zeta, max_iter, history, robust is not None)
+    tip = None if robust is not None else _tip_target(su, zeta, p_nom, max_iter)
+    if tip is not None:
+        p_best = p_nom = tip["p"]
     robust_out: dict[str, Any] | None = None
     if robust is not None:
         scen = _scenarios(model, su.plant.n, su.tinv, ts, estimator, su.dm.q_r0, robust, su.p0, su.sigma_min)
         p_best, robust_out = _robust_stage(model, su, zeta, robust, scen, p_nom, max_iter, history)
-    design, start, pred, start_pred = _result(model, su, zeta, p_best, history, robust_out, options, t_begin)
+    design, start, pred, start_pred = _result(model, su, zeta, p_best, history, robust_out, options, t_begin, tip)
     realised = start_realised = None
     if realistic:
         realised = realised_damping(model, design.K, pred, estimator=estimator, q_r0=su.dm.q_r0, seed=seed)
@@ -441,9 +449,12 @@ def _robust_stage(model: FsmsModel, su: _Setup, zeta: float, robust: RobustSpec,
 
 
 def _result(model: FsmsModel, su: _Setup, zeta: float, p_best: Array, history: Sequence[Mapping[str, Any]],
-            robust_out: Mapping[str, Any] | None, options: DesignOptions,
-            t_begin: float) -> tuple[DesignResult, DesignResult, LoopPrediction, LoopPrediction]:
-    """The design result (verdict on the loop), the start with its loop effort, and both loop predictions."""
+            robust_out: Mapping[str, Any] | None, options: DesignOptions, t_begin: float,
+            tip: Mapping[str, Any] | None = None) -> tuple[DesignResult, DesignResult, LoopPrediction, LoopPrediction]:
+    """The design result (verdict on the loop), the start with its loop effort, and both loop predictions.
+
+    ``tip``: the tip-decay search's answer (:func:`_tip_target`); the prediction is then its fit.
+    """
     from .core import analyse
 
     ts, q0, est = su.fam.sample_time, su.dm.q_r0, su.estimator
@@ -459,16 +470,124 @@ def _result(model: FsmsModel, su: _Setup, zeta: float, p_best: Array, history: S
         "effort_rel": float(np.linalg.norm(p_best) / su.p_scale), "p": p_best.tolist(),
         "open_loop_zeta": su.open_zeta.tolist(), "loop_zeta": ev.zeta.tolist(),
         "loop_peak_accel_per_mm": loop_peak_accel(su.fam, p_best), "iterations": len(history),
-        "robust": robust_out is not None, "linear_fit_zeta": fit, "warnings": _warnings(pred, zeta, robust_out, fit),
+        "robust": robust_out is not None, "linear_fit_zeta": fit, **_basis(pred, fit, tip),
+        "warnings": _warnings(pred, zeta, robust_out, fit, tip),
     }
     design = analyse(su.dm, OPTIMIZE, zeta, K, g_p, g_d, info, options, time.perf_counter() - t_begin)
     # The target is the loop's: the design model's damping is kept in info, the verdict is the loop's.
     info = _thaw(design.info)
     info["design_model_min_damping"] = design.achieved_min_damping
     info["warnings"] = [w for w in info["warnings"] if not w.startswith(TARGET_WARNING)]
-    design = replace(design, achieved_min_damping=pred.design_zeta, info=info)
+    design = replace(design, achieved_min_damping=info["predicted_zeta"], info=info)
     start = replace(su.start, info={**su.start.info, "loop_peak_accel_per_mm": loop_peak_accel(su.fam, su.p0)})
     return design, start, pred, start_pred
+
+
+def _basis(pred: LoopPrediction, fit: float | None, tip: Mapping[str, Any] | None) -> dict[str, Any]:
+    """What the design's predicted damping is: the named design mode's, or the tip fit (the search's)."""
+    if tip is None:
+        return {"prediction_basis": "design mode", "predicted_zeta": pred.design_zeta}
+    return {"prediction_basis": "tip decay", "predicted_zeta": fit if fit is not None else math.nan,
+            "inner_target": tip["inner"], "tip_search": tip["tried"]}
+
+
+def _tip_fit(su: _Setup, p: Array) -> tuple[float | None, float]:
+    """The linear loop's tip-decay fit at ``p`` (:func:`linear_fit_damping`) and its named design-mode damping."""
+    parts = replace(su.fam.parts, gain=su.fam.gain(p))
+    pred = predict_parts(parts, su.fam.plant, su.fam.design_modes)
+    if not pred.stable:
+        return None, pred.design_zeta
+    return linear_fit_damping(parts, su.fam.plant, pluck_duration(pred)), pred.design_zeta
+
+
+def _tip_target(su: _Setup, zeta: float, p_nom: Array, max_iter: int) -> dict[str, Any] | None:
+    """The least-effort design whose *tip decay* has the target, where the named mode is not what the tip shows.
+
+    ``None`` where the linear loop's tip fit at ``p_nom`` is within :data:`FIT_GAP` of its named
+    design mode's damping (one pair carries the mode: the named damping is the prediction).
+    Else (module docstring, tip-decay prediction) the least-effort designs of the inner problem
+    (:func:`_nominal`: the named mode's damping) on a geometric grid of :data:`TIP_GRID` inner
+    targets from ``ζ(K = 0)`` are fitted; where none has its tip fit within :data:`TIP_TOL` of
+    the target, the effort is lowered from each of the :data:`TIP_STARTS` least-effort designs
+    whose fit is above the target under the constraint ``fit ≥ target`` (:func:`_tip_polish`).
+    Of the designs within :data:`TIP_TOL` the least effort is taken; with none, the nearest,
+    ``met`` false and the reason in numbers.
+    """
+    fit, named = _tip_fit(su, p_nom)
+    if fit is not None and abs(fit / named - 1.0) <= FIT_GAP:
+        return None
+    tried = [{"inner": zeta, "named": named, "fit": fit, "p": p_nom}]
+    top = min(0.95, max(2.5 * zeta, 2.0 * su.low))
+    for z_in in np.geomspace(su.low * (1.0 + 2.0 * TARGET_TOL), top, TIP_GRID):
+        tried.append(_tip_try(su, float(z_in), max_iter))
+    above = sorted((t for t in tried if t["fit"] is not None and t["fit"] > zeta), key=lambda t: float(t["p"] @ t["p"]))
+    for start in above[:TIP_STARTS]:
+        if _hits(tried, zeta):
+            break
+        tried.append(_tip_polish(su, zeta, start, max_iter))
+    return _tip_choice(su, zeta, tried)
+
+
+def _tip_try(su: _Setup, z_in: float, max_iter: int) -> dict[str, Any]:
+    """The least-effort design at the inner target ``z_in`` with its tip fit (``fit`` ``None``: unreachable, no fit)."""
+    try:
+        p = _nominal(su, z_in, max_iter, [], False)
+    except InputError:
+        return {"inner": z_in, "named": None, "fit": None, "p": None}
+    fit, named = _tip_fit(su, p)
+    return {"inner": z_in, "named": named, "fit": fit, "p": p}
+
+
+def _hits(tried: Sequence[Mapping[str, Any]], zeta: float) -> list[Mapping[str, Any]]:
+    return [t for t in tried if t["fit"] is not None and abs(t["fit"] / zeta - 1.0) <= TIP_TOL]
+
+
+def _tip_polish(su: _Setup, zeta: float, start: Mapping[str, Any], max_iter: int) -> dict[str, Any]:
+    """Least effort from ``start`` under ``tip fit ≥ target`` and the other constraints (COBYLA, no derivatives).
+
+    The tip fit is a least-squares fit to a simulated response: continuous in the gains between
+    the changes of its peak count, without a derivative the solver could use; COBYLA needs none.
+    The unmodelled modes and the decay of the other poles are the constraints of :class:`_Problem`.
+    """
+    prob = _Problem([su.fam], [su.open_zeta], zeta, su.sigma_min, su.p_scale)
+    n = su.fam.design_modes
+
+    def tip_gap(p: Array) -> float:
+        fit, _ = _tip_fit(su, p)
+        return -1.0 if fit is None else fit / zeta - 1.0
+
+    p0 = np.asarray(start["p"], float)
+    res = so.minimize(lambda p: float(p @ p) / su.p_scale**2, p0, method="COBYLA",
+                      constraints=[{"type": "ineq", "fun": tip_gap},
+                                   {"type": "ineq", "fun": lambda p: prob.constraints(p)[n:]}],
+                      options={"maxiter": 3 * int(max_iter), "rhobeg": 0.05 * float(np.linalg.norm(p0))})
+    p = np.asarray(res.x, float)
+    if not (np.all(np.isfinite(p)) and prob.violation(p) <= TARGET_TOL):
+        return {"inner": start["inner"], "named": None, "fit": None, "p": None}
+    fit, named = _tip_fit(su, p)
+    return {"inner": start["inner"], "named": named, "fit": fit, "p": p}
+
+
+def _tip_choice(su: _Setup, zeta: float, tried: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The least-effort hit of the tip search, else the nearest fit (``met`` false, the reason in numbers)."""
+    record = [{k: t[k] for k in ("inner", "named", "fit")} for t in tried]
+    hits = _hits(tried, zeta)
+    if hits:
+        best = min(hits, key=lambda t: float(t["p"] @ t["p"]))
+        return {"p": best["p"], "inner": best["inner"], "met": True, "reason": "", "tried": record}
+    fits = [t for t in tried if t["fit"] is not None]
+    if not fits:
+        first = tried[0]
+        return {"p": first["p"], "inner": first["inner"], "met": False, "tried": record,
+                "reason": f"no tip decay measurable in the linear loop for any inner target in "
+                          f"[{su.low:.4g}, {max(t['inner'] for t in tried):.4g}] (a decay fit needs four half-cycle "
+                          f"peaks above 1 % of the first: a single pair shows at most zeta {measurable_zeta():.3g})"}
+    best = min(fits, key=lambda t: abs(t["fit"] - zeta))
+    return {"p": best["p"], "inner": best["inner"], "met": False, "tried": record,
+            "reason": f"the linear loop's tip decay fits zeta {min(t['fit'] for t in fits):.4g} to "
+                      f"{max(t['fit'] for t in fits):.4g} over the inner targets tried, not the target {zeta:g} "
+                      f"(nearest {best['fit']:.4g} at inner target {best['inner']:.4g}; a decay fit shows at most "
+                      f"zeta {measurable_zeta():.3g} of a single pair)"}
 
 
 def _accepted(prob: _Problem, fam: LoopFamily, candidates: Sequence[Array], target: float) -> Array | None:
@@ -493,15 +612,17 @@ def _accepted(prob: _Problem, fam: LoopFamily, candidates: Sequence[Array], targ
 
 
 def _warnings(pred: LoopPrediction, zeta: float, robust_out: Mapping[str, Any] | None,
-              fit: float | None = None) -> list[str]:
+              fit: float | None = None, tip: Mapping[str, Any] | None = None) -> list[str]:
     out = []
     if fit is not None and abs(fit / pred.design_zeta - 1.0) > FIT_GAP:
         out.append(f"loop prediction: the tip decay of the linear loop fits zeta {fit:.4g}, not the design mode's "
                    f"{pred.design_zeta:.4g} (several pole pairs share the beam; the realised damping follows the fit)")
+    if tip is not None and not tip["met"]:
+        out.append(f"loop prediction: tip decay off the target: {tip['reason']}")
     v = pred.verdict(zeta)
-    if v.status is not Status.OK:
+    if v.status is not Status.OK and tip is None:
         out.append(f"loop prediction: {v.status.value} ({v.reason})")
-    if abs(pred.design_zeta / zeta - 1.0) > 0.01 and robust_out is None:
+    if abs(pred.design_zeta / zeta - 1.0) > 0.01 and robust_out is None and tip is None:
         out.append(f"loop prediction: least design-mode damping {pred.design_zeta:.4g} is not the target {zeta:g}")
     if robust_out is not None and not robust_out["met"]:
         out.append(f"target missed: robust worst case over the scenarios {robust_out['training_worst']:.4g} < target "

@@ -90,8 +90,14 @@ class OptimizedDesign:
 
     @property
     def predicted_zeta(self) -> float:
-        """Least damping over the design modes in the loop prediction [1]."""
-        return self.predicted.design_zeta
+        """The optimiser's predicted damping [1]: what the tip decay of the linear loop shows.
+
+        The least damping over the design modes in the loop prediction, except where several
+        pole pairs share the beam and the linear loop's tip-decay fit differs from it
+        (``design.info["prediction_basis"] == "tip decay"``): that fit
+        (:mod:`fsms_design.design.optimize`, the tip-decay prediction).
+        """
+        return float(self.design.info.get("predicted_zeta", self.predicted.design_zeta))
 
     def to_json(self) -> dict[str, Any]:
         """The ``tune --method optimize --json`` object: the gains contract plus the loop facts."""
@@ -102,7 +108,9 @@ class OptimizedDesign:
 
         obj = self.design.to_json()
         obj.update(finite_jsonable({
-            "predicted_zeta": self.predicted.design_zeta,
+            "predicted_zeta": self.predicted_zeta,
+            "prediction_basis": self.design.info.get("prediction_basis", "design mode"),
+            "predicted_design_mode_zeta": self.predicted.design_zeta,
             "predicted_least_zeta": self.predicted.least_damped_zeta,
             "realised_zeta": zr(self.realised),
             "realised": dict(self.realised) if self.realised is not None else None,
