@@ -506,25 +506,30 @@ def _tip_target(su: _Setup, zeta: float, p_nom: Array, max_iter: int) -> dict[st
     ``None`` where the linear loop's tip fit at ``p_nom`` is within :data:`FIT_GAP` of its named
     design mode's damping (one pair carries the mode: the named damping is the prediction).
     Else (module docstring, tip-decay prediction) the least-effort designs of the inner problem
-    (:func:`_nominal`: the named mode's damping) on a geometric grid of :data:`TIP_GRID` inner
-    targets from ``ζ(K = 0)`` are fitted; where none has its tip fit within :data:`TIP_TOL` of
-    the target, the effort is lowered from each of the :data:`TIP_STARTS` least-effort designs
-    whose fit is above the target under the constraint ``fit ≥ target`` (:func:`_tip_polish`).
-    Of the designs within :data:`TIP_TOL` the least effort is taken; with none, the nearest,
-    ``met`` false and the reason in numbers.
+    (:func:`_nominal`: the named mode's damping) are fitted along a geometric grid of
+    :data:`TIP_GRID` inner targets from ``ζ(K = 0)`` upwards; from each of the first
+    :data:`TIP_STARTS` whose fit is above the target the effort is lowered under the constraint
+    ``fit ≥ target`` (:func:`_tip_polish`), and the search stops at the first design whose fit
+    is within :data:`TIP_TOL` of the target.  With none, the nearest, ``met`` false and the
+    reason in numbers.
     """
     fit, named = _tip_fit(su, p_nom)
     if fit is not None and abs(fit / named - 1.0) <= FIT_GAP:
         return None
     tried = [{"inner": zeta, "named": named, "fit": fit, "p": p_nom}]
     top = min(0.95, max(2.5 * zeta, 2.0 * su.low))
-    for z_in in np.geomspace(su.low * (1.0 + 2.0 * TARGET_TOL), top, TIP_GRID):
-        tried.append(_tip_try(su, float(z_in), max_iter))
-    above = sorted((t for t in tried if t["fit"] is not None and t["fit"] > zeta), key=lambda t: float(t["p"] @ t["p"]))
-    for start in above[:TIP_STARTS]:
-        if _hits(tried, zeta):
+    grid = iter(np.geomspace(su.low * (1.0 + 2.0 * TARGET_TOL), top, TIP_GRID))
+    polished, t = 0, tried[0]
+    while not _hits(tried, zeta):
+        if t["fit"] is not None and t["fit"] > zeta and polished < TIP_STARTS:
+            tried.append(_tip_polish(su, zeta, t, max_iter))
+            polished += 1
+            continue
+        z_in = next(grid, None)
+        if z_in is None:
             break
-        tried.append(_tip_polish(su, zeta, start, max_iter))
+        t = _tip_try(su, float(z_in), max_iter)
+        tried.append(t)
     return _tip_choice(su, zeta, tried)
 
 
