@@ -487,8 +487,10 @@ def _basis(pred: LoopPrediction, fit: float | None, tip: Mapping[str, Any] | Non
     """What the design's predicted damping is: the named design mode's, or the tip fit (the search's)."""
     if tip is None:
         return {"prediction_basis": "design mode", "predicted_zeta": pred.design_zeta}
-    return {"prediction_basis": "tip decay", "predicted_zeta": fit if fit is not None else math.nan,
-            "inner_target": tip["inner"], "tip_search": tip["tried"]}
+    out = {"inner_target": tip["inner"], "tip_search": tip["tried"]}
+    if fit is None:  # no tip decay to fit (the warnings say so): the named mode's damping is all there is
+        return {**out, "prediction_basis": "design mode", "predicted_zeta": pred.design_zeta}
+    return {**out, "prediction_basis": "tip decay", "predicted_zeta": fit}
 
 
 def _tip_fit(su: _Setup, p: Array) -> tuple[float | None, float]:
@@ -518,18 +520,16 @@ def _tip_target(su: _Setup, zeta: float, p_nom: Array, max_iter: int) -> dict[st
         return None
     tried = [{"inner": zeta, "named": named, "fit": fit, "p": p_nom}]
     top = min(0.95, max(2.5 * zeta, 2.0 * su.low))
-    grid = iter(np.geomspace(su.low * (1.0 + 2.0 * TARGET_TOL), top, TIP_GRID))
-    polished, t = 0, tried[0]
-    while not _hits(tried, zeta):
-        if t["fit"] is not None and t["fit"] > zeta and polished < TIP_STARTS:
+    polished = 0
+    for z_in in [None, *np.geomspace(su.low * (1.0 + 2.0 * TARGET_TOL), top, TIP_GRID)]:
+        if z_in is not None:
+            tried.append(_tip_try(su, float(z_in), max_iter))
+        t = tried[-1]
+        if not _hits(tried, zeta) and t["fit"] is not None and t["fit"] > zeta and polished < TIP_STARTS:
             tried.append(_tip_polish(su, zeta, t, max_iter))
             polished += 1
-            continue
-        z_in = next(grid, None)
-        if z_in is None:
+        if _hits(tried, zeta):
             break
-        t = _tip_try(su, float(z_in), max_iter)
-        tried.append(t)
     return _tip_choice(su, zeta, tried)
 
 

@@ -31,6 +31,7 @@ optimised design are evaluated on ``validation`` fresh samples (the distribution
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -42,7 +43,7 @@ from ...config import Rig
 from ...design import METHODS, tune
 from ...design.loop_check import linear_fit_damping, realised_damping
 from ...design.loop_family import loop_parts, map_peak_accel
-from ...design.optimize import optimize
+from ...design.optimize import TIP_TOL, optimize
 from ...design.optimized import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, RobustSpec
 from ...errors import DesignError, InputError
 from ...estimator import ESTIMATORS
@@ -134,6 +135,9 @@ def _optimised_plain(model: FsmsModel, res: OptimizedDesign) -> dict[str, Any]:
     info, real = res.design.info, res.realised or {}
     out = _plain("optimize", res.predicted, real, info["loop_peak_accel_per_mm"], res.design.peak_accel_per_mm,
                  linear_fit_zeta(model, res.design.K, res.predicted, real["duration_s"], res.design.info["estimator"]))
+    # the optimiser's prediction: the named design mode's damping, or where several pairs share the beam the tip fit
+    out.update({"predicted_zeta": res.predicted_zeta, "prediction_basis": info.get("prediction_basis", "design mode"),
+                "design_mode_zeta": float(res.predicted.design_zeta)})
     out.update({"iterations": len(res.history), "elapsed_s": res.elapsed_s, "effort_rel": info["effort_rel"],
                 "warnings": list(info.get("warnings", [])), "objective": [h["objective"] for h in res.history],
                 "K": np.asarray(res.design.K)})
@@ -320,13 +324,19 @@ def _data_entry(v: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def claim(target: float, opt: Mapping[str, Any]) -> Verdict:
-    """The issue's claim on one optimised design: predicted = target, realised within 10 % / 3 %."""
+    """The issue's claim on one optimised design: predicted = target, realised within 10 % / 3 %.
+
+    Predicted = target to the optimiser's acceptance: :data:`PREDICTED_BAND` for the named
+    design mode's damping, :data:`~fsms_design.design.optimize.TIP_TOL` for the tip-decay fit
+    (the prediction where several pole pairs share the beam).
+    """
     z, zp = opt["realised_zeta"], opt["predicted_zeta"]
     if z is None:
         return Verdict(Status(opt["realised_status"]) if opt["realised_status"] != "ok" else Status.NO_DECAY,
                        f"no damping fitted at target {target:.4g}: {opt['realised_reason']}")
     miss = []
-    if abs(zp / target - 1.0) > PREDICTED_BAND:
+    band = TIP_TOL if opt.get("prediction_basis") == "tip decay" else PREDICTED_BAND
+    if not math.isfinite(zp) or abs(zp / target - 1.0) > band:
         miss.append(f"predicted {zp:.4g} is not the target {target:.4g}")
     if abs(z / target - 1.0) > TARGET_BAND:
         miss.append(f"realised {z:.4g} is {100 * (z / target - 1):+.1f} % off the target {target:.4g}")
