@@ -145,6 +145,9 @@ BOX = 1.0e3
 TIP_GRID = 10
 TIP_TOL = 0.02
 TIP_STARTS = 3
+#: Peak-acceleration stage: the response horizon of its objective in periods of the first mode (the
+#: peak after a pluck comes in the first cycles; the reported peak runs to the decay).
+PEAK_PERIODS = 10
 
 
 # --------------------------------------------------------------------------- the optimisation problem
@@ -351,6 +354,8 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
     tip = None if robust is not None else _tip_target(su, zeta, p_nom, max_iter)
     if tip is not None:
         p_best = p_nom = tip["p"]
+    elif robust is None:
+        p_best = p_nom = _peak_stage(su, zeta, p_nom, max_iter, history)
     robust_out: dict[str, Any] | None = None
     if robust is not None:
         scen = _scenarios(model, su.plant.n, su.tinv, ts, estimator, su.dm.q_r0, robust, su.p0, su.sigma_min)
@@ -481,6 +486,65 @@ def _result(model: FsmsModel, su: _Setup, zeta: float, p_best: Array, history: S
     design = replace(design, achieved_min_damping=info["predicted_zeta"], info=info)
     start = replace(su.start, info={**su.start.info, "loop_peak_accel_per_mm": loop_peak_accel(su.fam, su.p0)})
     return design, start, pred, start_pred
+
+
+def _peak_stage(su: _Setup, zeta: float, p: Array, max_iter: int, history: list[dict[str, Any]]) -> Array:
+    """Lower the loop's peak acceleration after a pluck under the same constraints; ``p`` where that fails.
+
+    COBYLA (no derivatives: the peak over time switches between samples) from the least-effort
+    answer ``p``, minimising the peak joint acceleration of the sampled loop after a pluck
+    (:func:`_pluck_peaks`, over :data:`PEAK_PERIODS` periods of the first mode) subject to every
+    constraint of :class:`_Problem` and to a peak joint angle no larger than the classical
+    start's: the joint's swing is what the nonlinear loop does not follow (the coupling falls
+    as ``cos q_r``; measured at 1 ms, ζ = 0.2 on ``unitau``: a 0.49 rad swing after 20 mm realises
+    0.17 where the prediction is 0.2).  The result is taken when the loop prediction confirms it
+    (:func:`_accepted`), its peak over the whole decay is below ``p``'s and the linear loop's
+    tip fit is still within :data:`FIT_GAP` of the named mode's damping.
+    """
+    prob = _Problem([su.fam], [su.open_zeta], zeta, su.sigma_min, su.p_scale)
+    w1 = float(su.fam.plant.locked_modes[0][0])
+    steps = max(100, round(PEAK_PERIODS * 2.0 * math.pi / (w1 * su.fam.sample_time)))
+    a0, _ = _pluck_peaks(su.fam, p, steps)
+    _, q_max = _pluck_peaks(su.fam, su.p0, steps)
+    if not (math.isfinite(a0) and a0 > 0.0 and math.isfinite(q_max)):
+        return p
+    cons = [{"type": "ineq", "fun": prob.constraints},
+            {"type": "ineq", "fun": lambda q: 1.0 - _pluck_peaks(su.fam, q, steps)[1] / q_max}]
+    res = so.minimize(lambda q: _pluck_peaks(su.fam, q, steps)[0] / a0, p, method="COBYLA", constraints=cons,
+                      options={"maxiter": 2 * int(max_iter), "rhobeg": 0.05 * float(np.linalg.norm(p))})
+    q = np.asarray(res.x, float)
+    if not np.all(np.isfinite(q)) or _accepted(prob, su.fam, [q], zeta) is None:
+        return p
+    if not (_pluck_peaks(su.fam, q, steps)[1] <= q_max * (1.0 + TARGET_TOL)
+            and loop_peak_accel(su.fam, q) < loop_peak_accel(su.fam, p)):
+        return p
+    fit, named = _tip_fit(su, q)  # the tip must still show the named mode (one pair carrying it)
+    if fit is None or abs(fit / named - 1.0) > FIT_GAP:
+        return p
+    history.append({"stage": "peak", "iteration": len(history), "objective": prob.objective(q)[0],
+                    "least_design_zeta": prob.worst(q), "violation": prob.violation(q),
+                    "effort": float(np.linalg.norm(q) / su.p_scale)})
+    return q
+
+
+def _pluck_peaks(fam: LoopFamily, p: Array, steps: int) -> tuple[float, float]:
+    """Peak ``|a|`` and peak ``|q_r|`` of the sampled loop over ``steps`` samples after a 1 mm pluck.
+
+    The start of :func:`~fsms_design.design.loop_family.loop_peak_accel` (plant at rest in the
+    deflected shape, the rest of the loop at zero); ``(inf, inf)`` for an unstable loop.
+    """
+    from ..numerics import pluck_shape
+
+    m = fam.matrix(p)
+    if np.max(np.abs(np.linalg.eigvals(m))) >= 1.0:
+        return math.inf, math.inf
+    x = np.zeros(m.shape[0])
+    x[1 : fam.plant.n + 1] = 1.0e-3 * pluck_shape(fam.plant)
+    a_peak = q_peak = 0.0
+    for _ in range(int(steps)):
+        x = m @ x
+        a_peak, q_peak = max(a_peak, abs(float(x[-1]))), max(q_peak, abs(float(x[0])))
+    return a_peak, q_peak
 
 
 def _basis(pred: LoopPrediction, fit: float | None, tip: Mapping[str, Any] | None) -> dict[str, Any]:
