@@ -50,6 +50,24 @@ def test_noise_offset_and_second_mode(rng: np.random.Generator) -> None:
     assert est.zeta_log_decrement == pytest.approx(0.02, rel=0.05)
 
 
+@pytest.mark.parametrize(("amp", "phase"), [(0.06, 0.3), (0.06, 2.0), (0.03, 1.0)])
+def test_slow_second_pair_under_a_heavily_damped_mode(amp: float, phase: float) -> None:
+    """ζ = 0.2 at 12.25 rad/s with a slow pair (ζ 0.33, 1.7 rad/s, 3-6 % of the amplitude) under it, as the tip of
+    the sampled loop shows the joint regulation's pair: over the few cycles above 1 % the constant baseline reads part
+    of the slow pair as the decay (measured 4-10 % off); the cubic baseline follows it."""
+    t = np.arange(0, 3.5, 1e-3)
+    y = _decay(0.2, 12.25, t, amp=1.0, phase=0.0) + _decay(0.33, 1.7, t, amp=amp, phase=phase)
+    biased = decay_damping(t, y, floor=0.01)
+    assert abs(biased.zeta_fit / 0.2 - 1) > 0.025
+    est = decay_damping(t, y, floor=0.01, baseline=3)
+    # the cubic leaves what it cannot follow of the slow pair over ~2 s: measured within 0.04 %; 0.2 % allowed
+    assert est.verdict.ok and est.zeta == pytest.approx(0.2, rel=2e-3)
+    # on an exact single decay the polynomial's coefficients vanish: the solver's tolerance only
+    assert decay_damping(t, _decay(0.2, 12.25, t), floor=0.01, baseline=3).zeta == pytest.approx(0.2, rel=1e-6)
+    with pytest.raises(ValueError, match="baseline"):
+        decay_damping(t, y, baseline=4)
+
+
 def test_too_few_peaks_and_bad_data() -> None:
     t = np.arange(0, 1.0, 1e-3)
     est = decay_damping(t, _decay(0.5, 10.0, t))

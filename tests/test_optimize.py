@@ -206,18 +206,74 @@ def test_optimised_tuning_study_at_tiny_size(tmp_path) -> None:
 
 def test_slow_sampling_design_is_confirmed_by_the_loop_prediction() -> None:
     """At 32 ms the capped servo (9.4 rad/s) and the first beam mode share the beam and the naming of "mode 1"
-    switches near the optimum; the returned design must be one the independently built loop prediction confirms:
-    stable, least design-mode damping on the target 1.5 ζ(K = 0) (2e-3, the optimiser's acceptance)."""
+    switches near the optimum; the named mode's damping is not what the tip shows, so the prediction is the linear
+    loop's tip fit.  At 1.5 ζ(K = 0) no design found shows it at the tip (the fits found: 0.29-0.43, and a fit
+    of one pair measures at most 0.439): the result says target missed, with the numbers."""
     model = make_model("unitau", 1)
     low = predict_loop(model, np.zeros(4), sample_time=0.032).design_zeta
     res = optimize(model, 1.5 * low, sample_time=0.032)
+    info = res.design.info
     again = predict_loop(model, np.asarray(res.design.K), sample_time=0.032)
-    assert again.stable and again.design_zeta == pytest.approx(1.5 * low, rel=2e-3)
-    # ... but the tip decay of that linear loop (the same fit as the simulation's) shows the mixture of the two pairs
-    # sharing the beam, well below the named mode's damping (measured 0.378 against 0.514): the result says so
-    fit = res.design.info["linear_fit_zeta"]
-    assert fit is not None and fit < 0.9 * again.design_zeta
-    assert any(w.startswith("loop prediction: the tip decay of the linear loop") for w in res.design.info["warnings"])
+    assert again.stable and info["prediction_basis"] == "tip decay"
+    # the tip fit of that linear loop (the same fit as the simulation's) shows the mixture of the two pairs sharing
+    # the beam, well below the named mode's damping (measured 0.426 against 0.514): the result says so
+    fit = info["linear_fit_zeta"]
+    assert fit is not None and fit < 0.9 * again.design_zeta and res.predicted_zeta == fit
+    assert any(w.startswith("loop prediction: the tip decay of the linear loop") for w in info["warnings"])
+    assert any("tip decay off the target" in w and "0.439" in w for w in info["warnings"])
+    assert not res.design.target_met and res.design.verdict.status.value == "target-missed"
+
+
+def test_slow_sampling_tip_decay_is_the_target() -> None:
+    """32 ms, target 0.40 (inside [ζ(K = 0), 2 ζ(K = 0)] = [0.343, 0.685]): the design is searched until the linear
+    loop's tip fit is the target (2 %, TIP_TOL; the named mode's damping is then ~0.52), and the realistic nonlinear
+    simulation after a 20 mm pluck follows that fit (10 % of the target, 3 % of the prediction)."""
+    model = make_model("unitau", 1)
+    res = optimize(model, 0.40, sample_time=0.032, realistic=True)
+    info = res.design.info
+    assert info["prediction_basis"] == "tip decay"
+    assert res.predicted_zeta == pytest.approx(0.40, rel=0.02) and res.design.target_met, info["warnings"]
+    assert res.predicted.design_zeta > 1.1 * 0.40  # the named mode is not what the tip shows
+    real = res.realised
+    assert real["status"] == "ok" and real["zeta"] == pytest.approx(0.40, rel=0.10)
+    assert real["zeta"] == pytest.approx(res.predicted_zeta, rel=0.03), real
+
+
+def test_linear_pluck_response_is_the_small_pluck_simulation() -> None:
+    """The linear loop released as the simulator releases a pluck (chain settled, estimator at the first reading) is
+    the simulated tip of a rig without noise and with 24-bit converters at a 2 mm pluck (small: the nonlinearity is
+    the joint's cos q_r).  Measured within 0.11 % of the pluck on the optimised ζ = 0.2 at 1 ms; 0.5 % allowed."""
+    from fsms_design.controller import LinearLaw
+    from fsms_design.design.loop_check import pluck_response
+    from fsms_design.design.loop_family import loop_parts
+    from fsms_design.plant import DisturbanceSpec
+    from fsms_design.sim import SimulationSpec, simulate
+
+    quiet = {"pot_noise": 0.0, "tach_noise": 0.0, "strain_noise": 0.0, "accel_noise": 0.0, "adc_bits": 24,
+             "dac_bits": 24}
+    k = np.asarray(optimize(make_model("unitau", 1), 0.2, sample_time=1e-3).design.K)
+    model = FsmsModel(make_rig("unitau").with_values(sensors=quiet), 1)  # the loop the simulation runs
+    plant = FsmsModel(model.rig, predict_loop(model, k, sample_time=1e-3).plant_modes)
+    r = simulate(SimulationSpec(model, LinearLaw(k, np.zeros(4)), sample_time=1e-3, duration=2.0,
+                                disturbance=DisturbanceSpec("pluck", 0.002), plant_modes=plant.n))
+    tip = pluck_response(loop_parts(model, plant, k, sample_time=1e-3), plant, r.n_time, 0.002)
+    assert np.max(np.abs(r.column("tip_deflection") - tip)) <= 0.005 * 0.002
+
+
+def test_optimised_peak_acceleration_is_below_the_matched_classical() -> None:
+    """10 ms, ζ = 0.05: the peak joint acceleration per mm of the optimised loop after a pluck is below that of the
+    classical start's method retuned until its loop prediction is the target (measured 0.0654 against lqr's 0.0682;
+    before the peak stage the least-‖p‖ design had 0.0721, +5.8 %)."""
+    from fsms_design.design.loop_family import map_peak_accel
+    from fsms_design.studies.kinds.optimised_tuning import matched_classical
+
+    model = make_model("unitau", 1)
+    res = optimize(model, 0.05, sample_time=1e-2)
+    ours = map_peak_accel(res.predicted.matrix.A, FsmsModel(model.rig, res.predicted.plant_modes))
+    matched = matched_classical(model, res.start.method, 0.05, 1e-2, "kalman", 0)
+    assert matched["found"] and matched["predicted_zeta"] == pytest.approx(0.05, rel=1e-4)
+    assert ours < matched["loop_peak_accel_per_mm"]
+    assert res.predicted_zeta == pytest.approx(0.05, rel=2e-3) and res.history[-1]["stage"] == "peak"
 
 
 def test_regress_rederives_an_optimised_gains_file(tmp_path, capsys) -> None:

@@ -148,6 +148,9 @@ TIP_STARTS = 3
 #: Peak-acceleration stage: the response horizon of its objective in periods of the first mode (the
 #: peak after a pluck comes in the first cycles; the reported peak runs to the decay).
 PEAK_PERIODS = 10
+#: ... and the largest gap it accepts between the linear loop's tip fit and the named mode's damping: the
+#: realised damping must be within 3 % of the prediction and its noise alone spreads it by ~2 % (seeds, 10 ms).
+PEAK_FIT_TOL = 0.01
 
 
 # --------------------------------------------------------------------------- the optimisation problem
@@ -499,7 +502,7 @@ def _peak_stage(su: _Setup, zeta: float, p: Array, max_iter: int, history: list[
     as ``cos q_r``; measured at 1 ms, ζ = 0.2 on ``unitau``: a 0.49 rad swing after 20 mm realises
     0.17 where the prediction is 0.2).  The result is taken when the loop prediction confirms it
     (:func:`_accepted`), its peak over the whole decay is below ``p``'s and the linear loop's
-    tip fit is still within :data:`FIT_GAP` of the named mode's damping.
+    tip fit is still within :data:`PEAK_FIT_TOL` of the named mode's damping.
     """
     prob = _Problem([su.fam], [su.open_zeta], zeta, su.sigma_min, su.p_scale)
     w1 = float(su.fam.plant.locked_modes[0][0])
@@ -519,7 +522,7 @@ def _peak_stage(su: _Setup, zeta: float, p: Array, max_iter: int, history: list[
             and loop_peak_accel(su.fam, q) < loop_peak_accel(su.fam, p)):
         return p
     fit, named = _tip_fit(su, q)  # the tip must still show the named mode (one pair carrying it)
-    if fit is None or abs(fit / named - 1.0) > FIT_GAP:
+    if fit is None or abs(fit / named - 1.0) > PEAK_FIT_TOL:
         return p
     history.append({"stage": "peak", "iteration": len(history), "objective": prob.objective(q)[0],
                     "least_design_zeta": prob.worst(q), "violation": prob.violation(q),
