@@ -118,7 +118,10 @@ def _optimize_flags_unused(args: argparse.Namespace) -> None:
 def print_optimized(opt: OptimizedDesign) -> None:
     """The optimisation's own lines: the loop's damping against the classical start's, effort, realised, robust."""
     s = opt.start
-    print(f"optimised over the sampled loop: least design-mode zeta {opt.predicted_zeta:.5f} (start {s.method}: "
+    tip = opt.design.info.get("prediction_basis") == "tip decay"
+    what = (f"tip-decay fit zeta {opt.predicted_zeta:.5f} (the named design mode's {opt.predicted.design_zeta:.5f})"
+            if tip else f"least design-mode zeta {opt.predicted_zeta:.5f}")
+    print(f"optimised over the sampled loop: {what} (start {s.method}: "
           f"{opt.start_predicted.design_zeta:.5f}); {len(opt.history)} iterates in {opt.elapsed_s:.3g} s")
     print(f"effort: peak joint acceleration per mm {opt.design.peak_accel_per_mm:.4g} rad/s^2 (start "
           f"{s.peak_accel_per_mm:.4g}); in the loop {opt.design.info['loop_peak_accel_per_mm']:.4g} (start "

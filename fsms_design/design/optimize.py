@@ -39,6 +39,17 @@ acceleration and angle per mm are reported (``peak_accel_per_mm``, design model,
 ``loop_peak_accel_per_mm``, the sampled loop).  At the least effort the least-damped designed
 mode sits on its constraint: ``ζ = target``.
 
+**Peak stage.**  The bound is not the peak: the least-``‖p‖`` design can need more peak
+acceleration per mm after a pluck than a classical design at the same loop damping (measured
+at 10 ms on ``unitau``: +5.8 % at ζ = 0.05 against ``lqr`` retuned to it).  From the SLSQP
+answer, COBYLA (no derivatives: the peak over time switches between samples) then minimises
+the loop's peak joint acceleration after a pluck over :data:`PEAK_PERIODS` periods of the first
+mode under the same constraints and a peak joint angle no larger than the classical start's
+(the joint's swing is what the nonlinear loop does not follow: the coupling falls as
+``cos q_r``).  It is kept only when the loop prediction confirms it, the whole-decay peak is
+lower and the tip still shows the named mode (:data:`PEAK_FIT_TOL`); else the SLSQP answer
+stands (history stage ``peak`` when kept).
+
 **Non-smoothness.**  The least damping over modes and the spectral abscissa are not smooth
 (they switch between eigenvalues).  Each mode's damping is therefore a *separate* constraint
 (fixed dimension: plant mode ``k`` by its locked-mode identity, smooth while that mode's
@@ -60,9 +71,23 @@ least-effort iterate that passes is taken (its damping may be above the target: 
 say so), and with none the result carries the target-missed warning.  Even a confirmed design
 is then not what the tip shows: the decay of the pluck response is the mixture of the pairs
 sharing the beam.  The result therefore also fits the linear loop's own pluck response
-(:func:`linear_fit_damping`, ``info["linear_fit_zeta"]``) and warns where it is more than
-:data:`FIT_GAP` from the named mode's damping (measured at 32 ms on ``unitau``: 0.378 for a
-named 0.514, and the nonlinear simulation realises 0.398: it follows the fit).
+(:func:`linear_fit_damping`, ``info["linear_fit_zeta"]``, started as the simulator starts) and
+warns where it is more than :data:`FIT_GAP` from the named mode's damping (measured at 32 ms on
+``unitau``: 0.426 for a named 0.514, and the nonlinear simulation realises 0.425: it follows
+the fit).
+
+**Tip-decay prediction.**  Where that gap exceeds :data:`FIT_GAP` the prediction (the number
+compared with the target and with the realised damping: ``info["predicted_zeta"]``,
+``info["prediction_basis"] = "tip decay"``) is the tip fit, and the design is searched for it:
+the target of the inner problem (the named mode's damping, above) runs over a geometric grid
+from ``ζ(K = 0)`` upwards (:data:`TIP_GRID`), and from the first designs whose fit is above the
+target (:data:`TIP_STARTS`) COBYLA lowers the effort under ``fit ≥ target`` and the other
+constraints; the first design whose fit is within :data:`TIP_TOL` of the target is taken.  The
+fit is not a smooth function of the inner target (the inner problem has several local optima
+at slow sampling and the fit switches between them), so this is a search, not a root: with no
+design within :data:`TIP_TOL` the nearest is returned with a warning that gives the range of
+fits found.  A fit of one pole pair measures at most ζ 0.439 (four half-cycle peaks above 1 %,
+:func:`~fsms_design.design.loop_check.measurable_zeta`).
 
 **Stability margin and joint bandwidth.**  ``σ_min`` is half the slowest decay rate of the
 movable non-beam poles of the starting design (its joint regulation pair, typically): every
@@ -94,7 +119,8 @@ the nominal optimised design.  Caps: :data:`MAX_SCENARIOS` scenarios,
 **Realistic check** (``realistic=True``).  The design and the classical start are simulated
 in the realistic nonlinear loop (:func:`fsms_design.sim.simulate`: default truth plant,
 converters, noise, the chosen estimator) after a pluck, and the damping is fitted to the tip
-decay (:func:`fsms_design.decay.decay_damping`).
+decay (:func:`fsms_design.decay.decay_damping` with a cubic baseline: the joint regulation's
+slow pair rides under the decay).
 """
 
 from __future__ import annotations
