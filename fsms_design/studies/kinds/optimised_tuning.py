@@ -43,7 +43,7 @@ from ...config import Rig
 from ...design import METHODS, tune
 from ...design.loop_check import linear_fit_damping, realised_damping
 from ...design.loop_family import loop_parts, map_peak_accel
-from ...design.optimize import TIP_TOL, optimize
+from ...design.optimize import TIP_TOL, UNMODELLED_SHARE, optimize
 from ...design.optimized import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, RobustSpec
 from ...errors import DesignError, InputError
 from ...estimator import ESTIMATORS
@@ -82,6 +82,7 @@ def _plain(method: str, pred: LoopPrediction, realised: Mapping[str, Any], loop_
             "linear_fit_zeta": linear_fit,
             "realised_zeta": realised["zeta"], "realised_status": realised["status"],
             "realised_reason": realised["reason"], "realised_mode": int(realised["predicted_mode"]),
+            "mode_zeta": [float(m.damping_ratio) for m in pred.modes], "design_modes": int(pred.design_modes),
             "loop_peak_accel_per_mm": finite(loop_accel), "design_peak_accel_per_mm": finite(design_accel),
             "peak_voltage_per_mm": realised.get("peak_voltage_per_mm")}
 
@@ -150,10 +151,12 @@ def design_case(params: Mapping[str, Any], rng: np.random.Generator) -> dict[str
     model = FsmsModel(rig, int(params["n"]))
     ts, est = float(params["sample_time_s"]), str(params["estimator"])
     seed = int(rng.integers(2**31))
-    low = float(predict_loop(model, np.zeros(2 * model.n + 2), sample_time=ts, estimator=est).design_zeta)
+    zero = predict_loop(model, np.zeros(2 * model.n + 2), sample_time=ts, estimator=est)
+    low = float(zero.design_zeta)
     mult = params["multiple"]
     target = float(params["target"]) if mult is None else float(mult) * low
-    out: dict[str, Any] = {"target": target, "multiple": mult, "zero_gain_zeta": low, "sample_time_s": ts}
+    out: dict[str, Any] = {"target": target, "multiple": mult, "zero_gain_zeta": low, "sample_time_s": ts,
+                           "zero_gain_mode_zeta": [float(m.damping_ratio) for m in zero.modes]}
     try:
         res = optimize(model, target, sample_time=ts, estimator=est, realistic=True, seed=seed)
     except InputError as exc:
@@ -318,6 +321,7 @@ def _assemble(study: Study, out: Outcomes) -> StudyResult:
 
 def _data_entry(v: Mapping[str, Any]) -> dict[str, Any]:
     keep = {k: v[k] for k in ("target", "multiple", "zero_gain_zeta", "sample_time_s", "reachable")}
+    keep["zero_gain_mode_zeta"] = v.get("zero_gain_mode_zeta")
     if not v["reachable"]:
         return {**keep, "reason": v["reason"], "classical": v["classical"]}
     return {**keep, "optimised": v["optimised"], "start": v["start"], "matched": v["matched"]}
@@ -384,15 +388,30 @@ def _effort_finding(label: str, ts: float, vals: Sequence[Mapping[str, Any]]) ->
         parts.append(f"ζ = {v['target']:.4g}: optimised {o['loop_peak_accel_per_mm']:.4g} vs matched "
                      f"{m['method']} {m['loop_peak_accel_per_mm']:.4g} ({100 * (ratio - 1):+.1f} %)")
         if ratio > 1.0 + 1e-3:
-            more.append(f"ζ = {v['target']:.4g} ({100 * (ratio - 1):+.1f} %)")
+            more.append(f"ζ = {v['target']:.4g} ({100 * (ratio - 1):+.1f} %: {_why_more(v)})")
     reason = ""
     if more:
-        reason = ("more peak acceleration than the matched classical design at " + ", ".join(more) + ": the "
-                  "optimiser minimises ‖K T‖² (a bound on the acceleration per unit of modal energy) under the "
-                  "constraints on the other modes and the joint's decay, not the peak after a pluck")
+        reason = "more peak acceleration than the matched classical design at " + "; ".join(more)
     return Finding(f"{label}, Ts = {1e3 * ts:g} ms, effort (peak joint acceleration per mm of tip deflection in the "
                    "sampled loop, rad/s²/mm; matched: the classical method retuned to the same loop damping): "
                    + "; ".join(parts) + ".", Status.WARNING if more else Status.OK, reason)
+
+
+def _why_more(v: Mapping[str, Any]) -> str:
+    """Why the optimised design needs more peak acceleration than the matched classical one, in numbers."""
+    o, m, zero = v["optimised"], v["matched"], v.get("zero_gain_mode_zeta") or []
+    lost = [(k + 1, z / z0) for k, (z, z0) in enumerate(zip(m.get("mode_zeta", []), zero, strict=False))
+            if k >= m.get("design_modes", len(zero)) and z0 > 0 and z / z0 < UNMODELLED_SHARE]
+    if lost:
+        k, share = min(lost, key=lambda x: x[1])
+        return (f"the matched design is outside the optimiser's constraints: its unmodelled mode {k} keeps "
+                f"{100 * share:.1f} % of its damping without the law, the optimiser keeps at least "
+                f"{100 * UNMODELLED_SHARE:g} %")
+    if o.get("prediction_basis") == "tip decay" and m["realised_zeta"] is not None and o["realised_zeta"] is not None:
+        return (f"not the same realised damping: the matched design is matched on the named mode and realises "
+                f"{m['realised_zeta']:.4g}, the optimised one {o['realised_zeta']:.4g} (several pairs share the beam)")
+    return ("the peak stage found no lower peak with the tip on the named mode (1 %) and the joint's swing within "
+            "the classical start's; the least-‖K T‖ answer stands")
 
 
 def _robust_finding(label: str, v: Mapping[str, Any]) -> Finding:
