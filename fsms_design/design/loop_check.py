@@ -128,8 +128,9 @@ def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estima
     peak with a cubic baseline (:data:`FIT_BASELINE`; the quantisation floor is about 0.1 mm
     of a 20 mm pluck).  Returns the fitted ``zeta`` (``None`` unless measured well), its
     frequency, the measurement status and the predicted damping of the plant mode nearest the
-    fitted frequency, and the peak motor voltage per millimetre of pluck
-    (``peak_voltage_per_mm`` [V/mm], the effort on the rig).
+    fitted frequency, the peak motor voltage per millimetre of pluck
+    (``peak_voltage_per_mm`` [V/mm], the effort on the rig) and the joint's peak swing from
+    ``q_r0`` (``peak_joint_swing_rad``: the nonlinear loop's coupling falls as ``cos q_r``).
     """
     from ..controller import LinearLaw
     from ..decay import decay_damping
@@ -148,10 +149,12 @@ def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estima
     near = min(pred.modes, key=lambda m: abs(m.frequency_rad_s - est.omega_d)) if math.isfinite(est.omega_d) else mode1
     z = est.zeta
     volts = float(np.max(np.abs(r.column("voltage")))) if r.has("voltage") and r.n_time else math.nan
+    swing = float(np.max(np.abs(r.column("q_r") - q_r0))) if r.n_time else math.nan
     return {"zeta": float(z) if math.isfinite(z) else None, "omega_d_rad_s": float(est.omega_d),
             "status": est.verdict.status.value if r.status is Status.OK else r.status.value,
             "reason": est.verdict.reason if r.status is Status.OK else r.message,
             "predicted_mode": near.index, "predicted_mode_zeta": near.damping_ratio,
             "duration_s": duration, "pluck_m": float(pluck_m),
             "peak_voltage_per_mm": volts / (1e3 * float(pluck_m)) if math.isfinite(volts) else None,
+            "peak_joint_swing_rad": swing if math.isfinite(swing) else None,
             "simulation_time_s": time.perf_counter() - t0}

@@ -84,7 +84,8 @@ def _plain(method: str, pred: LoopPrediction, realised: Mapping[str, Any], loop_
             "realised_reason": realised["reason"], "realised_mode": int(realised["predicted_mode"]),
             "mode_zeta": [float(m.damping_ratio) for m in pred.modes], "design_modes": int(pred.design_modes),
             "loop_peak_accel_per_mm": finite(loop_accel), "design_peak_accel_per_mm": finite(design_accel),
-            "peak_voltage_per_mm": realised.get("peak_voltage_per_mm")}
+            "peak_voltage_per_mm": realised.get("peak_voltage_per_mm"),
+            "peak_joint_swing_rad": realised.get("peak_joint_swing_rad")}
 
 
 def _on_loop(model: FsmsModel, method: str, zeta: float, ts: float, est: str) -> tuple[Any, LoopPrediction]:
@@ -345,8 +346,18 @@ def claim(target: float, opt: Mapping[str, Any]) -> Verdict:
     if abs(z / target - 1.0) > TARGET_BAND:
         miss.append(f"realised {z:.4g} is {100 * (z / target - 1):+.1f} % off the target {target:.4g}")
     if abs(z / zp - 1.0) > PREDICTION_BAND:
-        miss.append(f"realised {z:.4g} is {100 * (z / zp - 1):+.1f} % off the prediction {zp:.4g}")
+        miss.append(f"realised {z:.4g} is {100 * (z / zp - 1):+.1f} % off the prediction {zp:.4g}"
+                    + _nonlinear_note(opt))
     return Verdict(Status.TARGET_MISSED, "; ".join(miss)) if miss else Verdict(Status.OK, "")
+
+
+def _nonlinear_note(opt: Mapping[str, Any]) -> str:
+    """Where the linear loop's tip fit is the prediction (1 %), the miss is the nonlinear loop's: the joint's swing."""
+    fit, zp, swing = opt.get("linear_fit_zeta"), opt["predicted_zeta"], opt.get("peak_joint_swing_rad")
+    if fit is None or swing is None or abs(fit / zp - 1.0) > 0.01:
+        return ""
+    return (f" (the linear loop's tip fit is {fit:.4g}: the gap is the nonlinear loop's; the 20 mm pluck swings the "
+            f"joint by {swing:.3g} rad, where the coupling is cos q_r = {np.cos(swing):.3g} of its value at rest)")
 
 
 def _findings(label: str, ts: float, vals: Sequence[Mapping[str, Any]]) -> list[Finding]:
