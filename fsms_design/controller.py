@@ -25,7 +25,8 @@ back-calculation anti-windup.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, Protocol, runtime_checkable
 
 import casadi as ca
@@ -378,6 +379,62 @@ class ServoGains:
                 "kd_v_s_per_rad": self.kd, "kv_v_s_per_rad": self.kv, "ka_v_s2_per_rad": self.ka,
                 "kc_v": self.kc, "tracking_time_s": self.tracking_time}
 
+    def with_pid(self, kp: float, ki: float, kd: float) -> ServoGains:
+        """The same servo with other PID gains (e.g. optimised with the vibration law).
+
+        The feed-forwards ``k_v``, ``k_a``, ``k_c`` are the model's (the rigid joint's voltage
+        per rate and per acceleration, the Coulomb voltage): they do not depend on the PID and
+        stay.  The anti-windup time ``T_t = sqrt(T_i T_d)`` follows the new gains.  ``bandwidth``
+        keeps the designed ``ω_s`` (a retuned PID places no double pole; it is reported for
+        reference only and no computation reads it).
+
+        Parameters
+        ----------
+        kp, ki, kd : float
+            [V/rad] (> 0), [V/(rad s)] (> 0), [V s/rad] (>= 0).
+
+        Returns
+        -------
+        ServoGains
+        """
+        kp, ki, kd = float(kp), float(ki), float(kd)
+        return replace(self, kp=kp, ki=ki, kd=kd, tracking_time=tracking_time(kp, ki, kd))
+
+    def to_record(self) -> dict[str, float]:
+        """Every field by name (what a gains file stores; :meth:`from_record` reads it back)."""
+        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_record(cls, obj: Any, key: str = "servo") -> ServoGains:
+        """A servo from :meth:`to_record`'s object, validated.
+
+        Raises
+        ------
+        InputError
+            Not an object, a field missing or not a finite number, ``kp``, ``ki`` or
+            ``tracking_time`` not positive, ``kd`` negative (one line naming ``key.field``).
+        """
+        if not isinstance(obj, Mapping):
+            raise InputError(key, type(obj).__name__, "an object with the servo's gains (as `tune --out` writes)")
+        values = {}
+        for f in fields(cls):
+            v = obj.get(f.name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise InputError(f"{key}.{f.name}", v, "a finite number")
+            values[f.name] = float(v)
+        for name, low in (("kp", 0.0), ("ki", 0.0), ("tracking_time", 0.0), ("coulomb_velocity", 0.0)):
+            if not values[name] > low:
+                raise InputError(f"{key}.{name}", values[name], "a number > 0")
+        if values["kd"] < 0.0:
+            raise InputError(f"{key}.kd", values["kd"], "a number >= 0 (no positive rate feedback)")
+        return cls(**values)
+
+
+def tracking_time(kp: float, ki: float, kd: float) -> float:
+    """Anti-windup time ``sqrt(T_i T_d)``, ``T_i = K_p/K_i``, ``T_d = K_d/K_p`` (``T_i`` if ``K_d = 0``)."""
+    ti = kp / ki
+    return math.sqrt(ti * kd / kp) if kd > 0 else ti
+
 
 def design_servo(model: FsmsModel, sample_time: float) -> ServoGains:
     """PID and feed-forward gains for the rig at sample time ``Ts`` (see :class:`ServoGains`)."""
@@ -404,8 +461,7 @@ def design_servo(model: FsmsModel, sample_time: float) -> ServoGains:
         poly = np.polymul(np.poly([-w, -wi]).real, [1.0, s1, prod])
     kp = lead * poly[3]
     ki = lead * poly[4]
-    ti = kp / ki
-    tt = math.sqrt(ti * kd / kp) if kd > 0 else ti
+    tt = tracking_time(kp, ki, kd)
     kc = sv.velocity_feedforward * m.resistance * rig.link.coulomb_friction / k_drive
     return ServoGains(w, kp, ki, kd, sv.velocity_feedforward * b_v, sv.acceleration_feedforward * j_v, tt,
                       j_v, b_v, kc, rig.simulation.coulomb_velocity)

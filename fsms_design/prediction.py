@@ -512,10 +512,13 @@ def predict(spec: Any) -> LoopPrediction:
     model, plant, ts = spec.model, spec.plant_model, float(spec.sample_time)
     ts_servo, _ = servo_rate(model, ts)
     est = loop_estimator(spec.estimator, model, ts, ts_servo, float(spec.q_r0))
-    parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), spec.q_r0), est,
-                      design_servo(model, ts_servo), k, ts, ts_servo)
+    servo = spec.servo if spec.servo is not None else design_servo(model, ts_servo)
+    parts = LoopParts(plant_chain_model(plant, SensorSuite(plant, ts, ts_servo), spec.q_r0), est, servo, k, ts,
+                      ts_servo)
     pred = predict_parts(parts, plant, model.n)
     info.update(estimator=spec.estimator, servo_sample_time_s=ts_servo)
+    if spec.servo is not None:
+        info["servo"] = spec.servo.to_json()
     return replace(pred, info=FrozenMap(info))
 
 
@@ -540,7 +543,8 @@ def _predict_ideal(spec: Any, k: Array, info: dict[str, Any]) -> LoopPrediction:
 
 
 def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None, estimator: str = "kalman",
-                 sample_time: float | None = None, q_r0: float = 0.0, ideal: bool = False) -> LoopPrediction:
+                 sample_time: float | None = None, q_r0: float = 0.0, ideal: bool = False,
+                 servo: ServoGains | None = None) -> LoopPrediction:
     """The exact linear prediction of the loop of a gain row ``K`` (see :func:`predict`).
 
     Parameters
@@ -559,6 +563,8 @@ def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None,
         Joint angle of the operating point [rad].
     ideal : bool, optional
         The ideal loop (perfect servo, ideal sensing) instead of the realistic one.
+    servo : ServoGains, optional
+        The joint servo's PID gains (default :func:`~fsms_design.controller.design_servo`'s).
 
     Returns
     -------
@@ -586,5 +592,5 @@ def predict_loop(model: FsmsModel, gain: Any, *, plant_modes: int | None = None,
     x_ref[0] = q_r0
     spec = SimulationSpec(model, LinearLaw(np.asarray(gain, float).ravel(), x_ref), estimator=estimator,
                           sample_time=sample_time, q_r0=q_r0, plant_modes=plant_modes, ideal=ideal,
-                          duration=sample_time or model.rig.control.sample_time)
+                          duration=sample_time or model.rig.control.sample_time, servo=servo)
     return predict(spec)

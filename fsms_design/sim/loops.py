@@ -231,7 +231,7 @@ class RealisticLoop(_Loop):
         self._modal_sensors = SensorSuite(self.plant_model, self.ts, self.ts_servo, modal=True)
         self.estimator: LinearEstimator = loop_estimator(spec.estimator, spec.model, self.ts, self.ts_servo,
                                                          float(spec.q_r0))
-        self.servo = design_servo(spec.model, self.ts_servo)
+        self.servo = spec.servo if spec.servo is not None else design_servo(spec.model, self.ts_servo)
         n, p = self.n, self.p
         self.n_p = self.plant.n_states
         self.n_xi = self.n_p + self.sensors.n_chain
@@ -258,8 +258,14 @@ class RealisticLoop(_Loop):
         return self.S * self.m_servo
 
     def structure_key(self) -> tuple[Hashable, ...]:
-        """The common key plus the estimator kind and the servo rate."""
-        return (*super().structure_key(), self.spec.estimator, self.ts_servo, self.m_servo)
+        """The common key plus the estimator kind, the servo rate and, when given, the servo's gains.
+
+        The servo's gains are constants of the sample function: a loop with explicit gains
+        (:attr:`SimulationSpec.servo <fsms_design.sim.SimulationSpec.servo>`) has them in its
+        key; without them the key is what it was (the designed servo follows from the rig).
+        """
+        key = (*super().structure_key(), self.spec.estimator, self.ts_servo, self.m_servo)
+        return key if self.spec.servo is None else (*key, "servo", self.spec.servo)
 
     def carry0(self) -> Array:
         x0 = self.spec.x0

@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..checks import DURATION, FINITE, MAX_DURATION, SAMPLE_TIME, SEED, check_fields, check_sample_count, setting
 from ..config import Rig
-from ..controller import VibrationLaw, zero_law
+from ..controller import ServoGains, VibrationLaw, zero_law
 from ..errors import ConfigError
 from ..estimator import ESTIMATORS
 from ..frozen import readonly
@@ -72,6 +72,12 @@ class SimulationSpec:
         ``model.rig``: a rig drawn around the nominal one in a robustness study.  The
         estimator, the servo, the law and ``P`` stay those of ``model``.  ``None``: the
         design's rig.
+    servo : ServoGains, optional
+        The PID gains of the realistic loop's joint servo when they are not
+        :func:`~fsms_design.controller.design_servo`'s for the model and the servo's sample
+        time (e.g. gains optimised with the vibration law, ``tune --method optimize
+        --servo``).  ``None``: the designed servo.  The ideal loops have a perfect servo and
+        do not read it.
 
     Raises
     ------
@@ -107,6 +113,7 @@ class SimulationSpec:
     initial_state: ArrayLike | None = None
     plant_modes: int | None = None
     plant_rig: Rig | None = None
+    servo: ServoGains | None = None
     plant_order: PlantOrder = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -141,6 +148,8 @@ class SimulationSpec:
             fits = False
         if not fits:
             raise ConfigError("law.n_states", got, f"{size} (2n + 2 for the model's n = {self.model.n} modes)")
+        if self.servo is not None and not isinstance(self.servo, ServoGains):
+            raise ConfigError("servo", type(self.servo).__name__, "a ServoGains (or None: the designed servo)")
         for key, value, choices in (("estimator", self.estimator, ESTIMATORS), ("backend", self.backend, BACKENDS),
                                     ("ideal_integrator", self.ideal_integrator, IDEAL_INTEGRATORS)):
             if value not in choices:
