@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..controller import ServoGains
 from ..model import FsmsModel
 from ..prediction import LoopPrediction
 from ..status import Status
@@ -60,7 +61,7 @@ def linear_fit_damping(pred: LoopPrediction, plant: FsmsModel, duration_s: float
 
 def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estimator: str = "kalman",
                      q_r0: float = 0.0, pluck_m: float = 0.02, seed: int = 0,
-                     max_duration: float = 60.0) -> dict[str, Any]:
+                     max_duration: float = 60.0, servo: ServoGains | None = None) -> dict[str, Any]:
     """Damping fitted to the tip decay of the realistic nonlinear loop after a pluck.
 
     :func:`fsms_design.sim.simulate` (default truth plant, converters, noise, ``estimator``)
@@ -69,7 +70,8 @@ def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estima
     peak (the quantisation floor is about 0.1 mm of a 20 mm pluck).  Returns the fitted ``zeta``
     (``None`` unless measured well), its frequency, the measurement status and the predicted
     damping of the plant mode nearest the fitted frequency, and the peak motor voltage per
-    millimetre of pluck (``peak_voltage_per_mm`` [V/mm], the effort on the rig).
+    millimetre of pluck (``peak_voltage_per_mm`` [V/mm], the effort on the rig).  ``servo``: the
+    joint servo's gains when not the designed ones (an optimised servo).
     """
     from ..controller import LinearLaw
     from ..decay import decay_damping
@@ -83,7 +85,8 @@ def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estima
     t0 = time.perf_counter()
     r = simulate(SimulationSpec(model, LinearLaw(np.asarray(K, float), x_ref, name=OPTIMIZE), estimator=estimator,
                                 sample_time=pred.sample_time, duration=duration, q_r0=q_r0, seed=int(seed),
-                                disturbance=DisturbanceSpec("pluck", float(pluck_m)), plant_modes=pred.plant_modes))
+                                disturbance=DisturbanceSpec("pluck", float(pluck_m)), plant_modes=pred.plant_modes,
+                                servo=servo))
     est = decay_damping(r.t, r.column("tip_deflection"), t_start=0.0, floor=0.01)
     near = min(pred.modes, key=lambda m: abs(m.frequency_rad_s - est.omega_d)) if math.isfinite(est.omega_d) else mode1
     z = est.zeta

@@ -207,6 +207,19 @@ class _Problem:
         """Least design-mode damping over the families."""
         return float(min(np.min(ev.zeta[: self.n]) for ev in self.evals(p)))
 
+    def effort(self, p: Array) -> float:
+        """``‖p‖ / ‖p_0‖`` of the law's gains (the variables without ``t``)."""
+        return float(np.linalg.norm(p) / self.p_scale)
+
+    def parts(self, p: Array) -> LoopParts:
+        """The loop's parts at the variables ``p`` (the nominal family's)."""
+        fam = self.fams[0]
+        return replace(fam.parts, gain=fam.gain(p))
+
+    def extra(self, p: Array) -> dict[str, Any]:
+        """More of an iterate for the history (none here; the servo problem adds its log-gains)."""
+        return {}
+
 
 def _solve(prob: _Problem, x0: Array, bounds: Sequence[tuple[float, float]], max_iter: int,
            history: list[dict[str, Any]], stage: str) -> tuple[Array, list[Array]]:
@@ -222,7 +235,7 @@ def _solve(prob: _Problem, x0: Array, bounds: Sequence[tuple[float, float]], max
         iterates.append(x)
         history.append({"stage": stage, "iteration": len(history), "objective": prob.objective(x)[0],
                         "least_design_zeta": prob.worst(p), "violation": prob.violation(x),
-                        "effort": float(np.linalg.norm(p) / prob.p_scale)})
+                        "effort": prob.effort(p), **prob.extra(p)})
 
     record(x0)
     res = so.minimize(prob.objective, x0, jac=True, method="SLSQP", bounds=bounds, callback=record,
@@ -282,7 +295,7 @@ def _reach_high(fam_list: Sequence[LoopFamily], open_zeta: Sequence[Array], sigm
 def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: float | None = None,
              estimator: str = "kalman", plant_modes: int | None = None, robust: RobustSpec | None = None,
              realistic: bool = False, options: DesignOptions | None = None, max_iter: int = 100,
-             seed: int = 0) -> OptimizedDesign:
+             seed: int = 0, servo: bool = False) -> OptimizedDesign:
     """Gains whose sampled loop damps the beam to ``zeta`` at least effort (module docstring).
 
     Parameters
@@ -309,6 +322,9 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
         SLSQP iterations per stage (at most :data:`MAX_ITERATIONS`).
     seed
         Seed of the realistic simulation's sensor noise.
+    servo
+        Optimise the joint servo's PID gains ``K_p``, ``K_i``, ``K_d`` together with ``K``
+        (module docstring, "Servo"; nominal designs only).
 
     Returns
     -------
@@ -336,6 +352,8 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
     options = options if options is not None else DesignOptions()
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or not 1 <= max_iter <= MAX_ITERATIONS:
         raise InputError("max_iter", max_iter, f"an integer in [1, {MAX_ITERATIONS}]")
+    if not isinstance(servo, bool) or (servo and robust is not None):
+        raise InputError("servo", servo, "True or False, and False with robust (the robust design optimises K only)")
     ts = float(sample_time if sample_time is not None else model.rig.control.sample_time)
     su = _setup(model, zeta, q_r0, ts, estimator, plant_modes, options)
     history: list[dict[str, Any]] = []
@@ -347,14 +365,26 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
     if robust is not None:
         scen = _scenarios(model, su.plant.n, su.tinv, ts, estimator, su.dm.q_r0, robust, su.p0, su.sigma_min)
         p_best, robust_out = _robust_stage(model, su, zeta, robust, scen, p_nom, max_iter, history)
-    design, start, pred, start_pred = _result(model, su, zeta, p_best, history, robust_out, options, t_begin)
+    sv = None
+    if servo:
+        from .servo_opt import servo_stage
+
+        sv = servo_stage(model, su, zeta, p_nom, max_iter, history)
+        p_best = sv.p
+    design, start, pred, start_pred = _result(model, su, zeta, p_best, history, robust_out, options, t_begin,
+                                              None if sv is None else sv.family)
     realised = start_realised = None
+    if sv is not None:
+        from .servo_opt import attach
+
+        design = attach(design, sv)
     if realistic:
-        realised = realised_damping(model, design.K, pred, estimator=estimator, q_r0=su.dm.q_r0, seed=seed)
+        realised = realised_damping(model, design.K, pred, estimator=estimator, q_r0=su.dm.q_r0, seed=seed,
+                                    servo=None if sv is None else sv.servo)
         start_realised = realised_damping(model, start.K, start_pred, estimator=estimator, q_r0=su.dm.q_r0,
                                           seed=seed)
     return OptimizedDesign(design, start, pred, start_pred, (su.low, None), tuple(history), realised, start_realised,
-                           robust_out, time.perf_counter() - t_begin)
+                           robust_out, time.perf_counter() - t_begin, None if sv is None else sv.block)
 
 
 @dataclass(frozen=True)
@@ -441,24 +471,29 @@ def _robust_stage(model: FsmsModel, su: _Setup, zeta: float, robust: RobustSpec,
 
 
 def _result(model: FsmsModel, su: _Setup, zeta: float, p_best: Array, history: Sequence[Mapping[str, Any]],
-            robust_out: Mapping[str, Any] | None, options: DesignOptions,
-            t_begin: float) -> tuple[DesignResult, DesignResult, LoopPrediction, LoopPrediction]:
-    """The design result (verdict on the loop), the start with its loop effort, and both loop predictions."""
+            robust_out: Mapping[str, Any] | None, options: DesignOptions, t_begin: float,
+            servo_fam: LoopFamily | None = None) -> tuple[DesignResult, DesignResult, LoopPrediction, LoopPrediction]:
+    """The design result (verdict on the loop), the start with its loop effort, and both loop predictions.
+
+    ``servo_fam``: the loop family at an optimised servo (the design's loop; the start keeps the designed servo).
+    """
     from .core import analyse
 
     ts, q0, est = su.fam.sample_time, su.dm.q_r0, su.estimator
+    fam = su.fam if servo_fam is None else servo_fam
     K = p_best @ su.tinv
     g_p, g_d = su.dm.gains_from_k(K)
-    pred = predict_loop(model, K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
+    pred = predict_loop(model, K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0,
+                        servo=None if servo_fam is None else servo_fam.parts.servo)
     start_pred = predict_loop(model, su.start.K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
-    ev = su.fam.evaluate(p_best, grad=False)
+    ev = fam.evaluate(p_best, grad=False)
     fit = linear_fit_damping(pred, su.plant) if pred.stable else None
     info: dict[str, Any] = {
         "start_method": su.start.method, "sample_time_s": ts, "estimator": est, "plant_modes": su.plant.n,
         "sigma_min_1_s": su.sigma_min, "slowest_other_rate_1_s": -ev.max_rate, "reachable_low": su.low,
         "effort_rel": float(np.linalg.norm(p_best) / su.p_scale), "p": p_best.tolist(),
         "open_loop_zeta": su.open_zeta.tolist(), "loop_zeta": ev.zeta.tolist(),
-        "loop_peak_accel_per_mm": loop_peak_accel(su.fam, p_best), "iterations": len(history),
+        "loop_peak_accel_per_mm": loop_peak_accel(fam, p_best), "iterations": len(history),
         "robust": robust_out is not None, "linear_fit_zeta": fit, "warnings": _warnings(pred, zeta, robust_out, fit),
     }
     design = analyse(su.dm, OPTIMIZE, zeta, K, g_p, g_d, info, options, time.perf_counter() - t_begin)
@@ -482,11 +517,11 @@ def _accepted(prob: _Problem, fam: LoopFamily, candidates: Sequence[Array], targ
     the well-damped pair carries the name; such a point is rejected.  ``None``: no candidate passes.
     """
     first, *rest = (np.asarray(x, float) for x in candidates)
-    order = [first, *sorted(rest, key=lambda x: float(x @ x))]
+    order = [first, *sorted(rest, key=prob.effort)]
     for p in order:
         if prob.violation(p) > TARGET_TOL:
             continue
-        pred = predict_parts(replace(fam.parts, gain=fam.gain(p)), fam.plant, fam.design_modes)
+        pred = predict_parts(prob.parts(p), fam.plant, fam.design_modes)
         if pred.stable and any(m.designed for m in pred.modes) and pred.design_zeta >= target * (1.0 - TARGET_TOL):
             return p
     return None

@@ -75,6 +75,10 @@ class OptimizedDesign:
         Scenario and validation results of a robust design, else ``None``.
     elapsed_s
         Wall time of the optimisation [s].
+    servo
+        With the servo optimised (``servo=True``): the optimised and the designed servo (gains,
+        rigid-joint poles), the log-gain ratios, the law's effort and the K-only optimum's, the
+        servo-alone facts; else ``None``.
     """
 
     design: DesignResult
@@ -87,6 +91,7 @@ class OptimizedDesign:
     start_realised: Mapping[str, Any] | None = None
     robust: Mapping[str, Any] | None = None
     elapsed_s: float = 0.0
+    servo: Mapping[str, Any] | None = None
 
     @property
     def predicted_zeta(self) -> float:
@@ -116,6 +121,7 @@ class OptimizedDesign:
             "robust": dict(self.robust) if self.robust is not None else None,
             "validation_min_zeta": None if self.robust is None else self.robust["validation"]["robust"]["min"],
             "history": [dict(h) for h in self.history],
+            "servo": dict(self.servo) if self.servo is not None else None,
             "optimize_time_s": self.elapsed_s,
         }))
         return obj

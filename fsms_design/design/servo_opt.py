@@ -1,0 +1,321 @@
+"""The joint servo's PID gains as variables of the loop-aware optimisation (``optimize(..., servo=True)``).
+
+:mod:`fsms_design.design.optimize` (its module docstring, "Servo") states the problem; this module
+holds its pieces: the log-gain parametrisation of the PID (:class:`ServoSpace`), the loop as a
+function of the law's gains and the servo's (:class:`ServoLoop`, with the derivatives of the
+one-period map in the servo's gains by central differences of the map), the problem with the
+servo-alone constraints (:class:`ServoProblem`) and the stage that solves it (:func:`servo_stage`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..controller import ServoGains
+from ..model import FsmsModel
+from ..prediction import LoopParts, one_period_map
+from .loop_family import SHARPNESS, LoopEval, LoopFamily
+from .optimize import RATE_SHARE, _accepted, _Problem, _Setup, _solve
+from .result import DesignResult, _thaw
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+#: Each PID gain stays within this factor of the designed one, either way (the box of the log-gains).
+SERVO_RANGE = 4.0
+#: Relative step of the central differences of the one-period map in the servo's gains.  With one
+#: servo sample per controller sample the map is affine in ``K_p``, ``K_i``, ``K_d`` (the difference is
+#: then exact; its rounding is ~1e-16/step of the map's entries); with ``m > 1`` it is a polynomial of
+#: degree ``m`` and the truncation error is ~step² of the second derivative (1e-8 relative).
+FD_STEP = 1.0e-4
+#: The PID gains the optimiser moves (the feed-forwards are the model's, :meth:`ServoGains.with_pid`).
+SERVO_VARIABLES: tuple[str, ...] = ("kp", "ki", "kd")
+#: Two fixed servo log-gain offsets: the poles of the loop without vibration gain that neither moves
+#: are the ones no servo gain moves (the reference generator, the estimator, the sensors it only reads).
+_PROBES = (np.array([0.31, -0.23, 0.27]), np.array([-0.26, 0.35, -0.21]))
+
+
+# --------------------------------------------------------------------------- the servo's variables
+@dataclass(frozen=True)
+class ServoSpace:
+    """The PID gains as log-gains ``s`` relative to the designed servo.
+
+    ``K_p = K_p0 e^{s_1}``, ``K_i = K_i0 e^{s_2}`` and ``K_d + b_v = (K_d0 + b_v) e^{s_3}``: the
+    proportional and integral gains stay positive; the third variable is the servo-held joint's
+    whole rate coefficient ``K_d + b_v`` (the PID's derivative gain plus the motor's own damping,
+    the ``s²`` coefficient of the servo's polynomial, :class:`~fsms_design.controller.ServoGains`),
+    which stays positive when the designed ``K_d`` is 0; its lower bound keeps ``K_d >= 0`` (no
+    positive rate feedback).  ``s = 0`` is the designed servo; the box is ``±ln`` :data:`SERVO_RANGE`.
+    """
+
+    designed: ServoGains
+
+    @property
+    def offset(self) -> float:
+        """``b_v`` [V s/rad] (0 if the motor has no damping of its own)."""
+        return max(float(self.designed.b_v), 0.0)
+
+    def slope(self, s: Array) -> Array:
+        """``∂(K_p, K_i, K_d)/∂s`` (diagonal): ``(K_p, K_i, K_d + b_v)`` at ``s``."""
+        g = self.designed
+        base = np.array([g.kp, g.ki, g.kd + self.offset], float)
+        return base * np.exp(np.asarray(s, float))
+
+    def gains(self, s: Array) -> ServoGains:
+        """The servo at log-gains ``s``."""
+        kp, ki, kd_total = self.slope(s)
+        return self.designed.with_pid(kp, ki, max(kd_total - self.offset, 0.0))
+
+    def bounds(self) -> tuple[tuple[float, float], ...]:
+        """``±ln SERVO_RANGE`` each; ``K_d >= 0`` on the third (fixed where ``K_d0 + b_v = 0``)."""
+        r = math.log(SERVO_RANGE)
+        g = self.designed
+        total = g.kd + self.offset
+        if total <= 0.0:
+            return (-r, r), (-r, r), (0.0, 0.0)
+        low = math.log(self.offset / total) if self.offset > 0.0 else -r
+        return (-r, r), (-r, r), (max(-r, low), r)
+
+
+# --------------------------------------------------------------------------- the loop in (p, s)
+@dataclass(frozen=True)
+class ServoLoop:
+    """The sampled loop as a function of ``x = [p, s]`` (law's energy-coordinate gains, servo log-gains).
+
+    Attributes
+    ----------
+    fam
+        The affine family in ``p`` at the designed servo (ready: fixed poles, soft-max sharpness).
+    space
+        The servo's variables.
+    alone_fixed
+        Eigenvalues of the loop without vibration gain that no servo gain moves.
+    sigma_servo
+        Decay rate the servo's own poles must keep without vibration gain [1/s].
+    alone_zeta
+        ``ζ_k`` of each plant mode without vibration gain at the designed servo.
+    """
+
+    fam: LoopFamily
+    space: ServoSpace
+    alone_fixed: CArray
+    sigma_servo: float
+    alone_zeta: Array
+
+    @property
+    def nk(self) -> int:
+        """Number of law gains ``p``."""
+        return int(self.fam.e.shape[0])
+
+    def parts(self, x: Array) -> LoopParts:
+        """The loop's parts at ``x``: the law's ``K = p T⁻¹`` and the servo at ``s``."""
+        x = np.asarray(x, float)
+        return replace(self.fam.parts, gain=self.fam.gain(x[: self.nk]), servo=self.space.gains(x[self.nk :]))
+
+    def family_at(self, s: Array) -> LoopFamily:
+        """The affine family in ``p`` with the servo at ``s`` (``M_0(s)``, ``E_i(s)``; fixed poles kept)."""
+        parts0 = replace(self.fam.parts, gain=np.zeros(self.fam.tinv.shape[1]), servo=self.space.gains(s))
+        m0 = one_period_map(parts0)
+        e = np.stack([one_period_map(replace(parts0, gain=np.asarray(row, float))) - m0 for row in self.fam.tinv])
+        return replace(self.fam, m0=m0, e=e, parts=parts0)
+
+    def servo_derivative(self, parts: LoopParts, s: Array) -> Array:
+        """``∂M/∂s_j`` at ``parts`` (its law gain) and ``s``: central differences of the map (:data:`FD_STEP`)."""
+        g, slope = parts.servo, self.space.slope(s)
+        out = []
+        for j, name in enumerate(SERVO_VARIABLES):
+            d = FD_STEP * slope[j]
+            up = {k: getattr(g, k) + (d if k == name else 0.0) for k in SERVO_VARIABLES}
+            dn = {k: getattr(g, k) - (d if k == name else 0.0) for k in SERVO_VARIABLES}
+            m_up = one_period_map(replace(parts, servo=g.with_pid(**up)))
+            m_dn = one_period_map(replace(parts, servo=g.with_pid(**dn)))
+            out.append((m_up - m_dn) / (2.0 * FD_STEP))
+        return np.stack(out)
+
+    def tangent(self, x: Array) -> tuple[LoopFamily, LoopFamily]:
+        """Families exact at ``x`` with exact first derivatives there: the loop in ``[p, s]``, and without law in ``s``.
+
+        ``M(p, s) = M_0(s) + Σ p_i E_i(s)`` is affine in ``p``; in ``s`` its tangent
+        ``M(x) + Σ (s_j' − s_j) ∂M/∂s_j`` is used, so :meth:`LoopFamily.evaluate` at ``x`` gives
+        the eigenvalues of ``M(x)`` itself and their derivatives ``wᴴ (∂M/∂x_j) v / wᴴ v``.
+        """
+        x = np.asarray(x, float)
+        s = x[self.nk :]
+        fs = self.family_at(s)
+        d = self.servo_derivative(self.parts(x), s)
+        d0 = self.servo_derivative(fs.parts, s)
+        with_law = replace(fs, m0=fs.m0 - np.tensordot(s, d, axes=1), e=np.concatenate([fs.e, d]))
+        alone = replace(fs, m0=fs.m0 - np.tensordot(s, d0, axes=1), e=d0, fixed=self.alone_fixed,
+                        sharpness=SHARPNESS / self.sigma_servo)
+        return with_law, alone
+
+
+def servo_loop(fam: LoopFamily) -> ServoLoop:
+    """The :class:`ServoLoop` around a ready family at the designed servo: the servo-alone poles and margin.
+
+    ``σ_servo`` is :data:`~fsms_design.design.optimize.RATE_SHARE` of the slowest decay rate of the
+    movable non-beam poles of the loop without vibration gain and with the designed servo (the
+    servo holding the joint by itself): the rule of ``σ_min`` applied to the servo alone.
+    """
+    space = ServoSpace(fam.parts.servo)
+    probe = ServoLoop(fam, space, np.zeros(0, complex), 1.0, np.zeros(0))
+    zero = np.zeros(len(SERVO_VARIABLES))
+    sets = [np.linalg.eigvals(probe.family_at(s).m0) for s in (zero, *_PROBES)]
+    fixed = [f for f in sets[0] if all(np.min(np.abs(o - f)) <= 1e-4 * max(1.0, abs(f)) for o in sets[1:])]
+    alone = replace(probe.family_at(zero), e=np.zeros((len(SERVO_VARIABLES), *fam.m0.shape)),
+                    fixed=np.asarray(fixed, complex), sharpness=1e6)
+    ev = alone.evaluate(zero, grad=False)
+    return ServoLoop(fam, space, np.asarray(fixed, complex), RATE_SHARE * -ev.max_rate, ev.zeta)
+
+
+# --------------------------------------------------------------------------- the problem
+class ServoProblem(_Problem):
+    """:class:`~fsms_design.design.optimize._Problem` over ``x = [p, s]`` with the servo-alone constraints.
+
+    The effort is the law's (``‖p‖²/‖p_0‖²``, the servo's log-gains cost nothing; their box
+    bounds them).  Added constraints, on the loop without vibration gain (the servo by itself):
+    each plant mode keeps ``ζ_k(0, s) >= RATE_SHARE ζ_k(0, 0)`` and the soft-max decay rate of the
+    movable non-beam poles is ``<= −σ_servo``.
+    """
+
+    def __init__(self, loop: ServoLoop, open_zeta: Array, target: float, sigma_min: float, p_scale: float) -> None:
+        super().__init__([loop.fam], [open_zeta], target, sigma_min, p_scale)
+        self.loop = loop
+        self._alone: LoopEval | None = None
+
+    def evals(self, p: Array) -> list[LoopEval]:
+        key = np.asarray(p, float).tobytes()
+        if key != self._key:
+            with_law, alone = self.loop.tangent(p)
+            self._evals = [with_law.evaluate(p)]
+            self._alone = alone.evaluate(np.asarray(p, float)[self.loop.nk :])
+            self._key = key
+            self.calls += 1
+        return self._evals
+
+    def alone(self, x: Array) -> LoopEval:
+        """The loop without vibration gain at the servo of ``x``."""
+        self.evals(x)
+        assert self._alone is not None
+        return self._alone
+
+    def objective(self, x: Array) -> tuple[float, Array]:
+        nk, s2 = self.loop.nk, self.p_scale**2
+        g = np.zeros(x.size)
+        g[:nk] = 2.0 * x[:nk] / s2
+        return float(x[:nk] @ x[:nk]) / s2, g
+
+    def _alone_scale(self) -> Array:
+        return np.maximum(RATE_SHARE * self.loop.alone_zeta, 1e-4)
+
+    def constraints(self, x: Array) -> Array:
+        a = self.alone(x)
+        zo = RATE_SHARE * self.loop.alone_zeta
+        return np.concatenate([super().constraints(x), (a.zeta - zo) / self._alone_scale(),
+                               [-a.rate / self.loop.sigma_servo - 1.0]])
+
+    def jacobian(self, x: Array) -> Array:
+        a, nk = self.alone(x), self.loop.nk
+        rows = np.zeros((a.zeta.size + 1, x.size))
+        assert a.zeta_grad is not None and a.rate_grad is not None
+        rows[:-1, nk:] = a.zeta_grad / self._alone_scale()[:, None]
+        rows[-1, nk:] = -a.rate_grad / self.loop.sigma_servo
+        return np.vstack([super().jacobian(x), rows])
+
+    def effort(self, p: Array) -> float:
+        return float(np.linalg.norm(np.asarray(p, float)[: self.loop.nk]) / self.p_scale)
+
+    def parts(self, p: Array) -> LoopParts:
+        return self.loop.parts(p)
+
+    def extra(self, p: Array) -> dict[str, Any]:
+        return {"servo_log_gains": np.asarray(p, float)[self.loop.nk :].tolist()}
+
+
+# --------------------------------------------------------------------------- the stage
+@dataclass(frozen=True)
+class ServoOutcome:
+    """What the servo stage found: the gains, the loop at them and the facts the result reports."""
+
+    p: Array
+    s: Array
+    servo: ServoGains
+    designed: ServoGains
+    family: LoopFamily
+    block: dict[str, Any]
+
+
+def servo_stage(model: FsmsModel, su: _Setup, zeta: float, p_nom: Array, max_iter: int,
+                history: list[dict[str, Any]]) -> ServoOutcome:
+    """Least effort at the target over the law's gains and the servo's (module docstring of ``optimize``).
+
+    From the classical start with the designed servo; where that ends above the K-only optimum's
+    effort (a local optimum; the problem is not convex) or is not confirmed by the loop
+    prediction, again from the K-only optimum ``p_nom`` with the designed servo.  The least-effort
+    confirmed answer is taken; with none (or none below it), the K-only optimum itself.
+    """
+    loop = servo_loop(su.fam)
+    prob = ServoProblem(loop, su.open_zeta, zeta, su.sigma_min, su.p_scale)
+    bounds = [*su.bounds, *loop.space.bounds()]
+    zero = np.zeros(len(SERVO_VARIABLES))
+    k_only = np.r_[p_nom, zero]
+    found: list[Array] = []
+    for x0, stage in ((np.r_[su.p0, zero], "servo"), (k_only, "servo, from the K-only optimum")):
+        x, its = _solve(prob, x0, bounds, max_iter, history, stage)
+        got = _accepted(prob, su.fam, [x, *its], zeta)
+        if got is not None:
+            found.append(got)
+        if found and min(prob.effort(f) for f in found) <= prob.effort(k_only):
+            break
+    best = min(found, key=prob.effort) if found else k_only
+    if prob.effort(best) > prob.effort(k_only):
+        best = k_only
+    p, s = best[: loop.nk], best[loop.nk :]
+    fam_s = replace(loop.family_at(s), sharpness=su.fam.sharpness)
+    block = _block(model, loop, prob, best, k_only)
+    return ServoOutcome(p, s, loop.space.gains(s), loop.space.designed, fam_s, block)
+
+
+def _block(model: FsmsModel, loop: ServoLoop, prob: ServoProblem, x: Array, k_only: Array) -> dict[str, Any]:
+    """The result's ``servo`` object: both servos (gains, rigid-joint poles), the log-gains, the efforts."""
+    s = x[loop.nk :]
+    a = prob.alone(x)
+    opt, des = loop.space.gains(s), loop.space.designed
+
+    def gains(g: ServoGains) -> dict[str, Any]:
+        poles = rigid_joint_poles(model, g)
+        return {**g.to_json(), "rigid_joint_poles": [[float(z.real), float(z.imag)] for z in poles]}
+
+    return {"optimised": gains(opt), "designed": gains(des),
+            "log_gain_ratio": dict(zip(SERVO_VARIABLES, s.tolist(), strict=True)),
+            "sample_time_s": float(loop.fam.parts.servo_sample_time), "range": SERVO_RANGE,
+            "effort_rel": prob.effort(x), "k_only_effort_rel": prob.effort(k_only),
+            "alone_zeta": a.zeta.tolist(), "alone_zeta_designed": loop.alone_zeta.tolist(),
+            "alone_slowest_rate_1_s": -a.max_rate, "sigma_servo_1_s": loop.sigma_servo,
+            "derivatives": "exact in K; central differences of the one-period map in the servo's gains"}
+
+
+def rigid_joint_poles(model: FsmsModel, g: ServoGains) -> CArray:
+    """Roots of the servo's closed-loop polynomial on the rigid joint (:class:`~fsms_design.controller.ServoGains`).
+
+    ``(L_a M_rr/k) s⁴ + ((L_a B_r + R_a M_rr)/k) s³ + (b_v + K_d) s² + K_p s + K_i`` with
+    ``k = n_m K_t``: continuous time, the servo's sampling and filters left out [1/s].
+    """
+    mot, b_r = model.rig.motor, model.rig.link.viscous_friction
+    k = mot.gear_ratio * mot.torque_constant
+    poly = [mot.inductance * model.M_rr / k, (mot.inductance * b_r + mot.resistance * model.M_rr) / k, g.b_v + g.kd,
+            g.kp, g.ki]
+    return np.roots(poly).astype(complex)
+
+
+def attach(design: DesignResult, out: ServoOutcome) -> DesignResult:
+    """The design with its servo in ``info["servo"]`` (what a gains file carries and ``simulate --gains`` reads)."""
+    info = _thaw(design.info)
+    info["servo"] = {"gains": out.servo.to_record(), "designed": out.designed.to_record(),
+                     "sample_time_s": out.block["sample_time_s"]}
+    return replace(design, info=info)
