@@ -27,7 +27,12 @@ Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
 
 #: Each PID gain stays within this factor of the designed one, either way (the box of the log-gains).
-SERVO_RANGE = 4.0
+#: Measured on ``unitau`` at 10 ms, ``n = 1``, target 0.1: with a factor 4 the optimiser softens the
+#: servo (``K_p`` / 3.5) until a servo pair sits at the first beam mode; the pairs then share the beam
+#: and the linear loop's tip decay fits ζ 0.134 against the named mode's 0.114 (the realised damping
+#: follows the fit); with 2 the fit is 7 % off, with 1.5 within 1.5 % (and the law's effort still
+#: 31 % below the K-only optimum's).
+SERVO_RANGE = 1.5
 #: Relative step of the central differences of the one-period map in the servo's gains.  With one
 #: servo sample per controller sample the map is affine in ``K_p``, ``K_i``, ``K_d`` (the difference is
 #: then exact; its rounding is ~1e-16/step of the map's entries); with ``m > 1`` it is a polynomial of
@@ -99,6 +104,13 @@ class ServoLoop:
         Decay rate the servo's own poles must keep without vibration gain [1/s].
     alone_zeta
         ``ζ_k`` of each plant mode without vibration gain at the designed servo.
+    affine
+        With one servo sample per controller sample: ``∂M/∂(K_p, K_i, K_d)`` ``(3, N, N)``, constant
+        (the map is then affine in the servo's gains, with no product of them with ``K``); else ``None``.
+    s_unit
+        The optimiser's servo variables are ``u = s · s_unit`` (``‖p_0‖``: a unit of ``u`` then moves a
+        servo gain by about as much, relatively, as a unit of ``p`` moves the law; SLSQP's first
+        steps and its Hessian estimate start from the identity).
     """
 
     fam: LoopFamily
@@ -106,20 +118,29 @@ class ServoLoop:
     alone_fixed: CArray
     sigma_servo: float
     alone_zeta: Array
+    affine: Array | None = None
+    s_unit: float = 1.0
 
     @property
     def nk(self) -> int:
         """Number of law gains ``p``."""
         return int(self.fam.e.shape[0])
 
+    def log_gains(self, x: Array) -> Array:
+        """``s`` of the optimiser's variables ``x = [p, u]``."""
+        return np.asarray(x, float)[self.nk :] / self.s_unit
+
     def parts(self, x: Array) -> LoopParts:
-        """The loop's parts at ``x``: the law's ``K = p T⁻¹`` and the servo at ``s``."""
+        """The loop's parts at ``x = [p, u]``: the law's ``K = p T⁻¹`` and the servo at ``s = u / s_unit``."""
         x = np.asarray(x, float)
-        return replace(self.fam.parts, gain=self.fam.gain(x[: self.nk]), servo=self.space.gains(x[self.nk :]))
+        return replace(self.fam.parts, gain=self.fam.gain(x[: self.nk]), servo=self.space.gains(self.log_gains(x)))
 
     def family_at(self, s: Array) -> LoopFamily:
         """The affine family in ``p`` with the servo at ``s`` (``M_0(s)``, ``E_i(s)``; fixed poles kept)."""
         parts0 = replace(self.fam.parts, gain=np.zeros(self.fam.tinv.shape[1]), servo=self.space.gains(s))
+        if self.affine is not None:  # M_0(s) = M_0 + Σ (g(s) − g_0)_j F_j, the E_i unchanged (exact, m = 1)
+            dg = _pid(parts0.servo) - _pid(self.space.designed)
+            return replace(self.fam, m0=self.fam.m0 + np.tensordot(dg, self.affine, axes=1), parts=parts0)
         m0 = one_period_map(parts0)
         e = np.stack([one_period_map(replace(parts0, gain=np.asarray(row, float))) - m0 for row in self.fam.tinv])
         return replace(self.fam, m0=m0, e=e, parts=parts0)
@@ -127,6 +148,8 @@ class ServoLoop:
     def servo_derivative(self, parts: LoopParts, s: Array) -> Array:
         """``∂M/∂s_j`` at ``parts`` (its law gain) and ``s``: central differences of the map (:data:`FD_STEP`)."""
         g, slope = parts.servo, self.space.slope(s)
+        if self.affine is not None:
+            return slope[:, None, None] * self.affine
         out = []
         for j, name in enumerate(SERVO_VARIABLES):
             d = FD_STEP * slope[j]
@@ -138,24 +161,28 @@ class ServoLoop:
         return np.stack(out)
 
     def tangent(self, x: Array) -> tuple[LoopFamily, LoopFamily]:
-        """Families exact at ``x`` with exact first derivatives there: the loop in ``[p, s]``, and without law in ``s``.
+        """Families exact at ``x`` with exact first derivatives there: the loop in ``[p, u]``, and without law in ``u``.
 
         ``M(p, s) = M_0(s) + Σ p_i E_i(s)`` is affine in ``p``; in ``s`` its tangent
         ``M(x) + Σ (s_j' − s_j) ∂M/∂s_j`` is used, so :meth:`LoopFamily.evaluate` at ``x`` gives
         the eigenvalues of ``M(x)`` itself and their derivatives ``wᴴ (∂M/∂x_j) v / wᴴ v``.
         """
         x = np.asarray(x, float)
-        s = x[self.nk :]
+        s, u = self.log_gains(x), x[self.nk :]
         fs = self.family_at(s)
-        d = self.servo_derivative(self.parts(x), s)
-        d0 = self.servo_derivative(fs.parts, s)
-        with_law = replace(fs, m0=fs.m0 - np.tensordot(s, d, axes=1), e=np.concatenate([fs.e, d]))
-        alone = replace(fs, m0=fs.m0 - np.tensordot(s, d0, axes=1), e=d0, fixed=self.alone_fixed,
+        d = self.servo_derivative(self.parts(x), s) / self.s_unit
+        d0 = self.servo_derivative(fs.parts, s) / self.s_unit
+        with_law = replace(fs, m0=fs.m0 - np.tensordot(u, d, axes=1), e=np.concatenate([fs.e, d]))
+        alone = replace(fs, m0=fs.m0 - np.tensordot(u, d0, axes=1), e=d0, fixed=self.alone_fixed,
                         sharpness=SHARPNESS / self.sigma_servo)
         return with_law, alone
 
 
-def servo_loop(fam: LoopFamily) -> ServoLoop:
+def _pid(g: ServoGains) -> Array:
+    return np.array([g.kp, g.ki, g.kd], float)
+
+
+def servo_loop(fam: LoopFamily, s_unit: float = 1.0) -> ServoLoop:
     """The :class:`ServoLoop` around a ready family at the designed servo: the servo-alone poles and margin.
 
     ``σ_servo`` is :data:`~fsms_design.design.optimize.RATE_SHARE` of the slowest decay rate of the
@@ -164,13 +191,17 @@ def servo_loop(fam: LoopFamily) -> ServoLoop:
     """
     space = ServoSpace(fam.parts.servo)
     probe = ServoLoop(fam, space, np.zeros(0, complex), 1.0, np.zeros(0))
+    if fam.parts.servo_steps == 1:  # affine: the central differences at s = 0 are its exact derivative
+        zero3 = np.zeros(len(SERVO_VARIABLES))
+        probe = replace(probe, affine=probe.servo_derivative(fam.parts, zero3) / space.slope(zero3)[:, None, None])
     zero = np.zeros(len(SERVO_VARIABLES))
     sets = [np.linalg.eigvals(probe.family_at(s).m0) for s in (zero, *_PROBES)]
     fixed = [f for f in sets[0] if all(np.min(np.abs(o - f)) <= 1e-4 * max(1.0, abs(f)) for o in sets[1:])]
     alone = replace(probe.family_at(zero), e=np.zeros((len(SERVO_VARIABLES), *fam.m0.shape)),
                     fixed=np.asarray(fixed, complex), sharpness=1e6)
     ev = alone.evaluate(zero, grad=False)
-    return ServoLoop(fam, space, np.asarray(fixed, complex), RATE_SHARE * -ev.max_rate, ev.zeta)
+    return replace(probe, alone_fixed=np.asarray(fixed, complex), sigma_servo=RATE_SHARE * -ev.max_rate,
+                   alone_zeta=ev.zeta, s_unit=float(s_unit))
 
 
 # --------------------------------------------------------------------------- the problem
@@ -234,7 +265,7 @@ class ServoProblem(_Problem):
         return self.loop.parts(p)
 
     def extra(self, p: Array) -> dict[str, Any]:
-        return {"servo_log_gains": np.asarray(p, float)[self.loop.nk :].tolist()}
+        return {"servo_log_gains": self.loop.log_gains(p).tolist()}
 
 
 # --------------------------------------------------------------------------- the stage
@@ -254,28 +285,29 @@ def servo_stage(model: FsmsModel, su: _Setup, zeta: float, p_nom: Array, max_ite
                 history: list[dict[str, Any]]) -> ServoOutcome:
     """Least effort at the target over the law's gains and the servo's (module docstring of ``optimize``).
 
-    From the classical start with the designed servo; where that ends above the K-only optimum's
-    effort (a local optimum; the problem is not convex) or is not confirmed by the loop
-    prediction, again from the K-only optimum ``p_nom`` with the designed servo.  The least-effort
-    confirmed answer is taken; with none (or none below it), the K-only optimum itself.
+    From the K-only optimum ``p_nom`` with the designed servo (itself found from the best
+    classical start: feasible, on the target); where no iterate of that run is confirmed by the
+    loop prediction, again from the classical start with the designed servo.  The
+    confirmed answer is taken unless its effort is above the K-only optimum's (a local optimum;
+    the problem is not convex): then the K-only optimum itself, with the designed servo.
     """
-    loop = servo_loop(su.fam)
+    loop = servo_loop(su.fam, su.p_scale)
     prob = ServoProblem(loop, su.open_zeta, zeta, su.sigma_min, su.p_scale)
-    bounds = [*su.bounds, *loop.space.bounds()]
+    bounds = [*su.bounds, *((lo * loop.s_unit, hi * loop.s_unit) for lo, hi in loop.space.bounds())]
     zero = np.zeros(len(SERVO_VARIABLES))
     k_only = np.r_[p_nom, zero]
     found: list[Array] = []
-    for x0, stage in ((np.r_[su.p0, zero], "servo"), (k_only, "servo, from the K-only optimum")):
+    for x0, stage in ((k_only, "servo, from the K-only optimum"), (np.r_[su.p0, zero], "servo, from the start")):
         x, its = _solve(prob, x0, bounds, max_iter, history, stage)
         got = _accepted(prob, su.fam, [x, *its], zeta)
         if got is not None:
             found.append(got)
-        if found and min(prob.effort(f) for f in found) <= prob.effort(k_only):
+        if found:  # a confirmed answer: the K-only optimum is the fallback below, not another run
             break
     best = min(found, key=prob.effort) if found else k_only
     if prob.effort(best) > prob.effort(k_only):
         best = k_only
-    p, s = best[: loop.nk], best[loop.nk :]
+    p, s = best[: loop.nk], loop.log_gains(best)
     fam_s = replace(loop.family_at(s), sharpness=su.fam.sharpness)
     block = _block(model, loop, prob, best, k_only)
     return ServoOutcome(p, s, loop.space.gains(s), loop.space.designed, fam_s, block)
@@ -283,7 +315,7 @@ def servo_stage(model: FsmsModel, su: _Setup, zeta: float, p_nom: Array, max_ite
 
 def _block(model: FsmsModel, loop: ServoLoop, prob: ServoProblem, x: Array, k_only: Array) -> dict[str, Any]:
     """The result's ``servo`` object: both servos (gains, rigid-joint poles), the log-gains, the efforts."""
-    s = x[loop.nk :]
+    s = loop.log_gains(x)
     a = prob.alone(x)
     opt, des = loop.space.gains(s), loop.space.designed
 
