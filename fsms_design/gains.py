@@ -79,9 +79,11 @@ def rig_prediction(model: FsmsModel, res: DesignResult, sample_time: float | Non
         ``loop --json``'s object (per plant mode ``ζ``, ``ω``; stable; the verdict for the
         design's target) with ``"available": true``, or ``{"available": false, "reason": ...}``.
     """
+    from .design.optimized import recorded_servo
+
     ts, est = _loop_settings(res, sample_time, estimator)
     try:
-        pred = predict_loop(model, res.K, q_r0=res.q_r0, sample_time=ts, estimator=est)
+        pred = predict_loop(model, res.K, q_r0=res.q_r0, sample_time=ts, estimator=est, servo=recorded_servo(res))
     except (InputError, ValueError, ArithmeticError) as exc:  # a rig whose loop cannot be set up
         return None, {"available": False, "reason": one_line(f"{type(exc).__name__}: {exc}")}
     return pred, {"available": True, **finite_jsonable(pred.to_json(res.zeta_target))}  # ln 0 of a deadbeat pole
@@ -262,7 +264,7 @@ def _reoptimize(model: FsmsModel, recorded: Recorded) -> DesignResult:
                             seed=int(rb["seed"]))
     return optimize(model, d.zeta_target, q_r0=d.q_r0, sample_time=d.info.get("sample_time_s"),
                     estimator=str(d.info.get("estimator", "kalman")), plant_modes=d.info.get("plant_modes"),
-                    robust=robust, options=recorded.options).design
+                    robust=robust, options=recorded.options, servo="servo" in d.info).design
 
 
 # --------------------------------------------------------------------------- comparing

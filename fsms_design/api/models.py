@@ -411,7 +411,7 @@ def _options(options: DesignOptions | Mapping[str, Any] | None) -> DesignOptions
 def tune(model: Model | FsmsModel, method: str, zeta: float, *, angle: float = 0.0,
          options: DesignOptions | Mapping[str, Any] | None = None, sample_time: float | None = None,
          estimator: str = "kalman", plant_modes: int | None = None, robust: bool | RobustSpec = False,
-         realistic: bool = False, seed: int = 0) -> Design:
+         realistic: bool = False, seed: int = 0, servo: bool = False) -> Design:
     """Gains that damp the beam modes to ``zeta``, with the closed loop they really achieve.
 
     Parameters
@@ -430,11 +430,13 @@ def tune(model: Model | FsmsModel, method: str, zeta: float, *, angle: float = 0
         Joint angle of the design point ``q_r0`` [rad].
     options
         :class:`~fsms_design.design.DesignOptions` or a mapping of its fields.
-    sample_time, estimator, plant_modes, robust, realistic, seed
+    sample_time, estimator, plant_modes, robust, realistic, seed, servo
         ``"optimize"`` only: the loop's sample time [s] (default the rig's), estimator, truth
         plant modes (default :func:`~fsms_design.plant.truth_plant_modes`), a robust design
         (``True`` or a :class:`~fsms_design.design.optimized.RobustSpec`), the realistic
-        nonlinear check of the design and its start, and that simulation's noise seed.
+        nonlinear check of the design and its start, that simulation's noise seed, and the
+        joint servo's PID gains optimised with ``K`` (:func:`simulate` and :func:`predict` of
+        the design then use them).
 
     Returns
     -------
@@ -463,19 +465,20 @@ def tune(model: Model | FsmsModel, method: str, zeta: float, *, angle: float = 0
     m = _as_model(model)
     loop_args = {"sample_time": (sample_time, None), "estimator": (estimator, "kalman"),
                  "plant_modes": (plant_modes, None), "robust": (robust, False), "realistic": (realistic, False),
-                 "seed": (seed, 0)}
+                 "seed": (seed, 0), "servo": (servo, False)}
     if method != OPTIMIZE:
         for key, (value, default) in loop_args.items():
             if value != default:
                 raise InputError(key, value, f"only with method {OPTIMIZE!r} (the loop-based design)")
         return Design(_tune(m.fsms, method, zeta, angle, _options(options)), m)
-    opt = _optimized(m, zeta, angle, _options(options), sample_time, estimator, plant_modes, robust, realistic, seed)
+    opt = _optimized(m, zeta, angle, _options(options), sample_time, estimator, plant_modes, robust, realistic, seed,
+                     servo)
     return Design(opt.design, m, opt)
 
 
 def _optimized(m: Model, zeta: float, angle: float, options: DesignOptions | None, sample_time: float | None,
                estimator: str, plant_modes: int | None, robust: bool | RobustSpec, realistic: bool,
-               seed: int) -> OptimizedDesign:
+               seed: int, servo: bool = False) -> OptimizedDesign:
     """:func:`fsms_design.design.optimize.optimize` with :func:`tune`'s arguments checked."""
     from ..design.optimize import optimize
     from ..design.optimized import RobustSpec
@@ -486,10 +489,11 @@ def _optimized(m: Model, zeta: float, angle: float, options: DesignOptions | Non
         robust = None
     elif not isinstance(robust, RobustSpec):
         raise InputError("robust", robust, "True, False or a RobustSpec")
-    if not isinstance(realistic, bool):
-        raise InputError("realistic", realistic, "True or False")
+    for key, flag in (("realistic", realistic), ("servo", servo)):
+        if not isinstance(flag, bool):
+            raise InputError(key, flag, "True or False")
     return optimize(m.fsms, zeta, q_r0=angle, sample_time=sample_time, estimator=estimator, plant_modes=plant_modes,
-                    robust=robust, realistic=realistic, options=options, seed=seed)
+                    robust=robust, realistic=realistic, options=options, seed=seed, servo=servo)
 
 
 # --------------------------------------------------------------------------- the loop prediction
@@ -530,12 +534,14 @@ def predict(design: Design | Model | FsmsModel, gain: Any = None, *, angle: floa
     >>> pred.stable, pred.plant_modes, round(float(pred.modes[0].damping_ratio), 3)
     (True, 5, 0.04)
     """
+    from ..design.optimized import recorded_servo
     from ..prediction import predict_loop
 
+    servo = None
     if isinstance(design, Design):
         if gain is not None:
             raise InputError("gain", "given", "no gain with a Design (it has its K)")
-        model, k, q0 = design.model, design.K, design.angle
+        model, k, q0, servo = design.model, design.K, design.angle, recorded_servo(design.result)
     else:
         model = _as_model(design)
         if gain is None:
@@ -543,4 +549,4 @@ def predict(design: Design | Model | FsmsModel, gain: Any = None, *, angle: floa
         k, q0 = np.asarray(gain, float), 0.0
     q0 = q0 if angle is None else check_angle(angle)
     return predict_loop(model.fsms, k, plant_modes=plant_modes, estimator=estimator, sample_time=sample_time,
-                        q_r0=q0, ideal=ideal)
+                        q_r0=q0, ideal=ideal, servo=servo)

@@ -216,11 +216,13 @@ def run(args: argparse.Namespace) -> int:
     model = FsmsModel(rig)
     check_samples(model, args)
     law, res = build_law(model, args)
+    from ..design.optimized import recorded_servo
+
     spec = SimulationSpec(
         model, law, estimator=args.estimator,
         disturbance=DisturbanceSpec(args.disturbance, args.amplitude), duration=args.duration,
         sample_time=args.sample_time, ideal=args.ideal, ideal_integrator=args.ideal_integrator, seed=args.seed,
-        backend=args.backend,
+        backend=args.backend, servo=None if res is None else recorded_servo(res),
     )
     # bad estimator/servo choices and too much work fail here, before anything runs
     check_work(spec, build_loop(spec), duration_key="--duration", sample_time_key="--sample-time", error=InputError)

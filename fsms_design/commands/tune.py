@@ -47,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"--robust: training scenarios (1..{MAX_SCENARIOS}, default {RobustSpec.scenarios})")
     o.add_argument("--validation", type=int, default=RobustSpec.validation,
                    help=f"--robust: validation samples (200..{MAX_VALIDATION}, default {RobustSpec.validation})")
+    o.add_argument("--servo", action="store_true",
+                   help="optimise the joint servo's PID gains (Kp, Ki, Kd, each within 1.5x of the designed ones) "
+                        "together with K; the gains file carries them and simulate/loop --gains use them")
     o.add_argument("--seed", type=int, default=0, help="seed of the scenarios and of the simulation's noise")
     p.set_defaults(func=run)
 
@@ -56,10 +59,15 @@ def design_from_flags(model: FsmsModel, gains: str | None, method: str, zeta: fl
     if gains is None:
         return tune(model, method, zeta)
     from ..design import load_gains
+    from ..design.optimized import recorded_servo
 
     res = load_gains(gains)
     if res.n != model.n:
         raise InputError("--gains", gains, f"gains for {model.n} mode(s), not {res.n} (use --modes {res.n})")
+    try:
+        recorded_servo(res)  # a malformed servo block: refused here, naming the file
+    except InputError as exc:
+        raise InputError(f"--gains = {gains!r}: {exc}") from None
     return res
 
 
@@ -77,8 +85,10 @@ def _optimize(model: FsmsModel, zeta: float, angle: float, args: argparse.Namesp
         if args.seed < 0:
             raise InputError("--seed", args.seed, "an integer >= 0")
         robust = RobustSpec(scenarios=args.scenarios, validation=args.validation, seed=args.seed)
+    if args.servo and robust is not None:
+        raise InputError("--servo", True, "without --robust (the robust design optimises K only)")
     return optimize(model, zeta, q_r0=angle, sample_time=ts, estimator=args.estimator, robust=robust,
-                    realistic=args.realistic, seed=max(0, args.seed))
+                    realistic=args.realistic, seed=max(0, args.seed), servo=args.servo)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -110,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _optimize_flags_unused(args: argparse.Namespace) -> None:
     """The optimisation's flags with another method: an error naming the flag."""
-    for flag in ("realistic", "robust"):
+    for flag in ("realistic", "robust", "servo"):
         if getattr(args, flag):
             raise InputError(f"--{flag}", True, "only with --method optimize")
 
@@ -123,6 +133,12 @@ def print_optimized(opt: OptimizedDesign) -> None:
     print(f"effort: peak joint acceleration per mm {opt.design.peak_accel_per_mm:.4g} rad/s^2 (start "
           f"{s.peak_accel_per_mm:.4g}); in the loop {opt.design.info['loop_peak_accel_per_mm']:.4g} (start "
           f"{s.info['loop_peak_accel_per_mm']:.4g})")
+    if opt.servo is not None:
+        sv, dv = opt.servo["optimised"], opt.servo["designed"]
+        print(f"servo optimised with K: Kp {sv['kp_v_per_rad']:.4g} V/rad, Ki {sv['ki_v_per_rad_s']:.4g} V/(rad s), "
+              f"Kd {sv['kd_v_s_per_rad']:.4g} V s/rad (designed {dv['kp_v_per_rad']:.4g}, {dv['ki_v_per_rad_s']:.4g}, "
+              f"{dv['kd_v_s_per_rad']:.4g}); law effort {opt.servo['effort_rel']:.4g} (K only: "
+              f"{opt.servo['k_only_effort_rel']:.4g}, relative to the start)")
     for lab, r in (("optimised", opt.realised), (f"start {s.method}", opt.start_realised)):
         if r is not None:
             z = "n/a" if r["zeta"] is None else f"{r['zeta']:.5f}"

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..controller import ServoGains
 from ..errors import InputError
 from ..prediction import LoopPrediction
 from .result import DesignResult
@@ -19,6 +20,27 @@ Array = NDArray[np.float64]
 #: Most scenarios of a robust design and validation samples (work caps; SLSQP iterations: optimize).
 MAX_SCENARIOS = 200
 MAX_VALIDATION = 2000
+
+
+def recorded_servo(design: DesignResult) -> ServoGains | None:
+    """The servo gains a design was optimised with (``info["servo"]["gains"]``), else ``None``.
+
+    A design of ``optimize(..., servo=True)`` (or its gains file, read by
+    :func:`~fsms_design.design.load_gains`) carries the PID gains its loop needs: the realistic
+    loop and its prediction must use them instead of :func:`~fsms_design.controller.design_servo`.
+
+    Raises
+    ------
+    InputError
+        A ``servo`` block that is not the one ``tune --out`` writes (one line naming the field).
+    """
+    block = design.info.get("servo")
+    if block is None:
+        return None
+    if not isinstance(block, Mapping):
+        raise InputError("gains: info.servo", type(block).__name__, "an object (as `tune --method optimize --servo` "
+                                                                   "writes)")
+    return ServoGains.from_record(block.get("gains"), "gains: info.servo.gains")
 
 
 # --------------------------------------------------------------------------- results
