@@ -91,6 +91,47 @@ validation set (drawn after the training scenarios from the same seeded generato
 the nominal optimised design.  Caps: :data:`MAX_SCENARIOS` scenarios,
 :data:`MAX_VALIDATION` validation samples, :data:`MAX_ITERATIONS` SLSQP iterations.
 
+**Servo** (``servo=True``, nominal designs).  The joint servo's PID gains ``K_p``, ``K_i``, ``K_d``
+(:class:`~fsms_design.controller.ServoGains`) become variables beside ``p``
+(:mod:`~fsms_design.design.servo_opt`).  They enter as log-gains relative to the designed servo,
+``K_p = K_p0 e^{s_1}``, ``K_i = K_i0 e^{s_2}``, ``K_d + b_v = (K_d0 + b_v) e^{s_3}`` (``b_v`` the
+motor's own damping: the third is the servo-held joint's whole rate coefficient, the ``s²``
+coefficient of the servo's polynomial), so ``K_p, K_i > 0``; the bounds are a factor
+:data:`~fsms_design.design.servo_opt.SERVO_RANGE` either way and ``K_d >= 0``.  The optimiser's
+servo variables are ``u = ‖p_0‖ s`` (a unit of ``u`` moves a gain about as much, relatively, as a
+unit of ``p`` moves the law).  The feed-forwards ``k_v``, ``k_a``, ``k_c`` are the model's (the rigid
+joint's voltage per rate, per acceleration, the Coulomb voltage) and stay; the anti-windup time
+follows the gains (:meth:`~fsms_design.controller.ServoGains.with_pid`).
+
+``M`` is affine in ``p`` at every servo, ``M(p, g) = M_0(g) + Σ p_i E_i(g)``, but not in the
+log-gains.  Its derivatives in the servo's gains are central differences *of the map*
+(:data:`~fsms_design.design.servo_opt.FD_STEP` relative): with one servo sample per controller
+sample (``m = 1``, every preset) the map is affine in ``(K_p, K_i, K_d)`` too, with no product of
+a PID gain and the law's demand (the demand reaches the voltage through the fixed feed-forwards
+only), so the difference is exact, computed once, and ``M_0(g)`` follows without rebuilding the
+map (checked against the map built block by block to 1e-11 in the tests); with ``m > 1`` the map
+is a polynomial of degree ``m`` in the gains and is rebuilt at each servo, the differences then
+carrying a truncation error ~1e-8 relative.  The eigenvalue derivatives are the same exact
+formula ``wᴴ (∂M/∂x_j) v / wᴴ v``: each evaluation uses the family that is exact at the iterate
+and tangent to ``M`` in ``u`` there.
+
+Constraints: those of the problem above on the loop with the law (the damping of each mode,
+the unmodelled modes' 95 % with ``ζ_k(0)`` of the *designed* servo, the decay ``σ_min`` of the
+other movable poles: the joint regulation's bandwidth and margin), and the servo *by itself*,
+the loop without vibration gain: each plant mode keeps :data:`RATE_SHARE` of its damping with
+the designed servo, and the movable non-beam poles (those some servo gain moves: not the
+reference generator's, the estimator's, the filters it only reads) decay at least at
+``σ_servo``, :data:`RATE_SHARE` of the slowest of them with the designed servo.  The objective is
+the law's effort ``‖p‖²/‖p_0‖²`` (the servo's gains cost nothing: its box bounds them).  The run
+starts from the K-only optimum (itself found from the best classical start) with the designed
+servo, and again from the classical start where no iterate is confirmed by the loop prediction;
+an answer above the K-only optimum's effort (a local optimum) gives way to the K-only optimum
+with the designed servo, so the effort is never above it.  The result's ``servo`` block has
+both servos (gains and rigid-joint poles), the log-gains, both efforts and the servo-alone
+facts; ``info["servo"]`` carries the gains into the gains file, which ``simulate --gains`` and
+``loop --gains`` read (:func:`~fsms_design.design.optimized.recorded_servo`); the realistic check
+simulates the design with its servo.
+
 **Realistic check** (``realistic=True``).  The design and the classical start are simulated
 in the realistic nonlinear loop (:func:`fsms_design.sim.simulate`: default truth plant,
 converters, noise, the chosen estimator) after a pluck, and the damping is fitted to the tip
