@@ -180,3 +180,39 @@ def test_library_tune_and_simulate_use_the_optimised_servo() -> None:
     assert fd.predict(design, sample_time=1e-2).design_zeta == pytest.approx(design.optimized.predicted_zeta, rel=1e-9)
     with pytest.raises(InputError):
         fd.tune(fd.Model(modes=1), "lqr", 0.1, servo=True)
+
+
+def test_two_servo_samples_per_period_derivatives_and_optimum() -> None:
+    """A servo at 5 ms in a 10 ms loop (m = 2): the map is a polynomial in the PID gains, so the servo family is
+    rebuilt at each servo and differentiated by central differences of the map.  The tangent family reproduces the
+    map at x (1e-11 relative), and its exact-formula damping gradient in the servo variables agrees with central
+    differences of the damping from the map itself (step 1e-3 in u: truncation ~1e-6 of the gradient, the map's
+    own differences ~1e-8; tolerance 1e-4 of the row's largest entry).  The optimum meets the target (2e-3) at no
+    more effort than the K-only optimum (measured 0.54 vs 6.9 of the start's: the softer servo damps the beam)."""
+    from fsms_design.design.analysis import prepare
+    from fsms_design.design.loop_family import loop_family, ready_family
+    from fsms_design.design.options import DesignOptions
+
+    model = FsmsModel(make_rig("unitau").with_values(servo={"sample_time": 0.005}), 1)
+    dm = prepare(model, 0.0, DesignOptions())
+    p = np.array([8.0, -1.5, 12.0, -10.0])
+    fam = ready_family(loop_family(model, FsmsModel(model.rig, 4), np.asarray(dm.Tinv), sample_time=1e-2), p, 0.3)
+    loop = servo_loop(fam, 20.0)
+    assert loop.affine is None and fam.parts.servo_steps == 2
+    x = np.r_[p, 20.0 * np.array([0.2, -0.3, 0.1])]
+    with_law, _ = loop.tangent(x)
+    ref = one_period_map(loop.parts(x))
+    assert np.max(np.abs(with_law.matrix(x) - ref)) <= 1e-11 * np.max(np.abs(ref))
+    ev = with_law.evaluate(x)
+    h = 1e-3
+    for j in range(4, 7):
+        dx = np.zeros(7)
+        dx[j] = h
+        up = loop.tangent(x + dx)[0].evaluate(x + dx, grad=False).zeta
+        dn = loop.tangent(x - dx)[0].evaluate(x - dx, grad=False).zeta
+        fd = (up - dn) / (2 * h)
+        assert np.allclose(ev.zeta_grad[:, j], fd, rtol=0.0, atol=1e-4 * np.max(np.abs(fd))), (j, fd)
+    res = optimize(model, 0.05, sample_time=1e-2, servo=True)
+    again = predict_loop(model, np.asarray(res.design.K), sample_time=1e-2, servo=recorded_servo(res.design))
+    assert again.stable and again.design_zeta == pytest.approx(0.05, rel=TARGET_TOL)
+    assert res.servo["effort_rel"] <= res.servo["k_only_effort_rel"] * (1 + 1e-12)
