@@ -382,8 +382,9 @@ def compare(recorded: Recorded, derived: DesignResult, derived_prediction: Mappi
     Returns
     -------
     list of Change
-        Gains (``K`` per state, ``G_P``, ``G_D``), realised poles (per flexible mode ``ζ`` and
-        ``ω``, every closed-loop eigenvalue, the verdict) and, when the file records it, the
+        Gains (``K`` per state, ``G_P``, ``G_D``, an optimised servo's ``K_p``, ``K_i``, ``K_d``),
+        realised poles (per flexible mode ``ζ`` and ``ω``, every closed-loop eigenvalue, the
+        verdict) and, when the file records it, the
         loop prediction (per plant mode ``ζ`` and ``ω``, stability, spectral radius, verdict).
     """
     old = recorded.design
@@ -399,5 +400,19 @@ def compare(recorded: Recorded, derived: DesignResult, derived_prediction: Mappi
                   derived.frequencies_rad_s, rtol)
     rows += _eigen_rows(np.asarray(old.eigenvalues), np.asarray(derived.eigenvalues), rtol)
     rows.append(_text_row("pole", "design verdict", old.verdict.status.value, derived.verdict.status.value))
+    rows += _servo_rows(old, derived, rtol)
     rows += _loop_rows(recorded.loop_prediction, derived_prediction, rtol)
     return rows
+
+
+def _servo_rows(old: DesignResult, new: DesignResult, rtol: float) -> list[Change]:
+    """The optimised servo's PID gains (``tune --method optimize --servo``), when either design has them."""
+    from .design.optimized import recorded_servo
+
+    a, b = recorded_servo(old), recorded_servo(new)
+    if a is None and b is None:
+        return []
+    if a is None or b is None:
+        return [_text_row("gain", "servo optimised", a is not None, b is not None)]
+    names = ["servo K_p", "servo K_i", "servo K_d"]
+    return _rows("gain", names, [a.kp, a.ki, a.kd], [b.kp, b.ki, b.kd], rtol)

@@ -216,3 +216,24 @@ def test_two_servo_samples_per_period_derivatives_and_optimum() -> None:
     again = predict_loop(model, np.asarray(res.design.K), sample_time=1e-2, servo=recorded_servo(res.design))
     assert again.stable and again.design_zeta == pytest.approx(0.05, rel=TARGET_TOL)
     assert res.servo["effort_rel"] <= res.servo["k_only_effort_rel"] * (1 + 1e-12)
+
+
+def test_regress_rederives_the_optimised_servo(tmp_path, capsys) -> None:
+    """``regress`` on a ``--servo`` gains file optimises K and the servo again on the recorded loop: same code and
+    rig, so the gains, the servo's PID gains (compared as gains) and the loop modes repeat to round-off far below the
+    default tolerance (SLSQP is deterministic)."""
+    from fsms_design.gains import DEFAULT_RTOL
+
+    path = tmp_path / "servo.json"
+    assert main(["tune", "--method", "optimize", "--zeta", "0.1", "--sample-time", "0.01", "--servo", "--out",
+                 str(path)]) == 0
+    capsys.readouterr()
+    assert main(["regress", str(path), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["ok"] and rep["moved"] == [] and rep["largest"]["relative"] < 1e-3 * DEFAULT_RTOL
+    from fsms_design.gains import compare, read_record, rederive, rig_prediction
+
+    rec = read_record(path)
+    model, new = rederive(rec)
+    rows = {r.name: r for r in compare(rec, new, rig_prediction(model, new)[1])}
+    assert all(rows[f"servo {k}"].relative < 1e-3 * DEFAULT_RTOL for k in ("K_p", "K_i", "K_d"))
