@@ -487,7 +487,8 @@ def predict(spec: Any) -> LoopPrediction:
     Parameters
     ----------
     spec : SimulationSpec
-        The loop: design model, law, estimator, sample time, truth-plant order, joint angle.
+        The loop: design model, law, estimator, sample time, truth-plant order, joint angle and
+        the servo's gains (``spec.servo``, default :func:`~fsms_design.controller.design_servo`'s).
 
     Returns
     -------

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..controller import ServoGains
+from ..errors import InputError
 from ..model import FsmsModel
 from ..prediction import LoopParts, one_period_map
 from .loop_family import SHARPNESS, LoopEval, LoopFamily
@@ -200,6 +201,10 @@ def servo_loop(fam: LoopFamily, s_unit: float = 1.0) -> ServoLoop:
     alone = replace(probe.family_at(zero), e=np.zeros((len(SERVO_VARIABLES), *fam.m0.shape)),
                     fixed=np.asarray(fixed, complex), sharpness=1e6)
     ev = alone.evaluate(zero, grad=False)
+    if not ev.max_rate < 0.0:
+        raise InputError("servo", True, "a rig whose designed servo holds the joint stably by itself in the sampled "
+                                        f"loop (its slowest pole without vibration gain decays at {-ev.max_rate:.3g} "
+                                        "1/s)")
     return replace(probe, alone_fixed=np.asarray(fixed, complex), sigma_servo=RATE_SHARE * -ev.max_rate,
                    alone_zeta=ev.zeta, s_unit=float(s_unit))
 
