@@ -113,9 +113,9 @@ def test_realistic_loop_with_the_optimised_servo_matches_its_prediction(servo_10
 
 
 def test_gains_file_round_trip_and_cli(tmp_path, capsys) -> None:
-    """``tune --method optimize --servo --out``: the file carries the servo, reads back to the same ServoGains, and
-    ``loop --gains`` predicts the optimised loop (the file's predicted zeta, 1e-9); ``--servo`` with another method,
-    or with --robust, is one line on stderr and exit 2."""
+    """``tune --method optimize --servo --out``: the file carries the servo, reads back to the same ServoGains;
+    ``loop --gains`` predicts the optimised loop (the file's predicted zeta, 1e-9) and ``simulate --gains`` runs it;
+    ``--servo`` with another method, or with --robust, and a malformed servo block are one line on stderr, exit 2."""
     out = tmp_path / "g.json"
     assert main(["tune", "--method", "optimize", "--zeta", "0.1", "--sample-time", "0.01", "--servo", "--json",
                  "--out", str(out)]) == 0
@@ -128,6 +128,13 @@ def test_gains_file_round_trip_and_cli(tmp_path, capsys) -> None:
     loop = json.loads(capsys.readouterr().out)
     assert loop["design_zeta"] == pytest.approx(obj["predicted_zeta"], rel=1e-9)
     assert loop["info"]["servo"]["kp_v_per_rad"] == sv.kp
+    # simulate --gains: the realistic loop runs with the file's servo (its prediction is the file's, 1e-9) and the
+    # damping fitted to the tip decay is that prediction within 5 % (measured 2.5 %, as the realistic check)
+    assert main(["simulate", "--controller", "lqr", "--gains", str(out), "--sample-time", "0.01", "--duration", "8",
+                 "--json"]) == 0
+    sim = json.loads(capsys.readouterr().out)
+    assert sim["predicted"]["design_zeta"] == pytest.approx(obj["predicted_zeta"], rel=1e-9)
+    assert sim["estimated_damping_ratio"] == pytest.approx(obj["predicted_zeta"], rel=0.05)
     for extra in (["--method", "lqr"], ["--method", "optimize", "--robust"]):
         assert main(["tune", "--zeta", "0.1", "--servo", *extra]) == 2
         text, err = capsys.readouterr()
