@@ -13,6 +13,7 @@ from ..cli import add_common, add_modes, rig_from_args
 from ..design import OPTIMIZE, TUNE_METHODS, DesignOptions, DesignResult, tune
 from ..design.optimize import optimize
 from ..design.optimized import MAX_SCENARIOS, MAX_VALIDATION, OptimizedDesign, RobustSpec
+from ..design.servo_opt import SERVO_RANGE
 from ..errors import InputError
 from ..estimator import ESTIMATORS
 from ..gains import gains_record
@@ -48,8 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--validation", type=int, default=RobustSpec.validation,
                    help=f"--robust: validation samples (200..{MAX_VALIDATION}, default {RobustSpec.validation})")
     o.add_argument("--servo", action="store_true",
-                   help="optimise the joint servo's PID gains (Kp, Ki, Kd, each within 1.5x of the designed ones) "
-                        "together with K; the gains file carries them and simulate/loop --gains use them")
+                   help=f"optimise the joint servo's PID gains (Kp, Ki, Kd, each within {SERVO_RANGE:g}x of the "
+                        "designed ones) together with K; the gains file carries them and simulate/loop --gains use "
+                        "them")
     o.add_argument("--seed", type=int, default=0, help="seed of the scenarios and of the simulation's noise")
     p.set_defaults(func=run)
 
