@@ -247,3 +247,56 @@ def test_the_presets_state_the_solver_and_why() -> None:
         assert rig.mpc.solver == "auto" and "mpc.solver" in rig.assumptions
         row = next(r for r in rig.describe() if r["key"] == "mpc.solver")
         assert row["value"] == "auto" and row["assumption"]
+
+
+class _Tampered:
+    """A DAQP workspace whose answer ``(v, λ)`` is changed by ``change`` after each solve (a wrong solver)."""
+
+    def __init__(self, model: object, change: object) -> None:
+        object.__setattr__(self, "_model", model)
+        object.__setattr__(self, "_change", change)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._model, name)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        setattr(self._model, name, value)
+
+    def solve(self) -> tuple:
+        v, fval, flag, info = self._model.solve()
+        v, lam = self._change(np.array(v), np.array(info["lam"]))
+        return v, fval, flag, {**info, "lam": lam}
+
+
+def _violated_row_sign_flipped(v: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """λ of the soft rows negated: stationarity is then off, and every active row's slack has the wrong side."""
+    out = lam.copy()
+    out[v.size :] *= -1.0
+    return v, out
+
+
+@pytest.mark.parametrize("change", [
+    lambda v, lam: (v + 1e-3, lam),  # a primal answer off by 1e-3 of the scaled inputs: stationarity fails
+    _violated_row_sign_flipped,
+    lambda v, lam: (np.clip(v * 1.01, -10.0, 10.0), lam * 1.01),  # 1 % off in both
+])
+def test_a_wrong_solver_answer_is_refused(weak: MpcDescription, change: object) -> None:
+    """The step's own KKT check (recomputed from v and λ, not trusting DAQP's flag) rejects a wrong answer and the
+    step falls back to the shifted plan; the untouched answer at the same state is accepted."""
+    ts = weak.settings.sample_time
+    for x in _random_states(weak, 4, 11):  # the first start beyond the stops (a soft row violated)
+        c = DenseMpc(weak)
+        c.command(x, 0.0)
+        if c.plan.slack_max > 0.1:
+            break
+    assert c.stats()["tolerance_met_steps"] == 1 and c.plan.slack_max > 0.1
+    c._model = _Tampered(c._model, lambda v, lam: (v, lam))  # the wrapper alone changes nothing
+    c.command(x, ts)
+    assert c.stats()["tolerance_met_per_step"] == [True, True]
+    c._model = _Tampered(c._model._model, change)
+    c.command(x, 2 * ts)
+    st = c.stats()
+    assert st["tolerance_met_per_step"] == [True, True, False] and st["rejected"]["residual"] == 1
+    assert st["fallbacks"]["shifted_plan"] == 1 and "stationarity" in c.last_failure
+    c.command(x, 3 * ts)  # a new workspace after the rejection: solved again
+    assert c.stats()["tolerance_met_per_step"][-1] is True

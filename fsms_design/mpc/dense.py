@@ -19,9 +19,10 @@ warm start).  After a rejected solve the workspace is set up again (a cold start
 
 A solution is accepted only if DAQP says optimal (or *soft optimal*: a soft row violated)
 and the KKT conditions recomputed here from ``v`` and DAQP's multipliers ``λ`` hold:
-stationarity ``‖H v + f + Gᵀλ_G + λ_v‖∞``, the input bound, and the slacks' stationarity:
-the slack each multiplier implies, ``(|λ| − ρ₁)⁺ / (2ρ₂)``, equals the violation of its row
-(so a violated row has ``|λ| = ρ₁ + 2ρ₂ e`` and a row within its limits ``|λ| ≤ ρ₁``).
+stationarity ``‖H v + f + Gᵀλ_G + λ_v‖``, the input bound, and the slacks' stationarity:
+the signed slack each multiplier implies, ``(λ − clip(λ, −ρ₁, ρ₁)) / (2ρ₂)``, equals the
+signed violation of its row (so a row violated above has ``λ = ρ₁ + 2ρ₂ e``, below
+``λ = −ρ₁ − 2ρ₂ e``, and a row within its limits ``|λ| ≤ ρ₁``) — :meth:`DenseMpc._check`.
 
 Worst case: each solve gets DAQP's iteration cap and, as its (wall-clock) time limit, what is
 left of the step's CPU-time budget (:class:`~.controller.MpcController`); a solve stopped by
@@ -131,8 +132,8 @@ class DenseMpc(MpcController):
         then ``ub − y_free`` and ``lb − y_free`` of the soft rows, ``y_free = E ŝ + y_off``),
         ``ŝ`` and ``P ŝ`` (for ``ρ₁``): one product and one sum per step, and ``f`` and the
         bounds are views DAQP reads in place.  The predicted states are a second map, applied
-        only when a plan's ``x`` is read (:class:`~.controller.Plan`).  The stationarity check
-        is one product ``[H | I | Gᵀ] [v; λ]``.  Called once for the LTI model and at every
+        only when a plan's ``x`` is read (:class:`~.controller.Plan`).  The check reads the
+        rows ``[I; G]`` twice in a row (``g`` and ``[I; G]ᵀ λ``).  Called once for the LTI model and at every
         pass of the LTV one (:class:`~.ltv.DenseLtvMpc`), whose rows keep the LTI limits.
         """
         d = self.description
@@ -161,9 +162,6 @@ class DenseMpc(MpcController):
         self._hess = np.array(cq.hessian)  # writable copies: DAQP takes buffers it may write
         self._g = np.array(cq.g)
         self._rows = np.vstack([np.eye(n_h), cq.g])  # every row of the QP: [I; G]
-        kkt = self._kkt = np.empty((n_h, n_h + m))  # [H | I | Gᵀ]
-        kkt[:, :n_h] = cq.hessian
-        kkt[:, n_h:] = self._rows.T
         self._new_matrices = True  # H and G to hand to the workspace at the next solve
 
     def _setup(self) -> None:
@@ -252,9 +250,11 @@ class DenseMpc(MpcController):
         on their 2-norms (which bound the ∞-norms); only a step that fails that is measured in
         ∞-norms, the tolerance's norm.
         """
-        r = self._kkt @ np.concatenate((v, lam))
+        rows = self._rows
+        g = rows @ v
+        r = self._hess @ v
+        r += lam @ rows  # [I; G]ᵀ λ from the rows just read (still in cache), not a second copy of them
         r += self._f
-        g = self._rows @ v
         w = np.maximum(g, self._bl)
         np.minimum(w, self._bu, out=w)
         np.subtract(g, w, out=w)  # signed violation of every row
