@@ -294,9 +294,10 @@ class ExponentialRK4:
         c = {k: ca.DM(v) for k, v in self.coefficients.items()}
         h = self.h
         n_u = nonlinear(y, t)
-        a = c["E2"] * y + c["Q"] * n_u
+        e2y = c["E2"] * y  # once: SX does not merge the two equal products (same values, fewer operations)
+        a = e2y + c["Q"] * n_u
         n_a = nonlinear(a, t + 0.5 * h)
-        b = c["E2"] * y + c["Q"] * n_a
+        b = e2y + c["Q"] * n_a
         n_b = nonlinear(b, t + 0.5 * h)
         cc = c["E2"] * a + c["Q"] * (2.0 * n_b - n_u)
         n_c = nonlinear(cc, t + h)
