@@ -120,6 +120,7 @@ def run(cfg: TruthConfig, progress: Callable[[str], None] | None = None) -> tupl
                             cfg.rounds, lambda m: say(f"truth, {cfg.peer_duration:g} s: {m}"))
     long_runs = [timed(lambda: simulate(spec)) for _ in range(cfg.rounds)]
     rtf = cfg.duration / summary([t.wall_s for t in long_runs])["median"]
+    rtf_cpu = cfg.duration / summary([t.cpu_s for t in long_runs])["median"]  # the run on a core of its own
     if not math.isfinite(rtf):
         raise RuntimeError("truth: no finite run time")
     pred, ms = _prediction_timing(cfg, model, law, spec, say)
@@ -139,6 +140,7 @@ def run(cfg: TruthConfig, progress: Callable[[str], None] | None = None) -> tupl
         "loop": {"times_s": {k: loop_rounds.stats(k) for k in loop_rounds.order},
                  "ratio": loop_rounds.ratio_stats("per-sample-solve_ivp", "workbench-compiled"),
                  "long_run_wall_s": summary([t.wall_s for t in long_runs]), "real_time_factor": rtf,
+                 "long_run_cpu_s": summary([t.cpu_s for t in long_runs]), "real_time_factor_cpu": rtf_cpu,
                  "substeps": first.value.info.get("substeps")},
         "prediction_ms": ms, "python_control_vs_prediction": pred["ratio"],
         "prediction": pred["result"],
@@ -147,7 +149,8 @@ def run(cfg: TruthConfig, progress: Callable[[str], None] | None = None) -> tupl
     targets = [
         Target("truth: real-time factor, n = 3 on the default truth plant (1 ms, Kalman)", 300.0, "at_least", rtf,
                "x real time", f"{cfg.duration:g} s simulated, median of {cfg.rounds} runs, "
-               f"{spec.plant_order.modes}-mode plant, {first.value.info.get('substeps')} substeps per sample"),
+               f"{spec.plant_order.modes}-mode plant, {first.value.info.get('substeps')} substeps per sample; in "
+               f"process CPU time {rtf_cpu:.0f}x (the wall time adds what other processes took)"),
         Target("truth: one loop prediction (one-period map, eigenvalues, beam modes)", 5.0, "at_most",
                ms["prediction_per_design"]["median"], "ms",
                f"median of {cfg.predictions}; with the estimator designed too: "
