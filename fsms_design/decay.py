@@ -19,7 +19,9 @@ falls below ``floor`` times the first peak, so later noise or limit cycles do no
 **A measured damping is a number only when the decay was measured well** (the measurement
 status of :class:`DecayEstimate`, from :mod:`fsms_design.status`):
 
-- ``no-decay``: fewer than :data:`MIN_PEAKS` half-cycle peaks above the floor, or the first
+- ``no-decay``: fewer than :data:`MIN_PEAKS` half-cycle peaks above the floor (where the
+  signal fell under the floor that fast, the reason gives the least damping the fall implies,
+  ``zeta_at_least``: a fast decay is not a missing one), or the first
   peak less than :data:`MIN_SIGNAL_TO_NOISE` times the *noise floor*, the RMS of the signal
   after the decay window (measured when at least one period of record is left after it; a
   decay that lasts the whole record has no floor to compare with, and the fit's residual
@@ -132,7 +134,7 @@ class DecayEstimate:
                 "log_decrement": f(self.log_decrement), "n_peaks": self.n_peaks,
                 "window_s": [f(self.window[0]), f(self.window[1])], "fit_rms_rel": f(self.fit_rms),
                 "first_peak": f(self.first_peak), "noise_floor": f(self.noise_floor),
-                "message": self.message}
+                "zeta_at_least": self.verdict.numbers.get("zeta_at_least"), "message": self.message}
 
 
 def half_cycle_peaks(t: ArrayLike, y: ArrayLike, hysteresis: float | None = None) -> tuple[Array, Array]:
@@ -255,6 +257,24 @@ def _nan_estimate(window: tuple[float, float], n_peaks: int, message: str) -> De
                          verdict=Verdict(Status.NO_DECAY, f"no decay to measure: {message}", {"n_peaks": n_peaks}))
 
 
+def _too_fast(est: DecayEstimate, ratio: float) -> DecayEstimate:
+    """``est`` of a decay that fell below ``ratio`` of its first peak within ``est.n_peaks`` half-cycles.
+
+    Too few peaks to fit, but the fall itself bounds the decay: a single mode losing at least
+    ``ln(1/ratio)`` over ``k`` half-cycles has a decrement ``δ ≥ 2 ln(1/ratio)/k`` per cycle, so
+    ``ζ ≥ δ/√(4π² + δ²)`` (an estimate: the peaks of a mixture of modes need not follow one
+    mode).  The status stays ``no-decay`` (no damping was measured); the reason and
+    ``numbers["zeta_at_least"]`` give the bound, so a fast decay is not read as none.
+    """
+    k = est.n_peaks
+    delta = 2.0 * math.log(1.0 / ratio) / k
+    bound = delta / math.hypot(2.0 * math.pi, delta)
+    reason = (f"decayed too fast to fit: below {ratio:.3g} of its first peak within {k} half-cycle"
+              f"{'s' if k > 1 else ''} (fewer than {MIN_PEAKS}), so ζ ≳ {bound:.2g}")
+    object.__setattr__(est, "verdict", Verdict(Status.NO_DECAY, reason, {"n_peaks": k, "zeta_at_least": bound}))
+    return est
+
+
 def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: float = 0.05,
                   noise: float = 0.0, passive: bool = False) -> DecayEstimate:
     """Damping ratio of the dominant mode of a free decay, with its measurement status (module docstring).
@@ -298,13 +318,16 @@ def decay_damping(t: ArrayLike, y: ArrayLike, *, t_start: float = 0.0, floor: fl
     if t.size < 8 or not np.all(np.isfinite(y)):
         return _nan_estimate(window, 0, "too few (or non-finite) samples")
     tp, yp = half_cycle_peaks(t, y, hysteresis=max(noise, 1e-3 * float(np.max(np.abs(y)))))
+    below = np.zeros(0, int)
     if tp.size:
         thr = max(floor * abs(yp[0]), noise)
         below = np.flatnonzero(np.abs(yp) < thr)
         if below.size:
             tp, yp = tp[: below[0]], yp[: below[0]]
     if tp.size < MIN_PEAKS:
-        return _nan_estimate(window, int(tp.size), f"only {tp.size} half-cycle peaks above the floor")
+        est = _nan_estimate(window, int(tp.size), f"only {tp.size} half-cycle peaks above the floor")
+        fell = tp.size > 0 and below.size > 0  # a later peak is under the floor: the decay was fast
+        return _too_fast(est, float(thr / abs(yp[0]))) if fell else est
     slope, _ = np.polyfit(tp, np.log(np.abs(yp)), 1)
     sigma_ld = -float(slope)
     omega_ld = math.pi / float(np.mean(np.diff(tp)))

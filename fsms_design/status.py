@@ -10,7 +10,8 @@ Every result of the workbench states how it ended, and every claim it makes, wit
 ``spillover-unstable``    the modes the design knows are fine, an unmodelled one is unstable
 ``unstable``              a closed loop with an eigenvalue on or outside the stability boundary
 ``saturated``             an actuator limit held on more than a small share of the samples
-``no-decay``              nothing to measure: no decay above the noise floor (a number would lie)
+``no-decay``              nothing to measure: no decay above the noise floor, or one too fast to fit
+                          (the reason then bounds it: ``ζ ≳ X``); a number would lie
 ``fit-poor``              a decay was there, but the damped-sinusoid fit does not describe it
 ``diverged``              a simulation left the model's range (non-finite, beyond the limits)
 ``singular_M_rf``         the literal Eq. 28 law met ``cos q_r ≈ 0`` (``M_rf`` vanishes)

@@ -60,6 +60,28 @@ def test_too_few_peaks_and_bad_data() -> None:
     assert math.isnan(decay_damping(t, y).zeta)
 
 
+@pytest.mark.parametrize("zeta", [0.35, 0.4, 0.5])
+def test_a_decay_too_fast_to_fit_is_bounded_not_missing(zeta: float) -> None:
+    """A single exact mode that falls under 5 % of its first peak within k < 4 half-cycles: no damping is
+    measured (``no-decay``), but the fall bounds it.  With peaks ``p_j = p_0 r^j``, ``p_k < 0.05 p_0 <=
+    p_(k-1)`` gives ``ln 20 / k < -ln r <= ln 20 / (k - 1)``: the reported least damping is below the true
+    one, and the true one is below the same formula with k - 1 (exact inequalities for one mode)."""
+    t = np.arange(0, 4.0, 1e-4)
+    est = decay_damping(t, _decay(zeta, 15.0, t))
+    v = est.to_json()
+    k = est.n_peaks
+    assert math.isnan(est.zeta) and v["status"] == "no-decay" and 0 < k < 4
+    bound = v["zeta_at_least"]
+
+    def from_half_cycles(j: int) -> float:
+        d = 2.0 * math.log(20.0) / j
+        return d / math.hypot(2.0 * math.pi, d)
+
+    assert bound == pytest.approx(from_half_cycles(k), rel=1e-12)
+    assert bound < zeta and (k == 1 or zeta <= from_half_cycles(k - 1))
+    assert "too fast to fit" in v["reason"] and f"{bound:.2g}" in v["reason"]
+
+
 def test_half_cycle_peaks_alternate() -> None:
     t = np.arange(0, 5.0, 1e-3)
     tp, yp = half_cycle_peaks(t, _decay(0.01, 2 * math.pi, t, phase=0.0))

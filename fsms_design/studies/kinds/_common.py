@@ -314,6 +314,8 @@ def zeta_text(v: Mapping[str, Any] | None) -> str:
     if x is not None:
         return num(x)
     dec = (v.get("metrics") or {}).get("decay") or {}
+    if dec.get("zeta_at_least") is not None:  # a decay too fast to fit: its bound, not a measurement
+        return f"– (too fast to fit: ζ ≳ {dec['zeta_at_least']:.2g})"
     return f"– ({dec.get('status', 'no-decay')})"
 
 
