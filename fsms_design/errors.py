@@ -24,14 +24,22 @@ def one_line(text: object) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in s)
 
 
+#: Longest shown value of an error line [characters]; a longer one (a whole table read from a file) is cut.
+MAX_VALUE_CHARS = 120
+
+
 def keyed_message(key: str, value: object, expected: str) -> str:
     """The one error format: ``<key> = <value!r>: expected <expected>``, on one printable line.
 
-    A numpy scalar is shown as the Python number it holds (``1.5``, not ``np.float64(1.5)``).
+    A numpy scalar is shown as the Python number it holds (``1.5``, not ``np.float64(1.5)``);
+    a value longer than :data:`MAX_VALUE_CHARS` is cut there and ends in ``…`` with its length.
     """
     if getattr(value, "shape", None) == () and hasattr(value, "item"):
         value = value.item()
-    return one_line(f"{key} = {value!r}: expected {expected}")
+    shown = repr(value)
+    if len(shown) > MAX_VALUE_CHARS:
+        shown = f"{shown[:MAX_VALUE_CHARS]}… ({len(shown)} characters)"
+    return one_line(f"{key} = {shown}: expected {expected}")
 
 
 class FsmsError(Exception):

@@ -405,3 +405,17 @@ def _fuzz_one(tmp_path_factory: pytest.TempPathFactory, capsys: pytest.CaptureFi
     else:
         _one_line_error(status, stdout, err)
         assert not out.exists() or not any(out.iterdir())  # nothing half-written
+
+
+def test_a_long_bad_value_is_cut_in_the_error_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A copied preset keeps its [assumptions] table (thousands of characters): the one-line error names the key
+    and what was expected, and shows only the start of the value with its length."""
+    from importlib.resources import files
+
+    text = (files("fsms_design.presets") / "unitau.toml").read_text()
+    cfg = tmp_path / "copy.toml"
+    cfg.write_text(text)
+    assert main(["modal", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and len(err) < 400, err
+    assert err.count("assumptions = {") == 1 and "characters)" in err and "expected no [assumptions] table" in err

@@ -190,7 +190,9 @@ def load_rig(spec: str | Path | None = None, *, modes: int | None = None) -> Rig
         if not isinstance(base, str) or base not in PRESETS:
             raise ConfigError("base", base, f"one of the presets {list(PRESETS)}")
         if "assumptions" in user:
-            raise ConfigError("assumptions", user["assumptions"], "no [assumptions] table in a user file")
+            raise ConfigError("assumptions", user["assumptions"],
+                              "no [assumptions] table in a user file (it overrides a preset: `base = \"unitau\"` "
+                              "and only the keys it changes; the preset's assumptions of the others are kept)")
         data, assumptions = _preset_data(base)
         data = copy.deepcopy(data)
         _merge(data, user, assumptions)
