@@ -10,6 +10,7 @@ servo-alone constraints (:class:`ServoProblem`) and the stage that solves it (:f
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -211,57 +212,68 @@ def servo_loop(fam: LoopFamily, s_unit: float = 1.0) -> ServoLoop:
 
 # --------------------------------------------------------------------------- the problem
 class ServoProblem(_Problem):
-    """:class:`~fsms_design.design.optimize._Problem` over ``x = [p, s]`` with the servo-alone constraints.
+    """:class:`~fsms_design.design.optimize._Problem` over ``x = [p, u]`` with the servo-alone constraints.
 
-    The effort is the law's (``‖p‖²/‖p_0‖²``, the servo's log-gains cost nothing; their box
-    bounds them).  Added constraints, on the loop without vibration gain (the servo by itself):
-    each plant mode keeps ``ζ_k(0, s) >= RATE_SHARE ζ_k(0, 0)`` and the soft-max decay rate of the
-    movable non-beam poles is ``<= −σ_servo``.
+    One :class:`ServoLoop` per plant (the nominal first; a robust design adds its scenarios: the
+    servo's gains, like the law's, are the same on every plant).  The effort is the law's
+    (``‖p‖²/‖p_0‖²``; the servo's log-gains cost nothing, their box bounds them).  Added
+    constraints, per plant, on the loop without vibration gain (the servo by itself): each plant
+    mode keeps ``ζ_k(0, s) >= RATE_SHARE ζ_k(0, 0)`` and the soft-max decay rate of the movable
+    non-beam poles is ``<= −σ_servo``.
     """
 
-    def __init__(self, loop: ServoLoop, open_zeta: Array, target: float, sigma_min: float, p_scale: float) -> None:
-        super().__init__([loop.fam], [open_zeta], target, sigma_min, p_scale)
-        self.loop = loop
-        self._alone: LoopEval | None = None
+    def __init__(self, loops: ServoLoop | Sequence[ServoLoop], open_zeta: Array | Sequence[Array], target: float,
+                 sigma_min: float, p_scale: float, maxmin: bool = False) -> None:
+        loops = [loops] if isinstance(loops, ServoLoop) else list(loops)
+        opens = [open_zeta] if isinstance(open_zeta, np.ndarray) else list(open_zeta)
+        super().__init__([lp.fam for lp in loops], opens, target, sigma_min, p_scale, maxmin)
+        self.loops, self.loop = loops, loops[0]
+        self._alone: list[LoopEval] = []
 
     def evals(self, p: Array) -> list[LoopEval]:
         key = np.asarray(p, float).tobytes()
         if key != self._key:
-            with_law, alone = self.loop.tangent(p)
-            self._evals = [with_law.evaluate(p)]
-            self._alone = alone.evaluate(np.asarray(p, float)[self.loop.nk :])
+            x = np.asarray(p, float)
+            tangents = [lp.tangent(x) for lp in self.loops]
+            self._evals = [with_law.evaluate(x) for with_law, _ in tangents]
+            self._alone = [alone.evaluate(x[self.loop.nk :]) for _, alone in tangents]
             self._key = key
             self.calls += 1
         return self._evals
 
-    def alone(self, x: Array) -> LoopEval:
-        """The loop without vibration gain at the servo of ``x``."""
+    def alone(self, x: Array, which: int = 0) -> LoopEval:
+        """The loop without vibration gain at the servo of ``x`` (plant ``which``, 0: nominal)."""
         self.evals(x)
-        assert self._alone is not None
-        return self._alone
+        return self._alone[which]
 
     def objective(self, x: Array) -> tuple[float, Array]:
+        if self.maxmin:
+            return super().objective(x)
         nk, s2 = self.loop.nk, self.p_scale**2
         g = np.zeros(x.size)
         g[:nk] = 2.0 * x[:nk] / s2
         return float(x[:nk] @ x[:nk]) / s2, g
 
-    def _alone_scale(self) -> Array:
-        return np.maximum(RATE_SHARE * self.loop.alone_zeta, 1e-4)
-
     def constraints(self, x: Array) -> Array:
-        a = self.alone(x)
-        zo = RATE_SHARE * self.loop.alone_zeta
-        return np.concatenate([super().constraints(x), (a.zeta - zo) / self._alone_scale(),
-                               [-a.rate / self.loop.sigma_servo - 1.0]])
+        v, _ = self.split(x)
+        out = [super().constraints(x)]
+        for k, lp in enumerate(self.loops):
+            a = self.alone(v, k)
+            scale = np.maximum(RATE_SHARE * lp.alone_zeta, 1e-4)
+            out += [(a.zeta - RATE_SHARE * lp.alone_zeta) / scale, [-a.rate / lp.sigma_servo - 1.0]]
+        return np.concatenate(out)
 
     def jacobian(self, x: Array) -> Array:
-        a, nk = self.alone(x), self.loop.nk
-        rows = np.zeros((a.zeta.size + 1, x.size))
-        assert a.zeta_grad is not None and a.rate_grad is not None
-        rows[:-1, nk:] = a.zeta_grad / self._alone_scale()[:, None]
-        rows[-1, nk:] = -a.rate_grad / self.loop.sigma_servo
-        return np.vstack([super().jacobian(x), rows])
+        v, _ = self.split(x)
+        nk, blocks = self.loop.nk, [super().jacobian(x)]
+        for k, lp in enumerate(self.loops):
+            a = self.alone(v, k)
+            assert a.zeta_grad is not None and a.rate_grad is not None
+            rows = np.zeros((a.zeta.size + 1, x.size))
+            rows[:-1, nk : v.size] = a.zeta_grad / np.maximum(RATE_SHARE * lp.alone_zeta, 1e-4)[:, None]
+            rows[-1, nk : v.size] = -a.rate_grad / lp.sigma_servo
+            blocks.append(rows)
+        return np.vstack(blocks)
 
     def effort(self, p: Array) -> float:
         return float(np.linalg.norm(np.asarray(p, float)[: self.loop.nk]) / self.p_scale)
