@@ -115,7 +115,7 @@ def test_realistic_loop_with_the_optimised_servo_matches_its_prediction(servo_10
 def test_gains_file_round_trip_and_cli(tmp_path, capsys) -> None:
     """``tune --method optimize --servo --out``: the file carries the servo, reads back to the same ServoGains;
     ``loop --gains`` predicts the optimised loop (the file's predicted zeta, 1e-9) and ``simulate --gains`` runs it;
-    ``--servo`` with another method, or with --robust, and a malformed servo block are one line on stderr, exit 2."""
+    ``--servo`` with another method and a malformed servo block are one line on stderr, exit 2."""
     out = tmp_path / "g.json"
     assert main(["tune", "--method", "optimize", "--zeta", "0.1", "--sample-time", "0.01", "--servo", "--json",
                  "--out", str(out)]) == 0
@@ -135,10 +135,9 @@ def test_gains_file_round_trip_and_cli(tmp_path, capsys) -> None:
     sim = json.loads(capsys.readouterr().out)
     assert sim["predicted"]["design_zeta"] == pytest.approx(obj["predicted_zeta"], rel=1e-9)
     assert sim["estimated_damping_ratio"] == pytest.approx(obj["predicted_zeta"], rel=0.05)
-    for extra in (["--method", "lqr"], ["--method", "optimize", "--robust"]):
-        assert main(["tune", "--zeta", "0.1", "--servo", *extra]) == 2
-        text, err = capsys.readouterr()
-        assert text == "" and len(err.splitlines()) == 1 and "--servo" in err
+    assert main(["tune", "--zeta", "0.1", "--servo", "--method", "lqr"]) == 2
+    text, err = capsys.readouterr()
+    assert text == "" and len(err.splitlines()) == 1 and "--servo" in err
     bad = json.loads(out.read_text())
     bad["info"]["servo"]["gains"]["kp"] = -1.0
     out.write_text(json.dumps(bad))
@@ -244,3 +243,23 @@ def test_regress_rederives_the_optimised_servo(tmp_path, capsys) -> None:
     model, new = rederive(rec)
     rows = {r.name: r for r in compare(rec, new, rig_prediction(model, new)[1])}
     assert all(rows[f"servo {k}"].relative < 1e-3 * DEFAULT_RTOL for k in ("K_p", "K_i", "K_d"))
+
+
+def test_robust_with_the_servo() -> None:
+    """unitau at 10 ms, target 0.05, 3 scenarios: the servo's gains shared by every scenario plant; the worst case
+    over the scenarios is on the target (2e-3), the law's effort at most the K-only robust optimum's, and the
+    validation set is the K-only robust design's own (the same fresh samples: the nominal design's values repeat
+    exactly), the servo design's minimum stated beside the K-only one."""
+    from fsms_design.design.optimized import RobustSpec
+
+    model = make_model("unitau", 1)
+    spec = RobustSpec(scenarios=3, validation=200, seed=3)
+    res = optimize(model, 0.05, sample_time=1e-2, robust=spec, servo=True)
+    k_only = optimize(model, 0.05, sample_time=1e-2, robust=spec)
+    rb = res.robust
+    assert rb["met"] and rb["training_worst"] >= 0.05 * (1 - TARGET_TOL)
+    assert res.servo["effort_rel"] <= res.servo["k_only_effort_rel"] * (1 + 1e-12)
+    assert res.servo["k_only_effort_rel"] == pytest.approx(k_only.design.info["effort_rel"], rel=1e-12)
+    assert rb["validation"]["nominal"]["values"] == k_only.robust["validation"]["nominal"]["values"]
+    assert rb["k_only"]["validation_min"] == k_only.robust["validation"]["robust"]["min"]
+    assert rb["validation"]["robust"]["stable_share"] == 1.0

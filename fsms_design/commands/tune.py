@@ -87,8 +87,6 @@ def _optimize(model: FsmsModel, zeta: float, angle: float, args: argparse.Namesp
         if args.seed < 0:
             raise InputError("--seed", args.seed, "an integer >= 0")
         robust = RobustSpec(scenarios=args.scenarios, validation=args.validation, seed=args.seed)
-    if args.servo and robust is not None:
-        raise InputError("--servo", True, "without --robust (the robust design optimises K only)")
     return optimize(model, zeta, q_r0=angle, sample_time=ts, estimator=args.estimator, robust=robust,
                     realistic=args.realistic, seed=max(0, args.seed), servo=args.servo)
 

@@ -91,7 +91,7 @@ validation set (drawn after the training scenarios from the same seeded generato
 the nominal optimised design.  Caps: :data:`MAX_SCENARIOS` scenarios,
 :data:`MAX_VALIDATION` validation samples, :data:`MAX_ITERATIONS` SLSQP iterations.
 
-**Servo** (``servo=True``, nominal designs).  The joint servo's PID gains ``K_p``, ``K_i``, ``K_d``
+**Servo** (``servo=True``).  The joint servo's PID gains ``K_p``, ``K_i``, ``K_d``
 (:class:`~fsms_design.controller.ServoGains`) become variables beside ``p``
 (:mod:`~fsms_design.design.servo_opt`).  They enter as log-gains relative to the designed servo,
 ``K_p = K_p0 e^{s_1}``, ``K_i = K_i0 e^{s_2}``, ``K_d + b_v = (K_d0 + b_v) e^{s_3}`` (``b_v`` the
@@ -130,7 +130,11 @@ with the designed servo, so the effort is never above it.  The result's ``servo`
 both servos (gains and rigid-joint poles), the log-gains, both efforts and the servo-alone
 facts; ``info["servo"]`` carries the gains into the gains file, which ``simulate --gains`` and
 ``loop --gains`` read (:func:`~fsms_design.design.optimized.recorded_servo`); the realistic check
-simulates the design with its servo.
+simulates the design with its servo.  With ``robust`` the servo's gains are shared by every
+scenario plant (the constraints, servo-alone ones included, hold on each), the run starts from
+the K-only robust optimum with the designed servo and keeps it unless an iterate meeting every
+constraint needs less effort; the validation set is drawn again from the seed (the K-only robust
+design's own samples) and the K-only robust result is stated beside it (``robust["k_only"]``).
 
 **Realistic check** (``realistic=True``).  The design and the classical start are simulated
 in the realistic nonlinear loop (:func:`fsms_design.sim.simulate`: default truth plant,
@@ -151,6 +155,7 @@ import scipy.optimize as so
 from numpy.typing import NDArray
 
 from ..checks import check_zeta
+from ..controller import ServoGains
 from ..errors import InputError
 from ..model import FsmsModel
 from ..prediction import LoopParts, LoopPrediction, plant_chain_model, predict_loop, predict_parts
@@ -365,7 +370,7 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
         Seed of the realistic simulation's sensor noise.
     servo
         Optimise the joint servo's PID gains ``K_p``, ``K_i``, ``K_d`` together with ``K``
-        (module docstring, "Servo"; nominal designs only).
+        (module docstring, "Servo"; with ``robust``, over the scenarios too).
 
     Returns
     -------
@@ -393,8 +398,8 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
     options = options if options is not None else DesignOptions()
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or not 1 <= max_iter <= MAX_ITERATIONS:
         raise InputError("max_iter", max_iter, f"an integer in [1, {MAX_ITERATIONS}]")
-    if not isinstance(servo, bool) or (servo and robust is not None):
-        raise InputError("servo", servo, "True or False, and False with robust (the robust design optimises K only)")
+    if not isinstance(servo, bool):
+        raise InputError("servo", servo, "True or False")
     ts = float(sample_time if sample_time is not None else model.rig.control.sample_time)
     su = _setup(model, zeta, q_r0, ts, estimator, plant_modes, options)
     history: list[dict[str, Any]] = []
@@ -408,9 +413,13 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
         p_best, robust_out = _robust_stage(model, su, zeta, robust, scen, p_nom, max_iter, history)
     sv = None
     if servo:
-        from .servo_opt import servo_stage
+        from .servo_opt import robust_servo_stage, servo_stage
 
-        sv = servo_stage(model, su, zeta, p_nom, max_iter, history)
+        if robust is None:
+            sv = servo_stage(model, su, zeta, p_nom, max_iter, history)
+        else:
+            sv, robust_out = robust_servo_stage(model, su, zeta, robust, scen, p_nom, p_best, robust_out, max_iter,
+                                                history)
         p_best = sv.p
     design, start, pred, start_pred = _result(model, su, zeta, p_best, history, robust_out, options, t_begin,
                                               None if sv is None else sv.family)
@@ -604,8 +613,13 @@ def _scenarios(model: FsmsModel, p_modes: int, tinv: Array, ts: float, estimator
 
 
 def _validate(model: FsmsModel, p_modes: int, tinv: Array, ts: float, estimator: str, q_r0: float, spec: RobustSpec,
-              scen: Mapping[str, Any], p_nom: Array, p_rob: Array, prob: _Problem, met: bool) -> dict[str, Any]:
-    """Both designs on a fresh validation set: least design-mode damping per sample (unstable: its ζ < 0 or NaN)."""
+              scen: Mapping[str, Any], p_nom: Array, p_rob: Array, prob: _Problem, met: bool,
+              servo: ServoGains | None = None) -> dict[str, Any]:
+    """Both designs on a fresh validation set: least design-mode damping per sample (unstable: its ζ < 0 or NaN).
+
+    ``p_nom``, ``p_rob``: the variables of ``prob`` (their first ``2n + 2`` entries are the law's
+    gains); ``servo``: the robust design's servo when optimised (the nominal design keeps the designed one).
+    """
     from ..robustness import perturbed_rig, sample_factors
 
     keys = scen["keys"]
@@ -617,7 +631,8 @@ def _validate(model: FsmsModel, p_modes: int, tinv: Array, ts: float, estimator:
         plant = FsmsModel(perturbed_rig(model.rig, keys, row), p_modes)
         parts = replace(fam0.parts, plant_chain=_chain(plant, fam0.parts, q_r0))
         for lab, p in (("nominal", p_nom), ("robust", p_rob)):
-            pred = predict_parts(replace(parts, gain=p @ tinv), plant, model.n)
+            sv = parts.servo if servo is None or lab == "nominal" else servo
+            pred = predict_parts(replace(parts, gain=p[: tinv.shape[0]] @ tinv, servo=sv), plant, model.n)
             vals[lab].append(pred.design_zeta if pred.stable else -abs(pred.design_zeta))
             stable[lab].append(pred.stable)
 

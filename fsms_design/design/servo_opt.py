@@ -10,7 +10,7 @@ servo-alone constraints (:class:`ServoProblem`) and the stage that solves it (:f
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -22,7 +22,8 @@ from ..errors import InputError
 from ..model import FsmsModel
 from ..prediction import LoopParts, one_period_map
 from .loop_family import SHARPNESS, LoopEval, LoopFamily
-from .optimize import RATE_SHARE, _accepted, _Problem, _Setup, _solve
+from .optimize import RATE_SHARE, TARGET_TOL, _accepted, _Problem, _Setup, _solve
+from .optimized import RobustSpec
 from .result import DesignResult, _thaw
 
 Array = NDArray[np.float64]
@@ -310,7 +311,7 @@ def servo_stage(model: FsmsModel, su: _Setup, zeta: float, p_nom: Array, max_ite
     """
     loop = servo_loop(su.fam, su.p_scale)
     prob = ServoProblem(loop, su.open_zeta, zeta, su.sigma_min, su.p_scale)
-    bounds = [*su.bounds, *((lo * loop.s_unit, hi * loop.s_unit) for lo, hi in loop.space.bounds())]
+    bounds = _bounds(su, loop)
     zero = np.zeros(len(SERVO_VARIABLES))
     k_only = np.r_[p_nom, zero]
     found: list[Array] = []
@@ -324,10 +325,54 @@ def servo_stage(model: FsmsModel, su: _Setup, zeta: float, p_nom: Array, max_ite
     best = min(found, key=prob.effort) if found else k_only
     if prob.effort(best) > prob.effort(k_only):
         best = k_only
+    return _outcome(model, prob, best, k_only)
+
+
+def _bounds(su: _Setup, loop: ServoLoop) -> list[tuple[float, float]]:
+    """The law's box and the servo's, in the optimiser's variables ``[p, u]``."""
+    return [*su.bounds, *((lo * loop.s_unit, hi * loop.s_unit) for lo, hi in loop.space.bounds())]
+
+
+def _outcome(model: FsmsModel, prob: ServoProblem, best: Array, k_only: Array) -> ServoOutcome:
+    """The :class:`ServoOutcome` of the variables ``best`` (``k_only``: the K-only optimum beside it)."""
+    loop = prob.loop
     p, s = best[: loop.nk], loop.log_gains(best)
-    fam_s = replace(loop.family_at(s), sharpness=su.fam.sharpness)
-    block = _block(model, loop, prob, best, k_only)
-    return ServoOutcome(p, s, loop.space.gains(s), loop.space.designed, fam_s, block)
+    fam_s = replace(loop.family_at(s), sharpness=loop.fam.sharpness)
+    return ServoOutcome(p, s, loop.space.gains(s), loop.space.designed, fam_s, _block(model, loop, prob, best, k_only))
+
+
+def robust_servo_stage(model: FsmsModel, su: _Setup, zeta: float, spec: RobustSpec, scen: Mapping[str, Any],
+                       p_nom: Array, p_rob: Array, robust_out: Mapping[str, Any], max_iter: int,
+                       history: list[dict[str, Any]]) -> tuple[ServoOutcome, dict[str, Any]]:
+    """The robust design with the servo: least effort with the damping constraints on every scenario.
+
+    From the K-only robust optimum ``p_rob`` with the designed servo (where it met the target;
+    otherwise it is kept: the worst case could not be raised by ``K`` alone and the servo is not
+    searched).  An iterate meeting every constraint (to ``TARGET_TOL``) below the K-only robust
+    effort is taken, else the K-only robust optimum.  The validation set is drawn again from the
+    same seed (the same samples as the K-only robust design's) and the nominal design (K-only,
+    designed servo) is validated beside the result.
+    """
+    from ..robustness import sample_factors
+    from .optimize import _spreads, _validate
+
+    loops = [servo_loop(f, su.p_scale) for f in [su.fam, *scen["families"]]]
+    prob = ServoProblem(loops, [su.open_zeta, *scen["open"]], zeta, su.sigma_min, su.p_scale)
+    zero = np.zeros(len(SERVO_VARIABLES))
+    k_only, best = np.r_[p_rob, zero], np.r_[p_rob, zero]
+    if robust_out["met"]:
+        x, its = _solve(prob, k_only, _bounds(su, loops[0]), max_iter, history, "robust, servo")
+        ok = [c for c in [x, *its] if prob.violation(c) <= TARGET_TOL]
+        if ok and prob.effort(min(ok, key=prob.effort)) < prob.effort(k_only):
+            best = min(ok, key=prob.effort)
+    rng = np.random.default_rng(spec.seed)
+    sample_factors(_spreads(model, spec), int(spec.scenarios), rng)  # the training draws: rng as the K-only's was
+    out = _validate(model, su.plant.n, su.tinv, su.fam.sample_time, su.estimator, su.dm.q_r0, spec,
+                    {**scen, "rng": rng}, np.r_[p_nom, zero], best, prob, bool(robust_out["met"]),
+                    servo=loops[0].space.gains(loops[0].log_gains(best)))
+    out["k_only"] = {"training_worst": robust_out["training_worst"],
+                     "validation_min": robust_out["validation"]["robust"]["min"]}
+    return _outcome(model, prob, best, k_only), out
 
 
 def _block(model: FsmsModel, loop: ServoLoop, prob: ServoProblem, x: Array, k_only: Array) -> dict[str, Any]:
