@@ -116,6 +116,53 @@ validation set (drawn after the training scenarios from the same seeded generato
 the nominal optimised design.  Caps: :data:`MAX_SCENARIOS` scenarios,
 :data:`MAX_VALIDATION` validation samples, :data:`MAX_ITERATIONS` SLSQP iterations.
 
+**Servo** (``servo=True``).  The joint servo's PID gains ``K_p``, ``K_i``, ``K_d``
+(:class:`~fsms_design.controller.ServoGains`) become variables beside ``p``
+(:mod:`~fsms_design.design.servo_opt`).  They enter as log-gains relative to the designed servo,
+``K_p = K_p0 e^{s_1}``, ``K_i = K_i0 e^{s_2}``, ``K_d + b_v = (K_d0 + b_v) e^{s_3}`` (``b_v`` the
+motor's own damping: the third is the servo-held joint's whole rate coefficient, the ``s²``
+coefficient of the servo's polynomial), so ``K_p, K_i > 0``; the bounds are a factor
+:data:`~fsms_design.design.servo_opt.SERVO_RANGE` either way and ``K_d >= 0``.  The optimiser's
+servo variables are ``u = ‖p_0‖ s`` (a unit of ``u`` moves a gain about as much, relatively, as a
+unit of ``p`` moves the law).  The feed-forwards ``k_v``, ``k_a``, ``k_c`` are the model's (the rigid
+joint's voltage per rate, per acceleration, the Coulomb voltage) and stay; the anti-windup time
+follows the gains (:meth:`~fsms_design.controller.ServoGains.with_pid`).
+
+``M`` is affine in ``p`` at every servo, ``M(p, g) = M_0(g) + Σ p_i E_i(g)``, but not in the
+log-gains.  Its derivatives in the servo's gains are central differences *of the map*
+(:data:`~fsms_design.design.servo_opt.FD_STEP` relative): with one servo sample per controller
+sample (``m = 1``, every preset) the map is affine in ``(K_p, K_i, K_d)`` too, with no product of
+a PID gain and the law's demand (the demand reaches the voltage through the fixed feed-forwards
+only), so the difference is exact, computed once, and ``M_0(g)`` follows without rebuilding the
+map (checked against the map built block by block to 1e-11 in the tests); with ``m > 1`` the map
+is a polynomial of degree ``m`` in the gains and is rebuilt at each servo, the differences then
+carrying a truncation error ~1e-8 relative.  The eigenvalue derivatives are the same exact
+formula ``wᴴ (∂M/∂x_j) v / wᴴ v``: each evaluation uses the family that is exact at the iterate
+and tangent to ``M`` in ``u`` there.
+
+Constraints: those of the problem above on the loop with the law (the damping of each mode,
+the unmodelled modes' 95 % with ``ζ_k(0)`` of the *designed* servo, the decay ``σ_min`` of the
+other movable poles: the joint regulation's bandwidth and margin), and the servo *by itself*,
+the loop without vibration gain: each plant mode keeps :data:`RATE_SHARE` of its damping with
+the designed servo, and the movable non-beam poles (those some servo gain moves: not the
+reference generator's, the estimator's, the filters it only reads) decay at least at
+``σ_servo``, :data:`RATE_SHARE` of the slowest of them with the designed servo.  The objective is
+the law's effort ``‖p‖²/‖p_0‖²`` (the servo's gains cost nothing: its box bounds them).  The run
+starts from the K-only optimum (itself found from the best classical start) with the designed
+servo, and again from the classical start where no iterate is confirmed by the loop prediction;
+an answer above the K-only optimum's effort (a local optimum) gives way to the K-only optimum
+with the designed servo, so the effort is never above it.  The result's ``servo`` block has
+both servos (gains and rigid-joint poles), the log-gains, both efforts and the servo-alone
+facts; ``info["servo"]`` carries the gains into the gains file, which ``simulate --gains`` and
+``loop --gains`` read (:func:`~fsms_design.design.optimized.recorded_servo`); the realistic check
+simulates the design with its servo.  With ``robust`` the servo's gains are shared by every
+scenario plant (the constraints, servo-alone ones included, hold on each), the run starts from
+the K-only robust optimum with the designed servo and keeps it unless an iterate meeting every
+constraint needs less effort; the validation set is drawn again from the seed (the K-only robust
+design's own samples) and the K-only robust result is stated beside it (``robust["k_only"]``).
+The servo stage starts from the SLSQP answer: the peak stage and the tip-decay search (above)
+are not run with ``servo`` (its target is the named mode's damping).
+
 **Realistic check** (``realistic=True``).  The design and the classical start are simulated
 in the realistic nonlinear loop (:func:`fsms_design.sim.simulate`: default truth plant,
 converters, noise, the chosen estimator) after a pluck, and the damping is fitted to the tip
@@ -136,6 +183,7 @@ import scipy.optimize as so
 from numpy.typing import NDArray
 
 from ..checks import check_zeta
+from ..controller import ServoGains
 from ..errors import InputError
 from ..model import FsmsModel
 from ..prediction import LoopParts, LoopPrediction, plant_chain_model, predict_loop, predict_parts
@@ -244,6 +292,19 @@ class _Problem:
         """Least design-mode damping over the families."""
         return float(min(np.min(ev.zeta[: self.n]) for ev in self.evals(p)))
 
+    def effort(self, p: Array) -> float:
+        """``‖p‖ / ‖p_0‖`` of the law's gains (the variables without ``t``)."""
+        return float(np.linalg.norm(p) / self.p_scale)
+
+    def parts(self, p: Array) -> LoopParts:
+        """The loop's parts at the variables ``p`` (the nominal family's)."""
+        fam = self.fams[0]
+        return replace(fam.parts, gain=fam.gain(p))
+
+    def extra(self, p: Array) -> dict[str, Any]:
+        """More of an iterate for the history (none here; the servo problem adds its log-gains)."""
+        return {}
+
 
 def _solve(prob: _Problem, x0: Array, bounds: Sequence[tuple[float, float]], max_iter: int,
            history: list[dict[str, Any]], stage: str) -> tuple[Array, list[Array]]:
@@ -259,7 +320,7 @@ def _solve(prob: _Problem, x0: Array, bounds: Sequence[tuple[float, float]], max
         iterates.append(x)
         history.append({"stage": stage, "iteration": len(history), "objective": prob.objective(x)[0],
                         "least_design_zeta": prob.worst(p), "violation": prob.violation(x),
-                        "effort": float(np.linalg.norm(p) / prob.p_scale)})
+                        "effort": prob.effort(p), **prob.extra(p)})
 
     record(x0)
     res = so.minimize(prob.objective, x0, jac=True, method="SLSQP", bounds=bounds, callback=record,
@@ -319,7 +380,7 @@ def _reach_high(fam_list: Sequence[LoopFamily], open_zeta: Sequence[Array], sigm
 def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: float | None = None,
              estimator: str = "kalman", plant_modes: int | None = None, robust: RobustSpec | None = None,
              realistic: bool = False, options: DesignOptions | None = None, max_iter: int = 100,
-             seed: int = 0) -> OptimizedDesign:
+             seed: int = 0, servo: bool = False) -> OptimizedDesign:
     """Gains whose sampled loop damps the beam to ``zeta`` at least effort (module docstring).
 
     Parameters
@@ -346,6 +407,9 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
         SLSQP iterations per stage (at most :data:`MAX_ITERATIONS`).
     seed
         Seed of the realistic simulation's sensor noise.
+    servo
+        Optimise the joint servo's PID gains ``K_p``, ``K_i``, ``K_d`` together with ``K``
+        (module docstring, "Servo"; with ``robust``, over the scenarios too).
 
     Returns
     -------
@@ -373,6 +437,8 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
     options = options if options is not None else DesignOptions()
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or not 1 <= max_iter <= MAX_ITERATIONS:
         raise InputError("max_iter", max_iter, f"an integer in [1, {MAX_ITERATIONS}]")
+    if not isinstance(servo, bool):
+        raise InputError("servo", servo, "True or False")
     ts = float(sample_time if sample_time is not None else model.rig.control.sample_time)
     su = _setup(model, zeta, q_r0, ts, estimator, plant_modes, options)
     history: list[dict[str, Any]] = []
@@ -380,23 +446,38 @@ def optimize(model: FsmsModel, zeta: float, *, q_r0: float = 0.0, sample_time: f
         high, _ = _reach_high([su.fam], [su.open_zeta], su.sigma_min, su.p0, su.p_scale, su.bounds, [], zeta)
         raise _unreachable(su, zeta, high, robust is not None)
     p_best = p_nom = _nominal(su, zeta, max_iter, history, robust is not None)
-    tip = None if robust is not None else _tip_target(su, zeta, p_nom, max_iter)
-    if tip is not None:
-        p_best = p_nom = tip["p"]
-    elif robust is None:
-        p_best = p_nom = _peak_stage(su, zeta, p_nom, max_iter, history)
+    tip = None
+    if robust is None and not servo:  # the servo stage's target is the named mode's damping (module docstring)
+        p_nom, tip = _tip_or_peak(su, zeta, p_nom, max_iter, history)
+        p_best = p_nom
     robust_out: dict[str, Any] | None = None
     if robust is not None:
         scen = _scenarios(model, su.plant.n, su.tinv, ts, estimator, su.dm.q_r0, robust, su.p0, su.sigma_min)
         p_best, robust_out = _robust_stage(model, su, zeta, robust, scen, p_nom, max_iter, history)
-    design, start, pred, start_pred = _result(model, su, zeta, p_best, history, robust_out, options, t_begin, tip)
+    sv = None
+    if servo:
+        from .servo_opt import robust_servo_stage, servo_stage
+
+        if robust is None:
+            sv = servo_stage(model, su, zeta, p_nom, max_iter, history)
+        else:
+            sv, robust_out = robust_servo_stage(model, su, zeta, robust, scen, p_nom, p_best, robust_out, max_iter,
+                                                history)
+        p_best = sv.p
+    design, start, pred, start_pred = _result(model, su, zeta, p_best, history, robust_out, options, t_begin,
+                                              None if sv is None else sv.family, tip)
     realised = start_realised = None
+    if sv is not None:
+        from .servo_opt import attach
+
+        design = attach(design, sv)
     if realistic:
-        realised = realised_damping(model, design.K, pred, estimator=estimator, q_r0=su.dm.q_r0, seed=seed)
+        realised = realised_damping(model, design.K, pred, estimator=estimator, q_r0=su.dm.q_r0, seed=seed,
+                                    servo=None if sv is None else sv.servo)
         start_realised = realised_damping(model, start.K, start_pred, estimator=estimator, q_r0=su.dm.q_r0,
                                           seed=seed)
     return OptimizedDesign(design, start, pred, start_pred, (su.low, None), tuple(history), realised, start_realised,
-                           robust_out, time.perf_counter() - t_begin)
+                           robust_out, time.perf_counter() - t_begin, None if sv is None else sv.block)
 
 
 @dataclass(frozen=True)
@@ -484,26 +565,30 @@ def _robust_stage(model: FsmsModel, su: _Setup, zeta: float, robust: RobustSpec,
 
 def _result(model: FsmsModel, su: _Setup, zeta: float, p_best: Array, history: Sequence[Mapping[str, Any]],
             robust_out: Mapping[str, Any] | None, options: DesignOptions, t_begin: float,
+            servo_fam: LoopFamily | None = None,
             tip: Mapping[str, Any] | None = None) -> tuple[DesignResult, DesignResult, LoopPrediction, LoopPrediction]:
     """The design result (verdict on the loop), the start with its loop effort, and both loop predictions.
 
+    ``servo_fam``: the loop family at an optimised servo (the design's loop; the start keeps the designed servo).
     ``tip``: the tip-decay search's answer (:func:`_tip_target`); the prediction is then its fit.
     """
     from .core import analyse
 
     ts, q0, est = su.fam.sample_time, su.dm.q_r0, su.estimator
+    fam = su.fam if servo_fam is None else servo_fam
     K = p_best @ su.tinv
     g_p, g_d = su.dm.gains_from_k(K)
-    pred = predict_loop(model, K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
+    pred = predict_loop(model, K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0,
+                        servo=None if servo_fam is None else servo_fam.parts.servo)
     start_pred = predict_loop(model, su.start.K, plant_modes=su.plant.n, estimator=est, sample_time=ts, q_r0=q0)
-    ev = su.fam.evaluate(p_best, grad=False)
-    fit = linear_fit_damping(replace(su.fam.parts, gain=K), su.plant, pluck_duration(pred)) if pred.stable else None
+    ev = fam.evaluate(p_best, grad=False)
+    fit = linear_fit_damping(replace(fam.parts, gain=K), su.plant, pluck_duration(pred)) if pred.stable else None
     info: dict[str, Any] = {
         "start_method": su.start.method, "sample_time_s": ts, "estimator": est, "plant_modes": su.plant.n,
         "sigma_min_1_s": su.sigma_min, "slowest_other_rate_1_s": -ev.max_rate, "reachable_low": su.low,
         "effort_rel": float(np.linalg.norm(p_best) / su.p_scale), "p": p_best.tolist(),
         "open_loop_zeta": su.open_zeta.tolist(), "loop_zeta": ev.zeta.tolist(),
-        "loop_peak_accel_per_mm": loop_peak_accel(su.fam, p_best), "iterations": len(history),
+        "loop_peak_accel_per_mm": loop_peak_accel(fam, p_best), "iterations": len(history),
         "robust": robust_out is not None, "linear_fit_zeta": fit, **_basis(pred, fit, tip),
         "warnings": _warnings(pred, zeta, robust_out, fit, tip),
     }
@@ -515,6 +600,16 @@ def _result(model: FsmsModel, su: _Setup, zeta: float, p_best: Array, history: S
     design = replace(design, achieved_min_damping=info["predicted_zeta"], info=info)
     start = replace(su.start, info={**su.start.info, "loop_peak_accel_per_mm": loop_peak_accel(su.fam, su.p0)})
     return design, start, pred, start_pred
+
+
+def _tip_or_peak(su: _Setup, zeta: float, p_nom: Array, max_iter: int,
+                 history: list[dict[str, Any]]) -> tuple[Array, dict[str, Any] | None]:
+    """After the least-effort answer: the tip-decay search where the tip does not show the named mode, else the
+    peak stage (module docstring); the design's gains and the search's answer (``None``: not searched)."""
+    tip = _tip_target(su, zeta, p_nom, max_iter)
+    if tip is not None:
+        return tip["p"], tip
+    return _peak_stage(su, zeta, p_nom, max_iter, history), None
 
 
 def _peak_stage(su: _Setup, zeta: float, p: Array, max_iter: int, history: list[dict[str, Any]]) -> Array:
@@ -699,11 +794,11 @@ def _accepted(prob: _Problem, fam: LoopFamily, candidates: Sequence[Array], targ
     the well-damped pair carries the name; such a point is rejected.  ``None``: no candidate passes.
     """
     first, *rest = (np.asarray(x, float) for x in candidates)
-    order = [first, *sorted(rest, key=lambda x: float(x @ x))]
+    order = [first, *sorted(rest, key=prob.effort)]
     for p in order:
         if prob.violation(p) > TARGET_TOL:
             continue
-        pred = predict_parts(replace(fam.parts, gain=fam.gain(p)), fam.plant, fam.design_modes)
+        pred = predict_parts(prob.parts(p), fam.plant, fam.design_modes)
         if pred.stable and any(m.designed for m in pred.modes) and pred.design_zeta >= target * (1.0 - TARGET_TOL):
             return p
     return None
@@ -747,8 +842,13 @@ def _scenarios(model: FsmsModel, p_modes: int, tinv: Array, ts: float, estimator
 
 
 def _validate(model: FsmsModel, p_modes: int, tinv: Array, ts: float, estimator: str, q_r0: float, spec: RobustSpec,
-              scen: Mapping[str, Any], p_nom: Array, p_rob: Array, prob: _Problem, met: bool) -> dict[str, Any]:
-    """Both designs on a fresh validation set: least design-mode damping per sample (unstable: its ζ < 0 or NaN)."""
+              scen: Mapping[str, Any], p_nom: Array, p_rob: Array, prob: _Problem, met: bool,
+              servo: ServoGains | None = None) -> dict[str, Any]:
+    """Both designs on a fresh validation set: least design-mode damping per sample (unstable: its ζ < 0 or NaN).
+
+    ``p_nom``, ``p_rob``: the variables of ``prob`` (their first ``2n + 2`` entries are the law's
+    gains); ``servo``: the robust design's servo when optimised (the nominal design keeps the designed one).
+    """
     from ..robustness import perturbed_rig, sample_factors
 
     keys = scen["keys"]
@@ -760,7 +860,8 @@ def _validate(model: FsmsModel, p_modes: int, tinv: Array, ts: float, estimator:
         plant = FsmsModel(perturbed_rig(model.rig, keys, row), p_modes)
         parts = replace(fam0.parts, plant_chain=_chain(plant, fam0.parts, q_r0))
         for lab, p in (("nominal", p_nom), ("robust", p_rob)):
-            pred = predict_parts(replace(parts, gain=p @ tinv), plant, model.n)
+            sv = parts.servo if servo is None or lab == "nominal" else servo
+            pred = predict_parts(replace(parts, gain=p[: tinv.shape[0]] @ tinv, servo=sv), plant, model.n)
             vals[lab].append(pred.design_zeta if pred.stable else -abs(pred.design_zeta))
             stable[lab].append(pred.stable)
 
