@@ -8,7 +8,8 @@ the Kalman filter and the Eq. 28 law with the IMSC gains and joint regulation, a
 
 - *loop*: the compiled realistic loop (after a first, compiling run) against the per-sample
   ``solve_ivp`` loop of benchmark 2 on the *same* truth plant (numpy controller, scipy RK45
-  at its default tolerances), paired rounds; the target is the real-time factor.
+  at its default tolerances), paired rounds; the target is the real-time factor of the
+  ``duration`` run, one more runner of the same rounds (its repetitions spread over the benchmark).
 - *prediction*: the exact linear prediction of that loop (:mod:`fsms_design.prediction`):
   the one-period map of a design, its eigenvalues and the named beam modes, with the
   estimator and servo built once (what an optimiser or a Monte Carlo over gains does), and
@@ -36,6 +37,9 @@ from ..sim import RealisticLoop, SimulationSpec, build_loop, simulate
 from .common import resolve_rig
 from .numpy_models import per_sample_solve_ivp_loop
 from .timing import Target, alternate, summary, timed
+
+#: Name of the long (``duration``) run among the alternating runners.
+LONG_RUN = "workbench-long"
 
 
 @dataclass(frozen=True)
@@ -114,13 +118,17 @@ def run(cfg: TruthConfig, progress: Callable[[str], None] | None = None) -> tupl
     spec = _spec(model, law, cfg.duration)
     say(f"truth: first run on the {spec.plant_order.modes}-mode truth plant (may compile)")
     first = timed(lambda: simulate(spec))
+    # the long run is one runner of the rounds: its repetitions are spread over the whole benchmark,
+    # so a slow spell of a shared machine (measured: 282x-357x for the same code within minutes)
+    # weighs on one of them, not on all
     loop_rounds = alternate({"workbench-compiled": lambda: simulate(_spec(model, law, cfg.peer_duration)),
                              "per-sample-solve_ivp": lambda: per_sample_solve_ivp_loop(
-                                 build_loop(_spec(model, law, cfg.peer_duration)), law, rtol=1e-3, atol=1e-6)},
+                                 build_loop(_spec(model, law, cfg.peer_duration)), law, rtol=1e-3, atol=1e-6),
+                             LONG_RUN: lambda: simulate(spec)},
                             cfg.rounds, lambda m: say(f"truth, {cfg.peer_duration:g} s: {m}"))
-    long_runs = [timed(lambda: simulate(spec)) for _ in range(cfg.rounds)]
-    rtf = cfg.duration / summary([t.wall_s for t in long_runs])["median"]
-    rtf_cpu = cfg.duration / summary([t.cpu_s for t in long_runs])["median"]  # the run on a core of its own
+    long_wall, long_cpu = loop_rounds.wall[LONG_RUN], loop_rounds.cpu[LONG_RUN]
+    rtf = cfg.duration / summary(list(long_wall))["median"]
+    rtf_cpu = cfg.duration / summary(list(long_cpu))["median"]  # the run on a core of its own
     if not math.isfinite(rtf):
         raise RuntimeError("truth: no finite run time")
     pred, ms = _prediction_timing(cfg, model, law, spec, say)
@@ -139,8 +147,8 @@ def run(cfg: TruthConfig, progress: Callable[[str], None] | None = None) -> tupl
         "first_run_s": first.wall_s, "backend": first.value.backend,
         "loop": {"times_s": {k: loop_rounds.stats(k) for k in loop_rounds.order},
                  "ratio": loop_rounds.ratio_stats("per-sample-solve_ivp", "workbench-compiled"),
-                 "long_run_wall_s": summary([t.wall_s for t in long_runs]), "real_time_factor": rtf,
-                 "long_run_cpu_s": summary([t.cpu_s for t in long_runs]), "real_time_factor_cpu": rtf_cpu,
+                 "long_run_wall_s": summary(list(long_wall)), "real_time_factor": rtf,
+                 "long_run_cpu_s": summary(list(long_cpu)), "real_time_factor_cpu": rtf_cpu,
                  "substeps": first.value.info.get("substeps")},
         "prediction_ms": ms, "python_control_vs_prediction": pred["ratio"],
         "prediction": pred["result"],
