@@ -160,8 +160,11 @@ class DenseMpc(MpcController):
         self._pred_off = (cq.offset @ s_inv.T).reshape(-1) - self._pred_map @ x_eq + np.tile(x_eq, n_h + 1)
         self._input_map = np.matmul(s_inv, cq.gamma).reshape(-1, n_h)  # physical states per input
         self._hess = np.array(cq.hessian)  # writable copies: DAQP takes buffers it may write
-        self._g = np.array(cq.g)
-        self._rows = np.vstack([np.eye(n_h), cq.g])  # every row of the QP: [I; G]
+        if getattr(self, "_rows", None) is None or self._rows.shape != (m, n_h):
+            self._rows = np.zeros((m, n_h))  # every row of the QP, [I; G]: the identity written once
+            self._rows[:n_h] = np.eye(n_h)
+        self._rows[n_h:] = cq.g
+        self._g = self._rows[n_h:]  # the soft rows DAQP takes (a contiguous block of them)
         self._new_matrices = True  # H and G to hand to the workspace at the next solve
 
     def _setup(self) -> None:
