@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fsms_design.bench import continuous, design_rate, mpc_step, sampled, truth_plant
+from fsms_design.bench import continuous, design_rate, mpc_step, optimize_speed, sampled, truth_plant
 from fsms_design.bench.numpy_models import IdealLoopRhs, PlantRhs, per_sample_solve_ivp_loop
 from fsms_design.bench.timing import Rounds, Target, alternate, first_passing, summary, tail_summary
 from fsms_design.controller import Eq28Law, LinearLaw, law_from_design
@@ -312,6 +312,7 @@ def _tiny_sizes(quick: bool = False, config: object = None) -> object:
         design_rate.DesignConfig(config=rig, n=1, targets=2, methods=("imsc", "place"), mc_quick=True,
                                  mc_samples=4, mc_batch=2),
         truth_plant.TruthConfig(config=rig, n=1, duration=0.05, peer_duration=0.02, rounds=1, predictions=2),
+        optimize_speed.OptimizeConfig(config=rig, n=1, sample_times=(0.01,), rounds=1, scenarios=2),
     )
 
 
@@ -324,9 +325,11 @@ def test_bench_command_end_to_end(monkeypatch: pytest.MonkeyPatch, tmp_path, cap
     assert main(["bench", "--quick", "--json", "--out", str(tmp_path / "out")]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["format"] == "fsms-design-bench" and out["quick"] is True
-    assert [b["name"] for b in out["benchmarks"]] == ["continuous", "sampled", "mpc", "design", "truth"]
+    assert [b["name"] for b in out["benchmarks"]] == ["continuous", "sampled", "mpc", "design", "truth", "optimize"]
     assert all("error" not in b for b in out["benchmarks"]), [b.get("error") for b in out["benchmarks"]]
-    assert out["targets_total"] == len(out["targets"]) == 16
+    assert out["targets_total"] == len(out["targets"]) == 18
+    opt = out["benchmarks"][5]  # each optimum was on target on its own loop prediction, so its time counts
+    assert all(opt["accuracy"]["met"].values()) and all(t["measured"] is not None for t in out["targets"][-2:])
     for t in out["targets"]:
         assert {"name", "target", "measured", "met"} <= set(t)
         assert isinstance(t["met"], bool)

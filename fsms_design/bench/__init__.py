@@ -1,6 +1,6 @@
 """Benchmarks against the tools users would otherwise use (``fsms-design bench``, ``make bench``).
 
-Five benchmarks, each a module with a frozen size description and ``run(config, progress)``
+Six benchmarks, each a module with a frozen size description and ``run(config, progress)``
 returning its JSON section and its :class:`~fsms_design.bench.timing.Target` list:
 
 1. :mod:`.continuous` — the continuous-time closed loop vs python-control and scipy;
@@ -11,7 +11,8 @@ returning its JSON section and its :class:`~fsms_design.bench.timing.Target` lis
 4. :mod:`.design_rate` — a damping-target sweep and the robustness Monte Carlo on 1 and 2 processes;
 5. :mod:`.truth_plant` — the realistic loop on the default truth plant (real-time factor, against
    the per-sample ``solve_ivp`` loop) and the exact loop prediction (against linearising the
-   simulator numerically).
+   simulator numerically);
+6. :mod:`.optimize_speed` — the loop-aware gain optimisation, nominal and robust (no peer).
 
 Every section states the problem size, the accuracy check, the repetitions, median and
 spread of the times, and pair-by-pair ratios of alternated runs (:mod:`.timing`).
@@ -37,11 +38,11 @@ from typing import Any
 from ..errors import InputError
 from ..io import OutputSet, finite_jsonable
 from ..provenance import git_commit, package_versions
-from . import continuous, design_rate, mpc_step, sampled, truth_plant
+from . import continuous, design_rate, mpc_step, optimize_speed, sampled, truth_plant
 from .timing import Target
 
 #: Benchmark names in run order.
-BENCHMARKS: tuple[str, ...] = ("continuous", "sampled", "mpc", "design", "truth")
+BENCHMARKS: tuple[str, ...] = ("continuous", "sampled", "mpc", "design", "truth", "optimize")
 #: Report format marker.
 FORMAT = "fsms-design-bench"
 FORMAT_VERSION = 1
@@ -56,6 +57,7 @@ class Sizes:
     mpc: mpc_step.MpcConfig
     design: design_rate.DesignConfig
     truth: truth_plant.TruthConfig
+    optimize: optimize_speed.OptimizeConfig
 
 
 def sizes(quick: bool = False, config: str | None = None) -> Sizes:
@@ -67,15 +69,16 @@ def sizes(quick: bool = False, config: str | None = None) -> Sizes:
             mpc_step.MpcConfig(config=config, duration=1.0),
             design_rate.DesignConfig(config=config, targets=10, mc_quick=True),
             truth_plant.TruthConfig(config=config, duration=4.0, peer_duration=0.5, rounds=2, predictions=10),
+            optimize_speed.quick(config),
         )
     return Sizes(continuous.ContinuousConfig(config=config), sampled.SampledConfig(config=config),
                  mpc_step.MpcConfig(config=config), design_rate.DesignConfig(config=config),
-                 truth_plant.TruthConfig(config=config))
+                 truth_plant.TruthConfig(config=config), optimize_speed.OptimizeConfig(config=config))
 
 
 _RUNNERS: dict[str, Callable[..., tuple[dict[str, Any], list[Target]]]] = {
     "continuous": continuous.run, "sampled": sampled.run, "mpc": mpc_step.run, "design": design_rate.run,
-    "truth": truth_plant.run,
+    "truth": truth_plant.run, "optimize": optimize_speed.run,
 }
 
 #: Targets of each benchmark by name (listed as not met when the benchmark fails).
