@@ -300,3 +300,25 @@ def test_a_wrong_solver_answer_is_refused(weak: MpcDescription, change: object) 
     assert st["fallbacks"]["shifted_plan"] == 1 and "stationarity" in c.last_failure
     c.command(x, 3 * ts)  # a new workspace after the rejection: solved again
     assert c.stats()["tolerance_met_per_step"][-1] is True
+
+
+@pytest.mark.parametrize("cls", [DenseMpc, DenseLtvMpc])
+def test_a_plans_lazy_states_survive_later_steps_and_pickle(cls: type) -> None:
+    """A plan's states are computed when read: read after three more steps (the LTV passes rebuild the maps) they
+    are those read at once by a twin controller, bit for bit, and the plan pickles (study workers return data)."""
+    import pickle
+
+    d = MpcDescription.from_rig(make_model("unitau", 2), joint_limit=1.0, horizon=15, sample_time=0.01)
+    step = accel_step(d.model, d.settings.sample_time)
+    late, twin, early = cls(d), cls(d), []
+    x, plans = pluck_state(d.model, 0.05, 0.8) + np.r_[0, 0, 0, 2.0, 0, 0], []
+    for k in range(4):
+        t = k * d.settings.sample_time
+        late.command(x, t)
+        twin.command(x, t)
+        plans.append(late.plan)
+        early.append(np.array(twin.plan.x))
+        x = np.asarray(step(x, float(late.plan.u[0]))).ravel()
+    for plan, x_early in zip(plans, early, strict=True):
+        np.testing.assert_array_equal(plan.x, x_early)  # same code, same inputs: identical, not merely close
+        np.testing.assert_array_equal(pickle.loads(pickle.dumps(plan)).x, x_early)

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import daqp
@@ -208,16 +209,12 @@ class DenseMpc(MpcController):
         return Plan(t0=t, u=v * self._sigma_u, states=self._prediction(x_hat, v), slack_max=slack, iterations=its)
 
     def _prediction(self, x_hat: Array, v: Array) -> Callable[[], Array]:
-        """The plan's states ``(N+1, nx)``, computed when they are first read (most steps never read them)."""
-        pred, off, inputs, x0 = self._pred_map, self._pred_off, self._input_map, x_hat.copy()
+        """The plan's states ``(N+1, nx)``, computed when they are first read (most steps never read them).
 
-        def states() -> Array:
-            x = pred @ x0
-            x += off
-            x += inputs @ v
-            return x.reshape(-1, x0.size)
-
-        return states
+        A :func:`functools.partial` of a module function, not a closure: the plan still pickles, and
+        it holds this step's maps (a later LTV pass binds new arrays, it does not write these).
+        """
+        return partial(_predicted_states, self._pred_map, self._pred_off, self._input_map, x_hat.copy(), v.copy())
 
     def _send(self, rho: float) -> None:
         """Hand the step's data to the workspace (a new one after a rejection or at the first step)."""
@@ -306,3 +303,11 @@ class DenseMpc(MpcController):
         p = np.asarray(d.terminal_weight)
         return float(np.einsum("ki,ij,kj->", s[:-1], q, s[:-1]) + s[-1] @ p @ s[-1] + r * v @ v
                      + d.slack_weight(s0) * e.sum() + d.settings.slack_l2 * e @ e)
+
+
+def _predicted_states(pred: Array, off: Array, inputs: Array, x0: Array, v: Array) -> Array:
+    """Physical predicted states ``(N+1, nx)``: ``S⁻¹ Φ_k S x̂ + offsets + S⁻¹ Γ_k v`` (:meth:`DenseMpc._load_maps`)."""
+    x = pred @ x0
+    x += off
+    x += inputs @ v
+    return x.reshape(-1, x0.size)
