@@ -292,3 +292,19 @@ def test_regress_rederives_an_optimised_gains_file(tmp_path, capsys) -> None:
     assert main(["regress", str(path), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["ok"] and rep["moved"] == [] and rep["largest"]["relative"] < 1e-3 * DEFAULT_RTOL
+
+
+def test_an_unstable_loop_prediction_is_warned_with_the_tip_basis() -> None:
+    """With the tip-decay basis the named mode's target-missed is moot (the fit is what is compared), but an unstable
+    loop prediction must still be a warning: the design's verdict is not ``ok`` for a loop that diverges."""
+    from fsms_design.design import tune
+    from fsms_design.design.optimize import _warnings
+
+    model = make_model("unitau", 1)
+    k = np.asarray(tune(model, "lqr", 0.1).K)
+    bad = predict_loop(model, 1e3 * k, sample_time=0.01)  # a thousand times the gain: the sampled loop diverges
+    assert not bad.stable
+    tip = {"met": True, "reason": ""}
+    assert any("loop prediction: unstable" in w for w in _warnings(bad, 0.1, None, None, tip))
+    good = predict_loop(model, k, sample_time=0.01)
+    assert good.stable and not any("unstable" in w for w in _warnings(good, 0.1, None, None, tip))

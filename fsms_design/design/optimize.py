@@ -813,7 +813,8 @@ def _warnings(pred: LoopPrediction, zeta: float, robust_out: Mapping[str, Any] |
     if tip is not None and not tip["met"]:
         out.append(f"loop prediction: tip decay off the target: {tip['reason']}")
     v = pred.verdict(zeta)
-    if v.status is not Status.OK and tip is None:
+    # with the tip-decay basis only the named mode's target-missed is moot (the fit is compared); instability is not
+    if v.status is not Status.OK and (tip is None or v.status is not Status.TARGET_MISSED):
         out.append(f"loop prediction: {v.status.value} ({v.reason})")
     if abs(pred.design_zeta / zeta - 1.0) > 0.01 and robust_out is None and tip is None:
         out.append(f"loop prediction: least design-mode damping {pred.design_zeta:.4g} is not the target {zeta:g}")
