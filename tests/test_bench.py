@@ -370,3 +370,20 @@ def test_bench_bad_input_is_one_line_exit_2(argv: list[str], needle: str, capsys
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+def test_optimize_bench_does_not_time_an_unstable_optimum() -> None:
+    """Benchmark 6 times only an optimum on target: the same result with its loop prediction replaced by a diverging
+    one (a thousand times the gain) is not met, though its predicted_zeta still reads on target."""
+    from dataclasses import replace
+
+    from fsms_design.design.optimize import TARGET_TOL, optimize
+    from fsms_design.prediction import predict_loop
+
+    model = make_model("unitau", 1)
+    res = optimize(model, 0.05, sample_time=0.01)
+    assert optimize_speed._met(res, 0.05)
+    bad = replace(res, predicted=predict_loop(model, 1e3 * np.asarray(res.design.K), sample_time=0.01))
+    # predicted_zeta is the design's recorded number (design.info), untouched by the swap: on target as before
+    assert not bad.predicted.stable and abs(bad.predicted_zeta / 0.05 - 1.0) <= TARGET_TOL
+    assert not optimize_speed._met(bad, 0.05)

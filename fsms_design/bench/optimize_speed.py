@@ -29,6 +29,7 @@ from typing import Any
 from ..design.optimize import TARGET_TOL, optimize
 from ..design.optimized import OptimizedDesign, RobustSpec
 from ..model import FsmsModel
+from ..status import Status
 from .common import resolve_rig
 from .timing import Target, alternate
 
@@ -50,7 +51,11 @@ class OptimizeConfig:
 
 def _met(res: OptimizedDesign, zeta: float) -> bool:
     """The optimum is on target: nominal, on its own loop prediction; robust, in the training scenarios'
-    worst case (the nominal plant then sits above the target)."""
+    worst case (the nominal plant then sits above the target).  Either way its own loop prediction must be
+    stable with no unstable mode (an unmodelled mode's spillover): a damped design mode of a diverging
+    loop is no optimum."""
+    if res.predicted.verdict().status is not Status.OK:  # no target given: stability and spillover only
+        return False
     if res.robust is None:
         return abs(res.predicted_zeta - zeta) <= TARGET_TOL * zeta
     worst = res.robust.get("training_worst")
