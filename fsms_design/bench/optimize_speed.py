@@ -8,7 +8,7 @@ call (classical starts, reachable range, every stage, the confirming loop predic
 The nominal runs alternate in rounds (:func:`~.timing.alternate`); the robust one runs once
 per round of ``robust_rounds`` (about half a minute each).
 
-Accuracy: each nominal optimum meets its target on its own loop prediction (``predicted_zeta``
+Accuracy: each nominal optimum meets its target on its own loop prediction (stable, no unstable mode, ``predicted_zeta``
 within :data:`~fsms_design.design.optimize.TARGET_TOL` relative), and the robust one raises the
 training scenarios' worst case to it (``robust["met"]``, ``training_worst``); a run that does not
 is not timed.
@@ -87,7 +87,8 @@ def run(cfg: OptimizeConfig, progress: Callable[[str], None] | None = None) -> t
                     "sample_times_s": list(cfg.sample_times), "robust_scenarios": cfg.scenarios,
                     "robust_validation": cfg.validation, "robust_sample_time_s": cfg.robust_sample_time},
         "accuracy": {"check": f"nominal: predicted_zeta within {TARGET_TOL:g} relative of the target on the optimum's "
-                              "own loop prediction; robust: the training scenarios' worst case at the target",
+                              "own loop prediction; robust: the training scenarios' worst case at the target; "
+                              "either: that prediction stable, no mode unstable",
                      "met": met,
                      "predicted_zeta": {k: v.predicted_zeta for k, v in
                                         {**nominal_rounds.values, **robust_rounds.values}.items()}},
