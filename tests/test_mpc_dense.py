@@ -322,3 +322,19 @@ def test_a_plans_lazy_states_survive_later_steps_and_pickle(cls: type) -> None:
     for plan, x_early in zip(plans, early, strict=True):
         np.testing.assert_array_equal(plan.x, x_early)  # same code, same inputs: identical, not merely close
         np.testing.assert_array_equal(pickle.loads(pickle.dumps(plan)).x, x_early)
+
+
+def test_a_step_descheduled_past_its_wall_budget_still_solves_on_cpu_time(weak: MpcDescription) -> None:
+    """The budget is CPU time: a step whose wall clock ran past the budget (the thread descheduled) but has CPU time
+    left gets that CPU time as its first solve's limit, not a refusal; with both spent there is no time left."""
+    import time
+
+    c = DenseMpc(weak)
+    c._wall_deadline, c._deadline = time.perf_counter() - 1.0, time.thread_time() + 1.0  # wall spent, CPU left
+    before = c.remaining_time()  # read first: the CPU clock only advances
+    left = c.solve_time_limit()
+    assert 0.0 < left <= before
+    c._deadline = time.thread_time() - 1.0  # both spent
+    assert c.solve_time_limit() <= 0.0
+    c._wall_deadline = c._deadline = math.inf  # the cold start: no limit
+    assert c.solve_time_limit() == math.inf

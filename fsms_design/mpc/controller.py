@@ -237,10 +237,13 @@ class MpcController(ABC):
         """The time limit of the step's first solve [s]: the budget less the wall time the step has taken.
 
         Never more than :meth:`remaining_time` (a thread's CPU time cannot advance faster than
-        the wall clock), and it needs no system call: the CPU clock is read only to resume a
-        solve the wall clock stopped.
+        the wall clock), and it needs no system call while wall time is left: the CPU clock is
+        read only to resume a solve the wall clock stopped, or where the wall clock says the
+        budget is spent (the thread descheduled on a busy machine): the budget is CPU time, so
+        :meth:`remaining_time` then decides whether the step still solves.
         """
-        return self._wall_deadline - time.perf_counter()
+        left = self._wall_deadline - time.perf_counter()
+        return left if left > 0.0 else self.remaining_time()
 
     def verdict(self) -> Verdict:
         """How the run went: ``ok``, ``warning`` (fallbacks or infeasible steps) or ``failed`` (none solved).
