@@ -308,3 +308,19 @@ def test_an_unstable_loop_prediction_is_warned_with_the_tip_basis() -> None:
     assert any("loop prediction: unstable" in w for w in _warnings(bad, 0.1, None, None, tip))
     good = predict_loop(model, k, sample_time=0.01)
     assert good.stable and not any("unstable" in w for w in _warnings(good, 0.1, None, None, tip))
+
+
+def test_the_effort_findings_reason_names_the_stage_that_set_the_design() -> None:
+    """Why the optimised design needs more peak acceleration than the matched classical one: the reason must say
+    what happened, not a fixed text: a kept peak stage, the tip-decay search (no peak stage), or no lower peak."""
+    from fsms_design.studies.kinds.optimised_tuning import _why_more
+
+    matched = {"mode_zeta": [0.05, 0.01], "design_modes": 1, "realised_zeta": 0.05}
+    case = {"matched": matched, "zero_gain_mode_zeta": [0.001, 0.01]}  # mode 2 keeps all of its damping
+
+    def why(**opt: object) -> str:
+        return _why_more({**case, "optimised": {"prediction_basis": "design mode", "realised_zeta": 0.05, **opt}})
+
+    assert "found no lower peak" in why(peak_stage_kept=False)
+    assert "lowered" in why(peak_stage_kept=True) and "found no lower peak" not in why(peak_stage_kept=True)
+    assert "tip-decay search" in why(prediction_basis="tip decay", realised_zeta=None)

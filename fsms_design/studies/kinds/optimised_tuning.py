@@ -142,6 +142,7 @@ def _optimised_plain(model: FsmsModel, res: OptimizedDesign) -> dict[str, Any]:
                 "design_mode_zeta": float(res.predicted.design_zeta)})
     out.update({"iterations": len(res.history), "elapsed_s": res.elapsed_s, "effort_rel": info["effort_rel"],
                 "warnings": list(info.get("warnings", [])), "objective": [h["objective"] for h in res.history],
+                "peak_stage_kept": any(h.get("stage") == "peak" for h in res.history),
                 "K": np.asarray(res.design.K)})
     return out
 
@@ -421,6 +422,11 @@ def _why_more(v: Mapping[str, Any]) -> str:
     if o.get("prediction_basis") == "tip decay" and m["realised_zeta"] is not None and o["realised_zeta"] is not None:
         return (f"not the same realised damping: the matched design is matched on the named mode and realises "
                 f"{m['realised_zeta']:.4g}, the optimised one {o['realised_zeta']:.4g} (several pairs share the beam)")
+    if o.get("prediction_basis") == "tip decay":
+        return "the tip-decay search set the design (the peak stage is not run for it)"
+    if o.get("peak_stage_kept"):
+        return ("the peak stage lowered the least-‖K T‖ answer's peak, not to the matched design's (a local optimum "
+                "under the constraints, the tip on the named mode and the joint's swing within the classical start's)")
     return ("the peak stage found no lower peak with the tip on the named mode (1 %) and the joint's swing within "
             "the classical start's; the least-‖K T‖ answer stands")
 
