@@ -263,3 +263,28 @@ def test_robust_with_the_servo() -> None:
     assert rb["validation"]["nominal"]["values"] == k_only.robust["validation"]["nominal"]["values"]
     assert rb["k_only"]["validation_min"] == k_only.robust["validation"]["robust"]["min"]
     assert rb["validation"]["robust"]["stable_share"] == 1.0
+
+
+def test_a_servo_optimised_at_one_rate_is_not_run_at_another(servo_10ms, tmp_path, capsys) -> None:
+    """The PID gains are discrete-time gains of one servo sample time: a design whose servo was optimised at 10 ms is
+    refused (one line naming the recorded rate and the flag that runs it, exit 2) by a loop at the rig's 1 ms, and
+    runs at 10 ms with its own servo; the ideal loop has no servo to set."""
+    import fsms_design as fd
+    from fsms_design.design.optimized import loop_servo
+    from fsms_design.gains import gains_record
+
+    res, _ = servo_10ms
+    model = make_model("unitau", 1)
+    assert loop_servo(res.design, model, 1e-2) == recorded_servo(res.design)
+    assert loop_servo(res.design, model, 1e-3, ideal=True) is None
+    with pytest.raises(InputError, match=r"info\.servo\.sample_time_s = 0\.01: .*0\.001 s"):
+        loop_servo(res.design, model, None)  # the rig's default, 1 ms
+    design = fd.Design(res.design, fd.Model(modes=1), res)
+    with pytest.raises(InputError, match="sample_time_s"):
+        fd.predict(design)
+    out = tmp_path / "g.json"
+    out.write_text(json.dumps(gains_record(model, res.design, sample_time=1e-2)[1]))
+    assert main(["loop", "--gains", str(out)]) == 2
+    text, err = capsys.readouterr()
+    assert text == "" and len(err.splitlines()) == 1 and "--sample-time 0.01" in err
+    assert main(["loop", "--gains", str(out), "--sample-time", "0.01"]) == 0

@@ -534,14 +534,15 @@ def predict(design: Design | Model | FsmsModel, gain: Any = None, *, angle: floa
     >>> pred.stable, pred.plant_modes, round(float(pred.modes[0].damping_ratio), 3)
     (True, 5, 0.04)
     """
-    from ..design.optimized import recorded_servo
+    from ..design.optimized import loop_servo
     from ..prediction import predict_loop
 
     servo = None
     if isinstance(design, Design):
         if gain is not None:
             raise InputError("gain", "given", "no gain with a Design (it has its K)")
-        model, k, q0, servo = design.model, design.K, design.angle, recorded_servo(design.result)
+        model, k, q0 = design.model, design.K, design.angle
+        servo = loop_servo(design.result, model.fsms, sample_time, ideal)
     else:
         model = _as_model(design)
         if gain is None:

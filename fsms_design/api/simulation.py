@@ -406,13 +406,13 @@ def simulate(target: Design | Model | FsmsModel, *, controller: str | None = Non
     if compile not in (None, True, False):
         raise InputError("compile", compile, "None, True or False")
     law, design = _law(model, design, controller, zeta, sample_time, joint_limit, horizon)
-    from ..design.optimized import recorded_servo
+    from ..design.optimized import loop_servo
 
     spec = SimulationSpec(model.fsms, law, estimator=estimator, disturbance=DisturbanceSpec(disturbance, amplitude),
                           duration=duration, sample_time=sample_time, ideal=ideal, seed=seed,
                           q_r0=0.0 if design is None else design.angle, plant_modes=plant_modes,
                           backend={None: "auto", True: "compiled", False: "casadi"}[compile],
-                          servo=None if design is None else recorded_servo(design.result))
+                          servo=None if design is None else loop_servo(design.result, model.fsms, sample_time, ideal))
     check_work(spec)
     COMPILE_HOOKS.append(_announce)
     try:

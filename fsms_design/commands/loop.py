@@ -49,13 +49,13 @@ def run(args: argparse.Namespace) -> int:
     if args.plant_modes is not None:  # checked first, naming the flag
         truth_plant_modes(model.rig, model.n, args.sample_time or model.rig.control.sample_time, args.plant_modes,
                           key="--plant-modes")
-    from ..design.optimized import recorded_servo
+    from ..design.optimized import loop_servo
 
     design = design_from_flags(model, args.gains, args.method, args.zeta)
     spec = SimulationSpec(model, law_from_design(design, q_r0=design.q_r0), estimator=args.estimator,
                           sample_time=args.sample_time, plant_modes=args.plant_modes, ideal=args.ideal,
                           q_r0=design.q_r0, duration=args.sample_time or model.rig.control.sample_time,
-                          servo=recorded_servo(design))
+                          servo=loop_servo(design, model, args.sample_time, args.ideal))
     pred = predict(spec)
     obj = {"config": model.rig.name, "method": design.method, "zeta_target": design.zeta_target,
            **pred.to_json(design.zeta_target)}

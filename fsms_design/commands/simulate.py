@@ -216,13 +216,13 @@ def run(args: argparse.Namespace) -> int:
     model = FsmsModel(rig)
     check_samples(model, args)
     law, res = build_law(model, args)
-    from ..design.optimized import recorded_servo
+    from ..design.optimized import loop_servo
 
     spec = SimulationSpec(
         model, law, estimator=args.estimator,
         disturbance=DisturbanceSpec(args.disturbance, args.amplitude), duration=args.duration,
         sample_time=args.sample_time, ideal=args.ideal, ideal_integrator=args.ideal_integrator, seed=args.seed,
-        backend=args.backend, servo=None if res is None else recorded_servo(res),
+        backend=args.backend, servo=None if res is None else loop_servo(res, model, args.sample_time, args.ideal),
     )
     # bad estimator/servo choices and too much work fail here, before anything runs
     check_work(spec, build_loop(spec), duration_key="--duration", sample_time_key="--sample-time", error=InputError)

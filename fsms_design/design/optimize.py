@@ -154,7 +154,7 @@ an answer above the K-only optimum's effort (a local optimum) gives way to the K
 with the designed servo, so the effort is never above it.  The result's ``servo`` block has
 both servos (gains and rigid-joint poles), the log-gains, both efforts and the servo-alone
 facts; ``info["servo"]`` carries the gains into the gains file, which ``simulate --gains`` and
-``loop --gains`` read (:func:`~fsms_design.design.optimized.recorded_servo`); the realistic check
+``loop --gains`` read (:func:`~fsms_design.design.optimized.loop_servo`: at its servo rate only); the realistic check
 simulates the design with its servo.  With ``robust`` the servo's gains are shared by every
 scenario plant (the constraints, servo-alone ones included, hold on each), the run starts from
 the K-only robust optimum with the designed servo and keeps it unless an iterate meeting every

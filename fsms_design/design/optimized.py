@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -41,6 +42,54 @@ def recorded_servo(design: DesignResult) -> ServoGains | None:
         raise InputError("gains: info.servo", type(block).__name__, "an object (as `tune --method optimize --servo` "
                                                                    "writes)")
     return ServoGains.from_record(block.get("gains"), "gains: info.servo.gains")
+
+
+def loop_servo(design: DesignResult, model: Any, sample_time: float | None, ideal: bool = False) -> ServoGains | None:
+    """:func:`recorded_servo` for the loop of ``model`` at ``sample_time``, refused at another servo rate.
+
+    The PID gains are discrete-time gains (:func:`~fsms_design.controller.design_servo` places
+    them for one servo sample time): a servo optimised at one rate is not that servo at
+    another, so a loop at a different servo sample time than ``info["servo"]["sample_time_s"]``
+    is refused rather than run with gains of another rate.  The ideal loop has a perfect servo
+    (``None``, nothing to check).
+
+    Parameters
+    ----------
+    design
+        The design (a gains file's, or ``optimize(..., servo=True)``'s).
+    model
+        The loop's model (its rig fixes the servo's rate, :func:`~fsms_design.sim.servo_rate`).
+    sample_time
+        The loop's controller sample time [s] (``None``: the rig's ``control.sample_time``).
+    ideal
+        The ideal loop (no servo to set).
+
+    Raises
+    ------
+    InputError
+        A malformed servo block (:func:`recorded_servo`), or a servo optimised at another servo
+        sample time (one line naming both and the ``--sample-time`` that runs it).
+    """
+    servo = recorded_servo(design)
+    if servo is None or ideal:
+        return None
+    from ..sim import servo_rate
+
+    ts = model.rig.control.sample_time if sample_time is None else sample_time
+    if isinstance(ts, bool) or not isinstance(ts, int | float) or not 0.0 < ts < math.inf:
+        return servo  # a bad sample time: the loop's own check names it (SimulationSpec)
+    ts_servo = servo_rate(model, float(ts))[0]
+    rec = design.info["servo"].get("sample_time_s")
+    if isinstance(rec, bool) or not isinstance(rec, int | float) or not rec > 0.0:
+        raise InputError("gains: info.servo.sample_time_s", rec, "the servo's sample time [s] > 0 (as `tune --out` "
+                                                                 "writes)")
+    if abs(float(rec) / ts_servo - 1.0) > 1e-9:
+        designed_ts = design.info.get("sample_time_s")
+        hint = f" (--sample-time {designed_ts:g})" if isinstance(designed_ts, int | float) else ""
+        raise InputError("gains: info.servo.sample_time_s", rec,
+                         f"the loop's servo sample time {ts_servo:g} s: the servo's PID gains were optimised at "
+                         f"{float(rec):g} s; run the loop at the design's sample time{hint}")
+    return servo
 
 
 # --------------------------------------------------------------------------- results
