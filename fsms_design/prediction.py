@@ -47,6 +47,7 @@ from .controller import ServoGains
 from .errors import InputError
 from .estimator import LinearEstimator
 from .frozen import FrozenMap, readonly
+from .io import finite_jsonable
 from .linearize import LinearModel
 from .modal import beam_modes
 from .model import FsmsModel, state_names, state_units
@@ -313,16 +314,18 @@ class LoopPrediction:
 
     @property
     def least_damped_zeta(self) -> float:
-        """Smallest damping ratio over the plant's beam modes."""
-        return min(m.damping_ratio for m in self.modes)
+        """Smallest damping ratio over the plant's beam modes (NaN if none was identified)."""
+        return min((m.damping_ratio for m in self.modes), default=math.nan)
 
     @property
     def design_zeta(self) -> float:
-        """Smallest damping ratio over the beam modes the design knows."""
-        return min(m.damping_ratio for m in self.modes if m.designed)
+        """Smallest damping ratio over the beam modes the design knows (NaN if none was identified: a loop
+        so far from the plant's modes, e.g. with absurd gains, that no eigenvalue is a designed beam mode)."""
+        return min((m.damping_ratio for m in self.modes if m.designed), default=math.nan)
 
     def verdict(self, target: float | None = None) -> Verdict:
-        """``ok``, ``target-missed``, ``spillover-unstable`` or ``unstable``, with the numbers.
+        """``ok``, ``target-missed``, ``spillover-unstable``, ``unstable`` or ``failed`` (no designed beam mode
+        identified), with the numbers.
 
         Parameters
         ----------
@@ -344,6 +347,9 @@ class LoopPrediction:
                 names = ", ".join(f"mode {m.index} (zeta {m.damping_ratio:.3g})" for m in bad)
                 return Verdict(Status.SPILLOVER_UNSTABLE, f"unmodelled {names} unstable", nums)
             return Verdict(Status.UNSTABLE, f"loop unstable: spectral radius {self.spectral_radius:.6g}", nums)
+        if not math.isfinite(self.design_zeta):
+            return Verdict(Status.FAILED, "no eigenvalue of the loop is a designed beam mode (its poles are not the "
+                                          "beam's): the prediction has nothing to judge", nums)
         if target is not None and self.design_zeta < 0.99 * target:
             return Verdict(Status.TARGET_MISSED, f"design modes reach zeta {self.design_zeta:.3g} < target "
                                                  f"{target:g}", nums)
@@ -366,12 +372,12 @@ class LoopPrediction:
         def pole(z: complex) -> list[float]:
             return [float(z.real), float(z.imag)]
 
-        return {"sample_time_s": self.sample_time, "plant_modes": self.plant_modes,
+        return finite_jsonable({"sample_time_s": self.sample_time, "plant_modes": self.plant_modes,
                 "design_modes": self.design_modes, "stable": self.stable,
                 "spectral_radius": self.spectral_radius, "least_damped_zeta": self.least_damped_zeta,
                 "design_zeta": self.design_zeta, "modes": [m.to_json() for m in self.modes],
                 "other_poles": [pole(p) for p in self.other_poles],
-                "verdict": self.verdict(target).to_json(), "info": dict(self.info)}
+                "verdict": self.verdict(target).to_json(), "info": dict(self.info)})  # NaN (none identified): null
 
 
 def z_plane_points(pred: LoopPrediction) -> dict[str, CArray]:

@@ -9,6 +9,7 @@ prediction.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -288,3 +289,25 @@ def test_a_servo_optimised_at_one_rate_is_not_run_at_another(servo_10ms, tmp_pat
     text, err = capsys.readouterr()
     assert text == "" and len(err.splitlines()) == 1 and "--sample-time 0.01" in err
     assert main(["loop", "--gains", str(out), "--sample-time", "0.01"]) == 0
+
+
+def test_absurd_servo_gains_give_a_verdict_not_a_traceback() -> None:
+    """A servo derivative gain 1e20 times the designed one (a corrupted gains file): the loop is predicted unstable
+    and its JSON is valid.  Where no eigenvalue is a designed beam mode any more (seen with the optimised law of
+    such a file), the design damping is NaN, null in JSON (which has no NaN), and the verdict says why, for a
+    stable loop too, instead of ``min()`` of nothing raising."""
+    from fsms_design.design import tune
+
+    model = make_model("unitau", 1)
+    ts = 1e-2
+    sv = design_servo(model, servo_rate(model, ts)[0])
+    k = tune(model, "imsc", 0.05).K
+    pred = predict_loop(model, k, sample_time=ts, servo=sv.with_pid(sv.kp, sv.ki, 1e20 * max(sv.kd, 1.0)))
+    assert not pred.stable and pred.verdict(0.05).status.value in ("unstable", "spillover-unstable")
+    json.dumps(pred.to_json(0.05), allow_nan=False)
+    base = predict_loop(model, k, sample_time=ts)
+    none = replace(base, modes=tuple(m for m in base.modes if not m.designed))
+    assert math.isnan(none.design_zeta)
+    doc = json.loads(json.dumps(none.to_json(0.05), allow_nan=False))
+    assert doc["design_zeta"] is None and doc["verdict"]["status"] == "failed"
+    assert "no eigenvalue of the loop is a designed beam mode" in doc["verdict"]["reason"]
