@@ -150,9 +150,10 @@ def realised_damping(model: FsmsModel, K: Array, pred: LoopPrediction, *, estima
                                 servo=servo))
     est = decay_damping(r.t, r.column("tip_deflection"), t_start=0.0, floor=0.01, baseline=FIT_BASELINE)
     near = min(pred.modes, key=lambda m: abs(m.frequency_rad_s - est.omega_d)) if math.isfinite(est.omega_d) else mode1
-    z = est.zeta
-    volts = float(np.max(np.abs(r.column("voltage")))) if r.has("voltage") and r.n_time else math.nan
-    swing = float(np.max(np.abs(r.column("q_r") - q_r0))) if r.n_time else math.nan
+    ran = r.status is Status.OK and r.n_time > 0  # a run that stopped early measured nothing (no numbers from it)
+    z = est.zeta if ran else math.nan
+    volts = float(np.max(np.abs(r.column("voltage")))) if ran and r.has("voltage") else math.nan
+    swing = float(np.max(np.abs(r.column("q_r") - q_r0))) if ran else math.nan
     return {"zeta": float(z) if math.isfinite(z) else None, "omega_d_rad_s": float(est.omega_d),
             "status": est.verdict.status.value if r.status is Status.OK else r.status.value,
             "reason": est.verdict.reason if r.status is Status.OK else r.message,
