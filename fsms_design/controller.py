@@ -411,11 +411,15 @@ class ServoGains:
         Raises
         ------
         InputError
-            Not an object, a field missing or not a finite number, ``kp``, ``ki`` or
+            Not an object, a field missing, unknown or not a finite number, ``kp``, ``ki`` or
             ``tracking_time`` not positive, ``kd`` negative (one line naming ``key.field``).
         """
         if not isinstance(obj, Mapping):
             raise InputError(key, type(obj).__name__, "an object with the servo's gains (as `tune --out` writes)")
+        known = {f.name for f in fields(cls)}
+        extra = sorted(str(k) for k in obj if k not in known)
+        if extra:  # a misspelt gain would otherwise be ignored and the recorded one used without a word
+            raise InputError(f"{key}.{extra[0]}", obj[extra[0]], f"one of the servo's fields {sorted(known)}")
         values = {}
         for f in fields(cls):
             v = obj.get(f.name)

@@ -89,7 +89,6 @@ def test_servo_optimum_meets_the_target_at_no_more_effort(servo_10ms) -> None:
     assert again.stable and again.design_zeta == pytest.approx(0.1, rel=TARGET_TOL)
     assert res.predicted_zeta == pytest.approx(again.design_zeta, rel=1e-9)
     b = res.servo
-    assert b["effort_rel"] <= b["k_only_effort_rel"] * (1 + 1e-12)
     assert b["k_only_effort_rel"] == pytest.approx(k_only.design.info["effort_rel"], rel=1e-12)
     assert b["effort_rel"] < 0.9 * b["k_only_effort_rel"]
     des = design_servo(make_model("unitau", 1), 1e-2)
@@ -144,6 +143,12 @@ def test_gains_file_round_trip_and_cli(tmp_path, capsys) -> None:
     out.write_text(json.dumps(bad))
     assert main(["loop", "--gains", str(out), "--sample-time", "0.01"]) == 2
     assert "info.servo.gains.kp" in capsys.readouterr().err
+    del bad["info"]["servo"]["gains"]["kp"]  # a misspelt gain is refused, not ignored for a missing one's error
+    bad["info"]["servo"]["gains"]["kpp"] = 23.7
+    out.write_text(json.dumps(bad))
+    assert main(["loop", "--gains", str(out), "--sample-time", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "info.servo.gains.kpp = 23.7: expected one of the servo's fields" in err
 
 
 def test_servo_changes_the_simulation_function_key() -> None:
