@@ -336,8 +336,7 @@ class MpcController(ABC):
         """A step that planned: its wall and CPU time since ``start``/``start_cpu`` [s], iterations and tolerance."""
         self._times_ms.append(1e3 * (time.perf_counter() - start))
         self._cpu_ms.append(1e3 * (time.thread_time() - start_cpu))
-        self._step_iterations.append(int(iterations))
-        self._step_converged.append(bool(met))
+        self._record_step(iterations, met)
 
     def _record_step(self, iterations: int, met: bool) -> None:
         self._step_iterations.append(int(iterations))
