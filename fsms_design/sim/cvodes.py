@@ -115,7 +115,7 @@ def _integrate(spec: SimulationSpec, fns: CvodesFunctions, par: Array) -> tuple[
         xs = np.asarray(res["xf"], float).T
         rows.extend(list(xs))
         k += m
-        if not np.all(np.isfinite(xs)) or first_bad_state(spec.plant_model, xs) is not None:
+        if not np.all(np.isfinite(xs)) or first_bad_state(spec.plant_model, xs, finite=True) is not None:
             break
         flags = np.asarray(fns.outputs.map(m)(xs.T, ts * np.arange(k - m, k), par), float)
         if np.any(flags[3] > 0.5):
